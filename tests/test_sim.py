@@ -1,0 +1,65 @@
+"""Motion and contacts: synchro-drive kinematics, bumper contact, no passing through walls."""
+
+import math
+
+import numpy as np
+import pytest
+
+from torch_garl.sim import SimConfig, Simulator
+from torch_garl.sim.world import Wall, World
+
+
+def box(size=20.0) -> World:
+    pts = np.array([[0, 0], [size, 0], [size, size], [0, size]], dtype=float)
+    return World(name="box", walls=(Wall(pts, closed=True),), start_poses=np.array([[size / 2, size / 2, 0.0]]))
+
+
+@pytest.mark.parametrize("omega_deg, n", [(20.0, 10), (-40.0, 7), (10.0, 25)])
+def test_turning_changes_the_heading_by_n_period_omega(omega_deg, n):
+    sim = Simulator(box(), batch=1)
+    sim.place([0], np.array([[10.0, 10.0, 0.3]]))
+    omega = math.radians(omega_deg)
+    for _ in range(n):
+        out = sim.step(np.array([omega]))
+        assert not out.bumper.any()
+    turned = math.remainder(out.poses[0, 2] - 0.3, 2 * math.pi)
+    assert turned == pytest.approx(math.remainder(n * 0.3 * omega, 2 * math.pi), abs=1e-9)
+
+
+def test_speed_is_constant():
+    sim = Simulator(box(), batch=1)
+    sim.place([0], np.array([[5.0, 10.0, 0.0]]))
+    out = sim.step(np.zeros(1))
+    for _ in range(9):
+        out = sim.step(np.zeros(1))
+    assert out.poses[0, 0] - 5.0 == pytest.approx(10 * 0.3 * 0.1524, abs=1e-6)
+
+
+def test_driving_into_a_wall_touches_it_and_never_passes_through():
+    sim = Simulator(box(), batch=3)
+    sim.place(np.arange(3), np.array([[19.0, 10.0, 0.0], [19.0, 5.0, math.radians(30)], [10.0, 19.2, math.radians(90)]]))
+    touched = np.zeros(3, dtype=bool)
+    for _ in range(60):
+        out = sim.step(np.zeros(3))
+        touched |= out.bumper
+        # the body (radius 0.265) stays inside the box: it may sink into a wall by at most one
+        # sub-step's travel (0.1524 m/s x 0.1 s) before the contact solver pushes it back
+        assert (out.poses[:, :2] <= 20.0 - 0.265 + 0.0153).all()
+        assert (out.poses[:, :2] >= 0.265 - 0.0153).all()
+    assert touched.all()
+
+
+def test_bumper_is_quiet_away_from_walls():
+    sim = Simulator(box(), batch=2)
+    sim.place(np.arange(2), np.array([[10.0, 10.0, 0.0], [5.0, 5.0, 1.0]]))
+    for _ in range(20):
+        assert not sim.step(np.full(2, 0.3)).bumper.any()
+
+
+def test_batched_robots_do_not_see_or_touch_each_other():
+    sim = Simulator(box(), batch=2, config=SimConfig())
+    same = np.array([[10.0, 10.0, 0.0], [10.0, 10.0, 0.0]])
+    sonar = sim.place(np.arange(2), same)
+    assert np.allclose(sonar[0], sonar[1])
+    out = sim.step(np.zeros(2))
+    assert np.allclose(out.poses[0], out.poses[1]) and not out.bumper.any()

@@ -1,0 +1,1 @@
+"""Small files shipped with torch_garl (the default SOM)."""

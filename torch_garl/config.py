@@ -1,0 +1,244 @@
+"""Typed configs: dataclasses are the schema, YAML files in ``configs/`` hold values, and dotted
+``key=value`` overrides change them. Every unknown key or wrong type is a :class:`ConfigError`
+naming the file, line and key and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin, get_type_hints
+
+import yaml
+
+from .errors import ConfigError
+from .yamlio import YamlDoc, format_key, read_yaml
+
+__all__ = [
+    "EnvConfig",
+    "from_dict",
+    "to_dict",
+    "load_config",
+    "apply_overrides",
+    "config_path",
+    "available_configs",
+]
+
+
+@dataclass
+class EnvConfig:
+    """The simulated Nomad 200 and the task (SPEC §1, §3)."""
+
+    world: str = "training"  # world name (envs/NAME.yaml) or path to a world YAML file
+    profile: Literal["ideal", "noisy"] = "noisy"  # sonar realism: noisy = specular loss, noise, 1-inch steps, outliers
+    linear_velocity: float = 0.1524  # m/s, constant (paper §5.1)
+    control_period: float = 0.3  # s per action (paper §5.1)
+    substeps: int = 3  # pymunk sub-steps per control period
+    robot_radius: float = 0.265  # m, body circle
+    actions_deg: list[float] = field(default_factory=lambda: [-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0])  # angular velocities of A, deg/s, CCW positive
+    sonar_mount_radius: float = 0.2305  # m, transducers from the centre
+    sonar_cone_deg: float = 25.0  # beam width
+    sonar_rays: int = 9  # rays per beam
+    sonar_min_range: float = 0.15  # m
+    sonar_max_range: float = 6.5  # m, also the reading when nothing echoes
+    specular_deg: float = 40.0  # noisy: a ray hitting a surface farther than this from its normal is lost
+    noise_sigma: float = 0.01  # noisy: Gaussian noise, fraction of the range
+    quantum: float = 0.0254  # noisy: readings quantised to this step (m)
+    outlier_prob: float = 0.02  # noisy: fraction of readings replaced by max range
+    d_right_min: float = 0.25  # r = -1 when d_right is below this (m)
+    d_right_max: float = 0.90  # r = -1 when d_right is above this (m)
+    d_front_min: float = 0.30  # r = -1 when d_front is below this (m)
+    failure_k: int = 3  # consecutive negative reinforcements that make a failure
+    restart_back: int = 10  # restart this many steps before the failing sequence began
+    restart_on_failure: bool = True  # a reset after a failure returns the robot to its restart pose
+    max_episode_steps: int = 0  # truncate episodes after this many steps (0: never)
+
+    def __post_init__(self) -> None:
+        if self.profile not in ("ideal", "noisy"):
+            raise ConfigError(f"env.profile: expected 'ideal' or 'noisy', found {self.profile!r}")
+        check_positive(self, ["linear_velocity", "control_period", "substeps", "robot_radius", "sonar_rays",
+                              "sonar_min_range", "sonar_max_range", "failure_k"])
+        if not self.actions_deg:
+            raise ConfigError("env.actions_deg: expected at least one angular velocity, found []")
+        if self.sonar_min_range >= self.sonar_max_range:
+            raise ConfigError("env.sonar_min_range must be below env.sonar_max_range")
+        if not self.d_right_min < self.d_right_max:
+            raise ConfigError("env.d_right_min must be below env.d_right_max")
+        if not 0 <= self.outlier_prob <= 1:
+            raise ConfigError(f"env.outlier_prob: expected a probability in [0, 1], found {self.outlier_prob}")
+        for name in ("restart_back", "max_episode_steps", "noise_sigma", "quantum", "specular_deg"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"env.{name}: expected a value >= 0, found {getattr(self, name)}")
+
+
+def check_positive(obj, names: list[str], prefix: str = "env") -> None:
+    """Raise :class:`ConfigError` for the first of ``names`` that is not > 0."""
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ConfigError(f"{prefix}.{name}: expected a value > 0, found {value}")
+
+
+# ----------------------------------------------------------------------------------------- schema
+
+
+def _type_name(tp) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in get_args(tp))
+    if origin is list:
+        (arg,) = get_args(tp) or (Any,)
+        return f"a list of {_type_name(arg)}"
+    if tp is type(None):
+        return "null"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp, str(tp))
+
+
+def _coerce(tp, value, where: str):
+    """Check ``value`` against type ``tp``; return it converted (int -> float where a float is wanted)."""
+    origin = get_origin(tp)
+    if origin is Literal:
+        if value in get_args(tp):
+            return value
+    elif origin in (typing.Union, types.UnionType):
+        for arg in get_args(tp):
+            try:
+                return _coerce(arg, value, where)
+            except ConfigError:
+                continue
+    elif origin is list:
+        (arg,) = get_args(tp) or (Any,)
+        if isinstance(value, (list, tuple)):
+            return [_coerce(arg, v, f"{where}[{i}]") for i, v in enumerate(value)]
+    elif tp is Any:
+        return value
+    elif tp is type(None):
+        if value is None:
+            return None
+    elif tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    elif dataclasses.is_dataclass(tp):
+        if isinstance(value, dict):
+            return value  # handled by from_dict
+    raise ConfigError(f"{where}: expected {_type_name(tp)}, found {value!r}")
+
+
+def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
+    """Build dataclass ``cls`` from a mapping, checking every key and type."""
+
+    def where(k: tuple) -> str:
+        if doc is not None:
+            return doc.where(k)
+        return format_key(k) or "config"
+
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where(key)}: expected a mapping, found {data!r}")
+    hints = get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    for k in data:
+        if k not in names:
+            raise ConfigError(f"{where(key + (k,))}: unknown key {k!r}; expected one of: {', '.join(sorted(names))}")
+    kwargs = {}
+    for name, value in data.items():
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = from_dict(tp, value, doc, key + (name,))
+        else:
+            kwargs[name] = _coerce(tp, value, where(key + (name,)))
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{doc.source + ': ' if doc is not None else ''}{exc}") from None
+
+
+def to_dict(cfg) -> dict:
+    """Plain dict of a (nested) dataclass config, for YAML / JSON."""
+    return dataclasses.asdict(cfg)
+
+
+def apply_overrides(cfg, overrides: list[str]):
+    """Return a copy of ``cfg`` with dotted ``key=value`` overrides applied (values parsed as YAML)."""
+    data = to_dict(cfg)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r}: expected key=value, e.g. ttd.lmbda=0.5")
+        dotted, raw = item.split("=", 1)
+        parts = dotted.strip().split(".")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError:
+            value = raw
+        node, tp = data, type(cfg)
+        for i, part in enumerate(parts):
+            hints = get_type_hints(tp) if dataclasses.is_dataclass(tp) else {}
+            if part not in hints or not isinstance(node, dict):
+                here = ".".join(parts[: i + 1])
+                choices = ", ".join(sorted(hints)) if hints else "(none)"
+                raise ConfigError(f"override {item!r}: unknown key {here!r}; expected one of: {choices}")
+            if i == len(parts) - 1:
+                if dataclasses.is_dataclass(hints[part]):
+                    raise ConfigError(f"override {item!r}: {dotted} is a section; set one of its keys")
+                _coerce(hints[part], value, f"override {dotted}")
+                node[part] = value
+            else:
+                node, tp = node[part], hints[part]
+    return from_dict(type(cfg), data)
+
+
+# ----------------------------------------------------------------------------------------- files
+
+
+def _config_dirs() -> list[Path]:
+    dirs = []
+    try:
+        dirs.append(Path(str(resources.files("torch_garl.configs"))))
+    except (ModuleNotFoundError, TypeError):
+        pass
+    dirs.append(Path(__file__).resolve().parents[1] / "configs")
+    return [d for d in dirs if d.is_dir()]
+
+
+def available_configs() -> list[str]:
+    """Names of the configs shipped with torch_garl."""
+    return sorted({p.stem for d in _config_dirs() for p in d.glob("*.yaml")})
+
+
+def config_path(name_or_path: str | Path) -> Path:
+    """Resolve a config name (``ttd``) or path (``configs/ttd.yaml``)."""
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    for d in _config_dirs():
+        for cand in (d / p.name, d / f"{p.name}.yaml", d / f"{p.stem}.yaml"):
+            if cand.exists() and p.suffix in ("", ".yaml", ".yml"):
+                return cand
+    raise ConfigError(f"{name_or_path}: config file not found; shipped configs: {', '.join(available_configs())}")
+
+
+def load_config(cls, path: str | Path, overrides: list[str] = ()):
+    """Read YAML file ``path`` into dataclass ``cls``, then apply ``overrides``."""
+    resolved = config_path(path)
+    doc = read_yaml(resolved, ConfigError)
+    cfg = from_dict(cls, doc.data, doc)
+    return apply_overrides(cfg, list(overrides)) if overrides else cfg

@@ -1,0 +1,282 @@
+"""``Nomad200Env``: the simulated Nomad 200 following a wall on its right, as a TorchRL ``EnvBase``."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .config import EnvConfig
+from .errors import ConfigError
+from .sim.simulator import SimConfig, Simulator
+from .sim.sonar import SonarModel
+from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
+
+__all__ = ["Nomad200Env", "make_env", "AdviceBlock", "OBSERVATION_KEYS"]
+
+AdviceBlock = Callable[[torch.Tensor], torch.Tensor]
+"""An advice block maps sonar [B, 16] (metres, float32) to an angular velocity [B] in rad/s."""
+
+OBSERVATION_KEYS = ("sonar", "pose", "d_right", "d_front", "bumper", "failure", "restart_pose", "omega")
+
+
+def _sonar_model(cfg: EnvConfig) -> SonarModel:
+    noisy = cfg.profile == "noisy"
+    return SonarModel(
+        mount_radius=cfg.sonar_mount_radius,
+        cone_deg=cfg.sonar_cone_deg,
+        rays=cfg.sonar_rays,
+        min_range=cfg.sonar_min_range,
+        max_range=cfg.sonar_max_range,
+        specular_deg=cfg.specular_deg if noisy else 0.0,
+        noise_sigma=cfg.noise_sigma if noisy else 0.0,
+        quantum=cfg.quantum if noisy else 0.0,
+        outlier_prob=cfg.outlier_prob if noisy else 0.0,
+    )
+
+
+class Nomad200Env(EnvBase):
+    """A Nomad 200 robot (or a batch of B of them) learning to follow the wall on its right.
+
+    ## Description
+    A 53 cm synchro-drive robot moves at a constant 0.1524 m/s through a world of walls
+    (``envs/*.yaml``). Every 0.3 s it receives an angular velocity. It senses the walls with a ring
+    of 16 sonars and a bumper. Physics (motion and contacts) is pymunk; the sonar rays of all
+    robots are cast in one NumPy computation. With ``batch_size=(B,)`` the env holds B robots, each
+    alone in its own copy of the world (they never see or touch each other).
+
+    ## Action Space
+    ``action`` is a ``Categorical`` index [*B] into A* = A + advice:
+
+    | index | meaning |
+    |---|---|
+    | 0 … n-1 | angular velocity ``action_values[i]`` rad/s from ``actions_deg`` (default −40…40 °/s, step 10, CCW positive) |
+    | n + j | do what advice block j advises now (its angular velocity on the current sonar, clamped to the drive limit) |
+
+    ## Observation Space
+    | key | shape | unit | range | meaning |
+    |---|---|---|---|---|
+    | ``sonar`` | [*B, 16] | m | [0.15, 6.5] | reading of sonar i (0 front, CCW, 12 right), from the transducer |
+    | ``pose`` | [*B, 3] | m, m, rad | world, (−π, π] | x, y, heading |
+    | ``d_right`` | [*B, 1] | m | [0.15, 6.5] | min(sonar 11, 12, 13) |
+    | ``d_front`` | [*B, 1] | m | [0.15, 6.5] | min(sonar 15, 0, 1) |
+    | ``bumper`` | [*B, 1] | bool | | the body touched a wall during the last step |
+    | ``failure`` | [*B, 1] | bool | | k consecutive negative reinforcements, or a bumper contact |
+    | ``restart_pose`` | [*B, 3] | m, m, rad | | where the robot restarts after this failure (valid where ``failure``) |
+    | ``omega`` | [*B, 1] | rad/s | | angular velocity executed in the last step |
+
+    ## Rewards
+    r = −1 when ``d_right`` < 0.25 m (too close), ``d_right`` > 0.90 m (too far) or
+    ``d_front`` < 0.30 m (a wall ahead); otherwise r = 0. ``reward`` is [*B, 1].
+
+    ## Starting State
+    A plain reset puts each robot at one of the world's start poses, drawn with the env's private
+    generator. ``reset(pose=P)`` places robots at P [*B, 3] (or [3] for all). A robot reset right
+    after a failure goes to its restart pose (the pose ``restart_back`` steps before the failing
+    sequence began) when ``restart_on_failure`` is set.
+
+    ## Episode End
+    | flag | when |
+    |---|---|
+    | ``terminated`` | ``failure``: ``failure_k`` consecutive negative reinforcements or a bumper contact |
+    | ``truncated`` | ``max_episode_steps`` steps since the reset (when > 0) |
+    | ``done`` | either |
+
+    Args:
+        config: an :class:`EnvConfig` (world, profile, robot, task constants).
+        batch_size: ``()`` for one robot or ``(B,)``.
+        seed: seeds the private generator (start poses and sonar noise).
+        advice: advice blocks; each adds one action to A*.
+    """
+
+    def __init__(self, config: EnvConfig | None = None, batch_size: Sequence[int] | torch.Size = (),
+                 seed: int = 0, advice: Sequence[AdviceBlock] = ()):
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) > 1:
+            raise ConfigError(f"batch_size: expected () or (B,), found {tuple(batch_size)}")
+        super().__init__(device="cpu", batch_size=batch_size)
+        self.config = cfg = config if config is not None else EnvConfig()
+        self.n_robots = int(batch_size.numel()) if len(batch_size) else 1
+        self.sim_config = SimConfig(linear_velocity=cfg.linear_velocity, control_period=cfg.control_period,
+                                    substeps=cfg.substeps, robot_radius=cfg.robot_radius, sonar=_sonar_model(cfg))
+        self.task_config = TaskConfig(d_right_min=cfg.d_right_min, d_right_max=cfg.d_right_max,
+                                      d_front_min=cfg.d_front_min, k=cfg.failure_k, back=cfg.restart_back)
+        self._rng = torch.Generator()
+        self.sim = Simulator(cfg.world, self.n_robots, self.sim_config, self._rng)
+        self.world = self.sim.world
+        self.monitor = FailureMonitor(self.n_robots, self.task_config)
+        self.advice = list(advice)
+        self._omega = np.radians(np.asarray(cfg.actions_deg, dtype=np.float64))
+        self.omega_limit = float(np.abs(self._omega).max())
+        self.register_buffer("action_values", torch.tensor(self._omega, dtype=torch.float32))
+        self._pending_restart = np.zeros(self.n_robots, dtype=bool)
+        self._restart_pose = np.zeros((self.n_robots, 3))
+        self._last_omega = np.zeros(self.n_robots)
+        self._episode_steps = np.zeros(self.n_robots, dtype=np.int64)
+        self._make_specs()
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------------------------ specs
+
+    @property
+    def n_base_actions(self) -> int:
+        """|A|: the configured angular velocities."""
+        return len(self._omega)
+
+    @property
+    def n_actions(self) -> int:
+        """|A*| = |A| + number of advice blocks."""
+        return len(self._omega) + len(self.advice)
+
+    def _make_specs(self) -> None:
+        B = self.batch_size
+        s = self.sim_config.sonar
+        dist = lambda: Bounded(low=s.min_range, high=s.max_range, shape=(*B, 1), dtype=torch.float32)  # noqa: E731
+        flag = lambda: Categorical(2, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
+        self.observation_spec = Composite(
+            sonar=Bounded(low=s.min_range, high=s.max_range, shape=(*B, s.count), dtype=torch.float32),
+            pose=Unbounded(shape=(*B, 3), dtype=torch.float32),
+            d_right=dist(),
+            d_front=dist(),
+            bumper=flag(),
+            failure=flag(),
+            restart_pose=Unbounded(shape=(*B, 3), dtype=torch.float32),
+            omega=Unbounded(shape=(*B, 1), dtype=torch.float32),
+            shape=B,
+        )
+        self.action_spec = Categorical(self.n_actions, shape=B, dtype=torch.int64)
+        self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32)
+        self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=B)
+
+    def add_advice(self, block: AdviceBlock) -> int:
+        """Append an advice block to A*; returns its action index. Rebuilds the specs."""
+        self.advice.append(block)
+        self._make_specs()
+        return self.n_actions - 1
+
+    # ------------------------------------------------------------------------------------ core
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng.manual_seed(int(seed) if seed is not None else int(torch.empty((), dtype=torch.int64).random_()))
+
+    def _omega_for(self, action: np.ndarray, sonar: np.ndarray) -> np.ndarray:
+        """Angular velocity [B] rad/s of A* actions [B] given the sonar [B, 16] they were chosen on."""
+        n = len(self._omega)
+        if action.min() < 0 or action.max() >= self.n_actions:
+            bad = int(action[(action < 0) | (action >= self.n_actions)][0])
+            raise ValueError(f"action {bad} is outside A* = 0..{self.n_actions - 1}")
+        if not self.advice:
+            return self._omega[action]
+        omega = self._omega[np.minimum(action, n - 1)]
+        for j, block in enumerate(self.advice):
+            rows = action == n + j
+            if rows.any():
+                advised = block(torch.as_tensor(sonar, dtype=torch.float32)).detach().reshape(-1).double().numpy()
+                omega = np.where(rows, np.clip(advised, -self.omega_limit, self.omega_limit), omega)
+        return omega
+
+    def _observation(self, sonar: np.ndarray, poses: np.ndarray, bumper: np.ndarray, failure: np.ndarray,
+                     restart: np.ndarray, d_right: np.ndarray, d_front: np.ndarray) -> dict[str, torch.Tensor]:
+        """The observation tensors; the float ones are views into one float32 block [B, 25]."""
+        B = tuple(self.batch_size)
+        block = torch.from_numpy(np.concatenate(
+            [sonar, poses, d_right[:, None], d_front[:, None], restart, self._last_omega[:, None]], axis=1,
+            dtype=np.float32)).reshape(*B, -1)
+        n = sonar.shape[-1]
+        return {
+            "sonar": block[..., :n],
+            "pose": block[..., n:n + 3],
+            "d_right": block[..., n + 3:n + 4],
+            "d_front": block[..., n + 4:n + 5],
+            "restart_pose": block[..., n + 5:n + 8],
+            "omega": block[..., n + 8:n + 9],
+            "bumper": torch.from_numpy(bumper.copy()).reshape(*B, 1),
+            "failure": torch.from_numpy(failure.copy()).reshape(*B, 1),
+        }
+
+    def _reset(self, tensordict: TensorDictBase | None = None, pose: torch.Tensor | None = None, **kwargs):
+        if kwargs:
+            raise TypeError(f"Nomad200Env.reset() got unexpected keyword(s): {', '.join(kwargs)}")
+        n = self.n_robots
+        mask = np.ones(n, dtype=bool)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(n).numpy().copy()
+        index = np.flatnonzero(mask)
+        if pose is not None:
+            given = torch.as_tensor(pose, dtype=torch.float64).reshape(-1, 3).numpy()
+            if given.shape[0] not in (1, n):
+                raise ValueError(f"reset(pose=...): expected [3] or [{n}, 3] poses, found {tuple(pose.shape)}")
+            targets = np.broadcast_to(given, (n, 3))[index]
+        else:
+            targets = self.world.start_poses[
+                torch.randint(len(self.world.start_poses), (len(index),), generator=self._rng).numpy()
+            ]
+            if self.config.restart_on_failure:
+                pending = self._pending_restart[index]
+                targets = np.where(pending[:, None], self._restart_pose[index], targets)
+        self.sim.place(index, targets)
+        self.monitor.restart(index, targets)
+        self._pending_restart[index] = False
+        self._last_omega[index] = 0.0
+        self._episode_steps[index] = 0
+        poses = self.sim.poses()
+        zeros = np.zeros(n, dtype=bool)
+        obs = self._observation(self.sim.sonar, poses, zeros, zeros, poses, *wall_distances(self.sim.sonar))
+        done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        return TensorDict({**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()},
+                          batch_size=self.batch_size)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(self.n_robots).numpy()
+        omega = self._omega_for(action, self.sim.sonar)
+        out = self.sim.step(omega)
+        self._last_omega = omega
+        d_right, d_front = wall_distances(out.sonar)
+        r = reinforcement(d_right, d_front, self.task_config)
+        failure, restart = self.monitor.update(r, out.bumper, out.poses)
+        self._pending_restart |= failure
+        self._restart_pose[failure] = restart[failure]
+        self._episode_steps += 1
+        limit = self.config.max_episode_steps
+        truncated = (self._episode_steps >= limit) & ~failure if limit > 0 else np.zeros(self.n_robots, bool)
+        obs = self._observation(out.sonar, out.poses, out.bumper, failure, restart, d_right, d_front)
+        B = tuple(self.batch_size)
+        terminated = obs["failure"].clone()
+        trunc = torch.from_numpy(truncated).reshape(*B, 1)
+        return TensorDict({
+            **obs,
+            "reward": torch.from_numpy(r.astype(np.float32)).reshape(*B, 1),
+            "done": terminated | trunc,
+            "terminated": terminated,
+            "truncated": trunc,
+        }, batch_size=self.batch_size)
+
+
+def make_env(world: str = "training", batch_size: Sequence[int] = (), profile: str = "ideal", seed: int = 0,
+             som=None, advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
+    """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
+
+    ``overrides`` are :class:`EnvConfig` fields (e.g. ``failure_k=5``). With ``som`` (a path, a
+    ``TwoLayerSOM`` or ``"default"``) the env is wrapped in ``TransformedEnv(env, SonarToState(som))``
+    and gains the observation ``state``.
+    """
+    base = config if config is not None else EnvConfig()
+    names = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ConfigError(f"make_env: unknown option {unknown[0]!r}; EnvConfig fields: {', '.join(sorted(names))}")
+    cfg = dataclasses.replace(base, world=str(world), profile=profile, **overrides)
+    env = Nomad200Env(cfg, batch_size=batch_size, seed=seed, advice=advice)
+    if som is None:
+        return env
+    from torchrl.envs import TransformedEnv
+
+    from .som import SonarToState, load_som
+
+    return TransformedEnv(env, SonarToState(load_som(som)))

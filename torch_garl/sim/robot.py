@@ -1,0 +1,154 @@
+"""B synchro-drive robots in one pymunk space: each sees only the walls, never another robot.
+
+Putting all robots in one space (robots share a non-colliding shape group) is the same as B copies
+of the world, at the cost of one ``space.step`` per sub-step. The drive sets each body's velocity
+in its ``velocity_func``, so pymunk's contact solver still acts on the commanded velocity and a
+robot pushed against a wall stops at it instead of passing through.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from .world import World
+
+__all__ = ["RobotBodies", "WALL_CATEGORY", "ROBOT_CATEGORY"]
+
+WALL_CATEGORY = 0b01
+ROBOT_CATEGORY = 0b10
+
+
+class RobotBodies:
+    """The pymunk side of the simulator: walls as static segments, B circular robot bodies.
+
+    Poses are [B, 3] (x, y, heading). The heading is integrated here exactly (synchro-drive: the
+    steering turns at the commanded rate whatever the body touches); pymunk moves the bodies.
+    A ``pre_solve`` handler marks every robot whose body touches a wall during a sub-step.
+    """
+
+    def __init__(self, world: World, batch: int, radius: float, collision_slop: float = 1e-4):
+        self.batch = batch
+        self.radius = radius
+        space = pymunk.Space()
+        space.collision_slop = collision_slop
+        space.iterations = 10
+        wall_filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
+        for x1, y1, x2, y2 in world.segments:
+            seg = pymunk.Segment(space.static_body, (float(x1), float(y1)), (float(x2), float(y2)), 0.0)
+            seg.filter = wall_filter
+            seg.friction = 0.0
+            seg.elasticity = 0.0
+            seg.collision_type = _WALL_TYPE
+            space.add(seg)
+        robot_filter = pymunk.ShapeFilter(group=1, categories=ROBOT_CATEGORY, mask=WALL_CATEGORY)
+        self._command: list[tuple[float, float]] = [(0.0, 0.0)] * batch
+        self.bodies: list[pymunk.Body] = []
+        for i in range(batch):
+            body = pymunk.Body(1.0, math.inf)
+            body.velocity_func = self._velocity_func(i)
+            shape = pymunk.Circle(body, radius)
+            shape.filter = robot_filter
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.collision_type = _ROBOT_TYPE
+            space.add(body, shape)
+            self.bodies.append(body)
+        self.space = space
+        self.wall_filter = pymunk.ShapeFilter(mask=WALL_CATEGORY)
+        self._index = {body.id: i for i, body in enumerate(self.bodies)}
+        self._contact = np.zeros(batch, dtype=bool)
+        space.on_collision(_ROBOT_TYPE, _WALL_TYPE, pre_solve=self._touch)
+        self.heading = np.zeros(batch)
+        self._buffer = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, self._buffer)
+        order = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).tolist()  # includes the static body
+        self._rows = np.array([k for k, body_id in enumerate(order) if body_id in self._index])
+        self._order = np.array([self._index[order[k]] for k in self._rows])  # record row -> robot index
+
+    def _velocity_func(self, i: int):
+        command = self._command
+
+        def set_velocity(body, gravity, damping, dt):  # pymunk calls this before solving contacts
+            body.velocity = command[i]
+
+        return set_velocity
+
+    def _touch(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        for shape in arbiter.shapes:
+            i = self._index.get(shape.body.id)
+            if i is not None:
+                self._contact[i] = True
+
+    def positions(self) -> np.ndarray:
+        """[B, 2] body centres."""
+        if self.batch <= _SMALL_BATCH:
+            return np.array([tuple(body.position) for body in self.bodies])
+        self._buffer.clear()
+        pb.get_space_bodies(self.space, pb.BodyFields.POSITION, self._buffer)
+        xy = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
+        out = np.empty((self.batch, 2))
+        out[self._order] = xy[self._rows]
+        return out
+
+    def poses(self) -> np.ndarray:
+        """[B, 3] (x, y, heading in radians, wrapped to (-pi, pi])."""
+        return np.column_stack([self.positions(), _wrap(self.heading)])
+
+    def place(self, index: np.ndarray, poses: np.ndarray, speed: float = 0.0) -> None:
+        """Teleport robots ``index`` [n] to ``poses`` [n, 3], moving at ``speed`` along the heading."""
+        for i, (x, y, h) in zip(np.asarray(index).tolist(), np.asarray(poses, dtype=np.float64).tolist()):
+            body = self.bodies[i]
+            body.position = (x, y)
+            velocity = (speed * math.cos(h), speed * math.sin(h))
+            body.velocity = velocity
+            self._command[i] = velocity
+            self.space.reindex_shapes_for_body(body)
+            self.heading[i] = h
+
+    def _add_velocity(self, delta: np.ndarray) -> None:
+        """Add ``delta`` [B, 2] to every body's current velocity."""
+        if self.batch <= _SMALL_BATCH:
+            for body, (dx, dy) in zip(self.bodies, delta.tolist()):
+                vx, vy = body.velocity
+                body.velocity = (vx + dx, vy + dy)
+            return
+        self._buffer.clear()
+        pb.get_space_bodies(self.space, pb.BodyFields.VELOCITY, self._buffer)
+        records = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2).copy()
+        records[self._rows] += delta[self._order]
+        update = pb.Buffer()
+        update.set_float_buf(records.ravel())
+        pb.set_space_bodies(self.space, pb.BodyFields.VELOCITY, update)
+
+    def drive(self, speed: float, omega: np.ndarray, period: float, substeps: int) -> np.ndarray:
+        """Drive every robot at ``speed`` m/s turning at ``omega`` [B] rad/s for ``period`` s.
+
+        Sub-step j moves along the heading at its middle. pymunk integrates positions with the
+        velocity left by the previous step's contact solve, so each sub-step's ``velocity_func`` sets
+        the *next* sub-step's command, and the first sub-step's command replaces the last one given
+        while keeping whatever the solver added. Returns [B] bool: which robots touched a wall.
+        """
+        dt = period / substeps
+        mid = self.heading[None, :] + (np.arange(substeps + 1) + 0.5)[:, None] * (dt * omega)[None, :]  # [n+1, B]
+        vx, vy = speed * np.cos(mid), speed * np.sin(mid)
+        last = np.array(self._command)
+        self._add_velocity(np.column_stack([vx[0], vy[0]]) - last)
+        vx, vy = vx.tolist(), vy.tolist()
+        self._contact[:] = False
+        for j in range(substeps):
+            self._command[:] = zip(vx[j + 1], vy[j + 1])
+            self.space.step(dt)
+        self.heading = self.heading + period * omega
+        return self._contact.copy()
+
+
+_WALL_TYPE, _ROBOT_TYPE = 1, 2
+_SMALL_BATCH = 8
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.sin(angle), np.cos(angle))

@@ -1,0 +1,78 @@
+"""The batched simulator: a world, B robots, their sonar. Steps take angular velocities [B]."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .robot import RobotBodies
+from .sonar import SonarModel
+from .world import World, load_world
+
+__all__ = ["SimConfig", "SimStep", "Simulator"]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Robot and physics constants (SPEC §1)."""
+
+    linear_velocity: float = 0.1524  # m/s, constant
+    control_period: float = 0.3  # s, one action per period
+    substeps: int = 3  # physics sub-steps per control period
+    robot_radius: float = 0.265  # m
+    sonar: SonarModel = field(default_factory=SonarModel)
+
+
+@dataclass
+class SimStep:
+    """One control period's outcome: poses [B, 3], sonar [B, 16] metres, bumper [B] bool."""
+
+    poses: np.ndarray
+    sonar: np.ndarray
+    bumper: np.ndarray
+
+
+class Simulator:
+    """B Nomad 200 robots, each alone in its own copy of ``world``.
+
+    Args:
+        world: a :class:`World` or a world name / path.
+        batch: number of robots B.
+        config: robot, physics and sonar constants.
+        generator: the torch generator sonar noise is drawn from (pass the env's private one).
+    """
+
+    def __init__(self, world: World | str, batch: int = 1, config: SimConfig = SimConfig(),
+                 generator: torch.Generator | None = None):
+        self.world = load_world(world, robot_radius=config.robot_radius)
+        self.batch = batch
+        self.config = config
+        self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
+        self.caster = config.sonar.caster(self.world.segments)
+        self.bodies = RobotBodies(self.world, batch, config.robot_radius)
+        self.sonar = np.full((batch, config.sonar.count), config.sonar.max_range)
+        self.place(np.arange(batch), np.repeat(self.world.start_poses[:1], batch, axis=0))
+
+    def poses(self) -> np.ndarray:
+        """[B, 3] current poses."""
+        return self.bodies.poses()
+
+    def place(self, index: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """Put robots ``index`` [n] at ``poses`` [n, 3]; returns their fresh sonar [n, 16]."""
+        index = np.asarray(index, dtype=np.int64)
+        self.bodies.place(index, poses, self.config.linear_velocity)
+        if len(index):
+            self.sonar[index] = self.config.sonar.read(np.asarray(poses, np.float64).reshape(-1, 3),
+                                                       self.caster, self.generator)
+        return self.sonar[index]
+
+    def step(self, omega: np.ndarray) -> SimStep:
+        """Drive one control period at angular velocities ``omega`` [B] rad/s (CCW positive)."""
+        cfg = self.config
+        omega = np.asarray(omega, dtype=np.float64).reshape(self.batch)
+        bumper = self.bodies.drive(cfg.linear_velocity, omega, cfg.control_period, cfg.substeps)
+        poses = self.bodies.poses()
+        self.sonar = cfg.sonar.read(poses, self.caster, self.generator)
+        return SimStep(poses=poses, sonar=self.sonar, bumper=bumper)

@@ -1,0 +1,175 @@
+"""Batched sonar: a ring of transducers, each a cone of rays, cast against wall segments at once.
+
+All rays of all robots are intersected with all segments in one NumPy computation built on three
+matrix products (:class:`RayCaster`); :func:`cast_rays_pymunk` is the one-query-per-ray reference
+it is checked and benchmarked against.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import torch
+
+__all__ = ["SonarModel", "RayCaster", "cast_rays_pymunk", "INCH"]
+
+INCH = 0.0254  # m
+
+
+@dataclass(frozen=True)
+class SonarModel:
+    """The Nomad 200 sonar ring (SPEC §1). Angles are relative to the heading, CCW positive.
+
+    ``specular_deg``, ``noise_sigma``, ``quantum`` and ``outlier_prob`` are the ``noisy`` profile's
+    realism; 0 switches each off (the ``ideal`` profile has all four off).
+    """
+
+    count: int = 16
+    mount_radius: float = 0.2305
+    cone_deg: float = 25.0
+    rays: int = 9
+    min_range: float = 0.15
+    max_range: float = 6.5
+    specular_deg: float = 0.0
+    noise_sigma: float = 0.0
+    quantum: float = 0.0
+    outlier_prob: float = 0.0
+
+    @cached_property
+    def sensor_angles(self) -> np.ndarray:
+        """[count] mounting angles in radians; sonar 0 at the front, numbered CCW."""
+        return np.arange(self.count) * (2 * math.pi / self.count)
+
+    @cached_property
+    def ray_offsets(self) -> np.ndarray:
+        """[rays] angles of the rays within one cone, relative to its axis."""
+        if self.rays == 1:
+            return np.zeros(1)
+        return np.radians(np.linspace(-self.cone_deg / 2, self.cone_deg / 2, self.rays))
+
+    def geometry(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Transducer origins [B, count, 2] and absolute ray angles [B, count, rays] for poses [B, 3]."""
+        axis = poses[:, 2:3] + self.sensor_angles[None, :]  # [B, count]
+        origins = poses[:, None, :2] + self.mount_radius * np.stack([np.cos(axis), np.sin(axis)], -1)
+        angles = axis[..., None] + self.ray_offsets[None, None, :]
+        return origins, angles
+
+    def caster(self, segments: np.ndarray) -> "RayCaster":
+        """A :class:`RayCaster` for this ring among ``segments`` [S, 4]."""
+        axis = self.sensor_angles
+        origins = self.mount_radius * np.stack([np.cos(axis), np.sin(axis)], -1)
+        return RayCaster(origins, axis[:, None] + self.ray_offsets[None, :], segments)
+
+    def read(self, poses: np.ndarray, caster: "RayCaster", generator: torch.Generator | None = None) -> np.ndarray:
+        """Readings [B, count] in metres for poses [B, 3], casting with ``caster`` (see :meth:`caster`).
+
+        A reading is the nearest valid ray hit of the cone, clamped to [min_range, max_range];
+        no valid hit reads max_range. With realism on, a ray meeting its first surface at more than
+        ``specular_deg`` from the normal is lost, then Gaussian noise (sigma = noise_sigma x range),
+        quantisation to ``quantum`` and outliers at max range are applied, drawing from ``generator``.
+        """
+        cos_min = math.cos(math.radians(self.specular_deg)) if self.specular_deg > 0 else None
+        reading = caster.cast(poses, cos_min).min(axis=-1).astype(np.float64)  # inf: no echo
+        if self.noise_sigma > 0:
+            noise = torch.randn(reading.shape, generator=generator, dtype=torch.float64).numpy()
+            reading *= 1.0 + self.noise_sigma * noise
+        if self.quantum > 0:
+            reading = np.rint(reading * (1.0 / self.quantum)) * self.quantum
+        reading = np.minimum(np.maximum(reading, self.min_range), self.max_range)
+        if self.outlier_prob > 0:
+            lost = torch.rand(reading.shape, generator=generator, dtype=torch.float64).numpy() < self.outlier_prob
+            np.putmask(reading, lost, self.max_range)
+        return reading
+
+
+class RayCaster:
+    """First hits of a fixed fan of rays, carried by B robots, on fixed wall segments.
+
+    The rays are given in the robot frame: origins [K, 2] and angles [K, R] (R rays per origin).
+    :meth:`cast` moves the *segments* into each robot's frame instead of moving the rays, so that
+    everything per ray is a constant and all B × S × K·R intersections come from three matrix
+    products and a few element-wise operations, reduced over the segment axis. With ray p + t·d and
+    segment q + u·s: t = (q − p) × s / (d × s), u = (q − p) × d / (d × s); a hit needs t > 0 and
+    0 ≤ u ≤ 1. Computed in float32 (errors of a few µm); :func:`cast_rays_pymunk` is the reference.
+    """
+
+    _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
+
+    def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32):
+        # float32 halves the memory traffic of large batches; float64 spares small ones the casts
+        seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+        q, s = seg[:, 0:2], seg[:, 2:4] - seg[:, 0:2]
+        self.segments = seg
+        self.s_perp = np.column_stack([s[:, 1], -s[:, 0]])  # [S, 2]: s_perp @ v = v × s
+        self.q_perp = np.column_stack([-q[:, 1], q[:, 0]])  # [S, 2]: q_perp @ v = q × v
+        self.q_cross_s = (q[:, 0] * s[:, 1] - q[:, 1] * s[:, 0])[:, None]  # [S, 1]
+        angles = np.asarray(angles, dtype=np.float64)
+        self.K, self.R = angles.shape
+        p = np.repeat(np.asarray(origins, dtype=np.float64), self.R, axis=0)  # [K·R, 2]
+        d = np.stack([np.cos(angles), np.sin(angles)], -1).reshape(-1, 2)  # [K·R, 2]
+        ray = {
+            "origins_t": np.asarray(origins, dtype=np.float64).T,  # [2, K]
+            "directions_t": d.T,  # [2, K·R]
+            "p_cross_d": p[:, 0] * d[:, 1] - p[:, 1] * d[:, 0],  # [K·R]
+            "length": np.linalg.norm(s, axis=1)[None, :, None],  # [1, S, 1]
+        }
+        self._rays = {dt: {k: np.ascontiguousarray(v, dtype=dt) for k, v in ray.items()} for dt in (np.float32, np.float64)}
+        self.large_batch = 16 if dtype == np.float32 else 1 << 62  # from this batch size on, compute in ``dtype``
+        self.dtype = dtype
+
+    def cast(self, poses: np.ndarray, cos_min: float | None = None) -> np.ndarray:
+        """Distances [B, K, R] along each ray to its first hit (inf: none) for poses [B, 3].
+
+        With ``cos_min``, a ray whose first hit meets the surface with cos(incidence) < cos_min is
+        lost (specular reflection) and reads inf.
+        """
+        B, K, R = poses.shape[0], self.K, self.R
+        dt = self.dtype if B >= self.large_batch else np.float64
+        ray = self._rays[dt]
+        c, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        rot = np.stack([c, -sn, sn, c], -1).reshape(B, 2, 2)  # v_world @ rot = v_robot
+        xy = poses[:, :2]
+        s_perp = (self.s_perp @ rot).astype(dt, copy=False)  # [B, S, 2], robot frame
+        q_perp = ((self.q_perp - (xy @ self._J)[:, None, :]) @ rot).astype(dt, copy=False)  # [B, S, 2]
+        q_cross_s = (self.q_cross_s - self.s_perp @ xy.T).T[:, :, None].astype(dt, copy=False)  # [B, S, 1]
+        den = s_perp @ ray["directions_t"]  # [B, S, K·R]   d × s
+        num_t = q_cross_s - s_perp @ ray["origins_t"]  # [B, S, K]   (q - p) × s
+        num_u = q_perp @ ray["directions_t"] - ray["p_cross_d"]  # [B, S, K·R]   (q - p) × d
+        S = den.shape[1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / den
+            t = (num_t[..., None] * inv.reshape(B, S, K, R)).reshape(B, S, K * R)
+            u = num_u * inv
+            np.putmask(t, ~(t > 0) | (np.abs(u - 0.5) > 0.5), np.inf)
+        first = t.min(axis=1)  # [B, K·R]
+        if cos_min is not None:  # lost if the nearest hit is a grazing one: |d × s| / |s| = cos(incidence)
+            np.putmask(t, np.abs(den) >= cos_min * ray["length"], np.inf)
+            first = np.where(t.min(axis=1) <= first, np.inf, first)
+        return first.reshape(B, K, R)
+
+
+def cast_rays_pymunk(space, origins: np.ndarray, angles: np.ndarray, max_range: float, shape_filter,
+                     incidence: bool = False):
+    """Reference: one ``Space.segment_query_first`` per ray. origins [..., K, 2], angles [..., K, R].
+
+    Returns distances [..., K, R] (inf: no hit within ``max_range``); with ``incidence`` also the
+    cosine of the incidence angle at each hit (0 where none). ``shape_filter`` must exclude the
+    robots' own shapes (pymunk 7 queries see every shape).
+    """
+    out = np.full(angles.shape, np.inf)
+    cos = np.zeros(angles.shape)
+    flat_o = origins.reshape(-1, 2)
+    flat_a = angles.reshape(-1, angles.shape[-1])
+    flat_out, flat_cos = out.reshape(-1, angles.shape[-1]), cos.reshape(-1, angles.shape[-1])
+    for i in range(flat_a.shape[0]):
+        ox, oy = float(flat_o[i, 0]), float(flat_o[i, 1])
+        for j in range(flat_a.shape[1]):
+            dx, dy = math.cos(flat_a[i, j]), math.sin(flat_a[i, j])
+            hit = space.segment_query_first((ox, oy), (ox + max_range * dx, oy + max_range * dy), 0.0, shape_filter)
+            if hit is not None:
+                flat_out[i, j] = hit.alpha * max_range
+                flat_cos[i, j] = abs(hit.normal.x * dx + hit.normal.y * dy)
+    return (out, cos) if incidence else out

@@ -1,0 +1,295 @@
+"""Worlds: walls as polylines in metres and start poses, read from YAML and validated.
+
+Schema (``envs/README.md`` has the long form)::
+
+    name: training                 # required, a string
+    description: ...               # optional, a string
+    walls:                         # required, at least one
+      - points: [[x, y], ...]      # >= 2 points in metres (>= 3 when closed)
+        closed: false              # optional: join the last point to the first
+        solid: false               # optional, closed walls only: the inside is solid
+        name: partition            # optional label
+    start_poses:                   # required, at least one
+      - [x, y, heading_deg]        # or {x: .., y: .., heading_deg: ..}; 0 deg = +x, CCW positive
+
+Every start pose must be clear of every wall by more than the robot's radius, outside every solid
+wall, and have a wall on its right (within ``RIGHT_WALL_MAX`` m of the robot's centre).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import WorldError
+from ..yamlio import YamlDoc, read_yaml
+from .sonar import RayCaster
+
+__all__ = [
+    "Wall",
+    "World",
+    "load_world",
+    "parse_world",
+    "available_worlds",
+    "world_path",
+    "point_segment_distance",
+    "ROBOT_RADIUS",
+    "RIGHT_WALL_MAX",
+]
+
+ROBOT_RADIUS = 0.265  # m, Nomad 200 (SPEC §1)
+RIGHT_WALL_MAX = 2.0  # m, a start pose must see a wall this close on its right
+_TOP_KEYS = {"name", "description", "walls", "start_poses"}
+_WALL_KEYS = {"points", "closed", "solid", "name"}
+_POSE_KEYS = {"x", "y", "heading_deg"}
+
+
+@dataclass(frozen=True)
+class Wall:
+    """One polyline wall. ``points`` [N, 2] in metres."""
+
+    points: np.ndarray
+    closed: bool = False
+    solid: bool = False
+    name: str | None = None
+
+    @property
+    def segments(self) -> np.ndarray:
+        """[N - 1 (+1 if closed), 4] rows (x1, y1, x2, y2)."""
+        pts = self.points
+        if self.closed:
+            pts = np.vstack([pts, pts[:1]])
+        return np.hstack([pts[:-1], pts[1:]])
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated world. ``start_poses`` [K, 3] rows (x, y, heading in radians)."""
+
+    name: str
+    walls: tuple[Wall, ...]
+    start_poses: np.ndarray
+    description: str = ""
+    source: str = "<memory>"
+    segments: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "segments", np.vstack([w.segments for w in self.walls]).astype(np.float64))
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of all walls."""
+        pts = np.vstack([w.points for w in self.walls])
+        return float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()), float(pts[:, 1].max())
+
+    def inside_solid(self, xy: np.ndarray) -> np.ndarray:
+        """[N] bool: which points [N, 2] lie inside a solid wall."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        inside = np.zeros(len(xy), dtype=bool)
+        for wall in self.walls:
+            if wall.solid:
+                inside |= _point_in_polygon(xy, wall.points)
+        return inside
+
+
+def point_segment_distance(xy: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Distance [N, S] from points [N, 2] to segments [S, 4]."""
+    xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+    a = segments[None, :, 0:2]
+    ab = segments[None, :, 2:4] - a
+    ap = xy[:, None, :] - a
+    denom = np.maximum((ab * ab).sum(-1), 1e-18)
+    t = np.clip((ap * ab).sum(-1) / denom, 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.linalg.norm(xy[:, None, :] - closest, axis=-1)
+
+
+def _point_in_polygon(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Even-odd rule: [N] bool for points [N, 2] inside polygon [M, 2]."""
+    x, y = xy[:, 0:1], xy[:, 1:2]
+    x1, y1 = poly[None, :, 0], poly[None, :, 1]
+    x2, y2 = np.roll(poly, -1, axis=0)[None, :, 0], np.roll(poly, -1, axis=0)[None, :, 1]
+    crosses = (y1 > y) != (y2 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+    return (crosses & (x < xint)).sum(axis=1) % 2 == 1
+
+
+# ----------------------------------------------------------------------------------------- parsing
+
+
+def _number(doc: YamlDoc, value, key) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WorldError(f"{doc.where(key)}: expected a number, found {value!r}")
+    if not math.isfinite(value):
+        raise WorldError(f"{doc.where(key)}: expected a finite number, found {value!r}")
+    return float(value)
+
+
+def _flag(doc: YamlDoc, value, key) -> bool:
+    if not isinstance(value, bool):
+        raise WorldError(f"{doc.where(key)}: expected true or false, found {value!r}")
+    return value
+
+
+def _check_keys(doc: YamlDoc, mapping: dict, allowed: set, key) -> None:
+    unknown = sorted(str(k) for k in mapping if k not in allowed)
+    if unknown:
+        where = doc.where(key + (unknown[0],)) if key or unknown else doc.where()
+        raise WorldError(f"{where}: unknown key {unknown[0]!r}; allowed keys: {', '.join(sorted(allowed))}")
+
+
+def _parse_wall(doc: YamlDoc, raw, i: int) -> Wall:
+    key = ("walls", i)
+    if not isinstance(raw, dict):
+        raise WorldError(f"{doc.where(key)}: a wall must be a mapping with 'points', found {type(raw).__name__}")
+    _check_keys(doc, raw, _WALL_KEYS, key)
+    if "points" not in raw:
+        raise WorldError(f"{doc.where(key)}: wall has no 'points'")
+    pts_raw = raw["points"]
+    if not isinstance(pts_raw, list):
+        raise WorldError(f"{doc.where(key + ('points',))}: expected a list of [x, y] points, found {pts_raw!r}")
+    closed = _flag(doc, raw.get("closed", False), key + ("closed",))
+    solid = _flag(doc, raw.get("solid", False), key + ("solid",))
+    name = raw.get("name")
+    if name is not None and not isinstance(name, str):
+        raise WorldError(f"{doc.where(key + ('name',))}: expected a string, found {name!r}")
+    need = 3 if closed else 2
+    if len(pts_raw) < need:
+        kind = "a closed polyline" if closed else "a polyline"
+        raise WorldError(
+            f"{doc.where(key + ('points',))}: {kind} needs at least {need} points, found {len(pts_raw)}"
+        )
+    pts = []
+    for j, p in enumerate(pts_raw):
+        pkey = key + ("points", j)
+        if not isinstance(p, list) or len(p) != 2:
+            raise WorldError(f"{doc.where(pkey)}: a point must be [x, y], found {p!r}")
+        pts.append([_number(doc, p[0], pkey), _number(doc, p[1], pkey)])
+    arr = np.asarray(pts, dtype=np.float64)
+    seg_pts = np.vstack([arr, arr[:1]]) if closed else arr
+    lengths = np.linalg.norm(np.diff(seg_pts, axis=0), axis=1)
+    if (lengths < 1e-6).any():
+        j = int(np.argmax(lengths < 1e-6))
+        raise WorldError(f"{doc.where(key + ('points', j))}: zero-length segment (repeated point {pts[j]})")
+    if solid and not closed:
+        raise WorldError(f"{doc.where(key + ('solid',))}: only a closed wall can be solid")
+    return Wall(points=arr, closed=closed, solid=solid, name=name)
+
+
+def _parse_pose(doc: YamlDoc, raw, i: int) -> np.ndarray:
+    key = ("start_poses", i)
+    if isinstance(raw, dict):
+        _check_keys(doc, raw, _POSE_KEYS, key)
+        missing = sorted(_POSE_KEYS - set(raw))
+        if missing:
+            raise WorldError(f"{doc.where(key)}: start pose lacks {', '.join(missing)}")
+        vals = [raw["x"], raw["y"], raw["heading_deg"]]
+        keys = [key + (k,) for k in ("x", "y", "heading_deg")]
+    elif isinstance(raw, list) and len(raw) == 3:
+        vals, keys = raw, [key + (j,) for j in range(3)]
+    else:
+        raise WorldError(f"{doc.where(key)}: a start pose must be [x, y, heading_deg], found {raw!r}")
+    x, y, h = (_number(doc, v, k) for v, k in zip(vals, keys))
+    return np.array([x, y, math.radians(h)])
+
+
+def parse_world(doc: YamlDoc, robot_radius: float = ROBOT_RADIUS) -> World:
+    """Validate parsed YAML into a :class:`World`; every fault raises :class:`WorldError`."""
+    data = doc.data
+    if data is None:
+        raise WorldError(f"{doc.source}: empty world file")
+    if not isinstance(data, dict):
+        raise WorldError(f"{doc.where()}: a world must be a mapping, found {type(data).__name__}")
+    _check_keys(doc, data, _TOP_KEYS, ())
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        raise WorldError(f"{doc.where(('name',))}: expected a non-empty string 'name', found {name!r}")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise WorldError(f"{doc.where(('description',))}: expected a string, found {desc!r}")
+    walls_raw = data.get("walls")
+    if walls_raw is None or walls_raw == []:
+        raise WorldError(f"{doc.where(('walls',))}: empty world: no walls")
+    if not isinstance(walls_raw, list):
+        raise WorldError(f"{doc.where(('walls',))}: expected a list of walls, found {walls_raw!r}")
+    walls = tuple(_parse_wall(doc, w, i) for i, w in enumerate(walls_raw))
+    poses_raw = data.get("start_poses")
+    if not poses_raw:
+        raise WorldError(f"{doc.where(('start_poses',))}: no start poses")
+    if not isinstance(poses_raw, list):
+        raise WorldError(f"{doc.where(('start_poses',))}: expected a list of poses, found {poses_raw!r}")
+    poses = np.stack([_parse_pose(doc, p, i) for i, p in enumerate(poses_raw)])
+    world = World(name=name, walls=walls, start_poses=poses, description=desc.strip(), source=doc.source)
+    dist = point_segment_distance(poses[:, :2], world.segments).min(axis=1)
+    inside = world.inside_solid(poses[:, :2])
+    right_hits = RayCaster(np.zeros((1, 2)), np.array([[-math.pi / 2]]), world.segments).cast(poses).reshape(-1)
+    for i, pose in enumerate(poses):
+        where = doc.where(("start_poses", i))
+        if inside[i]:
+            raise WorldError(f"{where}: start pose ({pose[0]:g}, {pose[1]:g}) is inside a solid wall")
+        if dist[i] <= robot_radius:
+            raise WorldError(
+                f"{where}: start pose ({pose[0]:g}, {pose[1]:g}) is {dist[i]:.3f} m from a wall, "
+                f"within the robot's radius {robot_radius} m"
+            )
+        right = right_hits[i]
+        if right > RIGHT_WALL_MAX:
+            raise WorldError(
+                f"{where}: start pose ({pose[0]:g}, {pose[1]:g}, {math.degrees(pose[2]):g} deg) has no wall on "
+                f"its right within {RIGHT_WALL_MAX} m (the robot follows the wall on its right)"
+            )
+    return world
+
+
+# ----------------------------------------------------------------------------------------- lookup
+
+
+def _world_dirs() -> list[Path]:
+    dirs = []
+    try:
+        dirs.append(Path(str(resources.files("torch_garl.envs"))))
+    except (ModuleNotFoundError, TypeError):
+        pass
+    dirs.append(Path(__file__).resolve().parents[2] / "envs")  # a source checkout
+    return [d for d in dirs if d.is_dir()]
+
+
+def available_worlds() -> list[str]:
+    """Names of the worlds shipped with torch_garl."""
+    names = set()
+    for d in _world_dirs():
+        names.update(p.stem for p in d.glob("*.yaml"))
+    return sorted(names)
+
+
+def world_path(name_or_path: str | Path) -> Path:
+    """Resolve a world name (``"training"``) or a path to a YAML file."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.exists():
+            raise WorldError(f"{p}: file not found")
+        return p
+    for d in _world_dirs():
+        cand = d / f"{name_or_path}.yaml"
+        if cand.exists():
+            return cand
+    raise WorldError(f"unknown world {str(name_or_path)!r}; shipped worlds: {', '.join(available_worlds())}")
+
+
+_CACHE: dict[tuple[str, float, float], World] = {}
+
+
+def load_world(name_or_path: str | Path | World, robot_radius: float = ROBOT_RADIUS) -> World:
+    """Load and validate a world by name or path (a :class:`World` passes through)."""
+    if isinstance(name_or_path, World):
+        return name_or_path
+    path = world_path(name_or_path)
+    key = (str(path.resolve()), path.stat().st_mtime, robot_radius)
+    if key not in _CACHE:
+        _CACHE[key] = parse_world(read_yaml(path, WorldError), robot_radius=robot_radius)
+    return _CACHE[key]

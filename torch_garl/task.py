@@ -1,0 +1,77 @@
+"""The wall-following task (SPEC §3): reinforcement, failure and the restart pose.
+
+Time convention: p_0 is the pose at a (re)start, p_t the pose after step t; the reward r_t and the
+bumper flag of step t are read at p_t. A failure at step t ends a *failing sequence* that began at
+step b (b = t - k + 1 for k consecutive negatives; b = t for a bumper contact that is not part of
+such a run). The restart pose is p_{b - back}, or the oldest pose since the last restart if the
+robot has not travelled that far.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["TaskConfig", "RIGHT_SONARS", "FRONT_SONARS", "wall_distances", "reinforcement", "FailureMonitor"]
+
+RIGHT_SONARS = (11, 12, 13)
+FRONT_SONARS = (15, 0, 1)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Thresholds of SPEC §3 (sonar readings in metres, measured from the transducer)."""
+
+    d_right_min: float = 0.25  # closer than this to the right wall: r = -1
+    d_right_max: float = 0.90  # farther than this from the right wall: r = -1
+    d_front_min: float = 0.30  # closer than this to a wall ahead: r = -1
+    k: int = 3  # consecutive negative reinforcements that make a failure
+    back: int = 10  # the restart pose is this many steps before the failing sequence began
+
+
+def wall_distances(sonar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``d_right`` = min(sonar 11, 12, 13) and ``d_front`` = min(sonar 15, 0, 1), each [...]."""
+    return sonar[..., RIGHT_SONARS].min(-1), sonar[..., FRONT_SONARS].min(-1)
+
+
+def reinforcement(d_right: np.ndarray, d_front: np.ndarray, cfg: TaskConfig) -> np.ndarray:
+    """r [...] = -1 when too close to / too far from the right wall or too close ahead, else 0."""
+    bad = (d_right < cfg.d_right_min) | (d_right > cfg.d_right_max) | (d_front < cfg.d_front_min)
+    return -bad.astype(np.float64)
+
+
+class FailureMonitor:
+    """Per-robot run of negative reinforcements and pose history, for B robots.
+
+    ``restart(index, poses)`` starts robots afresh at ``poses``; ``update(r, bumper, poses)``
+    records step t and returns (failure [B] bool, restart pose [B, 3]) — the restart pose is only
+    meaningful where failure is True.
+    """
+
+    def __init__(self, batch: int, cfg: TaskConfig):
+        self.cfg = cfg
+        self.batch = batch
+        self.horizon = cfg.back + cfg.k + 2
+        self.history = np.zeros((batch, self.horizon, 3))
+        self.t = np.zeros(batch, dtype=np.int64)  # steps since the last restart
+        self.negatives = np.zeros(batch, dtype=np.int64)
+        self._rows = np.arange(batch)
+
+    def restart(self, index: np.ndarray, poses: np.ndarray) -> None:
+        index = np.asarray(index, dtype=np.int64)
+        self.t[index] = 0
+        self.negatives[index] = 0
+        self.history[index, 0] = poses
+
+    def update(self, r: np.ndarray, bumper: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg, H = self.cfg, self.horizon
+        self.t += 1
+        self.history[self._rows, self.t % H] = poses
+        negatives = np.where(r < 0, self.negatives + 1, 0)
+        failure = (negatives >= cfg.k) | bumper
+        # the failing sequence began at step t - run + 1 (run >= 1), the restart pose is back before it
+        j = np.maximum(self.t - np.clip(negatives, 1, cfg.k) + 1 - cfg.back, np.maximum(self.t - H + 1, 0))
+        restart_pose = self.history[self._rows, j % H]
+        self.negatives = np.where(failure, 0, negatives)
+        return failure, restart_pose

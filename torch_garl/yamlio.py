@@ -1,0 +1,86 @@
+"""YAML reading that remembers where each key sits, so errors can name the file and line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import TorchGarlError
+
+__all__ = ["YamlDoc", "read_yaml"]
+
+Key = tuple  # a path of mapping keys and sequence indices, e.g. ("walls", 2, "points")
+
+
+class YamlDoc:
+    """Parsed YAML data plus the line of every node, for error messages.
+
+    ``doc.where(("walls", 2))`` gives ``"envs/x.yaml:14 (walls[2])"``.
+    """
+
+    def __init__(self, data: Any, lines: dict[Key, int], source: str):
+        self.data = data
+        self.lines = lines
+        self.source = source
+
+    def where(self, key: Key = ()) -> str:
+        """``file:line (dotted key)`` for ``key``, falling back to its nearest parent's line."""
+        probe = tuple(key)
+        while probe and probe not in self.lines:
+            probe = probe[:-1]
+        line = self.lines.get(probe)
+        loc = self.source if line is None else f"{self.source}:{line}"
+        return f"{loc} ({format_key(key)})" if key else loc
+
+
+def format_key(key: Key) -> str:
+    """``("walls", 2, "points")`` -> ``walls[2].points``."""
+    out = ""
+    for part in key:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _collect_lines(node: yaml.Node, key: Key, lines: dict[Key, int]) -> None:
+    lines[key] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        for knode, vnode in node.value:
+            name = knode.value
+            lines[key + (name,)] = knode.start_mark.line + 1
+            _collect_lines(vnode, key + (name,), lines)
+            lines[key + (name,)] = knode.start_mark.line + 1
+    elif isinstance(node, yaml.SequenceNode):
+        for i, child in enumerate(node.value):
+            _collect_lines(child, key + (i,), lines)
+
+
+def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = None) -> YamlDoc:
+    """Read a YAML file (or ``text`` attributed to ``path``); any failure raises ``error`` naming the file."""
+    source = str(path)
+    if text is None:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise error(f"{source}: file not found") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise error(f"{source}: cannot read the file: {exc}") from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        line = f":{mark.line + 1}" if mark is not None else ""
+        raise error(f"{source}{line}: not valid YAML: {exc.problem or exc}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{source}: not valid YAML: {exc}") from None
+    except RecursionError:
+        raise error(f"{source}: YAML nested too deeply") from None
+    lines: dict[Key, int] = {}
+    if node is not None:
+        _collect_lines(node, (), lines)
+    return YamlDoc(data, lines, source)
