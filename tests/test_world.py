@@ -89,3 +89,16 @@ def test_start_pose_inside_a_solid_wall(tmp_world):
 def test_unknown_world_name_lists_the_shipped_ones():
     with pytest.raises(WorldError, match="training"):
         load_world("no-such-world")
+
+
+def test_worlds_ship_inside_the_package():
+    """After a plain `pip install .` the worlds sit in torch_garl/envs (in a source checkout, in envs/)."""
+    from pathlib import Path
+
+    import torch_garl
+    from torch_garl.sim.world import world_path
+
+    package = Path(torch_garl.__file__).resolve().parent
+    path = world_path("training").resolve()
+    assert path.parent in (package / "envs", package.parent / "envs")
+    assert path.parent.joinpath("testing.yaml").is_file()

@@ -10,7 +10,6 @@ import math
 import types
 import typing
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
@@ -210,13 +209,9 @@ def apply_overrides(cfg, overrides: list[str]):
 
 
 def _config_dirs() -> list[Path]:
-    dirs = []
-    try:
-        dirs.append(Path(str(resources.files("torch_garl.configs"))))
-    except (ModuleNotFoundError, TypeError):
-        pass
-    dirs.append(Path(__file__).resolve().parents[1] / "configs")
-    return [d for d in dirs if d.is_dir()]
+    here = Path(__file__).resolve().parent
+    # installed: torch_garl/configs (the wheel maps configs/ there); source checkout: <repo>/configs
+    return [d for d in (here / "configs", here.parent / "configs") if d.is_dir()]
 
 
 def available_configs() -> list[str]:

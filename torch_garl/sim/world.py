@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -250,13 +249,9 @@ def parse_world(doc: YamlDoc, robot_radius: float = ROBOT_RADIUS) -> World:
 
 
 def _world_dirs() -> list[Path]:
-    dirs = []
-    try:
-        dirs.append(Path(str(resources.files("torch_garl.envs"))))
-    except (ModuleNotFoundError, TypeError):
-        pass
-    dirs.append(Path(__file__).resolve().parents[2] / "envs")  # a source checkout
-    return [d for d in dirs if d.is_dir()]
+    here = Path(__file__).resolve().parents[1]
+    # installed: torch_garl/envs (the wheel maps envs/ there); source checkout: <repo>/envs
+    return [d for d in (here / "envs", here.parent / "envs") if d.is_dir()]
 
 
 def available_worlds() -> list[str]:
