@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     print("| B | reference (per-ray pymunk) | simulator | env (TorchRL rollout) | simulator / ref | env / ref |")
     print("|---|---|---|---|---|---|")
     for B in args.batches:
-        env = make_env(args.world, batch_size=(B,) if B > 1 else (), profile=args.profile, seed=0)
+        env = make_env(args.world, batch_size=(B,) if B > 1 else (), profile=args.profile, seed=0, som=None)
         sim = env.sim
         steps = max(20, int(4000 / math.sqrt(B)))
         fast = time_simulator(sim, steps, args.repeats)

@@ -17,8 +17,9 @@ def test_check_env_specs(batch_size):
 
 
 def test_check_env_specs_in_serial_and_transformed_envs():
-    check_env_specs(SerialEnv(2, lambda: make_env("corridor")))
-    check_env_specs(TransformedEnv(make_env("training"), StepCounter(50)))
+    check_env_specs(SerialEnv(2, lambda: make_env("corridor", som=None)))
+    check_env_specs(TransformedEnv(make_env("training", som=None), StepCounter(50)))
+    check_env_specs(make_env("training").append_transform(StepCounter(50)))  # with the SOM transform
 
 
 def test_observation_keys_and_shapes():

@@ -79,6 +79,99 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _progress(total: int, desc: str, unit: str = "it"):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, dynamic_ncols=True, leave=False)
+
+
+def cmd_collect_sonar(args) -> int:
+    from .collect import collect_sonar
+    from .data import save_sonar_dataset
+
+    sonar, pose = collect_sonar(args.world, args.steps, robots=args.robots, perturb=args.perturb,
+                                profile=args.profile, seed=args.seed)
+    out = save_sonar_dataset(args.out, sonar, pose)
+    print(f"collected {len(sonar)} sonar readings in {args.world} ({args.robots} robots, perturb {args.perturb}) -> {out}")
+    return 0
+
+
+def _load_data(args):
+    from .data import load_sonar_dataset
+
+    data = load_sonar_dataset(args.data, ring=args.ring, skip_bad=args.skip_bad)
+    if data.skipped:
+        print(f"skipped {data.skipped} bad rows of {args.data}")
+    return data
+
+
+def cmd_som_train(args) -> int:
+    from .config import load_config
+    from .som import SomConfig, TwoLayerSOM, save_som
+
+    cfg = load_config(SomConfig, args.config, args.overrides) if args.config else SomConfig()
+    if args.overrides and not args.config:
+        from .config import apply_overrides
+
+        cfg = apply_overrides(cfg, args.overrides)
+    data = _load_data(args)
+    som = TwoLayerSOM(cfg)
+    total = 3 * cfg.epochs * len(data)
+    with _progress(total, "training SOM", "sample") as bar:
+        som.fit(data.sonar, progress=bar.update)
+    save_som(som, args.out, meta={"data": str(args.data), "ring": str(args.ring) if args.ring else None,
+                                   "samples": len(data)})
+    _print_eval(som.evaluate(data.sonar, data.labels))
+    print(f"SOM ({som.n_states} states) trained on {len(data)} readings of {args.data} -> {args.out}")
+    return 0
+
+
+def _print_eval(figures: dict) -> None:
+    rows = [
+        ("samples", f"{figures['samples']:.0f}"),
+        ("quantisation error (front / right / layer 2)",
+         f"{figures['front_qe']:.4f} / {figures['right_qe']:.4f} / {figures['layer2_qe']:.4f}"),
+        ("topographic error (front / right / layer 2)",
+         f"{figures['front_te']:.4f} / {figures['right_te']:.4f} / {figures['layer2_te']:.4f}"),
+        ("states used / dead units", f"{figures['states_used']:.0f} / {figures['dead_units']:.0f}"),
+        ("state-occupancy entropy", f"{figures['entropy_bits']:.3f} bits ({figures['entropy_norm']:.3f} of the maximum)"),
+    ]
+    if "purity" in figures:
+        rows.append(("label purity of the states", f"{figures['purity']:.4f}"))
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+
+
+def cmd_som_eval(args) -> int:
+    from .som import load_som
+
+    som = load_som(args.som)
+    data = _load_data(args)
+    _print_eval(som.evaluate(data.sonar, data.labels))
+    return 0
+
+
+def cmd_som_plot(args) -> int:
+    from .plots import plot_som
+    from .som import load_som
+
+    som = load_som(args.som)
+    sonar = _load_data(args).sonar if args.data else None
+    out = plot_som(som, args.out, sonar=sonar)
+    print(f"plotted U-matrices and hit maps -> {out}")
+    return 0
+
+
+def cmd_som_build_default(args) -> int:
+    from .som import build_default_som, default_som_path
+
+    out = args.out or default_som_path()
+    som = build_default_som(out, steps=args.steps, seed=args.seed)
+    print(f"default SOM ({som.n_states} states) -> {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torch-garl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
@@ -103,6 +196,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", help="a trajectory written by `torch-garl drive`")
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
+    p.add_argument("--world", default="training")
+    p.add_argument("--steps", type=int, default=20000, help="readings to record (default: 20000)")
+    p.add_argument("--robots", type=int, default=16, help="robots driven side by side (default: 16)")
+    p.add_argument("--perturb", type=float, default=0.2, help="probability of a random action (default: 0.2)")
+    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="dataset file: .npz, or .csv with a header")
+    p.set_defaults(func=cmd_collect_sonar)
+
+    som = sub.add_parser("som", help="train, evaluate and plot the two-layer Kohonen state mapper")
+    som_sub = som.add_subparsers(dest="som_command", required=True)
+
+    def data_args(p, required=True):
+        p.add_argument("--data", required=required, help="sonar dataset: CSV (with or without header), .npz or .pt")
+        p.add_argument("--ring", help="ring description YAML (default: the Nomad's 16 sonars, metres)")
+        p.add_argument("--skip-bad", action="store_true", help="skip malformed rows and report how many")
+
+    p = som_sub.add_parser("train", help="train a SOM on a sonar dataset")
+    data_args(p)
+    p.add_argument("--config", help="SOM config YAML (default: built-in defaults, as configs/som.yaml)")
+    p.add_argument("--out", required=True, help="output .pt file")
+    p.add_argument("overrides", nargs="*", help="key=value overrides of the SOM config, e.g. epochs=5")
+    p.set_defaults(func=cmd_som_train)
+
+    p = som_sub.add_parser("eval", help="quality figures of a SOM on a dataset")
+    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    data_args(p)
+    p.set_defaults(func=cmd_som_eval)
+
+    p = som_sub.add_parser("plot", help="draw each layer's U-matrix and hit map")
+    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    data_args(p, required=False)
+    p.add_argument("--out", required=True, help="PNG file")
+    p.set_defaults(func=cmd_som_plot)
+
+    p = som_sub.add_parser("build-default", help="rebuild the shipped default SOM from simulator data")
+    p.add_argument("--steps", type=int, default=20000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="output (default: the package's assets/default_som.pt)")
+    p.set_defaults(func=cmd_som_build_default)
     return parser
 
 

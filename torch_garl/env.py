@@ -259,12 +259,13 @@ class Nomad200Env(EnvBase):
 
 
 def make_env(world: str = "training", batch_size: Sequence[int] = (), profile: str = "ideal", seed: int = 0,
-             som=None, advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
+             som="default", advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
     """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
 
-    ``overrides`` are :class:`EnvConfig` fields (e.g. ``failure_k=5``). With ``som`` (a path, a
-    ``TwoLayerSOM`` or ``"default"``) the env is wrapped in ``TransformedEnv(env, SonarToState(som))``
-    and gains the observation ``state``.
+    ``overrides`` are :class:`EnvConfig` fields (e.g. ``failure_k=5``). The env is wrapped in
+    ``TransformedEnv(env, SonarToState(som))`` and gains the observation ``state`` (the RL state,
+    0..219): ``som`` is ``"default"`` (the SOM shipped with torch_garl), a path to a SOM file or a
+    ``TwoLayerSOM``; ``som=None`` returns the bare :class:`Nomad200Env`.
     """
     base = config if config is not None else EnvConfig()
     names = {f.name for f in dataclasses.fields(EnvConfig)}

@@ -1,0 +1,28 @@
+"""Sonar data collection (SPEC §2, §8): the scripted wall follower, with random perturbations,
+drives robots close to the walls of a world and every reading is kept with its pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .controllers import WallFollower
+from .env import make_env
+from .policy import ControllerPolicy
+
+__all__ = ["collect_sonar"]
+
+
+def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16, perturb: float = 0.2,
+                  profile: str = "noisy", seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Return (sonar [N, 16] metres, pose [N, 3]) with N = ``steps`` readings from ``robots`` robots
+    run side by side (each robot contributes ``ceil(steps / robots)`` consecutive readings)."""
+    robots = max(1, min(robots, steps))
+    env = make_env(world, batch_size=(robots,) if robots > 1 else (), profile=profile, seed=seed)
+    policy = ControllerPolicy(WallFollower(limit=env.omega_limit), env.action_values, perturb=perturb, seed=seed)
+    per_robot = -(-steps // robots)
+    with torch.no_grad():
+        td = env.rollout(per_robot, policy, break_when_any_done=False)
+    sonar = td.get(("next", "sonar")).reshape(-1, 16)[:steps].numpy()
+    pose = td.get(("next", "pose")).reshape(-1, 3)[:steps].numpy()
+    return sonar, pose

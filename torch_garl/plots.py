@@ -1,0 +1,48 @@
+"""Plots people would rather look at than read: SOM U-matrices and hit maps (matplotlib, lazily)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+__all__ = ["plot_som"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_som(som, out: str | Path, sonar: torch.Tensor | None = None) -> Path:
+    """Each layer's U-matrix (top row) and hit map (bottom row): hits on ``sonar`` [N, 16] when
+    given, else the training hits stored in the SOM."""
+    plt = _plt()
+    layers = [("front (layer 1)", som.front), ("right (layer 1)", som.right), ("states (layer 2)", som.layer2)]
+    hits = {}
+    if sonar is not None:
+        f, r = som.layer1(sonar)
+        hits = {"front (layer 1)": f, "right (layer 1)": r, "states (layer 2)": som(sonar)}
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+    for col, (name, m) in enumerate(layers):
+        im = axes[0, col].imshow(m.u_matrix().numpy(), cmap="viridis")
+        axes[0, col].set_title(f"{name}: U-matrix ({m.rows}x{m.cols})")
+        fig.colorbar(im, ax=axes[0, col], shrink=0.8)
+        h = torch.bincount(hits[name], minlength=m.units) if name in hits else m.hits
+        im = axes[1, col].imshow(h.reshape(m.rows, m.cols).float().numpy(), cmap="magma")
+        dead = int((h == 0).sum())
+        axes[1, col].set_title(f"{name}: hits ({dead} dead units)")
+        fig.colorbar(im, ax=axes[1, col], shrink=0.8)
+    for ax in axes.flat:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out

@@ -1,0 +1,401 @@
+"""Kohonen maps as torch modules: ``KohonenMap``, the paper's ``TwoLayerSOM`` (220 states), and the
+TorchRL transform ``SonarToState`` that adds the RL state to an env's observation.
+
+The SOM arithmetic is a set of pure functions on tensors (:func:`winners`, :func:`neighbourhood`,
+:func:`som_step`, :func:`quantisation_error`, :func:`topographic_error`) that the modules wrap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.data import Categorical, Composite
+from torchrl.envs import Transform
+
+from .errors import CheckpointError, ConfigError
+
+__all__ = [
+    "SomConfig",
+    "KohonenMap",
+    "TwoLayerSOM",
+    "SonarToState",
+    "winners",
+    "neighbourhood",
+    "som_step",
+    "quantisation_error",
+    "topographic_error",
+    "save_som",
+    "load_som",
+    "default_som_path",
+    "build_default_som",
+]
+
+SOM_FORMAT = "torch_garl.som"
+SOM_VERSION = 1
+
+
+# ----------------------------------------------------------------------------------------- maths
+
+
+def grid_coordinates(rows: int, cols: int) -> torch.Tensor:
+    """[rows·cols, 2] (row, col) of each unit, row-major."""
+    r, c = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
+    return torch.stack([r.reshape(-1), c.reshape(-1)], -1).float()
+
+
+def winners(x: torch.Tensor, weight: torch.Tensor, k: int = 1) -> torch.Tensor:
+    """Best-matching units of x [N, D] among weight [U, D]: [N] (k = 1) or [N, k], nearest first."""
+    d = torch.cdist(x, weight)
+    if k == 1:
+        return d.argmin(-1)
+    return d.topk(k, dim=-1, largest=False).indices
+
+
+def neighbourhood(grid: torch.Tensor, bmu: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Gaussian neighbourhood h [N, U] = exp(-|g_u - g_bmu|² / 2σ²) on the grid [U, 2]."""
+    d2 = ((grid[bmu][:, None, :] - grid[None, :, :]) ** 2).sum(-1)
+    return torch.exp(-d2 / (2.0 * sigma * sigma))
+
+
+def som_step(weight: torch.Tensor, grid: torch.Tensor, x: torch.Tensor, lr: float, sigma: float) -> torch.Tensor:
+    """One mini-batch Kohonen update; returns the new weight [U, D].
+
+    w_u ← w_u + lr · Σ_n h_nu (x_n − w_u) / Σ_n h_nu, with h the neighbourhood of each sample's winner:
+    each unit moves a fraction lr towards the neighbourhood-weighted mean of the batch.
+    """
+    h = neighbourhood(grid, winners(x, weight), sigma)  # [N, U]
+    mass = h.sum(0)  # [U]
+    target = (h.T @ x) / mass.clamp_min(1e-12)[:, None]
+    step = lr * (mass / (mass + 1e-3))[:, None]  # units with ~no neighbourhood mass stay put
+    return weight + step * (target - weight)
+
+
+def quantisation_error(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Mean distance from each sample [N, D] to its best-matching unit."""
+    return torch.cdist(x, weight).min(-1).values.mean()
+
+
+def topographic_error(x: torch.Tensor, weight: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Fraction of samples whose two best-matching units are not grid neighbours (8-neighbourhood)."""
+    top2 = winners(x, weight, k=2)
+    gap = (grid[top2[:, 0]] - grid[top2[:, 1]]).abs().amax(-1)
+    return (gap > 1.0).float().mean()
+
+
+# ----------------------------------------------------------------------------------------- modules
+
+
+class KohonenMap(nn.Module):
+    """A rows × cols self-organising map over D-dimensional inputs.
+
+    Holds ``weight`` [U, D] (a parameter), the unit grid [U, 2] and, after :meth:`fit`, the training
+    hit counts [U]. ``forward(x [..., D]) -> winner [...]`` (long).
+    """
+
+    def __init__(self, rows: int, cols: int, dim: int, generator: torch.Generator | None = None):
+        super().__init__()
+        if rows < 1 or cols < 1 or dim < 1:
+            raise ConfigError(f"KohonenMap: rows, cols and dim must be >= 1, found {rows}, {cols}, {dim}")
+        self.rows, self.cols, self.dim = rows, cols, dim
+        self.weight = nn.Parameter(torch.rand(rows * cols, dim, generator=generator), requires_grad=False)
+        self.register_buffer("grid", grid_coordinates(rows, cols))
+        self.register_buffer("hits", torch.zeros(rows * cols, dtype=torch.long))
+
+    @property
+    def units(self) -> int:
+        return self.rows * self.cols
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead = x.shape[:-1]
+        return winners(x.reshape(-1, self.dim), self.weight).reshape(lead)
+
+    def fit(self, x: torch.Tensor, epochs: int = 10, batch_size: int = 256, lr: tuple[float, float] = (0.5, 0.01),
+            sigma: tuple[float, float] | None = None, generator: torch.Generator | None = None,
+            progress: Callable[[int], None] | None = None) -> "KohonenMap":
+        """Train on x [N, D]: ``epochs`` passes in shuffled mini-batches, the learning rate and the
+        neighbourhood radius decaying exponentially from their first to their second value.
+        ``progress(n)`` is called after each batch with the number of samples it held."""
+        x = x.reshape(-1, self.dim).float()
+        n = x.shape[0]
+        if n == 0:
+            raise ConfigError("KohonenMap.fit: no training samples")
+        if sigma is None:
+            sigma = (max(self.rows, self.cols) / 2.0, 0.3)
+        batches = math.ceil(n / batch_size)
+        total = max(1, epochs * batches - 1)
+        w = self.weight.data
+        k = 0
+        for _ in range(epochs):
+            order = torch.randperm(n, generator=generator)
+            for b in range(batches):
+                frac = k / total
+                lr_k = lr[0] * (lr[1] / lr[0]) ** frac
+                sigma_k = sigma[0] * (sigma[1] / sigma[0]) ** frac
+                batch = x[order[b * batch_size:(b + 1) * batch_size]]
+                w = som_step(w, self.grid, batch, lr_k, sigma_k)
+                k += 1
+                if progress is not None:
+                    progress(len(batch))
+        self.weight.data.copy_(w)
+        self.hits.copy_(torch.bincount(self(x), minlength=self.units))
+        return self
+
+    def quantisation_error(self, x: torch.Tensor) -> float:
+        return float(quantisation_error(x.reshape(-1, self.dim).float(), self.weight))
+
+    def topographic_error(self, x: torch.Tensor) -> float:
+        return float(topographic_error(x.reshape(-1, self.dim).float(), self.weight, self.grid))
+
+    def normalised_coordinates(self, unit: torch.Tensor) -> torch.Tensor:
+        """Grid position of units [...] scaled to [0, 1]² : [..., 2]."""
+        scale = torch.tensor([max(self.rows - 1, 1), max(self.cols - 1, 1)], dtype=torch.float32)
+        return self.grid[unit] / scale
+
+    def u_matrix(self) -> torch.Tensor:
+        """[rows, cols] mean weight distance from each unit to its 4-neighbours."""
+        w = self.weight.detach().reshape(self.rows, self.cols, self.dim)
+        total = torch.zeros(self.rows, self.cols)
+        count = torch.zeros(self.rows, self.cols)
+        for dr, dc in ((0, 1), (1, 0)):
+            d = (w[dr:, dc:] - w[: self.rows - dr, : self.cols - dc]).norm(dim=-1)
+            total[dr:, dc:] += d
+            count[dr:, dc:] += 1
+            total[: self.rows - dr, : self.cols - dc] += d
+            count[: self.rows - dr, : self.cols - dc] += 1
+        return total / count.clamp_min(1)
+
+
+@dataclass
+class SomConfig:
+    """The two-layer state mapper (SPEC §2) and its training."""
+
+    front_sonars: list[int] = field(default_factory=lambda: [14, 15, 0, 1, 2])  # -45 ... +45 deg
+    right_sonars: list[int] = field(default_factory=lambda: [10, 11, 12, 13])  # -135 ... -67.5 deg
+    clip_min: float = 0.15  # m, readings are clipped to [clip_min, clip_max] and scaled to [0, 1]
+    clip_max: float = 2.0  # m
+    layer1_rows: int = 8  # each layer-1 map (front, right) is rows x cols
+    layer1_cols: int = 8
+    layer2_rows: int = 20  # layer 2: rows x cols = the number of RL states (220)
+    layer2_cols: int = 11
+    epochs: int = 10  # passes over the data, per map
+    batch_size: int = 256
+    lr_start: float = 0.5
+    lr_end: float = 0.01
+    sigma_start: float = 0.0  # neighbourhood radius at the start, in grid units (0: half the grid's longer side)
+    sigma_end: float = 0.3
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("front_sonars", "right_sonars"):
+            idx = getattr(self, name)
+            if not idx or any(not 0 <= i < 16 for i in idx):
+                raise ConfigError(f"som.{name}: expected sonar indices in 0..15, found {idx}")
+        if not 0 <= self.clip_min < self.clip_max:
+            raise ConfigError(f"som.clip_min/clip_max: expected 0 <= min < max, found {self.clip_min}, {self.clip_max}")
+        for name in ("layer1_rows", "layer1_cols", "layer2_rows", "layer2_cols", "epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"som.{name}: expected an integer >= 1, found {getattr(self, name)}")
+        if not (self.lr_start > 0 and self.lr_end > 0 and self.sigma_end > 0 and self.sigma_start >= 0):
+            raise ConfigError("som: learning rates and sigma_end must be > 0, sigma_start >= 0")
+
+
+class TwoLayerSOM(nn.Module):
+    """Front and right sonar groups → one layer-1 map each → a layer-2 map whose winner is the state.
+
+    ``forward(sonar [..., 16] metres) -> state [...] (long, 0 .. n_states - 1)``. Layer 2 sees the
+    concatenated normalised grid coordinates of the two layer-1 winners (SPEC §2). A lookup table of
+    layer 2 over every pair of layer-1 winners (derived from the weights, rebuilt by
+    :meth:`refresh`) makes the mapping two small nearest-unit searches and a gather.
+    """
+
+    def __init__(self, config: SomConfig | None = None):
+        super().__init__()
+        self.config = cfg = config if config is not None else SomConfig()
+        g = torch.Generator().manual_seed(cfg.seed)
+        self.front = KohonenMap(cfg.layer1_rows, cfg.layer1_cols, len(cfg.front_sonars), generator=g)
+        self.right = KohonenMap(cfg.layer1_rows, cfg.layer1_cols, len(cfg.right_sonars), generator=g)
+        self.layer2 = KohonenMap(cfg.layer2_rows, cfg.layer2_cols, 4, generator=g)
+        self.register_buffer("front_index", torch.tensor(cfg.front_sonars, dtype=torch.long))
+        self.register_buffer("right_index", torch.tensor(cfg.right_sonars, dtype=torch.long))
+        self.register_buffer("clip", torch.tensor([cfg.clip_min, cfg.clip_max], dtype=torch.float32))
+        self.register_buffer("table", torch.zeros(self.front.units * self.right.units, dtype=torch.long))
+        self.refresh()
+
+    @property
+    def n_states(self) -> int:
+        return self.layer2.units
+
+    def preprocess(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Clip to [clip_min, clip_max], scale to [0, 1]; return (front [..., 5], right [..., 4])."""
+        lo, hi = self.clip[0], self.clip[1]
+        x = (sonar.float().clamp(lo, hi) - lo) / (hi - lo)
+        return x[..., self.front_index], x[..., self.right_index]
+
+    def layer1(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Winners of the front and right maps, each [...]."""
+        f, r = self.preprocess(sonar)
+        return self.front(f), self.right(r)
+
+    def layer2_input(self, front_unit: torch.Tensor, right_unit: torch.Tensor) -> torch.Tensor:
+        """[..., 4] normalised grid coordinates of the two layer-1 winners."""
+        return torch.cat([self.front.normalised_coordinates(front_unit), self.right.normalised_coordinates(right_unit)], -1)
+
+    @torch.no_grad()
+    def refresh(self) -> None:
+        """Rebuild the layer-2 lookup table from the current weights."""
+        f, r = torch.meshgrid(torch.arange(self.front.units), torch.arange(self.right.units), indexing="ij")
+        self.table.copy_(self.layer2(self.layer2_input(f.reshape(-1), r.reshape(-1))))
+
+    @torch.no_grad()
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        f, r = self.layer1(sonar)
+        return self.table[f * self.right.units + r]
+
+    def state_direct(self, sonar: torch.Tensor) -> torch.Tensor:
+        """The state computed through layer 2 itself (no table); equals :meth:`forward`."""
+        f, r = self.layer1(sonar)
+        return self.layer2(self.layer2_input(f, r))
+
+    @torch.no_grad()
+    def fit(self, sonar: torch.Tensor, progress: Callable[[int], None] | None = None) -> "TwoLayerSOM":
+        """Train both layers on sonar readings [N, 16] (metres), reproducibly from ``config.seed``."""
+        cfg = self.config
+        g = torch.Generator().manual_seed(cfg.seed + 1)
+        sigma = lambda m: (cfg.sigma_start or max(m.rows, m.cols) / 2.0, cfg.sigma_end)  # noqa: E731
+        kw = dict(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=(cfg.lr_start, cfg.lr_end), generator=g,
+                  progress=progress)
+        f, r = self.preprocess(sonar.reshape(-1, sonar.shape[-1]))
+        self.front.fit(f, sigma=sigma(self.front), **kw)
+        self.right.fit(r, sigma=sigma(self.right), **kw)
+        z = self.layer2_input(self.front(f), self.right(r))
+        self.layer2.fit(z, sigma=sigma(self.layer2), **kw)
+        self.refresh()
+        return self
+
+    def evaluate(self, sonar: torch.Tensor, labels: list | None = None) -> dict[str, float]:
+        """Quality figures on readings [N, 16]: per-layer quantisation / topographic error, dead
+        layer-2 units, state-occupancy entropy (bits, and normalised by log2 of the state count) and,
+        with ``labels``, the label purity of the states (count-weighted majority fraction)."""
+        sonar = sonar.reshape(-1, sonar.shape[-1])
+        f, r = self.preprocess(sonar)
+        z = self.layer2_input(self.front(f), self.right(r))
+        states = self(sonar)
+        counts = torch.bincount(states, minlength=self.n_states).double()
+        p = counts[counts > 0] / counts.sum()
+        entropy = float(-(p * p.log2()).sum())
+        out = {
+            "samples": float(len(sonar)),
+            "front_qe": self.front.quantisation_error(f),
+            "front_te": self.front.topographic_error(f),
+            "right_qe": self.right.quantisation_error(r),
+            "right_te": self.right.topographic_error(r),
+            "layer2_qe": self.layer2.quantisation_error(z),
+            "layer2_te": self.layer2.topographic_error(z),
+            "states_used": float((counts > 0).sum()),
+            "dead_units": float((counts == 0).sum()),
+            "entropy_bits": entropy,
+            "entropy_norm": entropy / math.log2(self.n_states),
+        }
+        if labels is not None:
+            out["purity"] = label_purity(states, labels)
+        return out
+
+
+def label_purity(states: torch.Tensor, labels: list) -> float:
+    """Count-weighted fraction of the majority label within each state."""
+    names = sorted(set(labels))
+    codes = torch.tensor([names.index(x) for x in labels])
+    table = torch.zeros(int(states.max()) + 1, len(names), dtype=torch.long)
+    table.index_put_((states, codes), torch.ones_like(codes), accumulate=True)
+    return float(table.max(-1).values.sum() / table.sum())
+
+
+# ----------------------------------------------------------------------------------------- files
+
+
+def save_som(som: TwoLayerSOM, path: str | Path, meta: dict | None = None) -> Path:
+    """Write the SOM (tensors and its config, no pickled objects) atomically to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": SOM_FORMAT, "version": SOM_VERSION, "config": asdict(som.config),
+               "state_dict": {k: v.detach().clone() for k, v in som.state_dict().items()}, "meta": meta or {}}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_som(source) -> TwoLayerSOM:
+    """A :class:`TwoLayerSOM` from a path, ``"default"`` (the shipped map) or a module (returned)."""
+    if isinstance(source, TwoLayerSOM):
+        return source
+    path = default_som_path() if str(source) == "default" else Path(source)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: SOM file not found") from None
+    except Exception as exc:  # torch.load fails in many ways on a damaged file; all mean the same to a user
+        raise CheckpointError(f"{path}: not a readable SOM file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if not isinstance(payload, dict) or payload.get("format") != SOM_FORMAT:
+        raise CheckpointError(f"{path}: not a torch_garl SOM file (format {payload.get('format')!r})"
+                              if isinstance(payload, dict) else f"{path}: not a torch_garl SOM file")
+    if payload.get("version") != SOM_VERSION:
+        raise CheckpointError(f"{path}: SOM file version {payload.get('version')!r}, this torch_garl reads {SOM_VERSION}")
+    try:
+        from .config import from_dict
+
+        som = TwoLayerSOM(from_dict(SomConfig, payload["config"]))
+        som.load_state_dict(payload["state_dict"])
+    except (KeyError, RuntimeError, ConfigError, TypeError) as exc:
+        raise CheckpointError(f"{path}: SOM file is damaged: {exc}") from None
+    som.meta = payload.get("meta", {})
+    return som
+
+
+def default_som_path() -> Path:
+    """The SOM shipped with torch_garl, trained on the training world (``torch-garl som build-default``)."""
+    return Path(__file__).resolve().parent / "assets" / "default_som.pt"
+
+
+# ----------------------------------------------------------------------------------------- TorchRL
+
+
+class SonarToState(Transform):
+    """Adds ``state`` (``Categorical(n_states)``): the SOM winner of each observation's ``sonar``."""
+
+    def __init__(self, som: TwoLayerSOM, in_key: str = "sonar", out_key: str = "state"):
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.som = som
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self.som(next_tensordict.get(self.in_keys[0])))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        sonar_spec = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Categorical(self.som.n_states, shape=sonar_spec.shape[:-1],
+                                                         dtype=torch.int64, device=sonar_spec.device)
+        return observation_spec
+
+
+def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,
+                      config: SomConfig | None = None) -> TwoLayerSOM:
+    """Collect ``steps`` readings in the training world (scripted wall follower with 20 % random
+    actions, noisy profile) and train the default two-layer SOM on them; deterministic in ``seed``."""
+    from .collect import collect_sonar
+
+    sonar, _ = collect_sonar("training", steps, robots=16, perturb=0.2, profile="noisy", seed=seed)
+    som = TwoLayerSOM(config or SomConfig(seed=seed)).fit(torch.as_tensor(sonar))
+    if out is not None:
+        save_som(som, out, meta={"data": f"collect_sonar('training', {steps}, robots=16, perturb=0.2, "
+                                         f"profile='noisy', seed={seed})"})
+    return som
