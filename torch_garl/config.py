@@ -54,6 +54,7 @@ class EnvConfig:
     d_front_min: float = 0.30  # r = -1 when d_front is below this (m)
     failure_k: int = 3  # consecutive negative reinforcements that make a failure
     restart_back: int = 10  # restart this many steps before the failing sequence began
+    restart_history: int = 300  # poses kept per robot: how far back repeated restarts can reach
     restart_on_failure: bool = True  # a reset after a failure returns the robot to its restart pose
     max_episode_steps: int = 0  # truncate episodes after this many steps (0: never)
 
@@ -70,7 +71,7 @@ class EnvConfig:
             raise ConfigError("env.d_right_min must be below env.d_right_max")
         if not 0 <= self.outlier_prob <= 1:
             raise ConfigError(f"env.outlier_prob: expected a probability in [0, 1], found {self.outlier_prob}")
-        for name in ("restart_back", "max_episode_steps", "noise_sigma", "quantum", "specular_deg"):
+        for name in ("restart_back", "restart_history", "max_episode_steps", "noise_sigma", "quantum", "specular_deg"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"env.{name}: expected a value >= 0, found {getattr(self, name)}")
 

@@ -77,9 +77,11 @@ class Nomad200Env(EnvBase):
 
     ## Starting State
     A plain reset puts each robot at one of the world's start poses, drawn with the env's private
-    generator. ``reset(pose=P)`` places robots at P [*B, 3] (or [3] for all). A robot reset right
+    generator. ``reset(pose=P)`` places robots at P [*B, 3] (or [3] for all);
+    ``reset(snapshot=S)`` puts them in a state taken by :meth:`snapshot` (one row fills all). A robot reset right
     after a failure goes to its restart pose (the pose ``restart_back`` steps before the failing
-    sequence began) when ``restart_on_failure`` is set.
+    sequence began) when ``restart_on_failure`` is set; its path is then the path that led to that
+    pose, so failing again soon after goes back further (see :mod:`torch_garl.task`).
 
     ## Episode End
     | flag | when |
@@ -106,7 +108,8 @@ class Nomad200Env(EnvBase):
         self.sim_config = SimConfig(linear_velocity=cfg.linear_velocity, control_period=cfg.control_period,
                                     substeps=cfg.substeps, robot_radius=cfg.robot_radius, sonar=_sonar_model(cfg))
         self.task_config = TaskConfig(d_right_min=cfg.d_right_min, d_right_max=cfg.d_right_max,
-                                      d_front_min=cfg.d_front_min, k=cfg.failure_k, back=cfg.restart_back)
+                                      d_front_min=cfg.d_front_min, k=cfg.failure_k, back=cfg.restart_back,
+                                      history=cfg.restart_history)
         self._rng = torch.Generator()
         self.sim = Simulator(cfg.world, self.n_robots, self.sim_config, self._rng)
         self.world = self.sim.world
@@ -200,7 +203,62 @@ class Nomad200Env(EnvBase):
             "failure": torch.from_numpy(failure.copy()).reshape(*B, 1),
         }
 
-    def _reset(self, tensordict: TensorDictBase | None = None, pose: torch.Tensor | None = None, **kwargs):
+    # ------------------------------------------------------------------------------------ state
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The full state of every robot, as NumPy arrays with B rows: bodies (pose, velocity, drive
+        command), sonar, the failure monitor's history and counters, pending restarts. With
+        :meth:`reset` (``snapshot=...``) it moves a robot, with its history, between envs of the same
+        world (GA + RL), and it makes checkpoints exact. The private generator is separate
+        (``env.rng_state()``)."""
+        snap = {f"body.{k}": v for k, v in self.sim.bodies.snapshot().items()}
+        snap.update({f"monitor.{k}": v for k, v in self.monitor.snapshot().items()})
+        snap.update({"sonar": self.sim.sonar.copy(), "pending_restart": self._pending_restart.copy(),
+                     "restart_pose": self._restart_pose.copy(), "last_omega": self._last_omega.copy(),
+                     "episode_steps": self._episode_steps.copy()})
+        return snap
+
+    def _restore(self, index: np.ndarray, snap: dict[str, np.ndarray]) -> None:
+        rows = np.arange(len(index)) if len(snap["sonar"]) == len(index) else np.zeros(len(index), dtype=np.int64)
+        if len(snap["sonar"]) not in (1, len(index)):
+            raise ValueError(f"reset(snapshot=...): a snapshot of {len(snap['sonar'])} robots cannot fill {len(index)}")
+        pick = {k: np.asarray(v)[rows] for k, v in snap.items()}
+        self.sim.bodies.restore(index, {k[5:]: v for k, v in pick.items() if k.startswith("body.")})
+        self.monitor.restore(index, {k[8:]: v for k, v in pick.items() if k.startswith("monitor.")})
+        self.sim.sonar[index] = pick["sonar"]
+        self._pending_restart[index] = pick["pending_restart"]
+        self._restart_pose[index] = pick["restart_pose"]
+        self._last_omega[index] = pick["last_omega"]
+        self._episode_steps[index] = pick["episode_steps"]
+
+    def rewind(self, steps: int, index=None) -> None:
+        """Put robots (default: all) back where they were ``steps`` steps earlier on their path (as far
+        as the kept history reaches), the later path dropped. The next ``reset()`` observation, or
+        :meth:`snapshot`, shows them there."""
+        index = np.arange(self.n_robots) if index is None else np.atleast_1d(np.asarray(index, dtype=np.int64))
+        poses = self.monitor.rewind(index, steps)
+        self.sim.place(index, poses)
+        self._pending_restart[index] = False
+        self._last_omega[index] = 0.0
+
+    def rng_state(self) -> torch.Tensor:
+        """State of the private generator (start poses, sonar noise)."""
+        return self._rng.get_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> None:
+        self._rng.set_state(state)
+
+    def _current_observation(self) -> TensorDictBase:
+        poses = self.sim.poses()
+        zeros = np.zeros(self.n_robots, dtype=bool)
+        obs = self._observation(self.sim.sonar, poses, zeros, zeros, self._restart_pose,
+                                *wall_distances(self.sim.sonar))
+        done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        return TensorDict({**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()},
+                          batch_size=self.batch_size)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, pose: torch.Tensor | None = None,
+               snapshot: dict | None = None, **kwargs):
         if kwargs:
             raise TypeError(f"Nomad200Env.reset() got unexpected keyword(s): {', '.join(kwargs)}")
         n = self.n_robots
@@ -208,6 +266,9 @@ class Nomad200Env(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n).numpy().copy()
         index = np.flatnonzero(mask)
+        if snapshot is not None:
+            self._restore(index, snapshot)
+            return self._current_observation()
         if pose is not None:
             given = torch.as_tensor(pose, dtype=torch.float64).reshape(-1, 3).numpy()
             if given.shape[0] not in (1, n):
@@ -217,20 +278,16 @@ class Nomad200Env(EnvBase):
             targets = self.world.start_poses[
                 torch.randint(len(self.world.start_poses), (len(index),), generator=self._rng).numpy()
             ]
-            if self.config.restart_on_failure:
-                pending = self._pending_restart[index]
-                targets = np.where(pending[:, None], self._restart_pose[index], targets)
+        resume = self._pending_restart[index] & (pose is None) & self.config.restart_on_failure
+        targets = np.where(resume[:, None], self._restart_pose[index], targets)
         self.sim.place(index, targets)
-        self.monitor.restart(index, targets)
+        self.monitor.restart(index[~resume], targets[~resume])
+        self.monitor.resume(index[resume])
         self._pending_restart[index] = False
         self._last_omega[index] = 0.0
         self._episode_steps[index] = 0
-        poses = self.sim.poses()
-        zeros = np.zeros(n, dtype=bool)
-        obs = self._observation(self.sim.sonar, poses, zeros, zeros, poses, *wall_distances(self.sim.sonar))
-        done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
-        return TensorDict({**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()},
-                          batch_size=self.batch_size)
+        self._restart_pose[index] = targets
+        return self._current_observation()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.n_robots).numpy()

@@ -9,7 +9,8 @@ from torch import nn
 
 from .controllers import nearest_action
 
-__all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy"]
+__all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "GreedyPolicy", "BoltzmannPolicy", "PopulationPolicy",
+           "boltzmann_probabilities"]
 
 
 class RandomPolicy(TensorDictModuleBase):
@@ -68,4 +69,70 @@ class ControllerPolicy(TensorDictModuleBase):
             rand = torch.randint(len(self.action_values), shape, generator=self.generator)
             action = torch.where(flip, rand, action)
         td.set("action", action)
+        return td
+
+
+class GreedyPolicy(TensorDictModuleBase):
+    """π*(s) = argmax_a Q(s, a) (paper Eq. 1), reading ``state`` [*B] and a Q-table [S, |A*|]."""
+
+    in_keys = ["state"]
+    out_keys = ["action"]
+
+    def __init__(self, q: torch.Tensor):
+        super().__init__()
+        self.q = q  # shared with the loss: the policy follows every update
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set("action", self.q.detach()[td.get("state")].argmax(-1))
+        return td
+
+
+def boltzmann_probabilities(q_row: torch.Tensor, temperature: torch.Tensor) -> torch.Tensor:
+    """Prob(s, a) = exp(Q(s, a)/T(s)) / Σ_b exp(Q(s, b)/T(s)) (paper Eq. 4); q_row [..., A], T [...]."""
+    return torch.softmax(q_row / temperature[..., None], dim=-1)
+
+
+class BoltzmannPolicy(TensorDictModuleBase):
+    """Boltzmann exploration with a temperature per state (paper Eq. 4, SPEC §5).
+
+    Each call samples an action from :func:`boltzmann_probabilities` and then cools every visited
+    state: T(s) ← max(decay · T(s), floor). Temperatures [S] are a buffer (saved in checkpoints);
+    sampling uses a private generator.
+    """
+
+    in_keys = ["state"]
+    out_keys = ["action"]
+
+    def __init__(self, q: torch.Tensor, t0: float = 1.0, decay: float = 0.999, floor: float = 0.01, seed: int = 0):
+        super().__init__()
+        self.q = q
+        self.decay, self.floor = float(decay), float(floor)
+        self.register_buffer("temperature", torch.full((q.shape[0],), float(t0)))
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        s = td.get("state")
+        p = boltzmann_probabilities(self.q.detach()[s], self.temperature[s])
+        action = torch.multinomial(p.reshape(-1, p.shape[-1]), 1, generator=self.generator).reshape(s.shape)
+        self.temperature[s] = torch.clamp(self.temperature[s] * self.decay, min=self.floor)
+        td.set("action", action)
+        return td
+
+
+class PopulationPolicy(TensorDictModuleBase):
+    """Robot i of a batched env follows chromosome i: action = population[i, state_i].
+
+    ``population`` is a long tensor [P, S] (one action of A* per state); the env's batch is [P].
+    """
+
+    in_keys = ["state"]
+    out_keys = ["action"]
+
+    def __init__(self, population: torch.Tensor):
+        super().__init__()
+        self.population = population
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        s = td.get("state")
+        td.set("action", self.population[torch.arange(len(self.population)), s])
         return td

@@ -1,10 +1,15 @@
 """The wall-following task (SPEC §3): reinforcement, failure and the restart pose.
 
-Time convention: p_0 is the pose at a (re)start, p_t the pose after step t; the reward r_t and the
+Time convention: p_0 is the pose at a start, p_t the pose after step t; the reward r_t and the
 bumper flag of step t are read at p_t. A failure at step t ends a *failing sequence* that began at
 step b (b = t - k + 1 for k consecutive negatives; b = t for a bumper contact that is not part of
-such a run). The restart pose is p_{b - back}, or the oldest pose since the last restart if the
-robot has not travelled that far.
+such a run). The restart pose is p_{b - back}, or the oldest pose kept if the robot has not
+travelled that far.
+
+After a restart the robot's path is the path that led to the restart pose: the failed tail is
+dropped and the history up to p_{b - back} is kept (:meth:`FailureMonitor.resume`). So a robot that
+fails again soon after a restart goes back further along the same path, instead of being put back
+at the same hopeless pose for ever. ``history`` bounds how far back that can reach.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ class TaskConfig:
     d_front_min: float = 0.30  # closer than this to a wall ahead: r = -1
     k: int = 3  # consecutive negative reinforcements that make a failure
     back: int = 10  # the restart pose is this many steps before the failing sequence began
+    history: int = 300  # poses kept per robot (how far back repeated restarts can go)
 
 
 def wall_distances(sonar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,23 +52,52 @@ class FailureMonitor:
 
     ``restart(index, poses)`` starts robots afresh at ``poses``; ``update(r, bumper, poses)``
     records step t and returns (failure [B] bool, restart pose [B, 3]) — the restart pose is only
-    meaningful where failure is True.
+    meaningful where failure is True; ``resume(index)`` continues robots from the restart pose of
+    their last failure, keeping the history that led there.
     """
 
     def __init__(self, batch: int, cfg: TaskConfig):
         self.cfg = cfg
         self.batch = batch
-        self.horizon = cfg.back + cfg.k + 2
+        self.horizon = max(cfg.history, cfg.back + cfg.k + 2)
         self.history = np.zeros((batch, self.horizon, 3))
-        self.t = np.zeros(batch, dtype=np.int64)  # steps since the last restart
+        self.t = np.zeros(batch, dtype=np.int64)  # index of the current pose
+        self.first = np.zeros(batch, dtype=np.int64)  # index of the oldest pose of this path
         self.negatives = np.zeros(batch, dtype=np.int64)
+        self.restart_index = np.zeros(batch, dtype=np.int64)
         self._rows = np.arange(batch)
 
     def restart(self, index: np.ndarray, poses: np.ndarray) -> None:
         index = np.asarray(index, dtype=np.int64)
         self.t[index] = 0
+        self.first[index] = 0
         self.negatives[index] = 0
         self.history[index, 0] = poses
+
+    def resume(self, index: np.ndarray) -> None:
+        index = np.asarray(index, dtype=np.int64)
+        self.t[index] = self.restart_index[index]
+        self.negatives[index] = 0
+
+    def rewind(self, index: np.ndarray, steps: int) -> np.ndarray:
+        """Move robots ``index`` back ``steps`` along their path (no further than its oldest pose);
+        returns the poses [n, 3] they are back at."""
+        index = np.asarray(index, dtype=np.int64)
+        oldest = np.maximum(self.first[index], self.t[index] - self.horizon + 1)
+        self.t[index] = np.maximum(self.t[index] - steps, oldest)
+        self.negatives[index] = 0
+        return self.history[index, self.t[index] % self.horizon]
+
+    _STATE = ("history", "t", "first", "negatives", "restart_index")
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The monitor's state (pose history [B, H, 3], counters [B])."""
+        return {k: getattr(self, k).copy() for k in self._STATE}
+
+    def restore(self, index: np.ndarray, state: dict[str, np.ndarray]) -> None:
+        """Load rows of a :meth:`snapshot` (n rows) into robots ``index`` [n]."""
+        for k in self._STATE:
+            getattr(self, k)[index] = state[k]
 
     def update(self, r: np.ndarray, bumper: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg, H = self.cfg, self.horizon
@@ -70,8 +105,11 @@ class FailureMonitor:
         self.history[self._rows, self.t % H] = poses
         negatives = np.where(r < 0, self.negatives + 1, 0)
         failure = (negatives >= cfg.k) | bumper
-        # the failing sequence began at step t - run + 1 (run >= 1), the restart pose is back before it
-        j = np.maximum(self.t - np.clip(negatives, 1, cfg.k) + 1 - cfg.back, np.maximum(self.t - H + 1, 0))
+        # the failing sequence began at step t - run + 1 (run >= 1); the restart pose is back before it
+        oldest = np.maximum(self.first, self.t - H + 1)
+        j = np.maximum(self.t - np.clip(negatives, 1, cfg.k) + 1 - cfg.back, oldest)
+        self.restart_index = np.where(failure, j, self.restart_index)
+        self.first = np.maximum(self.first, self.t - H + 1)
         restart_pose = self.history[self._rows, j % H]
         self.negatives = np.where(failure, 0, negatives)
         return failure, restart_pose

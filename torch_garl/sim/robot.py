@@ -109,6 +109,33 @@ class RobotBodies:
             self.space.reindex_shapes_for_body(body)
             self.heading[i] = h
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything that determines the next steps: positions [B, 2], unwrapped headings [B],
+        body velocities [B, 2] and the pending drive commands [B, 2]."""
+        return {"xy": self.positions(), "heading": self.heading.copy(), "velocity": self._velocities(),
+                "command": np.array(self._command, dtype=np.float64).reshape(self.batch, 2)}
+
+    def restore(self, index: np.ndarray, state: dict[str, np.ndarray]) -> None:
+        """Put robots ``index`` [n] into ``state`` (arrays of n rows, as from :meth:`snapshot`)."""
+        for k, i in enumerate(np.asarray(index).tolist()):
+            body = self.bodies[i]
+            body.position = tuple(state["xy"][k].tolist())
+            body.velocity = tuple(state["velocity"][k].tolist())
+            self._command[i] = tuple(state["command"][k].tolist())
+            self.space.reindex_shapes_for_body(body)
+            self.heading[i] = state["heading"][k]
+
+    def _velocities(self) -> np.ndarray:
+        """[B, 2] body velocities."""
+        if self.batch <= _SMALL_BATCH:
+            return np.array([tuple(body.velocity) for body in self.bodies]).reshape(self.batch, 2)
+        self._buffer.clear()
+        pb.get_space_bodies(self.space, pb.BodyFields.VELOCITY, self._buffer)
+        v = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
+        out = np.empty((self.batch, 2))
+        out[self._order] = v[self._rows]
+        return out
+
     def _add_velocity(self, delta: np.ndarray) -> None:
         """Add ``delta`` [B, 2] to every body's current velocity."""
         if self.batch <= _SMALL_BATCH:

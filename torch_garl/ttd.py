@@ -1,0 +1,279 @@
+"""Truncated temporal differences, TTD(λ, m) (Cichosz; paper Table 1), as a TorchRL ``LossModule``.
+
+The maths are pure functions on tensors: :func:`ttd_weights`, :func:`ttd_return` (one window, the
+recursion of Table 1), :func:`truncated_returns` (every step of a trajectory, windows shortened at
+its end: the flush) and :func:`sequential_update` (Q(s, a) += β (z − Q(s, a)) applied in order, so
+that a pair met twice is updated twice, as one robot would). :class:`TTDLoss` holds the Q-table and
+offers the two ways in: step by step (:meth:`TTDLoss.observe`) and over a batch of trajectories with
+time last (:meth:`TTDLoss.update`).
+
+Windows are ordered oldest first here; Table 1 indexes them newest first (k = 0 is the newest).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.objectives import LossModule
+
+__all__ = ["TTDLoss", "ttd_weights", "ttd_return", "truncated_returns", "sequential_update"]
+
+
+def ttd_weights(gamma: float, lmbda: float, n: int, dtype=torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
+    """Weights (w_r [n], w_u [n]) with z = w_r · r + w_u · u for a window of n entries, oldest first.
+
+    Unrolling z_newest = r + γu, z = r + γ(λ z_next + (1 − λ) u):
+    w_r[i] = (γλ)^i, w_u[i] = γ(1 − λ)(γλ)^i for i < n − 1 and w_u[n − 1] = γ (γλ)^(n − 1).
+    """
+    gl = (gamma * lmbda) ** torch.arange(n, dtype=dtype)
+    w_u = gamma * (1 - lmbda) * gl
+    w_u[-1] = gamma * gl[-1]
+    return gl, w_u
+
+
+def ttd_return(r: torch.Tensor, u: torch.Tensor, gamma: float, lmbda: float) -> torch.Tensor:
+    """The TTD return z [...] of windows r, u [..., n] (oldest first), by Table 1's recursion."""
+    z = r[..., -1] + gamma * u[..., -1]
+    for k in range(r.shape[-1] - 2, -1, -1):
+        z = r[..., k] + gamma * (lmbda * z + (1 - lmbda) * u[..., k])
+    return z
+
+
+def truncated_returns(r: torch.Tensor, u: torch.Tensor, gamma: float, lmbda: float, m: int) -> torch.Tensor:
+    """z [..., T]: for each step t the TTD return over steps t .. min(t + m, T) − 1.
+
+    r, u [..., T] (time last). Near the end the windows are shorter, as when the window is flushed
+    at the end of a trajectory; put u = 0 at a failing last step.
+    """
+    T = r.shape[-1]
+    out = torch.empty(r.shape, dtype=torch.float64)
+    rf, uf = r.double(), u.double()
+    full = max(T - m + 1, 0)
+    if full:
+        w_r, w_u = ttd_weights(gamma, lmbda, m)
+        out[..., :full] = rf.unfold(-1, m, 1) @ w_r + uf.unfold(-1, m, 1) @ w_u
+    for t in range(full, T):  # the flush: at most m - 1 shortened windows
+        w_r, w_u = ttd_weights(gamma, lmbda, T - t)
+        out[..., t] = rf[..., t:] @ w_r + uf[..., t:] @ w_u
+    return out.to(r.dtype if r.is_floating_point() else torch.float32)
+
+
+@torch.no_grad()
+def sequential_update(q: torch.Tensor, state: torch.Tensor, action: torch.Tensor, z: torch.Tensor,
+                      beta: float) -> torch.Tensor:
+    """Apply Q(s_i, a_i) += β (z_i − Q(s_i, a_i)) for i = 0, 1, ... in order, in place; returns q.
+
+    Exact for repeated pairs without a Python loop: a pair updated k times with targets z_1..z_k ends
+    at (1 − β)^k Q + Σ_j β (1 − β)^(k − j) z_j.
+    """
+    S, A = q.shape
+    pair = state.reshape(-1).long() * A + action.reshape(-1).long()
+    z = z.reshape(-1).double()
+    if pair.numel() == 0:
+        return q
+    order = torch.sort(pair, stable=True).indices
+    sp, sz = pair[order], z[order]
+    first = torch.ones_like(sp, dtype=torch.bool)
+    first[1:] = sp[1:] != sp[:-1]
+    group = torch.cumsum(first.long(), 0) - 1
+    starts = torch.nonzero(first).flatten()
+    counts = torch.bincount(group)
+    rank = torch.arange(len(sp)) - starts[group]  # 0 .. k - 1 within the pair's updates
+    keep = 1.0 - beta
+    weight = beta * keep ** (counts[group] - 1 - rank).double()
+    flat = q.view(-1)
+    pairs = sp[starts]
+    acc = torch.zeros(len(pairs), dtype=torch.float64).index_add_(0, group, weight * sz)
+    flat[pairs] = (keep ** counts.double() * flat[pairs].double() + acc).to(q.dtype)
+    return q
+
+
+class TTDLoss(LossModule):
+    """TTD(λ, m) over a tabular Q [S, |A*|] (a parameter, initialised uniformly in [q_low, q_high)).
+
+    Two ways in, both Table 1:
+
+    * online, one step at a time: :meth:`observe` keeps the last m (s, a, r, u) with u taken when
+      the successor was observed, updates the oldest entry once the window holds m, and flushes the
+      window (shortened returns, u = 0 at a failing step) when an episode ends;
+    * a batch of trajectories [P, T] (time last; step validity in ``mask``): :meth:`update`
+      processes trajectory 0, 1, ... in order, each with u from the Q of that moment (or as recorded
+      in ``next_state_value``), every step's return by :func:`truncated_returns` and the updates by
+      :func:`sequential_update`.
+
+    ``forward`` returns the TorchRL loss ``loss_ttd`` = mean ½(z − Q(s, a))²: with SGD at lr = β it
+    gives the same update for pairs met once in the batch (repeated pairs sum their gradients, which
+    is why the learners call :meth:`update`).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys; rename with ``set_keys``.
+
+        Attributes:
+            state: the RL state of each step. Defaults to ``"state"``.
+            action: the action taken. Defaults to ``"action"``.
+            reward: the reinforcement. Defaults to ``("next", "reward")``.
+            next_state: the successor state. Defaults to ``("next", "state")``.
+            terminated: the step failed (u = 0). Defaults to ``("next", "terminated")``.
+            next_state_value: u recorded at collection (optional). Defaults to ``"next_state_value"``.
+            mask: valid steps of a padded batch (optional). Defaults to ``"mask"``.
+        """
+
+        state: NestedKey = "state"
+        action: NestedKey = "action"
+        reward: NestedKey = ("next", "reward")
+        next_state: NestedKey = ("next", "state")
+        terminated: NestedKey = ("next", "terminated")
+        next_state_value: NestedKey = "next_state_value"
+        mask: NestedKey = "mask"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    out_keys = ["loss_ttd"]
+
+    def __init__(self, n_states: int, n_actions: int, *, beta: float = 0.35, lmbda: float = 0.8,
+                 gamma: float = 0.95, m: int = 30, q_low: float = -1.0, q_high: float = 0.0,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        if not (0 < beta <= 1 and 0 <= lmbda <= 1 and 0 < gamma <= 1 and m >= 1):
+            raise ValueError(f"TTD needs 0 < beta <= 1, 0 <= lmbda <= 1, 0 < gamma <= 1, m >= 1; "
+                             f"found beta={beta}, lmbda={lmbda}, gamma={gamma}, m={m}")
+        self.beta, self.lmbda, self.gamma, self.m = float(beta), float(lmbda), float(gamma), int(m)
+        q = q_low + (q_high - q_low) * torch.rand(n_states, n_actions, generator=generator)
+        self.q = nn.Parameter(q)
+        w = [ttd_weights(self.gamma, self.lmbda, n) for n in range(1, self.m + 1)]
+        self._w_r = [x[0].numpy() for x in w]
+        self._w_u = [x[1].numpy() for x in w]
+        self.clear()
+
+    @property
+    def _q_np(self) -> np.ndarray:
+        """Q as a NumPy array sharing its memory: the online path works on it."""
+        return self.q.data.numpy()
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        return [k.state, k.action, k.reward, k.next_state, k.terminated]
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    # ------------------------------------------------------------------ online
+
+    def clear(self) -> None:
+        """Drop the window (without updating)."""
+        self._s: list[int] = []
+        self._a: list[int] = []
+        self._r: list[float] = []
+        self._u: list[float] = []
+
+    @property
+    def window(self) -> int:
+        """Entries waiting in the online window."""
+        return len(self._s)
+
+    def _update_oldest(self) -> None:
+        n = len(self._s)
+        z = float(np.dot(self._w_r[n - 1], self._r) + np.dot(self._w_u[n - 1], self._u))
+        s, a = self._s.pop(0), self._a.pop(0)
+        self._r.pop(0)
+        self._u.pop(0)
+        q = self._q_np
+        q[s, a] += self.beta * (z - q[s, a])
+
+    def observe(self, state: int, action: int, reward: float, next_state: int, terminated: bool,
+                done: bool | None = None) -> float:
+        """One step of Table 1; returns the u it stored. At ``done`` (default: ``terminated``) the
+        window is flushed with progressively shorter returns and cleared."""
+        u = 0.0 if terminated else float(self._q_np[next_state].max())
+        self._s.append(int(state))
+        self._a.append(int(action))
+        self._r.append(float(reward))
+        self._u.append(u)
+        if len(self._s) == self.m:
+            self._update_oldest()
+        if terminated if done is None else done:
+            self.flush()
+        return u
+
+    def flush(self) -> None:
+        """Update every waiting entry, oldest first, each with the return over what follows it."""
+        while self._s:
+            self._update_oldest()
+
+    def observe_td(self, td: TensorDictBase) -> float:
+        """:meth:`observe` on a single-step tensordict (batch size ())."""
+        k = self.tensor_keys
+        nxt_done = td.get(("next", "done"), None)
+        terminated = bool(td.get(k.terminated))
+        return self.observe(int(td.get(k.state)), int(td.get(k.action)), float(td.get(k.reward)),
+                            int(td.get(k.next_state)), terminated,
+                            terminated if nxt_done is None else bool(nxt_done))
+
+    # ------------------------------------------------------------------ batch
+
+    def _batch_inputs(self, td: TensorDictBase):
+        k = self.tensor_keys
+        s = td.get(k.state)
+        lead = s.shape
+        a = td.get(k.action).reshape(lead)
+        r = td.get(k.reward).reshape(lead).double()
+        term = td.get(k.terminated).reshape(lead)
+        mask = td.get(k.mask, None)
+        mask = torch.ones(lead, dtype=torch.bool) if mask is None else mask.reshape(lead).bool()
+        u = td.get(k.next_state_value, None)
+        return s, a, r, term, mask, (None if u is None else u.reshape(lead).double()), td.get(k.next_state).reshape(lead)
+
+    def returns(self, td: TensorDictBase) -> torch.Tensor:
+        """z [..., T] for trajectories with time last, each ending at its last valid step (u = 0 there
+        if it failed), with u from the current Q unless ``next_state_value`` is given."""
+        s, a, r, term, mask, u, s_next = self._batch_inputs(td)
+        if u is None:
+            u = self.q.detach()[s_next].amax(-1).double()
+        u = torch.where(term, torch.zeros_like(u), u)
+        flat_r, flat_u, flat_m = r.reshape(-1, r.shape[-1]), u.reshape(-1, r.shape[-1]), mask.reshape(-1, r.shape[-1])
+        z = torch.zeros_like(flat_r)
+        for i in range(flat_r.shape[0]):
+            n = int(flat_m[i].sum())
+            if n:
+                z[i, :n] = truncated_returns(flat_r[i, :n], flat_u[i, :n], self.gamma, self.lmbda, self.m)
+        return z.reshape(r.shape)
+
+    @torch.no_grad()
+    def update(self, td: TensorDictBase) -> int:
+        """Apply Table 1 to a batch of trajectories [..., T] (time last), trajectory by trajectory in
+        order; a trajectory's valid steps are a prefix (``mask``). Returns the number of updates."""
+        s, a, r, term, mask, u_given, s_next = self._batch_inputs(td)
+        T = s.shape[-1]
+        s, a, r, term, mask, s_next = (x.reshape(-1, T) for x in (s, a, r, term, mask, s_next))
+        u_given = None if u_given is None else u_given.reshape(-1, T)
+        done = 0
+        for i in range(s.shape[0]):
+            n = int(mask[i].sum())
+            if not n:
+                continue
+            u = self.q[s_next[i, :n]].amax(-1).double() if u_given is None else u_given[i, :n]
+            u = torch.where(term[i, :n], torch.zeros_like(u), u)
+            z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
+            sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
+            done += n
+        return done
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        s, a = tensordict.get(k.state), tensordict.get(k.action)
+        z = self.returns(tensordict).to(self.q.dtype).detach()
+        mask = tensordict.get(k.mask, None)
+        mask = torch.ones(s.shape, dtype=torch.bool) if mask is None else mask.reshape(s.shape).bool()
+        with torch.enable_grad():
+            qsa = self.q[s.long(), a.reshape(s.shape).long()]
+            err = (z - qsa)[mask]
+            loss = 0.5 * (err ** 2).mean()
+        return TensorDict({"loss_ttd": loss, "td_error": err.detach().abs().mean()}, batch_size=[])
