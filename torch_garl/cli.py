@@ -66,7 +66,18 @@ def cmd_render(args) -> int:
 
     trajectories, title = [], None
     world_name = args.world
-    if args.trajectory:
+    if args.run:
+        from .evaluate import evaluate_run
+        from .runs import RunDir
+
+        world_name = world_name or RunDir(args.run).read_config().test.world
+        npz = RunDir(args.run).path / f"eval_{Path(world_name).stem}.npz"
+        if not npz.exists():
+            evaluate_run(args.run, world=world_name)
+        traj, _ = load_trajectory(npz)
+        trajectories = [{k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0])]
+        title = f"{args.run}: greedy policy in {world_name}, {traj['pose'].shape[1]} steps per start pose"
+    elif args.trajectory:
         traj, meta = load_trajectory(args.trajectory)
         world_name = world_name or meta.get("world")
         trajectories.append(traj)
@@ -90,9 +101,10 @@ def cmd_collect_sonar(args) -> int:
     from .data import save_sonar_dataset
 
     sonar, pose = collect_sonar(args.world, args.steps, robots=args.robots, perturb=args.perturb,
-                                profile=args.profile, seed=args.seed)
+                                burst=tuple(args.burst), profile=args.profile, seed=args.seed)
     out = save_sonar_dataset(args.out, sonar, pose)
-    print(f"collected {len(sonar)} sonar readings in {args.world} ({args.robots} robots, perturb {args.perturb}) -> {out}")
+    print(f"collected {len(sonar)} sonar readings in {args.world} ({args.robots} robots, bursts of random actions "
+          f"with probability {args.perturb}) -> {out}")
     return 0
 
 
@@ -172,6 +184,107 @@ def cmd_som_build_default(args) -> int:
     return 0
 
 
+class _Bar:
+    """A tqdm bar in robot-minutes, fed by a learner's progress callback."""
+
+    def __init__(self, cfg):
+        from tqdm import tqdm
+
+        self.per_min = 60.0 / cfg.env.control_period
+        self.bar = tqdm(total=round(cfg.convergence.max_steps / self.per_min, 1), unit="robot-min", dynamic_ncols=True,
+                        desc=f"{cfg.learner} seed {cfg.seed}", bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} {unit} "
+                        "[{elapsed}<{remaining}{postfix}]")
+        self.last = 0
+
+    def __call__(self, steps: int, figures: dict) -> None:
+        if steps - self.last >= 100 or not figures:
+            self.bar.n = round(steps / self.per_min, 1)
+            self.bar.set_postfix(figures, refresh=False)
+            self.bar.refresh()
+            self.last = steps
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _print_summary(summary: dict) -> None:
+    rows = [("learner", summary["learner"]), ("seed", summary["seed"]), ("converged", summary["converged"]),
+            ("learning time", f"{summary['learning_time_min']:.2f} simulated min" if summary["converged"]
+             else f"not converged ({summary['minutes']:.1f} min used)"),
+            ("steps", summary["steps"]), ("wall time", f"{summary['wall_s']:.1f} s"),
+            ("robot-steps / s", summary["steps_per_s"])]
+    rows += [(k.replace("_", " "), v) for k, v in summary.items()
+             if k not in {"learner", "seed", "converged", "learning_time_min", "minutes", "steps", "wall_s",
+                          "steps_per_s", "stopped"}]
+    if summary.get("stopped"):
+        rows.append(("stopped", "yes: resume with torch-garl train --resume RUN"))
+    width = max(len(str(k)) for k, _ in rows)
+    print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+
+
+def cmd_train(args) -> int:
+    from .config import RunConfig, apply_overrides, load_config
+    from .train import resume, train
+
+    if args.resume:
+        from .runs import RunDir
+
+        cfg = RunDir(args.resume).read_config()
+        bar = _Bar(cfg) if not args.no_progress else None
+        try:
+            summary = resume(args.resume, progress=bar)
+        finally:
+            if bar:
+                bar.close()
+        out = args.resume
+    else:
+        if not args.out:
+            raise TorchGarlError("train: give --out runs/NAME (or --resume runs/NAME)")
+        cfg = load_config(RunConfig, args.config, args.overrides) if args.config else apply_overrides(RunConfig(), args.overrides)
+        bar = _Bar(cfg) if not args.no_progress else None
+        try:
+            summary = train(cfg, args.out, progress=bar)
+        finally:
+            if bar:
+                bar.close()
+        out = args.out
+    _print_summary(summary)
+    print(f"run directory: {out}")
+    return 0 if not summary.get("stopped") else 130
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluate import evaluate_run
+
+    metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes)
+    rows = [("world", metrics["world"]), ("start poses", metrics["start_poses"]),
+            ("minutes per start pose", metrics["minutes_per_start"]),
+            ("failures per 10 min", f"{metrics['failures_per_10min']:.2f}"),
+            ("steps with r = 0", f"{metrics['fraction_r0']:.1%}"),
+            ("mean |d_right - D*|", f"{metrics['mean_abs_d_right_error']:.3f} m"),
+            ("bumper contacts", metrics["bumper_contacts"]),
+            ("metres along walls", f"{metrics['metres_along_walls']:.1f}")]
+    width = max(len(k) for k, _ in rows)
+    print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+    print(f"-> {path}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .experiments import compare, markdown_table, stats_table
+
+    def report(r):
+        state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
+        print(f"  {r['config']} seed {r['seed']}: {state} ({r['wall_s']:.0f} s wall)", flush=True)
+
+    seeds = list(range(args.seeds)) if args.seed_list is None else args.seed_list
+    results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
+                      evaluate=args.evaluate, backend=args.backend, address=args.address, progress=report)
+    print(markdown_table(stats_table(results)))
+    print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torch-garl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
@@ -191,17 +304,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="also render the drive to this PNG")
     p.set_defaults(func=cmd_drive)
 
-    p = sub.add_parser("render", help="draw a world and a recorded trajectory to a PNG")
-    p.add_argument("--world", help="world name or YAML path (default: the trajectory's world)")
+    p = sub.add_parser("render", help="draw a world with a recorded trajectory or a run's test trajectories")
+    p.add_argument("--world", help="world name or YAML path (default: the trajectory's / run's test world)")
     p.add_argument("--trajectory", help="a trajectory written by `torch-garl drive`")
+    p.add_argument("--run", help="a run directory: draw its final policy's test trajectories (runs the test if needed)")
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("train", help="run a learner (TTD, GA + RL, ...) from a config into a run directory")
+    p.add_argument("--config", help="YAML config (e.g. configs/ttd.yaml or just ttd); default: built-in defaults")
+    p.add_argument("--out", help="new run directory, e.g. runs/ttd-0")
+    p.add_argument("--resume", metavar="RUN", help="continue a stopped run from its last checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("compare", help="run learners over seeds in parallel; a table and a box plot")
+    p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
+    p.add_argument("--seeds", type=int, default=6, help="seeds 0 .. N-1 (default: 6)")
+    p.add_argument("--seed-list", type=int, nargs="+", help="explicit seeds instead of --seeds")
+    p.add_argument("--out", required=True, help="report directory, e.g. reports/NAME")
+    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
+    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("evaluate", help="test a run's final policy (SPEC §7) and write its metrics")
+    p.add_argument("--run", required=True, help="run directory")
+    p.add_argument("--world", help="world to test in (default: the config's test.world, testing)")
+    p.add_argument("--minutes", type=float, help="simulated minutes per start pose (default: 10)")
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
     p.add_argument("--world", default="training")
     p.add_argument("--steps", type=int, default=20000, help="readings to record (default: 20000)")
     p.add_argument("--robots", type=int, default=16, help="robots driven side by side (default: 16)")
-    p.add_argument("--perturb", type=float, default=0.2, help="probability of a random action (default: 0.2)")
+    p.add_argument("--perturb", type=float, default=0.05,
+                   help="probability per step of starting a burst of random actions (default: 0.05)")
+    p.add_argument("--burst", type=int, nargs=2, default=[3, 8], metavar=("MIN", "MAX"),
+                   help="burst length in steps (default: 3 8)")
     p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="dataset file: .npz, or .csv with a header")

@@ -1,4 +1,4 @@
-"""Sonar data collection (SPEC §2, §8): the scripted wall follower, with random perturbations,
+"""Sonar data collection (SPEC §2, §8): the scripted wall follower, with bursts of random actions,
 drives robots close to the walls of a world and every reading is kept with its pose."""
 
 from __future__ import annotations
@@ -13,13 +13,20 @@ from .policy import ControllerPolicy
 __all__ = ["collect_sonar"]
 
 
-def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16, perturb: float = 0.2,
-                  profile: str = "noisy", seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16, perturb: float = 0.05,
+                  burst: tuple[int, int] = (3, 8), profile: str = "noisy",
+                  seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Return (sonar [N, 16] metres, pose [N, 3]) with N = ``steps`` readings from ``robots`` robots
-    run side by side (each robot contributes ``ceil(steps / robots)`` consecutive readings)."""
+    run side by side (each robot contributes ``ceil(steps / robots)`` consecutive readings).
+
+    Each robot follows the wall with :class:`~torch_garl.controllers.WallFollower`; with probability
+    ``perturb`` per step it starts a burst of ``burst`` = (shortest, longest) steps of one random
+    action, so the data also hold the situations just off the follower's line (heading away from or
+    into the wall, corners taken badly) that a learner meets."""
     robots = max(1, min(robots, steps))
     env = make_env(world, batch_size=(robots,) if robots > 1 else (), profile=profile, seed=seed)
-    policy = ControllerPolicy(WallFollower(limit=env.omega_limit), env.action_values, perturb=perturb, seed=seed)
+    policy = ControllerPolicy(WallFollower(limit=env.omega_limit), env.action_values, perturb=perturb, burst=burst,
+                              seed=seed)
     per_robot = -(-steps // robots)
     with torch.no_grad():
         td = env.rollout(per_robot, policy, break_when_any_done=False)

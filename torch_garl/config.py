@@ -16,10 +16,18 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 import yaml
 
 from .errors import ConfigError
+from .ga import GAConfig
 from .yamlio import YamlDoc, format_key, read_yaml
 
 __all__ = [
     "EnvConfig",
+    "TTDConfig",
+    "BoltzmannConfig",
+    "ConvergenceConfig",
+    "AdviceConfig",
+    "LoggingConfig",
+    "TestConfig",
+    "RunConfig",
     "from_dict",
     "to_dict",
     "load_config",
@@ -74,6 +82,83 @@ class EnvConfig:
         for name in ("restart_back", "restart_history", "max_episode_steps", "noise_sigma", "quantum", "specular_deg"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"env.{name}: expected a value >= 0, found {getattr(self, name)}")
+
+
+@dataclass
+class TTDConfig:
+    """TTD(λ, m) (paper Table 1, §5.1)."""
+
+    beta: float = 0.35  # learning rate β
+    lmbda: float = 0.8  # λ
+    gamma: float = 0.95  # discount γ
+    m: int = 30  # window length
+    q_low: float = -1.0  # Q starts uniform in [q_low, q_high)
+    q_high: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (0 < self.beta <= 1 and 0 <= self.lmbda <= 1 and 0 < self.gamma <= 1):
+            raise ConfigError(f"ttd: expected 0 < beta <= 1, 0 <= lmbda <= 1, 0 < gamma <= 1; found beta={self.beta}, "
+                              f"lmbda={self.lmbda}, gamma={self.gamma}")
+        if self.m < 1:
+            raise ConfigError(f"ttd.m: expected an integer >= 1, found {self.m}")
+        if not self.q_low < self.q_high:
+            raise ConfigError("ttd.q_low must be below ttd.q_high")
+
+
+@dataclass
+class BoltzmannConfig:
+    """Boltzmann exploration with a temperature per state (paper Eq. 4, SPEC §5)."""
+
+    t0: float = 1.0  # initial temperature of every state
+    decay: float = 0.999  # T(s) <- decay * T(s) at each visit of s
+    floor: float = 0.01  # temperatures never drop below this
+
+    def __post_init__(self) -> None:
+        if not (self.t0 > 0 and 0 < self.decay <= 1 and 0 < self.floor <= self.t0):
+            raise ConfigError(f"boltzmann: expected t0 > 0, 0 < decay <= 1, 0 < floor <= t0; found {self}")
+
+
+@dataclass
+class ConvergenceConfig:
+    """Convergence and the step budget (SPEC §7)."""
+
+    window: int = 2000  # converged when the greedy policy runs this many steps (10 min) with no failure
+    test_every: int = 10  # TTD: a greedy trial after every test_every-th failure
+    max_steps: int = 100000  # budget; a run that has not converged by then is reported as not converged
+
+    def __post_init__(self) -> None:
+        check_positive(self, ["window", "test_every", "max_steps"], prefix="convergence")
+
+
+@dataclass
+class AdviceConfig:
+    """The support module (SPEC §6): one advice block per alpha, each alpha x theta_fuzzy."""
+
+    alphas: list[float] = field(default_factory=list)  # [] = no advice; [1.0] = advice1; [1.7] = advice2
+    fuzzy: str = ""  # fuzzy rule file ("" = the shipped configs/fuzzy.yaml)
+
+
+@dataclass
+class LoggingConfig:
+    """Where and how often a run reports."""
+
+    logger: Literal["csv", "tensorboard", "both"] = "csv"  # TorchRL logger(s) under the run directory
+    log_every: int = 1000  # steps between periodic train/... and time/... records
+    checkpoint_every: int = 10000  # steps between checkpoints (one is also written at the end and on Ctrl-C)
+
+    def __post_init__(self) -> None:
+        check_positive(self, ["log_every", "checkpoint_every"], prefix="logging")
+
+
+@dataclass
+class TestConfig:
+    """The test of a final policy (SPEC §7): greedy, no learning, from every start pose."""
+
+    world: str = "testing"  # world name or path
+    minutes: float = 10.0  # simulated minutes from each start pose
+
+    def __post_init__(self) -> None:
+        check_positive(self, ["minutes"], prefix="test")
 
 
 def check_positive(obj, names: list[str], prefix: str = "env") -> None:
@@ -238,3 +323,20 @@ def load_config(cls, path: str | Path, overrides: list[str] = ()):
     doc = read_yaml(resolved, ConfigError)
     cfg = from_dict(cls, doc.data, doc)
     return apply_overrides(cfg, list(overrides)) if overrides else cfg
+
+
+@dataclass
+class RunConfig:
+    """Everything a learning run needs; ``configs/ttd.yaml`` and ``configs/ga_rl.yaml`` hold values."""
+
+    learner: Literal["ttd", "ga_rl", "dqn"] = "ttd"  # which learning loop
+    seed: int = 0  # seeds everything: torch, numpy, the env, the policy, the GA
+    som: str = "default"  # state mapper: "default" (shipped) or a path to a SOM file
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ttd: TTDConfig = field(default_factory=TTDConfig)
+    boltzmann: BoltzmannConfig = field(default_factory=BoltzmannConfig)
+    ga: GAConfig = field(default_factory=GAConfig)
+    convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
+    advice: AdviceConfig = field(default_factory=AdviceConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+    test: TestConfig = field(default_factory=TestConfig)

@@ -37,6 +37,7 @@ class GAConfig:
     n_random: int = 6  # random chromosomes (with P_SM advice actions when advice is on)
     solve_steps: int = 100  # a local problem is solved by a chromosome that controls the robot this long
     max_generations: int = 30  # give the local problem up after this many generations
+    patience: int = 5  # ... or once the best fitness has not improved for this many generations (0: never)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
     crossover_eps: float = 1e-6  # ε in the crossover swap probability
     fitness_eps: float = 1e-3  # added to every fitness in the selection
@@ -50,8 +51,8 @@ class GAConfig:
         if self.n_greedy + self.n_random > self.population:
             raise ConfigError(f"ga: n_greedy + n_random ({self.n_greedy + self.n_random}) exceeds the population "
                               f"({self.population})")
-        if self.solve_steps < 1 or self.max_generations < 1:
-            raise ConfigError("ga: solve_steps and max_generations must be >= 1")
+        if self.solve_steps < 1 or self.max_generations < 1 or self.patience < 0:
+            raise ConfigError("ga: solve_steps and max_generations must be >= 1, patience >= 0")
         if self.q_ceiling >= 0:
             raise ConfigError(f"ga.q_ceiling: expected a negative number, found {self.q_ceiling}")
 
@@ -150,12 +151,13 @@ def select_parents(fitness: torch.Tensor, n: int, generator: torch.Generator, ep
 def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: torch.Tensor | None, cfg: GAConfig,
                    generator: torch.Generator, n_base: int | None = None,
                    advice_prob: torch.Tensor | None = None) -> torch.Tensor:
-    """The next population [P, S]: ``n_greedy`` greedy chromosomes, ``n_random`` random ones, and
-    the rest bred from ``population`` by fitness-proportional selection, Q-aware crossover and
-    Q-biased mutation. With no previous population (the first), the rest are random too."""
+    """The next population [P, S], in evaluation order: ``n_greedy`` greedy chromosomes, then the
+    ``n_bred`` bred from ``population`` by fitness-proportional selection, Q-aware crossover and
+    Q-biased mutation, then ``n_random`` random ones. With no previous population (the first), the
+    bred ones are random too."""
     S, A = q.shape
     parts = [greedy_chromosome(q)[None].expand(cfg.n_greedy, S)]
-    parts.append(random_chromosomes(cfg.n_random, S, A, generator, n_base, advice_prob))
+    randoms = random_chromosomes(cfg.n_random, S, A, generator, n_base, advice_prob)
     n_bred = cfg.n_bred
     if population is None or fitness is None:
         parts.append(random_chromosomes(n_bred, S, A, generator, n_base, advice_prob))
@@ -167,4 +169,5 @@ def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: to
             children.extend(crossover(q, population[i], population[j], generator, cfg.crossover_eps))
         bred = torch.stack(children[:n_bred])
         parts.append(mutate(q, bred, generator, cfg.q_ceiling))
+    parts.append(randoms)
     return torch.cat(parts).long()

@@ -47,27 +47,39 @@ class ConstantPolicy(TensorDictModuleBase):
 class ControllerPolicy(TensorDictModuleBase):
     """A sonar -> angular velocity controller, snapped to the nearest action of A.
 
-    With ``perturb`` > 0, each step takes a uniformly random action with that probability (used to
-    spread sonar datasets around the controller's path).
+    With ``perturb`` > 0, each robot starts, with that probability at each step, a burst of
+    ``burst`` = (shortest, longest) steps of one random action (used to spread sonar datasets around
+    the controller's path: the robot leaves its line and comes back). ``burst=(1, 1)`` gives single
+    random steps.
     """
 
     in_keys = ["sonar"]
     out_keys = ["action"]
 
-    def __init__(self, controller: nn.Module, action_values: torch.Tensor, perturb: float = 0.0, seed: int = 0):
+    def __init__(self, controller: nn.Module, action_values: torch.Tensor, perturb: float = 0.0,
+                 burst: tuple[int, int] = (1, 1), seed: int = 0):
         super().__init__()
         self.controller = controller
         self.register_buffer("action_values", torch.as_tensor(action_values, dtype=torch.float32))
         self.perturb = float(perturb)
+        self.burst = (int(burst[0]), int(burst[1]))
         self.generator = torch.Generator().manual_seed(seed)
+        self._left: torch.Tensor | None = None
+        self._random: torch.Tensor | None = None
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         action = nearest_action(self.controller(td.get("sonar")), self.action_values)
         if self.perturb > 0:
-            shape = action.shape
-            flip = torch.rand(shape, generator=self.generator) < self.perturb
-            rand = torch.randint(len(self.action_values), shape, generator=self.generator)
-            action = torch.where(flip, rand, action)
+            shape, g = action.shape, self.generator
+            if self._left is None or self._left.shape != shape:
+                self._left = torch.zeros(shape, dtype=torch.long)
+                self._random = torch.zeros(shape, dtype=torch.long)
+            start = (self._left == 0) & (torch.rand(shape, generator=g) < self.perturb)
+            length = torch.randint(self.burst[0], self.burst[1] + 1, shape, generator=g)
+            self._left = torch.where(start, length, self._left)
+            self._random = torch.where(start, torch.randint(len(self.action_values), shape, generator=g), self._random)
+            action = torch.where(self._left > 0, self._random, action)
+            self._left = (self._left - 1).clamp(min=0)
         td.set("action", action)
         return td
 
@@ -112,9 +124,11 @@ class BoltzmannPolicy(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         s = td.get("state")
-        p = boltzmann_probabilities(self.q.detach()[s], self.temperature[s])
-        action = torch.multinomial(p.reshape(-1, p.shape[-1]), 1, generator=self.generator).reshape(s.shape)
-        self.temperature[s] = torch.clamp(self.temperature[s] * self.decay, min=self.floor)
+        t = self.temperature[s]
+        p = boltzmann_probabilities(self.q.detach()[s], t)
+        u = torch.rand((*s.shape, 1), generator=self.generator)  # inverse-CDF sampling
+        action = (p.cumsum(-1) < u).sum(-1).clamp(max=p.shape[-1] - 1)
+        self.temperature[s] = torch.clamp(t * self.decay, min=self.floor)
         td.set("action", action)
         return td
 

@@ -50,8 +50,12 @@ def grid_coordinates(rows: int, cols: int) -> torch.Tensor:
 
 
 def winners(x: torch.Tensor, weight: torch.Tensor, k: int = 1) -> torch.Tensor:
-    """Best-matching units of x [N, D] among weight [U, D]: [N] (k = 1) or [N, k], nearest first."""
-    d = torch.cdist(x, weight)
+    """Best-matching units of x [N, D] among weight [U, D]: [N] (k = 1) or [N, k], nearest first.
+
+    Ranks |w|² − 2 x·w, which orders the units as the distance |x − w| does (|x|² is the same for
+    every unit): one matrix product, fast for one sample and for a million.
+    """
+    d = torch.addmm((weight * weight).sum(-1)[None, :], x, weight.T, alpha=-2.0)
     if k == 1:
         return d.argmin(-1)
     return d.topk(k, dim=-1, largest=False).indices
@@ -389,13 +393,14 @@ class SonarToState(Transform):
 
 def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,
                       config: SomConfig | None = None) -> TwoLayerSOM:
-    """Collect ``steps`` readings in the training world (scripted wall follower with 20 % random
-    actions, noisy profile) and train the default two-layer SOM on them; deterministic in ``seed``."""
+    """Collect ``steps`` readings in the training world (the scripted wall follower with bursts of
+    random actions, noisy profile; :func:`~torch_garl.collect.collect_sonar` defaults) and train the
+    default two-layer SOM on them; deterministic in ``seed``."""
     from .collect import collect_sonar
 
-    sonar, _ = collect_sonar("training", steps, robots=16, perturb=0.2, profile="noisy", seed=seed)
+    sonar, _ = collect_sonar("training", steps, robots=16, profile="noisy", seed=seed)
     som = TwoLayerSOM(config or SomConfig(seed=seed)).fit(torch.as_tensor(sonar))
     if out is not None:
-        save_som(som, out, meta={"data": f"collect_sonar('training', {steps}, robots=16, perturb=0.2, "
-                                         f"profile='noisy', seed={seed})"})
+        save_som(som, out, meta={"data": f"collect_sonar('training', {steps}, robots=16, profile='noisy', "
+                                         f"seed={seed})"})
     return som

@@ -44,30 +44,42 @@ class RobotBodies:
             seg.elasticity = 0.0
             seg.collision_type = _WALL_TYPE
             space.add(seg)
-        robot_filter = pymunk.ShapeFilter(group=1, categories=ROBOT_CATEGORY, mask=WALL_CATEGORY)
+        self._robot_filter = pymunk.ShapeFilter(group=1, categories=ROBOT_CATEGORY, mask=WALL_CATEGORY)
         self._command: list[tuple[float, float]] = [(0.0, 0.0)] * batch
-        self.bodies: list[pymunk.Body] = []
-        for i in range(batch):
-            body = pymunk.Body(1.0, math.inf)
-            body.velocity_func = self._velocity_func(i)
-            shape = pymunk.Circle(body, radius)
-            shape.filter = robot_filter
-            shape.friction = 0.0
-            shape.elasticity = 0.0
-            shape.collision_type = _ROBOT_TYPE
-            space.add(body, shape)
-            self.bodies.append(body)
         self.space = space
+        self.bodies: list[pymunk.Body] = []
+        self.shapes: list[pymunk.Circle] = []
+        for i in range(batch):
+            body, shape = self._new_robot(i)
+            self.bodies.append(body)
+            self.shapes.append(shape)
         self.wall_filter = pymunk.ShapeFilter(mask=WALL_CATEGORY)
-        self._index = {body.id: i for i, body in enumerate(self.bodies)}
         self._contact = np.zeros(batch, dtype=bool)
         space.on_collision(_ROBOT_TYPE, _WALL_TYPE, pre_solve=self._touch)
         self.heading = np.zeros(batch)
         self._buffer = pb.Buffer()
-        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, self._buffer)
-        order = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).tolist()  # includes the static body
+        self._reindex()
+
+    def _new_robot(self, i: int) -> tuple[pymunk.Body, pymunk.Circle]:
+        body = pymunk.Body(1.0, math.inf)
+        body.velocity_func = self._velocity_func(i)
+        shape = pymunk.Circle(body, self.radius)
+        shape.filter = self._robot_filter
+        shape.friction = 0.0
+        shape.elasticity = 0.0
+        shape.collision_type = _ROBOT_TYPE
+        self.space.add(body, shape)
+        return body, shape
+
+    def _reindex(self) -> None:
+        """Map pymunk's body records (batch API order, static body included) to robot indices."""
+        self._index = {body.id: i for i, body in enumerate(self.bodies)}
+        self._buffer.clear()
+        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, self._buffer)
+        order = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).tolist()
         self._rows = np.array([k for k, body_id in enumerate(order) if body_id in self._index])
         self._order = np.array([self._index[order[k]] for k in self._rows])  # record row -> robot index
+        self._stale = False
 
     def _velocity_func(self, i: int):
         command = self._command
@@ -87,6 +99,8 @@ class RobotBodies:
         """[B, 2] body centres."""
         if self.batch <= _SMALL_BATCH:
             return np.array([tuple(body.position) for body in self.bodies])
+        if self._stale:
+            self._reindex()
         self._buffer.clear()
         pb.get_space_bodies(self.space, pb.BodyFields.POSITION, self._buffer)
         xy = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
@@ -106,8 +120,21 @@ class RobotBodies:
             velocity = (speed * math.cos(h), speed * math.sin(h))
             body.velocity = velocity
             self._command[i] = velocity
-            self.space.reindex_shapes_for_body(body)
+            self._forget_contacts(i)
             self.heading[i] = h
+
+    def _forget_contacts(self, i: int) -> None:
+        """A teleported robot gets a new pymunk body: none of the old one's contact history (cached
+        arbiters, the solver's bias velocity) may carry over, or a run would depend on where the robot
+        was before (and a resumed run would not repeat an uninterrupted one)."""
+        old_body, old_shape = self.bodies[i], self.shapes[i]
+        self.space.remove(old_body, old_shape)
+        body, shape = self._new_robot(i)
+        body.position, body.velocity = old_body.position, old_body.velocity
+        self.bodies[i], self.shapes[i] = body, shape
+        del self._index[old_body.id]
+        self._index[body.id] = i
+        self._stale = True
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Everything that determines the next steps: positions [B, 2], unwrapped headings [B],
@@ -122,13 +149,15 @@ class RobotBodies:
             body.position = tuple(state["xy"][k].tolist())
             body.velocity = tuple(state["velocity"][k].tolist())
             self._command[i] = tuple(state["command"][k].tolist())
-            self.space.reindex_shapes_for_body(body)
+            self._forget_contacts(i)
             self.heading[i] = state["heading"][k]
 
     def _velocities(self) -> np.ndarray:
         """[B, 2] body velocities."""
         if self.batch <= _SMALL_BATCH:
             return np.array([tuple(body.velocity) for body in self.bodies]).reshape(self.batch, 2)
+        if self._stale:
+            self._reindex()
         self._buffer.clear()
         pb.get_space_bodies(self.space, pb.BodyFields.VELOCITY, self._buffer)
         v = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
@@ -143,6 +172,8 @@ class RobotBodies:
                 vx, vy = body.velocity
                 body.velocity = (vx + dx, vy + dy)
             return
+        if self._stale:
+            self._reindex()
         self._buffer.clear()
         pb.get_space_bodies(self.space, pb.BodyFields.VELOCITY, self._buffer)
         records = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2).copy()

@@ -1,0 +1,30 @@
+# GA + RL (paper §2-4, §5.2; SPEC §5): greedy policy until a local problem, a GA of whole policies
+# solves it from the common start pose, every step feeds TTD(lambda, m).
+learner: ga_rl
+seed: 0
+som: default
+env:
+  world: training
+  profile: noisy
+ttd:
+  beta: 0.35
+  lmbda: 0.8
+  gamma: 0.95
+  m: 30
+ga:
+  population: 20            # 1 greedy + 6 random + 13 bred (paper §5.2)
+  n_greedy: 1
+  n_random: 6
+  solve_steps: 100          # a chromosome that controls the robot 100 steps (30 s) solves the problem
+  max_generations: 30
+  patience: 5               # give up early when the best fitness stalls this many generations
+convergence:
+  window: 2000
+  max_steps: 100000
+logging:
+  logger: csv
+  log_every: 1000
+  checkpoint_every: 10000
+test:
+  world: testing
+  minutes: 10.0

@@ -1,0 +1,114 @@
+"""The GA operators of paper §4 / SPEC §5 on crafted Q-tables, the population's composition, and
+batched chromosome evaluation."""
+
+import math
+
+import pytest
+import torch
+
+from torch_garl import ga
+from torch_garl.ga import GAConfig
+
+
+Q_ROW = torch.tensor([[-0.9, -0.2, -0.5, -0.5, -1.4, -0.05]])  # one state, six actions
+
+
+@pytest.mark.parametrize("action, n1", [(5, 1), (1, 2), (2, 4), (3, 4), (0, 5), (4, 6)])
+def test_mutation_probability_is_n1_over_n1_plus_n2(action, n1):
+    chrom = torch.tensor([action])
+    # N1 = #{a : Q(s,a) >= Q(s,pi(s))} (pi(s) included), N2 = the rest; N1 + N2 = 6
+    assert ga.mutation_probability(Q_ROW, chrom).item() == pytest.approx(n1 / 6)
+
+
+def test_replacement_probabilities_sum_to_one_and_rank_like_q():
+    chrom = torch.tensor([2])
+    ps = ga.replacement_probabilities(Q_ROW, chrom)[0]
+    assert ps.sum().item() == pytest.approx(1.0, abs=1e-6)
+    order_q = torch.argsort(Q_ROW[0], descending=True)
+    order_p = torch.argsort(ps, descending=True)
+    assert torch.equal(order_q, order_p)
+    expected = torch.softmax(Q_ROW[0, 2] / Q_ROW[0], 0)  # Eq. 3
+    assert torch.allclose(ps, expected)
+
+
+def test_q_of_zero_is_guarded():
+    q = torch.tensor([[0.0, -0.5, -1.0]])
+    ps = ga.replacement_probabilities(q, torch.tensor([1]), ceiling=-1e-6)[0]
+    assert torch.isfinite(ps).all() and ps.sum().item() == pytest.approx(1.0, abs=1e-6)
+    assert ps.argmax().item() == 0  # the action with Q = 0 is the best
+    own_zero = ga.replacement_probabilities(q, torch.tensor([0]))[0]
+    assert torch.isfinite(own_zero).all()
+
+
+def test_crossover_swaps_where_q_values_agree():
+    q = torch.tensor([[-0.5, -0.5, -3.0], [-0.1, -5.0, -0.1]])  # state 0: a0 ~ a1; state 1: a0 vs a1 differ
+    a, b = torch.tensor([0, 0]), torch.tensor([1, 1])
+    g = torch.Generator().manual_seed(0)
+    swaps = torch.zeros(2)
+    for _ in range(400):
+        c1, c2 = ga.crossover(q, a, b, g)
+        assert torch.equal(torch.sort(torch.stack([c1, c2]), 0).values, torch.stack([a, b]))  # genes are kept
+        swaps += (c1 != a).float()
+    # state 0: |Q diff| = 0 -> swap probability 1; state 1: diff 4.9 of a span 4.9 -> about 0
+    assert swaps[0] == 400 and swaps[1] < 10
+
+
+def test_mutation_rate_follows_q():
+    q = torch.tensor([[-0.1, -1.0, -2.0, -3.0]]).expand(200, 4)
+    g = torch.Generator().manual_seed(1)
+    best = torch.zeros(1, 200, dtype=torch.long)
+    worst = torch.full((1, 200), 3, dtype=torch.long)
+    changed_best = (ga.mutate(q, best, g) != best).float().mean()
+    changed_worst = (ga.mutate(q, worst, g) != worst).float().mean()
+    assert changed_worst > 0.6 and changed_best < 0.25  # P_mut 1 vs 1/4 (and Ps may redraw the same action)
+
+
+def test_new_population_has_the_configured_composition():
+    cfg = GAConfig(population=20, n_greedy=1, n_random=6)
+    g = torch.Generator().manual_seed(0)
+    q = -torch.rand(220, 9, generator=g)
+    first = ga.new_population(q, None, None, cfg, g)
+    assert first.shape == (20, 220) and first.dtype == torch.long
+    assert torch.equal(first[0], q.argmax(-1))
+    fitness = torch.arange(20).float()
+    nxt = ga.new_population(q, first, fitness, cfg, g)
+    assert nxt.shape == (20, 220) and torch.equal(nxt[0], q.argmax(-1))
+    assert cfg.n_bred == 13
+    # the bred chromosomes come from the fittest parents: they share more genes with them than random ones do
+    parent = first[-1]
+    bred_overlap = (nxt[1:14] == parent).float().mean()
+    random_overlap = (nxt[14:] == parent).float().mean()
+    assert bred_overlap > random_overlap
+
+
+def test_random_chromosomes_use_p_sm_for_advice():
+    g = torch.Generator().manual_seed(0)
+    p = torch.tensor([0.0, 1.0, 0.5]).repeat_interleave(2000)
+    c = ga.random_chromosomes(1, len(p), 11, g, n_base=9, advice_prob=p)[0]
+    adv = c >= 9
+    assert not adv[:2000].any() and adv[2000:4000].all()
+    assert abs(adv[4000:].float().mean().item() - 0.5) < 0.05
+
+
+def test_p_sm_matches_its_formula():
+    q = torch.tensor([[-1.0, -0.5, -0.2, -0.8], [-0.3, -0.9, -1.0, -0.1], [-0.4, -0.4, -0.4, -0.4]])
+    p = ga.p_sm(q, n_base=2)
+    # (max over advice - min over A*) / (max over A* - min over A*)
+    assert p[0].item() == pytest.approx((-0.2 - -1.0) / (-0.2 - -1.0))
+    assert p[1].item() == pytest.approx((-0.1 - -1.0) / (-0.1 - -1.0))
+    assert p[2].item() == pytest.approx(0.5)  # all equal: the advice actions' share of A*
+    q[1, 3] = -0.95
+    assert ga.p_sm(q, 2)[1].item() == pytest.approx((-0.95 - -1.0) / (-0.3 - -1.0))
+
+
+def test_fitness_proportional_selection():
+    g = torch.Generator().manual_seed(0)
+    idx = ga.select_parents(torch.tensor([0.0, 0.0, 100.0, 0.0]), 500, g)
+    assert (idx == 2).float().mean() > 0.99
+
+
+def test_config_errors():
+    from torch_garl import ConfigError
+
+    with pytest.raises(ConfigError, match="exceeds the population"):
+        GAConfig(population=5, n_greedy=1, n_random=6)

@@ -1,0 +1,154 @@
+"""TTD(λ, m) as specified by Table 1 and SPEC §4: hand-computed windows, λ = 0, the flush, the two
+ways in, and learning a 5-state chain."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torch_garl.ttd import TTDLoss, sequential_update, truncated_returns, ttd_return, ttd_weights
+
+GAMMA, LMBDA, BETA = 0.95, 0.8, 0.35
+
+
+def test_table1_by_hand_m3():
+    # window oldest -> newest: r = (0, -1, 0), u = (-0.5, -0.2, -0.8)
+    # newest: z = 0 + 0.95 * -0.8                             = -0.76
+    # middle: z = -1 + 0.95 * (0.8 * -0.76 + 0.2 * -0.2)       = -1.6156
+    # oldest: z = 0 + 0.95 * (0.8 * -1.6156 + 0.2 * -0.5)      = -1.322856
+    r = torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64)
+    u = torch.tensor([-0.5, -0.2, -0.8], dtype=torch.float64)
+    assert ttd_return(r, u, GAMMA, LMBDA).item() == pytest.approx(-1.322856, abs=1e-9)
+    w_r, w_u = ttd_weights(GAMMA, LMBDA, 3)
+    assert (w_r @ r + w_u @ u).item() == pytest.approx(-1.322856, abs=1e-9)
+    # the loss updates only the oldest entry, once the window holds m = 3: Q += β (z − Q)
+    loss = TTDLoss(4, 2, beta=BETA, lmbda=LMBDA, gamma=GAMMA, m=3)
+    loss.q.data[:] = torch.tensor([[-0.3, -0.9], [-0.9, -0.5], [-0.9, -0.2], [-0.8, -0.9]])
+    before = loss.q.detach().clone()
+    # step 1: s0 a0 -> s1 (u = max Q(s1) = -0.5); step 2: s1 a1 -> s2 (u = -0.2); step 3: s2 a1 -> s3 (u = -0.8)
+    loss.observe(0, 0, 0.0, 1, False)
+    loss.observe(1, 1, -1.0, 2, False)
+    assert torch.equal(loss.q.detach(), before)  # nothing updated before the window is full
+    loss.observe(2, 1, 0.0, 3, False)
+    expected = -0.3 + BETA * (-1.322856 - -0.3)
+    assert loss.q[0, 0].item() == pytest.approx(expected, abs=1e-6)
+    changed = (loss.q.detach() != before).nonzero().tolist()
+    assert changed == [[0, 0]]
+
+
+def test_lambda_zero_is_one_step_q_learning():
+    r = torch.tensor([0.0, -1.0, 0.0, -1.0], dtype=torch.float64)
+    u = torch.tensor([-0.5, -0.2, -0.8, -0.1], dtype=torch.float64)
+    z = truncated_returns(r, u, GAMMA, 0.0, m=3)
+    assert torch.allclose(z, r + GAMMA * u)
+
+
+def test_flush_gives_progressively_shorter_returns():
+    loss = TTDLoss(6, 1, beta=1.0, lmbda=LMBDA, gamma=GAMMA, m=30)  # β = 1: Q becomes z exactly
+    loss.q.data.fill_(-0.5)
+    r = [0.0, 0.0, -1.0, -1.0, -1.0]
+    for t in range(5):
+        loss.observe(t, 0, r[t], t + 1, terminated=(t == 4))  # a failure at the 5th step
+    assert loss.window == 0
+    # each entry's return runs to the end of the trajectory: length 5, 4, 3, 2, 1; u = 0 at the failure
+    u = torch.tensor([-0.5, -0.5, -0.5, -0.5, 0.0], dtype=torch.float64)
+    rr = torch.tensor(r, dtype=torch.float64)
+    for t in range(5):
+        assert loss.q[t, 0].item() == pytest.approx(ttd_return(rr[t:], u[t:], GAMMA, LMBDA).item(), abs=1e-6)
+    assert loss.q[4, 0].item() == pytest.approx(-1.0, abs=1e-6)  # the failing step: r + γ·0
+
+
+def trajectory(T=45, S=7, A=3, seed=0, fail=True):
+    g = torch.Generator().manual_seed(seed)
+    s = torch.randint(S, (T + 1,), generator=g)
+    a = torch.randint(A, (T,), generator=g)
+    r = -(torch.rand(T, generator=g) < 0.3).float()
+    term = torch.zeros(T, dtype=torch.bool)
+    term[-1] = fail
+    return s, a, r, term
+
+
+def test_online_and_batch_paths_agree_on_one_trajectory():
+    s, a, r, term = trajectory()
+    online = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(1))
+    batch = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(1))
+    us = [online.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), bool(term[t]), done=(t == len(a) - 1))
+          for t in range(len(a))]
+    td = TensorDict({"state": s[:-1], "action": a, "next_state_value": torch.tensor(us),
+                     ("next", "reward"): r[:, None], ("next", "state"): s[1:], ("next", "terminated"): term[:, None]},
+                    batch_size=[len(a)])
+    batch.update(td[None])  # one trajectory, time last
+    assert torch.allclose(online.q, batch.q, atol=1e-6)
+
+
+def test_batch_without_recorded_u_agrees_when_the_trajectory_is_shorter_than_m():
+    s, a, r, term = trajectory(T=8)
+    online = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(2))
+    batch = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(2))
+    for t in range(len(a)):
+        online.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), bool(term[t]))
+    td = TensorDict({"state": s[:-1], "action": a, ("next", "reward"): r[:, None], ("next", "state"): s[1:],
+                     ("next", "terminated"): term[:, None]}, batch_size=[len(a)])
+    batch.update(td[None])
+    assert torch.allclose(online.q, batch.q, atol=1e-6)
+
+
+def test_sequential_update_handles_repeated_pairs_like_a_loop():
+    q1 = torch.full((3, 2), -0.5)
+    q2 = q1.clone()
+    s = torch.tensor([0, 1, 0, 0, 2, 1])
+    a = torch.tensor([1, 0, 1, 1, 0, 0])
+    z = torch.tensor([-1.0, -0.2, -0.7, -0.1, -2.0, 0.0])
+    sequential_update(q1, s, a, z, BETA)
+    for i in range(len(s)):
+        q2[s[i], a[i]] += BETA * (z[i] - q2[s[i], a[i]])
+    assert torch.allclose(q1, q2, atol=1e-6)
+
+
+def test_truncated_returns_match_torchrl_td_lambda_over_windows():
+    from torchrl.objectives.value.functional import td_lambda_return_estimate
+
+    g = torch.Generator().manual_seed(3)
+    m, T = 5, 12
+    r = -torch.rand(T, generator=g).double()
+    u = -torch.rand(T, generator=g).double()
+    ours = truncated_returns(r, u, GAMMA, LMBDA, m)
+    for t in range(T - m + 1):
+        done = torch.zeros(m, 1, dtype=torch.bool)
+        done[-1] = True  # truncate the window: bootstrap from u at its end
+        est = td_lambda_return_estimate(GAMMA, LMBDA, u[t:t + m, None], r[t:t + m, None], done,
+                                        torch.zeros(m, 1, dtype=torch.bool), time_dim=-2)
+        assert est[0, 0].item() == pytest.approx(ours[t].item(), abs=1e-9)
+
+
+def test_the_torchrl_loss_matches_the_update_for_pairs_seen_once():
+    s, a, r, term = trajectory(T=6, S=20, A=4, seed=5)
+    s = torch.arange(7)  # all pairs distinct
+    loss = TTDLoss(20, 4, m=3, generator=torch.Generator().manual_seed(0))
+    ref = TTDLoss(20, 4, m=3, generator=torch.Generator().manual_seed(0))
+    td = TensorDict({"state": s[:-1], "action": a, ("next", "reward"): r[:, None], ("next", "state"): s[1:],
+                     ("next", "terminated"): term[:, None]}, batch_size=[6])[None]
+    out = loss(td)
+    assert out["loss_ttd"].requires_grad
+    opt = torch.optim.SGD([loss.q], lr=BETA * 6)  # the loss is a mean over 6 steps: lr 6β gives β per pair
+    opt.zero_grad()
+    out["loss_ttd"].backward()
+    opt.step()
+    ref.update(td)
+    assert torch.allclose(loss.q, ref.q, atol=1e-6)
+
+
+def test_ttd_learns_the_optimal_policy_of_a_five_state_chain():
+    """States 0..4; action 1 moves right, action 0 left; every step costs r = -1 until state 4 is
+    reached (r = 0, the episode ends). The optimal greedy policy goes right everywhere."""
+    g = torch.Generator().manual_seed(0)
+    loss = TTDLoss(5, 2, beta=0.35, lmbda=0.8, gamma=0.95, m=4, generator=torch.Generator().manual_seed(4))
+    s = 0
+    for _ in range(4000):
+        a = int(torch.randint(2, (1,), generator=g))
+        s2 = min(s + 1, 4) if a == 1 else max(s - 1, 0)
+        goal = s2 == 4
+        loss.observe(s, a, 0.0 if goal else -1.0, s2, terminated=goal)
+        s = 0 if goal else s2
+    greedy = loss.q.detach().argmax(-1)
+    assert greedy[:4].tolist() == [1, 1, 1, 1]
+    assert loss.q[3, 1].item() == pytest.approx(0.0, abs=0.05)  # one step from the goal: r = 0, u = 0

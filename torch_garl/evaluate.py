@@ -1,0 +1,110 @@
+"""The test of SPEC §7: a final greedy policy runs in the testing world for 10 simulated minutes
+from each of its start poses, without learning, and is scored."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from .config import RunConfig
+from .runs import RunDir
+
+__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run"]
+
+
+class ActionTablePolicy(TensorDictModuleBase):
+    """A fixed policy: action = table[state] (e.g. the greedy table of a finished run)."""
+
+    in_keys = ["state"]
+    out_keys = ["action"]
+
+    def __init__(self, table: torch.Tensor):
+        super().__init__()
+        self.register_buffer("table", torch.as_tensor(table, dtype=torch.long))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set("action", self.table[td.get("state")])
+        return td
+
+
+@torch.no_grad()
+def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5) -> tuple[dict, dict]:
+    """Run ``policy`` in ``env`` (batched, one robot per start pose of its world) for ``minutes``
+    from each start pose; failures restart the robot as in training. Returns (metrics, trajectories).
+
+    Metrics, over all start poses and per pose: failures per 10 min, fraction of steps with r = 0,
+    mean |d_right − D*|, bumper contacts, metres travelled while r = 0 ("along walls").
+    """
+    base = env.base_env if hasattr(env, "base_env") else env
+    starts = torch.as_tensor(base.world.start_poses, dtype=torch.float32)
+    steps = int(round(minutes * 60.0 / base.config.control_period))
+    td0 = env.reset(pose=starts)
+    traj = env.rollout(steps, policy, auto_reset=True, tensordict=td0, break_when_any_done=False)
+    nxt = traj.get("next")
+    reward = nxt.get("reward").squeeze(-1).numpy()  # [K, T]
+    failure = nxt.get("failure").squeeze(-1).numpy()
+    bumper = nxt.get("bumper").squeeze(-1).numpy()
+    d_right = nxt.get("d_right").squeeze(-1).numpy()
+    step_len = base.config.linear_velocity * base.config.control_period
+    per10 = 10.0 / minutes
+    per_pose = []
+    for k in range(len(starts)):
+        per_pose.append({
+            "start_pose": [round(float(v), 4) for v in starts[k].tolist()],
+            "failures_per_10min": float(failure[k].sum() * per10),
+            "fraction_r0": float((reward[k] == 0).mean()),
+            "mean_abs_d_right_error": float(np.abs(d_right[k] - target).mean()),
+            "bumper_contacts": int(bumper[k].sum()),
+            "metres_along_walls": float((reward[k] == 0).sum() * step_len),
+        })
+    metrics = {
+        "world": base.world.name,
+        "minutes_per_start": minutes,
+        "start_poses": len(starts),
+        "failures_per_10min": float(failure.sum() * per10 / len(starts)),
+        "fraction_r0": float((reward == 0).mean()),
+        "mean_abs_d_right_error": float(np.abs(d_right - target).mean()),
+        "bumper_contacts": int(bumper.sum()),
+        "metres_along_walls": float((reward == 0).sum() * step_len),
+        "per_start_pose": per_pose,
+    }
+    trajectories = {
+        "pose": traj.get("pose").numpy(), "next_pose": nxt.get("pose").numpy(), "sonar": traj.get("sonar").numpy(),
+        "action": traj.get("action").numpy(), "reward": reward, "failure": failure, "bumper": bumper,
+    }
+    return metrics, trajectories
+
+
+def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None) -> tuple[dict, Path]:
+    """Test the final policy of run directory ``run`` (SPEC §7); writes ``eval_<world>.json`` and the
+    trajectories ``eval_<world>.npz`` there. Returns (metrics, json path)."""
+    from .export import read_policy_file
+    from .learners.base import make_advice_blocks, make_learner_env
+    from .som import load_som
+    from .errors import RunDirError
+
+    rd = RunDir(run)
+    cfg: RunConfig = rd.read_config()
+    if not rd.policy_file.exists():
+        raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
+    tensors, _ = read_policy_file(rd.policy_file)
+    som = load_som(rd.path / "som.pt") if (rd.path / "som.pt").exists() else load_som(cfg.som)
+    world = world or cfg.test.world
+    minutes = minutes or cfg.test.minutes
+    env_probe = make_learner_env(cfg, som, make_advice_blocks(cfg), world=world)
+    k = len(env_probe.base_env.world.start_poses)
+    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world)
+    metrics, traj = test_policy(env, ActionTablePolicy(tensors["greedy"]), minutes=minutes)
+    metrics["run"] = str(rd.path)
+    name = Path(world).stem
+    out = rd.path / f"eval_{name}.json"
+    out.write_text(json.dumps(metrics, indent=2))
+    from .trajectory import save_trajectory
+
+    save_trajectory(rd.path / f"eval_{name}.npz", traj, {"world": world, "run": str(rd.path), "policy": "greedy"})
+    return metrics, out

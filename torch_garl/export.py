@@ -1,0 +1,212 @@
+"""Policies as tensors: ``save_policy`` writes a learned controller (both SOM layers, the
+pre-processing constants, the greedy action table, the Q-table, the actions' angular velocities,
+the advice parameters) with JSON metadata, as a plain ``torch.save`` dict of tensors and strings or
+as safetensors; ``load_policy`` returns an ``nn.Module`` mapping sonar [*, 16] to rad/s.
+
+Nothing in the file is a pickled object: ``torch.load(path, weights_only=True)`` reads it with
+torch alone. Tensor names (all float32 unless said):
+
+| name | shape | meaning |
+|---|---|---|
+| ``front_weight``, ``right_weight`` | [U1, 5], [U1, 4] | layer-1 SOM weights (front, right groups) |
+| ``front_index``, ``right_index`` | [5], [4] (int64) | which sonars feed each group |
+| ``clip`` | [2] | readings are clipped to [clip[0], clip[1]] and scaled to [0, 1] |
+| ``state_table`` | [U1 · U1] (int64) | layer-2 state of each pair of layer-1 winners (front · U1 + right) |
+| ``layer2_weight`` | [S, 4] | layer-2 SOM weights (the table is derived from them) |
+| ``greedy`` | [S] (int64) | argmax_a Q(s, a): the action index in A* of each state |
+| ``q`` | [S, A*] | the Q-table |
+| ``action_values`` | [A] | angular velocity (rad/s) of each base action |
+| ``advice_alpha`` | [J] | gain of each advice block (J = A* − A); the fuzzy rules are in the metadata |
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from .errors import ExportError
+
+__all__ = ["save_policy", "load_policy", "read_policy_file", "ExportedPolicy", "POLICY_FORMAT", "POLICY_VERSION"]
+
+POLICY_FORMAT = "torch_garl.policy"
+POLICY_VERSION = 1
+_REQUIRED = ("front_weight", "right_weight", "front_index", "right_index", "clip", "state_table", "layer2_weight",
+             "greedy", "q", "action_values", "advice_alpha")
+
+
+def policy_tensors(som, q: torch.Tensor, action_values: torch.Tensor, advice=()) -> dict[str, torch.Tensor]:
+    """The tensors of a policy (see the module docstring)."""
+    q = q.detach().float().contiguous()
+    return {
+        "front_weight": som.front.weight.detach().float().contiguous(),
+        "right_weight": som.right.weight.detach().float().contiguous(),
+        "front_index": som.front_index.clone(),
+        "right_index": som.right_index.clone(),
+        "clip": som.clip.clone(),
+        "state_table": som.table.clone(),
+        "layer2_weight": som.layer2.weight.detach().float().contiguous(),
+        "greedy": q.argmax(-1),
+        "q": q,
+        "action_values": torch.as_tensor(action_values, dtype=torch.float32).clone(),
+        "advice_alpha": torch.tensor([float(b.alpha) for b in advice], dtype=torch.float32),
+    }
+
+
+def _metadata(config, source: str | None, advice) -> dict:
+    from . import __version__
+    from .config import to_dict
+
+    fuzzy = None
+    if advice:
+        fuzzy = advice[0].controller.config.to_dict() if hasattr(advice[0].controller.config, "to_dict") else None
+    return {"format": POLICY_FORMAT, "version": POLICY_VERSION, "torch_garl": __version__,
+            "source_run": source, "config": to_dict(config) if config is not None else None,
+            "advice_limit": float(advice[0].limit) if advice else None, "fuzzy": fuzzy}
+
+
+def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.Tensor, advice=(), config=None,
+                source: str | None = None, fmt: str | None = None) -> Path:
+    """Write a policy file atomically; ``fmt`` is ``"pt"`` or ``"safetensors"`` (default: by suffix)."""
+    from .runs import atomic_torch_save
+
+    path = Path(path)
+    fmt = fmt or ("safetensors" if path.suffix == ".safetensors" else "pt")
+    tensors = policy_tensors(som, q, action_values, advice)
+    meta = _metadata(config, source, advice)
+    if fmt == "safetensors":
+        try:
+            from safetensors.torch import save_file
+        except ImportError:
+            raise ExportError("--format safetensors needs the safetensors package: pip install 'torch_garl[safetensors]'") from None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        save_file(tensors, str(tmp), metadata={"torch_garl": json.dumps(meta)})
+        tmp.replace(path)
+        return path
+    if fmt != "pt":
+        raise ExportError(f"unknown export format {fmt!r}; expected 'pt' or 'safetensors'")
+    return atomic_torch_save({"format": POLICY_FORMAT, "version": POLICY_VERSION, "metadata": json.dumps(meta),
+                              "tensors": tensors}, path)
+
+
+def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
+    """(tensors, metadata) of a policy file, checked: format, version, every tensor, their shapes."""
+    path = Path(path)
+    if not path.exists():
+        raise ExportError(f"{path}: policy file not found")
+    try:
+        if path.suffix == ".safetensors":
+            from safetensors import safe_open
+
+            with safe_open(str(path), framework="pt") as fh:
+                tensors = {k: fh.get_tensor(k) for k in fh.keys()}
+                meta = json.loads((fh.metadata() or {}).get("torch_garl", "{}"))
+        else:
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+            if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+                raise ExportError(f"{path}: not a torch_garl policy file")
+            if payload.get("version") != POLICY_VERSION:
+                raise ExportError(f"{path}: policy format version {payload.get('version')!r}; "
+                                  f"this torch_garl reads version {POLICY_VERSION}")
+            tensors, meta = payload.get("tensors"), json.loads(payload.get("metadata") or "{}")
+    except ExportError:
+        raise
+    except Exception as exc:  # truncated or foreign files fail in many ways
+        raise ExportError(f"{path}: not a readable policy file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if meta.get("format") != POLICY_FORMAT:
+        raise ExportError(f"{path}: not a torch_garl policy file (metadata format {meta.get('format')!r})")
+    if meta.get("version") != POLICY_VERSION:
+        raise ExportError(f"{path}: policy format version {meta.get('version')!r}; this torch_garl reads {POLICY_VERSION}")
+    if not isinstance(tensors, dict):
+        raise ExportError(f"{path}: no tensors")
+    missing = [k for k in _REQUIRED if k not in tensors]
+    if missing:
+        raise ExportError(f"{path}: missing tensor(s) {', '.join(missing)}")
+    _check_shapes(path, tensors)
+    return tensors, meta
+
+
+def _check_shapes(path: Path, t: dict[str, torch.Tensor]) -> None:
+    def bad(msg):
+        return ExportError(f"{path}: {msg}")
+
+    u_f, d_f = t["front_weight"].shape if t["front_weight"].dim() == 2 else (None, None)
+    u_r, d_r = t["right_weight"].shape if t["right_weight"].dim() == 2 else (None, None)
+    if u_f is None or u_r is None:
+        raise bad("front_weight and right_weight must be 2-D")
+    if t["front_index"].shape != (d_f,) or t["right_index"].shape != (d_r,):
+        raise bad(f"front_index / right_index shapes {tuple(t['front_index'].shape)} / {tuple(t['right_index'].shape)} "
+                  f"do not match the weights' {d_f} / {d_r} inputs")
+    if t["clip"].shape != (2,) or not float(t["clip"][0]) < float(t["clip"][1]):
+        raise bad("clip must be [low, high] with low < high")
+    S = t["layer2_weight"].shape[0]
+    if t["state_table"].shape != (u_f * u_r,) or t["state_table"].dtype != torch.int64:
+        raise bad(f"state_table must be int64 [{u_f * u_r}], found {t['state_table'].dtype} {tuple(t['state_table'].shape)}")
+    if int(t["state_table"].min()) < 0 or int(t["state_table"].max()) >= S:
+        raise bad(f"state_table holds states outside 0..{S - 1}")
+    q = t["q"]
+    if q.dim() != 2 or q.shape[0] != S:
+        raise bad(f"q must be [{S}, A*], found {tuple(q.shape)}")
+    A, J = t["action_values"].shape[0], t["advice_alpha"].shape[0]
+    if q.shape[1] != A + J:
+        raise bad(f"q has {q.shape[1]} actions but action_values + advice_alpha give {A} + {J}")
+    if t["greedy"].shape != (S,) or int(t["greedy"].min()) < 0 or int(t["greedy"].max()) >= A + J:
+        raise bad(f"greedy must be [{S}] indices into A* (0..{A + J - 1})")
+    if not all(torch.isfinite(t[k]).all() for k in ("front_weight", "right_weight", "layer2_weight", "q", "action_values")):
+        raise bad("non-finite values in the weights, Q or action values")
+
+
+class ExportedPolicy(nn.Module):
+    """sonar [*, 16] (m) -> angular velocity [*] (rad/s): SOM state, greedy action, its velocity.
+
+    Without advice blocks it is plain tensor code (``torch.jit.script`` and ``torch.export`` work).
+    """
+
+    def __init__(self, tensors: dict[str, torch.Tensor], advice: nn.ModuleList | None = None):
+        super().__init__()
+        for k in _REQUIRED:
+            self.register_buffer(k, tensors[k].clone())
+        self.n_right = int(tensors["right_weight"].shape[0])
+        self.n_base = int(tensors["action_values"].shape[0])
+        self.advice = advice if advice is not None else nn.ModuleList()
+
+    def state(self, sonar: torch.Tensor) -> torch.Tensor:
+        x = (sonar.float().clamp(self.clip[0], self.clip[1]) - self.clip[0]) / (self.clip[1] - self.clip[0])
+        lead = x.shape[:-1]
+        f = x.index_select(-1, self.front_index).reshape(-1, self.front_index.shape[0])
+        r = x.index_select(-1, self.right_index).reshape(-1, self.right_index.shape[0])
+        wf = torch.cdist(f, self.front_weight).argmin(-1)
+        wr = torch.cdist(r, self.right_weight).argmin(-1)
+        return self.state_table[wf * self.n_right + wr].reshape(lead)
+
+    def action(self, sonar: torch.Tensor) -> torch.Tensor:
+        return self.greedy[self.state(sonar)]
+
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        a = self.action(sonar)
+        omega = self.action_values[a.clamp(max=self.n_base - 1)]
+        j = 0
+        for block in self.advice:
+            omega = torch.where(a == self.n_base + j, block(sonar).to(omega.dtype), omega)
+            j += 1
+        return omega
+
+
+def load_policy(path: str | Path) -> ExportedPolicy:
+    """The policy in ``path`` as an ``nn.Module`` (sonar [*, 16] -> rad/s); faults are :class:`ExportError`."""
+    tensors, meta = read_policy_file(path)
+    advice = None
+    if tensors["advice_alpha"].numel():
+        from .advice import AdviceBlock, FuzzyController, parse_fuzzy_dict
+
+        if not meta.get("fuzzy"):
+            raise ExportError(f"{path}: advice actions without the fuzzy controller's rules in the metadata")
+        controller = FuzzyController(parse_fuzzy_dict(meta["fuzzy"], source=str(path)))
+        advice = nn.ModuleList([AdviceBlock(controller, alpha=float(a), limit=float(meta.get("advice_limit") or 0.698))
+                                for a in tensors["advice_alpha"].tolist()])
+    policy = ExportedPolicy(tensors, advice)
+    policy.metadata = meta
+    return policy

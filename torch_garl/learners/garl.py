@@ -1,0 +1,168 @@
+"""GA + RL (paper §2–4, SPEC §5): the greedy policy runs until a local problem; a GA whose
+chromosomes are whole policies solves it from the common start pose; every step feeds TTD."""
+
+from __future__ import annotations
+
+import torch
+
+from .. import ga
+from ..policy import GreedyPolicy, PopulationPolicy
+from .base import Learner, make_learner_env
+
+__all__ = ["GARLLearner", "evaluate_population"]
+
+
+def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, solve_steps: int):
+    """Run chromosomes [P, S] side by side in the batched ``env`` (batch [P]) from one start state,
+    each until it fails or reaches ``solve_steps``. Returns (trajectories [P, T] with ``mask`` of the
+    steps each chromosome executed, fitness [P] = steps before its failure or ``solve_steps``,
+    executed steps [P], which chromosomes reached ``solve_steps`` without failing [P] bool)."""
+    td0 = env.reset(snapshot=start_snapshot)
+    traj = env.rollout(solve_steps, PopulationPolicy(population), auto_reset=False, tensordict=td0,
+                       break_when_all_done=True)
+    term = traj.get(("next", "terminated")).squeeze(-1)  # [P, T]
+    P, T = term.shape
+    failed = term.any(1)
+    first = torch.where(failed, term.float().argmax(1), torch.full((P,), T - 1))
+    executed = first + 1
+    solved = ~failed & (executed >= solve_steps)
+    fitness = torch.where(failed, first, executed).float()
+    traj.set("mask", torch.arange(T)[None, :] < executed[:, None])
+    return traj, fitness, executed, solved
+
+
+class GARLLearner(Learner):
+    """Stages (a) greedy until a local problem, (b) GA generations from the common start pose until a
+    chromosome reaches ``solve_steps`` or ``max_generations`` pass, (c) a new population, repeated
+    until the greedy policy runs ``convergence.window`` steps with no failure.
+
+    The chromosomes of a generation run side by side in a batched env (one copy of the world each),
+    in population order as if one after another on one robot: the generation ends at the first
+    chromosome that solves the problem, so only it and those before it count as robot time and feed
+    TTD, trajectory by trajectory in order. After a solution the robot carries on from where the
+    solving chromosome left it (its path included). The GA gives a problem up after
+    ``max_generations``, or earlier when its best fitness has not improved for ``patience``
+    generations (a start pose no chromosome gets away from); the robot is then put back
+    ``env.restart_back`` steps earlier on its path and the greedy policy tries again from there.
+    """
+
+    name = "ga_rl"
+
+    def __init__(self, cfg, run_dir=None, progress=None):
+        super().__init__(cfg, run_dir, progress)
+        self.gcfg = cfg.ga
+        self.ga_env = make_learner_env(cfg, self.som, self.advice, batch_size=(cfg.ga.population,), seed_offset=1000)
+        self.greedy = GreedyPolicy(self.loss.q)
+        self.generator = torch.Generator().manual_seed(cfg.seed + 1)
+        self.n_base = self.env.base_env.n_base_actions
+        self.population: torch.Tensor | None = None
+        self.fitness: torch.Tensor | None = None
+        self.phase = "greedy"
+        self.greedy_steps = 0
+        self.generation = 0
+        self.best = 0.0  # best fitness met on the current local problem
+        self.stalled = 0  # generations since it last improved
+        self.start: dict | None = None
+        self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0)
+
+    def _new_population(self) -> torch.Tensor:
+        q = self.loss.q.detach()
+        advice_prob = ga.p_sm(q, self.n_base) if self.n_actions > self.n_base else None
+        return ga.new_population(q, self.population, self.fitness, self.gcfg, self.generator, n_base=self.n_base,
+                                 advice_prob=advice_prob)
+
+    def _iterate(self) -> None:
+        if self.phase == "greedy":
+            failed = self.step_online(self.greedy)
+            self.greedy_steps += 1
+            if not failed:
+                self.converged = self.greedy_steps >= self.cfg.convergence.window
+                return
+            self.log({"train/greedy_steps": self.greedy_steps})
+            self.events["local_problems"] += 1
+            self.start = self.env.base_env.snapshot()  # the robot is at its restart pose: the common start
+            self.population = self._new_population()
+            self.phase, self.generation, self.greedy_steps = "ga", 0, 0
+            return
+        self._generation()
+
+    def _generation(self) -> None:
+        g = self.gcfg
+        traj, fitness, executed, solved = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
+        first = int(solved.nonzero()[0]) if solved.any() else None
+        ran = g.population if first is None else first + 1
+        traj.get("mask")[ran:] = False  # one robot would stop at the first solution
+        executed[ran:] = 0
+        budget = self.cfg.convergence.max_steps - self.steps
+        if int(executed.sum()) > budget:  # the budget ends inside this generation: keep what fits, in order
+            cum = torch.cumsum(executed, 0)
+            executed = torch.clamp(executed - torch.clamp(cum - budget, min=0), min=0)
+            traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
+            first = None
+        self.loss.update(traj)
+        n = int(executed.sum())
+        self.steps += n
+        self.events["ga_steps"] += n
+        self.events["generations"] += 1
+        self.generation += 1
+        self.fitness = fitness
+        best = float(fitness[:ran].max())
+        self.stalled = 0 if best > self.best else self.stalled + 1
+        self.best = max(self.best, best)
+        self.log({"ga/generation": self.generation, "ga/best_fitness": float(fitness[:ran].max()),
+                  "ga/mean_fitness": float(fitness[:ran].mean())})
+        if first is not None:
+            self.events["solved"] += 1
+            winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
+            self.td = self.env.reset(snapshot=winner)
+            self._end_problem()
+        elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
+            self.events["given_up"] += 1
+            base = self.env.base_env
+            base.rewind(self.cfg.env.restart_back)
+            self.td = self.env.reset(snapshot=base.snapshot())
+            self._end_problem()
+        else:
+            self.population = self._new_population()
+
+    def _end_problem(self) -> None:
+        self.log({"ga/local_problems": self.events["local_problems"], "ga/solved": self.events["solved"],
+                  "ga/given_up": self.events["given_up"], "ga/generations_used": self.generation})
+        self.population = self._new_population()  # (c): a new population for the next problem
+        self.phase, self.generation, self.greedy_steps = "greedy", 0, 0
+        self.best, self.stalled = 0.0, 0
+        self.start = None
+
+    def _periodic_figures(self) -> dict:
+        return {f"ga/{k}": self.events[k] for k in ("local_problems", "solved", "given_up")}
+
+    def _progress_figures(self) -> dict:
+        return {"min": f"{self.minutes:.1f}", "problems": self.events["local_problems"],
+                "gen": self.events["generations"], "greedy": self.greedy_steps}
+
+    def _extra_state(self) -> dict:
+        ga_base = self.ga_env.base_env
+        return {
+            "phase": self.phase,
+            "greedy_steps": self.greedy_steps,
+            "generation": self.generation,
+            "best": self.best,
+            "stalled": self.stalled,
+            "population": self.population,
+            "fitness": self.fitness,
+            "ga_rng": self.generator.get_state(),
+            "ga_env_rng": ga_base.rng_state(),
+            "start": None if self.start is None else {k: torch.as_tensor(v) for k, v in self.start.items()},
+        }
+
+    def _load_extra_state(self, state: dict) -> None:
+        self.phase = state["phase"]
+        self.greedy_steps = int(state["greedy_steps"])
+        self.generation = int(state["generation"])
+        self.best = float(state["best"])
+        self.stalled = int(state["stalled"])
+        self.population = state["population"]
+        self.fitness = state["fitness"]
+        self.generator.set_state(state["ga_rng"])
+        self.ga_env.base_env.set_rng_state(state["ga_env_rng"])
+        self.start = None if state["start"] is None else {k: v.numpy() for k, v in state["start"].items()}

@@ -1,0 +1,66 @@
+"""The TTD(λ, m) baseline (paper §5.1, SPEC §5): Boltzmann exploration with a temperature per
+state, restarts after failures, and a greedy trial after every 10th failure to test convergence."""
+
+from __future__ import annotations
+
+from ..policy import BoltzmannPolicy, GreedyPolicy
+from .base import Learner
+
+__all__ = ["TTDLearner"]
+
+
+class TTDLearner(Learner):
+    """One robot explores with Boltzmann actions; every step updates Q by TTD (online). After every
+    ``convergence.test_every``-th failure a greedy trial runs (Q still updating); it converges when a
+    trial controls the robot for ``convergence.window`` steps without a failure. Greedy-trial steps
+    are learning steps."""
+
+    name = "ttd"
+
+    def __init__(self, cfg, run_dir=None, progress=None):
+        super().__init__(cfg, run_dir, progress)
+        b = cfg.boltzmann
+        self.explore = BoltzmannPolicy(self.loss.q, t0=b.t0, decay=b.decay, floor=b.floor, seed=cfg.seed)
+        self.greedy = GreedyPolicy(self.loss.q)
+        self.in_trial = False
+        self.trial_steps = 0
+        self.events.update(failures=0, greedy_trials=0, best_trial=0)
+
+    def _iterate(self) -> None:
+        cv = self.cfg.convergence
+        if self.in_trial:
+            failed = self.step_online(self.greedy)
+            self.trial_steps += 1
+            if failed or self.trial_steps >= cv.window:
+                self.events["greedy_trials"] += 1
+                self.events["best_trial"] = max(self.events["best_trial"], self.trial_steps)
+                self.log({"ttd/greedy_trial_steps": self.trial_steps, "train/failures": self.events["failures"]})
+                self.converged = not failed
+                self.in_trial = False
+                self.trial_steps = 0
+            return
+        if self.step_online(self.explore):
+            self.events["failures"] += 1
+            if self.events["failures"] % cv.test_every == 0:
+                self.in_trial = True
+
+    def _periodic_figures(self) -> dict:
+        t = self.explore.temperature
+        visited = t < self.cfg.boltzmann.t0
+        return {"train/failures": self.events["failures"],
+                "ttd/mean_temperature": float(t[visited].mean()) if visited.any() else self.cfg.boltzmann.t0,
+                "ttd/states_visited": int(visited.sum())}
+
+    def _progress_figures(self) -> dict:
+        return {"min": f"{self.minutes:.1f}", "fail": self.events["failures"],
+                "trial": self.trial_steps if self.in_trial else self.events["best_trial"]}
+
+    def _extra_state(self) -> dict:
+        return {"temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state(),
+                "in_trial": self.in_trial, "trial_steps": self.trial_steps}
+
+    def _load_extra_state(self, state: dict) -> None:
+        self.explore.temperature.copy_(state["temperature"])
+        self.explore.generator.set_state(state["explore_rng"])
+        self.in_trial = bool(state["in_trial"])
+        self.trial_steps = int(state["trial_steps"])

@@ -1,0 +1,49 @@
+"""Start, resume and summarise learning runs in run directories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .config import RunConfig
+from .errors import RunDirError
+from .learners import learner_class
+from .runs import RunDir
+from .som import load_som, save_som
+
+__all__ = ["train", "resume"]
+
+
+def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
+    """The config with its SOM read from the run directory's copy (so a resumed run uses the same map)."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, som=str(rd.path / "som.pt"))
+
+
+def train(cfg: RunConfig, out: str | Path, progress=None) -> dict:
+    """Run ``cfg`` into the new run directory ``out``; returns the summary (also in summary.json)."""
+    rd = RunDir(out)
+    if rd.exists():
+        raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} or choose another --out")
+    with rd:
+        rd.write_config(cfg)
+        save_som(load_som(cfg.som), rd.path / "som.pt", meta={"source": cfg.som})
+        learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
+        learner.cfg = cfg
+        return learner.run()
+
+
+def resume(out: str | Path, progress=None) -> dict:
+    """Continue the run in ``out`` from its last checkpoint; ends where an uninterrupted run would."""
+    rd = RunDir(out)
+    with rd:
+        cfg = rd.read_config()
+        summary = rd.read_summary()
+        if summary is not None and not summary.get("stopped"):
+            return summary  # finished already
+        learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
+        if rd.checkpoint_file.exists():
+            learner.load_state_dict(rd.load_checkpoint())
+            rd.truncate_metrics(learner.steps)
+        learner.cfg = cfg
+        return learner.run()
