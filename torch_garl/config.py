@@ -25,6 +25,7 @@ __all__ = [
     "BoltzmannConfig",
     "ConvergenceConfig",
     "AdviceConfig",
+    "DQNConfig",
     "LoggingConfig",
     "TestConfig",
     "RunConfig",
@@ -136,6 +137,32 @@ class AdviceConfig:
 
     alphas: list[float] = field(default_factory=list)  # [] = no advice; [1.0] = advice1; [1.7] = advice2
     fuzzy: str = ""  # fuzzy rule file ("" = the shipped configs/fuzzy.yaml)
+
+
+@dataclass
+class DQNConfig:
+    """TorchRL's stock DQN on the raw sonar (the baseline a user would pick today; issue 7)."""
+
+    hidden: list[int] = field(default_factory=lambda: [64, 64])  # MLP widths from sonar [16] to Q [|A|]
+    lr: float = 1e-3  # Adam learning rate
+    gamma: float = 0.95  # discount (as TTD's)
+    buffer_size: int = 50000  # replay buffer capacity (transitions)
+    batch_size: int = 64  # transitions per gradient step
+    warmup: int = 500  # steps of random actions before learning starts
+    train_every: int = 1  # env steps per gradient step
+    target_update: float = 0.01  # soft target-network update rate (tau)
+    eps_start: float = 1.0  # epsilon-greedy exploration, decayed linearly ...
+    eps_end: float = 0.05
+    eps_steps: int = 20000  # ... over this many steps
+    test_every: int = 10  # a greedy trial after every test_every-th failure (as the TTD learner)
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ConfigError(f"dqn.hidden: expected a list of positive widths, found {self.hidden}")
+        check_positive(self, ["lr", "gamma", "buffer_size", "batch_size", "train_every", "target_update",
+                              "eps_steps", "test_every"], prefix="dqn")
+        if not 0 <= self.eps_end <= self.eps_start <= 1:
+            raise ConfigError("dqn: expected 0 <= eps_end <= eps_start <= 1")
 
 
 @dataclass
@@ -338,5 +365,6 @@ class RunConfig:
     ga: GAConfig = field(default_factory=GAConfig)
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
     advice: AdviceConfig = field(default_factory=AdviceConfig)
+    dqn: DQNConfig = field(default_factory=DQNConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
     test: TestConfig = field(default_factory=TestConfig)
