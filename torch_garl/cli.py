@@ -17,6 +17,8 @@ def _policy(name: str, env, seed: int, perturb: float):
     from .controllers import WallFollower
     from .policy import ConstantPolicy, ControllerPolicy, RandomPolicy
 
+    if name == "fuzzy":  # the env was built with one advice block: always take its action
+        return ConstantPolicy(env.n_base_actions)
     if name == "random":
         return RandomPolicy(env.n_actions, seed=seed)
     if name == "straight":
@@ -39,7 +41,12 @@ def cmd_drive(args) -> int:
     from .env import make_env
     from .trajectory import record, save_trajectory
 
-    env = make_env(args.world, profile=args.profile, seed=args.seed)
+    advice = []
+    if args.policy == "fuzzy":
+        from .advice import load_fuzzy_config, make_advice
+
+        advice = make_advice((args.alpha,), load_fuzzy_config(args.fuzzy))
+    env = make_env(args.world, profile=args.profile, seed=args.seed, som=None, advice=advice)
     policy = _policy(args.policy, env, args.seed, args.perturb)
     traj = record(env, policy, args.steps)
     meta = {"world": str(args.world), "profile": args.profile, "seed": args.seed, "policy": args.policy,
@@ -254,9 +261,15 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import evaluate_run
+    from .evaluate import evaluate_fuzzy, evaluate_run
 
-    metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes)
+    if args.run:
+        metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes)
+    elif args.policy == "fuzzy":
+        metrics, path = evaluate_fuzzy(alpha=args.alpha, world=args.world or "testing", minutes=args.minutes or 10.0,
+                                       out=args.out or f"reports/fuzzy-alpha{args.alpha:g}")
+    else:
+        raise TorchGarlError("evaluate: give --run RUN, or --policy fuzzy [--alpha A]")
     rows = [("world", metrics["world"]), ("start poses", metrics["start_poses"]),
             ("minutes per start pose", metrics["minutes_per_start"]),
             ("failures per 10 min", f"{metrics['failures_per_10min']:.2f}"),
@@ -277,11 +290,31 @@ def cmd_compare(args) -> int:
         state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
         print(f"  {r['config']} seed {r['seed']}: {state} ({r['wall_s']:.0f} s wall)", flush=True)
 
-    seeds = list(range(args.seeds)) if args.seed_list is None else args.seed_list
+    seeds = args.seeds if args.seed_list is None else args.seed_list
     results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
                       evaluate=args.evaluate, backend=args.backend, address=args.address, progress=report)
     print(markdown_table(stats_table(results)))
     print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from .paper import DEFAULT_SEEDS, run_paper
+
+    seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
+                               "ga_rl_advice2": args.advice_seeds, "dqn": args.dqn_seeds}.items() if v is not None}
+    plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
+    print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else ""), flush=True)
+
+    def report(r):
+        state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
+        print(f"  {r['config']} seed {r['seed']}: {state} ({r['wall_s']:.0f} s wall)", flush=True)
+
+    path = run_paper(args.out, seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
+                     address=args.address, progress=report)
+    text = path.read_text()
+    print(text.split("\n\n## ")[0])
+    print(f"-> {path}")
     return 0
 
 
@@ -296,8 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
     p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
     p.add_argument("--steps", type=int, default=1000, help="control steps of 0.3 s (default: 1000)")
-    p.add_argument("--policy", choices=["random", "straight", "wall"], default="wall")
+    p.add_argument("--policy", choices=["random", "straight", "wall", "fuzzy"], default="wall",
+                   help="wall: the scripted follower; fuzzy: the support module's fuzzy controller alone")
     p.add_argument("--perturb", type=float, default=0.0, help="wall policy: probability of a random action")
+    p.add_argument("--alpha", type=float, default=1.0, help="fuzzy policy: the advice gain (1.0 advice1, 1.7 advice2)")
+    p.add_argument("--fuzzy", help="fuzzy policy: rule file (default: the shipped configs/fuzzy.yaml)")
     p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="trajectory file (.npz)")
@@ -331,8 +367,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("evaluate", help="test a run's final policy (SPEC §7) and write its metrics")
-    p.add_argument("--run", required=True, help="run directory")
+    p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
+    p.add_argument("name", choices=["paper"], help="the experiment (paper: Table of §5 and the DQN baseline)")
+    p.add_argument("--out", default="reports/paper", help="report directory (default: reports/paper)")
+    p.add_argument("--quick", action="store_true", help="2 seeds each and smaller budgets (a few minutes)")
+    p.add_argument("--ttd-seeds", type=int, help="TTD seeds (default 6)")
+    p.add_argument("--garl-seeds", type=int, help="GA + RL seeds (default 19)")
+    p.add_argument("--advice-seeds", type=int, help="seeds of each advice variant (default 10)")
+    p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
+    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("evaluate", help="test a run's final policy (SPEC §7), or the fuzzy controller alone")
+    p.add_argument("--run", help="run directory")
+    p.add_argument("--policy", choices=["fuzzy"], help="instead of a run: the fuzzy controller alone")
+    p.add_argument("--alpha", type=float, default=1.0, help="with --policy fuzzy: the advice gain")
+    p.add_argument("--out", help="with --policy fuzzy: where to write the metrics (default: reports/fuzzy-alphaA)")
     p.add_argument("--world", help="world to test in (default: the config's test.world, testing)")
     p.add_argument("--minutes", type=float, help="simulated minutes per start pose (default: 10)")
     p.set_defaults(func=cmd_evaluate)

@@ -14,7 +14,7 @@ from tensordict.nn import TensorDictModuleBase
 from .config import RunConfig
 from .runs import RunDir
 
-__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run"]
+__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy"]
 
 
 class ActionTablePolicy(TensorDictModuleBase):
@@ -108,3 +108,28 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
 
     save_trajectory(rd.path / f"eval_{name}.npz", traj, {"world": world, "run": str(rd.path), "policy": "greedy"})
     return metrics, out
+
+
+def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 10.0, out: str | Path | None = None,
+                   profile: str = "noisy", seed: int = 0, fuzzy: str | None = None) -> tuple[dict, Path | None]:
+    """The SPEC §7 test of the support module's fuzzy controller alone (alpha x theta_fuzzy every step)."""
+    from .advice import load_fuzzy_config, make_advice
+    from .env import make_env
+    from .policy import ConstantPolicy
+    from .sim.world import load_world
+
+    k = len(load_world(world).start_poses)
+    env = make_env(world, batch_size=(k,), profile=profile, seed=seed, som=None,
+                   advice=make_advice((alpha,), load_fuzzy_config(fuzzy)))
+    metrics, traj = test_policy(env, ConstantPolicy(env.n_base_actions), minutes=minutes)
+    metrics["policy"] = f"fuzzy controller alone, alpha {alpha:g}"
+    if out is None:
+        return metrics, None
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"eval_{Path(world).stem}.json"
+    path.write_text(json.dumps(metrics, indent=2))
+    from .trajectory import save_trajectory
+
+    save_trajectory(out / f"eval_{Path(world).stem}.npz", traj, {"world": world, "policy": metrics["policy"]})
+    return metrics, path

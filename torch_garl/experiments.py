@@ -38,6 +38,8 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
         from .evaluate import evaluate_run
 
         evaluate_run(out)
+    if evaluate:
+        summary = {**summary, "test": json.loads((rd.path / "eval_testing.json").read_text())}
     summary = dict(summary)
     summary["config"] = config_name
     summary["run"] = str(out)
@@ -48,38 +50,52 @@ def _label(name: str) -> str:
     return Path(name).stem
 
 
-def compare(configs: list[str], seeds: list[int] | int, out: str | Path, workers: int | None = None,
-            overrides: list[str] = (), evaluate: bool = False, backend: str = "process",
-            address: str | None = None, progress=None) -> list[dict]:
-    """Run every config for every seed (reusing finished runs) and write ``results.json``,
-    ``results.csv``, ``table.md`` and ``learning_times.png`` under ``out``."""
+def _seeds(seeds, config: str) -> list[int]:
+    s = seeds.get(config, 0) if isinstance(seeds, dict) else seeds
+    return list(range(s)) if isinstance(s, int) else list(s)
+
+
+def _overrides(overrides, config: str) -> list[str]:
+    return list(overrides.get(config, ())) if isinstance(overrides, dict) else list(overrides)
+
+
+def compare(configs: list[str], seeds, out: str | Path, workers: int | None = None, overrides=(),
+            evaluate: bool = False, backend: str = "process", address: str | None = None,
+            progress=None) -> list[dict]:
+    """Run every config for its seeds (reusing finished runs) and write ``results.json``,
+    ``results.csv``, ``table.md`` and ``learning_times.png`` under ``out``.
+
+    ``seeds``: a count (seeds 0 .. N-1), a list, or a dict config -> count / list; ``overrides``: a
+    list of key=value for every config, or a dict config -> list. ``backend``: ``process`` (a pool
+    of processes on this machine) or ``ray`` (a Ray cluster at ``address``, or a local one).
+    """
     out = Path(out)
-    seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
-    jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}")) for c in configs for s in seeds]
+    jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))
+            for c in configs for s in _seeds(seeds, c)]
     for c in configs:  # fail fast on a bad config before starting processes
-        _config(c, seeds[0] if seeds else 0, list(overrides))
+        _config(c, 0, _overrides(overrides, c))
     results = []
     if backend == "ray":
         from .distributed import run_jobs_ray
 
-        results = run_jobs_ray(jobs, list(overrides), evaluate, address=address, progress=progress)
+        results = run_jobs_ray(jobs, evaluate, address=address, progress=progress)
     else:
         workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
         if workers == 1:
-            for c, s, path in jobs:
-                results.append(run_one(c, s, path, overrides, evaluate))
+            for c, s, path, ov in jobs:
+                results.append(run_one(c, s, path, ov, evaluate))
                 if progress:
                     progress(results[-1])
         else:
             import multiprocessing as mp
 
             with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-                futures = [pool.submit(run_one, c, s, path, list(overrides), evaluate) for c, s, path in jobs]
+                futures = [pool.submit(run_one, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
                 for f in as_completed(futures):
                     results.append(f.result())
                     if progress:
                         progress(results[-1])
-    order = {(c, s): i for i, (c, s, _) in enumerate(jobs)}
+    order = {(c, s): i for i, (c, s, _, _) in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["config"], r["seed"])])
     write_report(results, out)
     return results

@@ -63,7 +63,9 @@ class GARLLearner(Learner):
         self.best = 0.0  # best fitness met on the current local problem
         self.stalled = 0  # generations since it last improved
         self.start: dict | None = None
-        self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0)
+        self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0, recurrent=0,
+                           adopted_states=0, solution_states=0)
+        self.problem_sites: list[tuple[float, float]] = []  # where local problems started (for recurrences)
 
     def _new_population(self) -> torch.Tensor:
         q = self.loss.q.detach()
@@ -77,10 +79,16 @@ class GARLLearner(Learner):
             self.greedy_steps += 1
             if not failed:
                 self.converged = self.greedy_steps >= self.cfg.convergence.window
+                if self.converged:
+                    self.log({"train/greedy_run": self.greedy_steps})
                 return
-            self.log({"train/greedy_steps": self.greedy_steps})
+            self.log({"train/greedy_steps": self.greedy_steps, "train/greedy_run": self.greedy_steps})
             self.events["local_problems"] += 1
             self.start = self.env.base_env.snapshot()  # the robot is at its restart pose: the common start
+            x, y = (float(v) for v in self.start["body.xy"][0])
+            if any((x - a) ** 2 + (y - b) ** 2 < 0.25 for a, b in self.problem_sites):
+                self.events["recurrent"] += 1  # within 0.5 m of an earlier local problem
+            self.problem_sites.append((x, y))
             self.population = self._new_population()
             self.phase, self.generation, self.greedy_steps = "ga", 0, 0
             return
@@ -113,6 +121,12 @@ class GARLLearner(Learner):
                   "ga/mean_fitness": float(fitness[:ran].mean())})
         if first is not None:
             self.events["solved"] += 1
+            # how much of the solution the greedy policy took over: the states the solver went through
+            # where argmax Q now picks the solver's action
+            states = traj.get("state")[first][traj.get("mask")[first]].unique()
+            greedy = self.loss.q.detach()[states].argmax(-1)
+            self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
+            self.events["solution_states"] += int(len(states))
             winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
             self.td = self.env.reset(snapshot=winner)
             self._end_problem()
@@ -153,6 +167,7 @@ class GARLLearner(Learner):
             "ga_rng": self.generator.get_state(),
             "ga_env_rng": ga_base.rng_state(),
             "start": None if self.start is None else {k: torch.as_tensor(v) for k, v in self.start.items()},
+            "problem_sites": torch.tensor(self.problem_sites, dtype=torch.float64).reshape(-1, 2),
         }
 
     def _load_extra_state(self, state: dict) -> None:
@@ -166,3 +181,4 @@ class GARLLearner(Learner):
         self.generator.set_state(state["ga_rng"])
         self.ga_env.base_env.set_rng_state(state["ga_env_rng"])
         self.start = None if state["start"] is None else {k: v.numpy() for k, v in state["start"].items()}
+        self.problem_sites = [tuple(p) for p in state["problem_sites"].tolist()]

@@ -34,7 +34,8 @@ class TTDLearner(Learner):
             if failed or self.trial_steps >= cv.window:
                 self.events["greedy_trials"] += 1
                 self.events["best_trial"] = max(self.events["best_trial"], self.trial_steps)
-                self.log({"ttd/greedy_trial_steps": self.trial_steps, "train/failures": self.events["failures"]})
+                self.log({"ttd/greedy_trial_steps": self.trial_steps, "train/greedy_run": self.trial_steps,
+                          "train/failures": self.events["failures"]})
                 self.converged = not failed
                 self.in_trial = False
                 self.trial_steps = 0
