@@ -70,6 +70,22 @@ def time_env(env, steps: int, repeats: int) -> float:
     return best
 
 
+def measure(worlds: list[str], batches: list[int], profile: str = "noisy", repeats: int = 3) -> list[dict]:
+    """Rows {world, B, ref, sim, env} of robot-steps/s."""
+    rows = []
+    for world in worlds:
+        for B in batches:
+            env = make_env(world, batch_size=(B,) if B > 1 else (), profile=profile, seed=0, som=None)
+            steps = max(20, int(4000 / math.sqrt(B)))
+            fast = time_simulator(env.sim, steps, repeats)
+            env_rate = time_env(env, steps, repeats)
+            ref_sim = Simulator(world, B, env.sim.config, torch.Generator().manual_seed(0))
+            ref_sim.caster = PerRayCaster(ref_sim)
+            ref = time_simulator(ref_sim, max(10, steps // 10), 1)
+            rows.append({"world": world, "B": B, "ref": ref, "sim": fast, "env": env_rate})
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--world", default="training")
@@ -84,17 +100,9 @@ def main(argv=None) -> int:
     print()
     print("| B | reference (per-ray pymunk) | simulator | env (TorchRL rollout) | simulator / ref | env / ref |")
     print("|---|---|---|---|---|---|")
-    for B in args.batches:
-        env = make_env(args.world, batch_size=(B,) if B > 1 else (), profile=args.profile, seed=0, som=None)
-        sim = env.sim
-        steps = max(20, int(4000 / math.sqrt(B)))
-        fast = time_simulator(sim, steps, args.repeats)
-        env_rate = time_env(env, steps, args.repeats)
-        ref_sim = Simulator(args.world, B, sim.config, torch.Generator().manual_seed(0))
-        ref_sim.caster = PerRayCaster(ref_sim)
-        ref = time_simulator(ref_sim, max(10, steps // 10), 1)
-        print(f"| {B} | {ref:,.0f} | {fast:,.0f} | {env_rate:,.0f} | {fast / ref:.1f}x | {env_rate / ref:.1f}x |",
-              flush=True)
+    for r in measure([args.world], args.batches, args.profile, args.repeats):
+        print(f"| {r['B']} | {r['ref']:,.0f} | {r['sim']:,.0f} | {r['env']:,.0f} | {r['sim'] / r['ref']:.1f}x "
+              f"| {r['env'] / r['ref']:.1f}x |", flush=True)
     print("\nrobot-steps/s; one robot-step is one 0.3 s control period of one robot.")
     return 0
 

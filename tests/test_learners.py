@@ -141,3 +141,54 @@ def test_ga_solves_a_local_problem_in_the_corridor():
         assert learner.steps < 30000
     assert learner.events["solved"] == 1 and learner.events["given_up"] == 0
     assert learner.events["generations"] <= cfg.ga.max_generations
+
+
+@pytest.mark.parametrize("name", ["ttd", "ga_rl"])
+def test_a_run_killed_with_sigkill_resumes_and_ends_as_the_uninterrupted_one(tmp_path, name):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    overrides = ["convergence.max_steps=4000", "logging.checkpoint_every=400", "logging.log_every=200"]
+    full = train(load_config(RunConfig, name, overrides), tmp_path / "full")
+    run = tmp_path / "killed"
+    code = ("import sys; from torch_garl.cli import main; "
+            f"sys.exit(main(['train', '--config', '{name}', '--out', r'{run}', '--no-progress', *{overrides!r}]))")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:  # wait for a checkpoint past the first, then kill without warning
+            ckpt = run / "checkpoint.pt"
+            if ckpt.exists():
+                steps = torch.load(ckpt, weights_only=True)["steps"]
+                if steps >= 800:
+                    break
+            if proc.poll() is not None:
+                pytest.fail("the run ended before it could be killed")
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not (run / "summary.json").exists()
+    rest = resume(run)  # the stale lock of the killed process is taken over
+    keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
+    assert keep(rest) == keep(full)
+    assert metric_rows(tmp_path / "full") == metric_rows(run)
+
+
+def test_two_runs_in_one_directory_are_refused(tmp_path):
+    rd = RunDir(tmp_path / "busy")
+    rd.acquire()  # this process holds the run
+    import subprocess
+    import sys
+
+    code = ("from torch_garl.runs import RunDir; from torch_garl.errors import RunDirError\n"
+            f"try:\n    RunDir(r'{rd.path}').acquire()\nexcept RunDirError as e:\n    print('refused:', e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout
+    assert "refused:" in out and "another run" in out
+    rd.release()
+    assert not rd.lock_file.exists()

@@ -205,9 +205,13 @@ def default_fuzzy_config_path() -> Path:
 
 
 def _number(doc: YamlDoc, value, key) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+    try:
+        number = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+    except OverflowError:  # an integer beyond the float range
+        number = math.inf
+    if not math.isfinite(number):
         raise ConfigError(f"{doc.where(key)}: expected a finite number, found {value!r}")
-    return float(value)
+    return number
 
 
 def _mapping(doc: YamlDoc, value, key, what: str) -> dict:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -76,12 +77,12 @@ def load_ring(path: str | Path) -> RingSpec:
         raise bad("count", "an integer >= 1")
     if "first_angle_deg" in kw:
         v = kw["first_angle_deg"]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= sys.float_info.max:  # finite
             raise bad("first_angle_deg", "a number of degrees")
         kw["first_angle_deg"] = float(v)
     if "direction" in kw and kw["direction"] not in ("ccw", "cw"):
         raise bad("direction", "'ccw' or 'cw'")
-    if "units" in kw and kw["units"] not in _UNITS:
+    if "units" in kw and (not isinstance(kw["units"], str) or kw["units"] not in _UNITS):
         raise bad("units", "one of " + ", ".join(_UNITS))
     if "mirror" in kw and not isinstance(kw["mirror"], bool):
         raise bad("mirror", "true or false")
@@ -149,6 +150,8 @@ def _read_csv(path: Path, ring: RingSpec, skip_bad: bool):
         raise DatasetError(f"{path}: not a text CSV file") from None
     except csv.Error as exc:
         raise DatasetError(f"{path}: not a CSV file ({exc})") from None
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read the file ({exc})") from None
     rows = [(i + 1, r) for i, r in enumerate(rows) if r and any(c.strip() for c in r)]
     if not rows:
         raise DatasetError(f"{path}: no data rows")
@@ -168,6 +171,8 @@ def _read_csv(path: Path, ring: RingSpec, skip_bad: bool):
         label_col = next(header.index(n) for n in _LABEL_NAMES if n in header)
     else:
         label_col = ncol - 1 if ncol == ring.count + 1 and not _is_number(rows[0][1][-1]) else None
+    if label_col is not None and label_col >= ncol:
+        raise DatasetError(f"{path}: label column {label_col} (0-based) is beyond the {ncol} columns")
     sensor_cols = [j for j in range(ncol) if j != label_col and j not in pose_cols]
     if len(sensor_cols) != ring.count:
         raise DatasetError(f"{path}:{rows[0][0]}: expected {ring.count} sensor columns (the ring's count), "
@@ -228,15 +233,28 @@ def _read_tensors(path: Path, ring: RingSpec, skip_bad: bool):
     key = next((k for k in ("sonar", "readings") if k in data), None)
     if key is None:
         raise DatasetError(f"{path}: no 'sonar' (or 'readings') array; found {', '.join(map(str, data)) or 'nothing'}")
-    x = np.asarray(data[key])
-    if not np.issubdtype(x.dtype, np.number):
+    try:
+        x = np.asarray(data[key])
+        labels = data.get("labels", data.get("label"))
+        labels = None if labels is None else np.asarray(labels).reshape(-1)
+        pose = data.get("pose")
+        pose = None if pose is None else np.asarray(pose)
+    except Exception as exc:  # e.g. a ragged list
+        raise DatasetError(f"{path}: not an array ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if x.dtype.kind not in "iuf":  # integers or floats; not bool, complex, text, dates or objects
         raise DatasetError(f"{path}: '{key}' is not numeric (dtype {x.dtype})")
     x, keep = _check_array(path, x.astype(np.float64), ring, skip_bad)
-    labels = data.get("labels", data.get("label"))
+    if not keep.any():
+        raise DatasetError(f"{path}: every row was bad ({len(keep)} skipped)" if len(keep) else f"{path}: no data rows")
     if labels is not None:
-        labels = [str(v) for v in np.asarray(labels).reshape(-1)[keep]]
-    pose = data.get("pose")
-    pose = np.asarray(pose)[keep] if pose is not None and len(pose) == len(keep) else None
+        if len(labels) != len(keep):
+            raise DatasetError(f"{path}: {len(labels)} labels for {len(keep)} rows")
+        labels = [str(v) for v in labels[keep]]
+    if pose is not None:
+        if pose.dtype.kind not in "iuf" or pose.shape != (len(keep), 3):
+            raise DatasetError(f"{path}: expected 'pose' numbers of shape [{len(keep)}, 3], "
+                               f"found {pose.dtype} {list(pose.shape)}")
+        pose = pose[keep]
     return x, labels, int((~keep).sum()), pose
 
 

@@ -92,14 +92,20 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     cfg: RunConfig = rd.read_config()
     if not rd.policy_file.exists():
         raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
-    tensors, _ = read_policy_file(rd.policy_file)
+    if cfg.learner == "dqn":
+        from .baselines import DQNGreedyPolicy, load_dqn_policy
+
+        policy = DQNGreedyPolicy(load_dqn_policy(rd.policy_file))
+    else:
+        tensors, _ = read_policy_file(rd.policy_file)
+        policy = ActionTablePolicy(tensors["greedy"])
     som = load_som(rd.path / "som.pt") if (rd.path / "som.pt").exists() else load_som(cfg.som)
     world = world or cfg.test.world
     minutes = minutes or cfg.test.minutes
     env_probe = make_learner_env(cfg, som, make_advice_blocks(cfg), world=world)
     k = len(env_probe.base_env.world.start_poses)
     env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world)
-    metrics, traj = test_policy(env, ActionTablePolicy(tensors["greedy"]), minutes=minutes)
+    metrics, traj = test_policy(env, policy, minutes=minutes)
     metrics["run"] = str(rd.path)
     name = Path(world).stem
     out = rd.path / f"eval_{name}.json"

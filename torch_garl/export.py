@@ -22,6 +22,7 @@ torch alone. Tensor names (all float32 unless said):
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import torch
@@ -116,6 +117,8 @@ def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
         raise
     except Exception as exc:  # truncated or foreign files fail in many ways
         raise ExportError(f"{path}: not a readable policy file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if not isinstance(meta, dict):
+        raise ExportError(f"{path}: the metadata is not a JSON object")
     if meta.get("format") != POLICY_FORMAT:
         raise ExportError(f"{path}: not a torch_garl policy file (metadata format {meta.get('format')!r})")
     if meta.get("version") != POLICY_VERSION:
@@ -126,13 +129,42 @@ def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
     if missing:
         raise ExportError(f"{path}: missing tensor(s) {', '.join(missing)}")
     _check_shapes(path, tensors)
+    limit = meta.get("advice_limit")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
+                              or not 0 < limit <= sys.float_info.max):
+        raise ExportError(f"{path}: advice_limit must be a positive number, found {limit!r}")
+    if meta.get("fuzzy"):
+        from .advice import parse_fuzzy_dict
+        from .errors import ConfigError
+
+        try:
+            parse_fuzzy_dict(meta["fuzzy"], source=str(path))
+        except ConfigError as exc:
+            raise ExportError(f"the fuzzy controller in the metadata is malformed: {exc}") from None
     return tensors, meta
+
+
+_DIMS = {"front_weight": 2, "right_weight": 2, "front_index": 1, "right_index": 1, "clip": 1, "state_table": 1,
+         "layer2_weight": 2, "greedy": 1, "q": 2, "action_values": 1, "advice_alpha": 1}
+_INT64 = ("front_index", "right_index", "state_table", "greedy")
 
 
 def _check_shapes(path: Path, t: dict[str, torch.Tensor]) -> None:
     def bad(msg):
         return ExportError(f"{path}: {msg}")
 
+    for k, dim in _DIMS.items():
+        v, dtype = t[k], torch.int64 if k in _INT64 else torch.float32
+        if not isinstance(v, torch.Tensor) or v.layout != torch.strided or v.device.type != "cpu":
+            raise bad(f"{k} is not a dense tensor, found {type(v).__name__}")
+        if v.dtype != dtype or v.dim() != dim:
+            raise bad(f"{k} must be a {dim}-D {dtype} tensor, found {v.dim()}-D {v.dtype}")
+        if k != "advice_alpha" and v.numel() == 0:
+            raise bad(f"{k} is empty")
+    if t["layer2_weight"].shape[1] != 4:
+        raise bad(f"layer2_weight must be [S, 4], found {tuple(t['layer2_weight'].shape)}")
+    if any(int(t[k].min()) < 0 or int(t[k].max()) > 15 for k in ("front_index", "right_index")):
+        raise bad("front_index / right_index hold sonars outside 0..15")
     u_f, d_f = t["front_weight"].shape if t["front_weight"].dim() == 2 else (None, None)
     u_r, d_r = t["right_weight"].shape if t["right_weight"].dim() == 2 else (None, None)
     if u_f is None or u_r is None:
@@ -155,8 +187,9 @@ def _check_shapes(path: Path, t: dict[str, torch.Tensor]) -> None:
         raise bad(f"q has {q.shape[1]} actions but action_values + advice_alpha give {A} + {J}")
     if t["greedy"].shape != (S,) or int(t["greedy"].min()) < 0 or int(t["greedy"].max()) >= A + J:
         raise bad(f"greedy must be [{S}] indices into A* (0..{A + J - 1})")
-    if not all(torch.isfinite(t[k]).all() for k in ("front_weight", "right_weight", "layer2_weight", "q", "action_values")):
-        raise bad("non-finite values in the weights, Q or action values")
+    finite = ("front_weight", "right_weight", "layer2_weight", "q", "action_values", "clip", "advice_alpha")
+    if not all(torch.isfinite(t[k]).all() for k in finite):
+        raise bad("non-finite values in the weights, clip, Q, action values or advice gains")
 
 
 class ExportedPolicy(nn.Module):

@@ -46,17 +46,35 @@ def format_key(key: Key) -> str:
     return out
 
 
-def _collect_lines(node: yaml.Node, key: Key, lines: dict[Key, int]) -> None:
+MAX_NODES = 1_000_000  # nodes of a document once its aliases are expanded ("billion laughs" guard)
+
+
+class _AliasError(Exception):
+    """A recursive alias, or aliases that expand beyond MAX_NODES (``args``: message, line)."""
+
+
+def _collect_lines(node: yaml.Node, key: Key, lines: dict[Key, int], active: set | None = None,
+                   count: list | None = None) -> None:
+    active = set() if active is None else active
+    count = [0] if count is None else count
+    count[0] += 1
+    if count[0] > MAX_NODES:
+        raise _AliasError(f"more than {MAX_NODES} nodes once its aliases are expanded", node.start_mark.line + 1)
+    if id(node) in active:
+        raise _AliasError("a recursive alias (a node that contains itself)", node.start_mark.line + 1)
     lines[key] = node.start_mark.line + 1
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        active.add(id(node))
     if isinstance(node, yaml.MappingNode):
         for knode, vnode in node.value:
             name = knode.value
             lines[key + (name,)] = knode.start_mark.line + 1
-            _collect_lines(vnode, key + (name,), lines)
+            _collect_lines(vnode, key + (name,), lines, active, count)
             lines[key + (name,)] = knode.start_mark.line + 1
     elif isinstance(node, yaml.SequenceNode):
         for i, child in enumerate(node.value):
-            _collect_lines(child, key + (i,), lines)
+            _collect_lines(child, key + (i,), lines, active, count)
+    active.discard(id(node))
 
 
 def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = None) -> YamlDoc:
@@ -80,7 +98,14 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
         raise error(f"{source}: not valid YAML: {exc}") from None
     except RecursionError:
         raise error(f"{source}: YAML nested too deeply") from None
+    except Exception as exc:  # yaml's constructors raise ValueError etc. on e.g. 2020-13-45, !!int abc
+        raise error(f"{source}: not valid YAML: {type(exc).__name__}: {str(exc)[:200]}") from None
     lines: dict[Key, int] = {}
     if node is not None:
-        _collect_lines(node, (), lines)
+        try:
+            _collect_lines(node, (), lines)
+        except _AliasError as exc:
+            raise error(f"{source}:{exc.args[1]}: not valid YAML: {exc.args[0]}") from None
+        except RecursionError:
+            raise error(f"{source}: YAML nested too deeply") from None
     return YamlDoc(data, lines, source)

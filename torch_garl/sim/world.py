@@ -124,9 +124,13 @@ def _point_in_polygon(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
 def _number(doc: YamlDoc, value, key) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise WorldError(f"{doc.where(key)}: expected a number, found {value!r}")
-    if not math.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond the float range
+        number = math.inf
+    if not math.isfinite(number):
         raise WorldError(f"{doc.where(key)}: expected a finite number, found {value!r}")
-    return float(value)
+    return number
 
 
 def _flag(doc: YamlDoc, value, key) -> bool:
