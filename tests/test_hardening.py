@@ -55,9 +55,12 @@ FUZZ = settings(max_examples=max(200, int(os.environ.get("HARDENING_EXAMPLES", "
 KNOWN_OPEN = {
     (OverflowError, "config.py"),   # _coerce: math.isfinite(10**400) for a float field
     (ValueError, "config.py"),      # apply_overrides: yaml.safe_load("2020-13-45") / "!!int x" / 5000 digits
+    (KeyError, "config.py"),        # apply_overrides: yaml.safe_load("!!bool maybe")
     (RecursionError, "config.py"),  # apply_overrides: yaml.safe_load("[[[[..." nested 1000 deep
     (AttributeError, "som.py"),     # load_som: a state_dict key that is not a string
     (ValueError, "som.py"),         # load_som: config seed >= 2**64 (torch.Generator.manual_seed)
+    (RuntimeError, "som.py"),       # load_som: a "version" tensor of several values (`!=` is ambiguous)
+    (NotImplementedError, "som.py"),  # load_som: a sparse "version" tensor
 }
 
 _names = itertools.count()
@@ -460,9 +463,9 @@ def random_array(draw, rows=None):
         base.reshape(-1)[idx] = {"nan": np.nan, "inf": np.inf, "neg": -1.0, "huge": 1e300}[fill]
     if dtype == "<U3":
         return base.astype(str).astype(dtype)
-    if dtype.startswith(("datetime", "timedelta")):
-        return np.nan_to_num(base, posinf=1e9).astype(np.int64).astype(dtype)
     with np.errstate(all="ignore"):
+        if dtype.startswith(("datetime", "timedelta")):
+            return np.nan_to_num(base, posinf=1e9).clip(-1e9, 1e9).astype(np.int64).astype(dtype)
         return base.astype(dtype)
 
 
@@ -723,7 +726,7 @@ def tampered_policy(draw):
             else:
                 p[k] = draw(st.one_of(torch_values, st.sampled_from([2, 0, "1", 1.0, "torch_garl.policy"])))
         elif op == "meta":
-            meta = draw(mutated_data(meta)) if draw(st.booleans()) else dict(meta)
+            meta = draw(mutated_data(meta)) if draw(st.booleans()) else copy.deepcopy(meta)
             if isinstance(meta, dict) and draw(st.booleans()):
                 meta[draw(st.sampled_from(["version", "format", "advice_limit", "fuzzy"]))] = draw(
                     st.one_of(values, st.sampled_from([2, "1", True, 0, -1.0, 1e400, "torch_garl.policy"])))
@@ -772,6 +775,7 @@ REGRESSIONS = [
     (load_world, WorldError, "name: &a [*a]\n"),                      # RecursionError in yamlio._collect_lines
     (load_world, WorldError, "name: 2020-13-45\n"),                   # ValueError from yaml's timestamp constructor
     (load_world, WorldError, "name: !!int abc\n"),                    # ValueError from yaml's int constructor
+    (load_world, WorldError, "name: !!bool maybe\n"),                 # KeyError from yaml's bool constructor
     (load_world, WorldError, "name: x\nwalls: [{points: [[0, 0], [1" + "0" * 400 + ", 0]]}]\nstart_poses: [[1, 1, 0]]\n"),
     (load_world, WorldError, YAML_BOMB),                              # billion laughs: exponential line collection
     (load_ring, DatasetError, "first_angle_deg: 1" + "0" * 400 + "\n"),  # OverflowError in math.isfinite
@@ -816,6 +820,15 @@ def test_regressions_datasets(tmp_path):
     torch.save({"sonar": [[1.0] * 16, [1.0]]}, path)  # ValueError: a ragged list
     with pytest.raises(DatasetError, match=path.name):
         load_sonar_dataset(path)
+
+
+@pytest.mark.parametrize("version", [torch.tensor([1, 1]), torch.zeros(2, 0).to_sparse(), True, 1.0, "1"])
+def test_regressions_checkpoint_version(tmp_path, version):
+    p = torch.load(io.BytesIO(checkpoint_bytes()), weights_only=True)
+    p["version"] = version  # a tensor: RuntimeError / NotImplementedError from `!=`
+    path = new_file(tmp_path, _saved(p), ".pt")
+    with pytest.raises(CheckpointError, match=path.name):
+        load_checkpoint(path)
 
 
 def _policy_payload(with_advice=False) -> dict:
@@ -882,24 +895,30 @@ def test_known_open_config_file_huge_integer(tmp_path):
         load_config(RunConfig, path)
 
 
-@pytest.mark.xfail(strict=True, raises=(OverflowError, ValueError, RecursionError), reason=_OPEN_CONFIG)
+@pytest.mark.xfail(strict=True, raises=(OverflowError, ValueError, RecursionError, KeyError), reason=_OPEN_CONFIG)
 @pytest.mark.parametrize("item", ["ttd.beta=1" + "0" * 400, "seed=2020-13-45", "env.world=!!int x",
-                                  "seed=1" + "0" * 5000, "ttd.m=" + "[" * 3000])
+                                  "seed=1" + "0" * 5000, "ttd.m=" + "[" * 3000, "seed=!!bool maybe"])
 def test_known_open_override(item):
     with pytest.raises(ConfigError):
         apply_overrides(RunConfig(), [item])
 
 
-@pytest.mark.xfail(strict=True, raises=(OverflowError, AttributeError, ValueError), reason=_OPEN_SOM)
-@pytest.mark.parametrize("fault", ["config clip_max 10**400", "state_dict key 1", "config seed 2**64"])
+@pytest.mark.xfail(strict=True, raises=(OverflowError, AttributeError, ValueError, RuntimeError, NotImplementedError),
+                   reason=_OPEN_SOM)
+@pytest.mark.parametrize("fault", ["config clip_max 10**400", "state_dict key 1", "config seed 2**64",
+                                   "version tensor", "sparse version"])
 def test_known_open_som(tmp_path, fault):
     p = som_payload()
     if fault == "config clip_max 10**400":
         p["config"]["clip_max"] = 10**400
     elif fault == "state_dict key 1":
         p["state_dict"][1] = torch.zeros(1)
-    else:
+    elif fault == "config seed 2**64":
         p["config"]["seed"] = 2**64
+    elif fault == "version tensor":
+        p["version"] = torch.tensor([1, 1])
+    else:
+        p["version"] = torch.zeros(2, 0).to_sparse()
     path = new_file(tmp_path, _saved(p), ".pt")
     with pytest.raises(CheckpointError, match=path.name):
         load_som(path)

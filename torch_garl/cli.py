@@ -318,6 +318,14 @@ def cmd_experiment(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .export import export_run
+
+    path, meta = export_run(args.run, args.out, fmt=args.format)
+    print(f"exported the greedy policy of {args.run} ({meta.get('learner', 'policy')}) as {args.format} -> {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torch-garl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
@@ -388,6 +396,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", help="world to test in (default: the config's test.world, testing)")
     p.add_argument("--minutes", type=float, help="simulated minutes per start pose (default: 10)")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("export", help="write a run's final policy as tensors only (.pt or safetensors)")
+    p.add_argument("--run", required=True, help="run directory")
+    p.add_argument("--out", required=True, help="output file, e.g. policy.pt or policy.safetensors")
+    p.add_argument("--format", choices=["pt", "safetensors"], default="pt")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
     p.add_argument("--world", default="training")

@@ -30,7 +30,8 @@ from torch import nn
 
 from .errors import ExportError
 
-__all__ = ["save_policy", "load_policy", "read_policy_file", "ExportedPolicy", "POLICY_FORMAT", "POLICY_VERSION"]
+__all__ = ["save_policy", "load_policy", "read_policy_file", "write_policy_file", "export_run", "ExportedPolicy",
+           "POLICY_FORMAT", "POLICY_VERSION"]
 
 POLICY_FORMAT = "torch_garl.policy"
 POLICY_VERSION = 1
@@ -71,26 +72,7 @@ def _metadata(config, source: str | None, advice) -> dict:
 def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.Tensor, advice=(), config=None,
                 source: str | None = None, fmt: str | None = None) -> Path:
     """Write a policy file atomically; ``fmt`` is ``"pt"`` or ``"safetensors"`` (default: by suffix)."""
-    from .runs import atomic_torch_save
-
-    path = Path(path)
-    fmt = fmt or ("safetensors" if path.suffix == ".safetensors" else "pt")
-    tensors = policy_tensors(som, q, action_values, advice)
-    meta = _metadata(config, source, advice)
-    if fmt == "safetensors":
-        try:
-            from safetensors.torch import save_file
-        except ImportError:
-            raise ExportError("--format safetensors needs the safetensors package: pip install 'torch_garl[safetensors]'") from None
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        save_file(tensors, str(tmp), metadata={"torch_garl": json.dumps(meta)})
-        tmp.replace(path)
-        return path
-    if fmt != "pt":
-        raise ExportError(f"unknown export format {fmt!r}; expected 'pt' or 'safetensors'")
-    return atomic_torch_save({"format": POLICY_FORMAT, "version": POLICY_VERSION, "metadata": json.dumps(meta),
-                              "tensors": tensors}, path)
+    return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice), fmt)
 
 
 def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
@@ -205,27 +187,81 @@ class ExportedPolicy(nn.Module):
         self.n_right = int(tensors["right_weight"].shape[0])
         self.n_base = int(tensors["action_values"].shape[0])
         self.advice = advice if advice is not None else nn.ModuleList()
+        # the scaling x = (clip(sonar) - lo) / (hi - lo) folded into each map's ranking
+        # |w|^2 - 2 x.w = (|w|^2 + 2 lo/d sum(w)) - (2/d) clip(sonar).w, d = hi - lo
+        lo, d = float(self.clip[0]), float(self.clip[1] - self.clip[0])
+        self.alpha = -2.0 / d
+        for name in ("front", "right"):
+            w = getattr(self, f"{name}_weight")
+            self.register_buffer(f"{name}_bias", ((w ** 2).sum(-1) + 2.0 * lo / d * w.sum(-1))[None, :])
+            self.register_buffer(f"{name}_weight_t", w.t().contiguous())
+        self.register_buffer("sensors", torch.cat([self.front_index, self.right_index]))
+        self.n_front_in = int(self.front_index.shape[0])
+        self.register_buffer("state_omega", self.action_values[self.greedy.clamp(max=self.n_base - 1)])
 
     def state(self, sonar: torch.Tensor) -> torch.Tensor:
-        x = (sonar.float().clamp(self.clip[0], self.clip[1]) - self.clip[0]) / (self.clip[1] - self.clip[0])
-        lead = x.shape[:-1]
-        f = x.index_select(-1, self.front_index).reshape(-1, self.front_index.shape[0])
-        r = x.index_select(-1, self.right_index).reshape(-1, self.right_index.shape[0])
-        wf = torch.cdist(f, self.front_weight).argmin(-1)
-        wr = torch.cdist(r, self.right_weight).argmin(-1)
+        """SOM state [*] of sonar [*, 16]: nearest units by |w|² − 2 x·w, as ``TwoLayerSOM`` ranks them."""
+        lead = sonar.shape[:-1]
+        x = sonar.float().clamp(self.clip[0], self.clip[1]).index_select(-1, self.sensors).reshape(-1, self.sensors.shape[0])
+        wf = torch.addmm(self.front_bias, x[:, : self.n_front_in], self.front_weight_t, alpha=self.alpha).argmin(-1)
+        wr = torch.addmm(self.right_bias, x[:, self.n_front_in:], self.right_weight_t, alpha=self.alpha).argmin(-1)
         return self.state_table[wf * self.n_right + wr].reshape(lead)
 
     def action(self, sonar: torch.Tensor) -> torch.Tensor:
         return self.greedy[self.state(sonar)]
 
     def forward(self, sonar: torch.Tensor) -> torch.Tensor:
-        a = self.action(sonar)
-        omega = self.action_values[a.clamp(max=self.n_base - 1)]
+        state = self.state(sonar)
+        omega = self.state_omega[state]
+        if len(self.advice) == 0:
+            return omega
+        a = self.greedy[state]
         j = 0
         for block in self.advice:
             omega = torch.where(a == self.n_base + j, block(sonar).to(omega.dtype), omega)
             j += 1
         return omega
+
+
+def export_run(run: str | Path, out: str | Path, fmt: str = "pt") -> tuple[Path, dict]:
+    """Copy run ``run``'s final policy to ``out`` as ``fmt`` (``pt`` or ``safetensors``), checked on
+    the way; returns (path, metadata)."""
+    from .errors import RunDirError
+    from .runs import RunDir
+
+    rd = RunDir(run)
+    if not rd.policy_file.exists():
+        raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
+    cfg = rd.read_config()
+    if cfg.learner == "dqn":
+        raise ExportError(f"{rd.path}: a DQN run's policy is a network, not a state table; its policy.pt is already "
+                          f"tensors only (torch_garl.baselines.load_dqn_policy reads it)")
+    tensors, meta = read_policy_file(rd.policy_file)
+    meta = {**meta, "source_run": str(rd.path), "learner": cfg.learner}
+    return write_policy_file(out, tensors, meta, fmt), meta
+
+
+def write_policy_file(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict, fmt: str | None = None) -> Path:
+    """Write checked policy tensors and metadata atomically as ``pt`` or ``safetensors``."""
+    from .runs import atomic_torch_save
+
+    path = Path(path)
+    fmt = fmt or ("safetensors" if path.suffix == ".safetensors" else "pt")
+    if fmt == "safetensors":
+        try:
+            from safetensors.torch import save_file
+        except ImportError:
+            raise ExportError("--format safetensors needs the safetensors package: "
+                              "pip install 'torch_garl[safetensors]'") from None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp), metadata={"torch_garl": json.dumps(meta)})
+        tmp.replace(path)
+        return path
+    if fmt != "pt":
+        raise ExportError(f"unknown export format {fmt!r}; expected 'pt' or 'safetensors'")
+    return atomic_torch_save({"format": POLICY_FORMAT, "version": POLICY_VERSION, "metadata": json.dumps(meta),
+                              "tensors": tensors}, path)
 
 
 def load_policy(path: str | Path) -> ExportedPolicy:

@@ -38,6 +38,8 @@ class GAConfig:
     solve_steps: int = 100  # a local problem is solved by a chromosome that controls the robot this long
     max_generations: int = 30  # give the local problem up after this many generations
     patience: int = 5  # ... or once the best fitness has not improved for this many generations (0: never)
+    resume_from: str = "solution"  # after a solution the greedy policy goes on from: solution (where the solver
+    # ended) or start (the common start pose, so that it meets the solved problem again at once)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
     crossover_eps: float = 1e-6  # ε in the crossover swap probability
     fitness_eps: float = 1e-3  # added to every fitness in the selection
@@ -53,6 +55,8 @@ class GAConfig:
                               f"({self.population})")
         if self.solve_steps < 1 or self.max_generations < 1 or self.patience < 0:
             raise ConfigError("ga: solve_steps and max_generations must be >= 1, patience >= 0")
+        if self.resume_from not in ("solution", "start"):
+            raise ConfigError(f"ga.resume_from: expected 'solution' or 'start', found {self.resume_from!r}")
         if self.q_ceiling >= 0:
             raise ConfigError(f"ga.q_ceiling: expected a negative number, found {self.q_ceiling}")
 

@@ -52,9 +52,11 @@ def load_checkpoint(path: Path) -> dict:
         raise CheckpointError(f"{path}: no checkpoint") from None
     except Exception as exc:  # a truncated or foreign file fails in many ways inside torch.load
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {str(exc)[:200]})") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) \
+            or payload["format"] != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a torch_garl checkpoint")
-    if payload.get("version") != CHECKPOINT_VERSION:
+    version = payload.get("version")  # an int: a tensor here would make `!=` ambiguous or fail
+    if type(version) is not int or version != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: checkpoint version {payload.get('version')!r}, "
                               f"this torch_garl reads version {CHECKPOINT_VERSION}")
     return payload

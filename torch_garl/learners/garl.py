@@ -127,8 +127,11 @@ class GARLLearner(Learner):
             greedy = self.loss.q.detach()[states].argmax(-1)
             self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
             self.events["solution_states"] += int(len(states))
-            winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
-            self.td = self.env.reset(snapshot=winner)
+            if g.resume_from == "solution":
+                winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
+                self.td = self.env.reset(snapshot=winner)
+            else:  # back to the common start: the greedy policy meets the solved problem again at once
+                self.td = self.env.reset(snapshot=self.start)
             self._end_problem()
         elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
             self.events["given_up"] += 1
