@@ -9,10 +9,8 @@ text or bytes. A test passes an example when the parser returns, or raises the e
 :class:`torch_garl.errors.TorchGarlError` whose message names the file; anything else propagates and
 fails the test.
 
-Faults that live in files this suite's fixes could not touch are listed in ``KNOWN_OPEN`` (tolerated
-in the property tests so they keep exploring) and pinned by the ``test_known_open_*`` tests, marked
-``xfail(strict=True)``: once a fault is fixed its test XPASSes and fails -- then delete the marker and
-the ``KNOWN_OPEN`` entry.
+A fault found but not yet fixed may be listed in ``KNOWN_OPEN`` (tolerated in the property tests so
+they keep exploring) and pinned by a strict xfail; there are none now.
 """
 
 from __future__ import annotations
@@ -52,16 +50,7 @@ FUZZ = settings(max_examples=max(200, int(os.environ.get("HARDENING_EXAMPLES", "
 
 # (exception type, file of the innermost torch_garl frame) of faults outside the files these tests
 # could fix; each is pinned by a test_known_open_* test below. Delete an entry once it is fixed.
-KNOWN_OPEN = {
-    (OverflowError, "config.py"),   # _coerce: math.isfinite(10**400) for a float field
-    (ValueError, "config.py"),      # apply_overrides: yaml.safe_load("2020-13-45") / "!!int x" / 5000 digits
-    (KeyError, "config.py"),        # apply_overrides: yaml.safe_load("!!bool maybe")
-    (RecursionError, "config.py"),  # apply_overrides: yaml.safe_load("[[[[..." nested 1000 deep
-    (AttributeError, "som.py"),     # load_som: a state_dict key that is not a string
-    (ValueError, "som.py"),         # load_som: config seed >= 2**64 (torch.Generator.manual_seed)
-    (RuntimeError, "som.py"),       # load_som: a "version" tensor of several values (`!=` is ambiguous)
-    (NotImplementedError, "som.py"),  # load_som: a sparse "version" tensor
-}
+KNOWN_OPEN: set = set()  # (exception type, file) pairs tolerated while a fault is open; none now
 
 _names = itertools.count()
 
@@ -880,34 +869,26 @@ def test_regressions_policy(tmp_path, name):
         load_policy(path)
 
 
-# ------------------------------------------------------------------------------------ known open faults
-# In files this change could not edit (torch_garl/config.py, torch_garl/som.py). Strict xfails: each
-# turns into a failure once fixed; then delete the marker and its KNOWN_OPEN entry above.
-
-_OPEN_CONFIG = "torch_garl/config.py is not hardened yet (see KNOWN_OPEN)"
-_OPEN_SOM = "torch_garl/som.py load_som is not hardened yet (see KNOWN_OPEN)"
+# ------------------------------------------------------------------------------------ once open faults
+# Faults found in config.py and som.py, now fixed: each input must give the project's own error.
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError, reason=_OPEN_CONFIG)
-def test_known_open_config_file_huge_integer(tmp_path):
+def test_config_file_huge_integer(tmp_path):
     path = new_file(tmp_path, "ttd:\n  beta: 1" + "0" * 400 + "\n", ".yaml")
     with pytest.raises(ConfigError, match=path.name):
         load_config(RunConfig, path)
 
 
-@pytest.mark.xfail(strict=True, raises=(OverflowError, ValueError, RecursionError, KeyError), reason=_OPEN_CONFIG)
-@pytest.mark.parametrize("item", ["ttd.beta=1" + "0" * 400, "seed=2020-13-45", "env.world=!!int x",
+@pytest.mark.parametrize("item", ["ttd.beta=1" + "0" * 400, "seed=2020-13-45", "seed=!!int x",
                                   "seed=1" + "0" * 5000, "ttd.m=" + "[" * 3000, "seed=!!bool maybe"])
-def test_known_open_override(item):
+def test_bad_override_values(item):
     with pytest.raises(ConfigError):
         apply_overrides(RunConfig(), [item])
 
 
-@pytest.mark.xfail(strict=True, raises=(OverflowError, AttributeError, ValueError, RuntimeError, NotImplementedError),
-                   reason=_OPEN_SOM)
 @pytest.mark.parametrize("fault", ["config clip_max 10**400", "state_dict key 1", "config seed 2**64",
                                    "version tensor", "sparse version"])
-def test_known_open_som(tmp_path, fault):
+def test_damaged_som_files(tmp_path, fault):
     p = som_payload()
     if fault == "config clip_max 10**400":
         p["config"]["clip_max"] = 10**400

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import types
 import typing
 from dataclasses import dataclass, field
@@ -243,7 +244,7 @@ def _coerce(tp, value, where: str):
         if isinstance(value, int) and not isinstance(value, bool):
             return value
     elif tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and _finite(value):
             return float(value)
     elif tp is str:
         if isinstance(value, str):
@@ -252,6 +253,13 @@ def _coerce(tp, value, where: str):
         if isinstance(value, dict):
             return value  # handled by from_dict
     raise ConfigError(f"{where}: expected {_type_name(tp)}, found {value!r}")
+
+
+def _finite(value) -> bool:
+    """A finite number that fits a float (an int of 400 digits does not)."""
+    if isinstance(value, int):
+        return abs(value) <= sys.float_info.max
+    return math.isfinite(value)
 
 
 def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
@@ -299,7 +307,7 @@ def apply_overrides(cfg, overrides: list[str]):
         parts = dotted.strip().split(".")
         try:
             value = yaml.safe_load(raw) if raw.strip() else ""
-        except yaml.YAMLError:
+        except Exception:  # not YAML (or YAML no Python value fits): take the text as it is
             value = raw
         node, tp = data, type(cfg)
         for i, part in enumerate(parts):

@@ -346,18 +346,30 @@ def load_som(source) -> TwoLayerSOM:
         raise CheckpointError(f"{path}: SOM file not found") from None
     except Exception as exc:  # torch.load fails in many ways on a damaged file; all mean the same to a user
         raise CheckpointError(f"{path}: not a readable SOM file ({type(exc).__name__}: {str(exc)[:200]})") from None
-    if not isinstance(payload, dict) or payload.get("format") != SOM_FORMAT:
-        raise CheckpointError(f"{path}: not a torch_garl SOM file (format {payload.get('format')!r})"
-                              if isinstance(payload, dict) else f"{path}: not a torch_garl SOM file")
-    if payload.get("version") != SOM_VERSION:
-        raise CheckpointError(f"{path}: SOM file version {payload.get('version')!r}, this torch_garl reads {SOM_VERSION}")
+    if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) or payload["format"] != SOM_FORMAT:
+        raise CheckpointError(f"{path}: not a torch_garl SOM file")
+    version = payload.get("version")
+    if type(version) is not int or version != SOM_VERSION:
+        raise CheckpointError(f"{path}: SOM file version {version!r}, this torch_garl reads {SOM_VERSION}")
     try:
         from .config import from_dict
 
-        som = TwoLayerSOM(from_dict(SomConfig, payload["config"]))
-        som.load_state_dict(payload["state_dict"])
-    except (KeyError, RuntimeError, ConfigError, TypeError) as exc:
-        raise CheckpointError(f"{path}: SOM file is damaged: {exc}") from None
+        cfg = from_dict(SomConfig, payload["config"])
+        if cfg.layer1_rows * cfg.layer1_cols > 10_000 or cfg.layer2_rows * cfg.layer2_cols > 100_000:
+            raise ValueError(f"map sizes {cfg.layer1_rows}x{cfg.layer1_cols} / {cfg.layer2_rows}x{cfg.layer2_cols} "
+                             f"are out of range")
+        state = payload["state_dict"]
+        if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) and v.layout ==
+                                                  torch.strided for k, v in state.items()):
+            raise ValueError("state_dict must map names to dense tensors")
+        som = TwoLayerSOM(cfg)
+        som.load_state_dict(state)
+    except Exception as exc:  # a damaged config or state dict fails in many ways
+        raise CheckpointError(f"{path}: SOM file is damaged: {type(exc).__name__}: {str(exc)[:200]}") from None
+    if not all(torch.isfinite(m.weight).all() for m in (som.front, som.right, som.layer2)):
+        raise CheckpointError(f"{path}: SOM file is damaged: non-finite weights")
+    if int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states:
+        raise CheckpointError(f"{path}: SOM file is damaged: its state table holds states outside 0..{som.n_states - 1}")
     som.meta = payload.get("meta", {})
     return som
 
