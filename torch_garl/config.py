@@ -18,7 +18,7 @@ import yaml
 
 from .errors import ConfigError
 from .ga import GAConfig
-from .yamlio import YamlDoc, format_key, read_yaml
+from .yamlio import YamlDoc, format_key, read_yaml, short_repr
 
 __all__ = [
     "EnvConfig",
@@ -252,7 +252,7 @@ def _coerce(tp, value, where: str):
     elif dataclasses.is_dataclass(tp):
         if isinstance(value, dict):
             return value  # handled by from_dict
-    raise ConfigError(f"{where}: expected {_type_name(tp)}, found {value!r}")
+    raise ConfigError(f"{where}: expected {_type_name(tp)}, found {short_repr(value)}")
 
 
 def _finite(value) -> bool:
@@ -273,7 +273,7 @@ def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{where(key)}: expected a mapping, found {data!r}")
+        raise ConfigError(f"{where(key)}: expected a mapping, found {short_repr(data)}")
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     for k in data:

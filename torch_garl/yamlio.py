@@ -9,7 +9,7 @@ import yaml
 
 from .errors import TorchGarlError
 
-__all__ = ["YamlDoc", "read_yaml"]
+__all__ = ["YamlDoc", "read_yaml", "short_repr", "format_key"]
 
 Key = tuple  # a path of mapping keys and sequence indices, e.g. ("walls", 2, "points")
 
@@ -33,6 +33,15 @@ class YamlDoc:
         line = self.lines.get(probe)
         loc = self.source if line is None else f"{self.source}:{line}"
         return f"{loc} ({format_key(key)})" if key else loc
+
+
+def short_repr(value, limit: int = 80) -> str:
+    """``repr(value)`` for an error message, cut to ``limit`` characters (and safe for huge integers)."""
+    try:
+        text = repr(value)
+    except Exception:  # e.g. an int of more than 4300 digits
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def format_key(key: Key) -> str:
