@@ -1,7 +1,6 @@
 """The GA operators of paper §4 / SPEC §5 on crafted Q-tables, the population's composition, and
 batched chromosome evaluation."""
 
-import math
 
 import pytest
 import torch

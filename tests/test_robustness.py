@@ -1,7 +1,6 @@
 """The simulator under abuse: random actions for 100,000+ robot-steps in the noisy profile never give
 a NaN, a robot inside a wall, or a robot outside its world."""
 
-import numpy as np
 import pytest
 import torch
 

@@ -42,7 +42,7 @@ from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from .errors import CheckpointError, ExportError
-from .learners.base import Learner
+from .learners.base import GreedyTrials, Learner
 
 __all__ = ["DQNLearner", "SonarQNet", "DQNGreedyPolicy", "load_dqn_policy", "read_dqn_policy_file",
            "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION"]
@@ -85,7 +85,7 @@ class DQNGreedyPolicy(TensorDictModuleBase):
         return td
 
 
-class DQNLearner(Learner):
+class DQNLearner(GreedyTrials, Learner):
     """TorchRL's stock DQN (``QValueActor`` + ``EGreedyModule`` + ``ReplayBuffer`` + ``DQNLoss`` +
     ``SoftUpdate``) on the raw sonar, under the protocol of the tabular learners (see the module
     docstring)."""
@@ -165,29 +165,16 @@ class DQNLearner(Learner):
         return self.last_loss
 
     def _iterate(self) -> None:
-        cv, d = self.cfg.convergence, self.cfg.dqn
         if self.in_trial:
-            failed = self.step_dqn(self.actor)
-            self.trial_steps += 1
-            if failed or self.trial_steps >= cv.window:
-                self.events["greedy_trials"] += 1
-                self.events["best_trial"] = max(self.events["best_trial"], self.trial_steps)
-                self.log({"dqn/greedy_trial_steps": self.trial_steps, "train/greedy_run": self.trial_steps,
-                          "train/failures": self.events["failures"]})
-                self.converged = not failed
-                self.in_trial = False
-                self.trial_steps = 0
+            self.trial_step(self.step_dqn(self.actor), "dqn")
             return
-        if self.steps < d.warmup:
+        if self.steps < self.cfg.dqn.warmup:
             failed = self.step_dqn(self._random_policy)
         else:
             failed = self.step_dqn(self.explore)
             self.egreedy.step()
             self.explore_steps += 1
-        if failed:
-            self.events["failures"] += 1
-            if self.events["failures"] % d.test_every == 0:
-                self.in_trial = True
+        self.explored(failed, self.cfg.dqn.test_every)
 
     # ------------------------------------------------------------------ figures
 
@@ -274,19 +261,9 @@ class DQNLearner(Learner):
 
 def read_dqn_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors, metadata) of a DQN policy file, checked; faults are :class:`ExportError`."""
-    path = Path(path)
-    if not path.exists():
-        raise ExportError(f"{path}: policy file not found")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated or foreign files fail in many ways
-        raise ExportError(f"{path}: not a readable policy file ({type(exc).__name__}: {str(exc)[:200]})") from None
-    if not isinstance(payload, dict) or payload.get("format") != DQN_POLICY_FORMAT:
-        raise ExportError(f"{path}: not a torch_garl DQN policy file")
-    if payload.get("version") != DQN_POLICY_VERSION:
-        raise ExportError(f"{path}: DQN policy format version {payload.get('version')!r}; "
-                          f"this torch_garl reads version {DQN_POLICY_VERSION}")
-    tensors, meta = payload.get("tensors"), json.loads(payload.get("metadata") or "{}")
+    from .export import read_tensor_payload
+
+    tensors, meta = read_tensor_payload(path, DQN_POLICY_FORMAT, DQN_POLICY_VERSION, "DQN policy")
     if not isinstance(tensors, dict) or "clip" not in tensors:
         raise ExportError(f"{path}: no network tensors")
     return tensors, meta

@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
-from .config import RunConfig, apply_overrides, load_config
+from .config import RunConfig, load_config
 from .runs import RunDir
 
 __all__ = ["compare", "run_one", "stats_table", "load_results"]

@@ -75,32 +75,48 @@ def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.
     return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice), fmt)
 
 
+def read_tensor_payload(path: str | Path, fmt: str, version: int, what: str) -> tuple[object, dict]:
+    """Load a ``torch.save`` payload {format, version, metadata (JSON), tensors} with
+    ``weights_only=True`` and check its format and version; returns (tensors, metadata) — the
+    tensors not yet checked. ``what`` names the kind of file in errors."""
+    path = Path(path)
+    if not path.exists():
+        raise ExportError(f"{path}: {what} file not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(payload, dict) or payload.get("format") != fmt:
+            raise ExportError(f"{path}: not a torch_garl {what} file")
+        if type(payload.get("version")) is not int or payload["version"] != version:
+            raise ExportError(f"{path}: {what} format version {payload.get('version')!r}; "
+                              f"this torch_garl reads version {version}")
+        meta = json.loads(payload.get("metadata") or "{}")
+    except ExportError:
+        raise
+    except Exception as exc:  # truncated or foreign files fail in many ways
+        raise ExportError(f"{path}: not a readable {what} file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if not isinstance(meta, dict):
+        raise ExportError(f"{path}: the metadata is not a JSON object")
+    return payload.get("tensors"), meta
+
+
 def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors, metadata) of a policy file, checked: format, version, every tensor, their shapes."""
     path = Path(path)
-    if not path.exists():
-        raise ExportError(f"{path}: policy file not found")
-    try:
-        if path.suffix == ".safetensors":
+    if path.suffix != ".safetensors":
+        tensors, meta = read_tensor_payload(path, POLICY_FORMAT, POLICY_VERSION, "policy")
+    else:
+        if not path.exists():
+            raise ExportError(f"{path}: policy file not found")
+        try:
             from safetensors import safe_open
 
             with safe_open(str(path), framework="pt") as fh:
                 tensors = {k: fh.get_tensor(k) for k in fh.keys()}
                 meta = json.loads((fh.metadata() or {}).get("torch_garl", "{}"))
-        else:
-            payload = torch.load(path, map_location="cpu", weights_only=True)
-            if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
-                raise ExportError(f"{path}: not a torch_garl policy file")
-            if payload.get("version") != POLICY_VERSION:
-                raise ExportError(f"{path}: policy format version {payload.get('version')!r}; "
-                                  f"this torch_garl reads version {POLICY_VERSION}")
-            tensors, meta = payload.get("tensors"), json.loads(payload.get("metadata") or "{}")
-    except ExportError:
-        raise
-    except Exception as exc:  # truncated or foreign files fail in many ways
-        raise ExportError(f"{path}: not a readable policy file ({type(exc).__name__}: {str(exc)[:200]})") from None
-    if not isinstance(meta, dict):
-        raise ExportError(f"{path}: the metadata is not a JSON object")
+        except Exception as exc:  # truncated or foreign files fail in many ways
+            raise ExportError(f"{path}: not a readable policy file ({type(exc).__name__}: {str(exc)[:200]})") from None
+        if not isinstance(meta, dict):
+            raise ExportError(f"{path}: the metadata is not a JSON object")
     if meta.get("format") != POLICY_FORMAT:
         raise ExportError(f"{path}: not a torch_garl policy file (metadata format {meta.get('format')!r})")
     if meta.get("version") != POLICY_VERSION:

@@ -4,7 +4,6 @@ checkpoints that resume exactly, Ctrl-C / SIGTERM handling, the final policy and
 from __future__ import annotations
 
 import logging
-import math
 import random
 import signal
 import time
@@ -21,7 +20,7 @@ from ..runs import RunDir
 from ..som import SonarToState, load_som
 from ..ttd import TTDLoss
 
-__all__ = ["Learner", "seed_everything", "make_learner_env"]
+__all__ = ["Learner", "GreedyTrials", "seed_everything", "make_learner_env"]
 
 log = logging.getLogger(__name__)
 
@@ -251,5 +250,29 @@ class Learner:
                     source=str(self.run_dir.path))
 
 
-def nan_to_none(x: float) -> float | None:
-    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+class GreedyTrials:
+    """The convergence test of the TTD and DQN learners (SPEC §5, §7): after every ``test_every``-th
+    exploration failure a greedy trial runs; it converges the run when it lasts
+    ``convergence.window`` steps without a failure. Mixed into a :class:`Learner`."""
+
+    in_trial: bool = False
+    trial_steps: int = 0
+
+    def explored(self, failed: bool, test_every: int) -> None:
+        """Count an exploration step's failure; every ``test_every``-th starts a greedy trial."""
+        if failed:
+            self.events["failures"] += 1
+            if self.events["failures"] % test_every == 0:
+                self.in_trial = True
+
+    def trial_step(self, failed: bool, namespace: str) -> None:
+        """Account one step of the running greedy trial (``failed``: the step failed)."""
+        self.trial_steps += 1
+        if failed or self.trial_steps >= self.cfg.convergence.window:
+            self.events["greedy_trials"] += 1
+            self.events["best_trial"] = max(self.events["best_trial"], self.trial_steps)
+            self.log({f"{namespace}/greedy_trial_steps": self.trial_steps, "train/greedy_run": self.trial_steps,
+                      "train/failures": self.events["failures"]})
+            self.converged = not failed
+            self.in_trial = False
+            self.trial_steps = 0

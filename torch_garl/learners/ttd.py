@@ -4,12 +4,12 @@ state, restarts after failures, and a greedy trial after every 10th failure to t
 from __future__ import annotations
 
 from ..policy import BoltzmannPolicy, GreedyPolicy
-from .base import Learner
+from .base import GreedyTrials, Learner
 
 __all__ = ["TTDLearner"]
 
 
-class TTDLearner(Learner):
+class TTDLearner(GreedyTrials, Learner):
     """One robot explores with Boltzmann actions; every step updates Q by TTD (online). After every
     ``convergence.test_every``-th failure a greedy trial runs (Q still updating); it converges when a
     trial controls the robot for ``convergence.window`` steps without a failure. Greedy-trial steps
@@ -27,23 +27,10 @@ class TTDLearner(Learner):
         self.events.update(failures=0, greedy_trials=0, best_trial=0)
 
     def _iterate(self) -> None:
-        cv = self.cfg.convergence
         if self.in_trial:
-            failed = self.step_online(self.greedy)
-            self.trial_steps += 1
-            if failed or self.trial_steps >= cv.window:
-                self.events["greedy_trials"] += 1
-                self.events["best_trial"] = max(self.events["best_trial"], self.trial_steps)
-                self.log({"ttd/greedy_trial_steps": self.trial_steps, "train/greedy_run": self.trial_steps,
-                          "train/failures": self.events["failures"]})
-                self.converged = not failed
-                self.in_trial = False
-                self.trial_steps = 0
-            return
-        if self.step_online(self.explore):
-            self.events["failures"] += 1
-            if self.events["failures"] % cv.test_every == 0:
-                self.in_trial = True
+            self.trial_step(self.step_online(self.greedy), "ttd")
+        else:
+            self.explored(self.step_online(self.explore), self.cfg.convergence.test_every)
 
     def _periodic_figures(self) -> dict:
         t = self.explore.temperature
