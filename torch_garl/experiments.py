@@ -156,11 +156,9 @@ def write_report(results: list[dict], out: Path) -> None:
 
 
 def box_plot(results: list[dict], path: Path) -> Path:
-    import matplotlib
+    from .plots import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     cfgs = list(dict.fromkeys(r["config"] for r in results))
     data = [[r["learning_time_min"] for r in results if r["config"] == c and r["converged"]] for c in cfgs]
     fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(cfgs), 4.5))
@@ -175,7 +173,4 @@ def box_plot(results: list[dict], path: Path) -> Path:
     ax.set_ylabel("learning time (simulated minutes)")
     ax.set_title("Learning time to convergence (converged runs)")
     ax.set_ylim(bottom=0)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

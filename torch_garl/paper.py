@@ -62,12 +62,11 @@ def _figures(results: list[dict], out: Path) -> dict[str, str]:
 
 
 def _learning_curves(results: list[dict], path: Path) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
+    from .plots import pyplot, save_figure
+
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     grid = np.linspace(0, max((r["minutes"] for r in results), default=1.0), 200)
     for k, cfg in enumerate(dict.fromkeys(r["config"] for r in results)):
@@ -91,10 +90,7 @@ def _learning_curves(results: list[dict], path: Path) -> str:
     ax.set_ylabel("longest greedy run so far (steps)")
     ax.set_title("Learning curves: the greedy policy's longest failure-free run")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path.name
+    return save_figure(fig, path).name
 
 
 def _trajectories(results: list[dict], out: Path) -> dict[str, str]:

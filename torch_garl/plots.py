@@ -6,10 +6,11 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["plot_som"]
+__all__ = ["plot_som", "pyplot", "save_figure"]
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -18,10 +19,20 @@ def _plt():
     return plt
 
 
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Lay out, write (creating the folder) and close a figure."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return path
+
+
 def plot_som(som, out: str | Path, sonar: torch.Tensor | None = None) -> Path:
     """Each layer's U-matrix (top row) and hit map (bottom row): hits on ``sonar`` [N, 16] when
     given, else the training hits stored in the SOM."""
-    plt = _plt()
+    plt = pyplot()
     layers = [("front (layer 1)", som.front), ("right (layer 1)", som.right), ("states (layer 2)", som.layer2)]
     hits = {}
     if sonar is not None:
@@ -40,9 +51,4 @@ def plot_som(som, out: str | Path, sonar: torch.Tensor | None = None) -> Path:
     for ax in axes.flat:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=100)

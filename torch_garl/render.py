@@ -13,15 +13,6 @@ from .sim.world import World
 __all__ = ["draw_world", "draw_trajectory", "render_png"]
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def draw_world(ax, world: World, start_poses: bool = True) -> None:
     """Walls (solid ones filled), and the start poses as numbered arrows."""
     for wall in world.walls:
@@ -74,7 +65,9 @@ def _circle(x, y, r=0.265):
 def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.ndarray]] = (),
                title: str | None = None, sonar: SonarModel | None = None) -> Path:
     """Draw ``world`` and ``trajectories`` into a PNG file."""
-    plt = _plt()
+    from .plots import pyplot, save_figure
+
+    plt = pyplot()
     xmin, ymin, xmax, ymax = world.bounds
     fig, ax = plt.subplots(figsize=(1.0 + 0.9 * (xmax - xmin), 0.9 * (ymax - ymin) + 1.0))
     draw_world(ax, world)
@@ -83,9 +76,4 @@ def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.nd
     ax.set_xlim(xmin - 0.5, xmax + 0.5)
     ax.set_ylim(ymin - 0.5, ymax + 0.5)
     ax.set_title(title or world.name)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
