@@ -131,7 +131,9 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
     lines += ["", f"Learning time: all steps in the training world until the greedy policy ran 10 simulated minutes "
               "without a failure (those 10 minutes included), × 0.3 s; means are over converged runs "
               "(runs that did not converge within the budget are counted in the `converged` column and listed below). "
-              f"Wall time of this experiment: {wall / 60:.1f} min{' (--quick: 2 seeds each, smaller budgets)' if quick else ''}.", ""]
+              f"Wall time of this invocation: {wall / 60:.1f} min (finished runs are reused); the runs' own wall time "
+              f"adds up to {sum(r['wall_s'] for r in results) / 60:.1f} min of one core"
+              f"{' (--quick: 2 seeds each, smaller budgets)' if quick else ''}.", ""]
     nc = [r for r in results if not r["converged"]]
     if nc:
         lines += ["Not converged: " + ", ".join(f"{Path(r['config']).stem} seed {r['seed']} ({r['minutes']:.0f} min used)"
