@@ -285,3 +285,36 @@ def test_fuzzy_controller_alone_follows_the_corridor():
     assert float((xy[1:] - xy[:-1]).norm(dim=-1).sum()) > 60.0  # 1500 x 0.3 s x 0.1524 m/s = 68.6 m
     omega = td["next", "omega"].squeeze(-1)
     assert omega.abs().max() <= math.radians(40) + 1e-6 and omega.max() > math.radians(15)
+
+
+def test_an_advice_action_executes_the_blocks_angular_velocity():
+    import math as _math
+
+    from torch_garl import make_env
+    from torch_garl.advice import AdviceBlock, FuzzyController
+
+    block = AdviceBlock(FuzzyController(), alpha=1.7)
+    env = make_env("training", profile="ideal", som=None, advice=[block])
+    assert env.n_actions == 10 and env.n_base_actions == 9
+    td = env.reset(pose=torch.tensor([2.0, 1.05, 0.2]))  # too far from the wall, heading away: advice turns right
+    advised = float(block(td["sonar"][None])[0])
+    td["action"] = torch.tensor(9)
+    nxt = env.step(td)["next"]
+    assert nxt["omega"].item() == pytest.approx(max(-_math.radians(40), min(_math.radians(40), advised)), abs=1e-6)
+    assert advised < 0
+    turned = _math.remainder(nxt["pose"][2].item() - 0.2, 2 * _math.pi)
+    assert turned == pytest.approx(0.3 * nxt["omega"].item(), abs=1e-5)
+
+
+def test_the_fuzzy_controller_alone_does_not_converge_in_the_training_world():
+    """Paper §5.3: the fuzzy controller cannot do the task alone at the robot's speed."""
+    from torch_garl import make_env
+    from torch_garl.advice import make_advice
+    from torch_garl.policy import ConstantPolicy
+
+    for alpha in (1.0, 1.7):
+        env = make_env("training", profile="noisy", seed=0, som=None, advice=make_advice((alpha,)))
+        td = env.rollout(4000, ConstantPolicy(env.n_base_actions), break_when_any_done=False)
+        failures = td["next", "failure"].reshape(-1).nonzero().flatten().tolist()
+        gaps = [b - a for a, b in zip([-1] + failures, failures + [4000])]
+        assert failures and max(gaps) < 2000, (alpha, len(failures), max(gaps))  # never 10 min without a failure

@@ -192,3 +192,30 @@ def test_two_runs_in_one_directory_are_refused(tmp_path):
     assert "refused:" in out and "another run" in out
     rd.release()
     assert not rd.lock_file.exists()
+
+
+def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    overrides = ["convergence.max_steps=3000", "logging.checkpoint_every=100000"]
+    full = train(load_config(RunConfig, "ttd", overrides), tmp_path / "full")
+    run = tmp_path / "term"
+    code = ("import sys; from torch_garl.cli import main; "
+            f"sys.exit(main(['train', '--config', 'ttd', '--out', r'{run}', '--no-progress', *{overrides!r}]))")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    deadline = time.time() + 120
+    while not (run / "metrics" / "scalars" / "ttd" / "greedy_trial_steps.csv").exists():
+        assert time.time() < deadline and proc.poll() is None, "the run did not get going"
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "resume with torch-garl train --resume" in out
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["stopped"] and summary["steps"] < 3000 and (run / "checkpoint.pt").exists()
+    rest = resume(run)
+    keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
+    assert keep(rest) == keep(full)
