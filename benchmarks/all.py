@@ -47,7 +47,7 @@ def learner_row(config: str, overrides: list[str]) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="shorter learner budgets (20,000 steps)")
-    parser.add_argument("--learners", nargs="+", default=["ttd", "ga_rl", "ga_rl_advice2", "dqn"])
+    parser.add_argument("--learners", nargs="+", default=["ttd", "ga_rl", "ga_rl_advice1", "ga_rl_advice2", "dqn"])
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     sys.path.insert(0, HERE)

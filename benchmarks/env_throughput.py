@@ -81,7 +81,7 @@ def measure(worlds: list[str], batches: list[int], profile: str = "noisy", repea
             env_rate = time_env(env, steps, repeats)
             ref_sim = Simulator(world, B, env.sim.config, torch.Generator().manual_seed(0))
             ref_sim.caster = PerRayCaster(ref_sim)
-            ref = time_simulator(ref_sim, max(10, steps // 10), 1)
+            ref = time_simulator(ref_sim, max(10, steps // 10), repeats)  # best of as many runs, fewer steps
             rows.append({"world": world, "B": B, "ref": ref, "sim": fast, "env": env_rate})
     return rows
 

@@ -1,6 +1,7 @@
 """The command line: drive, render, worlds; errors are one line with exit code 2."""
 
 import numpy as np
+import pytest
 
 from torch_garl.cli import main
 from torch_garl.trajectory import load_trajectory
@@ -47,3 +48,41 @@ def test_worlds_lists_the_shipped_worlds(capsys):
     assert main(["worlds"]) == 0
     out = capsys.readouterr().out
     assert "training" in out and "testing" in out and "corridor" in out
+
+
+def test_overrides_may_follow_the_options(tmp_path):
+    from torch_garl.cli import build_parser, main
+
+    args, extra = build_parser().parse_known_args(["train", "--config", "configs/ttd.yaml", "seed=3", "--out", "x",
+                                                   "ttd.m=5"])
+    assert args.overrides == ["seed=3"] and extra == ["ttd.m=5"]
+    out = tmp_path / "run"
+    assert main(["train", "--config", "configs/ttd.yaml", "seed=3", "--out", str(out), "ttd.m=5",
+                 "convergence.max_steps=50"]) == 0
+    text = (out / "config.yaml").read_text()
+    assert "seed: 3" in text and "m: 5" in text and "max_steps: 50" in text
+    with pytest.raises(SystemExit):
+        main(["train", "--config", "configs/ttd.yaml", "--out", str(tmp_path / "r2"), "--bogus"])
+
+
+@pytest.mark.parametrize("command", [["drive", "--world", "corridor", "--out", "t.npz"],
+                                     ["collect-sonar", "--out", "s.npz"]])
+def test_steps_below_one_are_refused_by_the_parser(command, capsys):
+    from torch_garl.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main([*command, "--steps", "0"])
+    assert e.value.code == 2 and "expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_render_a_batched_trajectory_file(tmp_path):
+    """A file of B robots ([B, T, ...], as `evaluate` writes) is drawn as one path per robot."""
+    from torch_garl.trajectory import save_trajectory
+
+    assert main(["drive", "--world", "training", "--steps", "30", "--policy", "wall", "--out", str(tmp_path / "d.npz")]) == 0
+    one, _ = load_trajectory(tmp_path / "d.npz")
+    both = {k: np.stack([v, v]) for k, v in one.items()}
+    save_trajectory(tmp_path / "b.npz", both, {"world": "training", "policy": "wall"})
+    png = tmp_path / "b.png"
+    assert main(["render", "--trajectory", str(tmp_path / "b.npz"), "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"

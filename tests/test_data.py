@@ -78,6 +78,68 @@ def test_bad_rows_name_file_and_line_or_are_skipped(tmp_path, row, fault):
     assert len(data) == 3 and data.skipped == 1
 
 
+@pytest.mark.parametrize("cell, fault", [
+    ("abc", "column 3: 'abc' is not a number"),
+    ("x", "column 3: 'x' is not a number"),  # 'x' also names a pose column in a header: still data here
+    ("nan", "column 3: nan is not a finite number"),
+    ("-2", "column 3: negative range -2.0"),
+])
+def test_a_bad_first_row_of_a_headerless_csv_is_a_bad_row_not_a_header(tmp_path, cell, fault):
+    good = ",".join(["1.0"] * 16)
+    path = tmp_path / "first.csv"
+    path.write_text("\n".join([",".join(["1.0", "1.0", cell] + ["1.0"] * 13), good, good, good]) + "\n")
+    with pytest.raises(DatasetError) as err:
+        load_sonar_dataset(path)
+    assert str(err.value) == f"{path}:1: {fault}"
+    data = load_sonar_dataset(path, skip_bad=True)
+    assert len(data) == 3 and data.skipped == 1
+
+
+def test_a_first_row_of_the_wrong_length_is_a_bad_row(tmp_path):
+    good = ",".join(["1.0"] * 16) + ",a"
+    path = tmp_path / "short.csv"
+    path.write_text("\n".join(["1,2,3", good, good]) + "\n")
+    with pytest.raises(DatasetError, match=r"short\.csv:1: expected 17 columns, found 3"):
+        load_sonar_dataset(path)
+    data = load_sonar_dataset(path, skip_bad=True)
+    assert len(data) == 2 and data.skipped == 1 and data.labels == ["a", "a"]
+
+
+def test_a_header_is_a_first_row_without_numbers(tmp_path):
+    rows = [",".join(["1.5"] * 16) + ",wall"] * 2
+    path = tmp_path / "header.csv"
+    path.write_text("\n".join([",".join(f"s{k}" for k in range(16)) + ",label"] + rows) + "\n")
+    data = load_sonar_dataset(path)
+    assert len(data) == 2 and data.skipped == 0 and data.labels == ["wall", "wall"]
+    # a header naming pose columns is still found; its sensor-count fault names the header's line
+    path.write_text("\n".join(["x," + ",".join(f"s{k}" for k in range(16))] + rows) + "\n")
+    with pytest.raises(DatasetError, match=r"header\.csv:1: expected 16 sensor columns"):
+        load_sonar_dataset(path)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".pt"])
+def test_bad_rows_of_npz_and_pt_are_counted_from_one(tmp_path, suffix):
+    sonar = np.ones((4, 16), dtype=np.float32)
+    sonar[0, 5] = np.nan  # the first row
+    sonar[2, 1] = -1.0  # the third row
+    path = tmp_path / f"bad{suffix}"
+    if suffix == ".npz":
+        np.savez(path, sonar=sonar)
+    else:
+        torch.save({"sonar": torch.as_tensor(sonar)}, path)
+    with pytest.raises(DatasetError, match=r": row 1: a NaN, infinite or negative reading"):
+        load_sonar_dataset(path)
+    sonar[0, 5] = 1.0
+    if suffix == ".npz":
+        np.savez(path, sonar=sonar)
+    else:
+        torch.save({"sonar": torch.as_tensor(sonar)}, path)
+    with pytest.raises(DatasetError, match=r": row 3: a NaN, infinite or negative reading"):
+        load_sonar_dataset(path)
+    data = load_sonar_dataset(path, skip_bad=True)
+    assert len(data) == 3 and data.skipped == 1
+
+
 def test_bad_ring_description_names_the_key(tmp_path):
     path = tmp_path / "ring.yaml"
     path.write_text("count: 24\ndirection: sideways\n")

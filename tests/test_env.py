@@ -133,3 +133,41 @@ def test_truncation_after_max_episode_steps():
     truncated = td["next", "truncated"][:, 0]
     assert truncated.nonzero().flatten().tolist() == [4, 9]
     assert not td["next", "terminated"].any()
+
+
+def test_driving_into_a_wall_ends_in_contact_and_failure_and_never_passes_through():
+    # failure_k so large that only the bumper can end the run: the robot reaches the wall
+    env = make_env("training", som=None, failure_k=10**6)
+    assert env.config.failure_k == 10**6
+    radius, wall_x = env.config.robot_radius, 10.0  # facing the wall x = 10 of the training world, 2 m away
+    straight = int(env.action_values.abs().argmin())
+    td = env.reset(pose=torch.tensor([8.0, 2.0, 0.0]))
+    negatives, contact_step, xs = 0, None, []
+    for t in range(60):  # ~38 steps of 4.6 cm reach the wall; keep pushing after the contact
+        td["action"] = torch.tensor(straight)
+        nxt = env.step(td)["next"]
+        xs.append(nxt["pose"][0].item())
+        bumper, failure = nxt["bumper"].item(), nxt["failure"].item()
+        if contact_step is None:
+            assert bumper == failure, f"step {t}: bumper {bumper} but failure {failure}"
+            if bumper:
+                contact_step = t
+                assert nxt["terminated"].item() and nxt["done"].item()
+            else:
+                negatives += nxt["reward"].item() < 0
+        td = nxt
+    assert contact_step is not None, "the robot never touched the wall"
+    assert negatives >= 3  # with the default failure_k = 3 negatives would have ended the run first
+    assert max(xs) <= wall_x - radius + 0.01, f"the centre reached x = {max(xs):.4f}: through the wall"
+
+
+def test_make_env_keeps_the_config_world_and_profile_unless_given():
+    from torch_garl.config import EnvConfig
+
+    cfg = EnvConfig(world="testing", profile="noisy")
+    env = make_env(config=cfg, som=None)
+    assert (env.config.world, env.config.profile) == ("testing", "noisy")
+    env = make_env("corridor", config=cfg, som=None, profile="ideal", failure_k=7)
+    assert (env.config.world, env.config.profile, env.config.failure_k) == ("corridor", "ideal", 7)
+    env = make_env(som=None)  # the documented defaults
+    assert (env.config.world, env.config.profile) == ("training", "ideal")

@@ -49,3 +49,73 @@ def test_quick_paper_experiment(tmp_path):
     assert len(results) == 10 and all("test" in r for r in results)
     for f in ("learning_times.png", "learning_curves.png"):
         assert (tmp_path / "paper" / f).stat().st_size > 10_000
+
+
+TINY = ["convergence.max_steps=300", "logging.checkpoint_every=100000"]
+
+
+def test_compare_refuses_runs_made_with_other_settings(tmp_path):
+    from torch_garl.errors import RunDirError
+    from torch_garl.experiments import run_one
+
+    out = tmp_path / "cmp"
+    first = compare(["ttd"], 1, out, workers=1, overrides=TINY)
+    assert [r["reused"] for r in first] == [False]
+    # how often checkpoints are written does not change a result: the run is reused
+    again = compare(["ttd"], 1, out, workers=1, overrides=["convergence.max_steps=300", "logging.checkpoint_every=50"])
+    assert [r["reused"] for r in again] == [True] and again[0]["wall_s"] == first[0]["wall_s"]
+    with pytest.raises(RunDirError) as exc:  # another budget: refused, naming the run directory and the key
+        compare(["ttd"], 1, out, workers=1, overrides=["convergence.max_steps=400"])
+    msg = str(exc.value)
+    assert str(out / "runs" / "ttd-0") in msg and "convergence.max_steps: 300 there, 400 now" in msg
+    assert "--out" in msg
+    with pytest.raises(RunDirError, match="ttd.lmbda"):  # run_one (a Ray task) checks too
+        run_one("ttd", 0, str(out / "runs" / "ttd-0"), ["convergence.max_steps=300", "ttd.lmbda=0.5"])
+    assert json.loads((out / "results.json").read_text())[0]["wall_s"] == first[0]["wall_s"]
+
+
+def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
+    """`torch-garl experiment paper --quick` end to end through the CLI, with tiny budgets (the real
+    --quick run is test_quick_paper_experiment): seed counts, --out, --backend / --address, reuse."""
+    from torch_garl import distributed, paper
+    from torch_garl.cli import main
+    from torch_garl.experiments import run_one
+    from torch_garl.runs import RunDir
+
+    tiny = ["convergence.max_steps=300", "test.minutes=0.1", "logging.checkpoint_every=100000"]
+    monkeypatch.setattr(paper, "QUICK_OVERRIDES", tiny)
+    monkeypatch.setattr(paper, "QUICK_DQN_OVERRIDES", [*tiny, "dqn.warmup=50"])
+    out = tmp_path / "paper"
+    args = ["experiment", "paper", "--quick", "--out", str(out), "--ttd-seeds", "1", "--garl-seeds", "2",
+            "--advice-seeds", "0", "--dqn-seeds", "1", "--workers", "1"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "ttd x 1, ga_rl x 2, ga_rl_advice1 x 0, ga_rl_advice2 x 0, dqn x 1 (--quick)" in printed
+    results = json.loads((out / "results.json").read_text())
+    assert [(r["config"], r["seed"]) for r in results] == [("ttd", 0), ("ga_rl", 0), ("ga_rl", 1), ("dqn", 0)]
+    assert all("test" in r and not r["reused"] for r in results)
+    assert RunDir(out / "runs" / "dqn-0").read_config().dqn.warmup == 50
+    assert RunDir(out / "runs" / "ga_rl-1").read_config().convergence.max_steps == 300
+    report = (out / "report.md").read_text()
+    assert report.startswith("# torch_garl: the paper's experiment") and "it made all 4 runs" in report
+
+    calls = []
+
+    def fake_ray(jobs, evaluate, address=None, progress=None):
+        calls.append((address, evaluate, [j[2] for j in jobs]))
+        results = [run_one(c, s, path, ov, evaluate) for c, s, path, ov in jobs]
+        for r in results:
+            progress(r)
+        return results
+
+    monkeypatch.setattr(distributed, "run_jobs_ray", fake_ray)
+    assert main([*args, "--backend", "ray", "--address", "auto"]) == 0  # every run reused
+    assert calls == [("auto", True, [str(out / "runs" / n) for n in ("ttd-0", "ga_rl-0", "ga_rl-1", "dqn-0")])]
+    assert "(reused)" in capsys.readouterr().out
+    assert "it made 0 of the 4 runs and reused 4" in (out / "report.md").read_text()
+
+    assert main(args[:2] + args[3:]) == 2  # the full budgets into the same --out: refused, runs kept
+    err = capsys.readouterr().err
+    assert "torch-garl experiment: error: refusing to reuse 4 runs" in err
+    assert "convergence.max_steps: 300 there, 100000 now" in err and str(out / "runs" / "ttd-0") in err
+    assert "it made 0 of the 4 runs" in (out / "report.md").read_text()

@@ -10,14 +10,24 @@ from pathlib import Path
 import pytest
 import torch
 
+import torch_garl
 from torch_garl import ExportError
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.export import export_run, load_policy, read_policy_file, save_policy
+from torch_garl.export import (
+    ExportedDQNPolicy,
+    export_run,
+    load_policy,
+    read_policy_file,
+    save_policy,
+    write_policy_file,
+)
 from torch_garl.som import load_som
 from torch_garl.train import train
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+HAS_SAFETENSORS = importlib.util.find_spec("safetensors") is not None
+needs_safetensors = pytest.mark.skipif(not HAS_SAFETENSORS, reason="safetensors is not installed")
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +45,18 @@ def recorded_sonar(tmp_path_factory):
     import numpy as np
 
     return torch.as_tensor(np.load(path)["sonar"])
+
+
+def readme_loader() -> str:
+    return re.search(r"<!-- plain-torch-loader -->\s*```python\n(.*?)```", README.read_text(), re.S).group(1)
+
+
+def run_without_torch_garl(script: str) -> str:
+    """Run ``script`` in a fresh Python where importing torch_garl fails; returns its stdout."""
+    res = subprocess.run([sys.executable, "-c", "import sys\nsys.modules['torch_garl'] = None\n" + script],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    return res.stdout
 
 
 def live_omega(run_dir, sonar):
@@ -124,3 +146,154 @@ def test_an_advice_policy_runs_its_fuzzy_blocks(tmp_path):
     policy = load_policy(path)
     sonar = 0.15 + 2.0 * torch.rand(50, 16, generator=torch.Generator().manual_seed(0))
     assert torch.allclose(policy(sonar), advice[0](sonar))
+
+
+def test_load_policy_is_at_the_top_level():
+    assert torch_garl.load_policy is load_policy and "load_policy" in torch_garl.__all__
+
+
+@needs_safetensors
+def test_the_format_follows_the_suffix_and_a_contradicting_format_is_refused(run, recorded_sonar, tmp_path, capsys):
+    from safetensors.torch import load_file
+
+    live = live_omega(run, recorded_sonar)
+    out = tmp_path / "p.safetensors"
+    assert main(["export", "--run", str(run), "--out", str(out)]) == 0  # no --format: by the suffix
+    assert "as safetensors" in capsys.readouterr().out
+    assert "greedy" in load_file(str(out))
+    assert torch.equal(load_policy(out)(recorded_sonar), live)
+    for name, fmt in (("q.safetensors", "pt"), ("q.pt", "safetensors"), ("q.pth", "safetensors")):
+        bad = tmp_path / name
+        assert main(["export", "--run", str(run), "--out", str(bad), "--format", fmt]) == 2
+        err = capsys.readouterr().err
+        assert str(bad) in err and f"format {fmt!r} does not match" in err, err
+        assert not bad.exists()
+    tensors, meta = read_policy_file(run / "policy.pt")
+    with pytest.raises(ExportError, match=re.escape(str(tmp_path / "w.safetensors"))):
+        write_policy_file(tmp_path / "w.safetensors", tensors, meta, "pt")
+    with pytest.raises(ExportError, match="does not match"):
+        save_policy(tmp_path / "w.pt", som=load_som("default"), q=tensors["q"], action_values=tensors["action_values"],
+                    fmt="safetensors")
+    # other suffixes take either format; readers go by the content, not the name
+    for name, fmt in (("a.bin", "safetensors"), ("b.bin", "pt"), ("c", None)):
+        path = write_policy_file(tmp_path / name, tensors, meta, fmt)
+        assert torch.equal(load_policy(path)(recorded_sonar), live)
+    (tmp_path / "pt-content.safetensors").write_bytes((run / "policy.pt").read_bytes())
+    (tmp_path / "st-content.pt").write_bytes(out.read_bytes())
+    for path in (tmp_path / "pt-content.safetensors", tmp_path / "st-content.pt"):
+        assert torch.equal(load_policy(path)(recorded_sonar), live)
+        assert read_policy_file(path)[0].keys() == tensors.keys()
+
+
+@pytest.fixture(scope="module")
+def advice_policy(tmp_path_factory):
+    """A policy whose greedy action is advice2 in some states, advice1 in others, base actions elsewhere."""
+    from torch_garl.advice import make_advice
+
+    advice = make_advice((1.0, 1.7))
+    q = -torch.rand(220, 11, generator=torch.Generator().manual_seed(0))
+    q[:60, 9] = 1.0
+    q[60:120, 10] = 1.0
+    path = save_policy(tmp_path_factory.mktemp("advice") / "a.pt", som=load_som("default"), q=q,
+                       action_values=torch.linspace(-0.698, 0.698, 9), advice=advice)
+    return path, advice
+
+
+def test_an_advice_policy_scripts_and_its_exported_copy_runs_with_plain_torch(advice_policy, recorded_sonar, tmp_path):
+    path, advice = advice_policy
+    policy = load_policy(path)
+    omega = policy(recorded_sonar)
+    a = policy.action(recorded_sonar)
+    assert (a == 9).any() and (a == 10).any() and (a < 9).any()  # every kind of action is exercised
+    values = torch.linspace(-0.698, 0.698, 9)
+    expected = torch.where(a == 9, advice[0](recorded_sonar),
+                           torch.where(a == 10, advice[1](recorded_sonar), values[a.clamp(max=8)]))
+    assert torch.equal(omega, expected)
+    scripted = torch.jit.script(policy)
+    assert torch.equal(scripted(recorded_sonar), omega)
+    assert torch.equal(scripted(recorded_sonar.reshape(10, 100, 16)), omega.reshape(10, 100))
+    exported = torch.export.export(policy, (recorded_sonar[:8],))
+    assert torch.equal(exported.module()(recorded_sonar[:8]), omega[:8])
+    # what the README says: a torch.export copy runs without torch_garl; the ten-line loader refuses advice policies
+    batch = torch.export.Dim("batch")
+    torch.export.save(torch.export.export(policy, (recorded_sonar[:8],), dynamic_shapes=({0: batch},)),
+                      tmp_path / "policy.pt2")
+    torch.save(recorded_sonar, tmp_path / "sonar.pt")
+    out = run_without_torch_garl(
+        "import torch\n"
+        f"m = torch.export.load({str(tmp_path / 'policy.pt2')!r}).module()\n"
+        f"torch.save(m(torch.load({str(tmp_path / 'sonar.pt')!r})), {str(tmp_path / 'omega.pt')!r})\n"
+        "try:\n"
+        + "".join("    " + line + "\n" for line in readme_loader().replace('"policy.pt"', repr(str(path))).splitlines())
+        + "except AssertionError as exc:\n    print('refused:', exc)\n")
+    assert torch.equal(torch.load(tmp_path / "omega.pt"), omega)
+    assert "refused:" in out and "advice" in out
+
+
+# ------------------------------------------------------------------------------------ DQN runs
+
+
+def dqn_run(out, *extra):
+    """A tiny DQN run (a few hundred steps: an untrained but non-constant network)."""
+    cfg = load_config(RunConfig, "ttd", ["learner=dqn", "convergence.max_steps=400", "dqn.warmup=100",
+                                         "logging.log_every=200", "logging.checkpoint_every=100000", *extra])
+    train(cfg, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def dqn(tmp_path_factory):
+    return dqn_run(tmp_path_factory.mktemp("dqn") / "run")
+
+
+def test_a_dqn_run_exports_and_loads_as_its_network(dqn, recorded_sonar, tmp_path, capsys):
+    from torch_garl.baselines import load_dqn_policy
+
+    net = load_dqn_policy(dqn / "policy.pt")
+    live = net.action_values[net.act(recorded_sonar)]
+    assert live.unique().numel() > 1
+    paths = [tmp_path / "d.pt"] + ([tmp_path / "d.safetensors"] if HAS_SAFETENSORS else [])
+    for out in paths:
+        assert main(["export", "--run", str(dqn), "--out", str(out)]) == 0
+        assert "(dqn)" in capsys.readouterr().out
+        policy = load_policy(out)
+        assert isinstance(policy, ExportedDQNPolicy)
+        meta = policy.metadata
+        assert meta["format"] == "torch_garl.dqn_policy" and meta["version"] == 1 and meta["learner"] == "dqn"
+        assert meta["source_run"] == str(dqn) and meta["config"]["learner"] == "dqn" and meta["hidden"] == [64, 64]
+        assert torch.equal(policy(recorded_sonar), live)
+        assert torch.equal(policy.action(recorded_sonar), net.act(recorded_sonar))
+        assert torch.equal(torch.jit.script(policy)(recorded_sonar), live)
+        assert torch.equal(torch.export.export(policy, (recorded_sonar[:8],)).module()(recorded_sonar[:8]), live[:8])
+        assert policy(recorded_sonar.reshape(10, 100, 16)).shape == (10, 100)
+    assert torch.equal(load_policy(dqn / "policy.pt")(recorded_sonar), live)  # the run's own file loads too
+    # tampered networks are refused, naming the file
+    payload = torch.load(paths[0], weights_only=True)
+    cases = {"layer": (lambda t: t.update({"mlp.2.weight": t["mlp.2.weight"][:, :10]}), "mlp.2.weight must be"),
+             "missing": (lambda t: t.pop("mlp.4.bias"), "missing tensor(s) mlp.4.bias"),
+             "actions": (lambda t: t.update(action_values=t["action_values"][:5]), "action_values has 5 actions"),
+             "nan": (lambda t: t["mlp.0.weight"].fill_(float("nan")), "non-finite")}
+    for name, (change, message) in cases.items():
+        bad = tamper(paths[0], tmp_path / f"{name}.pt", lambda p, change=change: change(p["tensors"]))
+        with pytest.raises(ExportError) as err:
+            load_policy(bad)
+        assert message in str(err.value) and str(bad) in str(err.value), name
+    torch.save(payload, tmp_path / "intact.pt")
+    assert torch.equal(load_policy(tmp_path / "intact.pt")(recorded_sonar), live)
+
+
+def test_a_dqn_run_with_advice_exports_its_advice_blocks(tmp_path, recorded_sonar):
+    from torch_garl.advice import make_advice
+
+    run = dqn_run(tmp_path / "run", "advice.alphas=[1.7]", "convergence.max_steps=300")
+    path, meta = export_run(run, tmp_path / "d.pt")
+    assert meta["fuzzy"]["rules"] and meta["advice_limit"] > 0
+    with pytest.raises(ExportError, match="torch-garl export"):  # the run's own file lacks the advice rules
+        load_policy(run / "policy.pt")
+    tensors = torch.load(path, weights_only=True)["tensors"]
+    assert tensors["advice_alpha"].tolist() == [pytest.approx(1.7)]
+    tensors["mlp.4.bias"][9] = 1e6  # make the advice action greedy everywhere
+    forced = load_policy(write_policy_file(tmp_path / "forced.pt", tensors, meta))
+    expected = make_advice((1.7,))[0](recorded_sonar)
+    assert torch.equal(forced(recorded_sonar), expected)
+    assert torch.equal(torch.jit.script(forced)(recorded_sonar), expected)

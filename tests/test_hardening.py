@@ -903,3 +903,364 @@ def test_damaged_som_files(tmp_path, fault):
     path = new_file(tmp_path, _saved(p), ".pt")
     with pytest.raises(CheckpointError, match=path.name):
         load_som(path)
+
+
+# ------------------------------------------------------------------------------------ 9. checkpoints of real runs
+# A real checkpoint (TTD mid-exploration, GA + RL inside a GA phase), mutated tensor by tensor and key by
+# key, resumed through the public path (Learner.resume: the run directory's checkpoint.pt into a learner
+# of the run's config): it resumes and keeps learning, or it is a CheckpointError naming checkpoint.pt.
+
+RUN_CKPT_CONFIGS = {
+    "ttd": ["convergence.max_steps=100000"],
+    "ga_rl": ["convergence.max_steps=100000", "ga.population=6", "ga.n_random=2"],
+}
+
+
+@lru_cache(maxsize=None)
+def _run_cfg(name: str) -> RunConfig:
+    return load_config(RunConfig, name, RUN_CKPT_CONFIGS[name])
+
+
+@lru_cache(maxsize=None)
+def run_checkpoint_bytes(name: str) -> bytes:
+    import tempfile
+
+    from torch_garl.learners import learner_class
+
+    learner = learner_class(_run_cfg(name))(_run_cfg(name))
+    if name == "ttd":
+        for _ in range(150):
+            learner._iterate()
+        assert 0 < learner.loss.window < learner.loss.m
+    else:
+        while not (learner.phase == "ga" and learner.generation >= 1):
+            learner._iterate()
+        assert learner.population is not None and learner.fitness is not None
+    with tempfile.TemporaryDirectory() as d:
+        return RunDir(Path(d)).save_checkpoint(learner.state_dict()).read_bytes()
+
+
+def _run_checkpoint(name: str) -> dict:
+    return torch.load(io.BytesIO(run_checkpoint_bytes(name)), weights_only=True)
+
+
+def _tensor_paths(obj, prefix=()):
+    """Paths of every value in nested dicts (lists and tensors are leaves)."""
+    if prefix:
+        yield prefix
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _tensor_paths(v, prefix + (k,))
+
+
+ODD_SCALARS = [-1, 0, 1, 2**63, 10**400, 1.5, -0.5, math.nan, math.inf, True, False, None, "x", "ttd", "ga",
+               [], {}, torch.tensor(1), torch.tensor([1, 2]), torch.tensor(0.5)]
+
+
+@st.composite
+def reshaped(draw, t: torch.Tensor):
+    """``t`` with another shape: 0-d, flattened, one row fewer or more, an extra or a dropped dim."""
+    op = draw(st.sampled_from(["scalar", "flat", "fewer", "more", "unsqueeze", "first", "transpose", "empty"]))
+    if op == "scalar":
+        return torch.tensor(0.5).to(t.dtype)
+    if op == "flat":
+        return t.reshape(-1) if t.dim() != 1 else t.reshape(1, -1)
+    if op == "fewer" and t.dim() and t.shape[0]:
+        return t[:-1].clone()
+    if op == "more" and t.dim():
+        return torch.cat([t, t[:1]]) if t.shape[0] else torch.zeros((1, *t.shape[1:]), dtype=t.dtype)
+    if op == "first" and t.dim() and t.shape[0]:
+        return t[0].clone()
+    if op == "transpose" and t.dim() >= 2:
+        return t.transpose(0, 1).contiguous()
+    if op == "empty":
+        return t.new_zeros((0, *t.shape[1:]))
+    return t.unsqueeze(0).clone()
+
+
+@st.composite
+def mutated_run_checkpoint(draw):
+    name = draw(st.sampled_from(["ttd", "ga_rl"]))
+    p = _run_checkpoint(name)
+    for _ in range(draw(st.integers(1, 2))):
+        paths = [x for x in _tensor_paths(p) if x[0] not in ("format", "version")]  # those: test_checkpoint_files
+        op = draw(st.sampled_from(["delete", "replace", "dtype", "shape", "shape", "like", "window", "window",
+                                   "scalar", "insert"]))
+        if op == "window" and isinstance(p.get("window"), dict) and p["window"]:
+            w = p["window"]
+            k = draw(st.sampled_from(sorted(w, key=repr)))
+            lst = w[k] if isinstance(w[k], list) else []
+            wop = draw(st.sampled_from(["drop", "append", "set", "long"]))
+            if wop == "drop" and lst:
+                lst.pop(draw(st.integers(0, len(lst) - 1)))
+            elif wop == "append":
+                lst.append(draw(st.sampled_from([0, 1, 0.0, -1.0] + ODD_SCALARS)))
+            elif wop == "set" and lst:
+                lst[draw(st.integers(0, len(lst) - 1))] = draw(st.sampled_from([219, 220, 8, 9] + ODD_SCALARS))
+            elif wop == "long":  # every list as long as m or longer: the window never updates again
+                n = draw(st.integers(30, 40))
+                for key in w:
+                    if isinstance(w[key], list):
+                        w[key] = (w[key] * n + [0] * n)[:n]
+            w[k] = lst if wop != "long" else w[k]
+            continue
+        path = draw(st.sampled_from(paths))
+        parent, key = _get(p, path[:-1]), path[-1]
+        target = parent[key]
+        if op == "delete":
+            del parent[key]
+        elif op == "insert" and isinstance(target, dict):
+            target[draw(keys)] = draw(torch_values)
+        elif op == "dtype" and isinstance(target, torch.Tensor):
+            parent[key] = target.to(draw(st.sampled_from(TORCH_DTYPES)))
+        elif op == "shape" and isinstance(target, torch.Tensor):
+            parent[key] = draw(reshaped(target))
+        elif op == "like" and isinstance(target, torch.Tensor):
+            parent[key] = draw(random_tensor(like=target))
+        elif op == "scalar" or not isinstance(target, torch.Tensor):
+            parent[key] = draw(st.sampled_from(ODD_SCALARS))
+        else:
+            parent[key] = draw(torch_values)
+    return name, p
+
+
+def _resume_and_step(name: str):
+    """Resume the run directory of ``path`` (its checkpoint.pt) through Learner.resume and keep learning."""
+    from torch_garl.learners import learner_class
+
+    def resume_it(path: Path):
+        learner = learner_class(_run_cfg(name)).resume(_run_cfg(name), RunDir(path.parent))
+        for _ in range(3):  # what it accepted, it can learn from (as Learner.run would: until done)
+            if learner.done:
+                break
+            learner._iterate()
+        return learner
+
+    return resume_it
+
+
+def _write_run_checkpoint(tmp_path: Path, payload) -> Path:
+    path = tmp_path / f"run{next(_names)}" / "checkpoint.pt"
+    path.parent.mkdir()
+    path.write_bytes(_saved(payload))
+    return path
+
+
+@FUZZ
+@given(case=mutated_run_checkpoint())
+def test_run_checkpoints_mutated(tmp_path, case):
+    name, payload = case
+    check(_resume_and_step(name), _write_run_checkpoint(tmp_path, payload), CheckpointError)
+
+
+@pytest.mark.parametrize("name", ["ttd", "ga_rl"])
+def test_run_checkpoint_unmutated_resumes(tmp_path, name):
+    learner = _resume_and_step(name)(_write_run_checkpoint(tmp_path, _run_checkpoint(name)))
+    assert learner.steps > 0
+
+
+def _q_scalar(p):
+    p["q"] = torch.tensor(0.5)  # broadcast by q.data.copy_ before the fix: silently accepted
+
+
+def _window_ragged(p):
+    p["window"] = {"s": [1, 2], "a": [1], "r": [0.0, 0.0], "u": [0.0, 0.0]}  # silently accepted before the fix
+
+
+def _window_too_long(p):
+    p["window"] = {k: [0] * 40 for k in "sar"} | {"u": [0.0] * 40}  # never updated again: IndexError later
+
+
+RUN_CHECKPOINT_REGRESSIONS = {
+    "0-d q": (_q_scalar, "'q'"),
+    "float64 q": (lambda p: p.__setitem__("q", p["q"].double()), "'q'"),
+    "q one action short": (lambda p: p.__setitem__("q", p["q"][:, :-1].clone()), "'q'"),
+    "ragged window": (_window_ragged, "'window'"),
+    "window longer than m": (_window_too_long, "'window'"),
+    "state beyond the SOM": (lambda p: p["window"]["s"].__setitem__(0, 220), r"'window\.s\[0\]'"),
+    "0-d temperatures": (lambda p: p["extra"].__setitem__("temperature", torch.tensor(0.5)), "'extra.temperature'"),
+    "no env snapshot": (lambda p: p.pop("env"), "'env'"),
+    "env sonar of 8": (lambda p: p["env"].__setitem__("sonar", p["env"]["sonar"][:, :8].clone()), r"'env\.sonar'"),
+    "torch rng cut": (lambda p: p.__setitem__("torch_rng", p["torch_rng"][:100].clone()), "'torch_rng'"),
+    "steps a string": (lambda p: p.__setitem__("steps", "7"), "'steps'"),
+    "another learner": (lambda p: p.__setitem__("learner", "ga_rl"), "'ga_rl' run"),
+}
+
+
+@pytest.mark.parametrize("fault", sorted(RUN_CHECKPOINT_REGRESSIONS))
+def test_regressions_run_checkpoint(tmp_path, fault):
+    fn, key = RUN_CHECKPOINT_REGRESSIONS[fault]
+    p = _run_checkpoint("ttd")
+    fn(p)
+    path = _write_run_checkpoint(tmp_path, p)
+    with pytest.raises(CheckpointError, match=rf"checkpoint\.pt.*{key}"):
+        _resume_and_step("ttd")(path)
+
+
+GA_CHECKPOINT_REGRESSIONS = {
+    "population of another size": lambda p: p["extra"].__setitem__("population", p["extra"]["population"][:2]),
+    "population of floats": lambda p: p["extra"].__setitem__("population", p["extra"]["population"].float()),
+    "action beyond the table": lambda p: p["extra"]["population"].__setitem__((0, 0), 99),
+    "fitness 0-d": lambda p: p["extra"].__setitem__("fitness", torch.tensor(1.0)),
+    "GA phase without a start": lambda p: p["extra"].__setitem__("start", None),
+    "problem sites [N, 3]": lambda p: p["extra"].__setitem__("problem_sites", torch.zeros(2, 3, dtype=torch.float64)),
+}
+
+
+@pytest.mark.parametrize("fault", sorted(GA_CHECKPOINT_REGRESSIONS))
+def test_regressions_ga_checkpoint(tmp_path, fault):
+    p = _run_checkpoint("ga_rl")
+    GA_CHECKPOINT_REGRESSIONS[fault](p)
+    path = _write_run_checkpoint(tmp_path, p)
+    with pytest.raises(CheckpointError, match=r"checkpoint\.pt.*'extra"):
+        _resume_and_step("ga_rl")(path)
+
+
+# ------------------------------------------------------------------------------------ 10. trajectory files
+# `torch-garl render --trajectory F` (and --run) read .npz trajectories: a file loads and then draws, or
+# it is a DatasetError naming it.
+
+
+@lru_cache(maxsize=None)
+def trajectory_bytes(batched: bool) -> bytes:
+    import tempfile
+
+    from torch_garl.trajectory import save_trajectory
+
+    rng = np.random.default_rng(0)
+    lead = (2, 12) if batched else (12,)
+    traj = {"pose": rng.uniform(0, 5, (*lead, 3)).astype(np.float32),
+            "next_pose": rng.uniform(0, 5, (*lead, 3)).astype(np.float32),
+            "sonar": rng.uniform(0.2, 6.5, (*lead, 16)).astype(np.float32),
+            "action": rng.integers(0, 9, lead), "omega": rng.uniform(-0.7, 0.7, lead).astype(np.float32),
+            "reward": -(rng.uniform(size=lead) < 0.3).astype(np.float32),
+            "failure": rng.uniform(size=lead) < 0.1, "bumper": rng.uniform(size=lead) < 0.05}
+    if batched:
+        del traj["omega"]  # as evaluate_run writes them
+    meta = {"world": "training", "policy": "random", "seed": 0} if not batched else \
+        {"world": "testing", "run": "runs/x", "policy": "greedy"}
+    with tempfile.TemporaryDirectory() as d:
+        return save_trajectory(Path(d) / "t.npz", traj, meta).read_bytes()
+
+
+def _trajectory_arrays(batched: bool) -> dict:
+    with np.load(io.BytesIO(trajectory_bytes(batched)), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+META_TEXTS = ["[1]", "1", '"x"', "null", "{", "", "[" * 3000, "1" * 5000, '{"world": 5}', '{"world": null}',
+              '{"policy": [1]}', '{"world": "training", "extra": {"a": [1, 2]}}', "NaN", '{"a": 1e999}']
+
+
+@st.composite
+def mutated_trajectory(draw):
+    arrays = _trajectory_arrays(draw(st.booleans()))
+    for _ in range(draw(st.integers(1, 3))):
+        op = draw(st.sampled_from(["delete", "replace", "reshape", "reshape", "dtype", "junk", "meta", "meta",
+                                   "nan", "single"]))
+        k = draw(st.sampled_from(sorted(arrays)))
+        a = arrays[k]
+        if op == "delete":
+            del arrays[k]
+        elif op == "replace":
+            arrays[k] = draw(random_array(rows=a.shape[0] if a.ndim else None))
+        elif op == "reshape" and a.ndim:
+            shapes = [a.reshape(-1), a[..., :1], a[None], a[:0], a[..., 0:0]] + ([a[0]] if len(a) else [])
+            arrays[k] = draw(st.sampled_from(shapes))
+        elif op == "dtype":
+            kind = draw(st.sampled_from(NP_DTYPES))
+            with np.errstate(all="ignore"):
+                try:
+                    arrays[k] = a.astype(kind)
+                except (ValueError, TypeError):  # e.g. text to numbers
+                    arrays[k] = np.zeros(a.shape, dtype=kind)
+        elif op == "junk":
+            arrays[draw(st.sampled_from(["extra", "labels", "x"]))] = draw(random_array())
+        elif op == "meta":
+            arrays["meta"] = draw(st.one_of(
+                st.sampled_from(META_TEXTS).map(np.array),
+                values.filter(_json_ok).map(lambda v: np.array(json.dumps(v, allow_nan=True, default=str))),
+                st.just(np.array(["{}"])), st.just(np.array(1.0)), st.just(np.zeros((2, 2)))))
+        elif op == "nan" and a.dtype.kind == "f" and a.size:
+            a = a.copy()
+            a.reshape(-1)[draw(st.integers(0, a.size - 1))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+            arrays[k] = a
+        elif op == "single":  # one .npy array, not an archive
+            return a
+    return arrays
+
+
+def _npz_bytes(obj) -> bytes:
+    buf = io.BytesIO()
+    if isinstance(obj, dict):
+        np.savez(buf, **obj)
+    else:
+        np.save(buf, obj)
+    return buf.getvalue()
+
+
+@lru_cache(maxsize=1)
+def _axes():
+    from torch_garl.plots import pyplot
+
+    return pyplot().subplots()[1]
+
+
+def _load_and_draw(path: Path):
+    """What `torch-garl render` does with a trajectory file: load it, split a batch into one path per
+    robot (as --run does), draw each with sonar rays; the world is the metadata's."""
+    from torch_garl.render import draw_trajectory
+    from torch_garl.sim.simulator import SimConfig
+    from torch_garl.trajectory import load_trajectory
+
+    traj, meta = load_trajectory(path)
+    assert isinstance(meta, dict) and isinstance(meta.get("world", ""), str)
+    robots = [traj] if traj["pose"].ndim == 2 else [{k: v[i] for k, v in traj.items()}
+                                                    for i in range(traj["pose"].shape[0])]
+    ax = _axes()
+    ax.cla()
+    for one in robots:
+        draw_trajectory(ax, one, sonar=SimConfig().sonar, n_rays=1)
+    return traj, meta
+
+
+@FUZZ
+@given(raw=st.one_of(mutated_trajectory().map(_npz_bytes), mutated_trajectory().map(_npz_bytes),
+                     st.booleans().map(trajectory_bytes).flatmap(damaged_bytes)))
+def test_trajectory_files(tmp_path, raw):
+    check(_load_and_draw, new_file(tmp_path, raw, ".npz"), DatasetError)
+
+
+def test_valid_trajectories_load_and_draw(tmp_path):
+    for batched in (False, True):
+        traj, meta = _load_and_draw(new_file(tmp_path, trajectory_bytes(batched), ".npz"))
+        assert traj["pose"].shape[-1] == 3 and meta["policy"] in ("random", "greedy")
+
+
+TRAJECTORY_REGRESSIONS = {
+    "pose of shape [3]": lambda a: a.__setitem__("pose", a["pose"][0]),  # ValueError deep in matplotlib
+    "metadata a list": lambda a: a.__setitem__("meta", np.array("[1]")),  # AttributeError: list.get
+    "metadata a number array": lambda a: a.__setitem__("meta", np.zeros(3)),
+    "world not a string": lambda a: a.__setitem__("meta", np.array('{"world": 5}')),
+    "reward one step short": lambda a: a.__setitem__("reward", a["reward"][:-1]),
+    "next_pose [T, 2]": lambda a: a.__setitem__("next_pose", a["next_pose"][:, :2]),
+    "sonar of 8": lambda a: a.__setitem__("sonar", a["sonar"][:, :8]),
+    "text poses": lambda a: a.__setitem__("pose", a["pose"].astype(str)),
+    "no steps": lambda a: a.update({k: v[:0] for k, v in a.items() if k != "meta"}),
+    "NaN pose": lambda a: a["pose"].__setitem__((0, 0), np.nan),
+    "huge number in metadata": lambda a: a.__setitem__("meta", np.array("1" * 5000)),
+}
+
+
+@pytest.mark.parametrize("fault", sorted(TRAJECTORY_REGRESSIONS))
+def test_regressions_trajectory(tmp_path, fault):
+    from torch_garl.trajectory import load_trajectory
+
+    arrays = _trajectory_arrays(False)
+    TRAJECTORY_REGRESSIONS[fault](arrays)
+    path = new_file(tmp_path, _npz_bytes(arrays), ".npz")
+    with pytest.raises(DatasetError, match=path.name):
+        load_trajectory(path)
+    single = new_file(tmp_path, _npz_bytes(np.zeros((4, 3))), ".npz")  # an .npy: AttributeError on `with`
+    with pytest.raises(DatasetError, match=single.name):
+        load_trajectory(single)

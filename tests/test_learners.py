@@ -219,3 +219,183 @@ def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path):
     rest = resume(run)
     keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
     assert keep(rest) == keep(full)
+
+
+# ------------------------------------------------------------------------------------ faults: kills, checkpoints, locks
+
+
+def test_a_run_killed_as_it_starts_resumes(tmp_path, monkeypatch):
+    """train() writes som.pt before config.yaml (which makes a directory a run): killed right after,
+    the run resumes; a run directory without its som.pt (an older torch_garl, killed between the two)
+    gets it rebuilt from the config."""
+    import torch_garl.train as train_mod
+
+    cfg = cfg_for("ttd", 400)
+    full = train(cfg, tmp_path / "full")
+
+    class Killed(BaseException):
+        pass
+
+    def killed(_cfg):
+        raise Killed
+
+    for name, drop_som in (("cut", False), ("old", True)):
+        with monkeypatch.context() as m:
+            m.setattr(train_mod, "learner_class", killed)
+            with pytest.raises(Killed):
+                train(cfg, tmp_path / name)
+        rd = RunDir(tmp_path / name)
+        assert rd.exists() and (rd.path / "som.pt").exists() and not rd.checkpoint_file.exists()
+        if drop_som:
+            (rd.path / "som.pt").unlink()
+        logged = rd.path / "metrics" / "scalars" / "train" / "steps.csv"
+        logged.parent.mkdir(parents=True)
+        logged.write_text("200,200.0\n")  # logged before the kill, with no checkpoint to resume from
+        keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
+        assert keep(resume(rd.path)) == keep(full)
+        assert (rd.path / "som.pt").exists()
+        assert metric_rows(rd.path) == metric_rows(tmp_path / "full")
+
+
+def test_a_damaged_checkpoint_is_refused_by_resume_naming_file_and_key(tmp_path):
+    from torch_garl.errors import CheckpointError
+
+    train(cfg_for("ttd", 300), tmp_path / "r")
+    rd = RunDir(tmp_path / "r")
+    rd.summary_file.unlink()  # as if killed before the end
+    good = rd.checkpoint_file.read_bytes()
+    faults = {
+        "'q'": lambda p: p.__setitem__("q", torch.tensor(0.5)),
+        "'window'": lambda p: p.__setitem__("window", {"s": [1, 2], "a": [1], "r": [0.0, 0.0], "u": [0.0, 0.0]}),
+        "'extra.temperature'": lambda p: p["extra"].__setitem__("temperature", torch.ones(3)),
+        "'env.sonar'": lambda p: p["env"].pop("sonar"),
+    }
+    for key, fault in faults.items():
+        p = torch.load(rd.checkpoint_file, weights_only=True)
+        fault(p)
+        torch.save(p, rd.checkpoint_file)
+        with pytest.raises(CheckpointError, match=rf"checkpoint\.pt: checkpoint key {key}"):
+            resume(rd.path)
+        rd.checkpoint_file.write_bytes(good)
+    assert resume(rd.path)["steps"] == 300
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_the_lock_names_host_and_pid_and_a_stale_one_is_taken_over(tmp_path):
+    import os
+    import socket
+
+    rd = RunDir(tmp_path / "r")
+    with rd:
+        held = json.loads(rd.lock_file.read_text())
+        assert held == {"host": socket.gethostname(), "pid": os.getpid()}
+    assert not rd.lock_file.exists()
+    dead = _dead_pid()
+    for stale in (json.dumps({"host": socket.gethostname(), "pid": dead}), str(dead), "", "garbage"):
+        rd.lock_file.write_text(stale)  # a killed run of this host (a bare pid: an older torch_garl), or damage
+        rd.acquire()
+        assert json.loads(rd.lock_file.read_text())["pid"] == os.getpid()
+        rd.release()
+        assert not rd.lock_file.exists()
+
+
+def test_a_lock_taken_on_another_host_or_by_a_live_process_is_refused(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    rd = RunDir(tmp_path / "r")
+    rd.path.mkdir()
+    other = json.dumps({"host": "another-host.example", "pid": _dead_pid()})
+    rd.lock_file.write_text(other)  # its pid means nothing here: never stale
+    with pytest.raises(RunDirError, match="another run.*another-host.example"):
+        rd.acquire()
+    rd.release()  # not ours: left alone
+    assert rd.lock_file.read_text() == other
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        rd.lock_file.write_text(str(live.pid))  # a bare pid of a live process (an older torch_garl)
+        with pytest.raises(RunDirError, match=f"another run \\(process {live.pid}\\)"):
+            rd.acquire()
+    finally:
+        live.kill()
+        live.wait()
+    rd.acquire()  # now stale
+    assert json.loads(rd.lock_file.read_text())["pid"] == os.getpid()
+    rd.release()
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
+def test_processes_racing_for_a_stale_lock_let_exactly_one_win(tmp_path):
+    import os
+    import socket
+    import time
+
+    from torch_garl.errors import RunDirError as Refused
+
+    for round_ in range(3):
+        rd = RunDir(tmp_path / f"r{round_}")
+        rd.path.mkdir()
+        rd.lock_file.write_text(json.dumps({"host": socket.gethostname(), "pid": _dead_pid()}))
+        start = time.time() + 0.3
+        children = []
+        for _ in range(5):
+            r, w = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # child: take the lock at the same moment as the others, hold it a while
+                os.close(r)
+                code = b"?"
+                try:
+                    time.sleep(max(0.0, start - time.time()))
+                    try:
+                        RunDir(rd.path).acquire()
+                        code = b"W"
+                        time.sleep(0.5)
+                    except Refused:
+                        code = b"R"
+                finally:
+                    os.write(w, code)
+                    os._exit(0)
+            os.close(w)
+            children.append((pid, r))
+        results = []
+        for pid, r in children:
+            with os.fdopen(r, "rb") as fh:
+                results.append(fh.read())
+            os.waitpid(pid, 0)
+        assert sorted(results) == [b"R"] * 4 + [b"W"], results
+
+
+def test_metric_truncation_is_atomic_and_drops_a_cut_row(tmp_path):
+    rd = RunDir(tmp_path / "r")
+    root = rd.path / "metrics" / "scalars" / "train"
+    root.mkdir(parents=True)
+    (root / "steps.csv").write_text("100,1.0\n200,2.0\n300,3.0\n")
+    (root / "cut.csv").write_text("100,1.0\n200,2.0\n3")  # killed while writing a row
+    (root / "same.csv").write_text("100,1.0\n")
+    rd.truncate_metrics(200)
+    assert (root / "steps.csv").read_text() == "100,1.0\n200,2.0\n"
+    assert (root / "cut.csv").read_text() == "100,1.0\n200,2.0\n"
+    assert (root / "same.csv").read_text() == "100,1.0\n"
+    assert sorted(f.name for f in root.iterdir()) == ["cut.csv", "same.csv", "steps.csv"]  # no temporary files
+
+
+def test_damaged_test_results_are_a_run_dir_error(tmp_path):
+    rd = RunDir(tmp_path / "r")
+    rd.path.mkdir()
+    with pytest.raises(RunDirError, match="eval_testing.json: no test results"):
+        rd.read_eval()
+    for text in ('{"failures_per_10min": 0.', "[1]", "\xff\xfe", ""):
+        rd.eval_file().write_bytes(text.encode("latin-1"))
+        with pytest.raises(RunDirError, match="eval_testing.json: unreadable test results"):
+            rd.read_eval()
+    rd.eval_file().write_text('{"world": "testing"}')
+    assert rd.read_eval("testing") == {"world": "testing"}

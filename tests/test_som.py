@@ -35,6 +35,17 @@ def test_training_repeats_exactly_with_a_seed():
     assert torch.equal(maps[0].weight, maps[1].weight)
 
 
+def test_bare_kohonen_maps_repeat_with_their_seed_whatever_the_global_rng():
+    x = clustered(n=600)
+    fits = []
+    for global_seed in (1, 2):  # a bare map draws from its own generator, never the global RNG
+        torch.manual_seed(global_seed)
+        fits.append(KohonenMap(4, 4, 3, seed=5).fit(x, epochs=2))
+    assert torch.equal(fits[0].weight, fits[1].weight) and torch.equal(fits[0].hits, fits[1].hits)
+    assert torch.equal(KohonenMap(4, 4, 3).weight, KohonenMap(4, 4, 3, seed=0).weight)  # seed defaults to 0
+    assert not torch.equal(KohonenMap(4, 4, 3, seed=6).fit(x, epochs=2).weight, fits[0].weight)
+
+
 def test_som_step_moves_the_winner_towards_the_sample():
     grid = torch.tensor([[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]])
     w = torch.tensor([[0.0], [0.5], [1.0]])

@@ -152,3 +152,33 @@ def test_ttd_learns_the_optimal_policy_of_a_five_state_chain():
     greedy = loss.q.detach().argmax(-1)
     assert greedy[:4].tolist() == [1, 1, 1, 1]
     assert loss.q[3, 1].item() == pytest.approx(0.0, abs=0.05)  # one step from the goal: r = 0, u = 0
+
+
+def test_batch_without_recorded_u_is_table_1_on_trajectories_longer_than_m():
+    """u taken when each successor is met, after the updates before it: the batch path replays
+    several trajectories in order exactly as the online path meets them one after another."""
+    online = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(3))
+    batch = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(3))
+    trajs = [trajectory(T=45, seed=4), trajectory(T=45, seed=5, fail=False)]
+    for s, a, r, term in trajs:
+        for t in range(len(a)):
+            online.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), bool(term[t]), done=bool(term[t]) or t == 44)
+    td = torch.stack([TensorDict({"state": s[:-1], "action": a, ("next", "reward"): r[:, None],
+                                  ("next", "state"): s[1:], ("next", "terminated"): term[:, None]}, batch_size=[45])
+                      for s, a, r, term in trajs])
+    assert batch.update(td) == 90
+    assert torch.allclose(online.q, batch.q, atol=1e-6)
+    assert batch.window == 0
+
+
+def test_batch_update_can_leave_the_last_window_open():
+    s, a, r, term = trajectory(T=45, seed=6, fail=False)
+    online = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(4))
+    batch = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(4))
+    for t in range(len(a)):
+        online.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), False)
+    td = TensorDict({"state": s[:-1], "action": a, ("next", "reward"): r[:, None], ("next", "state"): s[1:],
+                     ("next", "terminated"): term[:, None]}, batch_size=[45])
+    batch.update(td[None], carry=True)
+    assert batch.window == online.window == 9
+    assert torch.allclose(online.q, batch.q, atol=1e-6)

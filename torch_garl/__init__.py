@@ -1,13 +1,15 @@
 """torch_garl: fast robot learning by GA + RL (Rodríguez et al., 2007) on PyTorch and TorchRL.
 
 The public surface: the simulated Nomad 200 as a TorchRL env (:class:`Nomad200Env`,
-:func:`make_env`), the world loader, and the error types.
+:func:`make_env`), the world loader, :func:`load_policy` (an exported policy as an ``nn.Module``),
+and the error types.
 """
 
 from .config import EnvConfig
 from .env import Nomad200Env, make_env
 from .errors import (CheckpointError, ConfigError, DatasetError, ExportError, RunDirError, TorchGarlError,
                      WorldError)
+from .export import load_policy
 from .sim.world import World, available_worlds, load_world
 
 __version__ = "0.1.0"
@@ -19,6 +21,7 @@ __all__ = [
     "World",
     "load_world",
     "available_worlds",
+    "load_policy",
     "TorchGarlError",
     "WorldError",
     "ConfigError",

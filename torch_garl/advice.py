@@ -84,13 +84,15 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = 25.0, no_echo: float = 
         ``d_lat = min(sonar 11, 12, 13) + mount_radius`` (the nearest right-hand echo, as if the
         wall were parallel) and ``angle = 0``.
     """
+    # sonars 11, 12, 13 (_RIGHT_BACK, _RIGHT, _RIGHT_FRONT) written out as numbers and slices:
+    # TorchScript reads no global ints and no list index after `...`
     sonar = torch.as_tensor(sonar)
     count = sonar.shape[-1]
-    angles = torch.tensor([2 * math.pi * _RIGHT_BACK / count, 2 * math.pi * _RIGHT_FRONT / count],
+    angles = torch.tensor([2 * math.pi * 11 / count, 2 * math.pi * 13 / count],
                           dtype=sonar.dtype, device=sonar.device)  # [2]
-    r = sonar[..., [_RIGHT_BACK, _RIGHT_FRONT]]  # [..., 2]
-    points = torch.stack([sonar_hit_points(sonar, _RIGHT_BACK, mount_radius, count),
-                          sonar_hit_points(sonar, _RIGHT_FRONT, mount_radius, count)], -2)  # [..., 2, 2]
+    r = sonar[..., 11:14:2]  # [..., 2]: sonars 11, 13
+    points = torch.stack([sonar_hit_points(sonar, 11, mount_radius, count),
+                          sonar_hit_points(sonar, 13, mount_radius, count)], -2)  # [..., 2, 2]
     half = math.radians(cone_deg) / 2
     origins = mount_radius * _unit(angles)  # [2, 2]
     for _ in range(iterations if half > 0 else 0):
@@ -101,9 +103,9 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = 25.0, no_echo: float = 
     wall = points[..., 1, :] - points[..., 0, :]  # [..., 2]
     angle = torch.atan2(wall[..., 1], wall[..., 0])
     cross = points[..., 0, 0] * wall[..., 1] - points[..., 0, 1] * wall[..., 0]
-    d_lat = cross.abs() / wall.norm(dim=-1).clamp_min(1e-6)
+    d_lat = cross.abs() / torch.linalg.vector_norm(wall, 2.0, -1).clamp_min(1e-6)  # = wall.norm(dim=-1)
     seen = (r < no_echo).all(-1)
-    nearest = sonar[..., [_RIGHT_BACK, _RIGHT, _RIGHT_FRONT]].amin(-1) + mount_radius
+    nearest = sonar[..., 11:14].amin(-1) + mount_radius
     return torch.where(seen, d_lat, nearest), torch.where(seen, angle, torch.zeros_like(angle))
 
 
@@ -125,7 +127,7 @@ def estimate_inputs(sonar: torch.Tensor, target: float = 0.5, cone_deg: float = 
     sonar = torch.as_tensor(sonar)
     d_lat, angle = wall_estimate(sonar, cone_deg=cone_deg, no_echo=no_echo, mount_radius=mount_radius)
     shift = mount_radius if offset is None else offset
-    dist_front = sonar[..., list(_FRONT)].amin(-1)
+    dist_front = torch.cat([sonar[..., 15:16], sonar[..., 0:2]], -1).amin(-1)  # _FRONT: sonars 15, 0, 1
     return d_lat - shift - target, angle, dist_front
 
 
@@ -314,6 +316,18 @@ def load_fuzzy_config(path: str | Path | None = None) -> FuzzyConfig:
 # ----------------------------------------------------------------------------------- controller
 
 
+def _membership(x: torch.Tensor, bp: torch.Tensor) -> torch.Tensor:
+    """Membership [..., n_terms] of x [...] in the trapezoids bp [n_terms, 4]."""
+    return trapezoid(x[..., None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3])
+
+
+def _antecedent(mu: torch.Tensor, terms: torch.Tensor) -> torch.Tensor:
+    """Each rule's membership [..., n_rules] in one variable: mu [..., n_terms] at ``terms`` [n_rules],
+    1 where a rule does not name the variable (``terms`` = n_terms)."""
+    m = torch.cat([mu, torch.ones_like(mu[..., :1])], -1)  # [..., n_terms + 1]
+    return m.index_select(-1, terms)  # = m[..., terms]
+
+
 class FuzzyController(nn.Module):
     """Zero-order Sugeno fuzzy wall follower: sonar [..., 16] (m) -> ANG_SPEED theta_fuzzy [...] (rad/s).
 
@@ -327,12 +341,17 @@ class FuzzyController(nn.Module):
         mount_radius: transducer mounting radius (m).
     """
 
+    # TorchScript: ``forward`` reads only tensors and floats (the rules are the buffers
+    # ``rule_terms`` / ``rule_outputs``); ``config`` and ``rules`` stay Python-only.
+    __jit_unused_properties__ = ("n_rules",)
+
     def __init__(self, config: FuzzyConfig | str | Path | None = None, mount_radius: float = MOUNT_RADIUS):
         super().__init__()
         if not isinstance(config, FuzzyConfig):
             config = load_fuzzy_config(config)
         self.config = config
         self.mount_radius = float(mount_radius)
+        self.target, self.cone_deg, self.no_echo = float(config.target), float(config.cone_deg), float(config.no_echo)
         self.rules = config.rules
         scale = {"incr_threshold": 1.0, "angle": math.pi / 180, "dist_front": 1.0}
         self.term_names = {v: list(config.inputs[v]) for v in INPUTS}
@@ -352,28 +371,23 @@ class FuzzyController(nn.Module):
 
     def inputs(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(incr_threshold, angle, dist_front)`` [...] for sonar [..., 16]."""
-        c = self.config
-        return estimate_inputs(sonar, target=c.target, cone_deg=c.cone_deg, no_echo=c.no_echo,
+        return estimate_inputs(sonar, target=self.target, cone_deg=self.cone_deg, no_echo=self.no_echo,
                                mount_radius=self.mount_radius)
 
     def memberships(self, sonar: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Membership of each input in each of its terms: variable -> [..., n_terms]."""
+        """Membership of each input in each of its terms: variable -> [..., n_terms] (keys in :data:`INPUTS` order)."""
         sonar = torch.as_tensor(sonar, dtype=torch.float32)
-        out = {}
-        for v, x in zip(INPUTS, self.inputs(sonar)):
-            bp = getattr(self, f"breakpoints_{v}")
-            out[v] = trapezoid(x[..., None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3])
-        return out
+        incr, angle, front = self.inputs(sonar)
+        return {"incr_threshold": _membership(incr, self.breakpoints_incr_threshold),
+                "angle": _membership(angle, self.breakpoints_angle),
+                "dist_front": _membership(front, self.breakpoints_dist_front)}
 
     def rule_strengths(self, sonar: torch.Tensor) -> torch.Tensor:
         """Firing strength [..., n_rules] in [0, 1] of each rule, in the config's order, for sonar [..., 16]."""
         mu = self.memberships(sonar)
-        strength = None
-        for j, v in enumerate(INPUTS):
-            m = torch.cat([mu[v], torch.ones_like(mu[v][..., :1])], -1)  # [..., n_terms + 1]
-            s = m[..., self.rule_terms[:, j]]  # [..., n_rules]
-            strength = s if strength is None else torch.minimum(strength, s)
-        return strength
+        strength = _antecedent(mu["incr_threshold"], self.rule_terms[:, 0])
+        strength = torch.minimum(strength, _antecedent(mu["angle"], self.rule_terms[:, 1]))
+        return torch.minimum(strength, _antecedent(mu["dist_front"], self.rule_terms[:, 2]))
 
     def forward(self, sonar: torch.Tensor) -> torch.Tensor:
         """theta_fuzzy [...] rad/s (CCW positive) for sonar [..., 16] (m)."""

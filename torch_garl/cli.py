@@ -87,8 +87,11 @@ def cmd_render(args) -> int:
     elif args.trajectory:
         traj, meta = load_trajectory(args.trajectory)
         world_name = world_name or meta.get("world")
-        trajectories.append(traj)
-        title = f"{world_name}: {meta.get('policy', 'trajectory')} ({len(traj['reward'])} steps)"
+        if traj["pose"].ndim == 3:  # a batched file ([B, T, ...], e.g. eval_testing.npz): one path per robot
+            trajectories.extend({k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0]))
+        else:
+            trajectories.append(traj)
+        title = f"{world_name}: {meta.get('policy', 'trajectory')} ({traj['pose'].shape[-2]} steps)"
     if not world_name:
         raise TorchGarlError("render: give --world NAME or a --trajectory that names its world")
     world = load_world(world_name)
@@ -283,16 +286,18 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def _report_run(r: dict) -> None:
+    state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
+    made = "reused" if r.get("reused") else f"{r['wall_s']:.0f} s wall"
+    print(f"  {r['config']} seed {r['seed']}: {state} ({made})", flush=True)
+
+
 def cmd_compare(args) -> int:
     from .experiments import compare, markdown_table, stats_table
 
-    def report(r):
-        state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
-        print(f"  {r['config']} seed {r['seed']}: {state} ({r['wall_s']:.0f} s wall)", flush=True)
-
     seeds = args.seeds if args.seed_list is None else args.seed_list
     results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
-                      evaluate=args.evaluate, backend=args.backend, address=args.address, progress=report)
+                      evaluate=args.evaluate, backend=args.backend, address=args.address, progress=_report_run)
     print(markdown_table(stats_table(results)))
     print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
     return 0
@@ -306,12 +311,8 @@ def cmd_experiment(args) -> int:
     plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
     print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else ""), flush=True)
 
-    def report(r):
-        state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
-        print(f"  {r['config']} seed {r['seed']}: {state} ({r['wall_s']:.0f} s wall)", flush=True)
-
     path = run_paper(args.out, seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
-                     address=args.address, progress=report)
+                     address=args.address, progress=_report_run)
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -319,11 +320,23 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import export_run
+    from .export import export_run, policy_file_format
 
-    path, meta = export_run(args.run, args.out, fmt=args.format)
-    print(f"exported the greedy policy of {args.run} ({meta.get('learner', 'policy')}) as {args.format} -> {path}")
+    fmt = policy_file_format(args.out, args.format)  # by the suffix unless --format; a mismatch is refused
+    path, meta = export_run(args.run, args.out, fmt=fmt)
+    print(f"exported the greedy policy of {args.run} ({meta.get('learner', 'policy')}) as {fmt} -> {path}")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, found {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, found {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -336,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
     p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
-    p.add_argument("--steps", type=int, default=1000, help="control steps of 0.3 s (default: 1000)")
+    p.add_argument("--steps", type=_positive_int, default=1000, help="control steps of 0.3 s (default: 1000)")
     p.add_argument("--policy", choices=["random", "straight", "wall", "fuzzy"], default="wall",
                    help="wall: the scripted follower; fuzzy: the support module's fuzzy controller alone")
     p.add_argument("--perturb", type=float, default=0.0, help="wall policy: probability of a random action")
@@ -367,7 +380,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
     p.add_argument("--seeds", type=int, default=6, help="seeds 0 .. N-1 (default: 6)")
     p.add_argument("--seed-list", type=int, nargs="+", help="explicit seeds instead of --seeds")
-    p.add_argument("--out", required=True, help="report directory, e.g. reports/NAME")
+    p.add_argument("--out", required=True,
+                   help="report directory, e.g. reports/NAME; runs go to OUT/runs/NAME-SEED, and a finished run "
+                        "there is reused if it was made with the same settings (a run made with other overrides is "
+                        "refused, naming the keys that differ: use another --out or delete it)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
     p.add_argument("--backend", choices=["process", "ray"], default="process")
@@ -377,7 +393,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
     p.add_argument("name", choices=["paper"], help="the experiment (paper: Table of §5 and the DQN baseline)")
-    p.add_argument("--out", default="reports/paper", help="report directory (default: reports/paper)")
+    p.add_argument("--out", default="reports/paper",
+                   help="report directory (default: reports/paper); runs go to OUT/runs/NAME-SEED, and a finished "
+                        "run there is reused if it was made with the same settings; one made with others (e.g. by an "
+                        "earlier --quick) is refused, naming the keys that differ: use separate --out directories "
+                        "for --quick and full runs, or delete the old runs")
     p.add_argument("--quick", action="store_true", help="2 seeds each and smaller budgets (a few minutes)")
     p.add_argument("--ttd-seeds", type=int, help="TTD seeds (default 6)")
     p.add_argument("--garl-seeds", type=int, help="GA + RL seeds (default 19)")
@@ -400,12 +420,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="write a run's final policy as tensors only (.pt or safetensors)")
     p.add_argument("--run", required=True, help="run directory")
     p.add_argument("--out", required=True, help="output file, e.g. policy.pt or policy.safetensors")
-    p.add_argument("--format", choices=["pt", "safetensors"], default="pt")
+    p.add_argument("--format", choices=["pt", "safetensors"],
+                   help="file format (default: by the suffix of --out: .safetensors or .pt; pt otherwise); "
+                        "a format the suffix contradicts is refused")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
     p.add_argument("--world", default="training")
-    p.add_argument("--steps", type=int, default=20000, help="readings to record (default: 20000)")
+    p.add_argument("--steps", type=_positive_int, default=20000, help="readings to record (default: 20000)")
     p.add_argument("--robots", type=int, default=16, help="robots driven side by side (default: 16)")
     p.add_argument("--perturb", type=float, default=0.05,
                    help="probability per step of starting a burst of random actions (default: 0.05)")
@@ -443,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_som_plot)
 
     p = som_sub.add_parser("build-default", help="rebuild the shipped default SOM from simulator data")
-    p.add_argument("--steps", type=int, default=20000)
+    p.add_argument("--steps", type=_positive_int, default=20000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="output (default: the package's assets/default_som.pt)")
     p.set_defaults(func=cmd_som_build_default)
@@ -452,7 +474,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # key=value overrides may also stand after the options (``--out DIR seed=3``)
+        stray = [a for a in extra if "=" not in a or a.startswith("-")]
+        if stray or not hasattr(args, "overrides"):
+            parser.error(f"unrecognized arguments: {' '.join(stray or extra)}")
+        args.overrides = [*args.overrides, *extra]
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     try:

@@ -24,7 +24,7 @@ def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16,
     action, so the data also hold the situations just off the follower's line (heading away from or
     into the wall, corners taken badly) that a learner meets."""
     robots = max(1, min(robots, steps))
-    env = make_env(world, batch_size=(robots,) if robots > 1 else (), profile=profile, seed=seed)
+    env = make_env(world, batch_size=(robots,) if robots > 1 else (), profile=profile, seed=seed, som=None)
     policy = ControllerPolicy(WallFollower(limit=env.omega_limit), env.action_values, perturb=perturb, burst=burst,
                               seed=seed)
     per_robot = -(-steps // robots)

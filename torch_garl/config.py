@@ -170,7 +170,7 @@ class DQNConfig:
 class LoggingConfig:
     """Where and how often a run reports."""
 
-    logger: Literal["csv", "tensorboard", "both"] = "csv"  # TorchRL logger(s) under the run directory
+    logger: Literal["csv", "tensorboard", "both"] = "csv"  # CSV always; tensorboard (= both) adds TensorBoard
     log_every: int = 1000  # steps between periodic train/... and time/... records
     checkpoint_every: int = 10000  # steps between checkpoints (one is also written at the end and on Ctrl-C)
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import math
 import sys
+from collections import Counter
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -155,13 +156,19 @@ def _read_csv(path: Path, ring: RingSpec, skip_bad: bool):
     rows = [(i + 1, r) for i, r in enumerate(rows) if r and any(c.strip() for c in r)]
     if not rows:
         raise DatasetError(f"{path}: no data rows")
-    header = None
-    if not all(_is_number(c) for c in rows[0][1][: ring.count]):
-        header = [c.strip().lower() for c in rows[0][1]]
+    header, header_line = None, 0
+    # Row 1 is a header only when none of its cells is a number: a first data row with a bad cell
+    # (a typo, a NaN, a stray letter) is still a data row, checked and reported (or skipped) below.
+    if not any(_is_number(c) for c in rows[0][1]):
+        header, header_line = [c.strip().lower() for c in rows[0][1]], rows[0][0]
         rows = rows[1:]
     if not rows:
         raise DatasetError(f"{path}: a header but no data rows")
-    ncol = len(header) if header is not None else len(rows[0][1])
+    if header is not None:
+        ncol, (ref_line, ref) = len(header), rows[0]
+    else:  # the column count most rows have (the first such row on a tie), so a bad row 1 is just a bad row
+        ncol = Counter(len(r) for _, r in rows).most_common(1)[0][0]
+        ref_line, ref = next((i, r) for i, r in rows if len(r) == ncol)
     pose_cols = [header.index(n) for n in _POSE_NAMES if n in header] if header is not None else []
     if ring.label_column == "none":
         label_col = None
@@ -170,12 +177,13 @@ def _read_csv(path: Path, ring: RingSpec, skip_bad: bool):
     elif header is not None and any(n in header for n in _LABEL_NAMES):
         label_col = next(header.index(n) for n in _LABEL_NAMES if n in header)
     else:
-        label_col = ncol - 1 if ncol == ring.count + 1 and not _is_number(rows[0][1][-1]) else None
+        label_col = ncol - 1 if ncol == ring.count + 1 and not _is_number(ref[-1]) else None
     if label_col is not None and label_col >= ncol:
         raise DatasetError(f"{path}: label column {label_col} (0-based) is beyond the {ncol} columns")
     sensor_cols = [j for j in range(ncol) if j != label_col and j not in pose_cols]
     if len(sensor_cols) != ring.count:
-        raise DatasetError(f"{path}:{rows[0][0]}: expected {ring.count} sensor columns (the ring's count), "
+        where = header_line if header is not None else ref_line  # the row that set the columns
+        raise DatasetError(f"{path}:{where}: expected {ring.count} sensor columns (the ring's count), "
                            f"found {len(sensor_cols)} of {ncol} columns")
     values, poses, labels, skipped = [], [], [], 0
     for line, row in rows:
@@ -214,8 +222,8 @@ def _check_array(path: Path, x: np.ndarray, ring: RingSpec, skip_bad: bool) -> t
         raise DatasetError(f"{path}: expected readings of shape [N, {ring.count}], found {list(x.shape)}")
     bad = ~np.isfinite(x).all(axis=1) | (x < 0).any(axis=1)
     if bad.any() and not skip_bad:
-        row = int(np.argmax(bad))
-        raise DatasetError(f"{path}: row {row}: a NaN, infinite or negative reading: {x[row].tolist()}")
+        row = int(np.argmax(bad))  # reported counting from 1, as CSV lines are
+        raise DatasetError(f"{path}: row {row + 1}: a NaN, infinite or negative reading: {x[row].tolist()}")
     return x[~bad], ~bad
 
 
@@ -264,8 +272,10 @@ def load_sonar_dataset(path: str | Path, ring: RingSpec | str | Path | None = No
 
     ``ring``: a :class:`RingSpec`, a ring YAML path, or None for data already in the Nomad layout
     (16 columns, metres). Bad rows (column count, non-numbers, NaN, negative) raise
-    :class:`DatasetError` naming file and line, unless ``skip_bad``: then they are dropped and
-    counted in ``skipped``.
+    :class:`DatasetError` naming file and line (CSV: ``FILE:LINE``; ``.npz`` / ``.pt``: ``row N``,
+    both counted from 1), unless ``skip_bad``: then they are dropped and counted in ``skipped``.
+    A CSV file's first row is a header only when none of its cells is a number; otherwise it is
+    data and checked like every other row.
     """
     path = Path(path)
     if ring is None:

@@ -71,16 +71,27 @@ class Nomad200Env(EnvBase):
     | ``omega`` | [*B, 1] | rad/s | | angular velocity executed in the last step |
 
     ## Rewards
-    r = −1 when ``d_right`` < 0.25 m (too close), ``d_right`` > 0.90 m (too far) or
-    ``d_front`` < 0.30 m (a wall ahead); otherwise r = 0. ``reward`` is [*B, 1].
+    ``reward`` [*B, 1], float32, after each step (thresholds from the config: ``d_right_min``,
+    ``d_right_max``, ``d_front_min``):
+
+    | condition after the step | r |
+    |---|---|
+    | ``d_right`` < 0.25 m (too close to the wall) | −1 |
+    | ``d_right`` > 0.90 m (too far from the wall) | −1 |
+    | ``d_front`` < 0.30 m (a wall ahead) | −1 |
+    | otherwise | 0 |
 
     ## Starting State
-    A plain reset puts each robot at one of the world's start poses, drawn with the env's private
-    generator. ``reset(pose=P)`` places robots at P [*B, 3] (or [3] for all);
-    ``reset(snapshot=S)`` puts them in a state taken by :meth:`snapshot` (one row fills all). A robot reset right
-    after a failure goes to its restart pose (the pose ``restart_back`` steps before the failing
-    sequence began) when ``restart_on_failure`` is set; its path is then the path that led to that
-    pose, so failing again soon after goes back further (see :mod:`torch_garl.task`).
+    | reset | pose of each reset robot |
+    |---|---|
+    | ``reset()`` | one of the world's start poses, drawn with the env's private generator |
+    | ``reset()`` right after a failure (``restart_on_failure``) | its restart pose: the pose ``restart_back`` steps before the failing sequence began |
+    | ``reset(pose=P)`` | P [*B, 3] (or [3] for all robots) |
+    | ``reset(snapshot=S)`` | the state taken by :meth:`snapshot` (one row fills all) |
+
+    After a restart the robot's path is the path that led to the restart pose, so failing again soon
+    after goes back further (see :mod:`torch_garl.task`). A ``_reset`` mask in the tensordict picks
+    which robots are reset.
 
     ## Episode End
     | flag | when |
@@ -314,21 +325,35 @@ class Nomad200Env(EnvBase):
         }, batch_size=self.batch_size)
 
 
-def make_env(world: str = "training", batch_size: Sequence[int] = (), profile: str = "ideal", seed: int = 0,
+def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: str | None = None, seed: int = 0,
              som="default", advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
     """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
 
-    ``overrides`` are :class:`EnvConfig` fields (e.g. ``failure_k=5``). The env is wrapped in
+    ``world`` (a world name or a path) defaults to ``"training"`` and ``profile`` (``"ideal"`` or
+    ``"noisy"``) to ``"ideal"``: ``make_env()`` is ``make_env("training", batch_size=(), profile="ideal",
+    seed=0)``. With a ``config`` (an :class:`EnvConfig`), its world and profile are kept unless
+    ``world`` / ``profile`` are given, which replace them. ``overrides`` are further
+    :class:`EnvConfig` fields (e.g. ``failure_k=5``), each replacing the config's. The env is wrapped in
     ``TransformedEnv(env, SonarToState(som))`` and gains the observation ``state`` (the RL state,
     0..219): ``som`` is ``"default"`` (the SOM shipped with torch_garl), a path to a SOM file or a
     ``TwoLayerSOM``; ``som=None`` returns the bare :class:`Nomad200Env`.
     """
-    base = config if config is not None else EnvConfig()
     names = {f.name for f in dataclasses.fields(EnvConfig)}
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ConfigError(f"make_env: unknown option {unknown[0]!r}; EnvConfig fields: {', '.join(sorted(names))}")
-    cfg = dataclasses.replace(base, world=str(world), profile=profile, **overrides)
+    if config is None:  # the documented defaults (EnvConfig's own profile default is "noisy")
+        base = EnvConfig()
+        world = "training" if world is None else world
+        profile = "ideal" if profile is None else profile
+    else:
+        base = config
+    given = dict(overrides)
+    if world is not None:
+        given["world"] = str(world)
+    if profile is not None:
+        given["profile"] = profile
+    cfg = dataclasses.replace(base, **given)
     env = Nomad200Env(cfg, batch_size=batch_size, seed=seed, advice=advice)
     if som is None:
         return env

@@ -12,7 +12,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from .config import RunConfig
-from .runs import RunDir
+from .runs import RunDir, atomic_write_text
 
 __all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy"]
 
@@ -108,11 +108,11 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     metrics, traj = test_policy(env, policy, minutes=minutes)
     metrics["run"] = str(rd.path)
     name = Path(world).stem
-    out = rd.path / f"eval_{name}.json"
-    out.write_text(json.dumps(metrics, indent=2))
     from .trajectory import save_trajectory
 
+    # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
     save_trajectory(rd.path / f"eval_{name}.npz", traj, {"world": world, "run": str(rd.path), "policy": "greedy"})
+    out = atomic_write_text(rd.eval_file(world), json.dumps(metrics, indent=2))
     return metrics, out
 
 
@@ -134,8 +134,8 @@ def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"eval_{Path(world).stem}.json"
-    path.write_text(json.dumps(metrics, indent=2))
     from .trajectory import save_trajectory
 
     save_trajectory(out / f"eval_{Path(world).stem}.npz", traj, {"world": world, "policy": metrics["policy"]})
+    atomic_write_text(path, json.dumps(metrics, indent=2))
     return metrics, path

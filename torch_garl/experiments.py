@@ -1,5 +1,14 @@
 """Experiments over seeds: ``compare`` runs learners side by side in processes and writes a table
-and a box plot; results are read back from the run directories (nothing is typed in by hand)."""
+and a box plot; results are read back from the run directories (nothing is typed in by hand).
+
+Run ``SEED`` of config ``NAME`` lives in ``OUT/runs/NAME-SEED``. A later call with the same ``OUT``
+reuses a finished run there (and resumes a stopped one) only if its stored resolved config
+(``config.yaml``) equals the one now asked for, ignoring :data:`IGNORED_KEYS` (how often metrics and
+checkpoints are written). A run made with other settings (say by ``experiment paper --quick``, then
+``experiment paper`` with the same ``--out``) is refused with a :class:`~torch_garl.errors.RunDirError`
+naming each such run directory and the keys that differ, before anything runs: use another ``--out``,
+or delete those run directories to make them again with the new settings.
+"""
 
 from __future__ import annotations
 
@@ -11,10 +20,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
-from .config import RunConfig, load_config
+from .config import RunConfig, load_config, to_dict
+from .errors import RunDirError
 from .runs import RunDir
+from .yamlio import short_repr
 
-__all__ = ["compare", "run_one", "stats_table", "load_results"]
+__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "config_differences", "load_results", "run_one", "stats_table"]
+
+# Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
+# it learns or how it is tested: a run made with other values of these is still reused.
+IGNORED_KEYS = frozenset({"logging.log_every", "logging.checkpoint_every"})
 
 
 def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
@@ -22,27 +37,77 @@ def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
     return replace(cfg, seed=seed)
 
 
+def _flat(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_differences(stored: RunConfig, wanted: RunConfig) -> list[tuple[str, object, object]]:
+    """``(key, stored value, wanted value)`` for every dotted key whose values differ, less :data:`IGNORED_KEYS`."""
+    a, b = _flat(to_dict(stored)), _flat(to_dict(wanted))
+    keys = list(dict.fromkeys([*b, *a]))
+    return [(k, a.get(k), b.get(k)) for k in keys if k not in IGNORED_KEYS and a.get(k) != b.get(k)]
+
+
+def _describe(path, diffs) -> str:
+    shown = "; ".join(f"{k}: {short_repr(old, 40)} there, {short_repr(new, 40)} now" for k, old, new in diffs[:6])
+    more = f"; and {len(diffs) - 6} more" if len(diffs) > 6 else ""
+    return f"{path} ({shown}{more})"
+
+
+def _mismatch_error(mismatches: list[tuple[str, list]]) -> RunDirError:
+    listed = "\n  ".join(_describe(p, d) for p, d in mismatches[:10])
+    more = f"\n  ... and {len(mismatches) - 10} more" if len(mismatches) > 10 else ""
+    n = len(mismatches)
+    return RunDirError(f"refusing to reuse {n} run{'s' if n > 1 else ''} made with other settings than asked for now "
+                       f"(the run directory, then the keys that differ):\n  {listed}{more}\n"
+                       "Use another --out, or delete these run directories to run them again with these settings.")
+
+
+def _differences_at(path, cfg: RunConfig) -> list:
+    rd = RunDir(path)
+    return config_differences(rd.read_config(), cfg) if rd.exists() else []
+
+
+def check_reusable(path, cfg: RunConfig) -> None:
+    """Raise :class:`RunDirError` if ``path`` holds a run whose resolved config differs from ``cfg``."""
+    diffs = _differences_at(path, cfg)
+    if diffs:
+        raise _mismatch_error([(str(path), diffs)])
+
+
 def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), evaluate: bool = False) -> dict:
-    """Run one (config, seed) into ``out`` unless it has finished there already; returns its summary."""
+    """Run one (config, seed) into ``out`` unless it has finished there already; returns its summary,
+    with ``reused`` true when the run had finished before this call. A run in ``out`` made with another
+    resolved config is refused (:class:`RunDirError`), see the module's docstring."""
     import torch
 
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     from .train import resume, train
 
+    cfg = _config(config_name, seed, list(overrides))
+    check_reusable(out, cfg)
     rd = RunDir(out)
     summary = rd.read_summary() if rd.exists() else None
-    if summary is None or summary.get("stopped"):
-        summary = resume(out) if rd.exists() else train(_config(config_name, seed, list(overrides)), out)
-    if evaluate and not (rd.path / "eval_testing.json").exists():
+    reused = summary is not None and not summary.get("stopped")
+    if not reused:
+        summary = resume(out) if rd.exists() else train(cfg, out)
+    if evaluate and not rd.eval_file("testing").exists():
         from .evaluate import evaluate_run
 
         evaluate_run(out)
     if evaluate:
-        summary = {**summary, "test": json.loads((rd.path / "eval_testing.json").read_text())}
+        summary = {**summary, "test": rd.read_eval("testing")}
     summary = dict(summary)
     summary["config"] = config_name
     summary["run"] = str(out)
+    summary["reused"] = reused
     return summary
 
 
@@ -62,18 +127,25 @@ def _overrides(overrides, config: str) -> list[str]:
 def compare(configs: list[str], seeds, out: str | Path, workers: int | None = None, overrides=(),
             evaluate: bool = False, backend: str = "process", address: str | None = None,
             progress=None) -> list[dict]:
-    """Run every config for its seeds (reusing finished runs) and write ``results.json``,
-    ``results.csv``, ``table.md`` and ``learning_times.png`` under ``out``.
+    """Run every config for its seeds into ``out/runs/NAME-SEED`` (reusing finished runs made with
+    the same settings) and write ``results.json``, ``results.csv``, ``table.md`` and
+    ``learning_times.png`` under ``out``. Each result has ``reused``: whether its run had finished before.
 
     ``seeds``: a count (seeds 0 .. N-1), a list, or a dict config -> count / list; ``overrides``: a
     list of key=value for every config, or a dict config -> list. ``backend``: ``process`` (a pool
     of processes on this machine) or ``ray`` (a Ray cluster at ``address``, or a local one).
+    A run directory holding a run made with another resolved config is a :class:`RunDirError`
+    (naming it and the differing keys), raised before anything runs.
     """
     out = Path(out)
     jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))
             for c in configs for s in _seeds(seeds, c)]
     for c in configs:  # fail fast on a bad config before starting processes
         _config(c, 0, _overrides(overrides, c))
+    # ... and on runs made with other settings (Ray workers check again where they write)
+    mismatches = [(path, d) for c, s, path, ov in jobs if (d := _differences_at(path, _config(c, s, ov)))]
+    if mismatches:
+        raise _mismatch_error(mismatches)
     results = []
     if backend == "ray":
         from .distributed import run_jobs_ray

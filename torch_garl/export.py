@@ -17,6 +17,15 @@ torch alone. Tensor names (all float32 unless said):
 | ``q`` | [S, A*] | the Q-table |
 | ``action_values`` | [A] | angular velocity (rad/s) of each base action |
 | ``advice_alpha`` | [J] | gain of each advice block (J = A* − A); the fuzzy rules are in the metadata |
+
+A DQN run exports its Q-network instead (format ``torch_garl.dqn_policy``, as the run's own
+``policy.pt``): ``clip`` [2], ``mlp.{2i}.weight`` / ``mlp.{2i}.bias`` of the ``nn.Linear`` layers
+(ReLU between them; widths ``n_sonars``, ``hidden``…, ``n_actions`` in the metadata),
+``action_values`` [A] and, with advice actions, ``advice_alpha`` [J] and the fuzzy rules in the
+metadata; :class:`ExportedDQNPolicy` runs it.
+
+The writers take the format from the file's suffix (``.safetensors``; ``.pt`` / ``.pth``; else
+``pt``) and refuse a format the suffix contradicts; the readers tell the formats apart by content.
 """
 
 from __future__ import annotations
@@ -30,11 +39,14 @@ from torch import nn
 
 from .errors import ExportError
 
-__all__ = ["save_policy", "load_policy", "read_policy_file", "write_policy_file", "export_run", "ExportedPolicy",
-           "POLICY_FORMAT", "POLICY_VERSION"]
+__all__ = ["save_policy", "load_policy", "read_policy_file", "read_dqn_file", "write_policy_file", "export_run",
+           "policy_file_format", "ExportedPolicy", "ExportedDQNPolicy", "POLICY_FORMAT", "POLICY_VERSION",
+           "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION"]
 
 POLICY_FORMAT = "torch_garl.policy"
 POLICY_VERSION = 1
+DQN_POLICY_FORMAT = "torch_garl.dqn_policy"  # = torch_garl.baselines.DQN_POLICY_FORMAT (not imported: torchrl)
+DQN_POLICY_VERSION = 1
 _REQUIRED = ("front_weight", "right_weight", "front_index", "right_index", "clip", "state_table", "layer2_weight",
              "greedy", "q", "action_values", "advice_alpha")
 
@@ -75,17 +87,47 @@ def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.
     return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice), fmt)
 
 
-def read_tensor_payload(path: str | Path, fmt: str, version: int, what: str) -> tuple[object, dict]:
-    """Load a ``torch.save`` payload {format, version, metadata (JSON), tensors} with
-    ``weights_only=True`` and check its format and version; returns (tensors, metadata) — the
-    tensors not yet checked. ``what`` names the kind of file in errors."""
+_SUFFIX_FORMATS = {".safetensors": "safetensors", ".pt": "pt", ".pth": "pt"}
+
+
+def policy_file_format(path: str | Path, fmt: str | None = None) -> str:
+    """The format (``pt`` or ``safetensors``) to write ``path`` in: ``fmt``, or the one its suffix
+    names (``.safetensors``; ``.pt`` / ``.pth``; anything else: ``pt``). An ``fmt`` that contradicts
+    the suffix (``pt`` as ``x.safetensors``, ``safetensors`` as ``x.pt``) is an :class:`ExportError`."""
     path = Path(path)
-    if not path.exists():
-        raise ExportError(f"{path}: {what} file not found")
+    implied = _SUFFIX_FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        return implied or "pt"
+    if fmt not in ("pt", "safetensors"):
+        raise ExportError(f"{path}: unknown export format {fmt!r}; expected 'pt' or 'safetensors'")
+    if implied is not None and implied != fmt:
+        raise ExportError(f"{path}: format {fmt!r} does not match the file's suffix {path.suffix!r} (a {implied} "
+                          f"file); name the file *{'.safetensors' if fmt == 'safetensors' else '.pt'} or leave "
+                          f"the format out")
+    return fmt
+
+
+def _is_safetensors(path: Path) -> bool:
+    """Whether ``path``'s content is a safetensors file (an 8-byte header length, then a JSON header)
+    rather than a ``torch.save`` zip: readers go by content, not by suffix."""
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(payload, dict) or payload.get("format") != fmt:
+        with open(path, "rb") as fh:
+            head = fh.read(9)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot read the file ({type(exc).__name__}: {exc.strerror or exc})") from None
+    return len(head) == 9 and head[8:9] == b"{" and not head.startswith(b"PK")
+
+
+def _load_pt(path: Path, versions: dict[str, int], what: str) -> tuple[str, object, dict]:
+    """(format, tensors not yet checked, metadata) of a ``torch.save`` payload
+    {format, version, metadata (JSON), tensors} whose format is one of ``versions``' keys."""
+    try:
+        with open(path, "rb") as fh:  # a file object: torch.load itself must not go by the suffix either
+            payload = torch.load(fh, map_location="cpu", weights_only=True)
+        fmt = payload.get("format") if isinstance(payload, dict) else None
+        if not isinstance(fmt, str) or fmt not in versions:
             raise ExportError(f"{path}: not a torch_garl {what} file")
+        version = versions[fmt]
         if type(payload.get("version")) is not int or payload["version"] != version:
             raise ExportError(f"{path}: {what} format version {payload.get('version')!r}; "
                               f"this torch_garl reads version {version}")
@@ -96,37 +138,54 @@ def read_tensor_payload(path: str | Path, fmt: str, version: int, what: str) -> 
         raise ExportError(f"{path}: not a readable {what} file ({type(exc).__name__}: {str(exc)[:200]})") from None
     if not isinstance(meta, dict):
         raise ExportError(f"{path}: the metadata is not a JSON object")
-    return payload.get("tensors"), meta
+    return fmt, payload.get("tensors"), meta
 
 
-def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
-    """(tensors, metadata) of a policy file, checked: format, version, every tensor, their shapes."""
+def read_tensor_payload(path: str | Path, fmt: str, version: int, what: str) -> tuple[object, dict]:
+    """Load a ``torch.save`` payload {format, version, metadata (JSON), tensors} with
+    ``weights_only=True`` and check its format and version; returns (tensors, metadata) — the
+    tensors not yet checked. ``what`` names the kind of file in errors."""
     path = Path(path)
-    if path.suffix != ".safetensors":
-        tensors, meta = read_tensor_payload(path, POLICY_FORMAT, POLICY_VERSION, "policy")
-    else:
-        if not path.exists():
-            raise ExportError(f"{path}: policy file not found")
-        try:
-            from safetensors import safe_open
+    if not path.exists():
+        raise ExportError(f"{path}: {what} file not found")
+    _, tensors, meta = _load_pt(path, {fmt: version}, what)
+    return tensors, meta
 
-            with safe_open(str(path), framework="pt") as fh:
-                tensors = {k: fh.get_tensor(k) for k in fh.keys()}
-                meta = json.loads((fh.metadata() or {}).get("torch_garl", "{}"))
-        except Exception as exc:  # truncated or foreign files fail in many ways
-            raise ExportError(f"{path}: not a readable policy file ({type(exc).__name__}: {str(exc)[:200]})") from None
-        if not isinstance(meta, dict):
-            raise ExportError(f"{path}: the metadata is not a JSON object")
-    if meta.get("format") != POLICY_FORMAT:
-        raise ExportError(f"{path}: not a torch_garl policy file (metadata format {meta.get('format')!r})")
-    if meta.get("version") != POLICY_VERSION:
-        raise ExportError(f"{path}: policy format version {meta.get('version')!r}; this torch_garl reads {POLICY_VERSION}")
-    if not isinstance(tensors, dict):
-        raise ExportError(f"{path}: no tensors")
-    missing = [k for k in _REQUIRED if k not in tensors]
-    if missing:
-        raise ExportError(f"{path}: missing tensor(s) {', '.join(missing)}")
-    _check_shapes(path, tensors)
+
+def _read_safetensors(path: Path, versions: dict[str, int], what: str) -> tuple[str, dict, dict]:
+    try:
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as fh:
+            tensors = {k: fh.get_tensor(k) for k in fh.keys()}
+            meta = json.loads((fh.metadata() or {}).get("torch_garl", "{}"))
+    except ImportError:
+        raise ExportError(f"{path}: reading a safetensors file needs the safetensors package: "
+                          "pip install 'torch_garl[safetensors]'") from None
+    except Exception as exc:  # truncated or foreign files fail in many ways
+        raise ExportError(f"{path}: not a readable {what} file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if not isinstance(meta, dict):
+        raise ExportError(f"{path}: the metadata is not a JSON object")
+    fmt = meta.get("format")
+    if not isinstance(fmt, str) or fmt not in versions:
+        raise ExportError(f"{path}: not a torch_garl {what} file (metadata format {fmt!r})")
+    if type(meta.get("version")) is not int or meta["version"] != versions[fmt]:
+        raise ExportError(f"{path}: {what} format version {meta.get('version')!r}; "
+                          f"this torch_garl reads version {versions[fmt]}")
+    return fmt, tensors, meta
+
+
+def _read_file(path: str | Path, versions: dict[str, int], what: str = "policy") -> tuple[str, object, dict]:
+    """(format, tensors not yet checked, metadata) of a ``pt`` or safetensors file, told apart by content."""
+    path = Path(path)
+    if not path.exists():
+        raise ExportError(f"{path}: {what} file not found")
+    if _is_safetensors(path):
+        return _read_safetensors(path, versions, what)
+    return _load_pt(path, versions, what)
+
+
+def _check_advice_meta(path: Path, meta: dict) -> None:
     limit = meta.get("advice_limit")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
                               or not 0 < limit <= sys.float_info.max):
@@ -139,7 +198,29 @@ def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
             parse_fuzzy_dict(meta["fuzzy"], source=str(path))
         except ConfigError as exc:
             raise ExportError(f"the fuzzy controller in the metadata is malformed: {exc}") from None
+
+
+def _check_policy(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tensor], dict]:
+    if meta.get("format") != POLICY_FORMAT:
+        raise ExportError(f"{path}: not a torch_garl policy file (metadata format {meta.get('format')!r})")
+    if meta.get("version") != POLICY_VERSION:
+        raise ExportError(f"{path}: policy format version {meta.get('version')!r}; this torch_garl reads {POLICY_VERSION}")
+    if not isinstance(tensors, dict):
+        raise ExportError(f"{path}: no tensors")
+    missing = [k for k in _REQUIRED if k not in tensors]
+    if missing:
+        raise ExportError(f"{path}: missing tensor(s) {', '.join(missing)}")
+    _check_shapes(path, tensors)
+    _check_advice_meta(path, meta)
     return tensors, meta
+
+
+def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
+    """(tensors, metadata) of a (SOM + table) policy file, ``pt`` or safetensors (told apart by
+    content, not suffix), checked: format, version, every tensor, their shapes."""
+    path = Path(path)
+    _, tensors, meta = _read_file(path, {POLICY_FORMAT: POLICY_VERSION})
+    return _check_policy(path, tensors, meta)
 
 
 _DIMS = {"front_weight": 2, "right_weight": 2, "front_index": 1, "right_index": 1, "clip": 1, "state_table": 1,
@@ -193,7 +274,9 @@ def _check_shapes(path: Path, t: dict[str, torch.Tensor]) -> None:
 class ExportedPolicy(nn.Module):
     """sonar [*, 16] (m) -> angular velocity [*] (rad/s): SOM state, greedy action, its velocity.
 
-    Without advice blocks it is plain tensor code (``torch.jit.script`` and ``torch.export`` work).
+    Tensor code only, advice blocks included (their fuzzy rules are the controller's buffers
+    ``rule_terms`` / ``rule_outputs`` / ``breakpoints_*``): ``torch.jit.script`` and ``torch.export``
+    both work, with or without advice actions.
     """
 
     def __init__(self, tensors: dict[str, torch.Tensor], advice: nn.ModuleList | None = None):
@@ -239,59 +322,198 @@ class ExportedPolicy(nn.Module):
         return omega
 
 
-def export_run(run: str | Path, out: str | Path, fmt: str = "pt") -> tuple[Path, dict]:
-    """Copy run ``run``'s final policy to ``out`` as ``fmt`` (``pt`` or ``safetensors``), checked on
-    the way; returns (path, metadata)."""
+class ExportedDQNPolicy(nn.Module):
+    """sonar [*, n_sonars] (m) -> angular velocity [*] (rad/s) of a DQN run: the Q-network on the
+    clipped, scaled sonar (as :class:`~torch_garl.baselines.SonarQNet`, in plain ``nn.Linear`` /
+    ``nn.ReLU``), its argmax, that action's velocity (or its advice block's). Scripts with
+    ``torch.jit.script`` and ``torch.export``."""
+
+    def __init__(self, tensors: dict[str, torch.Tensor], n_layers: int, advice: nn.ModuleList | None = None):
+        super().__init__()
+        self.register_buffer("clip", tensors["clip"].clone())
+        self.register_buffer("action_values", tensors["action_values"].clone())
+        self.n_base = int(tensors["action_values"].shape[0])
+        layers: list[nn.Module] = []
+        for i in range(n_layers):
+            w, b = tensors[f"mlp.{2 * i}.weight"], tensors[f"mlp.{2 * i}.bias"]
+            linear = torch.nn.utils.skip_init(nn.Linear, w.shape[1], w.shape[0])  # no init: the RNG is untouched
+            linear.weight = nn.Parameter(w.clone(), requires_grad=False)
+            linear.bias = nn.Parameter(b.clone(), requires_grad=False)
+            layers += [linear, nn.ReLU()]
+        self.mlp = nn.Sequential(*layers[:-1])  # the keys of the run's policy.pt: mlp.0.weight, mlp.2.weight, ...
+        self.advice = advice if advice is not None else nn.ModuleList()
+
+    def q_values(self, sonar: torch.Tensor) -> torch.Tensor:
+        """Q [*, A*] of sonar [*, n_sonars]."""
+        low, high = self.clip[0], self.clip[1]
+        return self.mlp(((sonar.float() - low) / (high - low)).clamp(0.0, 1.0))
+
+    def action(self, sonar: torch.Tensor) -> torch.Tensor:
+        """The greedy action [*] in A*."""
+        return self.q_values(sonar).argmax(-1)
+
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        a = self.action(sonar)
+        omega = self.action_values[a.clamp(max=self.n_base - 1)]
+        j = 0
+        for block in self.advice:
+            omega = torch.where(a == self.n_base + j, block(sonar).to(omega.dtype), omega)
+            j += 1
+        return omega
+
+
+def _positive_int(value) -> bool:
+    return type(value) is int and value > 0
+
+
+def _check_dqn(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tensor], dict]:
+    """Check a DQN policy's tensors against its metadata; returns (tensors, metadata), ``advice_alpha`` filled in."""
+    def bad(msg):
+        return ExportError(f"{path}: {msg}")
+
+    if meta.get("format") != DQN_POLICY_FORMAT or meta.get("version") != DQN_POLICY_VERSION:
+        raise bad(f"not a torch_garl DQN policy file (metadata format {meta.get('format')!r}, "
+                  f"version {meta.get('version')!r})")
+    if not isinstance(tensors, dict):
+        raise bad("no tensors")
+    n_in, n_out, hidden = meta.get("n_sonars"), meta.get("n_actions"), meta.get("hidden")
+    if not (_positive_int(n_in) and _positive_int(n_out) and isinstance(hidden, list)
+            and all(_positive_int(h) for h in hidden) and len(hidden) <= 64):
+        raise bad(f"the metadata must give n_sonars, n_actions (positive integers) and hidden (a list of them), "
+                  f"found {n_in!r}, {n_out!r}, {hidden!r}")
+    if meta.get("activation", "relu") != "relu":
+        raise bad(f"activation {meta.get('activation')!r}; this torch_garl reads 'relu'")
+    widths = [n_in, *hidden, n_out]
+    expected = {"clip": (2,), "action_values": None}
+    for i in range(len(widths) - 1):
+        expected[f"mlp.{2 * i}.weight"] = (widths[i + 1], widths[i])
+        expected[f"mlp.{2 * i}.bias"] = (widths[i + 1],)
+    tensors = dict(tensors)
+    tensors.setdefault("advice_alpha", torch.zeros(0))
+    expected["advice_alpha"] = None
+    missing = [k for k in expected if k not in tensors]
+    if missing:
+        raise bad(f"missing tensor(s) {', '.join(missing)}")
+    extra = sorted(str(k) for k in tensors if k not in expected)
+    if extra:
+        raise bad(f"unexpected tensor(s) {', '.join(extra)} for hidden layers {hidden}")
+    for k, shape in expected.items():
+        v = tensors[k]
+        if not isinstance(v, torch.Tensor) or v.layout != torch.strided or v.device.type != "cpu":
+            raise bad(f"{k} is not a dense tensor, found {type(v).__name__}")
+        if v.dtype != torch.float32 or (shape is not None and tuple(v.shape) != shape) or (shape is None and v.dim() != 1):
+            raise bad(f"{k} must be a float32 tensor {list(shape) if shape else '[n]'}, found {v.dtype} {list(v.shape)}")
+        if not torch.isfinite(v).all():
+            raise bad(f"non-finite values in {k}")
+    if not float(tensors["clip"][0]) < float(tensors["clip"][1]):
+        raise bad("clip must be [low, high] with low < high")
+    A, J = tensors["action_values"].shape[0], tensors["advice_alpha"].shape[0]
+    if meta.get("n_base_actions", A) != A:
+        raise bad(f"action_values has {A} actions, the metadata's n_base_actions is {meta.get('n_base_actions')!r}")
+    if A == 0 or A + J != n_out:
+        hint = (" (a DQN run with advice actions: `torch-garl export` adds the advice blocks from the run's config)"
+                if 0 < A < n_out and J == 0 else "")
+        raise bad(f"the network has {n_out} actions but action_values + advice_alpha give {A} + {J}{hint}")
+    _check_advice_meta(path, meta)
+    return tensors, meta
+
+
+def read_dqn_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
+    """(tensors, metadata) of a DQN policy file (a DQN run's ``policy.pt`` or its export, ``pt`` or
+    safetensors), checked: format, version, the layers' shapes against the metadata."""
+    path = Path(path)
+    _, tensors, meta = _read_file(path, {DQN_POLICY_FORMAT: DQN_POLICY_VERSION}, "DQN policy")
+    return _check_dqn(path, tensors, meta)
+
+
+def export_run(run: str | Path, out: str | Path, fmt: str | None = None) -> tuple[Path, dict]:
+    """Copy run ``run``'s final policy to ``out`` as ``fmt`` (``pt`` or ``safetensors``; default:
+    by ``out``'s suffix, see :func:`policy_file_format`), checked on the way; returns (path, metadata).
+
+    A tabular run (TTD, GA + RL) gives a SOM + table policy file; a DQN run its Q-network (format
+    ``torch_garl.dqn_policy``), with the advice blocks' gains and fuzzy rules where it had advice
+    actions. :func:`load_policy` reads either."""
     from .errors import RunDirError
     from .runs import RunDir
 
     rd = RunDir(run)
+    fmt = policy_file_format(out, fmt)  # a mismatch is refused before anything is read
     if not rd.policy_file.exists():
         raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
     cfg = rd.read_config()
     if cfg.learner == "dqn":
-        raise ExportError(f"{rd.path}: a DQN run's policy is a network, not a state table; its policy.pt is already "
-                          f"tensors only (torch_garl.baselines.load_dqn_policy reads it)")
-    tensors, meta = read_policy_file(rd.policy_file)
+        _, tensors, meta = _read_file(rd.policy_file, {DQN_POLICY_FORMAT: DQN_POLICY_VERSION}, "DQN policy")
+        if cfg.advice.alphas and isinstance(tensors, dict) and "advice_alpha" not in tensors:
+            # the run's policy.pt holds the network only; the advice blocks come from the run's config
+            from .learners.base import make_advice_blocks
+
+            advice = make_advice_blocks(cfg)
+            tensors = {**tensors, "advice_alpha": torch.tensor([float(b.alpha) for b in advice], dtype=torch.float32)}
+            meta = {**meta, "advice_limit": float(advice[0].limit), "fuzzy": advice[0].controller.config.to_dict()}
+        tensors, meta = _check_dqn(rd.policy_file, tensors, meta)
+    else:
+        tensors, meta = read_policy_file(rd.policy_file)
     meta = {**meta, "source_run": str(rd.path), "learner": cfg.learner}
     return write_policy_file(out, tensors, meta, fmt), meta
 
 
 def write_policy_file(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict, fmt: str | None = None) -> Path:
-    """Write checked policy tensors and metadata atomically as ``pt`` or ``safetensors``."""
-    from .runs import atomic_torch_save
+    """Write checked policy tensors and metadata atomically as ``pt`` or ``safetensors`` (default: by
+    suffix; a format the suffix contradicts is refused, see :func:`policy_file_format`). The file's
+    format name and version are ``meta``'s (a SOM policy's or a DQN policy's)."""
+    from .runs import atomic_torch_save, atomic_write
 
     path = Path(path)
-    fmt = fmt or ("safetensors" if path.suffix == ".safetensors" else "pt")
+    fmt = policy_file_format(path, fmt)
+    name = meta.get("format", POLICY_FORMAT)
+    versions = {POLICY_FORMAT: POLICY_VERSION, DQN_POLICY_FORMAT: DQN_POLICY_VERSION}
+    if name not in versions:
+        raise ExportError(f"{path}: cannot write a policy of format {name!r}")
+    meta = {**meta, "format": name, "version": versions[name]}
     if fmt == "safetensors":
         try:
-            from safetensors.torch import save_file
+            from safetensors.torch import save
         except ImportError:
             raise ExportError("--format safetensors needs the safetensors package: "
                               "pip install 'torch_garl[safetensors]'") from None
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp), metadata={"torch_garl": json.dumps(meta)})
-        tmp.replace(path)
-        return path
-    if fmt != "pt":
-        raise ExportError(f"unknown export format {fmt!r}; expected 'pt' or 'safetensors'")
-    return atomic_torch_save({"format": POLICY_FORMAT, "version": POLICY_VERSION, "metadata": json.dumps(meta),
+        blob = save({k: v.contiguous() for k, v in tensors.items()}, metadata={"torch_garl": json.dumps(meta)})
+        return atomic_write(path, lambda fh: fh.write(blob))
+    return atomic_torch_save({"format": name, "version": meta["version"], "metadata": json.dumps(meta),
                               "tensors": tensors}, path)
 
 
-def load_policy(path: str | Path) -> ExportedPolicy:
-    """The policy in ``path`` as an ``nn.Module`` (sonar [*, 16] -> rad/s); faults are :class:`ExportError`."""
-    tensors, meta = read_policy_file(path)
-    advice = None
-    if tensors["advice_alpha"].numel():
-        from .advice import AdviceBlock, FuzzyController, parse_fuzzy_dict
+def _advice_blocks(path: Path, alphas: torch.Tensor, meta: dict) -> nn.ModuleList | None:
+    if not alphas.numel():
+        return None
+    from .advice import AdviceBlock, FuzzyController, parse_fuzzy_dict
 
-        if not meta.get("fuzzy"):
-            raise ExportError(f"{path}: advice actions without the fuzzy controller's rules in the metadata")
-        controller = FuzzyController(parse_fuzzy_dict(meta["fuzzy"], source=str(path)))
-        advice = nn.ModuleList([AdviceBlock(controller, alpha=float(a), limit=float(meta.get("advice_limit") or 0.698))
-                                for a in tensors["advice_alpha"].tolist()])
-    policy = ExportedPolicy(tensors, advice)
+    if not meta.get("fuzzy"):
+        raise ExportError(f"{path}: advice actions without the fuzzy controller's rules in the metadata")
+    controller = FuzzyController(parse_fuzzy_dict(meta["fuzzy"], source=str(path)))
+    return nn.ModuleList([AdviceBlock(controller, alpha=float(a), limit=float(meta.get("advice_limit") or 0.698))
+                          for a in alphas.tolist()])
+
+
+def load_policy(path: str | Path) -> ExportedPolicy | ExportedDQNPolicy:
+    """The policy in ``path`` as an ``nn.Module``: sonar [*, 16] (m) -> angular velocity [*] (rad/s).
+
+    ``path`` is an exported file (``torch-garl export``, ``pt`` or safetensors, told apart by
+    content) or a run's ``policy.pt``: a SOM + table policy gives an :class:`ExportedPolicy`, a DQN
+    run's Q-network an :class:`ExportedDQNPolicy`. Both are tensor code only, advice actions
+    included (the fuzzy rules become tensors of the module), so ``torch.jit.script(policy)`` and
+    ``torch.export.export(policy, (sonar,))`` work for every policy; a scripted or exported copy
+    (``torch.jit.save`` / ``torch.export.save``) then runs with plain torch, without torch_garl.
+    The file itself needs torch_garl only for advice actions: their fuzzy controller is JSON
+    metadata, which the README's plain-torch loader does not interpret.
+    Faults in the file are :class:`ExportError`.
+    """
+    path = Path(path)
+    fmt, tensors, meta = _read_file(path, {POLICY_FORMAT: POLICY_VERSION, DQN_POLICY_FORMAT: DQN_POLICY_VERSION})
+    if fmt == DQN_POLICY_FORMAT:
+        tensors, meta = _check_dqn(path, tensors, meta)
+        policy = ExportedDQNPolicy(tensors, len(meta["hidden"]) + 1, _advice_blocks(path, tensors["advice_alpha"], meta))
+    else:
+        tensors, meta = _check_policy(path, tensors, meta)
+        policy = ExportedPolicy(tensors, _advice_blocks(path, tensors["advice_alpha"], meta))
     policy.metadata = meta
     return policy

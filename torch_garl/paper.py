@@ -33,7 +33,14 @@ def _fmt(x, digits=1) -> str:
 def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = None, quick: bool = False,
               workers: int | None = None, backend: str = "process", address: str | None = None,
               progress=None) -> Path:
-    """Run (or reuse) every learner's seeds, test every final policy, write ``report.md``."""
+    """Run (or reuse) every learner's seeds, test every final policy, write ``report.md``.
+
+    Runs go to ``out/runs/NAME-SEED``; a finished run there is reused only if it was made with the
+    settings asked for now (``quick`` included). One made with others, e.g. by an earlier ``--quick``
+    into the same ``out``, is refused with a :class:`~torch_garl.errors.RunDirError` naming it and the
+    differing keys (see :mod:`torch_garl.experiments`): use another ``out`` or delete those runs.
+    The report says how many runs this invocation made and how many it reused.
+    """
     out = Path(out)
     seeds = dict(DEFAULT_SEEDS if not quick else {k: 2 for k in DEFAULT_SEEDS}, **(seeds or {}))
     configs = [c for c in PAPER if seeds.get(c, 0) > 0]
@@ -113,6 +120,14 @@ def _trajectories(results: list[dict], out: Path) -> dict[str, str]:
     return figs
 
 
+def _made_reused(results: list[dict]) -> str:
+    reused = sum(1 for r in results if r.get("reused"))
+    if not reused:
+        return f"it made all {len(results)} runs"
+    return (f"it made {len(results) - reused} of the {len(results)} runs and reused {reused} finished with the same "
+            "settings by an earlier invocation (their learning is not in this wall time)")
+
+
 def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool) -> str:
     rows = {Path(r["config"]).stem: r for r in stats_table(results)}
     ttd_mean = rows.get("ttd", {}).get("mean", math.nan)
@@ -131,8 +146,8 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
     lines += ["", f"Learning time: all steps in the training world until the greedy policy ran 10 simulated minutes "
               "without a failure (those 10 minutes included), × 0.3 s; means are over converged runs "
               "(runs that did not converge within the budget are counted in the `converged` column and listed below). "
-              f"Wall time of this invocation: {wall / 60:.1f} min (finished runs are reused); the runs' own wall time "
-              f"adds up to {sum(r['wall_s'] for r in results) / 60:.1f} min of one core"
+              f"Wall time of this invocation: {wall / 60:.1f} min; {_made_reused(results)}; the runs' own wall time "
+              f"(as each was made) adds up to {sum(r['wall_s'] for r in results) / 60:.1f} min of one core"
               f"{' (--quick: 2 seeds each, smaller budgets)' if quick else ''}.", ""]
     nc = [r for r in results if not r["converged"]]
     if nc:

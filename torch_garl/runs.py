@@ -8,13 +8,19 @@ Layout of ``runs/NAME``::
     checkpoint.pt      tensors and numbers only (torch.load(weights_only=True)), written atomically
     policy.pt          the final greedy policy (see torch_garl.export)
     summary.json       converged, learning time (simulated minutes), steps, wall seconds, ...
-    run.lock           the process id of the run writing here (a second run is refused)
+    run.lock           host and process id of the run writing here (a second run is refused)
+    .run.lock.guard    an empty file whose flock serialises taking and releasing run.lock
+
+Every file is written atomically (a temporary file in the same directory, fsync, then ``os.replace``),
+so a run killed at any moment leaves either the old or the new version of each file, never half of one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import socket
 from pathlib import Path
 
 import torch
@@ -24,23 +30,39 @@ from .config import RunConfig, from_dict, to_dict
 from .errors import CheckpointError, ConfigError, RunDirError
 from .yamlio import read_yaml
 
-__all__ = ["RunDir", "atomic_torch_save", "load_checkpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = "torch_garl.checkpoint"
 CHECKPOINT_VERSION = 1
 
 
-def atomic_torch_save(obj, path: Path) -> Path:
-    """``torch.save`` to a temporary file, fsync, then rename over ``path``: readers never see half a file."""
+def atomic_write(path: Path, write) -> Path:
+    """``write(fh)`` into a temporary file beside ``path`` (binary mode), fsync, then ``os.replace`` it
+    over ``path``: readers, and a run killed half-way, only ever see the old or the new whole file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+def atomic_torch_save(obj, path: Path) -> Path:
+    """``torch.save`` to a temporary file, fsync, then rename over ``path``: readers never see half a file."""
+    return atomic_write(path, lambda fh: torch.save(obj, fh))
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically, as :func:`atomic_torch_save` does."""
+    data = text.encode("utf-8")
+    return atomic_write(path, lambda fh: fh.write(data))
 
 
 def load_checkpoint(path: Path) -> dict:
@@ -63,13 +85,45 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host still runs (a zombie, killed but not yet reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    except OSError:  # e.g. a pid beyond the platform's range
+        return False
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+    except (OSError, IndexError):
+        return True  # no /proc (not Linux): os.kill said it exists
+
+
+def _this_host() -> str:
+    return socket.gethostname()
+
+
+def _lock_text() -> str:
+    return json.dumps({"host": _this_host(), "pid": os.getpid()}) + "\n"
+
+
+def _parse_lock(text: str) -> tuple[str, int] | None:
+    """(host, pid) of a lock file's text; a bare pid (older torch_garl) counts as this host's; None
+    when the text says neither (empty or damaged)."""
+    text = text.strip()
+    try:
+        if text.isdigit():
+            host, pid = _this_host(), int(text)
+        else:
+            doc = json.loads(text)
+            host, pid = doc["host"], doc["pid"]
+    except (ValueError, KeyError, TypeError, RecursionError):
+        return None
+    if not isinstance(host, str) or type(pid) is not int or not 0 < pid < 2**31:
+        return None
+    return host, pid
 
 
 class RunDir:
@@ -103,31 +157,93 @@ class RunDir:
     def exists(self) -> bool:
         return self.config_file.exists()
 
+    @property
+    def _guard_file(self) -> Path:
+        return self.path / ".run.lock.guard"
+
     # ------------------------------------------------------------------ lock
-    def acquire(self) -> None:
-        """Take the run's lock; a live process holding it makes this a :class:`RunDirError`."""
-        self.path.mkdir(parents=True, exist_ok=True)
-        while True:
-            try:
-                fd = os.open(self.lock_file, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                try:
-                    pid = int(self.lock_file.read_text().strip() or "0")
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and pid != os.getpid() and _pid_alive(pid):
-                    raise RunDirError(f"{self.path}: another run (process {pid}) is writing to this run directory; "
-                                      f"wait for it or choose another --out") from None
-                self.lock_file.unlink(missing_ok=True)  # stale: its process is gone
-                continue
-            with os.fdopen(fd, "w") as fh:
-                fh.write(str(os.getpid()))
+    @contextlib.contextmanager
+    def _guarded(self):
+        """Hold an exclusive ``flock`` on the guard file while the lock is looked at and changed, so
+        that two processes finding the same stale lock cannot both take it over. The kernel drops the
+        flock of a killed process; where flock is missing or unsupported this is a no-op (creating
+        the lock is atomic regardless)."""
+        try:
+            import fcntl
+        except ImportError:  # not POSIX
+            yield
             return
+        try:
+            fd = os.open(self._guard_file, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError:
+            yield
+            return
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            except OSError:  # a filesystem without flock
+                pass
+            yield
+        finally:
+            os.close(fd)  # releases the flock
+
+    def _read_lock(self) -> tuple[str, int] | None:
+        try:
+            return _parse_lock(self.lock_file.read_text(errors="replace"))
+        except OSError:
+            return None
+
+    def acquire(self) -> None:
+        """Take the run's lock (run.lock: this host and process id). A lock held by a live process of
+        this host, or taken on another host, makes this a :class:`RunDirError`; a lock whose process
+        on this host is gone (a killed run) is taken over, atomically."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        text = _lock_text()
+        tmp = self.lock_file.with_name(f".{self.lock_file.name}.{os.getpid()}.tmp")
+        with self._guarded():
+            try:
+                atomic_write_text(tmp, text)  # the lock appears with its content whole, never empty
+                for _ in range(3):
+                    try:
+                        os.link(tmp, self.lock_file)  # atomic; fails if a lock exists
+                        return
+                    except FileExistsError:
+                        pass
+                    except OSError:  # no hard links here: exclusive create, then write
+                        try:
+                            fd = os.open(self.lock_file, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+                        except FileExistsError:
+                            pass
+                        else:
+                            with os.fdopen(fd, "w") as fh:
+                                fh.write(text)
+                            return
+                    holder = self._read_lock()
+                    if holder is None and not self.lock_file.exists():
+                        continue  # released meanwhile (by a process without the guard): try again
+                    if holder is not None:
+                        host, pid = holder
+                        if host != _this_host():
+                            raise RunDirError(
+                                f"{self.path}: another run (process {pid} on host {host}) holds this run directory "
+                                f"({self.lock_file.name}); wait for it, choose another --out, or delete "
+                                f"{self.lock_file} if that run is gone") from None
+                        if pid != os.getpid() and _pid_alive(pid):
+                            raise RunDirError(f"{self.path}: another run (process {pid}) is writing to this run "
+                                              f"directory; wait for it or choose another --out") from None
+                    # stale (its process on this host is gone) or damaged: replace it in one step
+                    os.replace(tmp, self.lock_file)
+                    return
+                raise RunDirError(f"{self.path}: could not take {self.lock_file.name} (it keeps changing)")
+            finally:
+                tmp.unlink(missing_ok=True)
 
     def release(self) -> None:
+        """Drop the lock if this process holds it."""
         try:
-            if self.lock_file.read_text().strip() == str(os.getpid()):
-                self.lock_file.unlink()
+            with self._guarded():
+                if self._read_lock() == (_this_host(), os.getpid()):
+                    self.lock_file.unlink()
         except OSError:
             pass
 
@@ -140,10 +256,7 @@ class RunDir:
 
     # ------------------------------------------------------------------ config, summary
     def write_config(self, cfg: RunConfig) -> None:
-        text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
-        tmp = self.config_file.with_name(".config.yaml.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, self.config_file)
+        atomic_write_text(self.config_file, yaml.safe_dump(to_dict(cfg), sort_keys=False))
 
     def read_config(self) -> RunConfig:
         if not self.config_file.exists():
@@ -152,17 +265,40 @@ class RunDir:
         return from_dict(RunConfig, doc.data, doc)
 
     def write_summary(self, summary: dict) -> None:
-        tmp = self.summary_file.with_name(".summary.json.tmp")
-        tmp.write_text(json.dumps(summary, indent=2, sort_keys=True))
-        os.replace(tmp, self.summary_file)
+        atomic_write_text(self.summary_file, json.dumps(summary, indent=2, sort_keys=True))
 
     def read_summary(self) -> dict | None:
         if not self.summary_file.exists():
             return None
         try:
-            return json.loads(self.summary_file.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise RunDirError(f"{self.summary_file}: unreadable summary ({exc})") from None
+            summary = json.loads(self.summary_file.read_text())
+        except (OSError, ValueError, RecursionError) as exc:  # ValueError: bad JSON or UTF-8
+            raise RunDirError(f"{self.summary_file}: unreadable summary ({type(exc).__name__}: "
+                              f"{str(exc)[:200]})") from None
+        if not isinstance(summary, dict):
+            raise RunDirError(f"{self.summary_file}: unreadable summary (a JSON {type(summary).__name__}, "
+                              f"not an object)")
+        return summary
+
+    def eval_file(self, world: str = "testing") -> Path:
+        """``eval_<world>.json``: the metrics :func:`torch_garl.evaluate.evaluate_run` wrote for ``world``."""
+        return self.path / f"eval_{Path(world).stem}.json"
+
+    def read_eval(self, world: str = "testing") -> dict:
+        """The test metrics of ``world`` (see :meth:`eval_file`); a missing, damaged or foreign file is
+        a :class:`RunDirError` naming it."""
+        path = self.eval_file(world)
+        try:
+            metrics = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise RunDirError(f"{path}: no test results (run `torch-garl evaluate --run {self.path}`)") from None
+        except (OSError, ValueError, RecursionError) as exc:  # ValueError: bad JSON or UTF-8
+            raise RunDirError(f"{path}: unreadable test results ({type(exc).__name__}: {str(exc)[:200]}); "
+                              f"delete it and evaluate the run again") from None
+        if not isinstance(metrics, dict):
+            raise RunDirError(f"{path}: unreadable test results (a JSON {type(metrics).__name__}, not an object); "
+                              f"delete it and evaluate the run again")
+        return metrics
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self, state: dict) -> Path:
@@ -174,12 +310,11 @@ class RunDir:
 
     # ------------------------------------------------------------------ loggers
     def loggers(self, kind: str) -> list:
-        """TorchRL loggers for this run: a CSVLogger (metrics/), and a TensorboardLogger if asked and installed."""
+        """TorchRL loggers for this run: always a CSVLogger (metrics/: curves, reports and resumes read
+        it), and a TensorboardLogger beside it for ``kind`` tensorboard or both, when installed."""
         from torchrl.record.loggers.csv import CSVLogger
 
-        out = []
-        if kind in ("csv", "both"):
-            out.append(CSVLogger(exp_name="metrics", log_dir=str(self.path)))
+        out = [CSVLogger(exp_name="metrics", log_dir=str(self.path))]
         if kind in ("tensorboard", "both"):
             try:
                 from torchrl.record.loggers.tensorboard import TensorboardLogger
@@ -189,24 +324,31 @@ class RunDir:
                 import logging
 
                 logging.getLogger(__name__).warning("tensorboard is not installed: logging to CSV only")
-                if not out:
-                    out.append(CSVLogger(exp_name="metrics", log_dir=str(self.path)))
         return out
 
     def truncate_metrics(self, step: int) -> None:
-        """Drop CSV metric rows logged after ``step`` (a resumed run logs them again)."""
+        """Drop CSV metric rows logged after ``step`` (a resumed run logs them again). Each file is
+        replaced atomically (a kill half-way leaves whole files; resuming again finishes the job), so
+        call this before the run's loggers open their files."""
         root = self.path / "metrics" / "scalars"
         if not root.exists():
             return
-        for f in root.rglob("*.csv"):
-            keep = []
-            for line in f.read_text().splitlines():
+        for f in sorted(root.rglob("*.csv")):
+            keep, dropped = [], False
+            text = f.read_text(errors="replace")
+            lines = text.split("\n")
+            if lines[-1]:  # a last row without its newline was cut short by a kill: drop it
+                dropped = True
+            for line in lines[:-1]:
                 try:
                     if int(float(line.split(",", 1)[0])) <= step:
                         keep.append(line)
-                except ValueError:
-                    continue
-            f.write_text("".join(x + "\n" for x in keep))
+                        continue
+                except (ValueError, OverflowError):
+                    pass
+                dropped = True
+            if dropped:
+                atomic_write_text(f, "".join(x + "\n" for x in keep))
 
     def metric(self, name: str) -> list[tuple[int, float]]:
         """Rows (step, value) of one CSV metric, e.g. ``metric("train/minutes")``."""

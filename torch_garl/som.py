@@ -100,14 +100,21 @@ class KohonenMap(nn.Module):
 
     Holds ``weight`` [U, D] (a parameter), the unit grid [U, 2] and, after :meth:`fit`, the training
     hit counts [U]. ``forward(x [..., D]) -> winner [...]`` (long).
+
+    Random draws (the initial weights, the shuffling in :meth:`fit`) come from ``generator`` where
+    one is passed, else from the map's own private generator seeded with ``seed``, never from torch's
+    global RNG: ``KohonenMap(r, c, d, seed=s).fit(x)`` repeats exactly.
     """
 
-    def __init__(self, rows: int, cols: int, dim: int, generator: torch.Generator | None = None):
+    def __init__(self, rows: int, cols: int, dim: int, generator: torch.Generator | None = None, seed: int = 0):
         super().__init__()
         if rows < 1 or cols < 1 or dim < 1:
             raise ConfigError(f"KohonenMap: rows, cols and dim must be >= 1, found {rows}, {cols}, {dim}")
         self.rows, self.cols, self.dim = rows, cols, dim
-        self.weight = nn.Parameter(torch.rand(rows * cols, dim, generator=generator), requires_grad=False)
+        self.seed = int(seed)
+        self._rng = torch.Generator().manual_seed(self.seed)
+        g = generator if generator is not None else self._rng
+        self.weight = nn.Parameter(torch.rand(rows * cols, dim, generator=g), requires_grad=False)
         self.register_buffer("grid", grid_coordinates(rows, cols))
         self.register_buffer("hits", torch.zeros(rows * cols, dtype=torch.long))
 
@@ -124,7 +131,10 @@ class KohonenMap(nn.Module):
             progress: Callable[[int], None] | None = None) -> "KohonenMap":
         """Train on x [N, D]: ``epochs`` passes in shuffled mini-batches, the learning rate and the
         neighbourhood radius decaying exponentially from their first to their second value.
-        ``progress(n)`` is called after each batch with the number of samples it held."""
+        ``progress(n)`` is called after each batch with the number of samples it held. The shuffling
+        draws from ``generator``, or from the map's private generator when none is passed."""
+        if generator is None:
+            generator = self._rng
         x = x.reshape(-1, self.dim).float()
         n = x.shape[0]
         if n == 0:

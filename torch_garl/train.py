@@ -20,14 +20,25 @@ def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
     return dataclasses.replace(cfg, som=str(rd.path / "som.pt"))
 
 
+def _save_run_som(cfg: RunConfig, rd: RunDir) -> None:
+    save_som(load_som(cfg.som), rd.path / "som.pt", meta={"source": cfg.som})
+
+
 def train(cfg: RunConfig, out: str | Path, progress=None) -> dict:
-    """Run ``cfg`` into the new run directory ``out``; returns the summary (also in summary.json)."""
+    """Run ``cfg`` into the new run directory ``out``; returns the summary (also in summary.json).
+
+    The run's SOM copy (som.pt) is written before its config.yaml: a directory counts as a run once
+    config.yaml exists (:meth:`RunDir.exists`), so a run killed at any moment is either no run yet
+    (train it again) or one that :func:`resume` can continue."""
     rd = RunDir(out)
     if rd.exists():
         raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} or choose another --out")
     with rd:
+        if rd.exists():  # another process made it a run while this one waited for the lock
+            raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} "
+                              f"or choose another --out")
+        _save_run_som(cfg, rd)
         rd.write_config(cfg)
-        save_som(load_som(cfg.som), rd.path / "som.pt", meta={"source": cfg.som})
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
         learner.cfg = cfg
         return learner.run()
@@ -41,9 +52,13 @@ def resume(out: str | Path, progress=None) -> dict:
         summary = rd.read_summary()
         if summary is not None and not summary.get("stopped"):
             return summary  # finished already
+        if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
+            _save_run_som(cfg, rd)
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
         if rd.checkpoint_file.exists():
-            learner.load_state_dict(rd.load_checkpoint())
+            learner.load_state_dict(rd.load_checkpoint(), source=rd.checkpoint_file)
             rd.truncate_metrics(learner.steps)
+        else:  # killed before its first checkpoint: it starts again, so drop what it had logged
+            rd.truncate_metrics(-1)
         learner.cfg = cfg
         return learner.run()

@@ -102,9 +102,9 @@ class TTDLoss(LossModule):
       the successor was observed, updates the oldest entry once the window holds m, and flushes the
       window (shortened returns, u = 0 at a failing step) when an episode ends;
     * a batch of trajectories [P, T] (time last; step validity in ``mask``): :meth:`update`
-      processes trajectory 0, 1, ... in order, each with u from the Q of that moment (or as recorded
-      in ``next_state_value``), every step's return by :func:`truncated_returns` and the updates by
-      :func:`sequential_update`.
+      processes trajectory 0, 1, ... in order through the online path (u from Q as it is when each
+      successor is met), or, with u recorded in ``next_state_value``, each trajectory's returns at
+      once by :func:`truncated_returns` and the updates by :func:`sequential_update`.
 
     ``forward`` returns the TorchRL loss ``loss_ttd`` = mean ½(z − Q(s, a))²: with SGD at lr = β it
     gives the same update for pairs met once in the batch (repeated pairs sum their gradients, which
@@ -247,24 +247,38 @@ class TTDLoss(LossModule):
         return z.reshape(r.shape)
 
     @torch.no_grad()
-    def update(self, td: TensorDictBase) -> int:
+    def update(self, td: TensorDictBase, carry: bool = False) -> int:
         """Apply Table 1 to a batch of trajectories [..., T] (time last), trajectory by trajectory in
-        order; a trajectory's valid steps are a prefix (``mask``). Returns the number of updates."""
+        order, as one robot would have met them one after another; a trajectory's valid steps are a
+        prefix (``mask``). Returns the number of updates.
+
+        Without ``next_state_value`` every step goes through :meth:`observe`, so u is taken from Q
+        as it stands when the successor is met, after the updates of the steps before it (Table 1
+        exactly); a trajectory that ends without failing is flushed at its end (the robot is moved
+        to the next trajectory's start), except the last one when ``carry`` is true: its window
+        stays open for the steps that follow it online. With ``next_state_value`` (u recorded at
+        collection) the returns are computed at once by :func:`truncated_returns` and applied by
+        :func:`sequential_update`."""
         s, a, r, term, mask, u_given, s_next = self._batch_inputs(td)
         T = s.shape[-1]
         s, a, r, term, mask, s_next = (x.reshape(-1, T) for x in (s, a, r, term, mask, s_next))
-        u_given = None if u_given is None else u_given.reshape(-1, T)
-        done = 0
-        for i in range(s.shape[0]):
-            n = int(mask[i].sum())
-            if not n:
-                continue
-            u = self.q[s_next[i, :n]].amax(-1).double() if u_given is None else u_given[i, :n]
-            u = torch.where(term[i, :n], torch.zeros_like(u), u)
-            z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
-            sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
-            done += n
-        return done
+        lengths = mask.sum(-1).tolist()
+        if u_given is None:
+            rows = [i for i, n in enumerate(lengths) if n]
+            s, a, r, term, s_next = (x.tolist() for x in (s, a, r, term, s_next))
+            for i in rows:
+                n, keep = lengths[i], carry and i == rows[-1]
+                for t in range(n):
+                    self.observe(s[i][t], a[i][t], r[i][t], s_next[i][t], term[i][t],
+                                 done=term[i][t] or (t == n - 1 and not keep))
+            return int(sum(lengths))
+        u_given = u_given.reshape(-1, T)
+        for i, n in enumerate(lengths):
+            if n:
+                u = torch.where(term[i, :n], torch.zeros_like(u_given[i, :n]), u_given[i, :n])
+                z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
+                sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
+        return int(sum(lengths))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys

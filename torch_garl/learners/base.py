@@ -4,6 +4,7 @@ checkpoints that resume exactly, Ctrl-C / SIGTERM handling, the final policy and
 from __future__ import annotations
 
 import logging
+import math
 import random
 import signal
 import time
@@ -49,6 +50,89 @@ def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offs
     env_cfg = cfg.env if world is None else type(cfg.env)(**{**cfg.env.__dict__, "world": world})
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
     return TransformedEnv(env, SonarToState(som))
+
+
+def _show(x) -> str:
+    """A short description of a checkpoint value for an error message."""
+    if isinstance(x, torch.Tensor):
+        layout = "" if x.layout == torch.strided else f" {str(x.layout).removeprefix('torch.')}"
+        device = "" if x.device.type == "cpu" else f" {x.device.type}"
+        return f"a {str(x.dtype).removeprefix('torch.')}{layout}{device} tensor of shape {list(x.shape)}"
+    if isinstance(x, (dict, list, tuple)):
+        return f"a {type(x).__name__} of {len(x)}"
+    text = repr(x)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_MAX_INT = 2**53  # counters and step numbers beyond this are damage (and overflow float / int64 later)
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _is_finite(x) -> bool:
+    """A number (not a bool) that is finite, and for an int, below ``_MAX_INT`` in size."""
+    if type(x) is int:
+        return abs(x) < _MAX_INT
+    return isinstance(x, float) and math.isfinite(x)
+
+
+def _is_count(x) -> bool:
+    return type(x) is int and 0 <= x < _MAX_INT
+
+
+def _check_like(key: str, value, ref, fail) -> None:
+    """``value`` has the structure of ``ref`` (a fresh state of this run): the same keys (more are
+    allowed), tensors of the same dtype and, unless ``ref`` is empty (a size that grows), shape;
+    Python scalars of the same kind. A ``None`` in ``ref`` (not yet set) allows anything."""
+    if ref is None:
+        return
+    if isinstance(ref, torch.Tensor):
+        if not isinstance(value, torch.Tensor) or value.layout != torch.strided or value.dtype != ref.dtype \
+                or value.device != ref.device:
+            fail(key, f"must be a tensor of dtype {str(ref.dtype).removeprefix('torch.')}, found {_show(value)}")
+        if ref.numel():
+            if value.shape != ref.shape:
+                fail(key, f"has shape {list(value.shape)}, this run needs {list(ref.shape)}")
+        elif ref.dim() > 1 and (value.dim() != ref.dim() or value.shape[1:] != ref.shape[1:]):
+            fail(key, f"has shape {list(value.shape)}, this run needs [N, {', '.join(map(str, ref.shape[1:]))}]")
+        return
+    if isinstance(ref, dict):
+        if not isinstance(value, dict):
+            fail(key, f"must be a mapping, found {_show(value)}")
+        for k, r in ref.items():
+            if k not in value:
+                fail(f"{key}.{k}", "is missing")
+            _check_like(f"{key}.{k}", value[k], r, fail)
+        return
+    if isinstance(ref, (list, tuple)):
+        if not isinstance(value, (list, tuple)):
+            fail(key, f"must be a list, found {_show(value)}")
+        if ref:
+            if len(value) != len(ref):
+                fail(key, f"holds {len(value)} entries, this run needs {len(ref)}")
+            for i, (v, r) in enumerate(zip(value, ref)):
+                _check_like(f"{key}[{i}]", v, r, fail)
+        return
+    if isinstance(ref, bool):
+        if not isinstance(value, bool):
+            fail(key, f"must be true or false, found {_show(value)}")
+    elif isinstance(ref, int):
+        if type(value) is not int or abs(value) >= _MAX_INT:
+            fail(key, f"must be a whole number below 2**53 in size, found {_show(value)}")
+    elif isinstance(ref, float):
+        if not _is_real(value) or (type(value) is int and abs(value) >= _MAX_INT):
+            fail(key, f"must be a number, found {_show(value)}")
+    elif isinstance(ref, str) and not isinstance(value, str):
+        fail(key, f"must be a string, found {_show(value)}")
+
+
+def _check_finite(key: str, snapshot: dict, fail) -> None:
+    """No NaN or infinity in the float tensors of an env snapshot (already checked by :func:`_check_like`)."""
+    for k, v in snapshot.items():
+        if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            fail(f"{key}.{k}", "holds NaN or infinite values")
 
 
 class Learner:
@@ -195,9 +279,16 @@ class Learner:
             "extra": self._extra_state(),
         }
 
-    def load_state_dict(self, state: dict) -> None:
-        if state.get("learner") != self.name:
-            raise CheckpointError(f"the checkpoint is of a {state.get('learner')!r} run, not {self.name!r}")
+    def load_state_dict(self, state: dict, source=None) -> None:
+        """Continue from ``state`` (a :meth:`state_dict`, e.g. read from a checkpoint file ``source``).
+
+        Everything is checked against this run first -- the keys, each tensor's shape and dtype (the
+        Q-table [S, |A*|], the temperatures, the env snapshot, the generators' states), the TTD window
+        (s, a, r, u of one length, shorter than m, states and actions in range), the counters -- and
+        only then loaded, so a checkpoint that does not fit is a :class:`CheckpointError` naming
+        ``source`` and the key before anything of the learner changes."""
+        where = "the checkpoint" if source is None else str(source)
+        self._check_state(state, where)
         try:
             self.loss.q.data.copy_(state["q"])
             w = state["window"]
@@ -213,9 +304,126 @@ class Learner:
             self._last_log = int(state["last_log"])
             torch.set_rng_state(state["torch_rng"])
             self._load_extra_state(state["extra"])
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            raise CheckpointError(f"checkpoint does not fit this run: {type(exc).__name__}: {exc}") from None
+        except CheckpointError as exc:
+            msg = str(exc)
+            raise CheckpointError(msg if where in msg else f"{where}: {msg}") from None
+        except (KeyError, RuntimeError, ValueError, TypeError, AttributeError, IndexError, OverflowError) as exc:
+            raise CheckpointError(f"{where}: checkpoint does not fit this run: {type(exc).__name__}: "
+                                  f"{str(exc)[:200]}") from None
         self._last_ckpt = self.steps
+
+    # ------------------------------------------------------------------ checkpoint checks
+
+    def _check_state(self, state, where: str) -> None:
+        """Raise :class:`CheckpointError` (naming ``where`` and the key) unless ``state`` fits this run:
+        the structure of a fresh :meth:`state_dict` of this run, with the same tensor shapes and dtypes."""
+
+        def fail(key: str, fault: str):
+            raise CheckpointError(f"{where}: checkpoint key {key!r} {fault}")
+
+        if not isinstance(state, dict):
+            raise CheckpointError(f"{where}: the checkpoint is a {type(state).__name__}, not a mapping")
+        learner = state.get("learner")
+        if not isinstance(learner, str) or learner != self.name:
+            raise CheckpointError(f"{where}: the checkpoint is of a {_show(learner)} run, not {self.name!r}")
+        ref = self.state_dict()
+        for key in ref:
+            if key not in state:
+                fail(key, "is missing")
+        S, A = self.loss.q.shape
+        q = state["q"]
+        _check_like("q", q, ref["q"], fail)
+        if not bool(torch.isfinite(q).all()):
+            fail("q", "holds NaN or infinite values")
+        self._check_window(state["window"], S, A, fail)
+        _check_like("env", state["env"], ref["env"], fail)
+        _check_finite("env", state["env"], fail)
+        for key in ("env_rng", "torch_rng"):
+            _check_like(key, state[key], ref[key], fail)
+        for key in ("steps", "last_log"):
+            if not _is_count(state[key]):
+                fail(key, f"must be a whole number in [0, 2**53), found {_show(state[key])}")
+        if type(state["converged"]) is not bool:
+            fail("converged", f"must be true or false, found {_show(state['converged'])}")
+        wall = state["wall_s"]
+        if not _is_finite(wall) or wall < 0:
+            fail("wall_s", f"must be a number of seconds >= 0, found {_show(wall)}")
+        events = state["events"]
+        if not isinstance(events, dict):
+            fail("events", f"must be a mapping, found {_show(events)}")
+        for k in ref["events"]:
+            if k not in events:
+                fail(f"events.{k}", "is missing")
+        for k, v in events.items():
+            if not isinstance(k, str) or not _is_finite(v):
+                fail(f"events.{k}", f"must be a finite number, found {_show(v)}")
+        _check_like("extra", state["extra"], ref["extra"], fail)
+        self._check_extra_state(state["extra"], ref, fail)
+
+    def _check_window(self, w, S: int, A: int, fail) -> None:
+        """The online TTD window: lists s, a, r, u of one length below m; s in [0, S), a in [0, A)."""
+        if not isinstance(w, dict):
+            fail("window", f"must be a mapping of lists s, a, r, u, found {_show(w)}")
+        for k in ("s", "a", "r", "u"):
+            if k not in w:
+                fail(f"window.{k}", "is missing")
+            if not isinstance(w[k], (list, tuple)):
+                fail(f"window.{k}", f"must be a list, found {_show(w[k])}")
+        lengths = {k: len(w[k]) for k in ("s", "a", "r", "u")}
+        if len(set(lengths.values())) != 1:
+            fail("window", f"lists differ in length ({', '.join(f'{k}: {n}' for k, n in lengths.items())}); "
+                           f"they hold one entry per step")
+        if lengths["s"] >= self.loss.m:
+            fail("window", f"holds {lengths['s']} steps; a TTD window of this run (m = {self.loss.m}) holds at most "
+                           f"{self.loss.m - 1}")
+        for k, n in (("s", S), ("a", A)):
+            for i, x in enumerate(w[k]):
+                if type(x) is not int or not 0 <= x < n:
+                    fail(f"window.{k}[{i}]", f"must be a whole number in [0, {n}), found {_show(x)}")
+        for k in ("r", "u"):
+            for i, x in enumerate(w[k]):
+                if not _is_finite(x):
+                    fail(f"window.{k}[{i}]", f"must be a finite number, found {_show(x)}")
+
+    def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
+        """Checks of the learner's own part (``extra``) beyond its structure: the temperatures of the
+        TTD learner, the GA's population, fitness and start state. (Subclasses may extend this.)"""
+        if self.name == "ttd":
+            t = extra["temperature"]
+            if not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
+                fail("extra.temperature", "must be finite and >= 0")
+        elif self.name == "ga_rl":
+            S, A = self.loss.q.shape
+            P = self.cfg.ga.population
+            if extra["phase"] not in ("greedy", "ga"):
+                fail("extra.phase", f"must be 'greedy' or 'ga', found {_show(extra['phase'])}")
+            pop = extra["population"]
+            if pop is not None:
+                if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
+                        or tuple(pop.shape) != (P, S):
+                    fail("extra.population", f"must be None or int64 [{P}, {S}] (ga.population x states), "
+                                             f"found {_show(pop)}")
+                if pop.numel() and not (0 <= int(pop.min()) and int(pop.max()) < A):
+                    fail("extra.population", f"holds actions outside [0, {A})")
+            fit = extra["fitness"]
+            if fit is not None and (not isinstance(fit, torch.Tensor) or fit.layout != torch.strided
+                                    or not fit.is_floating_point() or tuple(fit.shape) != (P,)):
+                fail("extra.fitness", f"must be None or floats [{P}], found {_show(fit)}")
+            start = extra["start"]
+            if start is not None:
+                _check_like("extra.start", start, ref["env"], fail)
+                _check_finite("extra.start", start, fail)
+            sites = extra["problem_sites"]
+            if not isinstance(sites, torch.Tensor) or sites.layout != torch.strided or sites.dtype != torch.float64 \
+                    or sites.dim() != 2 or sites.shape[1] != 2 or not bool(torch.isfinite(sites).all()):
+                fail("extra.problem_sites", f"must be finite float64 [N, 2], found {_show(sites)}")
+            if extra["phase"] == "ga" and (pop is None or start is None):
+                fail("extra", "is in the GA phase without a population or a start state")
+            for key in ("greedy_steps", "generation", "stalled"):
+                if not _is_count(extra[key]):
+                    fail(f"extra.{key}", f"must be a whole number in [0, 2**53), found {_show(extra[key])}")
+            if not _is_finite(extra["best"]):
+                fail("extra.best", f"must be a finite number, found {_show(extra['best'])}")
 
     def _extra_state(self) -> dict:
         return {}
@@ -236,7 +444,7 @@ class Learner:
     @classmethod
     def resume(cls, cfg: RunConfig, run_dir: RunDir, progress: Progress | None = None) -> "Learner":
         learner = cls(cfg, run_dir, progress)
-        learner.load_state_dict(run_dir.load_checkpoint())
+        learner.load_state_dict(run_dir.load_checkpoint(), source=run_dir.checkpoint_file)
         run_dir.truncate_metrics(learner.steps)
         return learner
 

@@ -64,8 +64,11 @@ class GARLLearner(Learner):
         self.stalled = 0  # generations since it last improved
         self.start: dict | None = None
         self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0, recurrent=0,
-                           adopted_states=0, solution_states=0)
+                           adopted_states=0, solution_states=0, solved_by_greedy=0, recurrent_states=0,
+                           recurrent_known_states=0)
         self.problem_sites: list[tuple[float, float]] = []  # where local problems started (for recurrences)
+        self.solutions: dict[int, list[int]] = {}  # problem index -> the states its solver went through
+        self.recent: list[int] = []  # greedy states of the last steps (the situation a local problem meets)
 
     def _new_population(self) -> torch.Tensor:
         q = self.loss.q.detach()
@@ -75,6 +78,7 @@ class GARLLearner(Learner):
 
     def _iterate(self) -> None:
         if self.phase == "greedy":
+            self.recent = (self.recent + [int(self.td.get("state"))])[-self.cfg.env.restart_back - self.cfg.env.failure_k:]
             failed = self.step_online(self.greedy)
             self.greedy_steps += 1
             if not failed:
@@ -86,9 +90,14 @@ class GARLLearner(Learner):
             self.events["local_problems"] += 1
             self.start = self.env.base_env.snapshot()  # the robot is at its restart pose: the common start
             x, y = (float(v) for v in self.start["body.xy"][0])
-            if any((x - a) ** 2 + (y - b) ** 2 < 0.25 for a, b in self.problem_sites):
-                self.events["recurrent"] += 1  # within 0.5 m of an earlier local problem
+            near = [j for j, (a, b) in enumerate(self.problem_sites) if (x - a) ** 2 + (y - b) ** 2 < 0.25]
+            if near:  # within 0.5 m of an earlier local problem: did the robot meet it in the states solved there?
+                self.events["recurrent"] += 1
+                known = {s for j in near for s in self.solutions.get(j, ())}
+                self.events["recurrent_states"] += len(set(self.recent))
+                self.events["recurrent_known_states"] += len(set(self.recent) & known)
             self.problem_sites.append((x, y))
+            self.recent = []
             self.population = self._new_population()
             self.phase, self.generation, self.greedy_steps = "ga", 0, 0
             return
@@ -107,7 +116,8 @@ class GARLLearner(Learner):
             executed = torch.clamp(executed - torch.clamp(cum - budget, min=0), min=0)
             traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
             first = None
-        self.loss.update(traj)
+        # in order, as on one robot; the solver's window stays open when the robot carries on from it
+        self.loss.update(traj, carry=first is not None and g.resume_from == "solution")
         n = int(executed.sum())
         self.steps += n
         self.events["ga_steps"] += n
@@ -121,12 +131,14 @@ class GARLLearner(Learner):
                   "ga/mean_fitness": float(fitness[:ran].mean())})
         if first is not None:
             self.events["solved"] += 1
+            self.events["solved_by_greedy"] += int(first < g.n_greedy)  # the greedy policy itself got through
             # how much of the solution the greedy policy took over: the states the solver went through
             # where argmax Q now picks the solver's action
             states = traj.get("state")[first][traj.get("mask")[first]].unique()
             greedy = self.loss.q.detach()[states].argmax(-1)
             self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
             self.events["solution_states"] += int(len(states))
+            self.solutions[len(self.problem_sites) - 1] = states.tolist()
             if g.resume_from == "solution":
                 winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
                 self.td = self.env.reset(snapshot=winner)
@@ -171,6 +183,8 @@ class GARLLearner(Learner):
             "ga_env_rng": ga_base.rng_state(),
             "start": None if self.start is None else {k: torch.as_tensor(v) for k, v in self.start.items()},
             "problem_sites": torch.tensor(self.problem_sites, dtype=torch.float64).reshape(-1, 2),
+            "solutions": {str(j): torch.tensor(v, dtype=torch.long) for j, v in self.solutions.items()},
+            "recent": torch.tensor(self.recent, dtype=torch.long),
         }
 
     def _load_extra_state(self, state: dict) -> None:
@@ -185,3 +199,5 @@ class GARLLearner(Learner):
         self.ga_env.base_env.set_rng_state(state["ga_env_rng"])
         self.start = None if state["start"] is None else {k: v.numpy() for k, v in state["start"].items()}
         self.problem_sites = [tuple(p) for p in state["problem_sites"].tolist()]
+        self.solutions = {int(j): v.tolist() for j, v in state["solutions"].items()}
+        self.recent = state["recent"].tolist()
