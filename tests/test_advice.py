@@ -318,3 +318,47 @@ def test_the_fuzzy_controller_alone_does_not_converge_in_the_training_world():
         failures = td["next", "failure"].reshape(-1).nonzero().flatten().tolist()
         gaps = [b - a for a, b in zip([-1] + failures, failures + [4000])]
         assert failures and max(gaps) < 2000, (alpha, len(failures), max(gaps))  # never 10 min without a failure
+
+
+BLOCK_MODULE = '''
+import torch
+
+
+def turn_left():
+    """A block you write: a hard left turn (2 rad/s, over the drive limit: the env clamps it)."""
+    return lambda sonar: torch.full(sonar.shape[:-1], 2.0)
+'''
+
+
+def test_a_block_you_write_enters_a_run_by_import_path_and_its_export(tmp_path, monkeypatch):
+    from torch_garl.config import RunConfig, load_config
+    from torch_garl.evaluate import evaluate_run
+    from torch_garl.export import export_run, load_policy
+    from torch_garl.learners.base import make_advice_blocks
+    from torch_garl.train import train
+
+    (tmp_path / "my_blocks.py").write_text(BLOCK_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    cfg = load_config(RunConfig, "ga_rl_advice2", ["advice.blocks=[my_blocks:turn_left]", "convergence.max_steps=600"])
+    blocks = make_advice_blocks(cfg)
+    assert len(blocks) == 2 and blocks[0].alpha == pytest.approx(1.7)  # fuzzy first, then yours
+    out = tmp_path / "run"
+    train(cfg, out)
+    assert evaluate_run(out, minutes=0.2)[0]["failures_per_10min"] >= 0
+    path, meta = export_run(out, tmp_path / "p.pt")
+    assert meta["advice_blocks"] == ["my_blocks:turn_left"]
+    policy = load_policy(path)
+    assert policy.q.shape[1] == 9 + 2
+    policy.greedy.fill_(10)  # make "do what my block advises" greedy everywhere
+    assert torch.allclose(policy(torch.full((5, 16), 1.0)), torch.full((5,), math.radians(40)))  # clamped as the env does
+
+
+def test_a_block_path_that_does_not_import_is_a_config_error(tmp_path):
+    from torch_garl.config import RunConfig, load_config
+    from torch_garl.learners.base import make_advice_blocks
+
+    with pytest.raises(ConfigError, match="advice.blocks"):
+        load_config(RunConfig, "ga_rl", ["advice.blocks=[not an import path]"])
+    cfg = load_config(RunConfig, "ga_rl", ["advice.blocks=[no_such_module_here:make]"])
+    with pytest.raises(ConfigError, match="no_such_module_here:make.*cannot import"):
+        make_advice_blocks(cfg)

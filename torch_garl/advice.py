@@ -425,6 +425,45 @@ class AdviceBlock(nn.Module):
         return f"name={self.name!r}, alpha={self.alpha}, limit={math.degrees(self.limit):.1f} deg/s"
 
 
+def load_advice_block(spec: str) -> nn.Module:
+    """An advice block you write, from its import path ``"package.module:factory"``.
+
+    ``factory`` (a class or a function) is called with no arguments and returns the block: any
+    callable from sonar [B, 16] (metres, float32) to an angular velocity [B] (rad/s); the env clamps
+    it to the drive limit. A plain callable is wrapped in an ``nn.Module``. Such blocks enter a run
+    through ``advice.blocks`` in its config (after the fuzzy blocks of ``advice.alphas``) and an
+    exported policy by the same import path. Faults are :class:`ConfigError` naming ``spec``.
+    """
+    import importlib
+
+    module, _, attr = str(spec).partition(":")
+    try:
+        obj = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except Exception as exc:  # ImportError, AttributeError, or whatever the module raises on import
+        raise ConfigError(f"advice block {spec!r}: cannot import it ({type(exc).__name__}: {exc})") from None
+    try:
+        block = obj()
+    except Exception as exc:
+        raise ConfigError(f"advice block {spec!r}: {attr}() failed ({type(exc).__name__}: {exc})") from None
+    if not callable(block):
+        raise ConfigError(f"advice block {spec!r}: {attr}() gave a {type(block).__name__}, not a callable")
+    return block if isinstance(block, nn.Module) else _CallableBlock(block, str(spec))
+
+
+class _CallableBlock(nn.Module):
+    """A plain callable advice block as an ``nn.Module``."""
+
+    def __init__(self, fn, name: str):
+        super().__init__()
+        self.fn = fn
+        self.name = name
+
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        return self.fn(sonar)
+
+
 def make_advice(alphas=(1.0, 1.7), config: FuzzyConfig | str | Path | None = None,
                 limit: float = math.radians(40)) -> list[AdviceBlock]:
     """Advice blocks advice1, advice2, ... = alpha_j * theta_fuzzy (paper §5.3: alpha 1.0 and 1.7).

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 import types
 import typing
@@ -132,12 +133,23 @@ class ConvergenceConfig:
         check_positive(self, ["window", "test_every", "max_steps"], prefix="convergence")
 
 
+_IMPORT_PATH = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
+
+
 @dataclass
 class AdviceConfig:
     """The support module (SPEC §6): one advice block per alpha, each alpha x theta_fuzzy."""
 
     alphas: list[float] = field(default_factory=list)  # [] = no advice; [1.0] = advice1; [1.7] = advice2
     fuzzy: str = ""  # fuzzy rule file ("" = the shipped configs/fuzzy.yaml)
+    blocks: list[str] = field(default_factory=list)  # blocks you write: "module:factory" import paths, each
+    # factory called with no arguments (torch_garl.advice.load_advice_block); their actions follow the fuzzy ones
+
+    def __post_init__(self) -> None:
+        for i, spec in enumerate(self.blocks):
+            if not isinstance(spec, str) or not _IMPORT_PATH.fullmatch(spec):
+                raise ConfigError(f"advice.blocks[{i}]: expected an import path 'package.module:factory', "
+                                  f"found {spec!r}")
 
 
 @dataclass

@@ -65,25 +65,52 @@ def policy_tensors(som, q: torch.Tensor, action_values: torch.Tensor, advice=())
         "greedy": q.argmax(-1),
         "q": q,
         "action_values": torch.as_tensor(action_values, dtype=torch.float32).clone(),
-        "advice_alpha": torch.tensor([float(b.alpha) for b in advice], dtype=torch.float32),
+        "advice_alpha": _fuzzy_gains(advice),
     }
+
+
+def _split_advice(advice) -> tuple[list, list]:
+    """(fuzzy blocks, blocks you wrote) of an A*-ordered advice list; the fuzzy ones come first."""
+    from .advice import AdviceBlock
+
+    fuzzy = [b for b in advice if isinstance(b, AdviceBlock)]
+    if any(not isinstance(b, AdviceBlock) for b in advice[: len(fuzzy)]):
+        raise ExportError("advice blocks: the fuzzy blocks (advice.alphas) must come before the blocks you wrote "
+                          "(advice.blocks), as a run orders them")
+    return fuzzy, list(advice[len(fuzzy):])
+
+
+def _fuzzy_gains(advice) -> torch.Tensor:
+    return torch.tensor([float(b.alpha) for b in _split_advice(advice)[0]], dtype=torch.float32)
+
+
+def _advice_metadata(advice, config) -> dict:
+    """``advice_limit`` and ``fuzzy`` (the fuzzy blocks' clamp and rules) and ``advice_blocks`` (the
+    import paths of the blocks you wrote, from ``config.advice.blocks``)."""
+    fuzzy, custom = _split_advice(advice)
+    specs = list(config.advice.blocks) if config is not None else []
+    if len(specs) != len(custom):
+        raise ExportError(f"{len(custom)} advice block(s) you wrote, but {len(specs)} import path(s) in the config's "
+                          f"advice.blocks: a policy file names such blocks by import path")
+    rules = None
+    if fuzzy and hasattr(fuzzy[0].controller.config, "to_dict"):
+        rules = fuzzy[0].controller.config.to_dict()
+    return {"advice_limit": float(fuzzy[0].limit) if fuzzy else None, "fuzzy": rules, "advice_blocks": specs}
 
 
 def _metadata(config, source: str | None, advice) -> dict:
     from . import __version__
     from .config import to_dict
 
-    fuzzy = None
-    if advice:
-        fuzzy = advice[0].controller.config.to_dict() if hasattr(advice[0].controller.config, "to_dict") else None
     return {"format": POLICY_FORMAT, "version": POLICY_VERSION, "torch_garl": __version__,
             "source_run": source, "config": to_dict(config) if config is not None else None,
-            "advice_limit": float(advice[0].limit) if advice else None, "fuzzy": fuzzy}
+            **_advice_metadata(advice, config)}
 
 
 def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.Tensor, advice=(), config=None,
                 source: str | None = None, fmt: str | None = None) -> Path:
-    """Write a policy file atomically; ``fmt`` is ``"pt"`` or ``"safetensors"`` (default: by suffix)."""
+    """Write a policy file atomically; ``fmt`` is ``"pt"`` or ``"safetensors"`` (default: by suffix).
+    Advice blocks you wrote are recorded by their import paths, ``config.advice.blocks``."""
     return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice), fmt)
 
 
@@ -185,7 +212,16 @@ def _read_file(path: str | Path, versions: dict[str, int], what: str = "policy")
     return _load_pt(path, versions, what)
 
 
+def _n_custom(path: Path, meta: dict) -> int:
+    """How many advice blocks you wrote the policy names (``advice_blocks``: import paths)."""
+    specs = meta.get("advice_blocks") or []
+    if not isinstance(specs, list) or not all(isinstance(s, str) for s in specs):
+        raise ExportError(f"{path}: advice_blocks must be a list of import paths, found {specs!r}")
+    return len(specs)
+
+
 def _check_advice_meta(path: Path, meta: dict) -> None:
+    _n_custom(path, meta)
     limit = meta.get("advice_limit")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
                               or not 0 < limit <= sys.float_info.max):
@@ -210,8 +246,8 @@ def _check_policy(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tens
     missing = [k for k in _REQUIRED if k not in tensors]
     if missing:
         raise ExportError(f"{path}: missing tensor(s) {', '.join(missing)}")
-    _check_shapes(path, tensors)
     _check_advice_meta(path, meta)
+    _check_shapes(path, tensors, _n_custom(path, meta))
     return tensors, meta
 
 
@@ -228,7 +264,7 @@ _DIMS = {"front_weight": 2, "right_weight": 2, "front_index": 1, "right_index": 
 _INT64 = ("front_index", "right_index", "state_table", "greedy")
 
 
-def _check_shapes(path: Path, t: dict[str, torch.Tensor]) -> None:
+def _check_shapes(path: Path, t: dict[str, torch.Tensor], n_custom: int = 0) -> None:
     def bad(msg):
         return ExportError(f"{path}: {msg}")
 
@@ -261,9 +297,9 @@ def _check_shapes(path: Path, t: dict[str, torch.Tensor]) -> None:
     q = t["q"]
     if q.dim() != 2 or q.shape[0] != S:
         raise bad(f"q must be [{S}, A*], found {tuple(q.shape)}")
-    A, J = t["action_values"].shape[0], t["advice_alpha"].shape[0]
+    A, J = t["action_values"].shape[0], t["advice_alpha"].shape[0] + n_custom
     if q.shape[1] != A + J:
-        raise bad(f"q has {q.shape[1]} actions but action_values + advice_alpha give {A} + {J}")
+        raise bad(f"q has {q.shape[1]} actions but action_values + advice_alpha (+ advice_blocks) give {A} + {J}")
     if t["greedy"].shape != (S,) or int(t["greedy"].min()) < 0 or int(t["greedy"].max()) >= A + J:
         raise bad(f"greedy must be [{S}] indices into A* (0..{A + J - 1})")
     finite = ("front_weight", "right_weight", "layer2_weight", "q", "action_values", "clip", "advice_alpha")
@@ -407,14 +443,14 @@ def _check_dqn(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tensor]
             raise bad(f"non-finite values in {k}")
     if not float(tensors["clip"][0]) < float(tensors["clip"][1]):
         raise bad("clip must be [low, high] with low < high")
-    A, J = tensors["action_values"].shape[0], tensors["advice_alpha"].shape[0]
+    _check_advice_meta(path, meta)
+    A, J = tensors["action_values"].shape[0], tensors["advice_alpha"].shape[0] + _n_custom(path, meta)
     if meta.get("n_base_actions", A) != A:
         raise bad(f"action_values has {A} actions, the metadata's n_base_actions is {meta.get('n_base_actions')!r}")
     if A == 0 or A + J != n_out:
         hint = (" (a DQN run with advice actions: `torch-garl export` adds the advice blocks from the run's config)"
                 if 0 < A < n_out and J == 0 else "")
         raise bad(f"the network has {n_out} actions but action_values + advice_alpha give {A} + {J}{hint}")
-    _check_advice_meta(path, meta)
     return tensors, meta
 
 
@@ -443,13 +479,13 @@ def export_run(run: str | Path, out: str | Path, fmt: str | None = None) -> tupl
     cfg = rd.read_config()
     if cfg.learner == "dqn":
         _, tensors, meta = _read_file(rd.policy_file, {DQN_POLICY_FORMAT: DQN_POLICY_VERSION}, "DQN policy")
-        if cfg.advice.alphas and isinstance(tensors, dict) and "advice_alpha" not in tensors:
+        if (cfg.advice.alphas or cfg.advice.blocks) and isinstance(tensors, dict) and "advice_alpha" not in tensors:
             # the run's policy.pt holds the network only; the advice blocks come from the run's config
             from .learners.base import make_advice_blocks
 
             advice = make_advice_blocks(cfg)
-            tensors = {**tensors, "advice_alpha": torch.tensor([float(b.alpha) for b in advice], dtype=torch.float32)}
-            meta = {**meta, "advice_limit": float(advice[0].limit), "fuzzy": advice[0].controller.config.to_dict()}
+            tensors = {**tensors, "advice_alpha": _fuzzy_gains(advice)}
+            meta = {**meta, **_advice_metadata(advice, cfg)}
         tensors, meta = _check_dqn(rd.policy_file, tensors, meta)
     else:
         tensors, meta = read_policy_file(rd.policy_file)
@@ -482,16 +518,40 @@ def write_policy_file(path: str | Path, tensors: dict[str, torch.Tensor], meta: 
                               "tensors": tensors}, path)
 
 
-def _advice_blocks(path: Path, alphas: torch.Tensor, meta: dict) -> nn.ModuleList | None:
-    if not alphas.numel():
+def _advice_blocks(path: Path, alphas: torch.Tensor, meta: dict, limit: float) -> nn.ModuleList | None:
+    """The policy's advice blocks in A* order: the fuzzy ones (gains ``alphas``, rules in the
+    metadata), then the blocks you wrote, imported by path and clamped to ``limit`` as the env does."""
+    specs = meta.get("advice_blocks") or []
+    if not alphas.numel() and not specs:
         return None
-    from .advice import AdviceBlock, FuzzyController, parse_fuzzy_dict
+    from .advice import AdviceBlock, FuzzyController, load_advice_block, parse_fuzzy_dict
+    from .errors import ConfigError
 
-    if not meta.get("fuzzy"):
-        raise ExportError(f"{path}: advice actions without the fuzzy controller's rules in the metadata")
-    controller = FuzzyController(parse_fuzzy_dict(meta["fuzzy"], source=str(path)))
-    return nn.ModuleList([AdviceBlock(controller, alpha=float(a), limit=float(meta.get("advice_limit") or 0.698))
-                          for a in alphas.tolist()])
+    blocks = []
+    if alphas.numel():
+        if not meta.get("fuzzy"):
+            raise ExportError(f"{path}: advice actions without the fuzzy controller's rules in the metadata")
+        controller = FuzzyController(parse_fuzzy_dict(meta["fuzzy"], source=str(path)))
+        blocks += [AdviceBlock(controller, alpha=float(a), limit=float(meta.get("advice_limit") or 0.698))
+                   for a in alphas.tolist()]
+    for spec in specs:
+        try:
+            blocks.append(_Clamped(load_advice_block(spec), limit))
+        except ConfigError as exc:
+            raise ExportError(f"{path}: this policy's advice block must be importable here: {exc}") from None
+    return nn.ModuleList(blocks)
+
+
+class _Clamped(nn.Module):
+    """An advice block you wrote, clamped to the drive limit (as the env clamps it)."""
+
+    def __init__(self, block: nn.Module, limit: float):
+        super().__init__()
+        self.block = block
+        self.limit = float(limit)
+
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        return self.block(sonar).clamp(-self.limit, self.limit)
 
 
 def load_policy(path: str | Path) -> ExportedPolicy | ExportedDQNPolicy:
@@ -509,11 +569,12 @@ def load_policy(path: str | Path) -> ExportedPolicy | ExportedDQNPolicy:
     """
     path = Path(path)
     fmt, tensors, meta = _read_file(path, {POLICY_FORMAT: POLICY_VERSION, DQN_POLICY_FORMAT: DQN_POLICY_VERSION})
+    check = _check_dqn if fmt == DQN_POLICY_FORMAT else _check_policy
+    tensors, meta = check(path, tensors, meta)
+    limit = float(tensors["action_values"].abs().max())  # the drive limit: the env clamps advice to it
     if fmt == DQN_POLICY_FORMAT:
-        tensors, meta = _check_dqn(path, tensors, meta)
-        policy = ExportedDQNPolicy(tensors, len(meta["hidden"]) + 1, _advice_blocks(path, tensors["advice_alpha"], meta))
+        policy = ExportedDQNPolicy(tensors, len(meta["hidden"]) + 1, _advice_blocks(path, tensors["advice_alpha"], meta, limit))
     else:
-        tensors, meta = _check_policy(path, tensors, meta)
-        policy = ExportedPolicy(tensors, _advice_blocks(path, tensors["advice_alpha"], meta))
+        policy = ExportedPolicy(tensors, _advice_blocks(path, tensors["advice_alpha"], meta, limit))
     policy.metadata = meta
     return policy

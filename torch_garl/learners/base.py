@@ -36,12 +36,12 @@ def seed_everything(seed: int) -> None:
 
 
 def make_advice_blocks(cfg: RunConfig) -> list:
-    if not cfg.advice.alphas:
-        return []
-    from ..advice import load_fuzzy_config, make_advice
+    """The run's advice blocks, in A* order: alpha x theta_fuzzy for each of ``advice.alphas``, then
+    the blocks named by import path in ``advice.blocks``."""
+    from ..advice import load_advice_block, load_fuzzy_config, make_advice
 
-    fuzzy = load_fuzzy_config(cfg.advice.fuzzy or None)
-    return make_advice(tuple(cfg.advice.alphas), fuzzy)
+    blocks = make_advice(tuple(cfg.advice.alphas), load_fuzzy_config(cfg.advice.fuzzy or None)) if cfg.advice.alphas else []
+    return blocks + [load_advice_block(spec) for spec in cfg.advice.blocks]
 
 
 def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
@@ -386,44 +386,7 @@ class Learner:
                     fail(f"window.{k}[{i}]", f"must be a finite number, found {_show(x)}")
 
     def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
-        """Checks of the learner's own part (``extra``) beyond its structure: the temperatures of the
-        TTD learner, the GA's population, fitness and start state. (Subclasses may extend this.)"""
-        if self.name == "ttd":
-            t = extra["temperature"]
-            if not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
-                fail("extra.temperature", "must be finite and >= 0")
-        elif self.name == "ga_rl":
-            S, A = self.loss.q.shape
-            P = self.cfg.ga.population
-            if extra["phase"] not in ("greedy", "ga"):
-                fail("extra.phase", f"must be 'greedy' or 'ga', found {_show(extra['phase'])}")
-            pop = extra["population"]
-            if pop is not None:
-                if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
-                        or tuple(pop.shape) != (P, S):
-                    fail("extra.population", f"must be None or int64 [{P}, {S}] (ga.population x states), "
-                                             f"found {_show(pop)}")
-                if pop.numel() and not (0 <= int(pop.min()) and int(pop.max()) < A):
-                    fail("extra.population", f"holds actions outside [0, {A})")
-            fit = extra["fitness"]
-            if fit is not None and (not isinstance(fit, torch.Tensor) or fit.layout != torch.strided
-                                    or not fit.is_floating_point() or tuple(fit.shape) != (P,)):
-                fail("extra.fitness", f"must be None or floats [{P}], found {_show(fit)}")
-            start = extra["start"]
-            if start is not None:
-                _check_like("extra.start", start, ref["env"], fail)
-                _check_finite("extra.start", start, fail)
-            sites = extra["problem_sites"]
-            if not isinstance(sites, torch.Tensor) or sites.layout != torch.strided or sites.dtype != torch.float64 \
-                    or sites.dim() != 2 or sites.shape[1] != 2 or not bool(torch.isfinite(sites).all()):
-                fail("extra.problem_sites", f"must be finite float64 [N, 2], found {_show(sites)}")
-            if extra["phase"] == "ga" and (pop is None or start is None):
-                fail("extra", "is in the GA phase without a population or a start state")
-            for key in ("greedy_steps", "generation", "stalled"):
-                if not _is_count(extra[key]):
-                    fail(f"extra.{key}", f"must be a whole number in [0, 2**53), found {_show(extra[key])}")
-            if not _is_finite(extra["best"]):
-                fail("extra.best", f"must be a finite number, found {_show(extra['best'])}")
+        """Checks of the learner's own part (``extra``) beyond its structure; subclasses add theirs."""
 
     def _extra_state(self) -> dict:
         return {}

@@ -7,7 +7,7 @@ import torch
 
 from .. import ga
 from ..policy import GreedyPolicy, PopulationPolicy
-from .base import Learner, make_learner_env
+from .base import Learner, _check_finite, _check_like, _is_count, _is_finite, _show, make_learner_env
 
 __all__ = ["GARLLearner", "evaluate_population"]
 
@@ -186,6 +186,41 @@ class GARLLearner(Learner):
             "solutions": {str(j): torch.tensor(v, dtype=torch.long) for j, v in self.solutions.items()},
             "recent": torch.tensor(self.recent, dtype=torch.long),
         }
+
+    def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
+        """The GA part of a checkpoint: phase, population [P, S] of actions in range, fitness [P],
+        the start state, the local problems' sites and the counters."""
+        S, A = self.loss.q.shape
+        P = self.cfg.ga.population
+        if extra["phase"] not in ("greedy", "ga"):
+            fail("extra.phase", f"must be 'greedy' or 'ga', found {_show(extra['phase'])}")
+        pop = extra["population"]
+        if pop is not None:
+            if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
+                    or tuple(pop.shape) != (P, S):
+                fail("extra.population", f"must be None or int64 [{P}, {S}] (ga.population x states), "
+                                         f"found {_show(pop)}")
+            if pop.numel() and not (0 <= int(pop.min()) and int(pop.max()) < A):
+                fail("extra.population", f"holds actions outside [0, {A})")
+        fit = extra["fitness"]
+        if fit is not None and (not isinstance(fit, torch.Tensor) or fit.layout != torch.strided
+                                or not fit.is_floating_point() or tuple(fit.shape) != (P,)):
+            fail("extra.fitness", f"must be None or floats [{P}], found {_show(fit)}")
+        start = extra["start"]
+        if start is not None:
+            _check_like("extra.start", start, ref["env"], fail)
+            _check_finite("extra.start", start, fail)
+        sites = extra["problem_sites"]
+        if not isinstance(sites, torch.Tensor) or sites.layout != torch.strided or sites.dtype != torch.float64 \
+                or sites.dim() != 2 or sites.shape[1] != 2 or not bool(torch.isfinite(sites).all()):
+            fail("extra.problem_sites", f"must be finite float64 [N, 2], found {_show(sites)}")
+        if extra["phase"] == "ga" and (pop is None or start is None):
+            fail("extra", "is in the GA phase without a population or a start state")
+        for key in ("greedy_steps", "generation", "stalled"):
+            if not _is_count(extra[key]):
+                fail(f"extra.{key}", f"must be a whole number in [0, 2**53), found {_show(extra[key])}")
+        if not _is_finite(extra["best"]):
+            fail("extra.best", f"must be a finite number, found {_show(extra['best'])}")
 
     def _load_extra_state(self, state: dict) -> None:
         self.phase = state["phase"]

@@ -3,6 +3,8 @@ state, restarts after failures, and a greedy trial after every 10th failure to t
 
 from __future__ import annotations
 
+import torch
+
 from ..policy import BoltzmannPolicy, GreedyPolicy
 from .base import GreedyTrials, Learner
 
@@ -46,6 +48,12 @@ class TTDLearner(GreedyTrials, Learner):
     def _extra_state(self) -> dict:
         return {"temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state(),
                 "in_trial": self.in_trial, "trial_steps": self.trial_steps}
+
+    def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
+        """The temperatures of a checkpoint: finite and >= 0."""
+        t = extra["temperature"]
+        if not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
+            fail("extra.temperature", "must be finite and >= 0")
 
     def _load_extra_state(self, state: dict) -> None:
         self.explore.temperature.copy_(state["temperature"])
