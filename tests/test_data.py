@@ -123,17 +123,18 @@ def test_bad_rows_of_npz_and_pt_are_counted_from_one(tmp_path, suffix):
     sonar[0, 5] = np.nan  # the first row
     sonar[2, 1] = -1.0  # the third row
     path = tmp_path / f"bad{suffix}"
-    if suffix == ".npz":
-        np.savez(path, sonar=sonar)
-    else:
-        torch.save({"sonar": torch.as_tensor(sonar)}, path)
+
+    def write():
+        if suffix == ".npz":
+            np.savez(path, sonar=sonar)
+        else:
+            torch.save({"sonar": torch.as_tensor(sonar)}, path)
+
+    write()
     with pytest.raises(DatasetError, match=r": row 1: a NaN, infinite or negative reading"):
         load_sonar_dataset(path)
     sonar[0, 5] = 1.0
-    if suffix == ".npz":
-        np.savez(path, sonar=sonar)
-    else:
-        torch.save({"sonar": torch.as_tensor(sonar)}, path)
+    write()
     with pytest.raises(DatasetError, match=r": row 3: a NaN, infinite or negative reading"):
         load_sonar_dataset(path)
     data = load_sonar_dataset(path, skip_bad=True)
