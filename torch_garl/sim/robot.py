@@ -95,18 +95,22 @@ class RobotBodies:
             if i is not None:
                 self._contact[i] = True
 
-    def positions(self) -> np.ndarray:
-        """[B, 2] body centres."""
+    def _read_vectors(self, attr: str, field) -> np.ndarray:
+        """[B, 2] of a body vector (``attr`` "position" or "velocity", pymunk.batch ``field``), in robot order."""
         if self.batch <= _SMALL_BATCH:
-            return np.array([tuple(body.position) for body in self.bodies])
+            return np.array([tuple(getattr(body, attr)) for body in self.bodies]).reshape(self.batch, 2)
         if self._stale:
             self._reindex()
         self._buffer.clear()
-        pb.get_space_bodies(self.space, pb.BodyFields.POSITION, self._buffer)
-        xy = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
+        pb.get_space_bodies(self.space, field, self._buffer)
+        rows = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
         out = np.empty((self.batch, 2))
-        out[self._order] = xy[self._rows]
+        out[self._order] = rows[self._rows]
         return out
+
+    def positions(self) -> np.ndarray:
+        """[B, 2] body centres."""
+        return self._read_vectors("position", pb.BodyFields.POSITION)
 
     def poses(self) -> np.ndarray:
         """[B, 3] (x, y, heading in radians, wrapped to (-pi, pi])."""
@@ -154,16 +158,7 @@ class RobotBodies:
 
     def _velocities(self) -> np.ndarray:
         """[B, 2] body velocities."""
-        if self.batch <= _SMALL_BATCH:
-            return np.array([tuple(body.velocity) for body in self.bodies]).reshape(self.batch, 2)
-        if self._stale:
-            self._reindex()
-        self._buffer.clear()
-        pb.get_space_bodies(self.space, pb.BodyFields.VELOCITY, self._buffer)
-        v = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
-        out = np.empty((self.batch, 2))
-        out[self._order] = v[self._rows]
-        return out
+        return self._read_vectors("velocity", pb.BodyFields.VELOCITY)
 
     def _add_velocity(self, delta: np.ndarray) -> None:
         """Add ``delta`` [B, 2] to every body's current velocity."""
