@@ -119,3 +119,28 @@ def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
     assert "torch-garl experiment: error: refusing to reuse 4 runs" in err
     assert "convergence.max_steps: 300 there, 100000 now" in err and str(out / "runs" / "ttd-0") in err
     assert "it made 0 of the 4 runs" in (out / "report.md").read_text()
+
+
+@pytest.mark.slow
+def test_factor_study_runs_end_to_end_on_a_tiny_grid_and_reuses_its_runs(tmp_path, capsys):
+    from torch_garl.cli import main
+    from torch_garl.factors import read_problems
+
+    out = tmp_path / "factors"
+    args = ["experiment", "factors", "--out", str(out), "--factors", "ga.replay,env.failure_k", "--seeds", "2",
+            "--workers", "2", "convergence.max_steps=600", "logging.checkpoint_every=100000"]
+    assert main(args) == 0
+    text = (out / "factors.md").read_text()
+    assert "18 runs (18 made now, 0 reused)" in text
+    for row in ("| default | (defaults) | 2 (", "| ga.replay | 10 | default row |", "| env.failure_k | 5 | 2 ("):
+        assert row in text, row
+    assert (out / "factors.png").stat().st_size > 0 and (out / "robot_time.md").exists()
+    data = json.loads((out / "factors.json").read_text())
+    replayed = [r for r in data["runs"] if r["factor"] == "ga.replay" and r["value"] == "10"]
+    assert len(replayed) == 2 and all(r["replay_updates"] > 0 for r in replayed)
+    assert all(r["replay_updates"] == 0 for r in data["runs"] if r["factor"] == "default" and r["config"] == "ga_rl")
+    assert read_problems(replayed[0]["run"]) or replayed[0]["local_problems"] == 0
+    assert main(args) == 0  # every run reused
+    assert "18 runs (0 made now, 18 reused)" in (out / "factors.md").read_text()
+    assert main(["experiment", "factors", "--out", str(out), "--factors", "no.such"]) == 2
+    assert "unknown factor" in capsys.readouterr().err

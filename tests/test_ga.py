@@ -111,3 +111,29 @@ def test_config_errors():
 
     with pytest.raises(ConfigError, match="exceeds the population"):
         GAConfig(population=5, n_greedy=1, n_random=6)
+
+
+# ---------------------------------------------------------------- learnt states (authors' ICINCO papers)
+
+def test_learnt_states_are_those_of_the_first_m_minus_k_moves_only():
+    run = [3, 4, 5, 4, 6, 7, 5]  # M = 7 greedy moves before the local problem, K = 3: last moves 6, 7, 5
+    learnt = ga.learnt_states(run, 3, 10)
+    assert learnt.nonzero().flatten().tolist() == [3, 4]  # 5 is met again in the last K moves: open
+    assert not ga.learnt_states(run, 0, 10).any()  # K = 0: every state open
+    assert not ga.learnt_states(run, 7, 10).any()  # M <= K: nothing learnt yet
+
+
+def test_a_learnt_state_keeps_its_greedy_action_through_selection_crossover_mutation_and_random_ones():
+    S, A = 12, 5
+    q = -torch.rand(S, A, generator=torch.Generator().manual_seed(0))
+    cfg = ga.GAConfig(population=10, n_greedy=1, n_random=3)
+    parents = torch.randint(A, (10, S), generator=torch.Generator().manual_seed(1))
+    fitness = torch.arange(10.0)
+    learnt = torch.zeros(S, dtype=torch.bool)
+    learnt[[2, 7]] = True
+    free = ga.new_population(q, parents, fitness, cfg, torch.Generator().manual_seed(2))
+    held = ga.new_population(q, parents, fitness, cfg, torch.Generator().manual_seed(2), learnt=learnt)
+    greedy = q.argmax(-1)
+    assert (held[:, learnt] == greedy[learnt]).all()  # every chromosome, bred and random alike
+    assert (free[:, learnt] != greedy[learnt]).any()  # ... where the operators would have changed them
+    assert torch.equal(held[:, ~learnt], free[:, ~learnt])  # and nothing else moves

@@ -1103,7 +1103,7 @@ GA_CHECKPOINT_REGRESSIONS = {
     "action beyond the table": lambda p: p["extra"]["population"].__setitem__((0, 0), 99),
     "fitness 0-d": lambda p: p["extra"].__setitem__("fitness", torch.tensor(1.0)),
     "GA phase without a start": lambda p: p["extra"].__setitem__("start", None),
-    "problem sites [N, 3]": lambda p: p["extra"].__setitem__("problem_sites", torch.zeros(2, 3, dtype=torch.float64)),
+    "problem rows [N, 3]": lambda p: p["extra"].__setitem__("problems", torch.zeros(2, 3, dtype=torch.float64)),
 }
 
 

@@ -399,3 +399,53 @@ def test_damaged_test_results_are_a_run_dir_error(tmp_path):
             rd.read_eval()
     rd.eval_file().write_text('{"world": "testing"}')
     assert rd.read_eval("testing") == {"world": "testing"}
+
+
+def _to_first_generation(cfg):
+    learner = GARLLearner(cfg)
+    while learner.phase != "ga":
+        learner._iterate()
+    return learner
+
+
+def test_replay_costs_no_robot_time_and_moves_q_as_extra_ttd_passes_over_the_best_chromosome(monkeypatch):
+    from torch_garl.learners import garl
+    from torch_garl.ttd import TTDLoss
+
+    plain = _to_first_generation(cfg_for("ga_rl", 30000))
+    replayed = _to_first_generation(cfg_for("ga_rl", 30000, "ga.replay=3"))
+    assert torch.equal(plain.loss.q, replayed.loss.q) and plain.steps == replayed.steps
+    seen = []
+    real = garl.evaluate_population
+    monkeypatch.setattr(garl, "evaluate_population", lambda *a: seen.append(real(*a)) or seen[-1])
+    plain._generation()
+    replayed._generation()
+    assert replayed.steps == plain.steps  # replays are computation, not robot time
+    traj, fitness, executed, _ = seen[0]
+    best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
+    passes = TTDLoss(*plain.loss.q.shape, m=plain.loss.m)  # 3 more passes over the best chromosome's steps
+    passes.q = plain.loss.q
+    for _ in range(3):
+        passes.update(traj[best:best + 1])
+    assert torch.equal(plain.loss.q, replayed.loss.q)
+    assert replayed.events["replay_updates"] == 3 * int(traj.get("mask")[best].sum())
+
+
+def test_open_steps_hold_the_greedy_action_at_the_learnt_states_of_every_chromosome():
+    learner = _to_first_generation(cfg_for("ga_rl", 30000, "ga.open_steps=10"))
+    assert learner.learnt.any()  # the greedy run before the first local problem was longer than 10 steps
+    greedy = learner.loss.q.detach().argmax(-1)
+    assert (learner.population[:, learner.learnt] == greedy[learner.learnt]).all()
+    assert learner.problems[-1][-1] == int(learner.learnt.sum())
+
+
+def test_confirm_gives_the_greedy_policy_a_second_try_before_a_ga():
+    learner = GARLLearner(cfg_for("ga_rl", 30000, "ga.confirm=true"))
+    while not learner.pending:
+        learner._iterate()
+    assert learner.phase == "greedy" and learner.events["local_problems"] == 0
+    while learner.pending and learner.phase == "greedy":
+        learner._iterate()
+    # either the second try failed within solve_steps (a GA starts) or it got through (noise dismissed)
+    assert (learner.phase == "ga") == (learner.events["local_problems"] == 1)
+    assert learner.events["dismissed"] == (0 if learner.phase == "ga" else 1)

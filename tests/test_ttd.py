@@ -182,3 +182,27 @@ def test_batch_update_can_leave_the_last_window_open():
     batch.update(td[None], carry=True)
     assert batch.window == online.window == 9
     assert torch.allclose(online.q, batch.q, atol=1e-6)
+
+
+def test_replay_moves_q_as_extra_passes_over_the_trajectory_and_keeps_the_online_window():
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(3)
+    T, S, A = 12, 6, 3
+    traj = TensorDict({"state": torch.randint(S, (1, T), generator=g), "action": torch.randint(A, (1, T), generator=g),
+                       "next": {"reward": -(torch.rand(1, T, 1, generator=g) < 0.3).double(),
+                                "state": torch.randint(S, (1, T), generator=g),
+                                "terminated": torch.zeros(1, T, 1, dtype=torch.bool)}}, batch_size=[1, T])
+    loss = TTDLoss(S, A, m=5, generator=torch.Generator().manual_seed(0))
+    ref = TTDLoss(S, A, m=5, generator=torch.Generator().manual_seed(0))
+    for l in (loss, ref):
+        l.observe(1, 2, 0.0, 4, False)  # an open online window of two steps
+        l.observe(4, 0, -1.0, 5, False)
+    window = (list(loss._s), list(loss._a), list(loss._r), list(loss._u))
+    assert loss.replay(traj, 3) == 3 * T
+    other = TTDLoss(S, A, m=5)  # three plain passes with a window of their own, on ref's Q
+    other.q = ref.q
+    for _ in range(3):
+        other.update(traj)
+    assert torch.equal(loss.q, ref.q)
+    assert (loss._s, loss._a, loss._r, loss._u) == window

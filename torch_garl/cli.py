@@ -304,6 +304,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    if args.name == "factors":
+        return cmd_factors(args)
     from .paper import DEFAULT_SEEDS, run_paper
 
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
@@ -311,10 +313,26 @@ def cmd_experiment(args) -> int:
     plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
     print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else ""), flush=True)
 
-    path = run_paper(args.out, seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
+    path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
                      address=args.address, progress=_report_run)
     text = path.read_text()
     print(text.split("\n\n## ")[0])
+    print(f"-> {path}")
+    return 0
+
+
+def cmd_factors(args) -> int:
+    from .factors import levels, run_factors
+
+    out = args.out or "reports/factors"
+    factors = [f.strip() for f in args.factors.split(",")] if args.factors else None
+    learners = tuple(x.strip() for x in args.learners.split(","))
+    rows = levels(factors)
+    n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * args.seeds
+    print(f"factor study: {len(rows)} rows, {n} runs (seeds 0-{args.seeds - 1}) -> {out}", flush=True)
+    path = run_factors(out, factors=factors, seeds=args.seeds, learners=learners, overrides=args.overrides,
+                       workers=args.workers, backend=args.backend, address=args.address, progress=_report_run)
+    print(path.read_text().split("\n\n![factors]")[0])
     print(f"-> {path}")
     return 0
 
@@ -392,9 +410,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
-    p.add_argument("name", choices=["paper"], help="the experiment (paper: Table of §5 and the DQN baseline)")
-    p.add_argument("--out", default="reports/paper",
-                   help="report directory (default: reports/paper); runs go to OUT/runs/NAME-SEED, and a finished "
+    p.add_argument("name", choices=["paper", "factors"],
+                   help="the experiment: paper (Table of §5 and the DQN baseline) or factors (one factor at a time "
+                        "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes)")
+    p.add_argument("--out",
+                   help="report directory (default: reports/paper or reports/factors); runs go to OUT/runs/NAME-SEED, and a finished "
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "
                         "earlier --quick) is refused, naming the keys that differ: use separate --out directories "
                         "for --quick and full runs, or delete the old runs")
@@ -403,6 +423,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garl-seeds", type=int, help="GA + RL seeds (default 19)")
     p.add_argument("--advice-seeds", type=int, help="seeds of each advice variant (default 10)")
     p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
+    p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
+                                     "see torch_garl.factors.FACTORS)")
+    p.add_argument("--seeds", type=_positive_int, default=10, help="factors: seeds 0..N-1 of every row (default 10)")
+    p.add_argument("--learners", default="ttd,ga_rl", help="factors: which learners (default ttd,ga_rl)")
+    p.add_argument("overrides", nargs="*", help="factors: key=value overrides for every run (e.g. a smaller "
+                                               "convergence.max_steps)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")
     p.add_argument("--backend", choices=["process", "ray"], default="process")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")

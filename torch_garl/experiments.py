@@ -25,7 +25,7 @@ from .errors import RunDirError
 from .runs import RunDir
 from .yamlio import short_repr
 
-__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "config_differences", "load_results", "run_one", "stats_table"]
+__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "config_differences", "load_results", "run_one", "stats_table"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
@@ -124,6 +124,46 @@ def _overrides(overrides, config: str) -> list[str]:
     return list(overrides.get(config, ())) if isinstance(overrides, dict) else list(overrides)
 
 
+def check_jobs(jobs: list[tuple[str, int, str, list[str]]]) -> None:
+    """Before anything runs: every job's config loads (a :class:`~torch_garl.errors.ConfigError`
+    otherwise), and no job's run directory holds a run made with other settings (a
+    :class:`RunDirError` naming each such directory and the keys that differ)."""
+    for c, ov in dict.fromkeys((c, tuple(ov)) for c, _, _, ov in jobs):  # fail fast on a bad config
+        _config(c, 0, list(ov))
+    # ... and on runs made with other settings (Ray workers check again where they write)
+    mismatches = [(path, d) for c, s, path, ov in jobs if (d := _differences_at(path, _config(c, s, ov)))]
+    if mismatches:
+        raise _mismatch_error(mismatches)
+
+
+def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
+             backend: str = "process", address: str | None = None, progress=None) -> list[dict]:
+    """Run (or reuse) each job ``(config name, seed, run directory, overrides)`` with :func:`run_one`,
+    in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
+    the order they finished."""
+    if backend == "ray":
+        from .distributed import run_jobs_ray
+
+        return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
+    results = []
+    workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
+    if workers == 1:
+        for c, s, path, ov in jobs:
+            results.append(run_one(c, s, path, ov, evaluate))
+            if progress:
+                progress(results[-1])
+        return results
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(run_one, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
+        for f in as_completed(futures):
+            results.append(f.result())
+            if progress:
+                progress(results[-1])
+    return results
+
+
 def compare(configs: list[str], seeds, out: str | Path, workers: int | None = None, overrides=(),
             evaluate: bool = False, backend: str = "process", address: str | None = None,
             progress=None) -> list[dict]:
@@ -140,33 +180,8 @@ def compare(configs: list[str], seeds, out: str | Path, workers: int | None = No
     out = Path(out)
     jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))
             for c in configs for s in _seeds(seeds, c)]
-    for c in configs:  # fail fast on a bad config before starting processes
-        _config(c, 0, _overrides(overrides, c))
-    # ... and on runs made with other settings (Ray workers check again where they write)
-    mismatches = [(path, d) for c, s, path, ov in jobs if (d := _differences_at(path, _config(c, s, ov)))]
-    if mismatches:
-        raise _mismatch_error(mismatches)
-    results = []
-    if backend == "ray":
-        from .distributed import run_jobs_ray
-
-        results = run_jobs_ray(jobs, evaluate, address=address, progress=progress)
-    else:
-        workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
-        if workers == 1:
-            for c, s, path, ov in jobs:
-                results.append(run_one(c, s, path, ov, evaluate))
-                if progress:
-                    progress(results[-1])
-        else:
-            import multiprocessing as mp
-
-            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-                futures = [pool.submit(run_one, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
-                for f in as_completed(futures):
-                    results.append(f.result())
-                    if progress:
-                        progress(results[-1])
+    check_jobs(jobs)
+    results = run_jobs(jobs, evaluate=evaluate, workers=workers, backend=backend, address=address, progress=progress)
     order = {(c, s): i for i, (c, s, _, _) in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["config"], r["seed"])])
     write_report(results, out)

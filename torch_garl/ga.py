@@ -25,6 +25,7 @@ __all__ = [
     "mutate",
     "select_parents",
     "new_population",
+    "learnt_states",
 ]
 
 
@@ -40,6 +41,13 @@ class GAConfig:
     patience: int = 5  # ... or once the best fitness has not improved for this many generations (0: never)
     resume_from: str = "solution"  # after a solution the greedy policy goes on from: solution (where the solver
     # ended) or start (the common start pose, so that it meets the solved problem again at once)
+    replay: int = 0  # off-line replay (authors' ICINCO papers): after each evaluated generation, the best
+    # chromosome's states, actions and reinforcements go through TTD this many more times (no robot time)
+    open_steps: int = 0  # learnt states (ICINCO papers): when the greedy policy moved M > K steps before the
+    # local problem, only the states of its last K = open_steps moves stay open to the GA; the states of the
+    # first M - K keep their greedy action in every chromosome (0: every state open)
+    confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
+    # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
     crossover_eps: float = 1e-6  # ε in the crossover swap probability
     fitness_eps: float = 1e-3  # added to every fitness in the selection
@@ -55,6 +63,9 @@ class GAConfig:
                               f"({self.population})")
         if self.solve_steps < 1 or self.max_generations < 1 or self.patience < 0:
             raise ConfigError("ga: solve_steps and max_generations must be >= 1, patience >= 0")
+        if self.replay < 0 or self.open_steps < 0:
+            raise ConfigError(f"ga.replay and ga.open_steps: expected integers >= 0, found {self.replay}, "
+                              f"{self.open_steps}")
         if self.resume_from not in ("solution", "start"):
             raise ConfigError(f"ga.resume_from: expected 'solution' or 'start', found {self.resume_from!r}")
         if self.q_ceiling >= 0:
@@ -152,15 +163,32 @@ def select_parents(fitness: torch.Tensor, n: int, generator: torch.Generator, ep
     return torch.multinomial(w, n, replacement=True, generator=generator)
 
 
+def learnt_states(run: list[int] | torch.Tensor, open_steps: int, n_states: int) -> torch.Tensor:
+    """The learnt states [S] bool of a greedy run (authors' ICINCO papers): the states met in the
+    run's first M − K moves and not in its last K = ``open_steps`` (M = len(run), the states the
+    greedy policy met, oldest first, up to the local problem). None is learnt when K = 0 or M <= K."""
+    run = torch.as_tensor(run, dtype=torch.long).reshape(-1)
+    learnt = torch.zeros(n_states, dtype=torch.bool)
+    M = run.numel()
+    if open_steps <= 0 or M <= open_steps:
+        return learnt
+    learnt[run[:M - open_steps]] = True
+    learnt[run[M - open_steps:]] = False
+    return learnt
+
+
 def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: torch.Tensor | None, cfg: GAConfig,
                    generator: torch.Generator, n_base: int | None = None,
-                   advice_prob: torch.Tensor | None = None) -> torch.Tensor:
+                   advice_prob: torch.Tensor | None = None, learnt: torch.Tensor | None = None) -> torch.Tensor:
     """The next population [P, S], in evaluation order: ``n_greedy`` greedy chromosomes, then the
     ``n_bred`` bred from ``population`` by fitness-proportional selection, Q-aware crossover and
     Q-biased mutation, then ``n_random`` random ones. With no previous population (the first), the
-    bred ones are random too."""
+    bred ones are random too. At ``learnt`` states [S] bool every chromosome, bred or random, keeps
+    the greedy action (the random draws are made all the same, so the rest of the population does
+    not depend on ``learnt``)."""
     S, A = q.shape
-    parts = [greedy_chromosome(q)[None].expand(cfg.n_greedy, S)]
+    greedy = greedy_chromosome(q)
+    parts = [greedy[None].expand(cfg.n_greedy, S)]
     randoms = random_chromosomes(cfg.n_random, S, A, generator, n_base, advice_prob)
     n_bred = cfg.n_bred
     if population is None or fitness is None:
@@ -174,4 +202,7 @@ def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: to
         bred = torch.stack(children[:n_bred])
         parts.append(mutate(q, bred, generator, cfg.q_ceiling))
     parts.append(randoms)
-    return torch.cat(parts).long()
+    pop = torch.cat(parts).long()
+    if learnt is not None and bool(learnt.any()):
+        pop = torch.where(learnt[None, :], greedy[None, :], pop)
+    return pop

@@ -280,6 +280,23 @@ class TTDLoss(LossModule):
                 sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
         return int(sum(lengths))
 
+    @torch.no_grad()
+    def replay(self, td: TensorDictBase, times: int) -> int:
+        """Off-line replay: pass trajectories [..., T] through :meth:`update` ``times`` more times, each
+        pass with a window of its own that is flushed at the trajectory's end. The online window (a
+        trajectory the robot carries on from) is set aside meanwhile and put back unchanged, so the
+        replays move Q exactly as ``times`` extra passes over ``td`` would and leave the robot's own
+        stream as it was. Returns the number of updates."""
+        window = (self._s, self._a, self._r, self._u)
+        n = 0
+        try:
+            for _ in range(times):
+                self.clear()
+                n += self.update(td)
+        finally:
+            self._s, self._a, self._r, self._u = window
+        return n
+
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys
         s, a = tensordict.get(k.state), tensordict.get(k.action)

@@ -241,6 +241,7 @@ class Learner:
                 self.log({"train/steps": self.steps, "train/minutes": self.minutes, "time/wall_s": self.wall_s,
                           "time/steps_per_s": self.steps / max(self.wall_s, 1e-9)})
                 self.save_policy()
+            self._write_outputs()
             self.run_dir.write_summary(summary)
         return summary
 
@@ -390,6 +391,9 @@ class Learner:
 
     def _extra_state(self) -> dict:
         return {}
+
+    def _write_outputs(self) -> None:
+        """Files of the learner's own in the run directory, written when the run ends."""
 
     def _load_extra_state(self, state: dict) -> None:
         pass

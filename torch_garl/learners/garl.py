@@ -7,9 +7,10 @@ import torch
 
 from .. import ga
 from ..policy import GreedyPolicy, PopulationPolicy
+from ..runs import atomic_write_text
 from .base import Learner, _check_finite, _check_like, _is_count, _is_finite, _show, make_learner_env
 
-__all__ = ["GARLLearner", "evaluate_population"]
+__all__ = ["GARLLearner", "evaluate_population", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE"]
 
 
 def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, solve_steps: int):
@@ -31,6 +32,14 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
     return traj, fitness, executed, solved
 
 
+# Columns of the per-problem record (one row per local problem, in the order met): where the robot
+# time of a run goes. ``outcome``: see OUTCOMES.
+PROBLEM_FIELDS = ("step", "x", "y", "heading", "greedy_run", "generations", "ga_steps", "outcome", "recurrent",
+                  "learnt")
+OUTCOMES = ("open", "greedy", "bred", "random", "given_up")
+PROBLEMS_FILE = "problems.csv"  # in the run directory, written when the run ends
+
+
 class GARLLearner(Learner):
     """Stages (a) greedy until a local problem, (b) GA generations from the common start pose until a
     chromosome reaches ``solve_steps`` or ``max_generations`` pass, (c) a new population, repeated
@@ -44,6 +53,12 @@ class GARLLearner(Learner):
     ``max_generations``, or earlier when its best fitness has not improved for ``patience``
     generations (a start pose no chromosome gets away from); the robot is then put back
     ``env.restart_back`` steps earlier on its path and the greedy policy tries again from there.
+
+    The first population of a local problem is bred from the last evaluated population of the one
+    before (stage c, with the Q-values of now), the first of all is random. Options from the
+    authors' ICINCO papers (protocol §5): ``ga.replay`` off-line replays of each generation's best
+    chromosome through TTD; ``ga.open_steps`` learnt states that keep their greedy action; and ours,
+    ``ga.confirm``, a second greedy try before a GA starts.
     """
 
     name = "ga_rl"
@@ -55,53 +70,73 @@ class GARLLearner(Learner):
         self.greedy = GreedyPolicy(self.loss.q)
         self.generator = torch.Generator().manual_seed(cfg.seed + 1)
         self.n_base = self.env.base_env.n_base_actions
-        self.population: torch.Tensor | None = None
-        self.fitness: torch.Tensor | None = None
+        self.population: torch.Tensor | None = None  # the last population evaluated
+        self.fitness: torch.Tensor | None = None  # ... and its fitness
         self.phase = "greedy"
-        self.greedy_steps = 0
+        self.greedy_steps = 0  # greedy steps since the last failure
         self.generation = 0
         self.best = 0.0  # best fitness met on the current local problem
         self.stalled = 0  # generations since it last improved
+        self.pending = False  # ga.confirm: a greedy failure waits for the second try
         self.start: dict | None = None
+        self.learnt = torch.zeros(self.som.n_states, dtype=torch.bool)  # states the GA leaves at greedy
         self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0, recurrent=0,
                            adopted_states=0, solution_states=0, solved_by_greedy=0, recurrent_states=0,
-                           recurrent_known_states=0)
-        self.problem_sites: list[tuple[float, float]] = []  # where local problems started (for recurrences)
+                           recurrent_known_states=0, dismissed=0, replay_updates=0, learnt_states=0)
+        self.problems: list[list[float]] = []  # PROBLEM_FIELDS per local problem
         self.solutions: dict[int, list[int]] = {}  # problem index -> the states its solver went through
-        self.recent: list[int] = []  # greedy states of the last steps (the situation a local problem meets)
+        self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
 
     def _new_population(self) -> torch.Tensor:
         q = self.loss.q.detach()
         advice_prob = ga.p_sm(q, self.n_base) if self.n_actions > self.n_base else None
         return ga.new_population(q, self.population, self.fitness, self.gcfg, self.generator, n_base=self.n_base,
-                                 advice_prob=advice_prob)
+                                 advice_prob=advice_prob, learnt=self.learnt)
 
     def _iterate(self) -> None:
         if self.phase == "greedy":
-            self.recent = (self.recent + [int(self.td.get("state"))])[-self.cfg.env.restart_back - self.cfg.env.failure_k:]
+            self.run_states.append(int(self.td.get("state")))
             failed = self.step_online(self.greedy)
             self.greedy_steps += 1
             if not failed:
+                if self.pending and self.greedy_steps >= self.gcfg.solve_steps:
+                    self.pending = False  # the second try got through: the failure was noise
                 self.converged = self.greedy_steps >= self.cfg.convergence.window
                 if self.converged:
                     self.log({"train/greedy_run": self.greedy_steps})
                 return
             self.log({"train/greedy_steps": self.greedy_steps, "train/greedy_run": self.greedy_steps})
-            self.events["local_problems"] += 1
-            self.start = self.env.base_env.snapshot()  # the robot is at its restart pose: the common start
-            x, y = (float(v) for v in self.start["body.xy"][0])
-            near = [j for j, (a, b) in enumerate(self.problem_sites) if (x - a) ** 2 + (y - b) ** 2 < 0.25]
-            if near:  # within 0.5 m of an earlier local problem: did the robot meet it in the states solved there?
-                self.events["recurrent"] += 1
-                known = {s for j in near for s in self.solutions.get(j, ())}
-                self.events["recurrent_states"] += len(set(self.recent))
-                self.events["recurrent_known_states"] += len(set(self.recent) & known)
-            self.problem_sites.append((x, y))
-            self.recent = []
-            self.population = self._new_population()
-            self.phase, self.generation, self.greedy_steps = "ga", 0, 0
+            if self.gcfg.confirm and not self.pending:  # one more greedy try from the restart pose first
+                self.pending, self.greedy_steps = True, 0
+                self.events["dismissed"] += 1  # taken back below if the second try fails
+                return
+            if self.pending:
+                self.events["dismissed"] -= 1
+            self._start_problem()
             return
         self._generation()
+
+    def _start_problem(self) -> None:
+        """A local problem: the robot is at its restart pose, the common start of the GA."""
+        g = self.gcfg
+        self.events["local_problems"] += 1
+        self.start = self.env.base_env.snapshot()
+        (x, y), heading = self.start["body.xy"][0].tolist(), float(self.start["body.heading"][0])
+        near = [j for j, row in enumerate(self.problems) if (x - row[1]) ** 2 + (y - row[2]) ** 2 < 0.25]
+        recent = set(self.run_states[-self.cfg.env.restart_back - self.cfg.env.failure_k:])
+        if near:  # within 0.5 m of an earlier local problem: did the robot meet it in the states solved there?
+            self.events["recurrent"] += 1
+            known = {s for j in near for s in self.solutions.get(j, ())}
+            self.events["recurrent_states"] += len(recent)
+            self.events["recurrent_known_states"] += len(recent & known)
+        self.learnt = ga.learnt_states(self.run_states, g.open_steps, self.som.n_states)
+        n_learnt = int(self.learnt.sum())
+        self.events["learnt_states"] += n_learnt
+        self.problems.append([float(self.steps), x, y, heading, float(len(self.run_states)), 0.0, 0.0, 0.0,
+                              float(bool(near)), float(n_learnt)])
+        self.run_states = []
+        self.population = self._new_population()  # (c) of the problem before, with the Q-values of now
+        self.phase, self.generation, self.greedy_steps, self.pending = "ga", 0, 0, False
 
     def _generation(self) -> None:
         g = self.gcfg
@@ -118,12 +153,19 @@ class GARLLearner(Learner):
             first = None
         # in order, as on one robot; the solver's window stays open when the robot carries on from it
         self.loss.update(traj, carry=first is not None and g.resume_from == "solution")
+        if g.replay:  # off-line: the generation's best chromosome through TTD again (no robot time)
+            best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
+            if int(executed[best]):
+                self.events["replay_updates"] += self.loss.replay(traj[best:best + 1], g.replay)
         n = int(executed.sum())
         self.steps += n
         self.events["ga_steps"] += n
         self.events["generations"] += 1
         self.generation += 1
         self.fitness = fitness
+        problem = self.problems[-1]
+        problem[5] += 1
+        problem[6] += n
         best = float(fitness[:ran].max())
         self.stalled = 0 if best > self.best else self.stalled + 1
         self.best = max(self.best, best)
@@ -131,14 +173,16 @@ class GARLLearner(Learner):
                   "ga/mean_fitness": float(fitness[:ran].mean())})
         if first is not None:
             self.events["solved"] += 1
-            self.events["solved_by_greedy"] += int(first < g.n_greedy)  # the greedy policy itself got through
+            by = "greedy" if first < g.n_greedy else "random" if first >= g.population - g.n_random else "bred"
+            problem[7] = OUTCOMES.index(by)
+            self.events["solved_by_greedy"] += int(by == "greedy")  # the greedy policy itself got through
             # how much of the solution the greedy policy took over: the states the solver went through
             # where argmax Q now picks the solver's action
             states = traj.get("state")[first][traj.get("mask")[first]].unique()
             greedy = self.loss.q.detach()[states].argmax(-1)
             self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
             self.events["solution_states"] += int(len(states))
-            self.solutions[len(self.problem_sites) - 1] = states.tolist()
+            self.solutions[len(self.problems) - 1] = states.tolist()
             if g.resume_from == "solution":
                 winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
                 self.td = self.env.reset(snapshot=winner)
@@ -147,6 +191,7 @@ class GARLLearner(Learner):
             self._end_problem()
         elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
             self.events["given_up"] += 1
+            problem[7] = OUTCOMES.index("given_up")
             base = self.env.base_env
             base.rewind(self.cfg.env.restart_back)
             self.td = self.env.reset(snapshot=base.snapshot())
@@ -157,10 +202,24 @@ class GARLLearner(Learner):
     def _end_problem(self) -> None:
         self.log({"ga/local_problems": self.events["local_problems"], "ga/solved": self.events["solved"],
                   "ga/given_up": self.events["given_up"], "ga/generations_used": self.generation})
-        self.population = self._new_population()  # (c): a new population for the next problem
         self.phase, self.generation, self.greedy_steps = "greedy", 0, 0
         self.best, self.stalled = 0.0, 0
         self.start = None
+        self.learnt = torch.zeros_like(self.learnt)
+
+    def problem_table(self) -> list[dict]:
+        """The local problems met so far, one dict of :data:`PROBLEM_FIELDS` each (outcome by name)."""
+        rows = [dict(zip(PROBLEM_FIELDS, row)) for row in self.problems]
+        for r in rows:
+            r["outcome"] = OUTCOMES[int(r["outcome"])]
+        return rows
+
+    def _write_outputs(self) -> None:
+        """``problems.csv``: one row per local problem (:data:`PROBLEM_FIELDS`, outcome by name)."""
+        lines = [",".join(PROBLEM_FIELDS)]
+        for r in self.problem_table():
+            lines.append(",".join(r["outcome"] if k == "outcome" else f"{r[k]:g}" for k in PROBLEM_FIELDS))
+        atomic_write_text(self.run_dir.path / PROBLEMS_FILE, "\n".join(lines) + "\n")
 
     def _periodic_figures(self) -> dict:
         return {f"ga/{k}": self.events[k] for k in ("local_problems", "solved", "given_up")}
@@ -177,14 +236,16 @@ class GARLLearner(Learner):
             "generation": self.generation,
             "best": self.best,
             "stalled": self.stalled,
+            "pending": self.pending,
+            "learnt": self.learnt,
             "population": self.population,
             "fitness": self.fitness,
             "ga_rng": self.generator.get_state(),
             "ga_env_rng": ga_base.rng_state(),
             "start": None if self.start is None else {k: torch.as_tensor(v) for k, v in self.start.items()},
-            "problem_sites": torch.tensor(self.problem_sites, dtype=torch.float64).reshape(-1, 2),
+            "problems": torch.tensor(self.problems, dtype=torch.float64).reshape(-1, len(PROBLEM_FIELDS)),
             "solutions": {str(j): torch.tensor(v, dtype=torch.long) for j, v in self.solutions.items()},
-            "recent": torch.tensor(self.recent, dtype=torch.long),
+            "run_states": torch.tensor(self.run_states, dtype=torch.long),
         }
 
     def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
@@ -210,10 +271,13 @@ class GARLLearner(Learner):
         if start is not None:
             _check_like("extra.start", start, ref["env"], fail)
             _check_finite("extra.start", start, fail)
-        sites = extra["problem_sites"]
-        if not isinstance(sites, torch.Tensor) or sites.layout != torch.strided or sites.dtype != torch.float64 \
-                or sites.dim() != 2 or sites.shape[1] != 2 or not bool(torch.isfinite(sites).all()):
-            fail("extra.problem_sites", f"must be finite float64 [N, 2], found {_show(sites)}")
+        rows = extra["problems"]
+        F = len(PROBLEM_FIELDS)
+        if not isinstance(rows, torch.Tensor) or rows.layout != torch.strided or rows.dtype != torch.float64 \
+                or rows.dim() != 2 or rows.shape[1] != F or not bool(torch.isfinite(rows).all()):
+            fail("extra.problems", f"must be finite float64 [N, {F}] ({', '.join(PROBLEM_FIELDS)}), found {_show(rows)}")
+        if type(extra["pending"]) is not bool:
+            fail("extra.pending", f"must be true or false, found {_show(extra['pending'])}")
         if extra["phase"] == "ga" and (pop is None or start is None):
             fail("extra", "is in the GA phase without a population or a start state")
         for key in ("greedy_steps", "generation", "stalled"):
@@ -228,11 +292,13 @@ class GARLLearner(Learner):
         self.generation = int(state["generation"])
         self.best = float(state["best"])
         self.stalled = int(state["stalled"])
+        self.pending = state["pending"]
+        self.learnt = state["learnt"].clone()
         self.population = state["population"]
         self.fitness = state["fitness"]
         self.generator.set_state(state["ga_rng"])
         self.ga_env.base_env.set_rng_state(state["ga_env_rng"])
         self.start = None if state["start"] is None else {k: v.numpy() for k, v in state["start"].items()}
-        self.problem_sites = [tuple(p) for p in state["problem_sites"].tolist()]
+        self.problems = state["problems"].tolist()
         self.solutions = {int(j): v.tolist() for j, v in state["solutions"].items()}
-        self.recent = state["recent"].tolist()
+        self.run_states = state["run_states"].tolist()
