@@ -206,3 +206,34 @@ def test_replay_moves_q_as_extra_passes_over_the_trajectory_and_keeps_the_online
         other.update(traj)
     assert torch.equal(loss.q, ref.q)
     assert (loss._s, loss._a, loss._r, loss._u) == window
+
+
+def test_batch_update_with_recorded_u_honours_carry():
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(5)
+    T, S, A, m = 9, 5, 3, 4
+    td = TensorDict({"state": torch.randint(S, (2, T), generator=g), "action": torch.randint(A, (2, T), generator=g),
+                     "next_state_value": -torch.rand(2, T, generator=g).double(),
+                     "next": {"reward": -(torch.rand(2, T, 1, generator=g) < 0.3).double(),
+                              "state": torch.randint(S, (2, T), generator=g),
+                              "terminated": torch.zeros(2, T, 1, dtype=torch.bool)}}, batch_size=[2, T])
+    closed = TTDLoss(S, A, m=m, generator=torch.Generator().manual_seed(0))
+    carried = TTDLoss(S, A, m=m, generator=torch.Generator().manual_seed(0))
+    closed.update(td)
+    carried.update(td, carry=True)
+    assert closed.window == 0 and carried.window == m - 1  # the last trajectory's window stays open
+    assert not torch.equal(closed.q, carried.q)
+    carried.flush()  # ... and flushing it later gives the same Q as closing it at once
+    assert torch.allclose(closed.q, carried.q, atol=1e-6)
+
+
+def test_end_value_zero_ends_a_failure_free_episode_with_u_0_as_cichosz():
+    boot = TTDLoss(4, 2, m=3, generator=torch.Generator().manual_seed(0))
+    zero = TTDLoss(4, 2, m=3, end_value="zero", generator=torch.Generator().manual_seed(0))
+    for loss in (boot, zero):
+        loss.observe(0, 1, 0.0, 1, False)
+    u_boot = boot.observe(1, 0, 0.0, 2, False, done=True)  # episode truncated, not failed
+    u_zero = zero.observe(1, 0, 0.0, 2, False, done=True)
+    assert u_boot == pytest.approx(float(boot.q[2].max())) and u_zero == 0.0
+    assert not torch.equal(boot.q, zero.q)

@@ -97,8 +97,12 @@ class TTDConfig:
     m: int = 30  # window length
     q_low: float = -1.0  # Q starts uniform in [q_low, q_high)
     q_high: float = 0.0
+    end_value: Literal["bootstrap", "zero"] = "bootstrap"  # u at the last step of an episode that ends without a
+    # failure: bootstrap = max Q(s', .) (ours), zero = 0 (Cichosz's code)
 
     def __post_init__(self) -> None:
+        if self.end_value not in ("bootstrap", "zero"):
+            raise ConfigError(f"ttd.end_value: expected 'bootstrap' or 'zero', found {self.end_value!r}")
         if not (0 < self.beta <= 1 and 0 <= self.lmbda <= 1 and 0 < self.gamma <= 1):
             raise ConfigError(f"ttd: expected 0 < beta <= 1, 0 <= lmbda <= 1, 0 < gamma <= 1; found beta={self.beta}, "
                               f"lmbda={self.lmbda}, gamma={self.gamma}")

@@ -106,6 +106,11 @@ class TTDLoss(LossModule):
       successor is met), or, with u recorded in ``next_state_value``, each trajectory's returns at
       once by :func:`truncated_returns` and the updates by :func:`sequential_update`.
 
+    ``end_value`` decides u at the last step of an episode that ends without a failure (a truncated
+    episode, a GA chromosome that reached ``solve_steps``, the robot moved to another start):
+    ``"bootstrap"`` (ours, the default) keeps u = max_a Q(s′, a), as if the episode went on;
+    ``"zero"`` puts u = 0 there, as Cichosz's own TTD code does at every episode end.
+
     ``forward`` returns the TorchRL loss ``loss_ttd`` = mean ½(z − Q(s, a))²: with SGD at lr = β it
     gives the same update for pairs met once in the batch (repeated pairs sum their gradients, which
     is why the learners call :meth:`update`).
@@ -139,8 +144,11 @@ class TTDLoss(LossModule):
 
     def __init__(self, n_states: int, n_actions: int, *, beta: float = 0.35, lmbda: float = 0.8,
                  gamma: float = 0.95, m: int = 30, q_low: float = -1.0, q_high: float = 0.0,
-                 generator: torch.Generator | None = None):
+                 end_value: str = "bootstrap", generator: torch.Generator | None = None):
         super().__init__()
+        if end_value not in ("bootstrap", "zero"):
+            raise ValueError(f"TTD end_value: expected 'bootstrap' or 'zero', found {end_value!r}")
+        self.end_value = end_value
         if not (0 < beta <= 1 and 0 <= lmbda <= 1 and 0 < gamma <= 1 and m >= 1):
             raise ValueError(f"TTD needs 0 < beta <= 1, 0 <= lmbda <= 1, 0 < gamma <= 1, m >= 1; "
                              f"found beta={beta}, lmbda={lmbda}, gamma={gamma}, m={m}")
@@ -192,16 +200,22 @@ class TTDLoss(LossModule):
                 done: bool | None = None) -> float:
         """One step of Table 1; returns the u it stored. At ``done`` (default: ``terminated``) the
         window is flushed with progressively shorter returns and cleared."""
-        u = 0.0 if terminated else float(self._q_np[next_state].max())
+        done = terminated if done is None else done
+        zero = terminated or (done and self.end_value == "zero")
+        u = 0.0 if zero else float(self._q_np[next_state].max())
+        self._push(state, action, reward, u)
+        if done:
+            self.flush()
+        return u
+
+    def _push(self, state: int, action: int, reward: float, u: float) -> None:
+        """Append one (s, a, r, u) to the window; update its oldest entry once it holds m."""
         self._s.append(int(state))
         self._a.append(int(action))
         self._r.append(float(reward))
-        self._u.append(u)
+        self._u.append(float(u))
         if len(self._s) == self.m:
             self._update_oldest()
-        if terminated if done is None else done:
-            self.flush()
-        return u
 
     def flush(self) -> None:
         """Update every waiting entry, oldest first, each with the return over what follows it."""
@@ -258,7 +272,8 @@ class TTDLoss(LossModule):
         to the next trajectory's start), except the last one when ``carry`` is true: its window
         stays open for the steps that follow it online. With ``next_state_value`` (u recorded at
         collection) the returns are computed at once by :func:`truncated_returns` and applied by
-        :func:`sequential_update`."""
+        :func:`sequential_update`, except the last trajectory when ``carry`` is true: it goes through
+        the online window, whose last m − 1 steps stay open."""
         s, a, r, term, mask, u_given, s_next = self._batch_inputs(td)
         T = s.shape[-1]
         s, a, r, term, mask, s_next = (x.reshape(-1, T) for x in (s, a, r, term, mask, s_next))
@@ -273,11 +288,21 @@ class TTDLoss(LossModule):
                                  done=term[i][t] or (t == n - 1 and not keep))
             return int(sum(lengths))
         u_given = u_given.reshape(-1, T)
-        for i, n in enumerate(lengths):
-            if n:
-                u = torch.where(term[i, :n], torch.zeros_like(u_given[i, :n]), u_given[i, :n])
-                z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
-                sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
+        rows = [i for i, n in enumerate(lengths) if n]
+        for i in rows:
+            n = lengths[i]
+            u = torch.where(term[i, :n], torch.zeros_like(u_given[i, :n]), u_given[i, :n])
+            if carry and i == rows[-1]:  # the robot carries on from this one: keep its window open
+                for t in range(n):
+                    self._push(int(s[i, t]), int(a[i, t]), float(r[i, t]), float(u[t]))
+                    if bool(term[i, t]):
+                        self.flush()
+                continue
+            if self.end_value == "zero" and not bool(term[i, n - 1]):
+                u = u.clone()
+                u[n - 1] = 0.0
+            z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
+            sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
         return int(sum(lengths))
 
     @torch.no_grad()

@@ -152,7 +152,7 @@ class Learner:
         self.n_actions = self.env.base_env.n_actions
         t = cfg.ttd
         self.loss = TTDLoss(self.som.n_states, self.n_actions, beta=t.beta, lmbda=t.lmbda, gamma=t.gamma, m=t.m,
-                            q_low=t.q_low, q_high=t.q_high, generator=torch.Generator().manual_seed(cfg.seed))
+                            q_low=t.q_low, q_high=t.q_high, end_value=t.end_value, generator=torch.Generator().manual_seed(cfg.seed))
         self.steps = 0
         self.converged = False
         self.wall_s = 0.0
