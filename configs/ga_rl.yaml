@@ -18,6 +18,9 @@ ga:
   solve_steps: 100          # a chromosome that controls the robot 100 steps (30 s) solves the problem
   max_generations: 30
   patience: 5               # give up early when the best fitness stalls this many generations
+  replay: 0                 # off-line replays of each generation's best chromosome through TTD (authors' ICINCO papers; measured, off: docs/evidence.md)
+  open_steps: 0             # learnt states: only the states of the greedy run's last K moves stay open to the GA (ICINCO; 0 = all open)
+  confirm: false            # a second greedy try from the restart pose before a GA starts (ours)
 convergence:
   window: 2000
   max_steps: 100000
