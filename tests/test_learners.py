@@ -8,6 +8,7 @@ import torch
 from torch_garl import ConfigError, RunDirError
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.learners import GARLLearner, TTDLearner
+from torch_garl.learners.base import read_visits
 from torch_garl.learners.garl import evaluate_population
 from torch_garl.policy import BoltzmannPolicy
 from torch_garl.runs import RunDir
@@ -72,6 +73,8 @@ def test_a_resumed_run_ends_as_an_uninterrupted_one(tmp_path, name, steps, stop_
     q2 = torch.load(tmp_path / "cut" / "policy.pt", weights_only=True)["tensors"]["q"]
     assert torch.equal(q1, q2)
     assert metric_rows(tmp_path / "full") == metric_rows(tmp_path / "cut")
+    v1, v2 = read_visits(tmp_path / "full"), read_visits(tmp_path / "cut")  # the training visit record too
+    assert torch.equal(v1["visits"], v2["visits"]) and int(v2["visits"].sum()) == steps
 
 
 def test_run_directory_contents_and_refusal(tmp_path):

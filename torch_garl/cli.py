@@ -264,16 +264,17 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import evaluate_fuzzy, evaluate_run
+    from .evaluate import evaluate_fuzzy, evaluate_run, verdict
 
     if args.run:
-        metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes)
+        metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes, profile=args.profile)
     elif args.policy == "fuzzy":
         metrics, path = evaluate_fuzzy(alpha=args.alpha, world=args.world or "testing", minutes=args.minutes or 10.0,
-                                       out=args.out or f"reports/fuzzy-alpha{args.alpha:g}")
+                                       out=args.out or f"reports/fuzzy-alpha{args.alpha:g}",
+                                       profile=args.profile or "noisy")
     else:
         raise TorchGarlError("evaluate: give --run RUN, or --policy fuzzy [--alpha A]")
-    rows = [("world", metrics["world"]), ("start poses", metrics["start_poses"]),
+    rows = [("world", metrics["world"]), ("sonar profile", metrics["profile"]), ("start poses", metrics["start_poses"]),
             ("minutes per start pose", metrics["minutes_per_start"]),
             ("failures per 10 min", f"{metrics['failures_per_10min']:.2f}"),
             ("steps with r = 0", f"{metrics['fraction_r0']:.1%}"),
@@ -282,8 +283,50 @@ def cmd_evaluate(args) -> int:
             ("metres along walls", f"{metrics['metres_along_walls']:.1f}")]
     width = max(len(k) for k, _ in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+    print()
+    _print_train_test(metrics)
+    print()
+    print(verdict(metrics))
     print(f"-> {path}")
     return 0
+
+
+def _test_cells(m: dict | None) -> list[str]:
+    """The test rows of the train/test table for one world's metrics (blank where not measured)."""
+    if m is None:
+        return ["–"] * 6
+    share = m.get("unvisited_state_share")
+    return [f"{m['failures_per_10min']:.1f}", str(m["distinct_failure_sites"]),
+            f"{m['longest_clean_run_steps']} steps ({m['longest_clean_run_min']:.1f} min)",
+            f"{m['wall_followed']:.0%}", f"{m['laps_per_start']:.1f}", "–" if share is None else f"{share:.1%}"]
+
+
+def _print_train_test(metrics: dict) -> None:
+    """One short table: what training found beside what the test found."""
+    t = metrics.get("training")
+    test_name = metrics["world"]
+    train_name = (metrics.get("training_world") or {}).get("world") or (t or {}).get("world", "training")
+    if t is None:  # not a run (e.g. the fuzzy controller alone): the test only
+        rows = [("", test_name)]
+    else:
+        state = (f"yes, {t['learning_time_min']:.1f} min" if t.get("converged")
+                 else f"no ({(t.get('minutes') or 0):.1f} min used)")
+        greedy = t.get("final_greedy_run_steps")
+        rows = [("", f"training: {train_name}", f"test: {test_name}"),
+                ("converged / learning time", state, ""),
+                ("greedy run that decided it", "–" if greedy is None else f"{greedy} steps"
+                 + (", no failure" if t.get("converged") else ""), "")]
+    labels = ["failures per 10 min", "distinct failure sites (1 m)", "longest run without a failure",
+              "wall followed in band", "laps per start pose", "test steps in unvisited states"]
+    test_cells = _test_cells(metrics)
+    train_cells = _test_cells(metrics.get("training_world")) if t is not None else None
+    for i, label in enumerate(labels):
+        rows.append((label, train_cells[i], test_cells[i]) if train_cells else (label, test_cells[i]))
+    if t is not None and t.get("states") is not None:
+        rows.append(("SOM states visited in training", f"{t['states_visited']} of {t['states']}", ""))
+    widths = [max(len(str(r[c])) for r in rows) for c in range(len(rows[0]))]
+    for r in rows:
+        print("  ".join(f"{str(v):<{w}}" for v, w in zip(r, widths)).rstrip())
 
 
 def _report_run(r: dict) -> None:
@@ -415,6 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="with --policy fuzzy: where to write the metrics (default: reports/fuzzy-alphaA)")
     p.add_argument("--world", help="world to test in (default: the config's test.world, testing)")
     p.add_argument("--minutes", type=float, help="simulated minutes per start pose (default: 10)")
+    p.add_argument("--profile", choices=["ideal", "noisy"],
+                   help="sonar profile of the test (default: the run's env.profile; for --policy fuzzy: noisy)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("export", help="write a run's final policy as tensors only (.pt or safetensors)")

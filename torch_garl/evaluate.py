@@ -3,6 +3,7 @@ from each of its start poses, without learning, and is scored."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -11,10 +12,21 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from . import scoring
+from .advice import load_fuzzy_config, make_advice
+from .baselines import DQNGreedyPolicy, load_dqn_policy
 from .config import RunConfig
+from .env import make_env
+from .errors import ConfigError, RunDirError
+from .export import read_policy_file
+from .learners.base import make_advice_blocks, make_learner_env, read_visits
+from .policy import ConstantPolicy
 from .runs import RunDir, atomic_write_text
+from .sim.world import load_world
+from .som import load_som
+from .trajectory import save_trajectory
 
-__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy"]
+__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy", "verdict", "TEST_VERSION"]
 
 
 class ActionTablePolicy(TensorDictModuleBase):
@@ -32,98 +44,223 @@ class ActionTablePolicy(TensorDictModuleBase):
         return td
 
 
-@torch.no_grad()
-def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5) -> tuple[dict, dict]:
-    """Run ``policy`` in ``env`` (batched, one robot per start pose of its world) for ``minutes``
-    from each start pose; failures restart the robot as in training. Returns (metrics, trajectories).
+TEST_VERSION = 2
+"""Version of the test that wrote an ``eval_<world>.json`` (its ``test_version``). 1 (no field): the
+robots did not start at the world's start poses (a reset to random start poses followed the one to
+the start poses), so its figures are not the SPEC §7 test. 2: start poses honoured; diagnostics."""
 
-    Metrics, over all start poses and per pose: failures per 10 min, fraction of steps with r = 0,
-    mean |d_right − D*|, bumper contacts, metres travelled while r = 0 ("along walls").
+_DIAGNOSTICS = ("distinct_failure_sites", "longest_clean_run_steps", "longest_clean_run_min", "wall_followed",
+                "laps_per_start", "unvisited_state_share")
+
+
+@torch.no_grad()
+def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
+                visits: torch.Tensor | None = None) -> tuple[dict, dict]:
+    """Run ``policy`` in ``env`` (batched, one robot per start pose of its world: robot k starts at
+    start pose k) for ``minutes``, without learning; a failure restarts the robot by the env's own rule
+    (its restart pose, back along its path). Returns (metrics, trajectories [K, T, ...]).
+
+    Metrics, over all start poses and per pose (``per_start_pose[k]`` is the robot that started at
+    ``start_poses[k]``): failures per 10 min, fraction of steps with r = 0, mean |d_right − D*|, bumper
+    contacts, metres travelled while r = 0 ("along walls"), and the diagnostics of
+    :mod:`torch_garl.scoring`:
+
+    | key | meaning |
+    |---|---|
+    | ``distinct_failure_sites`` | failure positions clustered greedily with a 1 m radius (``failure_sites``, the sites with their counts) |
+    | ``longest_clean_run_steps`` / ``_min`` | the longest stretch without a failure of any robot (per pose: of that robot) |
+    | ``wall_followed`` | share of the world's wall length followed within the reward band (``scoring.wall_followed``) |
+    | ``laps_per_start`` | mean over robots of the times it went round the room (``scoring.laps``) |
+    | ``unvisited_state_share`` | share of test steps in SOM states training never visited (with ``visits`` [S]) |
     """
     base = env.base_env if hasattr(env, "base_env") else env
-    starts = torch.as_tensor(base.world.start_poses, dtype=torch.float32)
-    steps = int(round(minutes * 60.0 / base.config.control_period))
+    world, cfg = base.world, base.config
+    starts = torch.as_tensor(world.start_poses, dtype=torch.float32)
+    steps = int(round(minutes * 60.0 / cfg.control_period))
     td0 = env.reset(pose=starts)
-    traj = env.rollout(steps, policy, auto_reset=True, tensordict=td0, break_when_any_done=False)
+    # auto_reset=False: rollout(auto_reset=True) would reset again, to random start poses (TorchRL note)
+    traj = env.rollout(steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
     nxt = traj.get("next")
+    pose, next_pose = traj.get("pose").double().numpy(), nxt.get("pose").double().numpy()  # [K, T, 3]
     reward = nxt.get("reward").squeeze(-1).numpy()  # [K, T]
     failure = nxt.get("failure").squeeze(-1).numpy()
     bumper = nxt.get("bumper").squeeze(-1).numpy()
     d_right = nxt.get("d_right").squeeze(-1).numpy()
-    step_len = base.config.linear_velocity * base.config.control_period
+    state = traj.get("state").numpy() if "state" in traj.keys() else None
+    step_len = cfg.linear_velocity * cfg.control_period
     per10 = 10.0 / minutes
+    reach = cfg.d_right_max + cfg.sonar_mount_radius
+    centre = scoring.room_centre(world)
+    laps = scoring.laps(pose, next_pose, centre)
+    clean = scoring.longest_clean_run(failure)
+    in_band = reward == 0
+    to_min = cfg.control_period / 60.0
     per_pose = []
     for k in range(len(starts)):
-        per_pose.append({
+        sites, site_counts = scoring.failure_sites(next_pose[k][failure[k]][:, :2])
+        row = {
             "start_pose": [round(float(v), 4) for v in starts[k].tolist()],
+            "first_pose": [round(float(v), 4) for v in pose[k, 0].tolist()],
             "failures_per_10min": float(failure[k].sum() * per10),
-            "fraction_r0": float((reward[k] == 0).mean()),
+            "fraction_r0": float(in_band[k].mean()),
             "mean_abs_d_right_error": float(np.abs(d_right[k] - target).mean()),
             "bumper_contacts": int(bumper[k].sum()),
-            "metres_along_walls": float((reward[k] == 0).sum() * step_len),
-        })
+            "metres_along_walls": float(in_band[k].sum() * step_len),
+            "distinct_failure_sites": int(len(sites)),
+            "failure_sites": _sites(sites, site_counts),
+            "longest_clean_run_steps": int(clean[k]),
+            "longest_clean_run_min": float(clean[k] * to_min),
+            "wall_followed": scoring.wall_followed(world, next_pose[k], in_band[k], reach)[0],
+            "laps": float(laps[k]),
+        }
+        if state is not None and visits is not None:
+            row["unvisited_state_share"] = scoring.unvisited_share(state[k], visits.numpy())[0]
+        per_pose.append(row)
+    centres, counts = scoring.failure_sites(next_pose[failure][:, :2])
     metrics = {
-        "world": base.world.name,
+        "test_version": TEST_VERSION,
+        "world": world.name,
+        "profile": cfg.profile,
         "minutes_per_start": minutes,
         "start_poses": len(starts),
         "failures_per_10min": float(failure.sum() * per10 / len(starts)),
-        "fraction_r0": float((reward == 0).mean()),
+        "fraction_r0": float(in_band.mean()),
         "mean_abs_d_right_error": float(np.abs(d_right - target).mean()),
         "bumper_contacts": int(bumper.sum()),
-        "metres_along_walls": float((reward == 0).sum() * step_len),
+        "metres_along_walls": float(in_band.sum() * step_len),
+        "distinct_failure_sites": int(len(centres)),
+        "failure_sites": _sites(centres, counts),
+        "longest_clean_run_steps": int(clean.max()),
+        "longest_clean_run_min": float(clean.max() * to_min),
+        "wall_followed": scoring.wall_followed(world, next_pose, in_band, reach)[0],
+        "laps_per_start": float(laps.mean()),
+        "room_centre": [round(float(v), 3) for v in centre],
         "per_start_pose": per_pose,
     }
+    if state is not None and visits is not None:
+        share, met, unseen = scoring.unvisited_share(state, visits.numpy())
+        metrics.update(unvisited_state_share=share, test_states=met, unvisited_test_states=unseen)
     trajectories = {
         "pose": traj.get("pose").numpy(), "next_pose": nxt.get("pose").numpy(), "sonar": traj.get("sonar").numpy(),
         "action": traj.get("action").numpy(), "reward": reward, "failure": failure, "bumper": bumper,
     }
+    if state is not None:
+        trajectories["state"] = state
     return metrics, trajectories
 
 
-def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None) -> tuple[dict, Path]:
-    """Test the final policy of run directory ``run`` (SPEC §7); writes ``eval_<world>.json`` and the
-    trajectories ``eval_<world>.npz`` there. Returns (metrics, json path)."""
-    from .export import read_policy_file
-    from .learners.base import make_advice_blocks, make_learner_env
-    from .som import load_som
-    from .errors import RunDirError
+def _sites(centres: np.ndarray, counts: np.ndarray) -> list[dict]:
+    """Failure sites [C, 2] with their counts [C], busiest first, as JSON rows."""
+    return [{"x": round(float(centres[j, 0]), 3), "y": round(float(centres[j, 1]), 3), "failures": int(counts[j])}
+            for j in np.argsort(-counts, kind="stable")]
 
+
+def _trapped(sites: list[dict]) -> bool:
+    """Whether the busiest of these failure sites holds at least 80 % of their failures."""
+    total = sum(s["failures"] for s in sites)
+    return total > 0 and sites[0]["failures"] >= 0.8 * total
+
+
+def _training_result(rd: RunDir, visits: dict | None) -> dict:
+    """What the run's own summary says about training: converged, learning time, steps, and the
+    greedy run that decided it (the convergence window when converged)."""
+    summary = rd.read_summary() or {}
+    cfg = rd.read_config()
+    out = {k: summary.get(k) for k in ("converged", "learning_time_min", "minutes", "steps", "wall_s")}
+    out["world"] = cfg.env.world
+    out["convergence_window_steps"] = cfg.convergence.window
+    if summary.get("converged"):
+        out["final_greedy_run_steps"] = cfg.convergence.window  # the greedy trial that converged ran clean
+    elif "best_trial" in summary:
+        out["final_greedy_run_steps"] = summary["best_trial"]
+    if visits is not None:
+        v = visits["visits"]
+        out["states_visited"] = int((v > 0).sum())
+        out["states"] = int(len(v))
+    return out
+
+
+def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
+                 profile: str | None = None, compare_training: bool = True) -> tuple[dict, Path]:
+    """Test the final policy of run directory ``run`` (SPEC §7); writes ``eval_<world>.json`` and the
+    trajectories ``eval_<world>.npz`` there. Returns (metrics, json path).
+
+    ``profile`` (``"ideal"`` or ``"noisy"``) replaces the run's sonar profile for the test. The metrics
+    carry ``training``: the run's own result (converged, learning time, states visited in training)
+    and, unless ``world`` is the training world or ``compare_training`` is false, ``training_world``:
+    the same test (same minutes, same profile) in the run's training world, so that the two can be
+    read side by side. The share of test steps in states training never visited needs the run's
+    visit record (``visits.pt``, written with the final policy since test version 2)."""
     rd = RunDir(run)
     cfg: RunConfig = rd.read_config()
     if not rd.policy_file.exists():
         raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
+    if profile is not None:
+        if profile not in ("ideal", "noisy"):
+            raise ConfigError(f"evaluate: profile must be 'ideal' or 'noisy', found {profile!r}")
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, profile=profile))
     if cfg.learner == "dqn":
-        from .baselines import DQNGreedyPolicy, load_dqn_policy
-
         policy = DQNGreedyPolicy(load_dqn_policy(rd.policy_file))
     else:
         tensors, _ = read_policy_file(rd.policy_file)
         policy = ActionTablePolicy(tensors["greedy"])
     som = load_som(rd.path / "som.pt") if (rd.path / "som.pt").exists() else load_som(cfg.som)
+    record = read_visits(rd.path)
+    visits = record["visits"] if record is not None and len(record["visits"]) == som.n_states else None
     world = world or cfg.test.world
     minutes = minutes or cfg.test.minutes
-    env_probe = make_learner_env(cfg, som, make_advice_blocks(cfg), world=world)
-    k = len(env_probe.base_env.world.start_poses)
-    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world)
-    metrics, traj = test_policy(env, policy, minutes=minutes)
-    metrics["run"] = str(rd.path)
-    name = Path(world).stem
-    from .trajectory import save_trajectory
 
+    def run_test(world_name: str) -> tuple[dict, dict]:
+        k = len(load_world(world_name).start_poses)
+        env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world_name)
+        return test_policy(env, policy, minutes=minutes, visits=visits)
+
+    metrics, traj = run_test(world)
+    metrics["run"] = str(rd.path)
+    metrics["training"] = _training_result(rd, record)
+    if compare_training and Path(world).stem != Path(cfg.env.world).stem:
+        train_metrics, _ = run_test(cfg.env.world)
+        metrics["training_world"] = {k: train_metrics[k] for k in ("world", "failures_per_10min", *_DIAGNOSTICS)
+                                     if k in train_metrics}
+    name = Path(world).stem
     # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
-    save_trajectory(rd.path / f"eval_{name}.npz", traj, {"world": world, "run": str(rd.path), "policy": "greedy"})
+    save_trajectory(rd.path / f"eval_{name}.npz", traj,
+                    {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
     out = atomic_write_text(rd.eval_file(world), json.dumps(metrics, indent=2))
     return metrics, out
+
+
+def verdict(metrics: dict) -> str:
+    """One sentence that says what the training result and the test result mean together: converged
+    or not in training; then, in the tested world, no failure, or a *trap* (the busiest failure site,
+    1 m clusters, holds at least 80 % of the failures: one place the controller cannot pass), or every
+    failing robot trapped at a place of its own (each robot's busiest site holds 80 % of its
+    failures), or failures spread over many sites (the controller does not do the task there)."""
+    t = metrics.get("training", {})
+    f, sites = metrics["failures_per_10min"], metrics.get("failure_sites", [])
+    if t.get("converged"):
+        head = f"converged in training ({t.get('final_greedy_run_steps')} greedy steps without a failure)"
+    elif t:
+        head = "did not converge in training"
+    else:
+        head = "tested"
+    if f == 0:
+        return f"{head}; no failure in {metrics['world']}"
+    total = sum(s["failures"] for s in sites)
+    failing = [r for r in metrics.get("per_start_pose", []) if r.get("failure_sites")]
+    if _trapped(sites):
+        where = f"most of them ({sites[0]['failures']} of {total}) at one place, ({sites[0]['x']:.1f}, {sites[0]['y']:.1f}): a trap"
+    elif failing and all(_trapped(r["failure_sites"]) for r in failing):
+        where = f"each failing robot caught at one place ({len(sites)} places in all): traps"
+    else:
+        where = f"at {len(sites)} distinct places: the controller does not do the task there"
+    sep = ", yet" if t.get("converged") else ";"
+    return f"{head}{sep} fails in {metrics['world']}: {f:.1f} failures per 10 min, {where}"
 
 
 def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 10.0, out: str | Path | None = None,
                    profile: str = "noisy", seed: int = 0, fuzzy: str | None = None) -> tuple[dict, Path | None]:
     """The SPEC §7 test of the support module's fuzzy controller alone (alpha x theta_fuzzy every step)."""
-    from .advice import load_fuzzy_config, make_advice
-    from .env import make_env
-    from .policy import ConstantPolicy
-    from .sim.world import load_world
-
     k = len(load_world(world).start_poses)
     env = make_env(world, batch_size=(k,), profile=profile, seed=seed, som=None,
                    advice=make_advice((alpha,), load_fuzzy_config(fuzzy)))
@@ -134,8 +271,6 @@ def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"eval_{Path(world).stem}.json"
-    from .trajectory import save_trajectory
-
     save_trajectory(out / f"eval_{Path(world).stem}.npz", traj, {"world": world, "policy": metrics["policy"]})
     atomic_write_text(path, json.dumps(metrics, indent=2))
     return metrics, path

@@ -98,7 +98,7 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     reused = summary is not None and not summary.get("stopped")
     if not reused:
         summary = resume(out) if rd.exists() else train(cfg, out)
-    if evaluate and not rd.eval_file("testing").exists():
+    if evaluate and not _current_test(rd, cfg):
         from .evaluate import evaluate_run
 
         evaluate_run(out)
@@ -109,6 +109,21 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     summary["run"] = str(out)
     summary["reused"] = reused
     return summary
+
+
+def _current_test(rd: RunDir, cfg) -> bool:
+    """Whether the run's testing-world results can be reused: written by this version of the test
+    (an older one did not start the robots at the start poses), with the run's own sonar profile
+    (``evaluate --profile`` may have replaced them)."""
+    from .evaluate import TEST_VERSION
+
+    if not rd.eval_file("testing").exists():
+        return False
+    try:
+        test = rd.read_eval("testing")
+    except RunDirError:
+        return False
+    return test.get("test_version") == TEST_VERSION and test.get("profile") == cfg.env.profile
 
 
 def _label(name: str) -> str:

@@ -154,15 +154,25 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
         lines += ["Not converged: " + ", ".join(f"{Path(r['config']).stem} seed {r['seed']} ({r['minutes']:.0f} min used)"
                                                   for r in nc), ""]
     lines += ["## Testing world (SPEC §7: the final greedy policy, 10 simulated minutes from each start pose, no learning)",
-              "", "| learner | runs tested | failures / 10 min | steps with r = 0 | mean abs(d_right − D*) (m) | bumper contacts "
-              "| metres along walls |", "|---|---|---|---|---|---|---|"]
+              "", "| learner | runs tested | failures / 10 min | distinct failure sites | longest clean run (min) "
+              "| wall followed | laps per start pose | steps in unvisited states | steps with r = 0 "
+              "| mean abs(d_right − D*) (m) | bumper contacts | metres along walls |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, (label, _, _) in PAPER.items():
         tests = [r["test"] for r in results if Path(r["config"]).stem == key and "test" in r]
         if not tests:
             continue
         m = lambda k: statistics.fmean(t[k] for t in tests)  # noqa: E731
-        lines.append(f"| {label} | {len(tests)} | {m('failures_per_10min'):.2f} | {m('fraction_r0'):.1%} | "
-                     f"{m('mean_abs_d_right_error'):.3f} | {m('bumper_contacts'):.1f} | {m('metres_along_walls'):.0f} |")
+        opt = lambda k, f: f.format(statistics.fmean(t[k] for t in tests)) if all(k in t for t in tests) else "–"  # noqa: E731
+        lines.append(f"| {label} | {len(tests)} | {m('failures_per_10min'):.2f} | {opt('distinct_failure_sites', '{:.1f}')} | "
+                     f"{opt('longest_clean_run_min', '{:.2f}')} | {opt('wall_followed', '{:.0%}')} | "
+                     f"{opt('laps_per_start', '{:.2f}')} | {opt('unvisited_state_share', '{:.1%}')} | "
+                     f"{m('fraction_r0'):.1%} | {m('mean_abs_d_right_error'):.3f} | {m('bumper_contacts'):.1f} | "
+                     f"{m('metres_along_walls'):.0f} |")
+    lines += ["", "Means over runs. Failure sites: failure positions clustered with a 1 m radius; wall followed: "
+              "the share of the world's wall length on the robot's right within the reward band at some step with "
+              "r = 0; laps: turns round the room's most open point; unvisited states: SOM states no training step "
+              "visited (`torch_garl.scoring`)."]
     lines += ["", "## Figures", "", f"![learning times]({figs['box']})", "", f"![learning curves]({figs['curves']})", ""]
     if "traj_training" in figs:
         lines += [f"A final GA + RL policy ({figs['traj_run']}) in the training and the testing world:", "",

@@ -8,6 +8,7 @@ import math
 import random
 import signal
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -17,15 +18,37 @@ from torchrl.envs import TransformedEnv
 from ..config import RunConfig
 from ..env import Nomad200Env
 from ..errors import CheckpointError
-from ..runs import RunDir
+from ..runs import RunDir, atomic_torch_save
 from ..som import SonarToState, load_som
 from ..ttd import TTDLoss
 
-__all__ = ["Learner", "GreedyTrials", "seed_everything", "make_learner_env"]
+__all__ = ["Learner", "GreedyTrials", "seed_everything", "make_learner_env", "VISITS_FILE", "read_visits"]
 
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, dict], None]  # (steps so far, figures to show)
+
+VISITS_FILE = "visits.pt"
+"""Beside ``policy.pt`` in a run directory: {"visits": [S] int64, the learning steps taken in each SOM
+state (the state the action was chosen in, greedy, exploring and chromosome steps alike),
+"steps": the run's steps, "counted_from": the step counting began (0, or the step a checkpoint
+without counts was resumed at)}. Written with the final policy; read by the test."""
+
+
+def read_visits(run_path) -> dict | None:
+    """The visit record of a run directory (see :data:`VISITS_FILE`), or None if it has none."""
+    path = Path(run_path) / VISITS_FILE
+    if not path.exists():
+        return None
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+        visits = doc["visits"]
+    except Exception as exc:  # a damaged or foreign file fails in many ways inside torch.load
+        raise CheckpointError(f"{path}: not a readable visit record ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if not isinstance(visits, torch.Tensor) or visits.dim() != 1 or visits.dtype != torch.int64 \
+            or bool((visits < 0).any()):
+        raise CheckpointError(f"{path}: 'visits' must be a [S] int64 tensor of counts >= 0")
+    return doc
 
 
 def seed_everything(seed: int) -> None:
@@ -153,6 +176,8 @@ class Learner:
         t = cfg.ttd
         self.loss = TTDLoss(self.som.n_states, self.n_actions, beta=t.beta, lmbda=t.lmbda, gamma=t.gamma, m=t.m,
                             q_low=t.q_low, q_high=t.q_high, generator=torch.Generator().manual_seed(cfg.seed))
+        self.visits = torch.zeros(self.som.n_states, dtype=torch.long)  # [S] learning steps per state
+        self.visits_from = 0  # the step visit counting began (a resumed checkpoint without counts: later)
         self.steps = 0
         self.converged = False
         self.wall_s = 0.0
@@ -177,10 +202,15 @@ class Learner:
         """One step of ``policy`` in the single-robot env, with the online TTD update. Returns whether
         the step failed (the env has then restarted the robot)."""
         td = policy(self.td)
+        self.visits[int(td.get("state"))] += 1
         td, self.td = self.env.step_and_maybe_reset(td)
         self.loss.observe_td(td)
         self.steps += 1
         return bool(td.get(("next", "terminated")))
+
+    def count_visits(self, states: torch.Tensor) -> None:
+        """Count learning steps taken in ``states`` [N] (SOM states; e.g. the executed chromosome steps)."""
+        self.visits += torch.bincount(states.reshape(-1).long(), minlength=len(self.visits))
 
     def log(self, values: dict, step: int | None = None) -> None:
         step = self.steps if step is None else step
@@ -277,6 +307,8 @@ class Learner:
             "last_log": self._last_log,
             "torch_rng": torch.get_rng_state(),
             "extra": self._extra_state(),
+            "visits": self.visits.clone(),
+            "visits_from": self.visits_from,
         }
 
     def load_state_dict(self, state: dict, source=None) -> None:
@@ -304,6 +336,12 @@ class Learner:
             self._last_log = int(state["last_log"])
             torch.set_rng_state(state["torch_rng"])
             self._load_extra_state(state["extra"])
+            if "visits" in state:
+                self.visits.copy_(state["visits"])
+                self.visits_from = int(state["visits_from"])
+            else:  # a checkpoint from before visits were counted: count from here on
+                self.visits.zero_()
+                self.visits_from = self.steps
         except CheckpointError as exc:
             msg = str(exc)
             raise CheckpointError(msg if where in msg else f"{where}: {msg}") from None
@@ -327,9 +365,16 @@ class Learner:
         if not isinstance(learner, str) or learner != self.name:
             raise CheckpointError(f"{where}: the checkpoint is of a {_show(learner)} run, not {self.name!r}")
         ref = self.state_dict()
+        optional = {"visits", "visits_from"} if "visits" not in state else set()  # older checkpoints lack them
         for key in ref:
-            if key not in state:
+            if key not in state and key not in optional:
                 fail(key, "is missing")
+        if "visits" in state:
+            _check_like("visits", state["visits"], ref["visits"], fail)
+            if bool((state["visits"] < 0).any()):
+                fail("visits", "holds negative counts")
+            if not _is_count(state["visits_from"]) or state["visits_from"] > state["steps"]:
+                fail("visits_from", f"must be a whole number in [0, steps], found {_show(state['visits_from'])}")
         S, A = self.loss.q.shape
         q = state["q"]
         _check_like("q", q, ref["q"], fail)
@@ -419,6 +464,8 @@ class Learner:
         save_policy(self.run_dir.policy_file, som=self.som, q=self.loss.q.detach(),
                     action_values=self.env.base_env.action_values, advice=self.advice, config=self.cfg,
                     source=str(self.run_dir.path))
+        atomic_torch_save({"visits": self.visits.clone(), "steps": self.steps, "counted_from": self.visits_from},
+                          self.run_dir.path / VISITS_FILE)
 
 
 class GreedyTrials:

@@ -118,6 +118,7 @@ class GARLLearner(Learner):
             first = None
         # in order, as on one robot; the solver's window stays open when the robot carries on from it
         self.loss.update(traj, carry=first is not None and g.resume_from == "solution")
+        self.count_visits(traj.get("state")[traj.get("mask")])
         n = int(executed.sum())
         self.steps += n
         self.events["ga_steps"] += n
