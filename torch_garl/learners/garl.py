@@ -157,6 +157,7 @@ class GARLLearner(Learner):
             best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
             if int(executed[best]):
                 self.events["replay_updates"] += self.loss.replay(traj[best:best + 1], g.replay)
+        self.count_visits(traj.get("state")[traj.get("mask")])
         n = int(executed.sum())
         self.steps += n
         self.events["ga_steps"] += n
