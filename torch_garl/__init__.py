@@ -7,8 +7,8 @@ and the error types.
 
 from .config import EnvConfig
 from .env import Nomad200Env, make_env
-from .errors import (CheckpointError, ConfigError, DatasetError, ExportError, RunDirError, TorchGarlError,
-                     WorldError)
+from .errors import (CheckpointError, ConfigError, DatasetError, ExportError, PoseError, RunDirError,
+                     TorchGarlError, WorldError)
 from .export import load_policy
 from .sim.world import World, available_worlds, load_world
 
@@ -29,5 +29,6 @@ __all__ = [
     "CheckpointError",
     "ExportError",
     "RunDirError",
+    "PoseError",
     "__version__",
 ]

@@ -12,7 +12,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .config import EnvConfig
-from .errors import ConfigError
+from .errors import ConfigError, PoseError
 from .sim.simulator import SimConfig, Simulator
 from .sim.sonar import SonarModel
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
@@ -86,7 +86,7 @@ class Nomad200Env(EnvBase):
     |---|---|
     | ``reset()`` | one of the world's start poses, drawn with the env's private generator |
     | ``reset()`` right after a failure (``restart_on_failure``) | its restart pose: the pose ``restart_back`` steps before the failing sequence began |
-    | ``reset(pose=P)`` | P [*B, 3] (or [3] for all robots) |
+    | ``reset(pose=P)`` | P [*B, 3] (or [3] for all robots): x, y in metres, heading in **radians** (world files give ``heading_deg``); a pose outside the room, inside a solid wall or within the robot's radius of a wall, or not finite, is a ``PoseError`` |
     | ``reset(snapshot=S)`` | the state taken by :meth:`snapshot` (one row fills all) |
 
     After a restart the robot's path is the path that led to the restart pose, so failing again soon
@@ -280,10 +280,7 @@ class Nomad200Env(EnvBase):
             self._restore(index, snapshot)
             return self._current_observation()
         if pose is not None:
-            given = torch.as_tensor(pose, dtype=torch.float64).reshape(-1, 3).numpy()
-            if given.shape[0] not in (1, n):
-                raise ValueError(f"reset(pose=...): expected [3] or [{n}, 3] poses, found {tuple(pose.shape)}")
-            targets = np.broadcast_to(given, (n, 3))[index]
+            targets = self._check_poses(pose)[index]
         else:
             targets = self.world.start_poses[
                 torch.randint(len(self.world.start_poses), (len(index),), generator=self._rng).numpy()
@@ -298,6 +295,26 @@ class Nomad200Env(EnvBase):
         self._episode_steps[index] = 0
         self._restart_pose[index] = targets
         return self._current_observation()
+
+    def _check_poses(self, pose) -> np.ndarray:
+        """Poses [n, 3] from ``reset(pose=P)``, P [3] or [n, 3] (x, y in metres, heading in radians),
+        each checked against the world (:meth:`World.pose_fault`): else a :class:`PoseError`."""
+        n = self.n_robots
+        units = "x, y in metres, heading in radians"
+        try:
+            given = torch.as_tensor(pose, dtype=torch.float64)
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise PoseError(f"reset(pose=...): expected numbers [3] or [{n}, 3] ({units}), found "
+                            f"{type(pose).__name__} ({exc})") from None
+        if given.shape[-1:] != (3,) or given.dim() > 2 or given.reshape(-1, 3).shape[0] not in (1, n):
+            raise PoseError(f"reset(pose=...): expected [3] or [{n}, 3] poses ({units}), found {list(given.shape)}")
+        given = given.reshape(-1, 3).numpy()
+        fault = self.world.pose_fault(given, self.sim_config.robot_radius)
+        if fault is not None:
+            row, what = fault
+            which = f"row {row}: " if len(given) > 1 else ""
+            raise PoseError(f"reset(pose=...): {which}{what} in world {self.world.name!r} ({units})")
+        return np.broadcast_to(given, (n, 3))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.n_robots).numpy()

@@ -10,6 +10,8 @@ __all__ = [
     "CheckpointError",
     "ExportError",
     "RunDirError",
+    "PoseError",
+    "load_fault",
 ]
 
 
@@ -39,3 +41,27 @@ class ExportError(TorchGarlError):
 
 class RunDirError(TorchGarlError):
     """A run directory is in use, missing or inconsistent."""
+
+
+class PoseError(TorchGarlError, ValueError):
+    """A pose given to ``reset(pose=...)`` (x, y in metres, heading in radians) is malformed or no place
+    for the robot: outside the room, inside or against a wall."""
+
+
+def load_fault(exc: BaseException) -> str:
+    """Why ``torch.load`` (weights_only) or safetensors could not read a file, in a few words of ours.
+
+    Never torch's own advice to load with ``weights_only=False``: that runs pickled code, and a
+    torch_garl file never needs it. Errors from deep inside the unpickler (``KeyError: 101``) say
+    nothing to a user either.
+    """
+    text = str(exc)
+    if "weights_only" in text or "Weights only" in text or "Unpickl" in type(exc).__name__:
+        return "not a torch file of tensors and plain values: damaged, or holding pickled objects"
+    if "PytorchStreamReader" in text or "zip archive" in text:
+        return "not a torch.save archive, or a truncated one"
+    if type(exc).__name__ == "SafetensorError":
+        return f"not a valid safetensors file ({text[:120]})"
+    if isinstance(exc, (KeyError, IndexError, EOFError, AttributeError, TypeError, ValueError)):
+        return "damaged, truncated or not a torch file"
+    return f"{type(exc).__name__}: {text[:200]}"

@@ -12,8 +12,11 @@ Schema (``envs/README.md`` has the long form)::
     start_poses:                   # required, at least one
       - [x, y, heading_deg]        # or {x: .., y: .., heading_deg: ..}; 0 deg = +x, CCW positive
 
-Every start pose must be clear of every wall by more than the robot's radius, outside every solid
-wall, and have a wall on its right (within ``RIGHT_WALL_MAX`` m of the robot's centre).
+No wall may cross itself (two of its segments meet, other than neighbours at their shared point, or
+neighbours fold back on each other), and coordinates stay within ``MAX_COORD`` m of the origin.
+Every start pose must lie inside the room (walls in every direction round it), be clear of every
+wall by more than the robot's radius, outside every solid wall, and have a wall on its right
+(within ``RIGHT_WALL_MAX`` m of the robot's centre).
 """
 
 from __future__ import annotations
@@ -38,10 +41,13 @@ __all__ = [
     "point_segment_distance",
     "ROBOT_RADIUS",
     "RIGHT_WALL_MAX",
+    "MAX_COORD",
 ]
 
 ROBOT_RADIUS = 0.265  # m, Nomad 200 (SPEC §1)
 RIGHT_WALL_MAX = 2.0  # m, a start pose must see a wall this close on its right
+MAX_COORD = 1e5  # m, the largest |x| or |y| of a wall point or a pose (beyond it float32 sonar loses mm)
+_ENCLOSURE_RAYS = 72  # directions probed round a pose: it is in the room when a wall lies in each
 _TOP_KEYS = {"name", "description", "walls", "start_poses"}
 _WALL_KEYS = {"points", "closed", "solid", "name"}
 _POSE_KEYS = {"x", "y", "heading_deg"}
@@ -93,6 +99,93 @@ class World:
             if wall.solid:
                 inside |= _point_in_polygon(xy, wall.points)
         return inside
+
+    def enclosed(self, xy: np.ndarray) -> np.ndarray:
+        """[N] bool: which points [N, 2] are in the room: a ray in each of 72 directions meets a wall."""
+        return ~_escape_directions(np.atleast_2d(np.asarray(xy, dtype=np.float64)), self.segments).any(axis=1)
+
+    def pose_fault(self, poses: np.ndarray, robot_radius: float = ROBOT_RADIUS) -> tuple[int, str] | None:
+        """(row, what is wrong) of the first pose [N, 3] (x, y in metres, heading in radians) where the
+        robot cannot stand, or None: a NaN or infinite value, |x|, |y| or |heading| beyond ``MAX_COORD``
+        (m, rad), outside the room, inside a solid wall, or its body (radius ``robot_radius``) within
+        reach of a wall."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        for i, pose in enumerate(poses):
+            if not np.isfinite(pose).all():
+                return i, f"pose ({pose[0]:g}, {pose[1]:g}, {pose[2]:g}) is not finite"
+            if np.abs(pose[:2]).max() > MAX_COORD:
+                return i, f"pose {_show(pose)} lies beyond {MAX_COORD:g} m of the origin"
+            if abs(pose[2]) > MAX_COORD:
+                return i, f"pose {_show(pose)}: heading {pose[2]:g} rad is beyond ±{MAX_COORD:g} rad"
+        xy = poses[:, :2]
+        escape = _escape_directions(xy, self.segments)
+        inside = self.inside_solid(xy)
+        dist = point_segment_distance(xy, self.segments).min(axis=1)
+        for i, pose in enumerate(poses):
+            if escape[i].any():
+                angle = math.degrees(2 * math.pi * int(np.argmax(escape[i])) / _ENCLOSURE_RAYS)
+                return i, (f"pose {_show(pose)} is outside the room: no wall in the direction {angle:g} deg "
+                           f"(x: {_span(self.bounds[0], self.bounds[2])}, y: {_span(self.bounds[1], self.bounds[3])})")
+            if inside[i]:
+                return i, f"pose {_show(pose)} is inside a solid wall"
+            if dist[i] <= robot_radius:
+                return i, (f"pose {_show(pose)} is {dist[i]:.3f} m from a wall, within the robot's radius "
+                           f"{robot_radius} m")
+        return None
+
+
+def _show(pose: np.ndarray) -> str:
+    return f"({pose[0]:g}, {pose[1]:g})"
+
+
+def _span(lo: float, hi: float) -> str:
+    return f"{lo:g} .. {hi:g} m"
+
+
+def _escape_directions(xy: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """[N, R] bool: for points [N, 2], the directions 2·pi·k / R (R = ``_ENCLOSURE_RAYS``) whose ray
+    meets no segment [S, 4] at all (a hit at a segment's end point counts, within 1e-9)."""
+    theta = 2 * math.pi * np.arange(_ENCLOSURE_RAYS) / _ENCLOSURE_RAYS
+    d = np.stack([np.cos(theta), np.sin(theta)], -1)  # [R, 2]
+    q, s = segments[:, 0:2], segments[:, 2:4] - segments[:, 0:2]  # [S, 2]
+    qp = q[None, :, :] - xy[:, None, :]  # [N, S, 2]
+    den = d[:, 0][None, None, :] * s[None, :, 1, None] - d[:, 1][None, None, :] * s[None, :, 0, None]  # [1, S, R]
+    num_t = qp[..., 0:1] * s[None, :, 1, None] - qp[..., 1:2] * s[None, :, 0, None]  # [N, S, 1]
+    num_u = qp[..., 0:1] * d[None, None, :, 1] - qp[..., 1:2] * d[None, None, :, 0]  # [N, S, R]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t, u = num_t / den, num_u / den
+        hit = (den != 0) & (t > 0) & (u >= -1e-9) & (u <= 1 + 1e-9)
+    return ~hit.any(axis=1)
+
+
+def _first_crossing(seg: np.ndarray, closed: bool) -> tuple[int, int] | None:
+    """(i, j), i < j, of the first two segments [N, 4] of one wall that meet where they should not:
+    any two that touch, except neighbours at their shared point; neighbours that fold back."""
+    n = len(seg)
+    p, r = seg[:, 0:2], seg[:, 2:4] - seg[:, 0:2]
+    length = np.linalg.norm(r, axis=1)
+
+    def side(v, w):  # -1, 0, 1: on which side of directions v [M, 2] offsets w [M, 2] lie (0: on the line)
+        v = np.broadcast_to(v, w.shape)
+        x = v[:, 0] * w[:, 1] - v[:, 1] * w[:, 0]
+        return np.where(np.abs(x) <= 1e-9 * np.linalg.norm(v, axis=1) * np.linalg.norm(w, axis=1), 0.0, np.sign(x))
+
+    for i in range(n - 1):
+        j = np.arange(i + 1, n)
+        adjacent = (j == i + 1) | (closed & (i == 0) & (j == n - 1))
+        a, b, c, e = p[i], p[i] + r[i], p[j], p[j] + r[j]  # segment i: a -> b; segments j: c -> e
+        o1, o2, o3, o4 = side(r[i], c - a), side(r[i], e - a), side(r[j], a - c), side(r[j], b - c)
+        meet = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+        collinear = (o1 == 0) & (o2 == 0)
+        # collinear segments meet where their extents along segment i overlap (neighbours: by more than a point)
+        t_c, t_e = (c - a) @ r[i] / length[i] ** 2, (e - a) @ r[i] / length[i] ** 2
+        lo, hi = np.minimum(t_c, t_e), np.maximum(t_c, t_e)
+        touch = (hi >= -1e-9) & (lo <= 1 + 1e-9)
+        overlap = np.minimum(hi, 1.0) - np.maximum(lo, 0.0) > 1e-9
+        bad = np.where(collinear, np.where(adjacent, overlap, touch), meet & ~adjacent)
+        if bad.any():
+            return i, int(j[np.argmax(bad)])
+    return None
 
 
 def point_segment_distance(xy: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -174,6 +267,10 @@ def _parse_wall(doc: YamlDoc, raw, i: int) -> Wall:
             raise WorldError(f"{doc.where(pkey)}: a point must be [x, y], found {p!r}")
         pts.append([_number(doc, p[0], pkey), _number(doc, p[1], pkey)])
     arr = np.asarray(pts, dtype=np.float64)
+    far = np.abs(arr).max(axis=1) > MAX_COORD
+    if far.any():
+        j = int(np.argmax(far))
+        raise WorldError(f"{doc.where(key + ('points', j))}: point {pts[j]} lies beyond {MAX_COORD:g} m of the origin")
     seg_pts = np.vstack([arr, arr[:1]]) if closed else arr
     lengths = np.linalg.norm(np.diff(seg_pts, axis=0), axis=1)
     if (lengths < 1e-6).any():
@@ -181,7 +278,15 @@ def _parse_wall(doc: YamlDoc, raw, i: int) -> Wall:
         raise WorldError(f"{doc.where(key + ('points', j))}: zero-length segment (repeated point {pts[j]})")
     if solid and not closed:
         raise WorldError(f"{doc.where(key + ('solid',))}: only a closed wall can be solid")
-    return Wall(points=arr, closed=closed, solid=solid, name=name)
+    wall = Wall(points=arr, closed=closed, solid=solid, name=name)
+    crossing = _first_crossing(wall.segments, closed)
+    if crossing is not None:
+        i, j = crossing
+        n = len(pts)
+        label = f"wall {name!r}" if name else "the wall"
+        raise WorldError(f"{doc.where(key + ('points', j))}: {label} crosses itself: its segment {pts[j]} -> "
+                         f"{pts[(j + 1) % n]} meets its segment {pts[i]} -> {pts[(i + 1) % n]}")
+    return wall
 
 
 def _parse_pose(doc: YamlDoc, raw, i: int) -> np.ndarray:
@@ -228,18 +333,12 @@ def parse_world(doc: YamlDoc, robot_radius: float = ROBOT_RADIUS) -> World:
         raise WorldError(f"{doc.where(('start_poses',))}: expected a list of poses, found {poses_raw!r}")
     poses = np.stack([_parse_pose(doc, p, i) for i, p in enumerate(poses_raw)])
     world = World(name=name, walls=walls, start_poses=poses, description=desc.strip(), source=doc.source)
-    dist = point_segment_distance(poses[:, :2], world.segments).min(axis=1)
-    inside = world.inside_solid(poses[:, :2])
+    fault = world.pose_fault(poses, robot_radius)
+    if fault is not None:
+        raise WorldError(f"{doc.where(('start_poses', fault[0]))}: start {fault[1]}")
     right_hits = RayCaster(np.zeros((1, 2)), np.array([[-math.pi / 2]]), world.segments).cast(poses).reshape(-1)
     for i, pose in enumerate(poses):
         where = doc.where(("start_poses", i))
-        if inside[i]:
-            raise WorldError(f"{where}: start pose ({pose[0]:g}, {pose[1]:g}) is inside a solid wall")
-        if dist[i] <= robot_radius:
-            raise WorldError(
-                f"{where}: start pose ({pose[0]:g}, {pose[1]:g}) is {dist[i]:.3f} m from a wall, "
-                f"within the robot's radius {robot_radius} m"
-            )
         right = right_hits[i]
         if right > RIGHT_WALL_MAX:
             raise WorldError(
