@@ -12,8 +12,10 @@ A ring description (YAML) says how the source ring is laid out::
     label_column: auto      # auto (a last non-numeric column), none, or a 0-based column index
 
 Nomad sonar j sits at 22.5·j degrees (0 ahead, CCW). ``nearest`` gives it the reading of the
-source sensor with the nearest angle; ``interpolate`` interpolates linearly in angle between the two
-source sensors either side of it.
+source sensor with the nearest angle; a Nomad sonar halfway between two source sensors takes the
+one counter-clockwise of it (a rule on the angles, so the map does not depend on the order of the
+columns). ``interpolate`` interpolates linearly in angle between the two source sensors either side
+of it.
 """
 
 from __future__ import annotations
@@ -28,11 +30,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .errors import DatasetError
+from .errors import DatasetError, load_fault
 from .yamlio import read_yaml
 
 __all__ = ["RingSpec", "SonarDataset", "load_ring", "map_ring", "load_sonar_dataset", "save_sonar_dataset",
-           "NOMAD_RING"]
+           "check_dataset_path", "NOMAD_RING"]
 
 _UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 
@@ -102,8 +104,10 @@ def map_ring(readings: np.ndarray, ring: RingSpec, out_count: int = 16) -> np.nd
     src = np.mod(ring.angles_deg(), 360.0)
     dst = np.arange(out_count) * (360.0 / out_count)
     if ring.mapping == "nearest":
-        gap = np.abs((dst[:, None] - src[None, :] + 180.0) % 360.0 - 180.0)  # [out, count]
-        return x[:, gap.argmin(axis=1)]
+        ahead = (src[None, :] - dst[:, None] + 180.0) % 360.0 - 180.0  # [out, count] signed, CCW positive
+        gap = np.abs(ahead)
+        tied = gap <= gap.min(axis=1, keepdims=True) + 1e-6  # the nearest, or both of a halfway pair
+        return x[:, np.where(tied, ahead, -np.inf).argmax(axis=1)]  # of a tie, the one counter-clockwise
     order = np.argsort(src)
     s = src[order]
     xs = x[:, order]
@@ -237,7 +241,7 @@ def _read_tensors(path: Path, ring: RingSpec, skip_bad: bool):
             data = obj if isinstance(obj, dict) else {"sonar": obj}
             data = {k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in data.items()}
     except Exception as exc:  # numpy / torch fail in many ways on a damaged file
-        raise DatasetError(f"{path}: cannot read the file ({type(exc).__name__}: {str(exc)[:200]})") from None
+        raise DatasetError(f"{path}: cannot read the file ({load_fault(exc)})") from None
     key = next((k for k in ("sonar", "readings") if k in data), None)
     if key is None:
         raise DatasetError(f"{path}: no 'sonar' (or 'readings') array; found {', '.join(map(str, data)) or 'nothing'}")
@@ -294,9 +298,19 @@ def load_sonar_dataset(path: str | Path, ring: RingSpec | str | Path | None = No
                         pose=None if pose is None else torch.as_tensor(pose, dtype=torch.float32))
 
 
-def save_sonar_dataset(path: str | Path, sonar: np.ndarray, pose: np.ndarray | None = None) -> Path:
-    """Write readings [N, 16] (and poses [N, 3]) as ``.npz`` or, by suffix, CSV with a header."""
+def check_dataset_path(path: str | Path) -> Path:
+    """``path`` if its suffix names a format a dataset is written in (``.npz`` or ``.csv``), else a :class:`DatasetError`."""
     path = Path(path)
+    if path.suffix not in (".npz", ".csv"):
+        raise DatasetError(f"{path}: a sonar dataset is written as .npz or .csv (by the suffix); "
+                           f"found the suffix {path.suffix or 'none'!r}")
+    return path
+
+
+def save_sonar_dataset(path: str | Path, sonar: np.ndarray, pose: np.ndarray | None = None) -> Path:
+    """Write readings [N, 16] (and poses [N, 3]) as ``.npz`` or, by suffix, CSV with a header; any
+    other suffix is a :class:`DatasetError` (see :func:`check_dataset_path`)."""
+    path = check_dataset_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".csv":
         with path.open("w", newline="") as fh:

@@ -37,7 +37,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .errors import ExportError
+from .errors import ExportError, load_fault
 
 __all__ = ["save_policy", "load_policy", "read_policy_file", "read_dqn_file", "write_policy_file", "export_run",
            "policy_file_format", "ExportedPolicy", "ExportedDQNPolicy", "POLICY_FORMAT", "POLICY_VERSION",
@@ -162,7 +162,8 @@ def _load_pt(path: Path, versions: dict[str, int], what: str) -> tuple[str, obje
     except ExportError:
         raise
     except Exception as exc:  # truncated or foreign files fail in many ways
-        raise ExportError(f"{path}: not a readable {what} file ({type(exc).__name__}: {str(exc)[:200]})") from None
+        named = "; named .safetensors, it has no safetensors header either" if path.suffix == ".safetensors" else ""
+        raise ExportError(f"{path}: not a readable {what} file ({load_fault(exc)}{named})") from None
     if not isinstance(meta, dict):
         raise ExportError(f"{path}: the metadata is not a JSON object")
     return fmt, payload.get("tensors"), meta
@@ -190,7 +191,7 @@ def _read_safetensors(path: Path, versions: dict[str, int], what: str) -> tuple[
         raise ExportError(f"{path}: reading a safetensors file needs the safetensors package: "
                           "pip install 'torch_garl[safetensors]'") from None
     except Exception as exc:  # truncated or foreign files fail in many ways
-        raise ExportError(f"{path}: not a readable {what} file ({type(exc).__name__}: {str(exc)[:200]})") from None
+        raise ExportError(f"{path}: not a readable {what} file ({load_fault(exc)})") from None
     if not isinstance(meta, dict):
         raise ExportError(f"{path}: the metadata is not a JSON object")
     fmt = meta.get("format")

@@ -27,7 +27,7 @@ import torch
 import yaml
 
 from .config import RunConfig, from_dict, to_dict
-from .errors import CheckpointError, ConfigError, RunDirError
+from .errors import CheckpointError, ConfigError, RunDirError, load_fault
 from .yamlio import read_yaml
 
 __all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
@@ -73,7 +73,7 @@ def load_checkpoint(path: Path) -> dict:
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no checkpoint") from None
     except Exception as exc:  # a truncated or foreign file fails in many ways inside torch.load
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {str(exc)[:200]})") from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({load_fault(exc)})") from None
     if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) \
             or payload["format"] != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a torch_garl checkpoint")
@@ -280,9 +280,12 @@ class RunDir:
                               f"not an object)")
         return summary
 
-    def eval_file(self, world: str = "testing") -> Path:
-        """``eval_<world>.json``: the metrics :func:`torch_garl.evaluate.evaluate_run` wrote for ``world``."""
-        return self.path / f"eval_{Path(world).stem}.json"
+    def eval_file(self, world: str = "testing", minutes: float | None = None, suffix: str = ".json") -> Path:
+        """``eval_<world>.json``: the metrics :func:`torch_garl.evaluate.evaluate_run` wrote for ``world``
+        (``.npz``: its trajectories). A test of other than the config's ``test.minutes`` (``minutes``
+        given) goes to ``eval_<world>_<minutes>min.json``, beside the standard one, not over it."""
+        tag = "" if minutes is None else f"_{minutes:g}min"
+        return self.path / f"eval_{Path(world).stem}{tag}{suffix}"
 
     def read_eval(self, world: str = "testing") -> dict:
         """The test metrics of ``world`` (see :meth:`eval_file`); a missing, damaged or foreign file is

@@ -18,7 +18,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
-from .errors import CheckpointError, ConfigError
+from .errors import CheckpointError, ConfigError, DatasetError, load_fault
 
 __all__ = [
     "SomConfig",
@@ -245,6 +245,11 @@ class TwoLayerSOM(nn.Module):
     def n_states(self) -> int:
         return self.layer2.units
 
+    @property
+    def min_samples(self) -> int:
+        """The fewest readings :meth:`fit` trains on: one per unit of the largest map (layer 2: one per state)."""
+        return max(self.front.units, self.right.units, self.layer2.units)
+
     def preprocess(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Clip to [clip_min, clip_max], scale to [0, 1]; return (front [..., 5], right [..., 4])."""
         lo, hi = self.clip[0], self.clip[1]
@@ -280,6 +285,10 @@ class TwoLayerSOM(nn.Module):
     def fit(self, sonar: torch.Tensor, progress: Callable[[int], None] | None = None) -> "TwoLayerSOM":
         """Train both layers on sonar readings [N, 16] (metres), reproducibly from ``config.seed``."""
         cfg = self.config
+        n = sonar.reshape(-1, sonar.shape[-1]).shape[0]
+        if n < self.min_samples:
+            raise DatasetError(f"{n} sonar reading(s): training the SOM needs at least {self.min_samples}, one per unit "
+                               f"of its largest map ({self.n_states} layer-2 states)")
         g = torch.Generator().manual_seed(cfg.seed + 1)
         sigma = lambda m: (cfg.sigma_start or max(m.rows, m.cols) / 2.0, cfg.sigma_end)  # noqa: E731
         kw = dict(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=(cfg.lr_start, cfg.lr_end), generator=g,
@@ -302,7 +311,7 @@ class TwoLayerSOM(nn.Module):
         states = self(sonar)
         counts = torch.bincount(states, minlength=self.n_states).double()
         p = counts[counts > 0] / counts.sum()
-        entropy = float(-(p * p.log2()).sum())
+        entropy = max(0.0, float(-(p * p.log2()).sum()))  # one state used: 0 bits, never -0.0
         out = {
             "samples": float(len(sonar)),
             "front_qe": self.front.quantisation_error(f),
@@ -314,7 +323,7 @@ class TwoLayerSOM(nn.Module):
             "states_used": float((counts > 0).sum()),
             "dead_units": float((counts == 0).sum()),
             "entropy_bits": entropy,
-            "entropy_norm": entropy / math.log2(self.n_states),
+            "entropy_norm": entropy / math.log2(self.n_states) if self.n_states > 1 else 0.0,
         }
         if labels is not None:
             out["purity"] = label_purity(states, labels)
@@ -355,7 +364,7 @@ def load_som(source) -> TwoLayerSOM:
     except FileNotFoundError:
         raise CheckpointError(f"{path}: SOM file not found") from None
     except Exception as exc:  # torch.load fails in many ways on a damaged file; all mean the same to a user
-        raise CheckpointError(f"{path}: not a readable SOM file ({type(exc).__name__}: {str(exc)[:200]})") from None
+        raise CheckpointError(f"{path}: not a readable SOM file ({load_fault(exc)})") from None
     if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) or payload["format"] != SOM_FORMAT:
         raise CheckpointError(f"{path}: not a torch_garl SOM file")
     version = payload.get("version")
