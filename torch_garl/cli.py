@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 from pathlib import Path
 
-from .errors import TorchGarlError
+from .errors import ConfigError, TorchGarlError
 
 __all__ = ["main", "build_parser"]
+
+
+def _check_probability(option: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:  # NaN fails too
+        raise ConfigError(f"{option}: expected a probability in [0, 1], found {value:g}")
 
 
 def _policy(name: str, env, seed: int, perturb: float):
@@ -39,8 +45,10 @@ def cmd_worlds(args) -> int:
 
 def cmd_drive(args) -> int:
     from .env import make_env
-    from .trajectory import record, save_trajectory
+    from .trajectory import check_trajectory_path, record, save_trajectory
 
+    _check_probability("--perturb", args.perturb)
+    check_trajectory_path(args.out)  # before driving: a name save_trajectory would refuse
     advice = []
     if args.policy == "fuzzy":
         from .advice import load_fuzzy_config, make_advice
@@ -108,8 +116,10 @@ def _progress(total: int, desc: str, unit: str = "it"):
 
 def cmd_collect_sonar(args) -> int:
     from .collect import collect_sonar
-    from .data import save_sonar_dataset
+    from .data import check_dataset_path, save_sonar_dataset
 
+    _check_probability("--perturb", args.perturb)
+    check_dataset_path(args.out)
     sonar, pose = collect_sonar(args.world, args.steps, robots=args.robots, perturb=args.perturb,
                                 burst=tuple(args.burst), profile=args.profile, seed=args.seed)
     out = save_sonar_dataset(args.out, sonar, pose)
@@ -138,6 +148,11 @@ def cmd_som_train(args) -> int:
         cfg = apply_overrides(cfg, args.overrides)
     data = _load_data(args)
     som = TwoLayerSOM(cfg)
+    if len(data) < som.min_samples:
+        from .errors import DatasetError
+
+        raise DatasetError(f"{args.data}: {len(data)} reading(s); training a SOM needs at least {som.min_samples}, "
+                           f"one per unit of its largest map ({som.n_states} layer-2 states)")
     total = 3 * cfg.epochs * len(data)
     with _progress(total, "training SOM", "sample") as bar:
         som.fit(data.sonar, progress=bar.update)
@@ -217,7 +232,7 @@ class _Bar:
         self.bar.close()
 
 
-def _print_summary(summary: dict) -> None:
+def _print_summary(summary: dict, run: str) -> None:
     rows = [("learner", summary["learner"]), ("seed", summary["seed"]), ("converged", summary["converged"]),
             ("learning time", f"{summary['learning_time_min']:.2f} simulated min" if summary["converged"]
              else f"not converged ({summary['minutes']:.1f} min used)"),
@@ -227,9 +242,19 @@ def _print_summary(summary: dict) -> None:
              if k not in {"learner", "seed", "converged", "learning_time_min", "minutes", "steps", "wall_s",
                           "steps_per_s", "stopped"}]
     if summary.get("stopped"):
-        rows.append(("stopped", "yes: resume with torch-garl train --resume RUN"))
+        rows.append(("stopped", f"yes: resume with torch-garl train --resume {run}"))
     width = max(len(str(k)) for k, _ in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+
+
+def _finished_run(run: str, summary: dict) -> int:
+    """``train --resume`` of a finished run: say so, with its summary; a damaged checkpoint is still an error."""
+    from .runs import RunDir
+
+    _print_summary(summary, run)
+    print(f"run directory: {run} (finished already: nothing to resume)")
+    RunDir(run).load_checkpoint()  # a missing or damaged checkpoint: a CheckpointError naming it
+    return 0
 
 
 def cmd_train(args) -> int:
@@ -238,8 +263,12 @@ def cmd_train(args) -> int:
 
     if args.resume:
         from .runs import RunDir
+        from .train import resume_status
 
         cfg = RunDir(args.resume).read_config()
+        finished = resume_status(args.resume)
+        if finished is not None:
+            return _finished_run(args.resume, finished)
         bar = _Bar(cfg) if not args.no_progress else None
         try:
             summary = resume(args.resume, progress=bar)
@@ -258,7 +287,7 @@ def cmd_train(args) -> int:
             if bar:
                 bar.close()
         out = args.out
-    _print_summary(summary)
+    _print_summary(summary, out)
     print(f"run directory: {out}")
     return 0 if not summary.get("stopped") else 130
 
@@ -266,10 +295,13 @@ def cmd_train(args) -> int:
 def cmd_evaluate(args) -> int:
     from .evaluate import evaluate_fuzzy, evaluate_run
 
+    if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
+        raise ConfigError(f"--minutes: expected simulated minutes per start pose > 0, found {args.minutes:g}")
     if args.run:
         metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes)
     elif args.policy == "fuzzy":
-        metrics, path = evaluate_fuzzy(alpha=args.alpha, world=args.world or "testing", minutes=args.minutes or 10.0,
+        minutes = 10.0 if args.minutes is None else args.minutes
+        metrics, path = evaluate_fuzzy(alpha=args.alpha, world=args.world or "testing", minutes=minutes,
                                        out=args.out or f"reports/fuzzy-alpha{args.alpha:g}")
     else:
         raise TorchGarlError("evaluate: give --run RUN, or --policy fuzzy [--alpha A]")
@@ -483,7 +515,15 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, not at exit: a closed pipe must raise inside this try
+        return code
+    except BrokenPipeError:  # stdout closed early (`... | head`): stop quietly, as other command-line tools do
+        try:  # Python's own flush of stdout at exit must not fail again
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):  # no real file descriptor (e.g. captured in tests)
+            pass
+        return 141  # 128 + SIGPIPE, as a tool killed by the closed pipe
     except TorchGarlError as exc:
         print(f"torch-garl {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -201,6 +201,15 @@ class TestConfig:
         check_positive(self, ["minutes"], prefix="test")
 
 
+SEED_MAX = 2**32 - 1  # NumPy's global generator takes seeds 0 .. 2**32 - 1
+
+
+def check_seed(seed: int, key: str = "seed") -> None:
+    """Raise :class:`ConfigError` unless ``seed`` is an integer in 0 .. 2**32 - 1 (what NumPy accepts)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+        raise ConfigError(f"{key}: expected an integer in 0 .. 2**32 - 1 ({SEED_MAX}), found {short_repr(seed)}")
+
+
 def check_positive(obj, names: list[str], prefix: str = "env") -> None:
     """Raise :class:`ConfigError` for the first of ``names`` that is not > 0."""
     for name in names:
@@ -301,7 +310,14 @@ def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
     try:
         return cls(**kwargs)
     except ConfigError as exc:
-        raise ConfigError(f"{doc.source + ': ' if doc is not None else ''}{exc}") from None
+        if doc is None:
+            raise
+        text = str(exc)
+        for name in kwargs:  # a check of one key ("seed: ...", "env.profile: ...") gets its file and line
+            dotted = format_key(key + (name,))
+            if text.startswith(dotted + ": "):
+                raise ConfigError(f"{doc.where(key + (name,))}: {text[len(dotted) + 2:]}") from None
+        raise ConfigError(f"{doc.source}: {text}") from None
 
 
 def to_dict(cfg) -> dict:
@@ -388,3 +404,6 @@ class RunConfig:
     dqn: DQNConfig = field(default_factory=DQNConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
     test: TestConfig = field(default_factory=TestConfig)
+
+    def __post_init__(self) -> None:
+        check_seed(self.seed)

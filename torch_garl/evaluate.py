@@ -4,6 +4,7 @@ from each of its start poses, without learning, and is scored."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from .config import RunConfig
+from .errors import ConfigError
 from .runs import RunDir, atomic_write_text
 
 __all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy"]
@@ -82,7 +84,8 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5) -> tupl
 
 def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None) -> tuple[dict, Path]:
     """Test the final policy of run directory ``run`` (SPEC §7); writes ``eval_<world>.json`` and the
-    trajectories ``eval_<world>.npz`` there. Returns (metrics, json path)."""
+    trajectories ``eval_<world>.npz`` there (``eval_<world>_<minutes>min.*`` for ``minutes`` other than
+    the config's ``test.minutes``). Returns (metrics, json path)."""
     from .export import read_policy_file
     from .learners.base import make_advice_blocks, make_learner_env
     from .som import load_som
@@ -101,18 +104,20 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
         policy = ActionTablePolicy(tensors["greedy"])
     som = load_som(rd.path / "som.pt") if (rd.path / "som.pt").exists() else load_som(cfg.som)
     world = world or cfg.test.world
-    minutes = minutes or cfg.test.minutes
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
+    minutes = cfg.test.minutes if minutes is None else minutes
+    other = None if minutes == cfg.test.minutes else minutes  # not the standard test: another file name
     env_probe = make_learner_env(cfg, som, make_advice_blocks(cfg), world=world)
     k = len(env_probe.base_env.world.start_poses)
     env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world)
     metrics, traj = test_policy(env, policy, minutes=minutes)
     metrics["run"] = str(rd.path)
-    name = Path(world).stem
     from .trajectory import save_trajectory
 
     # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
-    save_trajectory(rd.path / f"eval_{name}.npz", traj, {"world": world, "run": str(rd.path), "policy": "greedy"})
-    out = atomic_write_text(rd.eval_file(world), json.dumps(metrics, indent=2))
+    save_trajectory(rd.eval_file(world, other, ".npz"), traj, {"world": world, "run": str(rd.path), "policy": "greedy"})
+    out = atomic_write_text(rd.eval_file(world, other), json.dumps(metrics, indent=2))
     return metrics, out
 
 

@@ -8,6 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from .controllers import nearest_action
+from .errors import ConfigError
 
 __all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "GreedyPolicy", "BoltzmannPolicy", "PopulationPolicy",
            "boltzmann_probabilities"]
@@ -61,6 +62,8 @@ class ControllerPolicy(TensorDictModuleBase):
         super().__init__()
         self.controller = controller
         self.register_buffer("action_values", torch.as_tensor(action_values, dtype=torch.float32))
+        if not 0.0 <= perturb <= 1.0:  # NaN fails too
+            raise ConfigError(f"perturb: expected a probability in [0, 1], found {perturb}")
         self.perturb = float(perturb)
         self.burst = (int(burst[0]), int(burst[1]))
         self.generator = torch.Generator().manual_seed(seed)

@@ -5,12 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from .config import RunConfig
-from .errors import RunDirError
+from .errors import CheckpointError, RunDirError
 from .learners import learner_class
+from .learners.base import make_advice_blocks
 from .runs import RunDir
+from .sim.world import load_world
 from .som import load_som, save_som
 
-__all__ = ["train", "resume"]
+__all__ = ["train", "resume", "resume_status"]
 
 
 def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
@@ -18,6 +20,15 @@ def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
     import dataclasses
 
     return dataclasses.replace(cfg, som=str(rd.path / "som.pt"))
+
+
+def _check_inputs(cfg: RunConfig) -> None:
+    """Read every file the run will read (its SOM, both worlds, the advice blocks) before its directory
+    is made, so that a bad one is an error that leaves nothing behind to block the retry."""
+    load_som(cfg.som)
+    for world in (cfg.env.world, cfg.test.world):
+        load_world(world, robot_radius=cfg.env.robot_radius)
+    make_advice_blocks(cfg)
 
 
 def _save_run_som(cfg: RunConfig, rd: RunDir) -> None:
@@ -33,6 +44,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None) -> dict:
     rd = RunDir(out)
     if rd.exists():
         raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} or choose another --out")
+    _check_inputs(cfg)
     with rd:
         if rd.exists():  # another process made it a run while this one waited for the lock
             raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} "
@@ -44,13 +56,31 @@ def train(cfg: RunConfig, out: str | Path, progress=None) -> dict:
         return learner.run()
 
 
-def resume(out: str | Path, progress=None) -> dict:
-    """Continue the run in ``out`` from its last checkpoint; ends where an uninterrupted run would."""
+def resume_status(out: str | Path) -> dict | None:
+    """The summary of run ``out`` if it has finished (there is nothing to resume), else None (it can be
+    resumed). A run that stopped (Ctrl-C, SIGTERM) wrote its checkpoint before its summary: if that
+    checkpoint is gone the run cannot go on where it stopped, a :class:`CheckpointError` naming it."""
     rd = RunDir(out)
+    rd.read_config()  # not a run directory: a RunDirError
+    summary = rd.read_summary()
+    if summary is not None and not summary.get("stopped"):
+        return summary
+    if summary is not None and not rd.checkpoint_file.exists():
+        raise CheckpointError(f"{rd.checkpoint_file}: missing: the run stopped at step {summary.get('steps')} and "
+                              f"saved its checkpoint there, which is gone, so it cannot be resumed; train it again "
+                              f"into a new --out")
+    return None
+
+
+def resume(out: str | Path, progress=None) -> dict:
+    """Continue the run in ``out`` from its last checkpoint; ends where an uninterrupted run would.
+    A finished run returns its summary (see :func:`resume_status`)."""
+    rd = RunDir(out)
+    rd.read_config()  # before taking the lock, which would create a missing directory
     with rd:
         cfg = rd.read_config()
-        summary = rd.read_summary()
-        if summary is not None and not summary.get("stopped"):
+        summary = resume_status(out)
+        if summary is not None:
             return summary  # finished already
         if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
             _save_run_som(cfg, rd)

@@ -10,7 +10,7 @@ import torch
 
 from .errors import DatasetError
 
-__all__ = ["record", "save_trajectory", "load_trajectory", "TRAJECTORY_KEYS"]
+__all__ = ["record", "save_trajectory", "load_trajectory", "check_trajectory_path", "TRAJECTORY_KEYS"]
 
 # per-step arrays: [T, ...] for a single robot; [B, T, ...] for a batch
 TRAJECTORY_KEYS = ("pose", "next_pose", "sonar", "action", "omega", "reward", "failure", "bumper")
@@ -43,10 +43,20 @@ def record(env, policy, steps: int) -> dict[str, np.ndarray]:
     }
 
 
+def check_trajectory_path(path: str | Path) -> Path:
+    """``path`` if it names an ``.npz`` file (the one format a trajectory is written in), else a :class:`DatasetError`."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise DatasetError(f"{path}: a trajectory is written as an .npz archive; name the file *.npz "
+                           f"(found the suffix {path.suffix or 'none'!r})")
+    return path
+
+
 def save_trajectory(path: str | Path, traj: dict[str, np.ndarray], meta: dict) -> Path:
     """Write ``traj`` and JSON ``meta`` (world, profile, seed, policy, ...) to ``path`` (.npz), atomically."""
     from .runs import atomic_write
 
+    check_trajectory_path(path)
     text = json.dumps(meta)
     return atomic_write(Path(path), lambda fh: np.savez_compressed(fh, meta=np.array(text), **traj))
 
