@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -183,7 +184,8 @@ def _training_result(rd: RunDir, visits: dict | None) -> dict:
 def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
                  profile: str | None = None, compare_training: bool = True) -> tuple[dict, Path]:
     """Test the final policy of run directory ``run`` (SPEC §7); writes ``eval_<world>.json`` and the
-    trajectories ``eval_<world>.npz`` there. Returns (metrics, json path).
+    trajectories ``eval_<world>.npz`` there (``eval_<world>_<minutes>min.*`` for ``minutes`` other than
+    the config's ``test.minutes``). Returns (metrics, json path).
 
     ``profile`` (``"ideal"`` or ``"noisy"``) replaces the run's sonar profile for the test. The metrics
     carry ``training``: the run's own result (converged, learning time, states visited in training)
@@ -208,7 +210,10 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     record = read_visits(rd.path)
     visits = record["visits"] if record is not None and len(record["visits"]) == som.n_states else None
     world = world or cfg.test.world
-    minutes = minutes or cfg.test.minutes
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
+    minutes = cfg.test.minutes if minutes is None else minutes
+    other = None if minutes == cfg.test.minutes else minutes  # not the standard test: another file name
 
     def run_test(world_name: str) -> tuple[dict, dict]:
         k = len(load_world(world_name).start_poses)
@@ -222,11 +227,10 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
         train_metrics, _ = run_test(cfg.env.world)
         metrics["training_world"] = {k: train_metrics[k] for k in ("world", "failures_per_10min", *_DIAGNOSTICS)
                                      if k in train_metrics}
-    name = Path(world).stem
     # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
-    save_trajectory(rd.path / f"eval_{name}.npz", traj,
+    save_trajectory(rd.eval_file(world, other, ".npz"), traj,
                     {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
-    out = atomic_write_text(rd.eval_file(world), json.dumps(metrics, indent=2))
+    out = atomic_write_text(rd.eval_file(world, other), json.dumps(metrics, indent=2))
     return metrics, out
 
 
