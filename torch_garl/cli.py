@@ -1,4 +1,4 @@
-"""The ``torch-garl`` command line: thin subcommands over the library."""
+"""The torch-garl command line: thin subcommands over the library."""
 
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def cmd_drive(args) -> int:
     if args.png:
         from .render import render_png
 
-        render_png(args.png, env.world, [traj], title=f"{args.world}: {args.policy} policy, {args.steps} steps",
+        render_png(args.png, env.world, [traj], title=f"{env.world.name}: {args.policy} policy, {args.steps} steps",
                    sonar=env.sim_config.sonar)
         print(f"rendered -> {args.png}")
     return 0
@@ -71,19 +71,21 @@ def cmd_render(args) -> int:
     from .sim.world import load_world
     from .trajectory import load_trajectory
 
-    trajectories, title = [], None
+    trajectories, title = [], None  # titles name the run or the policy, never a path of this machine
     world_name = args.world
     if args.run:
         from .evaluate import evaluate_run
         from .runs import RunDir
 
-        world_name = world_name or RunDir(args.run).read_config().test.world
+        cfg = RunDir(args.run).read_config()
+        world_name = world_name or cfg.test.world
         npz = RunDir(args.run).path / f"eval_{Path(world_name).stem}.npz"
         if not npz.exists():
             evaluate_run(args.run, world=world_name)
         traj, _ = load_trajectory(npz)
         trajectories = [{k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0])]
-        title = f"{args.run}: greedy policy in {world_name}, {traj['pose'].shape[1]} steps per start pose"
+        title = (f"run {Path(args.run).resolve().name} ({cfg.learner}, seed {cfg.seed}): greedy policy in "
+                 f"{{world}}, {traj['pose'].shape[1]} steps per start pose")
     elif args.trajectory:
         traj, meta = load_trajectory(args.trajectory)
         world_name = world_name or meta.get("world")
@@ -91,11 +93,12 @@ def cmd_render(args) -> int:
             trajectories.extend({k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0]))
         else:
             trajectories.append(traj)
-        title = f"{world_name}: {meta.get('policy', 'trajectory')} ({traj['pose'].shape[-2]} steps)"
+        title = f"{{world}}: {meta.get('policy', 'trajectory')} policy ({traj['pose'].shape[-2]} steps)"
     if not world_name:
         raise TorchGarlError("render: give --world NAME or a --trajectory that names its world")
     world = load_world(world_name)
-    out = render_png(args.out, world, trajectories, title=title, sonar=SimConfig().sonar)
+    out = render_png(args.out, world, trajectories, title=title and title.replace("{world}", world.name),
+                     sonar=SimConfig().sonar)
     print(f"rendered {world.name} -> {out}")
     return 0
 
@@ -239,6 +242,8 @@ def cmd_train(args) -> int:
     if args.resume:
         from .runs import RunDir
 
+        if args.overwrite:
+            raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
         cfg = RunDir(args.resume).read_config()
         bar = _Bar(cfg) if not args.no_progress else None
         try:
@@ -253,7 +258,7 @@ def cmd_train(args) -> int:
         cfg = load_config(RunConfig, args.config, args.overrides) if args.config else apply_overrides(RunConfig(), args.overrides)
         bar = _Bar(cfg) if not args.no_progress else None
         try:
-            summary = train(cfg, args.out, progress=bar)
+            summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite)
         finally:
             if bar:
                 bar.close()
@@ -283,6 +288,36 @@ def cmd_evaluate(args) -> int:
     width = max(len(k) for k, _ in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
     print(f"-> {path}")
+    return 0
+
+
+def _yaml_value(value) -> str:
+    import yaml
+
+    return yaml.safe_dump(value, default_flow_style=True, width=10**6).strip().removesuffix("\n...").strip()
+
+
+def cmd_config_show(args) -> int:
+    from .config import RunConfig, config_path, describe_config, load_config
+    from .som import SomConfig
+
+    path = config_path(args.name)
+    if path.stem == "fuzzy" or path.parent.name == "rings":  # rule files and ring descriptions: no typed schema
+        print(f"# {args.name}: {path} (read by {'torch_garl.advice.load_fuzzy_config' if path.stem == 'fuzzy' else 'torch_garl.data: a ring description'}); its comments document its keys")
+        print(path.read_text(), end="")
+        return 0
+    schema = SomConfig if path.stem == "som" else RunConfig
+    rows = describe_config(load_config(schema, path))
+    sections = {k.rsplit(".", 1)[0] for k, *_ in rows if "." in k}
+    print(f"# {args.name}: {path} over {schema.__module__}.{schema.__qualname__}: each key with its value in this "
+          f"file, its comment, and the built-in default where the file differs")
+    for key, value, default, comment in rows:
+        indent, name = "  " * key.count("."), key.rsplit(".", 1)[-1]
+        if key in sections:
+            print(f"{indent}{name}:  # {comment}")
+            continue
+        note = comment + (f" (default: {_yaml_value(default)})" if value != default else "")
+        print(f"{indent}{name}: {_yaml_value(value)}" + (f"  # {note.strip()}" if note.strip() else ""))
     return 0
 
 
@@ -328,6 +363,11 @@ def cmd_export(args) -> int:
     return 0
 
 
+PROFILE_HELP = ("sonar realism: noisy (default) = specular loss beyond 40 deg incidence, 1%% noise, 1-inch steps, "
+                "2%% max-range outliers; ideal = exact geometry")
+BACKEND_HELP = "run the jobs in local processes (default) or on Ray (pip install 'torch_garl[ray]')"
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -340,11 +380,18 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torch-garl", description=__doc__)
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="torch-garl", description="Fast robot learning by GA + RL (Rodriguez et al. 2007) on PyTorch and "
+        "TorchRL: a simulated Nomad 200 learns to follow the wall on its right. Each subcommand has its own --help.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("worlds", help="list the shipped worlds")
+    p = sub.add_parser("worlds", help="list the shipped worlds (envs/*.yaml): segments, start poses, description",
+                       description="List the worlds shipped with torch_garl: name, wall segments, start poses and "
+                                   "description. Any command's --world takes one of these names or a world YAML path.")
     p.set_defaults(func=cmd_worlds)
 
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
@@ -355,8 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perturb", type=float, default=0.0, help="wall policy: probability of a random action")
     p.add_argument("--alpha", type=float, default=1.0, help="fuzzy policy: the advice gain (1.0 advice1, 1.7 advice2)")
     p.add_argument("--fuzzy", help="fuzzy policy: rule file (default: the shipped configs/fuzzy.yaml)")
-    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy", help=PROFILE_HELP)
+    p.add_argument("--seed", type=int, default=0, help="seeds the sonar noise and the random actions (default: 0)")
     p.add_argument("--out", required=True, help="trajectory file (.npz)")
     p.add_argument("--png", help="also render the drive to this PNG")
     p.set_defaults(func=cmd_drive)
@@ -371,6 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="run a learner (TTD, GA + RL, ...) from a config into a run directory")
     p.add_argument("--config", help="YAML config (e.g. configs/ttd.yaml or just ttd); default: built-in defaults")
     p.add_argument("--out", help="new run directory, e.g. runs/ttd-0")
+    p.add_argument("--overwrite", action="store_true",
+                   help="if --out already holds a run, delete it and train again (a run still writing there is "
+                        "refused); without it such a directory is refused")
     p.add_argument("--resume", metavar="RUN", help="continue a stopped run from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
@@ -386,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "refused, naming the keys that differ: use another --out or delete it)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
-    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
     p.set_defaults(func=cmd_compare)
@@ -404,7 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--advice-seeds", type=int, help="seeds of each advice variant (default 10)")
     p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")
-    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)
 
@@ -426,17 +476,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
-    p.add_argument("--world", default="training")
+    p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
     p.add_argument("--steps", type=_positive_int, default=20000, help="readings to record (default: 20000)")
     p.add_argument("--robots", type=int, default=16, help="robots driven side by side (default: 16)")
     p.add_argument("--perturb", type=float, default=0.05,
                    help="probability per step of starting a burst of random actions (default: 0.05)")
     p.add_argument("--burst", type=int, nargs=2, default=[3, 8], metavar=("MIN", "MAX"),
                    help="burst length in steps (default: 3 8)")
-    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy", help=PROFILE_HELP)
+    p.add_argument("--seed", type=int, default=0, help="seeds the sonar noise and the perturbations (default: 0)")
     p.add_argument("--out", required=True, help="dataset file: .npz, or .csv with a header")
     p.set_defaults(func=cmd_collect_sonar)
+
+    config = sub.add_parser("config", help="show a config's keys, values, defaults and comments")
+    config_sub = config.add_subparsers(dest="config_command", required=True)
+    p = config_sub.add_parser("show", help="print a config's keys with their values, defaults and comments",
+                              description="Print every key of a config (a shipped name such as ga_rl, ttd, som, or "
+                                          "a YAML path) as YAML: its value there, its comment from the typed schema "
+                                          "(torch_garl/config.py), and the built-in default where the file differs. "
+                                          "Any key can be overridden on the command line: key=value.")
+    p.add_argument("name", help="config name (ttd, ga_rl, ga_rl_advice1, ga_rl_advice2, dqn, som) or YAML path")
+    p.set_defaults(func=cmd_config_show)
 
     som = sub.add_parser("som", help="train, evaluate and plot the two-layer Kohonen state mapper")
     som_sub = som.add_subparsers(dest="som_command", required=True)
@@ -465,8 +525,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_som_plot)
 
     p = som_sub.add_parser("build-default", help="rebuild the shipped default SOM from simulator data")
-    p.add_argument("--steps", type=_positive_int, default=20000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=_positive_int, default=20000,
+                   help="sonar readings collected in the training world to train it on (default: 20000, as shipped)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds the data collection and the SOM training (default: 0, as shipped)")
     p.add_argument("--out", help="output (default: the package's assets/default_som.pt)")
     p.set_defaults(func=cmd_som_build_default)
     return parser

@@ -37,6 +37,8 @@ __all__ = [
     "apply_overrides",
     "config_path",
     "available_configs",
+    "field_comments",
+    "describe_config",
 ]
 
 
@@ -388,3 +390,55 @@ class RunConfig:
     dqn: DQNConfig = field(default_factory=DQNConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
     test: TestConfig = field(default_factory=TestConfig)
+
+
+# ----------------------------------------------------------------------------------------- description
+
+
+def field_comments(cls) -> dict[str, str]:
+    """The one-line comment of each field of dataclass ``cls``, read from its source (``name: type =
+    default  # comment``, continued by comment-only lines below it); {} where the source is missing."""
+    import inspect
+
+    try:
+        lines = inspect.getsource(cls).splitlines()
+    except (OSError, TypeError):
+        return {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    comments: dict[str, str] = {}
+    last = None
+    for line in lines:
+        m = re.match(r"\s+(\w+)\s*:[^#]*?(?:#\s?(.*))?$", line)
+        if m and m.group(1) in names:
+            last = m.group(1)
+            comments[last] = (m.group(2) or "").strip()
+            continue
+        m = re.match(r"\s+#\s?(.*)$", line)
+        if m and last is not None:
+            comments[last] = f"{comments[last]} {m.group(1).strip()}".strip()
+        else:
+            last = None
+    return comments
+
+
+def describe_config(cfg) -> list[tuple[str, Any, Any, str]]:
+    """Rows ``(dotted key, value, default, comment)`` of the (nested) dataclass config ``cfg``, in
+    field order; a section gives one row (key, None, None, its docstring's first line) before its keys."""
+    rows: list[tuple[str, Any, Any, str]] = []
+
+    def walk(obj, prefix: str) -> None:
+        cls = type(obj)
+        default = cls()
+        comments = field_comments(cls)
+        for f in dataclasses.fields(cls):
+            value = getattr(obj, f.name)
+            key = f"{prefix}{f.name}"
+            if dataclasses.is_dataclass(value):
+                doc = (type(value).__doc__ or "").strip().splitlines()
+                rows.append((key, None, None, doc[0] if doc else ""))
+                walk(value, key + ".")
+            else:
+                rows.append((key, value, getattr(default, f.name), comments.get(f.name, "")))
+
+    walk(cfg, "")
+    return rows

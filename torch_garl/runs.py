@@ -9,7 +9,9 @@ Layout of ``runs/NAME``::
     policy.pt          the final greedy policy (see torch_garl.export)
     summary.json       converged, learning time (simulated minutes), steps, wall seconds, ...
     run.lock           host and process id of the run writing here (a second run is refused)
-    .run.lock.guard    an empty file whose flock serialises taking and releasing run.lock
+
+While a process takes or releases run.lock it holds the flock of an empty ``.run.lock.guard`` beside
+it, and removes that file before letting go, so a finished run leaves no guard behind.
 
 Every file is written atomically (a temporary file in the same directory, fsync, then ``os.replace``),
 so a run killed at any moment leaves either the old or the new version of each file, never half of one.
@@ -173,19 +175,31 @@ class RunDir:
         except ImportError:  # not POSIX
             yield
             return
-        try:
-            fd = os.open(self._guard_file, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError:
-            yield
-            return
-        try:
+        for _ in range(100):
+            try:
+                fd = os.open(self._guard_file, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError:
+                yield
+                return
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX)
             except OSError:  # a filesystem without flock
+                break
+            try:  # the holder before us may have removed the file: then our flock guards nothing
+                if os.stat(self._guard_file).st_ino == os.fstat(fd).st_ino:
+                    break
+            except FileNotFoundError:
                 pass
+            os.close(fd)
+        else:
+            fd = None  # the guard keeps vanishing: go on unguarded (taking the lock is atomic anyway)
+        try:
             yield
         finally:
-            os.close(fd)  # releases the flock
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.unlink(self._guard_file)  # still holding the flock: a waiter sees it gone and retries
+                os.close(fd)  # releases the flock
 
     def _read_lock(self) -> tuple[str, int] | None:
         try:
@@ -239,13 +253,36 @@ class RunDir:
                 tmp.unlink(missing_ok=True)
 
     def release(self) -> None:
-        """Drop the lock if this process holds it."""
+        """Drop the lock if this process holds it, and the empty folders the loggers made."""
         try:
             with self._guarded():
                 if self._read_lock() == (_this_host(), os.getpid()):
+                    self._remove_empty_logger_dirs()
                     self.lock_file.unlink()
         except OSError:
             pass
+
+    def _remove_empty_logger_dirs(self) -> None:
+        """TorchRL's CSVLogger creates metrics/videos and metrics/texts whether or not anything is logged
+        there: remove them (and metrics/ itself) where they stayed empty."""
+        metrics = self.path / "metrics"
+        for d in (metrics / "videos", metrics / "texts", metrics):
+            with contextlib.suppress(OSError):  # not there, or not empty
+                d.rmdir()
+
+    def clear(self) -> None:
+        """Delete everything in the run directory but its lock (for ``train --overwrite``); call it
+        only while holding the lock (:meth:`acquire`)."""
+        import shutil
+
+        keep = {self.lock_file.name, self._guard_file.name}
+        for entry in self.path.iterdir():
+            if entry.name in keep:
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
 
     def __enter__(self) -> "RunDir":
         self.acquire()

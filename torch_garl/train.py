@@ -24,19 +24,29 @@ def _save_run_som(cfg: RunConfig, rd: RunDir) -> None:
     save_som(load_som(cfg.som), rd.path / "som.pt", meta={"source": cfg.som})
 
 
-def train(cfg: RunConfig, out: str | Path, progress=None) -> dict:
+def _already_a_run(rd: RunDir) -> RunDirError:
+    return RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path}, replace it with "
+                       f"--overwrite, or choose another --out")
+
+
+def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = False) -> dict:
     """Run ``cfg`` into the new run directory ``out``; returns the summary (also in summary.json).
+
+    A directory that already holds a run is refused, unless ``overwrite``: then, once its lock is
+    taken (a run still writing there is refused), everything in it is deleted first. A directory
+    that holds no run (no config.yaml) is never emptied.
 
     The run's SOM copy (som.pt) is written before its config.yaml: a directory counts as a run once
     config.yaml exists (:meth:`RunDir.exists`), so a run killed at any moment is either no run yet
     (train it again) or one that :func:`resume` can continue."""
     rd = RunDir(out)
-    if rd.exists():
-        raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} or choose another --out")
+    if rd.exists() and not overwrite:
+        raise _already_a_run(rd)
     with rd:
-        if rd.exists():  # another process made it a run while this one waited for the lock
-            raise RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path} "
-                              f"or choose another --out")
+        if rd.exists():  # (another process may have made it a run while this one waited for the lock)
+            if not overwrite:
+                raise _already_a_run(rd)
+            rd.clear()
         _save_run_som(cfg, rd)
         rd.write_config(cfg)
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)

@@ -1,0 +1,75 @@
+"""The command line explains itself: --version, help text on every option, `config show`."""
+
+import argparse
+
+import pytest
+import yaml
+
+import torch_garl
+from torch_garl.cli import build_parser, main
+from torch_garl.config import RunConfig, describe_config, field_comments, from_dict, load_config
+from torch_garl.som import SomConfig
+
+
+def test_version_prints_the_package_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"torch-garl {torch_garl.__version__}"
+
+
+def _parsers(parser: argparse.ArgumentParser, path=("torch-garl",)):
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*path, name))
+
+
+def test_every_option_and_subcommand_has_help_text():
+    parser = build_parser()
+    assert "`" not in (parser.description or ""), "RST backticks in the top-level description"
+    missing = []
+    for path, p in _parsers(parser):
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                missing += [f"{' '.join(path)} {c.dest}" for c in action._choices_actions if not c.help]
+            elif not action.help:
+                missing.append(f"{' '.join(path)} {'/'.join(action.option_strings) or action.dest}")
+    assert not missing, missing
+
+
+def test_config_show_prints_every_key_with_its_comment_and_the_default(capsys):
+    assert main(["config", "show", "ga_rl"]) == 0
+    out = capsys.readouterr().out
+    # each key once, with the schema's comment; a value that differs from the built-in default says so
+    assert "learner: ga_rl  # which learning loop (default: ttd)" in out
+    assert "  patience: 5  # ... or once the best fitness has not improved" in out
+    assert "ttd:  # TTD(λ, m)" in out
+    # the printout is itself a config: it reads back into the same RunConfig
+    assert from_dict(RunConfig, yaml.safe_load(out)) == load_config(RunConfig, "ga_rl")
+    rows = describe_config(RunConfig())
+    keys = [k for k, *_ in rows]
+    assert len(keys) == len(set(keys)) and "ga.solve_steps" in keys and "env.failure_k" in keys
+
+
+def test_config_show_reads_the_som_config_over_its_own_schema(capsys):
+    assert main(["config", "show", "som"]) == 0
+    out = capsys.readouterr().out
+    assert from_dict(SomConfig, yaml.safe_load(out)) == load_config(SomConfig, "som")
+    assert "layer2_rows: 20  # layer 2: rows x cols = the number of RL states (220)" in out
+
+
+def test_config_show_of_an_unknown_config_is_one_line_and_exit_2(capsys):
+    assert main(["config", "show", "no_such_config"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "shipped configs" in err
+
+
+def test_every_field_of_the_schema_has_a_comment_or_a_self_explaining_name():
+    # fields left without a comment continue the line above them (q_high after q_low, ...)
+    for cls in (RunConfig, SomConfig):
+        for key, value, default, comment in describe_config(cls()):
+            if value is None:  # a section: its docstring
+                assert comment, key
+    assert field_comments(RunConfig)["seed"].startswith("seeds everything")
