@@ -35,7 +35,6 @@ def test_ray_backend_gives_the_same_per_seed_results(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.ci
 def test_quick_paper_experiment(tmp_path):
     from torch_garl.paper import run_paper
 

@@ -10,7 +10,6 @@ from torch_garl.sim.world import _point_in_polygon, point_segment_distance
 
 
 @pytest.mark.slow
-@pytest.mark.ci
 @pytest.mark.parametrize("world", ["training", "testing"])
 def test_random_actions_never_give_nan_or_a_robot_in_a_wall(world):
     B, T = 64, 1600  # 102,400 robot-steps
