@@ -1,11 +1,11 @@
 # The baseline a user would pick today: TorchRL's stock DQN on the raw sonar, under the TTD learner's
-# protocol (same env, reward, failures, restarts, greedy trials and convergence test; SPEC §3, §7).
+# protocol (same env, reward, failures, restarts, greedy trials and convergence test; protocol §3, §7).
 learner: dqn
 seed: 0
 som: default                # the SOM shipped with torch_garl (torch-garl som build-default)
 env:
   world: training
-  profile: noisy            # SPEC §1: learning and testing use the noisy sonar
+  profile: noisy            # protocol §1: learning and testing use the noisy sonar
 dqn:
   hidden: [64, 64]
   lr: 0.001

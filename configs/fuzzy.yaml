@@ -1,4 +1,4 @@
-# The fuzzy controller of the support module (SPEC §6, paper §5.3), read by
+# The fuzzy controller of the support module (protocol §6, paper §5.3), read by
 # torch_garl.advice.load_fuzzy_config and used by FuzzyController / make_advice.
 #
 # Zero-order Sugeno: a rule fires with the minimum of its antecedents' memberships (a variable a
@@ -12,7 +12,7 @@
 description: right-wall following at D* = 0.5 m and 0.1524 m/s (Rodriguez et al. 2007, Fig. 4)
 target: 0.5        # D* (m), measured from the sonar ring like the reward's d_right (= sonar 12 on a parallel wall)
 no_echo: 2.5       # m; sonar 11 or 13 reading this or more: no wall line (fallback: nearest right echo, angle 0)
-cone_deg: 25.0     # sonar beam width (SPEC §1), used to place the echo points of sonars 11 and 13
+cone_deg: 25.0     # sonar beam width (protocol §1), used to place the echo points of sonars 11 and 13
 
 inputs:
   incr_threshold:  # m: d_lat - D*; < 0 too close, > 0 too far

@@ -1,4 +1,4 @@
-# GA + RL (paper §2-4, §5.2; SPEC §5): greedy policy until a local problem, a GA of whole policies
+# GA + RL (paper §2-4, §5.2; protocol §5): greedy policy until a local problem, a GA of whole policies
 # solves it from the common start pose, every step feeds TTD(lambda, m).
 learner: ga_rl
 seed: 0

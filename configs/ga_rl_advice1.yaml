@@ -1,4 +1,4 @@
-# GA + RL with the support module (paper §3.2, §4.1, §5.3; SPEC §6): one advice block,
+# GA + RL with the support module (paper §3.2, §4.1, §5.3; protocol §6): one advice block,
 # advice1 = 1.0 x theta_fuzzy, adds an action to A*; random chromosomes take it with probability P_SM(s).
 learner: ga_rl
 seed: 0

@@ -1,10 +1,10 @@
-# The TTD(lambda, m) baseline with Boltzmann exploration (paper §5.1, SPEC §4, §5, §7).
+# The TTD(lambda, m) baseline with Boltzmann exploration (paper §5.1, protocol §4, §5, §7).
 learner: ttd
 seed: 0
 som: default                # the SOM shipped with torch_garl (torch-garl som build-default)
 env:
   world: training
-  profile: noisy            # SPEC §1: learning and testing use the noisy sonar
+  profile: noisy            # protocol §1: learning and testing use the noisy sonar
 ttd:
   beta: 0.35
   lmbda: 0.8

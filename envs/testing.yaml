@@ -1,6 +1,6 @@
 name: testing
 description: >
-  The world where learned controllers are judged (SPEC §1, §7), unlike the training world: a curved
+  The world where learned controllers are judged (protocol §1, §7), unlike the training world: a curved
   wall (a quarter circle of radius 3 m in 9 segments), an acute 53-degree wedge in the top wall
   (two convex corners around an acute concave one), a 1.0 m wide recess in the left wall, and two
   free-standing obstacles (a square pillar and a round one) near the walls.

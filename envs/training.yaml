@@ -1,6 +1,6 @@
 name: training
 description: >
-  The world where learning happens (SPEC §1). A 10 m x 7 m room with an L-shaped notch and a 1 m
+  The world where learning happens (protocol §1). A 10 m x 7 m room with an L-shaped notch and a 1 m
   thick partition rising 4.5 m from the bottom wall (a 2.5 m doorway between it and the top wall):
   three convex corners, where the wall turns away, each chamfered (the wall turns 90 degrees in two
   45-degree steps, 0.3 m apart); a shallow 0.8 m wide recess in the left wall (a gap in the wall the

@@ -1,4 +1,4 @@
-"""The support module's fuzzy controller and advice blocks (SPEC §6, paper §5.3)."""
+"""The support module's fuzzy controller and advice blocks (protocol §6, paper §5.3)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The test of a final policy (SPEC §7, issue 13): every robot starts at its world's start pose, the
+"""The test of a final policy (protocol §7, issue 13): every robot starts at its world's start pose, the
 per-pose rows belong to those poses, and the diagnostics that tell a trap from a bad controller."""
 
 import json

@@ -1,4 +1,4 @@
-"""The GA operators of paper §4 / SPEC §5 on crafted Q-tables, the population's composition, and
+"""The GA operators of paper §4 / protocol §5 on crafted Q-tables, the population's composition, and
 batched chromosome evaluation."""
 
 

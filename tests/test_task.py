@@ -1,4 +1,4 @@
-"""The task of SPEC §3: reinforcement, failure after k negatives or a contact, the restart pose."""
+"""The task of protocol §3: reinforcement, failure after k negatives or a contact, the restart pose."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""TTD(λ, m) as specified by Table 1 and SPEC §4: hand-computed windows, λ = 0, the flush, the two
+"""TTD(λ, m) as specified by Table 1 and protocol §4: hand-computed windows, λ = 0, the flush, the two
 ways in, and learning a 5-state chain."""
 
 import pytest

@@ -1,4 +1,4 @@
-"""The support module's prior knowledge (SPEC §6, paper §5.3): a small fuzzy wall-following
+"""The support module's prior knowledge (protocol §6, paper §5.3): a small fuzzy wall-following
 controller, read from ``configs/fuzzy.yaml``, and the advice blocks built on it.
 
 * :func:`estimate_inputs` turns sonar [..., 16] into the controller's three inputs: INCR_THRESHOLD
@@ -49,7 +49,7 @@ __all__ = [
 INPUTS = ("incr_threshold", "angle", "dist_front")
 """The input linguistic variables, in the order :func:`estimate_inputs` returns them."""
 
-MOUNT_RADIUS = 0.2305  # m, transducers from the robot centre (SPEC §1)
+MOUNT_RADIUS = 0.2305  # m, transducers from the robot centre (protocol §1)
 _RIGHT_BACK, _RIGHT, _RIGHT_FRONT = 11, 12, 13  # sonars at -112.5, -90, -67.5 deg
 _FRONT = (15, 0, 1)
 

@@ -1,10 +1,10 @@
 """The baseline a user would pick today: TorchRL's stock DQN on the raw sonar (no SOM).
 
 :class:`DQNLearner` learns the same task as the tabular learners, in the same env (same reward,
-failures and restarts, SPEC §3), with the same convergence test and learning-time count (SPEC §7):
+failures and restarts, protocol §3), with the same convergence test and learning-time count (protocol §7):
 
 * the Q-network is :class:`SonarQNet`: the 16 sonar readings, clipped to the SOM's pre-processing
-  range (``[0.15, 2.0]`` m by default, SPEC §2) and scaled to [0, 1], then a ``torchrl.modules.MLP``
+  range (``[0.15, 2.0]`` m by default, protocol §2) and scaled to [0, 1], then a ``torchrl.modules.MLP``
   (``dqn.hidden``, ReLU) to one Q-value per action of A*; it reads only ``sonar`` — the SOM's
   ``state`` that the env also carries is ignored;
 * the actor is a ``torchrl.modules.QValueActor``; exploration an ``EGreedyModule`` whose ε decays
@@ -98,7 +98,7 @@ class DQNLearner(GreedyTrials, Learner):
         d = cfg.dqn
         base = self.env.base_env
         self.n_sonars = int(base.observation_spec["sonar"].shape[-1])
-        self.clip = (float(self.som.clip[0]), float(self.som.clip[1]))  # the SOM's pre-processing (SPEC §2)
+        self.clip = (float(self.som.clip[0]), float(self.som.clip[1]))  # the SOM's pre-processing (protocol §2)
         self.action_spec = self.env.action_spec
         self.net = SonarQNet(self.n_sonars, self.n_actions, d.hidden, self.clip)
         self.actor = QValueActor(self.net, in_keys=["sonar"], spec=self.action_spec)

@@ -559,7 +559,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)
 
-    p = sub.add_parser("evaluate", help="test a run's final policy (SPEC §7), or the fuzzy controller alone")
+    p = sub.add_parser("evaluate", help="test a run's final policy (protocol §7), or the fuzzy controller alone")
     p.add_argument("--run", help="run directory")
     p.add_argument("--policy", choices=["fuzzy"], help="instead of a run: the fuzzy controller alone")
     p.add_argument("--alpha", type=float, default=1.0, help="with --policy fuzzy: the advice gain")

@@ -1,4 +1,4 @@
-"""Sonar data collection (SPEC §2, §8): the scripted wall follower, with bursts of random actions,
+"""Sonar data collection (protocol §2, §8): the scripted wall follower, with bursts of random actions,
 drives robots close to the walls of a world and every reading is kept with its pose."""
 
 from __future__ import annotations

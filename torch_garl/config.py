@@ -44,7 +44,7 @@ __all__ = [
 
 @dataclass
 class EnvConfig:
-    """The simulated Nomad 200 and the task (SPEC §1, §3)."""
+    """The simulated Nomad 200 and the task (protocol §1, §3)."""
 
     world: str = "training"  # world name (envs/NAME.yaml) or path to a world YAML file
     profile: Literal["ideal", "noisy"] = "noisy"  # sonar realism: noisy = specular loss, noise, 1-inch steps, outliers
@@ -116,7 +116,7 @@ class TTDConfig:
 
 @dataclass
 class BoltzmannConfig:
-    """Boltzmann exploration with a temperature per state (paper Eq. 4, SPEC §5)."""
+    """Boltzmann exploration with a temperature per state (paper Eq. 4, protocol §5)."""
 
     t0: float = 1.0  # initial temperature of every state
     decay: float = 0.999  # T(s) <- decay * T(s) at each visit of s
@@ -129,7 +129,7 @@ class BoltzmannConfig:
 
 @dataclass
 class ConvergenceConfig:
-    """Convergence and the step budget (SPEC §7)."""
+    """Convergence and the step budget (protocol §7)."""
 
     window: int = 2000  # converged when the greedy policy runs this many steps (10 min) with no failure
     test_every: int = 10  # TTD: a greedy trial after every test_every-th failure
@@ -144,7 +144,7 @@ _IMPORT_PATH = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z
 
 @dataclass
 class AdviceConfig:
-    """The support module (SPEC §6): one advice block per alpha, each alpha x theta_fuzzy."""
+    """The support module (protocol §6): one advice block per alpha, each alpha x theta_fuzzy."""
 
     alphas: list[float] = field(default_factory=list)  # [] = no advice; [1.0] = advice1; [1.7] = advice2
     fuzzy: str = ""  # fuzzy rule file ("" = the shipped configs/fuzzy.yaml)
@@ -198,7 +198,7 @@ class LoggingConfig:
 
 @dataclass
 class TestConfig:
-    """The test of a final policy (SPEC §7): greedy, no learning, from every start pose."""
+    """The test of a final policy (protocol §7): greedy, no learning, from every start pose."""
 
     world: str = "testing"  # world name or path
     minutes: float = 10.0  # simulated minutes from each start pose

@@ -1,4 +1,4 @@
-"""Sonar datasets (SPEC §8): CSV, ``.npz`` and ``.pt`` tables of range readings, and ring
+"""Sonar datasets (protocol §8): CSV, ``.npz`` and ``.pt`` tables of range readings, and ring
 descriptions that map any robot's sonar ring onto the 16-sonar Nomad 200 layout.
 
 A ring description (YAML) says how the source ring is laid out::

@@ -1,4 +1,4 @@
-"""The test of SPEC §7: a final greedy policy runs in the testing world for 10 simulated minutes
+"""The test of protocol §7: a final greedy policy runs in the testing world for 10 simulated minutes
 from each of its start poses, without learning, and is scored."""
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class ActionTablePolicy(TensorDictModuleBase):
 TEST_VERSION = 2
 """Version of the test that wrote an ``eval_<world>.json`` (its ``test_version``). 1 (no field): the
 robots did not start at the world's start poses (a reset to random start poses followed the one to
-the start poses), so its figures are not the SPEC §7 test. 2: start poses honoured; diagnostics."""
+the start poses), so its figures are not the protocol §7 test. 2: start poses honoured; diagnostics."""
 
 _DIAGNOSTICS = ("distinct_failure_sites", "longest_clean_run_steps", "longest_clean_run_min", "wall_followed",
                 "laps_per_start", "unvisited_state_share")
@@ -183,7 +183,7 @@ def _training_result(rd: RunDir, visits: dict | None) -> dict:
 
 def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
                  profile: str | None = None, compare_training: bool = True) -> tuple[dict, Path]:
-    """Test the final policy of run directory ``run`` (SPEC §7); writes ``eval_<world>.json`` and the
+    """Test the final policy of run directory ``run`` (protocol §7); writes ``eval_<world>.json`` and the
     trajectories ``eval_<world>.npz`` there (``eval_<world>_<minutes>min.*`` for ``minutes`` other than
     the config's ``test.minutes``). Returns (metrics, json path).
 
@@ -264,7 +264,7 @@ def verdict(metrics: dict) -> str:
 
 def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 10.0, out: str | Path | None = None,
                    profile: str = "noisy", seed: int = 0, fuzzy: str | None = None) -> tuple[dict, Path | None]:
-    """The SPEC §7 test of the support module's fuzzy controller alone (alpha x theta_fuzzy every step)."""
+    """The protocol §7 test of the support module's fuzzy controller alone (alpha x theta_fuzzy every step)."""
     k = len(load_world(world).start_poses)
     env = make_env(world, batch_size=(k,), profile=profile, seed=seed, som=None,
                    advice=make_advice((alpha,), load_fuzzy_config(fuzzy)))

@@ -1,4 +1,4 @@
-"""The genetic algorithm of GA + RL (paper §3–4, SPEC §5) as pure tensor functions.
+"""The genetic algorithm of GA + RL (paper §3–4, protocol §5) as pure tensor functions.
 
 A chromosome is a policy: a long tensor [S] holding one action of A* per state; a population is
 [P, S]. Every random choice takes an explicit ``torch.Generator``. The Q-table [S, |A*|] biases
@@ -31,7 +31,7 @@ __all__ = [
 
 @dataclass
 class GAConfig:
-    """The GA of SPEC §5 (paper §5.2)."""
+    """The GA of protocol §5 (paper §5.2)."""
 
     population: int = 20  # chromosomes per generation
     n_greedy: int = 1  # the greedy chromosome (all that has been learnt)
@@ -139,7 +139,7 @@ def replacement_probabilities(q: torch.Tensor, chrom: torch.Tensor, ceiling: flo
 def crossover(q: torch.Tensor, a: torch.Tensor, b: torch.Tensor, generator: torch.Generator,
               eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
     """Q-aware crossover of parents a, b [S]: at each state the two actions are swapped with
-    probability 1 − |Q(s,a(s)) − Q(s,b(s))| / (max_a Q(s,·) − min_a Q(s,·) + ε) (SPEC §5)."""
+    probability 1 − |Q(s,a(s)) − Q(s,b(s))| / (max_a Q(s,·) − min_a Q(s,·) + ε) (protocol §5)."""
     diff = (_genes(q, a) - _genes(q, b)).abs()
     span = q.amax(-1) - q.amin(-1) + eps
     swap = torch.rand(a.shape, generator=generator) < (1.0 - diff / span)

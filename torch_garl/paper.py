@@ -13,7 +13,7 @@ from .runs import RunDir
 
 __all__ = ["PAPER", "DEFAULT_SEEDS", "run_paper"]
 
-# SPEC §9: the paper's results (learner -> (label, runs, mean learning time in minutes))
+# protocol §9: the paper's results (learner -> (label, runs, mean learning time in minutes))
 PAPER = {
     "ttd": ("TTD(λ, m), Boltzmann", 6, 97.5),
     "ga_rl": ("GA + RL", 19, 25.15),
@@ -153,7 +153,7 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
     if nc:
         lines += ["Not converged: " + ", ".join(f"{Path(r['config']).stem} seed {r['seed']} ({r['minutes']:.0f} min used)"
                                                   for r in nc), ""]
-    lines += ["## Testing world (SPEC §7: the final greedy policy, 10 simulated minutes from each start pose, no learning)",
+    lines += ["## Testing world (protocol §7: the final greedy policy, 10 simulated minutes from each start pose, no learning)",
               "", "| learner | runs tested | failures / 10 min | distinct failure sites | longest clean run (min) "
               "| wall followed | laps per start pose | steps in unvisited states | steps with r = 0 "
               "| mean abs(d_right − D*) (m) | bumper contacts | metres along walls |",

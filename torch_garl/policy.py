@@ -108,7 +108,7 @@ def boltzmann_probabilities(q_row: torch.Tensor, temperature: torch.Tensor) -> t
 
 
 class BoltzmannPolicy(TensorDictModuleBase):
-    """Boltzmann exploration with a temperature per state (paper Eq. 4, SPEC §5).
+    """Boltzmann exploration with a temperature per state (paper Eq. 4, protocol §5).
 
     Each call samples an action from :func:`boltzmann_probabilities` and then cools every visited
     state: T(s) ← max(decay · T(s), floor). Temperatures [S] are a buffer (saved in checkpoints);

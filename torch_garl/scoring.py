@@ -1,4 +1,4 @@
-"""The test's diagnostics (SPEC §7, issue 13): pure functions of test trajectories that tell a trap
+"""The test's diagnostics (protocol §7, issue 13): pure functions of test trajectories that tell a trap
 (one place the controller cannot pass) from a bad controller (failures everywhere).
 
 Conventions: ``pose`` [K, T, 3] is the pose each step starts from, ``next_pose`` [K, T, 3] the pose

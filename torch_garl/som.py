@@ -187,7 +187,7 @@ class KohonenMap(nn.Module):
 
 @dataclass
 class SomConfig:
-    """The two-layer state mapper (SPEC §2) and its training."""
+    """The two-layer state mapper (protocol §2) and its training."""
 
     front_sonars: list[int] = field(default_factory=lambda: [14, 15, 0, 1, 2])  # -45 ... +45 deg
     right_sonars: list[int] = field(default_factory=lambda: [10, 11, 12, 13])  # -135 ... -67.5 deg
@@ -223,7 +223,7 @@ class TwoLayerSOM(nn.Module):
     """Front and right sonar groups → one layer-1 map each → a layer-2 map whose winner is the state.
 
     ``forward(sonar [..., 16] metres) -> state [...] (long, 0 .. n_states - 1)``. Layer 2 sees the
-    concatenated normalised grid coordinates of the two layer-1 winners (SPEC §2). A lookup table of
+    concatenated normalised grid coordinates of the two layer-1 winners (protocol §2). A lookup table of
     layer 2 over every pair of layer-1 winners (derived from the weights, rebuilt by
     :meth:`refresh`) makes the mapping two small nearest-unit searches and a gather.
     """

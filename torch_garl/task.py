@@ -1,4 +1,4 @@
-"""The wall-following task (SPEC §3): reinforcement, failure and the restart pose.
+"""The wall-following task (protocol §3): reinforcement, failure and the restart pose.
 
 Time convention: p_0 is the pose at a start, p_t the pose after step t; the reward r_t and the
 bumper flag of step t are read at p_t. A failure at step t ends a *failing sequence* that began at
@@ -26,7 +26,7 @@ FRONT_SONARS = (15, 0, 1)
 
 @dataclass(frozen=True)
 class TaskConfig:
-    """Thresholds of SPEC §3 (sonar readings in metres, measured from the transducer)."""
+    """Thresholds of protocol §3 (sonar readings in metres, measured from the transducer)."""
 
     d_right_min: float = 0.25  # closer than this to the right wall: r = -1
     d_right_max: float = 0.90  # farther than this from the right wall: r = -1

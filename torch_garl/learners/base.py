@@ -473,7 +473,7 @@ class Learner:
 
 
 class GreedyTrials:
-    """The convergence test of the TTD and DQN learners (SPEC §5, §7): after every ``test_every``-th
+    """The convergence test of the TTD and DQN learners (protocol §5, §7): after every ``test_every``-th
     exploration failure a greedy trial runs; it converges the run when it lasts
     ``convergence.window`` steps without a failure. Mixed into a :class:`Learner`."""
 

@@ -1,4 +1,4 @@
-"""GA + RL (paper §2–4, SPEC §5): the greedy policy runs until a local problem; a GA whose
+"""GA + RL (paper §2–4, protocol §5): the greedy policy runs until a local problem; a GA whose
 chromosomes are whole policies solves it from the common start pose; every step feeds TTD."""
 
 from __future__ import annotations

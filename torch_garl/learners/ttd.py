@@ -1,4 +1,4 @@
-"""The TTD(λ, m) baseline (paper §5.1, SPEC §5): Boltzmann exploration with a temperature per
+"""The TTD(λ, m) baseline (paper §5.1, protocol §5): Boltzmann exploration with a temperature per
 state, restarts after failures, and a greedy trial after every 10th failure to test convergence."""
 
 from __future__ import annotations

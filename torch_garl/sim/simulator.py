@@ -16,7 +16,7 @@ __all__ = ["SimConfig", "SimStep", "Simulator"]
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Robot and physics constants (SPEC §1)."""
+    """Robot and physics constants (protocol §1)."""
 
     linear_velocity: float = 0.1524  # m/s, constant
     control_period: float = 0.3  # s, one action per period

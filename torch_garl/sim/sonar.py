@@ -21,7 +21,7 @@ INCH = 0.0254  # m
 
 @dataclass(frozen=True)
 class SonarModel:
-    """The Nomad 200 sonar ring (SPEC §1). Angles are relative to the heading, CCW positive.
+    """The Nomad 200 sonar ring (protocol §1). Angles are relative to the heading, CCW positive.
 
     ``specular_deg``, ``noise_sigma``, ``quantum`` and ``outlier_prob`` are the ``noisy`` profile's
     realism; 0 switches each off (the ``ideal`` profile has all four off).
