@@ -96,6 +96,15 @@ def test_a_bad_seed_in_a_config_file_names_its_line_and_the_range(tmp_path, caps
     assert RunConfig(seed=2**32 - 1).seed == 2**32 - 1  # the largest seed NumPy takes
 
 
+@pytest.mark.parametrize("command", [["drive", "--out", "d.npz"], ["collect-sonar", "--out", "c.npz"],
+                                     ["som", "build-default", "--out", "s.pt"]])
+def test_a_bad_seed_option_is_one_line(tmp_path, capsys, command):
+    command[-1] = str(tmp_path / command[-1])
+    assert main([*command, "--steps", "5", "--seed", "-1"]) == 2
+    one_error_line(capsys, "--seed", "0 .. 2**32 - 1")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_world_the_run_cannot_load_leaves_no_run_directory(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", "--config", "ttd", "--out", str(out), "--no-progress", "test.world=atlantis"]) == 2

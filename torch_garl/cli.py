@@ -44,9 +44,11 @@ def cmd_worlds(args) -> int:
 
 
 def cmd_drive(args) -> int:
+    from .config import check_seed
     from .env import make_env
     from .trajectory import check_trajectory_path, record, save_trajectory
 
+    check_seed(args.seed, "--seed")
     _check_probability("--perturb", args.perturb)
     check_trajectory_path(args.out)  # before driving: a name save_trajectory would refuse
     advice = []
@@ -116,8 +118,10 @@ def _progress(total: int, desc: str, unit: str = "it"):
 
 def cmd_collect_sonar(args) -> int:
     from .collect import collect_sonar
+    from .config import check_seed
     from .data import check_dataset_path, save_sonar_dataset
 
+    check_seed(args.seed, "--seed")
     _check_probability("--perturb", args.perturb)
     check_dataset_path(args.out)
     sonar, pose = collect_sonar(args.world, args.steps, robots=args.robots, perturb=args.perturb,
@@ -201,8 +205,10 @@ def cmd_som_plot(args) -> int:
 
 
 def cmd_som_build_default(args) -> int:
+    from .config import check_seed
     from .som import build_default_som, default_som_path
 
+    check_seed(args.seed, "--seed")
     out = args.out or default_som_path()
     som = build_default_som(out, steps=args.steps, seed=args.seed)
     print(f"default SOM ({som.n_states} states) -> {out}")
