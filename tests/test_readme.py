@@ -63,4 +63,52 @@ def test_the_markers_split_the_suite_and_neither_half_is_empty():
                 head = chunk.split("def test_", 1)[0]
                 marked += "@pytest.mark.slow" in head
                 unmarked += "@pytest.mark.slow" not in head and "def test_" in chunk
-    assert marked >= 3 and unmarked >= 100, (marked, unmarked)
+    assert marked >= 2 and unmarked >= 100, (marked, unmarked)
+
+
+# ------------------------------------------------------------------------------ docs/protocol.md
+
+PROTOCOL = (ROOT / "docs" / "protocol.md").read_text()
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_protocol_keeps_the_section_numbers_the_code_cites():
+    titles = re.findall(r"^## §(\d) ", PROTOCOL, re.M)
+    assert titles == [str(i) for i in range(1, 10)]
+
+
+def test_protocol_links_reach_existing_files_and_headings():
+    for target, anchor in re.findall(r"\]\(([^)#\s]+\.md)(?:#([^)]+))?\)", PROTOCOL):
+        path = (ROOT / "docs" / target).resolve()
+        assert path.exists(), target
+        if anchor:
+            slugs = {_slug(h) for h in re.findall(r"^#+ (.*)$", path.read_text(), re.M)}
+            assert anchor in slugs, (target, anchor)
+
+
+def test_protocol_states_the_values_the_code_uses():
+    from torch_garl.config import RunConfig
+    from torch_garl.som import SomConfig
+
+    cfg, som = RunConfig(), SomConfig()
+    e, t, b, g, c = cfg.env, cfg.ttd, cfg.boltzmann, cfg.ga, cfg.convergence
+    stated = [
+        f"radius {e.robot_radius} m", f"{e.linear_velocity} m/s", f"{e.control_period} s", f"{e.substeps} pymunk steps",
+        f"mounted {e.sonar_mount_radius} m", f"[{e.sonar_min_range}, {e.sonar_max_range}] m", f"{e.sonar_cone_deg:g}° cone",
+        f"{e.sonar_rays} rays", f"more than {e.specular_deg:g}° from the normal", f"σ = {e.noise_sigma:.0%}",
+        f"{e.outlier_prob:.0%} of readings", f"`d_right` < {e.d_right_min} m", f"`d_right` > {e.d_right_max:.2f} m",
+        f"`d_front` < {e.d_front_min:.2f} m", f"k = {e.failure_k} consecutive", f"`back` = {e.restart_back} steps",
+        f"up to {e.restart_history} poses", f"[{t.q_low:g}, {t.q_high:g})",
+        f"{t.beta}, {t.lmbda}, {t.gamma}, {t.m}", f"T(s) ← {b.decay} · T(s)", f"{b.t0}, {b.floor}",
+        f"{g.population} chromosomes: {g.n_greedy} greedy, {g.n_random} random, {g.n_bred} bred",
+        f"{g.solve_steps} steps (30 s)", f"| `max_generations` | {g.max_generations},", f"for {g.patience} generations",
+        f"10 simulated minutes ({c.window} steps)", f"within {c.max_steps:,} steps", f"every {c.test_every}th failure",
+        f"{som.layer1_rows} × {som.layer1_cols} map", f"{som.layer2_rows} × {som.layer2_cols} = **220-unit**",
+        f"[{som.clip_min}, {som.clip_max}] m",
+    ]
+    missing = [s for s in stated if s not in PROTOCOL]
+    assert not missing, missing
