@@ -95,7 +95,8 @@ def test_longest_clean_run():
 LINE_WORLD = """
 name: line
 walls:
-  - points: [[0, 0], [10, 0]]
+  - closed: true
+    points: [[0, 0], [10, 0], [10, 5], [0, 5]]
 start_poses:
   - [1, 0.73, 0]
 """
@@ -109,7 +110,8 @@ def test_wall_followed_counts_the_wall_on_the_right_within_reach_of_in_band_step
     reach = 0.90 + 0.2305
     share, samples, followed = wall_followed(world, along, band, reach)
     # in band from x = 2 to 4, the 45-degree cone reaches 0.73 m beyond each end: x in [1.27, 4.73]
-    assert share == pytest.approx((4.73 - 1.27) / 10, abs=0.02)
+    # of the bottom wall; the room's other walls (30 m in all) are out of reach
+    assert share == pytest.approx((4.73 - 1.27) / 30, abs=0.01)
     assert followed[samples[:, 0] < 1.2].sum() == 0 and followed[samples[:, 0] > 4.8].sum() == 0
     backwards = along.copy()
     backwards[:, 2] = math.pi  # the wall on its left
@@ -157,7 +159,8 @@ def test_unvisited_share():
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval") / "run"
-    cfg = load_config(RunConfig, "ga_rl", ["convergence.max_steps=400", "logging.checkpoint_every=100000"])
+    cfg = load_config(RunConfig, "ga_rl", ["convergence.max_steps=400", "logging.checkpoint_every=100000",
+                                          "test.minutes=0.1"]))  # the standard test of this run: 0.1 min
     summary = train(cfg, out)
     return out, summary
 
