@@ -160,7 +160,7 @@ def test_unvisited_share():
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval") / "run"
     cfg = load_config(RunConfig, "ga_rl", ["convergence.max_steps=400", "logging.checkpoint_every=100000",
-                                          "test.minutes=0.1"]))  # the standard test of this run: 0.1 min
+                                          "test.minutes=0.1"])  # the standard test of this run: 0.1 min
     summary = train(cfg, out)
     return out, summary
 
