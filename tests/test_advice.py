@@ -271,6 +271,7 @@ def test_make_advice_names_and_alphas(wall_sim):
     assert [b.name for b in make_advice((1.0, 2.0, 3.0))] == ["advice1", "advice2", "advice3"]
 
 
+@pytest.mark.slow
 def test_fuzzy_controller_alone_follows_the_corridor():
     """advice1 drives the robot round the corridor world (four concave corners a lap) for 1500 steps."""
     block = make_advice((1.0,))[0]
@@ -306,6 +307,7 @@ def test_an_advice_action_executes_the_blocks_angular_velocity():
     assert turned == pytest.approx(0.3 * nxt["omega"].item(), abs=1e-5)
 
 
+@pytest.mark.slow
 def test_the_fuzzy_controller_alone_does_not_converge_in_the_training_world():
     """Paper §5.3: the fuzzy controller cannot do the task alone at the robot's speed."""
     from torch_garl import make_env

@@ -90,6 +90,7 @@ def test_training_steps_change_the_network_and_fit_a_batch():
     assert learner.dqn_loss(batch.clone())["loss"].item() < 0.5 * first
 
 
+@pytest.mark.slow
 def test_one_seed_gives_identical_runs_and_another_seed_differs(tmp_path, full_run):
     out, a = full_run
     b = train(dqn_cfg(), tmp_path / "b")
@@ -123,6 +124,7 @@ def test_the_policy_file_loads_with_torch_alone_and_acts_as_the_live_network(tmp
     assert torch.allclose(net(sonar), learner.net(sonar).detach())
 
 
+@pytest.mark.slow
 def test_a_stopped_run_resumes_and_ends_as_an_uninterrupted_one(tmp_path, full_run):
     out, full = full_run
     cfg = dqn_cfg()

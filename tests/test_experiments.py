@@ -14,6 +14,7 @@ def keep(r):
     return {k: v for k, v in r.items() if k not in ("wall_s", "steps_per_s", "run")}
 
 
+@pytest.mark.slow
 def test_compare_writes_table_plot_and_reuses_finished_runs(tmp_path):
     out = tmp_path / "cmp"
     res = compare(["ttd", "ga_rl"], 2, out, workers=2, overrides=SMALL)
@@ -73,6 +74,7 @@ def test_compare_refuses_runs_made_with_other_settings(tmp_path):
     assert json.loads((out / "results.json").read_text())[0]["wall_s"] == first[0]["wall_s"]
 
 
+@pytest.mark.slow
 def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
     """`torch-garl experiment paper --quick` end to end through the CLI, with tiny budgets (the real
     --quick run is test_quick_paper_experiment): seed counts, --out, --backend / --address, reuse."""

@@ -199,6 +199,7 @@ def advice_policy(tmp_path_factory):
     return path, advice
 
 
+@pytest.mark.slow
 def test_an_advice_policy_scripts_and_its_exported_copy_runs_with_plain_torch(advice_policy, recorded_sonar, tmp_path):
     path, advice = advice_policy
     policy = load_policy(path)

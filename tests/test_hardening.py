@@ -1046,6 +1046,7 @@ def _write_run_checkpoint(tmp_path: Path, payload) -> Path:
     return path
 
 
+@pytest.mark.slow
 @FUZZ
 @given(case=mutated_run_checkpoint())
 def test_run_checkpoints_mutated(tmp_path, case):

@@ -30,6 +30,7 @@ def metric_rows(run, skip=("time/",)):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, steps", [("ttd", 1500), ("ga_rl", 2500)])
 def test_one_seed_gives_identical_runs(tmp_path, name, steps):
     cfg = cfg_for(name, steps)
@@ -45,6 +46,7 @@ def test_one_seed_gives_identical_runs(tmp_path, name, steps):
     assert keep(c) != keep(a)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, steps, stop_at", [("ttd", 1500, 700), ("ga_rl", 2500, 1200)])
 def test_a_resumed_run_ends_as_an_uninterrupted_one(tmp_path, name, steps, stop_at):
     cfg = cfg_for(name, steps)
@@ -136,6 +138,7 @@ def test_batched_chromosome_evaluation_equals_one_at_a_time():
         assert f1.item() == fitness[i].item() and e1.item() == executed[i].item()
 
 
+@pytest.mark.slow
 def test_ga_solves_a_local_problem_in_the_corridor():
     cfg = cfg_for("ga_rl", 30000, "env.world=corridor")
     learner = GARLLearner(cfg)
@@ -146,6 +149,7 @@ def test_ga_solves_a_local_problem_in_the_corridor():
     assert learner.events["generations"] <= cfg.ga.max_generations
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ttd", "ga_rl"])
 def test_a_run_killed_with_sigkill_resumes_and_ends_as_the_uninterrupted_one(tmp_path, name):
     import os
@@ -183,6 +187,7 @@ def test_a_run_killed_with_sigkill_resumes_and_ends_as_the_uninterrupted_one(tmp
     assert metric_rows(tmp_path / "full") == metric_rows(run)
 
 
+@pytest.mark.slow
 def test_two_runs_in_one_directory_are_refused(tmp_path):
     rd = RunDir(tmp_path / "busy")
     rd.acquire()  # this process holds the run
@@ -197,6 +202,7 @@ def test_two_runs_in_one_directory_are_refused(tmp_path):
     assert not rd.lock_file.exists()
 
 
+@pytest.mark.slow
 def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path):
     import os
     import signal
@@ -227,6 +233,7 @@ def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path):
 # ------------------------------------------------------------------------------------ faults: kills, checkpoints, locks
 
 
+@pytest.mark.slow
 def test_a_run_killed_as_it_starts_resumes(tmp_path, monkeypatch):
     """train() writes som.pt before config.yaml (which makes a directory a run): killed right after,
     the run resumes; a run directory without its som.pt (an older torch_garl, killed between the two)
@@ -411,6 +418,7 @@ def _to_first_generation(cfg):
     return learner
 
 
+@pytest.mark.slow
 def test_replay_costs_no_robot_time_and_moves_q_as_extra_ttd_passes_over_the_best_chromosome(monkeypatch):
     from torch_garl.learners import garl
     from torch_garl.ttd import TTDLoss
@@ -434,6 +442,7 @@ def test_replay_costs_no_robot_time_and_moves_q_as_extra_ttd_passes_over_the_bes
     assert replayed.events["replay_updates"] == 3 * int(traj.get("mask")[best].sum())
 
 
+@pytest.mark.slow
 def test_open_steps_hold_the_greedy_action_at_the_learnt_states_of_every_chromosome():
     learner = _to_first_generation(cfg_for("ga_rl", 30000, "ga.open_steps=10"))
     assert learner.learnt.any()  # the greedy run before the first local problem was longer than 10 steps
@@ -442,6 +451,7 @@ def test_open_steps_hold_the_greedy_action_at_the_learnt_states_of_every_chromos
     assert learner.problems[-1][-1] == int(learner.learnt.sum())
 
 
+@pytest.mark.slow
 def test_confirm_gives_the_greedy_policy_a_second_try_before_a_ga():
     learner = GARLLearner(cfg_for("ga_rl", 30000, "ga.confirm=true"))
     while not learner.pending:

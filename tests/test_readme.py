@@ -99,10 +99,10 @@ def test_protocol_states_the_values_the_code_uses():
     stated = [
         f"radius {e.robot_radius} m", f"{e.linear_velocity} m/s", f"{e.control_period} s", f"{e.substeps} pymunk steps",
         f"mounted {e.sonar_mount_radius} m", f"[{e.sonar_min_range}, {e.sonar_max_range}] m", f"{e.sonar_cone_deg:g}° cone",
-        f"{e.sonar_rays} rays", f"more than {e.specular_deg:g}° from the normal", f"σ = {e.noise_sigma:.0%}",
-        f"{e.outlier_prob:.0%} of readings", f"`d_right` < {e.d_right_min} m", f"`d_right` > {e.d_right_max:.2f} m",
+        f"{e.sonar_rays} rays", f"more than {e.specular_deg:g}° from the normal", f"σ = {e.noise_sigma:.0%}".replace("%", " %"),
+        f"{e.outlier_prob:.0%} of readings".replace("%", " %"), f"`d_right` < {e.d_right_min} m", f"`d_right` > {e.d_right_max:.2f} m",
         f"`d_front` < {e.d_front_min:.2f} m", f"k = {e.failure_k} consecutive", f"`back` = {e.restart_back} steps",
-        f"up to {e.restart_history} poses", f"[{t.q_low:g}, {t.q_high:g})",
+        f"up to {e.restart_history} poses", f"[{t.q_low:g}, {t.q_high:g})".replace("-", "−"),
         f"{t.beta}, {t.lmbda}, {t.gamma}, {t.m}", f"T(s) ← {b.decay} · T(s)", f"{b.t0}, {b.floor}",
         f"{g.population} chromosomes: {g.n_greedy} greedy, {g.n_random} random, {g.n_bred} bred",
         f"{g.solve_steps} steps (30 s)", f"| `max_generations` | {g.max_generations},", f"for {g.patience} generations",

@@ -126,6 +126,7 @@ def test_sonar_to_state_on_a_bare_env():
     assert td["state"].item() == som(td["sonar"]).item()
 
 
+@pytest.mark.slow
 def test_default_som_sees_many_states_along_a_scripted_wall_following_run():
     from torch_garl.controllers import WallFollower
     from torch_garl.policy import ControllerPolicy

@@ -18,6 +18,8 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
+from .config import check_seed
+
 from .errors import CheckpointError, ConfigError, DatasetError, load_fault
 
 __all__ = [
@@ -217,6 +219,7 @@ class SomConfig:
                 raise ConfigError(f"som.{name}: expected an integer >= 1, found {getattr(self, name)}")
         if not (self.lr_start > 0 and self.lr_end > 0 and self.sigma_end > 0 and self.sigma_start >= 0):
             raise ConfigError("som: learning rates and sigma_end must be > 0, sigma_start >= 0")
+        check_seed(self.seed, "som.seed")
 
 
 class TwoLayerSOM(nn.Module):

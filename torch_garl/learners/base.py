@@ -374,7 +374,7 @@ class Learner:
             _check_like("visits", state["visits"], ref["visits"], fail)
             if bool((state["visits"] < 0).any()):
                 fail("visits", "holds negative counts")
-            if not _is_count(state["visits_from"]) or state["visits_from"] > state["steps"]:
+            if not _is_count(state["visits_from"]) or (_is_count(state["steps"]) and state["visits_from"] > state["steps"]):
                 fail("visits_from", f"must be a whole number in [0, steps], found {_show(state['visits_from'])}")
         S, A = self.loss.q.shape
         q = state["q"]
