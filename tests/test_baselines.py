@@ -12,6 +12,8 @@ from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.runs import RunDir
 from torch_garl.train import resume, train
 
+pytestmark = pytest.mark.slow  # the DQN baseline learns (tens of seconds): in the slow command
+
 STEPS = 1500
 
 
