@@ -298,3 +298,11 @@ def test_a_dqn_run_with_advice_exports_its_advice_blocks(tmp_path, recorded_sona
     expected = make_advice((1.7,))[0](recorded_sonar)
     assert torch.equal(forced(recorded_sonar), expected)
     assert torch.equal(torch.jit.script(forced)(recorded_sonar), expected)
+
+
+def test_the_readme_loader_refuses_a_dqn_file_in_words(tmp_path):
+    torch.save({"format": "torch_garl.dqn_policy", "version": 1, "metadata": "{}", "tensors": {}}, tmp_path / "policy.pt")
+    script = "import os\nos.chdir(%r)\n" % str(tmp_path) + readme_loader()
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "AssertionError: a torch_garl.dqn_policy file (DQN?)" in res.stderr
+    assert "KeyError" not in res.stderr
