@@ -67,6 +67,7 @@ def live_omega(run_dir, sonar):
     return values[q.argmax(-1)[som(sonar)]]
 
 
+@pytest.mark.slow
 def test_export_command_and_plain_torch_loader_in_a_process_without_torch_garl(run, recorded_sonar, tmp_path):
     out = tmp_path / "policy.pt"
     assert main(["export", "--run", str(run), "--out", str(out)]) == 0
@@ -247,6 +248,7 @@ def dqn(tmp_path_factory):
     return dqn_run(tmp_path_factory.mktemp("dqn") / "run")
 
 
+@pytest.mark.slow
 def test_a_dqn_run_exports_and_loads_as_its_network(dqn, recorded_sonar, tmp_path, capsys):
     from torch_garl.baselines import load_dqn_policy
 
@@ -283,6 +285,7 @@ def test_a_dqn_run_exports_and_loads_as_its_network(dqn, recorded_sonar, tmp_pat
     assert torch.equal(load_policy(tmp_path / "intact.pt")(recorded_sonar), live)
 
 
+@pytest.mark.slow
 def test_a_dqn_run_with_advice_exports_its_advice_blocks(tmp_path, recorded_sonar):
     from torch_garl.advice import make_advice
 

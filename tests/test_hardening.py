@@ -314,6 +314,7 @@ test_world_mutated_data, test_world_mutated_text, test_world_random = _yaml_test
 
 test_run_config_mutated_data, test_run_config_mutated_text, test_run_config_random = _yaml_tests(
     "run_config", RUN_CONFIG_TEXTS, lambda p: load_config(RunConfig, p), ConfigError)
+test_run_config_random = pytest.mark.slow(test_run_config_random)  # the longest of these property runs
 test_som_config_mutated_data, test_som_config_mutated_text, test_som_config_random = _yaml_tests(
     "som_config", [SOM_CONFIG_TEXT], lambda p: load_config(SomConfig, p), ConfigError)
 
@@ -566,6 +567,9 @@ def test_pt_dataset_random_objects(tmp_path, obj, skip_bad):
 
 test_fuzzy_mutated_data, test_fuzzy_mutated_text, test_fuzzy_random = _yaml_tests(
     "fuzzy", [FUZZY_TEXT], load_fuzzy_config, ConfigError)
+# the longest property runs (fuzzy rules are parsed and built into a controller per example): slow command
+test_fuzzy_mutated_data, test_fuzzy_mutated_text = (pytest.mark.slow(t) for t in (test_fuzzy_mutated_data,
+                                                                                  test_fuzzy_mutated_text))
 
 
 # ------------------------------------------------------------------------------------ 6. SOM files
