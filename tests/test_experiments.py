@@ -132,7 +132,8 @@ def test_factor_study_runs_end_to_end_on_a_tiny_grid_and_reuses_its_runs(tmp_pat
             "--workers", "2", "convergence.max_steps=600", "logging.checkpoint_every=100000"]
     assert main(args) == 0
     text = (out / "factors.md").read_text()
-    assert "18 runs (18 made now, 0 reused)" in text
+    assert "18 runs (18 made now, 0 reused)" in text and "seeds 100-101" in text  # off the paper's seeds 0-18
+    assert (out / "runs" / "default" / "ga_rl-100").is_dir() and (out / "runs" / "default" / "ttd-101").is_dir()
     for row in ("| default | (defaults) | 2 (", "| ga.replay | 10 | default row |", "| env.failure_k | 5 | 2 ("):
         assert row in text, row
     assert (out / "factors.png").stat().st_size > 0 and (out / "robot_time.md").exists()

@@ -445,8 +445,10 @@ def cmd_factors(args) -> int:
     learners = tuple(x.strip() for x in args.learners.split(","))
     rows = levels(factors)
     n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * args.seeds
-    print(f"factor study: {len(rows)} rows, {n} runs (seeds 0-{args.seeds - 1}) -> {out}", flush=True)
+    first = args.first_seed
+    print(f"factor study: {len(rows)} rows, {n} runs (seeds {first}-{first + args.seeds - 1}) -> {out}", flush=True)
     path = run_factors(out, factors=factors, seeds=args.seeds, learners=learners, overrides=args.overrides,
+                       first_seed=first,
                        workers=args.workers, backend=args.backend, address=args.address, progress=_report_run)
     print(path.read_text().split("\n\n![factors]")[0])
     print(f"-> {path}")
@@ -475,6 +477,17 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, found {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, found {value}")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, found {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, found {value}")
     return value
 
 
@@ -556,7 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
                                      "see torch_garl.factors.FACTORS)")
-    p.add_argument("--seeds", type=_positive_int, default=10, help="factors: seeds 0..N-1 of every row (default 10)")
+    p.add_argument("--seeds", type=_positive_int, default=10, help="factors: how many seeds each row runs (default 10)")
+    p.add_argument("--first-seed", type=_nonnegative_int, default=100,
+                   help="factors: the first seed (default 100: off the paper experiment's seeds 0-18)")
     p.add_argument("--learners", default="ttd,ga_rl", help="factors: which learners (default ttd,ga_rl)")
     p.add_argument("overrides", nargs="*", help="factors: key=value overrides for every run (e.g. a smaller "
                                                "convergence.max_steps)")

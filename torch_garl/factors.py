@@ -55,7 +55,7 @@ class Level:
 FACTORS: dict[str, tuple[tuple[str, ...], list[tuple[str, list[str]]]]] = {
     "ga.replay": (GA, [(str(n), [f"ga.replay={n}"]) for n in (1, 3, 10)]),
     "ga.open_steps": (GA, [(str(k), [f"ga.open_steps={k}"]) for k in (10, 20, 40)]),
-    "ga.solve_steps": (GA, [(str(n), [f"ga.solve_steps={n}"]) for n in (50, 200)]),
+    "ga.solve_steps": (GA, [(str(n), [f"ga.solve_steps={n}"]) for n in (50, 200, 400)]),
     "ga.patience": (GA, [(str(n), [f"ga.patience={n}"]) for n in (3, 10)]),
     "ga.population": (GA, [("10 (3 random)", ["ga.population=10", "ga.n_random=3"]),
                            ("40 (12 random)", ["ga.population=40", "ga.n_random=12"])]),
@@ -109,11 +109,17 @@ def _resolve_soms(overrides: tuple[str, ...], out: Path) -> list[str]:
     return resolved
 
 
+FIRST_SEED = 100  # the study's seeds are disjoint from the paper experiment's (0-18): defaults are not tuned on them
+
+
 def run_factors(out: str | Path = "reports/factors", factors: list[str] | None = None, seeds: int = 10,
                 learners: tuple[str, ...] = LEARNERS, overrides: list[str] = (), workers: int | None = None,
-                backend: str = "process", address: str | None = None, progress=None) -> Path:
-    """Run (or reuse) every level's learners over seeds 0 .. ``seeds`` − 1 and write the report;
-    returns the path of ``factors.md``. ``overrides`` apply to every run (e.g. a smaller budget)."""
+                backend: str = "process", address: str | None = None, progress=None,
+                first_seed: int = FIRST_SEED) -> Path:
+    """Run (or reuse) every level's learners over seeds ``first_seed`` .. ``first_seed + seeds`` − 1
+    and write the report; returns the path of ``factors.md``. ``overrides`` apply to every run (e.g. a
+    smaller budget). The default first seed, 100, keeps the study off the paper experiment's seeds
+    0-18, so that a default chosen by the study is judged there on seeds it was not chosen on."""
     out = Path(out)
     rows = [lv for lv in levels(factors) if set(lv.learners) & set(learners)]
     jobs, where = [], {}
@@ -122,7 +128,7 @@ def run_factors(out: str | Path = "reports/factors", factors: list[str] | None =
         for learner in lv.learners:
             if learner not in learners:
                 continue
-            for seed in range(seeds):
+            for seed in range(first_seed, first_seed + seeds):
                 path = str(out / "runs" / lv.key / f"{learner}-{seed}")
                 jobs.append((learner, seed, path, [*overrides, *extra]))
                 where[path] = lv
@@ -135,7 +141,7 @@ def run_factors(out: str | Path = "reports/factors", factors: list[str] | None =
         r["factor"], r["value"] = lv.factor, lv.value
     order = {j[2]: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[r["run"]])
-    return write_report(results, rows, out, wall, seeds)
+    return write_report(results, rows, out, wall, range(first_seed, first_seed + seeds))
 
 
 def _stats(rs: list[dict]) -> dict:
@@ -299,7 +305,7 @@ def _plot(table: list[dict], path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def write_report(results: list[dict], rows: list[Level], out: Path, wall: float, seeds: int) -> Path:
+def write_report(results: list[dict], rows: list[Level], out: Path, wall: float, seeds: range) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     table = table_rows(results, rows)
     (out / "factors.json").write_text(json.dumps({"rows": table, "runs": results}, indent=2, default=str))
@@ -315,7 +321,7 @@ def write_report(results: list[dict], rows: list[Level], out: Path, wall: float,
             problems_figure(r["run"], out / "problems" / f"ga_rl-{r['seed']}.png")
     made = sum(1 for r in results if not r.get("reused"))
     text = ("# Factor study: one factor at a time from the defaults\n\n"
-            f"{len(results)} runs ({made} made now, {len(results) - made} reused), seeds 0-{seeds - 1}, "
+            f"{len(results)} runs ({made} made now, {len(results) - made} reused), seeds {seeds[0]}-{seeds[-1]}, "
             f"wall {wall / 60:.1f} min. Learning time in simulated minutes, means over converged runs; "
             "'at budget' counts a run that did not converge at the minutes it used. A row of one learner is "
             "set against the other's default row. Every row that ran is listed.\n\n"
