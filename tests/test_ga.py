@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from torch_garl import ga
+from torch_garl.errors import ConfigError
 from torch_garl.ga import GAConfig
 
 
@@ -137,3 +138,17 @@ def test_a_learnt_state_keeps_its_greedy_action_through_selection_crossover_muta
     assert (held[:, learnt] == greedy[learnt]).all()  # every chromosome, bred and random alike
     assert (free[:, learnt] != greedy[learnt]).any()  # ... where the operators would have changed them
     assert torch.equal(held[:, ~learnt], free[:, ~learnt])  # and nothing else moves
+
+
+def test_elite_chromosomes_are_the_fittest_carried_over_unchanged_after_the_greedy_one():
+    S, A = 12, 5
+    q = -torch.rand(S, A, generator=torch.Generator().manual_seed(0))
+    cfg = ga.GAConfig(population=10, n_greedy=1, elite=2, n_random=3)
+    assert cfg.n_bred == 4
+    parents = torch.randint(A, (10, S), generator=torch.Generator().manual_seed(1))
+    fitness = torch.tensor([3.0, 9.0, 1.0, 9.0, 0.0, 7.0, 2.0, 2.0, 5.0, 4.0])  # a tie: the earlier first
+    nxt = ga.new_population(q, parents, fitness, cfg, torch.Generator().manual_seed(2))
+    assert torch.equal(nxt[0], q.argmax(-1)) and torch.equal(nxt[1], parents[1]) and torch.equal(nxt[2], parents[3])
+    assert nxt.shape == (10, S)
+    with pytest.raises(ConfigError, match="elite"):
+        ga.GAConfig(population=10, n_greedy=1, elite=7, n_random=3)

@@ -462,3 +462,23 @@ def test_confirm_gives_the_greedy_policy_a_second_try_before_a_ga():
     # either the second try failed within solve_steps (a GA starts) or it got through (noise dismissed)
     assert (learner.phase == "ga") == (learner.events["local_problems"] == 1)
     assert learner.events["dismissed"] == (0 if learner.phase == "ga" else 1)
+
+
+@pytest.mark.slow
+def test_passes_make_a_solution_get_through_twice_and_chromosomes_never_run_have_no_fitness(monkeypatch):
+    from torch_garl.learners import garl
+
+    learner = _to_first_generation(cfg_for("ga_rl", 30000, "ga.passes=2", "ga.solve_steps=30"))
+    calls = []
+    real = garl.evaluate_population
+    monkeypatch.setattr(garl, "evaluate_population", lambda *a: calls.append(1) or real(*a))
+    while not learner.events["solved"]:
+        calls.clear()
+        before = learner.steps
+        learner._iterate()
+    assert len(calls) == 2  # the solving generation ran a second pass from the common start
+    solvers = (learner.fitness == 60).nonzero().flatten()  # 30 steps, twice
+    assert len(solvers) == 1
+    first = int(solvers[0])
+    assert (learner.fitness[:first] < 60).all() and (learner.fitness[first + 1:] == 0).all()  # the rest never ran
+    assert learner.steps - before >= 60 and learner.problems[-1][7] != garl.OUTCOMES.index("open")

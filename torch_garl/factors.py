@@ -61,6 +61,8 @@ FACTORS: dict[str, tuple[tuple[str, ...], list[tuple[str, list[str]]]]] = {
                            ("40 (12 random)", ["ga.population=40", "ga.n_random=12"])]),
     "ga.n_random": (GA, [(str(n), [f"ga.n_random={n}"]) for n in (2, 10)]),
     "ga.confirm": (GA, [("true", ["ga.confirm=true"])]),
+    "ga.passes": (GA, [("2", ["ga.passes=2"])]),
+    "ga.elite": (GA, [(str(n), [f"ga.elite={n}"]) for n in (1, 3)]),
     "env.profile": (BOTH, [("ideal", ["env.profile=ideal"])]),
     "env.failure_k": (BOTH, [(str(k), [f"env.failure_k={k}"]) for k in (2, 5)]),
     "env.restart_back": (BOTH, [(str(n), [f"env.restart_back={n}"]) for n in (5, 20)]),

@@ -36,7 +36,10 @@ class GAConfig:
     population: int = 20  # chromosomes per generation
     n_greedy: int = 1  # the greedy chromosome (all that has been learnt)
     n_random: int = 6  # random chromosomes (with P_SM advice actions when advice is on)
+    elite: int = 0  # ours: the best chromosomes of the last evaluated generation, carried over unchanged
+    # (after the greedy one; they take places of bred ones)
     solve_steps: int = 100  # a local problem is solved by a chromosome that controls the robot this long
+    passes: int = 1  # ours: ... this long from the common start this many times running (sonar noise differs)
     max_generations: int = 30  # give the local problem up after this many generations
     patience: int = 5  # ... or once the best fitness has not improved for this many generations (0: never)
     resume_from: str = "solution"  # after a solution the greedy policy goes on from: solution (where the solver
@@ -58,11 +61,13 @@ class GAConfig:
         if self.population < 1 or self.n_greedy < 0 or self.n_random < 0:
             raise ConfigError(f"ga: population must be >= 1 and n_greedy, n_random >= 0, found "
                               f"{self.population}, {self.n_greedy}, {self.n_random}")
-        if self.n_greedy + self.n_random > self.population:
-            raise ConfigError(f"ga: n_greedy + n_random ({self.n_greedy + self.n_random}) exceeds the population "
-                              f"({self.population})")
-        if self.solve_steps < 1 or self.max_generations < 1 or self.patience < 0:
-            raise ConfigError("ga: solve_steps and max_generations must be >= 1, patience >= 0")
+        if self.elite < 0:
+            raise ConfigError(f"ga.elite: expected an integer >= 0, found {self.elite}")
+        if self.n_greedy + self.elite + self.n_random > self.population:
+            raise ConfigError(f"ga: n_greedy + elite + n_random ({self.n_greedy + self.elite + self.n_random}) "
+                              f"exceeds the population ({self.population})")
+        if self.solve_steps < 1 or self.passes < 1 or self.max_generations < 1 or self.patience < 0:
+            raise ConfigError("ga: solve_steps, passes and max_generations must be >= 1, patience >= 0")
         if self.replay < 0 or self.open_steps < 0:
             raise ConfigError(f"ga.replay and ga.open_steps: expected integers >= 0, found {self.replay}, "
                               f"{self.open_steps}")
@@ -73,7 +78,7 @@ class GAConfig:
 
     @property
     def n_bred(self) -> int:
-        return self.population - self.n_greedy - self.n_random
+        return self.population - self.n_greedy - self.elite - self.n_random
 
 
 def greedy_chromosome(q: torch.Tensor) -> torch.Tensor:
@@ -181,9 +186,10 @@ def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: to
                    generator: torch.Generator, n_base: int | None = None,
                    advice_prob: torch.Tensor | None = None, learnt: torch.Tensor | None = None) -> torch.Tensor:
     """The next population [P, S], in evaluation order: ``n_greedy`` greedy chromosomes, then the
-    ``n_bred`` bred from ``population`` by fitness-proportional selection, Q-aware crossover and
-    Q-biased mutation, then ``n_random`` random ones. With no previous population (the first), the
-    bred ones are random too. At ``learnt`` states [S] bool every chromosome, bred or random, keeps
+    ``elite`` fittest of ``population`` unchanged (ties: the earlier), then the ``n_bred`` bred from
+    ``population`` by fitness-proportional selection, Q-aware crossover and Q-biased mutation, then
+    ``n_random`` random ones. With no previous population (the first), the elite and bred ones are
+    random too. At ``learnt`` states [S] bool every chromosome, bred or random, keeps
     the greedy action (the random draws are made all the same, so the rest of the population does
     not depend on ``learnt``)."""
     S, A = q.shape
@@ -192,8 +198,12 @@ def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: to
     randoms = random_chromosomes(cfg.n_random, S, A, generator, n_base, advice_prob)
     n_bred = cfg.n_bred
     if population is None or fitness is None:
-        parts.append(random_chromosomes(n_bred, S, A, generator, n_base, advice_prob))
-    elif n_bred:
+        parts.append(random_chromosomes(cfg.elite + n_bred, S, A, generator, n_base, advice_prob))
+        n_bred = 0
+    elif cfg.elite:
+        order = torch.sort(fitness, descending=True, stable=True).indices
+        parts.append(population[order[:cfg.elite]])
+    if n_bred:
         pairs = (n_bred + 1) // 2
         idx = select_parents(fitness, 2 * pairs, generator, cfg.fitness_eps).reshape(pairs, 2)
         children = []

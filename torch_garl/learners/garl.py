@@ -36,7 +36,7 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
 # time of a run goes. ``outcome``: see OUTCOMES.
 PROBLEM_FIELDS = ("step", "x", "y", "heading", "greedy_run", "generations", "ga_steps", "outcome", "recurrent",
                   "learnt")
-OUTCOMES = ("open", "greedy", "bred", "random", "given_up")
+OUTCOMES = ("open", "greedy", "bred", "random", "given_up", "elite")
 PROBLEMS_FILE = "problems.csv"  # in the run directory, written when the run ends
 
 
@@ -139,25 +139,55 @@ class GARLLearner(Learner):
         self.phase, self.generation, self.greedy_steps, self.pending = "ga", 0, 0, False
 
     def _generation(self) -> None:
+        """One generation: every chromosome from the common start (``ga.passes`` times for those that
+        keep getting through), robot time and TTD for those one robot would have run, in order."""
         g = self.gcfg
         traj, fitness, executed, solved = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
+        passes = [(traj, executed)]
+        for _ in range(1, g.passes):  # a solution gets through every pass; the others run only as far as they fail
+            if not solved.any():
+                break
+            t, f, e, ok = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
+            e = torch.where(solved, e, torch.zeros_like(e))
+            fitness = fitness + torch.where(solved, f, torch.zeros_like(f))
+            passes.append((t, e))
+            solved = solved & ok
         first = int(solved.nonzero()[0]) if solved.any() else None
         ran = g.population if first is None else first + 1
-        traj.get("mask")[ran:] = False  # one robot would stop at the first solution
-        executed[ran:] = 0
+        # one robot: chromosome i's passes one after another, chromosomes in order, stopping at the first solution
+        segments = [(p, i) for i in range(ran) for p in range(len(passes)) if int(passes[p][1][i])]
         budget = self.cfg.convergence.max_steps - self.steps
-        if int(executed.sum()) > budget:  # the budget ends inside this generation: keep what fits, in order
-            cum = torch.cumsum(executed, 0)
-            executed = torch.clamp(executed - torch.clamp(cum - budget, min=0), min=0)
-            traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
+        lengths = [int(passes[p][1][i]) for p, i in segments]
+        if sum(lengths) > budget:  # the budget ends inside this generation: keep what fits, in order
+            kept, left = [], budget
+            for seg, n in zip(segments, lengths):
+                if left > 0:
+                    kept.append((seg, min(n, left)))
+                left -= n
+            segments, lengths = [seg for seg, _ in kept], [n for _, n in kept]
             first = None
-        # in order, as on one robot; the solver's window stays open when the robot carries on from it
-        self.loss.update(traj, carry=first is not None and g.resume_from == "solution")
+        for p, (t, e) in enumerate(passes):  # the masks of the steps one robot ran
+            run = torch.zeros_like(e)
+            for (q, i), n in zip(segments, lengths):
+                if q == p:
+                    run[i] = n
+            t.set("mask", torch.arange(t.shape[1])[None, :] < run[:, None])
+            e.copy_(run)
+        carry = first is not None and g.resume_from == "solution"
+        if len(passes) == 1:  # in order, as on one robot; the solver's window stays open when the robot carries on
+            self.loss.update(traj, carry=carry)
+        else:
+            for k, (p, i) in enumerate(segments):
+                self.loss.update(passes[p][0][i:i + 1], carry=carry and k == len(segments) - 1)
+        executed = sum(e for _, e in passes)
+        fitness = torch.where(torch.arange(g.population) < ran, fitness, torch.zeros_like(fitness))  # unrun: unknown
         if g.replay:  # off-line: the generation's best chromosome through TTD again (no robot time)
             best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
-            if int(executed[best]):
-                self.events["replay_updates"] += self.loss.replay(traj[best:best + 1], g.replay)
-        self.count_visits(traj.get("state")[traj.get("mask")])
+            for t, e in passes:
+                if int(e[best]):
+                    self.events["replay_updates"] += self.loss.replay(t[best:best + 1], g.replay)
+        for t, _ in passes:
+            self.count_visits(t.get("state")[t.get("mask")])
         n = int(executed.sum())
         self.steps += n
         self.events["ga_steps"] += n
@@ -174,12 +204,13 @@ class GARLLearner(Learner):
                   "ga/mean_fitness": float(fitness[:ran].mean())})
         if first is not None:
             self.events["solved"] += 1
-            by = "greedy" if first < g.n_greedy else "random" if first >= g.population - g.n_random else "bred"
+            by = ("greedy" if first < g.n_greedy else "elite" if first < g.n_greedy + g.elite
+                  else "random" if first >= g.population - g.n_random else "bred")
             problem[7] = OUTCOMES.index(by)
             self.events["solved_by_greedy"] += int(by == "greedy")  # the greedy policy itself got through
             # how much of the solution the greedy policy took over: the states the solver went through
             # where argmax Q now picks the solver's action
-            states = traj.get("state")[first][traj.get("mask")[first]].unique()
+            states = torch.cat([t.get("state")[first][t.get("mask")[first]] for t, _ in passes]).unique()
             greedy = self.loss.q.detach()[states].argmax(-1)
             self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
             self.events["solution_states"] += int(len(states))
