@@ -15,7 +15,9 @@ ga:
   population: 20            # 1 greedy + 6 random + 13 bred (paper §5.2)
   n_greedy: 1
   n_random: 6
+  elite: 0                  # the fittest of the last generation carried over unchanged (ours; measured: docs/evidence.md)
   solve_steps: 100          # a chromosome that controls the robot 100 steps (30 s) solves the problem
+  passes: 1                 # ... that many times running from the common start (ours; measured: docs/evidence.md)
   max_generations: 30
   patience: 5               # give up early when the best fitness stalls this many generations
   replay: 0                 # off-line replays of each generation's best chromosome through TTD (authors' ICINCO papers; measured, off: docs/evidence.md)

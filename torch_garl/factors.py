@@ -63,6 +63,7 @@ FACTORS: dict[str, tuple[tuple[str, ...], list[tuple[str, list[str]]]]] = {
     "ga.confirm": (GA, [("true", ["ga.confirm=true"])]),
     "ga.passes": (GA, [("2", ["ga.passes=2"])]),
     "ga.elite": (GA, [(str(n), [f"ga.elite={n}"]) for n in (1, 3)]),
+    "ga (open_steps, elite)": (GA, [("40, 1", ["ga.open_steps=40", "ga.elite=1"])]),
     "env.profile": (BOTH, [("ideal", ["env.profile=ideal"])]),
     "env.failure_k": (BOTH, [(str(k), [f"env.failure_k={k}"]) for k in (2, 5)]),
     "env.restart_back": (BOTH, [(str(n), [f"env.restart_back={n}"]) for n in (5, 20)]),
