@@ -54,7 +54,7 @@ class Level:
 # A value "som:NAME" stands for a SOM the study builds itself (see _SOMS).
 FACTORS: dict[str, tuple[tuple[str, ...], list[tuple[str, list[str]]]]] = {
     "ga.replay": (GA, [(str(n), [f"ga.replay={n}"]) for n in (1, 3, 10)]),
-    "ga.open_steps": (GA, [(str(k), [f"ga.open_steps={k}"]) for k in (10, 20, 40)]),
+    "ga.open_steps": (GA, [("0 (all open)", ["ga.open_steps=0"])] + [(str(k), [f"ga.open_steps={k}"]) for k in (10, 20)]),
     "ga.solve_steps": (GA, [(str(n), [f"ga.solve_steps={n}"]) for n in (50, 200, 400)]),
     "ga.patience": (GA, [(str(n), [f"ga.patience={n}"]) for n in (3, 10)]),
     "ga.population": (GA, [("10 (3 random)", ["ga.population=10", "ga.n_random=3"]),
@@ -63,7 +63,6 @@ FACTORS: dict[str, tuple[tuple[str, ...], list[tuple[str, list[str]]]]] = {
     "ga.confirm": (GA, [("true", ["ga.confirm=true"])]),
     "ga.passes": (GA, [("2", ["ga.passes=2"])]),
     "ga.elite": (GA, [(str(n), [f"ga.elite={n}"]) for n in (1, 3)]),
-    "ga (open_steps, elite)": (GA, [("40, 1", ["ga.open_steps=40", "ga.elite=1"])]),
     "env.profile": (BOTH, [("ideal", ["env.profile=ideal"])]),
     "env.failure_k": (BOTH, [(str(k), [f"env.failure_k={k}"]) for k in (2, 5)]),
     "env.restart_back": (BOTH, [(str(n), [f"env.restart_back={n}"]) for n in (5, 20)]),

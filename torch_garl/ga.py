@@ -46,9 +46,9 @@ class GAConfig:
     # ended) or start (the common start pose, so that it meets the solved problem again at once)
     replay: int = 0  # off-line replay (authors' ICINCO papers): after each evaluated generation, the best
     # chromosome's states, actions and reinforcements go through TTD this many more times (no robot time)
-    open_steps: int = 0  # learnt states (ICINCO papers): when the greedy policy moved M > K steps before the
+    open_steps: int = 40  # learnt states (ICINCO papers): when the greedy policy moved M > K steps before the
     # local problem, only the states of its last K = open_steps moves stay open to the GA; the states of the
-    # first M - K keep their greedy action in every chromosome (0: every state open)
+    # first M - K keep their greedy action in every chromosome (0: every state open; 40 measured: docs/evidence.md)
     confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
     # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
