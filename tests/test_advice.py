@@ -336,7 +336,7 @@ def test_a_block_you_write_enters_a_run_by_import_path_and_its_export(tmp_path, 
     from torch_garl.config import RunConfig, load_config
     from torch_garl.evaluate import evaluate_run
     from torch_garl.export import export_run, load_policy
-    from torch_garl.learners.base import make_advice_blocks
+    from torch_garl.build import make_advice_blocks
     from torch_garl.train import train
 
     (tmp_path / "my_blocks.py").write_text(BLOCK_MODULE)
@@ -357,7 +357,7 @@ def test_a_block_you_write_enters_a_run_by_import_path_and_its_export(tmp_path, 
 
 def test_a_block_path_that_does_not_import_is_a_config_error(tmp_path):
     from torch_garl.config import RunConfig, load_config
-    from torch_garl.learners.base import make_advice_blocks
+    from torch_garl.build import make_advice_blocks
 
     with pytest.raises(ConfigError, match="advice.blocks"):
         load_config(RunConfig, "ga_rl", ["advice.blocks=[not an import path]"])

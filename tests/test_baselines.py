@@ -1,4 +1,4 @@
-"""The DQN baseline (torch_garl.baselines): short runs end to end, learning, reproducibility, the
+"""The DQN baseline (torch_garl.learners.dqn): short runs end to end, learning, reproducibility, the
 policy file, resume."""
 
 import json
@@ -7,7 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torch_garl.baselines import DQNLearner, load_dqn_policy
+from torch_garl.learners.dqn import DQNLearner, load_dqn_policy
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.runs import RunDir
 from torch_garl.train import resume, train

@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from torch_garl.collect import collect_sonar
-from torch_garl.som import build_default_som, default_som_path, load_som
+from torch_garl.build import build_default_som
+from torch_garl.som import default_som_path, load_som
 
 
 @pytest.mark.slow

@@ -16,13 +16,13 @@ def test_check_env_specs(batch_size):
 
 
 def test_check_env_specs_in_serial_and_transformed_envs():
-    check_env_specs(SerialEnv(2, lambda: make_env("corridor", som=None)))
-    check_env_specs(TransformedEnv(make_env("training", som=None), StepCounter(50)))
-    check_env_specs(make_env("training").append_transform(StepCounter(50)))  # with the SOM transform
+    check_env_specs(SerialEnv(2, lambda: make_env("corridor", profile="ideal", som=None)))
+    check_env_specs(TransformedEnv(make_env("training", profile="ideal", som=None), StepCounter(50)))
+    check_env_specs(make_env("training", profile="ideal").append_transform(StepCounter(50)))  # with the SOM transform
 
 
 def test_observation_keys_and_shapes():
-    env = make_env("corridor", batch_size=(4,))
+    env = make_env("corridor", profile="ideal", batch_size=(4,))
     td = env.rollout(3, RandomPolicy(env.n_actions), break_when_any_done=False)
     assert td["sonar"].shape == (4, 3, 16) and td["sonar"].dtype == torch.float32
     assert td["pose"].shape == (4, 3, 3)
@@ -33,13 +33,13 @@ def test_observation_keys_and_shapes():
 
 
 def test_action_values_are_the_configured_angular_velocities():
-    env = make_env("training", actions_deg=[-30.0, 0.0, 30.0])
+    env = make_env("training", profile="ideal", actions_deg=[-30.0, 0.0, 30.0])
     assert env.n_actions == 3
     assert torch.allclose(env.action_values, torch.tensor([-math.pi / 6, 0.0, math.pi / 6]))
 
 
 def test_reset_places_robots_at_given_poses():
-    env = make_env("training", batch_size=(2,))
+    env = make_env("training", profile="ideal", batch_size=(2,))
     poses = torch.tensor([[2.0, 0.73, 0.0], [9.27, 2.0, math.pi / 2]])
     td = env.reset(pose=poses)
     assert torch.allclose(td["pose"], poses, atol=1e-6)
@@ -48,7 +48,7 @@ def test_reset_places_robots_at_given_poses():
 
 
 def test_plain_reset_draws_world_start_poses():
-    env = make_env("training", batch_size=(64,), seed=3)
+    env = make_env("training", profile="ideal", batch_size=(64,), seed=3)
     td = env.reset()
     starts = torch.as_tensor(env.world.start_poses, dtype=torch.float32)
     d = (td["pose"][:, None, :2] - starts[None, :, :2]).norm(dim=-1).min(dim=1).values
@@ -57,7 +57,7 @@ def test_plain_reset_draws_world_start_poses():
 
 
 def test_failure_terminates_and_restarts_at_the_restart_pose():
-    env = make_env("training", seed=0)
+    env = make_env("training", profile="ideal", seed=0)
     env.reset(pose=torch.tensor([8.0, 2.0, 0.0]))  # facing the wall at x = 10, 2 m away
     straight = int(env.action_values.abs().argmin())
     td = env.reset(pose=torch.tensor([8.0, 2.0, 0.0]))
@@ -86,7 +86,7 @@ def test_same_seed_same_rollout_noisy_and_different_seeds_differ():
 
 
 def test_ideal_profile_is_deterministic_whatever_the_seed():
-    env1, env2 = make_env("training", seed=1), make_env("training", seed=2)
+    env1, env2 = make_env("training", profile="ideal", seed=1), make_env("training", profile="ideal", seed=2)
     pose = torch.tensor([2.0, 0.73, 0.0])
     assert torch.equal(env1.reset(pose=pose)["sonar"], env2.reset(pose=pose)["sonar"])
 
@@ -94,7 +94,7 @@ def test_ideal_profile_is_deterministic_whatever_the_seed():
 def test_stock_collector_with_a_random_policy_runs():
     from torchrl.collectors import Collector
 
-    env = make_env("corridor", batch_size=(4,))
+    env = make_env("corridor", profile="ideal", batch_size=(4,))
     collector = Collector(env, RandomPolicy(env.n_actions), frames_per_batch=40, total_frames=120,
                           auto_register_policy_transforms=False)
     frames = 0
@@ -106,7 +106,7 @@ def test_stock_collector_with_a_random_policy_runs():
 
 
 def test_actions_outside_a_star_are_refused():
-    env = make_env("corridor")
+    env = make_env("corridor", profile="ideal")
     td = env.reset()
     td["action"] = torch.tensor(9)
     with pytest.raises(ValueError, match="outside A"):
@@ -128,7 +128,7 @@ def test_batch_size_must_be_flat():
 def test_truncation_after_max_episode_steps():
     from torch_garl.policy import ConstantPolicy
 
-    env = make_env("corridor", max_episode_steps=5)
+    env = make_env("corridor", profile="ideal", max_episode_steps=5)
     td = env.rollout(12, ConstantPolicy(int(env.action_values.abs().argmin())), break_when_any_done=False)
     truncated = td["next", "truncated"][:, 0]
     assert truncated.nonzero().flatten().tolist() == [4, 9]
@@ -137,7 +137,7 @@ def test_truncation_after_max_episode_steps():
 
 def test_driving_into_a_wall_ends_in_contact_and_failure_and_never_passes_through():
     # failure_k so large that only the bumper can end the run: the robot reaches the wall
-    env = make_env("training", som=None, failure_k=10**6)
+    env = make_env("training", profile="ideal", som=None, failure_k=10**6)
     assert env.config.failure_k == 10**6
     radius, wall_x = env.config.robot_radius, 10.0  # facing the wall x = 10 of the training world, 2 m away
     straight = int(env.action_values.abs().argmin())
@@ -163,11 +163,13 @@ def test_driving_into_a_wall_ends_in_contact_and_failure_and_never_passes_throug
 
 def test_make_env_keeps_the_config_world_and_profile_unless_given():
     from torch_garl.config import EnvConfig
+    from torch_garl.sim.nomad import DEFAULT_PROFILE
 
     cfg = EnvConfig(world="testing", profile="noisy")
     env = make_env(config=cfg, som=None)
     assert (env.config.world, env.config.profile) == ("testing", "noisy")
     env = make_env("corridor", config=cfg, som=None, profile="ideal", failure_k=7)
     assert (env.config.world, env.config.profile, env.config.failure_k) == ("corridor", "ideal", 7)
-    env = make_env(som=None)  # the documented defaults
-    assert (env.config.world, env.config.profile) == ("training", "ideal")
+    env = make_env(som=None)  # the documented defaults: one default profile everywhere
+    assert (env.config.world, env.config.profile) == ("training", DEFAULT_PROFILE) == ("training", "noisy")
+    assert EnvConfig().profile == DEFAULT_PROFILE

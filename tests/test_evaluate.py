@@ -10,10 +10,10 @@ import torch
 
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.env import make_env
+from torch_garl.build import make_env
 from torch_garl.evaluate import TEST_VERSION, ActionTablePolicy, evaluate_run, test_policy
 from torch_garl.experiments import _current_test
-from torch_garl.learners.base import read_visits
+from torch_garl.learners.tabular import read_visits
 from torch_garl.runs import RunDir
 from torch_garl.scoring import failure_sites, laps, longest_clean_run, room_centre, unvisited_share, wall_followed
 from torch_garl.sim.world import load_world

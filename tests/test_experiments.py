@@ -78,7 +78,7 @@ def test_compare_refuses_runs_made_with_other_settings(tmp_path):
 def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
     """`torch-garl experiment paper --quick` end to end through the CLI, with tiny budgets (the real
     --quick run is test_quick_paper_experiment): seed counts, --out, --backend / --address, reuse."""
-    from torch_garl import distributed, paper
+    from torch_garl import experiments, paper
     from torch_garl.cli import main
     from torch_garl.experiments import run_one
     from torch_garl.runs import RunDir
@@ -109,7 +109,7 @@ def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
             progress(r)
         return results
 
-    monkeypatch.setattr(distributed, "run_jobs_ray", fake_ray)
+    monkeypatch.setattr(experiments, "run_jobs_ray", fake_ray)
     assert main([*args, "--backend", "ray", "--address", "auto"]) == 0  # every run reused
     assert calls == [("auto", True, [str(out / "runs" / n) for n in ("ttd-0", "ga_rl-0", "ga_rl-1", "dqn-0")])]
     assert "(reused)" in capsys.readouterr().out

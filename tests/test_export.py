@@ -250,7 +250,7 @@ def dqn(tmp_path_factory):
 
 @pytest.mark.slow
 def test_a_dqn_run_exports_and_loads_as_its_network(dqn, recorded_sonar, tmp_path, capsys):
-    from torch_garl.baselines import load_dqn_policy
+    from torch_garl.learners.dqn import load_dqn_policy
 
     net = load_dqn_policy(dqn / "policy.pt")
     live = net.action_values[net.act(recorded_sonar)]

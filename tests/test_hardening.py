@@ -990,23 +990,27 @@ def mutated_run_checkpoint(draw):
         paths = [x for x in _tensor_paths(p) if x[0] not in ("format", "version")]  # those: test_checkpoint_files
         op = draw(st.sampled_from(["delete", "replace", "dtype", "shape", "shape", "like", "window", "window",
                                    "scalar", "insert"]))
-        if op == "window" and isinstance(p.get("window"), dict) and p["window"]:
-            w = p["window"]
+        w = p.get("ttd", {}).get("_extra_state") if isinstance(p.get("ttd"), dict) else None
+        if op == "window" and isinstance(w, dict) and w:  # the TTD window: s, a [n] int64, r, u [n] float64
             k = draw(st.sampled_from(sorted(w, key=repr)))
-            lst = w[k] if isinstance(w[k], list) else []
+            t = w[k] if isinstance(w[k], torch.Tensor) and w[k].dim() == 1 else None
             wop = draw(st.sampled_from(["drop", "append", "set", "long"]))
-            if wop == "drop" and lst:
-                lst.pop(draw(st.integers(0, len(lst) - 1)))
+            if t is None:
+                w[k] = draw(st.sampled_from(ODD_SCALARS))
+            elif wop == "drop" and len(t):
+                i = draw(st.integers(0, len(t) - 1))
+                w[k] = torch.cat([t[:i], t[i + 1:]])
             elif wop == "append":
-                lst.append(draw(st.sampled_from([0, 1, 0.0, -1.0] + ODD_SCALARS)))
-            elif wop == "set" and lst:
-                lst[draw(st.integers(0, len(lst) - 1))] = draw(st.sampled_from([219, 220, 8, 9] + ODD_SCALARS))
-            elif wop == "long":  # every list as long as m or longer: the window never updates again
+                w[k] = torch.cat([t, torch.tensor([draw(st.sampled_from([0, 1, -1, 219, 220, 8, 9]))]).to(t.dtype)])
+            elif wop == "set" and len(t):
+                value = draw(st.sampled_from([219, 220, 8, 9, -1, 2**62, math.nan, math.inf]))
+                if t.is_floating_point() or isinstance(value, int):
+                    t[draw(st.integers(0, len(t) - 1))] = value
+            elif wop == "long":  # every entry as long as m or longer: the window never updates again
                 n = draw(st.integers(30, 40))
                 for key in w:
-                    if isinstance(w[key], list):
-                        w[key] = (w[key] * n + [0] * n)[:n]
-            w[k] = lst if wop != "long" else w[k]
+                    if isinstance(w[key], torch.Tensor) and w[key].dim() == 1:
+                        w[key] = torch.cat([w[key].repeat(n), w[key].new_zeros(n)])[:n]
             continue
         path = draw(st.sampled_from(paths))
         parent, key = _get(p, path[:-1]), path[-1]
@@ -1065,24 +1069,33 @@ def test_run_checkpoint_unmutated_resumes(tmp_path, name):
 
 
 def _q_scalar(p):
-    p["q"] = torch.tensor(0.5)  # broadcast by q.data.copy_ before the fix: silently accepted
+    p["ttd"]["q"] = torch.tensor(0.5)  # broadcast by q.data.copy_ before the fix: silently accepted
+
+
+def _window(s, a, r, u):
+    return {"s": torch.tensor(s, dtype=torch.int64), "a": torch.tensor(a, dtype=torch.int64),
+            "r": torch.tensor(r, dtype=torch.float64), "u": torch.tensor(u, dtype=torch.float64)}
 
 
 def _window_ragged(p):
-    p["window"] = {"s": [1, 2], "a": [1], "r": [0.0, 0.0], "u": [0.0, 0.0]}  # silently accepted before the fix
+    p["ttd"]["_extra_state"] = _window([1, 2], [1], [0.0, 0.0], [0.0, 0.0])  # silently accepted before the fix
 
 
 def _window_too_long(p):
-    p["window"] = {k: [0] * 40 for k in "sar"} | {"u": [0.0] * 40}  # never updated again: IndexError later
+    p["ttd"]["_extra_state"] = _window([0] * 40, [0] * 40, [0.0] * 40, [0.0] * 40)  # never updated again
 
 
 RUN_CHECKPOINT_REGRESSIONS = {
-    "0-d q": (_q_scalar, "'q'"),
-    "float64 q": (lambda p: p.__setitem__("q", p["q"].double()), "'q'"),
-    "q one action short": (lambda p: p.__setitem__("q", p["q"][:, :-1].clone()), "'q'"),
-    "ragged window": (_window_ragged, "'window'"),
-    "window longer than m": (_window_too_long, "'window'"),
-    "state beyond the SOM": (lambda p: p["window"]["s"].__setitem__(0, 220), r"'window\.s\[0\]'"),
+    "0-d q": (_q_scalar, r"'ttd\.q'"),
+    "float64 q": (lambda p: p["ttd"].__setitem__("q", p["ttd"]["q"].double()), r"'ttd\.q'"),
+    "q one action short": (lambda p: p["ttd"].__setitem__("q", p["ttd"]["q"][:, :-1].clone()), r"'ttd\.q'"),
+    "ragged window": (_window_ragged, r"'ttd\._extra_state'"),
+    "window longer than m": (_window_too_long, r"'ttd\._extra_state'"),
+    "window as lists": (lambda p: p["ttd"].__setitem__("_extra_state", {"s": [1], "a": [1], "r": [0.0], "u": [0.0]}),
+                        r"'ttd\._extra_state\.s'"),
+    "state beyond the SOM": (lambda p: p["ttd"]["_extra_state"]["s"].__setitem__(0, 220),
+                             r"'ttd\._extra_state\.s\[0\]'"),
+    "no TTD state": (lambda p: p.pop("ttd"), "'ttd'"),
     "0-d temperatures": (lambda p: p["extra"].__setitem__("temperature", torch.tensor(0.5)), "'extra.temperature'"),
     "no env snapshot": (lambda p: p.pop("env"), "'env'"),
     "env sonar of 8": (lambda p: p["env"].__setitem__("sonar", p["env"]["sonar"][:, :8].clone()), r"'env\.sonar'"),

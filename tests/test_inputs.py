@@ -24,7 +24,8 @@ from torch_garl import cli
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
 from torch_garl.data import RingSpec, load_ring, map_ring
-from torch_garl.env import Nomad200Env, make_env
+from torch_garl.build import make_env
+from torch_garl.env import Nomad200Env
 from torch_garl.errors import (CheckpointError, ConfigError, DatasetError, ExportError, PoseError, RunDirError,
                                TorchGarlError)
 from torch_garl.export import load_policy
@@ -333,7 +334,7 @@ def test_a_bad_world_in_the_cli_is_one_line(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def env():
-    return make_env("testing", som=None)
+    return make_env("testing", profile="ideal", som=None)
 
 
 @pytest.mark.parametrize("pose, fault", [

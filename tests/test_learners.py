@@ -8,7 +8,7 @@ import torch
 from torch_garl import ConfigError, RunDirError
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.learners import GARLLearner, TTDLearner
-from torch_garl.learners.base import read_visits
+from torch_garl.learners.tabular import read_visits
 from torch_garl.learners.garl import evaluate_population
 from torch_garl.policy import BoltzmannPolicy
 from torch_garl.runs import RunDir
@@ -130,7 +130,7 @@ def test_batched_chromosome_evaluation_equals_one_at_a_time():
     pop[0] = learner.loss.q.detach().argmax(-1)
     start = learner.env.base_env.snapshot()
     _, fitness, executed, _ = evaluate_population(learner.ga_env, pop, start, 100)
-    from torch_garl.learners.base import make_learner_env
+    from torch_garl.build import make_learner_env
 
     single = make_learner_env(cfg, learner.som, [], batch_size=(1,), seed_offset=5)
     for i in range(6):
@@ -275,8 +275,10 @@ def test_a_damaged_checkpoint_is_refused_by_resume_naming_file_and_key(tmp_path)
     rd.summary_file.unlink()  # as if killed before the end
     good = rd.checkpoint_file.read_bytes()
     faults = {
-        "'q'": lambda p: p.__setitem__("q", torch.tensor(0.5)),
-        "'window'": lambda p: p.__setitem__("window", {"s": [1, 2], "a": [1], "r": [0.0, 0.0], "u": [0.0, 0.0]}),
+        "'ttd.q'": lambda p: p["ttd"].__setitem__("q", torch.tensor(0.5)),
+        "'ttd._extra_state'": lambda p: p["ttd"].__setitem__("_extra_state", {  # a ragged TTD window
+            "s": torch.tensor([1, 2]), "a": torch.tensor([1]), "r": torch.zeros(2, dtype=torch.float64),
+            "u": torch.zeros(2, dtype=torch.float64)}),
         "'extra.temperature'": lambda p: p["extra"].__setitem__("temperature", torch.ones(3)),
         "'env.sonar'": lambda p: p["env"].pop("sonar"),
     }
@@ -462,3 +464,22 @@ def test_confirm_gives_the_greedy_policy_a_second_try_before_a_ga():
     # either the second try failed within solve_steps (a GA starts) or it got through (noise dismissed)
     assert (learner.phase == "ga") == (learner.events["local_problems"] == 1)
     assert learner.events["dismissed"] == (0 if learner.phase == "ga" else 1)
+
+
+def test_dqn_has_no_q_table_and_its_checkpoint_none():
+    from torch_garl.learners import DQNLearner
+
+    learner = DQNLearner(cfg_for("ttd", 100, "learner=dqn"))
+    assert not hasattr(learner, "loss") and not hasattr(learner, "visits")
+    assert not {"ttd", "q", "window", "visits"} & set(learner.state_dict())
+
+
+def test_a_version_1_checkpoint_is_refused_in_words(tmp_path):
+    from torch_garl.errors import CheckpointError
+    from torch_garl.runs import atomic_torch_save, load_checkpoint
+
+    path = atomic_torch_save({"format": "torch_garl.checkpoint", "version": 1, "learner": "ttd"},
+                             tmp_path / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"checkpoint\.pt: a version 1 checkpoint.*reads version 2.*--overwrite"):
+        load_checkpoint(path)
+

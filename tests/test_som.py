@@ -121,7 +121,7 @@ def test_sonar_to_state_on_a_bare_env():
     from torchrl.envs import TransformedEnv
 
     som = load_som("default")
-    env = TransformedEnv(make_env("corridor", som=None), SonarToState(som))
+    env = TransformedEnv(make_env("corridor", profile="ideal", som=None), SonarToState(som))
     td = env.reset()
     assert td["state"].item() == som(td["sonar"]).item()
 

@@ -237,3 +237,32 @@ def test_end_value_zero_ends_a_failure_free_episode_with_u_0_as_cichosz():
     u_zero = zero.observe(1, 0, 0.0, 2, False, done=True)
     assert u_boot == pytest.approx(float(boot.q[2].max())) and u_zero == 0.0
     assert not torch.equal(boot.q, zero.q)
+
+
+def test_the_online_window_is_part_of_the_state_dict():
+    """A loss's state_dict holds Q and the open window, so a copy loaded from it continues the stream
+    exactly (what a learner's checkpoint relies on); a window that cannot be this loss's is refused."""
+    g = torch.Generator().manual_seed(4)
+    S, A, m = 6, 3, 5
+    steps = [(int(torch.randint(S, (), generator=g)), int(torch.randint(A, (), generator=g)),
+              -float(torch.rand((), generator=g) < 0.3), int(torch.randint(S, (), generator=g))) for _ in range(40)]
+    ref = TTDLoss(S, A, m=m, generator=torch.Generator().manual_seed(0))
+    for s, a, r, s2 in steps[:23]:
+        ref.observe(s, a, r, s2, False)
+    state = ref.state_dict()
+    assert set(state) == {"q", "_extra_state"} and ref.window == m - 1  # the m - 1 newest steps wait
+    assert state["_extra_state"]["s"].tolist() == [x[0] for x in steps[19:23]]
+    assert state["_extra_state"]["r"].dtype == torch.float64
+    copy = TTDLoss(S, A, m=m)
+    copy.load_state_dict(state)
+    assert copy.window == m - 1
+    for s, a, r, s2 in steps[23:]:
+        ref.observe(s, a, r, s2, False)
+        copy.observe(s, a, r, s2, False)
+    assert torch.equal(copy.q, ref.q) and copy.window == ref.window
+    bad = {**state["_extra_state"], "s": torch.tensor([0, 1, S, 2])}
+    with pytest.raises(ValueError, match=r"window\.s\[2\] must be a whole number in \[0, 6\)"):
+        TTDLoss(S, A, m=m).load_state_dict({"q": state["q"], "_extra_state": bad})
+    long = {k: torch.zeros(m, dtype=v.dtype) for k, v in state["_extra_state"].items()}
+    with pytest.raises(ValueError, match="at most 4"):
+        TTDLoss(S, A, m=m).load_state_dict({"q": state["q"], "_extra_state": long})

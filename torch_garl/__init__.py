@@ -6,13 +6,14 @@ and the error types.
 """
 
 from .config import EnvConfig
-from .env import Nomad200Env, make_env
+from .build import make_env
+from .env import Nomad200Env
 from .errors import (CheckpointError, ConfigError, DatasetError, ExportError, PoseError, RunDirError,
                      TorchGarlError, WorldError)
 from .export import load_policy
 from .sim.world import World, available_worlds, load_world
+from .version import __version__
 
-__version__ = "0.1.0"
 
 __all__ = [
     "Nomad200Env",

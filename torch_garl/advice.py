@@ -18,6 +18,7 @@ wall-keeping rules, so it turns late and slowly at concave corners and drifts at
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from torch import nn
 
 from .controllers import sonar_hit_points
 from .errors import ConfigError
+from .sim.nomad import DRIVE_LIMIT
 from .yamlio import YamlDoc, read_yaml
 
 __all__ = [
@@ -406,7 +408,7 @@ class FuzzyController(nn.Module):
 class AdviceBlock(nn.Module):
     """Advice block B_j (paper §3.2, §5.3): sonar [B, 16] (m) -> clamp(alpha * controller(sonar)) [B] rad/s."""
 
-    def __init__(self, controller: nn.Module, alpha: float = 1.0, limit: float = math.radians(40),
+    def __init__(self, controller: nn.Module, alpha: float = 1.0, limit: float = DRIVE_LIMIT,
                  name: str = "advice1"):
         super().__init__()
         if not math.isfinite(alpha):
@@ -434,8 +436,6 @@ def load_advice_block(spec: str) -> nn.Module:
     through ``advice.blocks`` in its config (after the fuzzy blocks of ``advice.alphas``) and an
     exported policy by the same import path. Faults are :class:`ConfigError` naming ``spec``.
     """
-    import importlib
-
     module, _, attr = str(spec).partition(":")
     try:
         obj = importlib.import_module(module)
@@ -465,7 +465,7 @@ class _CallableBlock(nn.Module):
 
 
 def make_advice(alphas=(1.0, 1.7), config: FuzzyConfig | str | Path | None = None,
-                limit: float = math.radians(40)) -> list[AdviceBlock]:
+                limit: float = DRIVE_LIMIT) -> list[AdviceBlock]:
     """Advice blocks advice1, advice2, ... = alpha_j * theta_fuzzy (paper §5.3: alpha 1.0 and 1.7).
 
     All blocks share one :class:`FuzzyController` built from ``config`` (None: the shipped file).

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from .errors import ConfigError, TorchGarlError
+from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
 
 __all__ = ["main", "build_parser"]
 
@@ -45,7 +46,7 @@ def cmd_worlds(args) -> int:
 
 def cmd_drive(args) -> int:
     from .config import check_seed
-    from .env import make_env
+    from .build import make_env
     from .trajectory import check_trajectory_path, record, save_trajectory
 
     check_seed(args.seed, "--seed")
@@ -84,19 +85,12 @@ def cmd_render(args) -> int:
     trajectories, title = [], None  # titles name the run or the policy, never a path of this machine
     world_name = args.world
     if args.run:
-        from .evaluate import evaluate_run
-        from .runs import RunDir
+        from .evaluate import render_run
 
-        cfg = RunDir(args.run).read_config()
-        world_name = world_name or cfg.test.world
-        npz = RunDir(args.run).path / f"eval_{Path(world_name).stem}.npz"
-        if not npz.exists():
-            evaluate_run(args.run, world=world_name)
-        traj, _ = load_trajectory(npz)
-        trajectories = [{k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0])]
-        title = (f"run {Path(args.run).resolve().name} ({cfg.learner}, seed {cfg.seed}): greedy policy in "
-                 f"{{world}}, {traj['pose'].shape[1]} steps per start pose")
-    elif args.trajectory:
+        out, world = render_run(args.run, args.out, world=world_name)
+        print(f"rendered {world.name} -> {out}")
+        return 0
+    if args.trajectory:
         traj, meta = load_trajectory(args.trajectory)
         world_name = world_name or meta.get("world")
         if traj["pose"].ndim == 3:  # a batched file ([B, T, ...], e.g. eval_testing.npz): one path per robot
@@ -209,7 +203,8 @@ def cmd_som_plot(args) -> int:
 
 def cmd_som_build_default(args) -> int:
     from .config import check_seed
-    from .som import build_default_som, default_som_path
+    from .build import build_default_som
+    from .som import default_som_path
 
     check_seed(args.seed, "--seed")
     out = args.out or default_som_path()
@@ -314,7 +309,7 @@ def cmd_evaluate(args) -> int:
         minutes = 10.0 if args.minutes is None else args.minutes
         metrics, path = evaluate_fuzzy(alpha=args.alpha, world=args.world or "testing", minutes=minutes,
                                        out=args.out or f"reports/fuzzy-alpha{args.alpha:g}",
-                                       profile=args.profile or "noisy")
+                                       profile=args.profile or DEFAULT_PROFILE)
     else:
         raise TorchGarlError("evaluate: give --run RUN, or --policy fuzzy [--alpha A]")
     rows = [("world", metrics["world"]), ("sonar profile", metrics["profile"]), ("start poses", metrics["start_poses"]),
@@ -492,7 +487,7 @@ def _nonnegative_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .version import __version__
 
     parser = argparse.ArgumentParser(
         prog="torch-garl", description="Fast robot learning by GA + RL (Rodriguez et al. 2007) on PyTorch and "
@@ -514,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perturb", type=float, default=0.0, help="wall policy: probability of a random action")
     p.add_argument("--alpha", type=float, default=1.0, help="fuzzy policy: the advice gain (1.0 advice1, 1.7 advice2)")
     p.add_argument("--fuzzy", help="fuzzy policy: rule file (default: the shipped configs/fuzzy.yaml)")
-    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy", help=PROFILE_HELP)
+    p.add_argument("--profile", choices=SONAR_PROFILES, default=DEFAULT_PROFILE, help=PROFILE_HELP)
     p.add_argument("--seed", type=int, default=0, help="seeds the sonar noise and the random actions (default: 0)")
     p.add_argument("--out", required=True, help="trajectory file (.npz)")
     p.add_argument("--png", help="also render the drive to this PNG")
@@ -587,7 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="with --policy fuzzy: where to write the metrics (default: reports/fuzzy-alphaA)")
     p.add_argument("--world", help="world to test in (default: the config's test.world, testing)")
     p.add_argument("--minutes", type=float, help="simulated minutes per start pose (default: 10)")
-    p.add_argument("--profile", choices=["ideal", "noisy"],
+    p.add_argument("--profile", choices=SONAR_PROFILES,
                    help="sonar profile of the test (default: the run's env.profile; for --policy fuzzy: noisy)")
     p.set_defaults(func=cmd_evaluate)
 
@@ -607,7 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="probability per step of starting a burst of random actions (default: 0.05)")
     p.add_argument("--burst", type=int, nargs=2, default=[3, 8], metavar=("MIN", "MAX"),
                    help="burst length in steps (default: 3 8)")
-    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy", help=PROFILE_HELP)
+    p.add_argument("--profile", choices=SONAR_PROFILES, default=DEFAULT_PROFILE, help=PROFILE_HELP)
     p.add_argument("--seed", type=int, default=0, help="seeds the sonar noise and the perturbations (default: 0)")
     p.add_argument("--out", required=True, help="dataset file: .npz, or .csv with a header")
     p.set_defaults(func=cmd_collect_sonar)

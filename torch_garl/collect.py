@@ -7,14 +7,15 @@ import numpy as np
 import torch
 
 from .controllers import WallFollower
-from .env import make_env
+from .env import Nomad200Env, env_config
 from .policy import ControllerPolicy
+from .sim.nomad import DEFAULT_PROFILE
 
 __all__ = ["collect_sonar"]
 
 
 def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16, perturb: float = 0.05,
-                  burst: tuple[int, int] = (3, 8), profile: str = "noisy",
+                  burst: tuple[int, int] = (3, 8), profile: str = DEFAULT_PROFILE,
                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Return (sonar [N, 16] metres, pose [N, 3]) with N = ``steps`` readings from ``robots`` robots
     run side by side (each robot contributes ``ceil(steps / robots)`` consecutive readings).
@@ -24,7 +25,7 @@ def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16,
     action, so the data also hold the situations just off the follower's line (heading away from or
     into the wall, corners taken badly) that a learner meets."""
     robots = max(1, min(robots, steps))
-    env = make_env(world, batch_size=(robots,) if robots > 1 else (), profile=profile, seed=seed, som=None)
+    env = Nomad200Env(env_config(world, profile), batch_size=(robots,) if robots > 1 else (), seed=seed)
     policy = ControllerPolicy(WallFollower(limit=env.omega_limit), env.action_values, perturb=perturb, burst=burst,
                               seed=seed)
     per_robot = -(-steps // robots)

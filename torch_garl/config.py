@@ -6,6 +6,7 @@ naming the file, line and key and what was expected.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import re
 import sys
@@ -19,6 +20,7 @@ import yaml
 
 from .errors import ConfigError
 from .ga import GAConfig
+from .sim.nomad import DEFAULT_PROFILE, ROBOT_RADIUS, SONAR_MOUNT_RADIUS, SONAR_PROFILES
 from .yamlio import YamlDoc, format_key, read_yaml, short_repr
 
 __all__ = [
@@ -47,13 +49,13 @@ class EnvConfig:
     """The simulated Nomad 200 and the task (protocol §1, §3)."""
 
     world: str = "training"  # world name (envs/NAME.yaml) or path to a world YAML file
-    profile: Literal["ideal", "noisy"] = "noisy"  # sonar realism: noisy = specular loss, noise, 1-inch steps, outliers
+    profile: Literal["ideal", "noisy"] = DEFAULT_PROFILE  # sonar realism: noisy = specular loss, noise, 1-inch steps, outliers
     linear_velocity: float = 0.1524  # m/s, constant (paper §5.1)
     control_period: float = 0.3  # s per action (paper §5.1)
     substeps: int = 3  # pymunk sub-steps per control period
-    robot_radius: float = 0.265  # m, body circle
+    robot_radius: float = ROBOT_RADIUS  # m, body circle
     actions_deg: list[float] = field(default_factory=lambda: [-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0])  # angular velocities of A, deg/s, CCW positive
-    sonar_mount_radius: float = 0.2305  # m, transducers from the centre
+    sonar_mount_radius: float = SONAR_MOUNT_RADIUS  # m, transducers from the centre
     sonar_cone_deg: float = 25.0  # beam width
     sonar_rays: int = 9  # rays per beam
     sonar_min_range: float = 0.15  # m
@@ -72,7 +74,7 @@ class EnvConfig:
     max_episode_steps: int = 0  # truncate episodes after this many steps (0: never)
 
     def __post_init__(self) -> None:
-        if self.profile not in ("ideal", "noisy"):
+        if self.profile not in SONAR_PROFILES:
             raise ConfigError(f"env.profile: expected 'ideal' or 'noisy', found {self.profile!r}")
         check_positive(self, ["linear_velocity", "control_period", "substeps", "robot_radius", "sonar_rays",
                               "sonar_min_range", "sonar_max_range", "failure_k"])
@@ -420,8 +422,6 @@ class RunConfig:
 def field_comments(cls) -> dict[str, str]:
     """The one-line comment of each field of dataclass ``cls``, read from its source (``name: type =
     default  # comment``, continued by comment-only lines below it); {} where the source is missing."""
-    import inspect
-
     try:
         lines = inspect.getsource(cls).splitlines()
     except (OSError, TypeError):

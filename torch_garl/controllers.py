@@ -9,6 +9,8 @@ import math
 import torch
 from torch import nn
 
+from .sim.nomad import DRIVE_LIMIT
+
 __all__ = ["WallFollower", "nearest_action", "sonar_hit_points"]
 
 
@@ -35,7 +37,7 @@ class WallFollower(nn.Module):
     """
 
     def __init__(self, target: float = 0.5, k_dist: float = 1.6, k_angle: float = 1.2, k_front: float = 1.5,
-                 front_zone: float = 1.0, corner_rate: float = math.radians(22), limit: float = math.radians(40)):
+                 front_zone: float = 1.0, corner_rate: float = math.radians(22), limit: float = DRIVE_LIMIT):
         super().__init__()
         self.target, self.k_dist, self.k_angle = target, k_dist, k_angle
         self.k_front, self.front_zone, self.corner_rate, self.limit = k_front, front_zone, corner_rate, limit

@@ -17,7 +17,7 @@ from .sim.simulator import SimConfig, Simulator
 from .sim.sonar import SonarModel
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
-__all__ = ["Nomad200Env", "make_env", "AdviceBlock", "OBSERVATION_KEYS"]
+__all__ = ["Nomad200Env", "env_config", "AdviceBlock", "OBSERVATION_KEYS"]
 
 AdviceBlock = Callable[[torch.Tensor], torch.Tensor]
 """An advice block maps sonar [B, 16] (metres, float32) to an angular velocity [B] in rad/s."""
@@ -342,40 +342,24 @@ class Nomad200Env(EnvBase):
         }, batch_size=self.batch_size)
 
 
-def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: str | None = None, seed: int = 0,
-             som="default", advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
-    """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
+def env_config(world: str | None = None, profile: str | None = None, config: EnvConfig | None = None,
+               **overrides) -> EnvConfig:
+    """The :class:`EnvConfig` that :func:`~torch_garl.build.make_env` builds its env from.
 
-    ``world`` (a world name or a path) defaults to ``"training"`` and ``profile`` (``"ideal"`` or
-    ``"noisy"``) to ``"ideal"``: ``make_env()`` is ``make_env("training", batch_size=(), profile="ideal",
-    seed=0)``. With a ``config`` (an :class:`EnvConfig`), its world and profile are kept unless
+    Without a ``config``: :class:`EnvConfig`'s defaults (world ``"training"``, profile
+    :data:`~torch_garl.sim.nomad.DEFAULT_PROFILE`). With one, its world and profile are kept unless
     ``world`` / ``profile`` are given, which replace them. ``overrides`` are further
-    :class:`EnvConfig` fields (e.g. ``failure_k=5``), each replacing the config's. The env is wrapped in
-    ``TransformedEnv(env, SonarToState(som))`` and gains the observation ``state`` (the RL state,
-    0..219): ``som`` is ``"default"`` (the SOM shipped with torch_garl), a path to a SOM file or a
-    ``TwoLayerSOM``; ``som=None`` returns the bare :class:`Nomad200Env`.
+    :class:`EnvConfig` fields (e.g. ``failure_k=5``), each replacing the config's; an unknown one
+    is a :class:`ConfigError`.
     """
     names = {f.name for f in dataclasses.fields(EnvConfig)}
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ConfigError(f"make_env: unknown option {unknown[0]!r}; EnvConfig fields: {', '.join(sorted(names))}")
-    if config is None:  # the documented defaults (EnvConfig's own profile default is "noisy")
-        base = EnvConfig()
-        world = "training" if world is None else world
-        profile = "ideal" if profile is None else profile
-    else:
-        base = config
+    base = EnvConfig() if config is None else config
     given = dict(overrides)
     if world is not None:
         given["world"] = str(world)
     if profile is not None:
         given["profile"] = profile
-    cfg = dataclasses.replace(base, **given)
-    env = Nomad200Env(cfg, batch_size=batch_size, seed=seed, advice=advice)
-    if som is None:
-        return env
-    from torchrl.envs import TransformedEnv
-
-    from .som import SonarToState, load_som
-
-    return TransformedEnv(env, SonarToState(load_som(som)))
+    return dataclasses.replace(base, **given)

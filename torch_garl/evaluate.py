@@ -15,19 +15,22 @@ from tensordict.nn import TensorDictModuleBase
 
 from . import scoring
 from .advice import load_fuzzy_config, make_advice
-from .baselines import DQNGreedyPolicy, load_dqn_policy
+from .build import make_advice_blocks, make_env, make_learner_env
 from .config import RunConfig
-from .env import make_env
 from .errors import ConfigError, RunDirError
-from .export import read_policy_file
-from .learners.base import make_advice_blocks, make_learner_env, read_visits
+from .learners.dqn import DQNGreedyPolicy, load_dqn_policy
+from .learners.tabular import read_visits
+from .policy_file import read_policy_file
 from .policy import ConstantPolicy
+from .render import render_png
 from .runs import RunDir, atomic_write_text
-from .sim.world import load_world
+from .sim.simulator import SimConfig
+from .sim.world import World, load_world
 from .som import load_som
-from .trajectory import save_trajectory
+from .sim.nomad import DEFAULT_PROFILE
+from .trajectory import load_trajectory, save_trajectory
 
-__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy", "verdict", "TEST_VERSION"]
+__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy", "render_run", "verdict", "TEST_VERSION"]
 
 
 class ActionTablePolicy(TensorDictModuleBase):
@@ -263,7 +266,7 @@ def verdict(metrics: dict) -> str:
 
 
 def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 10.0, out: str | Path | None = None,
-                   profile: str = "noisy", seed: int = 0, fuzzy: str | None = None) -> tuple[dict, Path | None]:
+                   profile: str = DEFAULT_PROFILE, seed: int = 0, fuzzy: str | None = None) -> tuple[dict, Path | None]:
     """The protocol §7 test of the support module's fuzzy controller alone (alpha x theta_fuzzy every step)."""
     k = len(load_world(world).start_poses)
     env = make_env(world, batch_size=(k,), profile=profile, seed=seed, som=None,
@@ -278,3 +281,22 @@ def evaluate_fuzzy(alpha: float = 1.0, world: str = "testing", minutes: float = 
     save_trajectory(out / f"eval_{Path(world).stem}.npz", traj, {"world": world, "policy": metrics["policy"]})
     atomic_write_text(path, json.dumps(metrics, indent=2))
     return metrics, path
+
+
+def render_run(run: str | Path, out: str | Path, world: str | None = None) -> tuple[Path, World]:
+    """Draw run ``run``'s final greedy policy from each start pose of ``world`` (default: the run's
+    ``test.world``) into the PNG ``out``, testing it there first if no trajectories are saved
+    (``eval_WORLD.npz``); returns (the PNG's path, the world)."""
+    rd = RunDir(run)
+    cfg = rd.read_config()
+    world_name = world or cfg.test.world
+    npz = rd.path / f"eval_{Path(world_name).stem}.npz"
+    if not npz.exists():
+        evaluate_run(run, world=world_name)
+    traj, _ = load_trajectory(npz)
+    trajectories = [{k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0])]
+    title = (f"run {Path(run).resolve().name} ({cfg.learner}, seed {cfg.seed}): greedy policy in "
+             f"{{world}}, {traj['pose'].shape[1]} steps per start pose")  # names the run, never a path
+    w = load_world(world_name)
+    return render_png(out, w, trajectories, title=title.replace("{world}", w.name), sonar=SimConfig().sonar), w
+

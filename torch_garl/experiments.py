@@ -8,6 +8,13 @@ checkpoints are written). A run made with other settings (say by ``experiment pa
 ``experiment paper`` with the same ``--out``) is refused with a :class:`~torch_garl.errors.RunDirError`
 naming each such run directory and the keys that differ, before anything runs: use another ``--out``,
 or delete those run directories to make them again with the new settings.
+
+Seeds beyond one machine: ``compare(..., backend="ray", address=ADDR)`` runs the same jobs as Ray
+tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existing cluster
+(``ray://host:10001`` or ``auto``) or, with no address, starting a local one. Each task runs
+:func:`run_one`, so a seed gives the same result on either backend (runs are seeded and
+single-threaded; nothing depends on the worker). Run directories are written by the workers: on a
+multi-machine cluster give ``--out`` a path on a shared file system.
 """
 
 from __future__ import annotations
@@ -16,16 +23,22 @@ import json
 import math
 import os
 import statistics
+import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
+import torch
+
 from .config import RunConfig, load_config, to_dict
-from .errors import RunDirError
+from .errors import RunDirError, TorchGarlError
+from .evaluate import TEST_VERSION, evaluate_run
+from .plots import pyplot, save_figure
 from .runs import RunDir
+from .train import resume, train
 from .yamlio import short_repr
 
-__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "config_differences", "load_results", "run_one", "stats_table"]
+__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
@@ -85,12 +98,8 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     """Run one (config, seed) into ``out`` unless it has finished there already; returns its summary,
     with ``reused`` true when the run had finished before this call. A run in ``out`` made with another
     resolved config is refused (:class:`RunDirError`), see the module's docstring."""
-    import torch
-
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
-    from .train import resume, train
-
     cfg = _config(config_name, seed, list(overrides))
     check_reusable(out, cfg)
     rd = RunDir(out)
@@ -99,8 +108,6 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     if not reused:
         summary = resume(out) if rd.exists() else train(cfg, out)
     if evaluate and not _current_test(rd, cfg):
-        from .evaluate import evaluate_run
-
         evaluate_run(out)
     if evaluate:
         summary = {**summary, "test": rd.read_eval("testing")}
@@ -115,8 +122,6 @@ def _current_test(rd: RunDir, cfg) -> bool:
     """Whether the run's testing-world results can be reused: written by this version of the test
     (an older one did not start the robots at the start poses), with the run's own sonar profile
     (``evaluate --profile`` may have replaced them)."""
-    from .evaluate import TEST_VERSION
-
     if not rd.eval_file("testing").exists():
         return False
     try:
@@ -157,8 +162,6 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
     the order they finished."""
     if backend == "ray":
-        from .distributed import run_jobs_ray
-
         return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
     results = []
     workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
@@ -168,8 +171,6 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
             if progress:
                 progress(results[-1])
         return results
-    import multiprocessing as mp
-
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
         futures = [pool.submit(run_one, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
         for f in as_completed(futures):
@@ -258,8 +259,6 @@ def write_report(results: list[dict], out: Path) -> None:
 
 
 def box_plot(results: list[dict], path: Path) -> Path:
-    from .plots import pyplot, save_figure
-
     plt = pyplot()
     cfgs = list(dict.fromkeys(r["config"] for r in results))
     data = [[r["learning_time_min"] for r in results if r["config"] == c and r["converged"]] for c in cfgs]
@@ -276,3 +275,30 @@ def box_plot(results: list[dict], path: Path) -> Path:
     ax.set_title("Learning time to convergence (converged runs)")
     ax.set_ylim(bottom=0)
     return save_figure(fig, path)
+
+
+def run_jobs_ray(jobs: list[tuple], evaluate: bool, address: str | None = None, progress=None) -> list[dict]:
+    """Run (config, seed, run_dir, overrides) jobs as Ray tasks (one CPU each); returns their summaries."""
+    try:
+        import ray
+    except ImportError:
+        raise TorchGarlError("--backend ray needs Ray: pip install 'torch_garl[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1)(run_one)
+        pending = {task.remote(c, s, path, list(ov), evaluate): (c, s) for c, s, path, ov in jobs}
+        results = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                pending.pop(ref)
+                results.append(ray.get(ref))
+                if progress:
+                    progress(results[-1])
+        return results
+    finally:
+        if started:
+            ray.shutdown()

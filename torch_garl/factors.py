@@ -21,10 +21,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .build import build_default_som
+from .errors import ConfigError
 from .experiments import check_jobs, run_jobs
 from .learners.garl import OUTCOMES, PROBLEMS_FILE
+from .plots import pyplot, save_figure
 from .runs import RunDir
-from .som import build_default_som
+from .sim.world import load_world
 
 __all__ = ["Level", "FACTORS", "LEARNERS", "levels", "run_factors", "read_problems", "robot_time_table",
            "problems_figure"]
@@ -83,8 +86,6 @@ def levels(factors: list[str] | None = None) -> list[Level]:
     names = list(FACTORS) if not factors else factors
     unknown = [f for f in names if f not in FACTORS]
     if unknown:
-        from .errors import ConfigError
-
         raise ConfigError(f"experiment factors: unknown factor(s) {', '.join(map(repr, unknown))}; "
                           f"known: {', '.join(FACTORS)}")
     rows = [Level("default", "", (), LEARNERS)]
@@ -255,9 +256,6 @@ def robot_time_markdown(table: list[dict]) -> str:
 def problems_figure(run: str | Path, out: str | Path) -> Path | None:
     """Where one GA + RL run's robot time went: local problems over robot time (GA steps each,
     coloured by outcome) and the places they arose in the world."""
-    from .plots import pyplot, save_figure
-    from .sim.world import load_world
-
     probs = read_problems(run)
     if not probs:
         return None
@@ -283,8 +281,6 @@ def problems_figure(run: str | Path, out: str | Path) -> Path | None:
 
 
 def _plot(table: list[dict], path: Path) -> Path:
-    from .plots import pyplot, save_figure
-
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(13, 0.9 + 0.32 * len(table)), sharey=True)
     labels = [f"{r['factor']} = {r['value']}" if r["value"] else "defaults" for r in table]

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .errors import ConfigError
+
 __all__ = [
     "GAConfig",
     "greedy_chromosome",
@@ -53,8 +55,6 @@ class GAConfig:
     fitness_eps: float = 1e-3  # added to every fitness in the selection
 
     def __post_init__(self) -> None:
-        from .errors import ConfigError
-
         if self.population < 1 or self.n_greedy < 0 or self.n_random < 0:
             raise ConfigError(f"ga: population must be >= 1 and n_greedy, n_random >= 0, found "
                               f"{self.population}, {self.n_greedy}, {self.n_random}")

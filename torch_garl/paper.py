@@ -8,7 +8,11 @@ import statistics
 import time
 from pathlib import Path
 
-from .experiments import compare, stats_table
+import numpy as np
+
+from .evaluate import render_run
+from .experiments import box_plot, compare, stats_table
+from .plots import pyplot, save_figure
 from .runs import RunDir
 
 __all__ = ["PAPER", "DEFAULT_SEEDS", "run_paper"]
@@ -59,8 +63,6 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
 
 
 def _figures(results: list[dict], out: Path) -> dict[str, str]:
-    from .experiments import box_plot
-
     figs = {"box": "learning_times.png"}
     box_plot(results, out / figs["box"])
     figs["curves"] = _learning_curves(results, out / "learning_curves.png")
@@ -69,10 +71,6 @@ def _figures(results: list[dict], out: Path) -> dict[str, str]:
 
 
 def _learning_curves(results: list[dict], path: Path) -> str:
-    import numpy as np
-
-    from .plots import pyplot, save_figure
-
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     grid = np.linspace(0, max((r["minutes"] for r in results), default=1.0), 200)
@@ -102,8 +100,6 @@ def _learning_curves(results: list[dict], path: Path) -> str:
 
 def _trajectories(results: list[dict], out: Path) -> dict[str, str]:
     """A final GA + RL policy (the run of median learning time) in the training and testing worlds."""
-    from .cli import main as cli_main
-
     runs = sorted((r for r in results if Path(r["config"]).stem == "ga_rl" and r["converged"]),
                   key=lambda r: r["learning_time_min"])
     if not runs:
@@ -114,7 +110,7 @@ def _trajectories(results: list[dict], out: Path) -> dict[str, str]:
     figs = {}
     for world in ("training", "testing"):
         name = f"trajectory_{world}.png"
-        cli_main(["render", "--run", r["run"], "--world", world, "--out", str(out / name)])
+        render_run(r["run"], out / name, world=world)
         figs[f"traj_{world}"] = name
     figs["traj_run"] = r["run"]
     return figs

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .plots import pyplot, save_figure
 from .sim.sonar import RayCaster, SonarModel
 from .sim.world import ROBOT_RADIUS, World
 
@@ -105,8 +106,6 @@ def _legend(ax, trajectories, sonar) -> None:
 def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.ndarray]] = (),
                title: str | None = None, sonar: SonarModel | None = None) -> Path:
     """Draw ``world`` and ``trajectories`` into a PNG file, with a legend."""
-    from .plots import pyplot, save_figure
-
     plt = pyplot()
     xmin, ymin, xmax, ymax = world.bounds
     fig, ax = plt.subplots(figsize=(3.0 + 0.9 * (xmax - xmin), 0.9 * (ymax - ymin) + 1.0))

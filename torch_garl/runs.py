@@ -21,22 +21,22 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
+import shutil
 import socket
 from pathlib import Path
 
 import torch
 import yaml
+from torchrl.record.loggers.csv import CSVLogger
 
+from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
 from .config import RunConfig, from_dict, to_dict
 from .errors import CheckpointError, ConfigError, RunDirError, load_fault
 from .yamlio import read_yaml
 
 __all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
-
-CHECKPOINT_FORMAT = "torch_garl.checkpoint"
-CHECKPOINT_VERSION = 1
-
 
 def atomic_write(path: Path, write) -> Path:
     """``write(fh)`` into a temporary file beside ``path`` (binary mode), fsync, then ``os.replace`` it
@@ -65,25 +65,6 @@ def atomic_write_text(path: Path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically, as :func:`atomic_torch_save` does."""
     data = text.encode("utf-8")
     return atomic_write(path, lambda fh: fh.write(data))
-
-
-def load_checkpoint(path: Path) -> dict:
-    """Read a checkpoint written by :meth:`RunDir.save_checkpoint`; faults are :class:`CheckpointError`."""
-    path = Path(path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no checkpoint") from None
-    except Exception as exc:  # a truncated or foreign file fails in many ways inside torch.load
-        raise CheckpointError(f"{path}: not a readable checkpoint ({load_fault(exc)})") from None
-    if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) \
-            or payload["format"] != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a torch_garl checkpoint")
-    version = payload.get("version")  # an int: a tensor here would make `!=` ambiguous or fail
-    if type(version) is not int or version != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {payload.get('version')!r}, "
-                              f"this torch_garl reads version {CHECKPOINT_VERSION}")
-    return payload
 
 
 def _pid_alive(pid: int) -> bool:
@@ -273,8 +254,6 @@ class RunDir:
     def clear(self) -> None:
         """Delete everything in the run directory but its lock (for ``train --overwrite``); call it
         only while holding the lock (:meth:`acquire`)."""
-        import shutil
-
         keep = {self.lock_file.name, self._guard_file.name}
         for entry in self.path.iterdir():
             if entry.name in keep:
@@ -352,8 +331,6 @@ class RunDir:
     def loggers(self, kind: str) -> list:
         """TorchRL loggers for this run: always a CSVLogger (metrics/: curves, reports and resumes read
         it), and a TensorboardLogger beside it for ``kind`` tensorboard or both, when installed."""
-        from torchrl.record.loggers.csv import CSVLogger
-
         out = [CSVLogger(exp_name="metrics", log_dir=str(self.path))]
         if kind in ("tensorboard", "both"):
             try:
@@ -361,8 +338,6 @@ class RunDir:
 
                 out.append(TensorboardLogger(exp_name="tensorboard", log_dir=str(self.path)))
             except (ImportError, ModuleNotFoundError):
-                import logging
-
                 logging.getLogger(__name__).warning("tensorboard is not installed: logging to CSV only")
         return out
 

@@ -18,7 +18,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
-from .config import check_seed
+from .config import check_seed, from_dict
 
 from .errors import CheckpointError, ConfigError, DatasetError, load_fault
 
@@ -35,7 +35,6 @@ __all__ = [
     "save_som",
     "load_som",
     "default_som_path",
-    "build_default_som",
 ]
 
 SOM_FORMAT = "torch_garl.som"
@@ -374,8 +373,6 @@ def load_som(source) -> TwoLayerSOM:
     if type(version) is not int or version != SOM_VERSION:
         raise CheckpointError(f"{path}: SOM file version {version!r}, this torch_garl reads {SOM_VERSION}")
     try:
-        from .config import from_dict
-
         cfg = from_dict(SomConfig, payload["config"])
         if cfg.layer1_rows * cfg.layer1_cols > 10_000 or cfg.layer2_rows * cfg.layer2_cols > 100_000:
             raise ValueError(f"map sizes {cfg.layer1_rows}x{cfg.layer1_cols} / {cfg.layer2_rows}x{cfg.layer2_cols} "
@@ -423,18 +420,3 @@ class SonarToState(Transform):
         observation_spec[self.out_keys[0]] = Categorical(self.som.n_states, shape=sonar_spec.shape[:-1],
                                                          dtype=torch.int64, device=sonar_spec.device)
         return observation_spec
-
-
-def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,
-                      config: SomConfig | None = None) -> TwoLayerSOM:
-    """Collect ``steps`` readings in the training world (the scripted wall follower with bursts of
-    random actions, noisy profile; :func:`~torch_garl.collect.collect_sonar` defaults) and train the
-    default two-layer SOM on them; deterministic in ``seed``."""
-    from .collect import collect_sonar
-
-    sonar, _ = collect_sonar("training", steps, robots=16, profile="noisy", seed=seed)
-    som = TwoLayerSOM(config or SomConfig(seed=seed)).fit(torch.as_tensor(sonar))
-    if out is not None:
-        save_som(som, out, meta={"data": f"collect_sonar('training', {steps}, robots=16, profile='noisy', "
-                                         f"seed={seed})"})
-    return som

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
+from .build import make_advice_blocks
 from .config import RunConfig
 from .errors import CheckpointError, RunDirError
 from .learners import learner_class
-from .learners.base import make_advice_blocks
 from .runs import RunDir
 from .sim.world import load_world
 from .som import load_som, save_som
@@ -17,8 +18,6 @@ __all__ = ["train", "resume", "resume_status"]
 
 def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
     """The config with its SOM read from the run directory's copy (so a resumed run uses the same map)."""
-    import dataclasses
-
     return dataclasses.replace(cfg, som=str(rd.path / "som.pt"))
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from .errors import DatasetError
+from .runs import atomic_write
 
 __all__ = ["record", "save_trajectory", "load_trajectory", "check_trajectory_path", "TRAJECTORY_KEYS"]
 
@@ -54,8 +55,6 @@ def check_trajectory_path(path: str | Path) -> Path:
 
 def save_trajectory(path: str | Path, traj: dict[str, np.ndarray], meta: dict) -> Path:
     """Write ``traj`` and JSON ``meta`` (world, profile, seed, policy, ...) to ``path`` (.npz), atomically."""
-    from .runs import atomic_write
-
     check_trajectory_path(path)
     text = json.dumps(meta)
     return atomic_write(Path(path), lambda fh: np.savez_compressed(fh, meta=np.array(text), **traj))

@@ -187,6 +187,56 @@ class TTDLoss(LossModule):
         """Entries waiting in the online window."""
         return len(self._s)
 
+    # ------------------------------------------------------------------ state
+
+    def get_extra_state(self) -> dict[str, torch.Tensor]:
+        """The online window, oldest first, for ``state_dict()`` (beside ``q``): s, a [n] int64 and
+        r, u [n] float64, n < m. ``load_state_dict`` puts it back (:meth:`set_extra_state`), so a
+        loss's ``state_dict`` is all a checkpoint needs to continue its stream exactly."""
+        return {"s": torch.tensor(self._s, dtype=torch.int64), "a": torch.tensor(self._a, dtype=torch.int64),
+                "r": torch.tensor(self._r, dtype=torch.float64), "u": torch.tensor(self._u, dtype=torch.float64)}
+
+    def set_extra_state(self, state) -> None:
+        fault = self.window_fault(state)
+        if fault is not None:
+            raise ValueError(f"TTD window: {'.'.join(filter(None, ('window', fault[0])))} {fault[1]}")
+        self._s, self._a = state["s"].tolist(), state["a"].tolist()
+        self._r, self._u = state["r"].tolist(), state["u"].tolist()
+
+    def window_fault(self, state) -> tuple[str, str] | None:
+        """Why ``state`` cannot be this loss's online window (:meth:`get_extra_state`'s layout):
+        (the key at fault, e.g. ``"s[3]"`` or ``""`` for the whole, what is wrong), or None if it fits:
+        s, a, r, u 1-D tensors of one length below m; s in [0, S), a in [0, |A*|); r, u finite."""
+        if not isinstance(state, dict):
+            return "", f"must be a mapping of tensors s, a, r, u, found a {type(state).__name__}"
+        dtypes = {"s": torch.int64, "a": torch.int64, "r": torch.float64, "u": torch.float64}
+        for k, dtype in dtypes.items():
+            x = state.get(k)
+            if x is None:
+                return k, "is missing"
+            if not isinstance(x, torch.Tensor) or x.layout != torch.strided or x.device.type != "cpu" \
+                    or x.dtype != dtype or x.dim() != 1:
+                found = (f"a {str(x.dtype).removeprefix('torch.')} tensor of shape {list(x.shape)}"
+                         if isinstance(x, torch.Tensor) else f"a {type(x).__name__}")
+                return k, f"must be a 1-D {str(dtype).removeprefix('torch.')} tensor on the CPU, found {found}"
+        lengths = {k: len(state[k]) for k in dtypes}
+        if len(set(lengths.values())) != 1:
+            return "", (f"holds s, a, r, u of different lengths ({', '.join(f'{k}: {n}' for k, n in lengths.items())}); "
+                        f"they hold one entry per step")
+        if lengths["s"] >= self.m:
+            return "", f"holds {lengths['s']} steps; a TTD window of m = {self.m} holds at most {self.m - 1}"
+        for k, n in (("s", self.q.shape[0]), ("a", self.q.shape[1])):
+            bad = torch.nonzero((state[k] < 0) | (state[k] >= n)).flatten()
+            if len(bad):
+                i = int(bad[0])
+                return f"{k}[{i}]", f"must be a whole number in [0, {n}), found {int(state[k][i])}"
+        for k in ("r", "u"):
+            bad = torch.nonzero(~torch.isfinite(state[k])).flatten()
+            if len(bad):
+                i = int(bad[0])
+                return f"{k}[{i}]", f"must be a finite number, found {float(state[k][i])}"
+        return None
+
     def _update_oldest(self) -> None:
         n = len(self._s)
         z = float(np.dot(self._w_r[n - 1], self._r) + np.dot(self._w_u[n - 1], self._u))

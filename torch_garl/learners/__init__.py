@@ -1,13 +1,15 @@
-"""The learning loops, built from the env, the SOM, the policies, TTD and the GA."""
+"""The learning loops, built from the env, the SOM, the policies, TTD and the GA: ``base`` (the loop,
+logging, signals, checkpoints), ``tabular`` (the Q-table and TTD), ``ttd``, ``garl``, ``dqn``."""
 
 from __future__ import annotations
 
 from ..config import RunConfig
 from .base import Learner
+from .dqn import DQNLearner
 from .garl import GARLLearner
 from .ttd import TTDLearner
 
-__all__ = ["Learner", "TTDLearner", "GARLLearner", "learner_class"]
+__all__ = ["Learner", "TTDLearner", "GARLLearner", "DQNLearner", "learner_class"]
 
 
 def learner_class(cfg: RunConfig) -> type[Learner]:
@@ -17,7 +19,5 @@ def learner_class(cfg: RunConfig) -> type[Learner]:
     if cfg.learner == "ga_rl":
         return GARLLearner
     if cfg.learner == "dqn":
-        from ..baselines import DQNLearner
-
         return DQNLearner
     raise ValueError(f"unknown learner {cfg.learner!r}")

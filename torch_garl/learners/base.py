@@ -1,54 +1,30 @@
-"""What every learner shares: the seeded env and SOM, the TTD loss (the Q-table), TorchRL loggers,
-checkpoints that resume exactly, Ctrl-C / SIGTERM handling, the final policy and summary."""
+"""What every learner shares: the seeded env and SOM, TorchRL loggers, checkpoints that resume
+exactly, Ctrl-C / SIGTERM handling, the summary; the greedy trials of the TTD and DQN learners."""
 
 from __future__ import annotations
 
 import logging
-import math
 import random
 import signal
+import threading
 import time
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
-from torchrl.envs import TransformedEnv
 
+from ..build import make_advice_blocks, make_learner_env
+from ..checkpoint import check_finite, check_like, is_count, is_finite, show
 from ..config import RunConfig
-from ..env import Nomad200Env
 from ..errors import CheckpointError
-from ..runs import RunDir, atomic_torch_save
-from ..som import SonarToState, load_som
-from ..ttd import TTDLoss
+from ..runs import RunDir
+from ..som import load_som
 
-__all__ = ["Learner", "GreedyTrials", "seed_everything", "make_learner_env", "VISITS_FILE", "read_visits"]
+__all__ = ["Learner", "GreedyTrials", "seed_everything"]
 
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, dict], None]  # (steps so far, figures to show)
-
-VISITS_FILE = "visits.pt"
-"""Beside ``policy.pt`` in a run directory: {"visits": [S] int64, the learning steps taken in each SOM
-state (the state the action was chosen in, greedy, exploring and chromosome steps alike),
-"steps": the run's steps, "counted_from": the step counting began (0, or the step a checkpoint
-without counts was resumed at)}. Written with the final policy; read by the test."""
-
-
-def read_visits(run_path) -> dict | None:
-    """The visit record of a run directory (see :data:`VISITS_FILE`), or None if it has none."""
-    path = Path(run_path) / VISITS_FILE
-    if not path.exists():
-        return None
-    try:
-        doc = torch.load(path, map_location="cpu", weights_only=True)
-        visits = doc["visits"]
-    except Exception as exc:  # a damaged or foreign file fails in many ways inside torch.load
-        raise CheckpointError(f"{path}: not a readable visit record ({type(exc).__name__}: {str(exc)[:200]})") from None
-    if not isinstance(visits, torch.Tensor) or visits.dim() != 1 or visits.dtype != torch.int64 \
-            or bool((visits < 0).any()):
-        raise CheckpointError(f"{path}: 'visits' must be a [S] int64 tensor of counts >= 0")
-    return doc
 
 
 def seed_everything(seed: int) -> None:
@@ -58,109 +34,12 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def make_advice_blocks(cfg: RunConfig) -> list:
-    """The run's advice blocks, in A* order: alpha x theta_fuzzy for each of ``advice.alphas``, then
-    the blocks named by import path in ``advice.blocks``."""
-    from ..advice import load_advice_block, load_fuzzy_config, make_advice
-
-    blocks = make_advice(tuple(cfg.advice.alphas), load_fuzzy_config(cfg.advice.fuzzy or None)) if cfg.advice.alphas else []
-    return blocks + [load_advice_block(spec) for spec in cfg.advice.blocks]
-
-
-def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
-                     world: str | None = None) -> TransformedEnv:
-    """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state``."""
-    env_cfg = cfg.env if world is None else type(cfg.env)(**{**cfg.env.__dict__, "world": world})
-    env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
-    return TransformedEnv(env, SonarToState(som))
-
-
-def _show(x) -> str:
-    """A short description of a checkpoint value for an error message."""
-    if isinstance(x, torch.Tensor):
-        layout = "" if x.layout == torch.strided else f" {str(x.layout).removeprefix('torch.')}"
-        device = "" if x.device.type == "cpu" else f" {x.device.type}"
-        return f"a {str(x.dtype).removeprefix('torch.')}{layout}{device} tensor of shape {list(x.shape)}"
-    if isinstance(x, (dict, list, tuple)):
-        return f"a {type(x).__name__} of {len(x)}"
-    text = repr(x)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-_MAX_INT = 2**53  # counters and step numbers beyond this are damage (and overflow float / int64 later)
-
-
-def _is_real(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _is_finite(x) -> bool:
-    """A number (not a bool) that is finite, and for an int, below ``_MAX_INT`` in size."""
-    if type(x) is int:
-        return abs(x) < _MAX_INT
-    return isinstance(x, float) and math.isfinite(x)
-
-
-def _is_count(x) -> bool:
-    return type(x) is int and 0 <= x < _MAX_INT
-
-
-def _check_like(key: str, value, ref, fail) -> None:
-    """``value`` has the structure of ``ref`` (a fresh state of this run): the same keys (more are
-    allowed), tensors of the same dtype and, unless ``ref`` is empty (a size that grows), shape;
-    Python scalars of the same kind. A ``None`` in ``ref`` (not yet set) allows anything."""
-    if ref is None:
-        return
-    if isinstance(ref, torch.Tensor):
-        if not isinstance(value, torch.Tensor) or value.layout != torch.strided or value.dtype != ref.dtype \
-                or value.device != ref.device:
-            fail(key, f"must be a tensor of dtype {str(ref.dtype).removeprefix('torch.')}, found {_show(value)}")
-        if ref.numel():
-            if value.shape != ref.shape:
-                fail(key, f"has shape {list(value.shape)}, this run needs {list(ref.shape)}")
-        elif ref.dim() > 1 and (value.dim() != ref.dim() or value.shape[1:] != ref.shape[1:]):
-            fail(key, f"has shape {list(value.shape)}, this run needs [N, {', '.join(map(str, ref.shape[1:]))}]")
-        return
-    if isinstance(ref, dict):
-        if not isinstance(value, dict):
-            fail(key, f"must be a mapping, found {_show(value)}")
-        for k, r in ref.items():
-            if k not in value:
-                fail(f"{key}.{k}", "is missing")
-            _check_like(f"{key}.{k}", value[k], r, fail)
-        return
-    if isinstance(ref, (list, tuple)):
-        if not isinstance(value, (list, tuple)):
-            fail(key, f"must be a list, found {_show(value)}")
-        if ref:
-            if len(value) != len(ref):
-                fail(key, f"holds {len(value)} entries, this run needs {len(ref)}")
-            for i, (v, r) in enumerate(zip(value, ref)):
-                _check_like(f"{key}[{i}]", v, r, fail)
-        return
-    if isinstance(ref, bool):
-        if not isinstance(value, bool):
-            fail(key, f"must be true or false, found {_show(value)}")
-    elif isinstance(ref, int):
-        if type(value) is not int or abs(value) >= _MAX_INT:
-            fail(key, f"must be a whole number below 2**53 in size, found {_show(value)}")
-    elif isinstance(ref, float):
-        if not _is_real(value) or (type(value) is int and abs(value) >= _MAX_INT):
-            fail(key, f"must be a number, found {_show(value)}")
-    elif isinstance(ref, str) and not isinstance(value, str):
-        fail(key, f"must be a string, found {_show(value)}")
-
-
-def _check_finite(key: str, snapshot: dict, fail) -> None:
-    """No NaN or infinity in the float tensors of an env snapshot (already checked by :func:`_check_like`)."""
-    for k, v in snapshot.items():
-        if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all()):
-            fail(f"{key}.{k}", "holds NaN or infinite values")
-
 
 class Learner:
-    """Base of the TTD and GA + RL learners. Subclasses implement :meth:`_iterate` (one step or one
-    generation), :meth:`_extra_state` / :meth:`_load_extra_state` and their part of the summary."""
+    """Base of every learner: the run loop, logging, Ctrl-C / SIGTERM, the summary and the checkpoint's
+    common part (env snapshot, generators, counters). Subclasses implement :meth:`_iterate` (one step
+    or one generation), :meth:`save_policy`, :meth:`_extra_state` / :meth:`_load_extra_state` and
+    their part of the summary; :class:`~torch_garl.learners.tabular.TabularLearner` adds the Q-table."""
 
     name = "learner"
 
@@ -173,11 +52,7 @@ class Learner:
         self.advice = make_advice_blocks(cfg)
         self.env = make_learner_env(cfg, self.som, self.advice)
         self.n_actions = self.env.base_env.n_actions
-        t = cfg.ttd
-        self.loss = TTDLoss(self.som.n_states, self.n_actions, beta=t.beta, lmbda=t.lmbda, gamma=t.gamma, m=t.m,
-                            q_low=t.q_low, q_high=t.q_high, end_value=t.end_value, generator=torch.Generator().manual_seed(cfg.seed))
-        self.visits = torch.zeros(self.som.n_states, dtype=torch.long)  # [S] learning steps per state
-        self.visits_from = 0  # the step visit counting began (a resumed checkpoint without counts: later)
+        self._init_model()
         self.steps = 0
         self.converged = False
         self.wall_s = 0.0
@@ -188,6 +63,10 @@ class Learner:
         self._last_log = 0
         self._last_ckpt = 0
 
+    def _init_model(self) -> None:
+        """Build what the learner learns (a tabular learner's Q-table), after the env and before its
+        first reset."""
+
     # ------------------------------------------------------------------ shared steps
 
     @property
@@ -197,20 +76,6 @@ class Learner:
     @property
     def done(self) -> bool:
         return self.converged or self.steps >= self.cfg.convergence.max_steps
-
-    def step_online(self, policy) -> bool:
-        """One step of ``policy`` in the single-robot env, with the online TTD update. Returns whether
-        the step failed (the env has then restarted the robot)."""
-        td = policy(self.td)
-        self.visits[int(td.get("state"))] += 1
-        td, self.td = self.env.step_and_maybe_reset(td)
-        self.loss.observe_td(td)
-        self.steps += 1
-        return bool(td.get(("next", "terminated")))
-
-    def count_visits(self, states: torch.Tensor) -> None:
-        """Count learning steps taken in ``states`` [N] (SOM states; e.g. the executed chromosome steps)."""
-        self.visits += torch.bincount(states.reshape(-1).long(), minlength=len(self.visits))
 
     def log(self, values: dict, step: int | None = None) -> None:
         step = self.steps if step is None else step
@@ -249,8 +114,6 @@ class Learner:
         """Learn until converged, out of budget, or stopped by Ctrl-C / SIGTERM (then a checkpoint
         is saved and the summary says ``stopped``). Returns the summary."""
         handlers = {}
-        import threading
-
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig] = signal.signal(sig, self._on_signal)
@@ -296,9 +159,6 @@ class Learner:
         snap = {k: torch.as_tensor(v) for k, v in base.snapshot().items()}
         return {
             "learner": self.name,
-            "q": self.loss.q.detach().clone(),
-            "window": {"s": list(self.loss._s), "a": list(self.loss._a), "r": list(self.loss._r),
-                       "u": list(self.loss._u)},
             "env": snap,
             "env_rng": base.rng_state(),
             "steps": self.steps,
@@ -308,41 +168,20 @@ class Learner:
             "last_log": self._last_log,
             "torch_rng": torch.get_rng_state(),
             "extra": self._extra_state(),
-            "visits": self.visits.clone(),
-            "visits_from": self.visits_from,
         }
 
     def load_state_dict(self, state: dict, source=None) -> None:
         """Continue from ``state`` (a :meth:`state_dict`, e.g. read from a checkpoint file ``source``).
 
         Everything is checked against this run first -- the keys, each tensor's shape and dtype (the
-        Q-table [S, |A*|], the temperatures, the env snapshot, the generators' states), the TTD window
-        (s, a, r, u of one length, shorter than m, states and actions in range), the counters -- and
+        env snapshot, the generators' states, the learner's own part: e.g. the Q-table [S, |A*|] and
+        the TTD window of a tabular learner, the temperatures), the counters -- and
         only then loaded, so a checkpoint that does not fit is a :class:`CheckpointError` naming
         ``source`` and the key before anything of the learner changes."""
         where = "the checkpoint" if source is None else str(source)
         self._check_state(state, where)
         try:
-            self.loss.q.data.copy_(state["q"])
-            w = state["window"]
-            self.loss._s, self.loss._a = [int(x) for x in w["s"]], [int(x) for x in w["a"]]
-            self.loss._r, self.loss._u = [float(x) for x in w["r"]], [float(x) for x in w["u"]]
-            base = self.env.base_env
-            base.set_rng_state(state["env_rng"])
-            self.td = self.env.reset(snapshot={k: v.numpy() for k, v in state["env"].items()})
-            self.steps = int(state["steps"])
-            self.converged = bool(state["converged"])
-            self.wall_s = float(state["wall_s"])
-            self.events = {k: int(v) if float(v).is_integer() else float(v) for k, v in state["events"].items()}
-            self._last_log = int(state["last_log"])
-            torch.set_rng_state(state["torch_rng"])
-            self._load_extra_state(state["extra"])
-            if "visits" in state:
-                self.visits.copy_(state["visits"])
-                self.visits_from = int(state["visits_from"])
-            else:  # a checkpoint from before visits were counted: count from here on
-                self.visits.zero_()
-                self.visits_from = self.steps
+            self._load_state(state)
         except CheckpointError as exc:
             msg = str(exc)
             raise CheckpointError(msg if where in msg else f"{where}: {msg}") from None
@@ -350,6 +189,19 @@ class Learner:
             raise CheckpointError(f"{where}: checkpoint does not fit this run: {type(exc).__name__}: "
                                   f"{str(exc)[:200]}") from None
         self._last_ckpt = self.steps
+
+    def _load_state(self, state: dict) -> None:
+        """Load a checked :meth:`state_dict` (the common part, then :meth:`_load_extra_state`)."""
+        base = self.env.base_env
+        base.set_rng_state(state["env_rng"])
+        self.td = self.env.reset(snapshot={k: v.numpy() for k, v in state["env"].items()})
+        self.steps = int(state["steps"])
+        self.converged = bool(state["converged"])
+        self.wall_s = float(state["wall_s"])
+        self.events = {k: int(v) if float(v).is_integer() else float(v) for k, v in state["events"].items()}
+        self._last_log = int(state["last_log"])
+        torch.set_rng_state(state["torch_rng"])
+        self._load_extra_state(state["extra"])
 
     # ------------------------------------------------------------------ checkpoint checks
 
@@ -364,72 +216,44 @@ class Learner:
             raise CheckpointError(f"{where}: the checkpoint is a {type(state).__name__}, not a mapping")
         learner = state.get("learner")
         if not isinstance(learner, str) or learner != self.name:
-            raise CheckpointError(f"{where}: the checkpoint is of a {_show(learner)} run, not {self.name!r}")
+            raise CheckpointError(f"{where}: the checkpoint is of a {show(learner)} run, not {self.name!r}")
         ref = self.state_dict()
-        optional = {"visits", "visits_from"} if "visits" not in state else set()  # older checkpoints lack them
+        optional = self._optional_keys(state)
         for key in ref:
             if key not in state and key not in optional:
                 fail(key, "is missing")
-        if "visits" in state:
-            _check_like("visits", state["visits"], ref["visits"], fail)
-            if bool((state["visits"] < 0).any()):
-                fail("visits", "holds negative counts")
-            if not _is_count(state["visits_from"]) or (_is_count(state["steps"]) and state["visits_from"] > state["steps"]):
-                fail("visits_from", f"must be a whole number in [0, steps], found {_show(state['visits_from'])}")
-        S, A = self.loss.q.shape
-        q = state["q"]
-        _check_like("q", q, ref["q"], fail)
-        if not bool(torch.isfinite(q).all()):
-            fail("q", "holds NaN or infinite values")
-        self._check_window(state["window"], S, A, fail)
-        _check_like("env", state["env"], ref["env"], fail)
-        _check_finite("env", state["env"], fail)
+        self._check_model_state(state, ref, fail)
+        check_like("env", state["env"], ref["env"], fail)
+        check_finite("env", state["env"], fail)
         for key in ("env_rng", "torch_rng"):
-            _check_like(key, state[key], ref[key], fail)
+            check_like(key, state[key], ref[key], fail)
         for key in ("steps", "last_log"):
-            if not _is_count(state[key]):
-                fail(key, f"must be a whole number in [0, 2**53), found {_show(state[key])}")
+            if not is_count(state[key]):
+                fail(key, f"must be a whole number in [0, 2**53), found {show(state[key])}")
         if type(state["converged"]) is not bool:
-            fail("converged", f"must be true or false, found {_show(state['converged'])}")
+            fail("converged", f"must be true or false, found {show(state['converged'])}")
         wall = state["wall_s"]
-        if not _is_finite(wall) or wall < 0:
-            fail("wall_s", f"must be a number of seconds >= 0, found {_show(wall)}")
+        if not is_finite(wall) or wall < 0:
+            fail("wall_s", f"must be a number of seconds >= 0, found {show(wall)}")
         events = state["events"]
         if not isinstance(events, dict):
-            fail("events", f"must be a mapping, found {_show(events)}")
+            fail("events", f"must be a mapping, found {show(events)}")
         for k in ref["events"]:
             if k not in events:
                 fail(f"events.{k}", "is missing")
         for k, v in events.items():
-            if not isinstance(k, str) or not _is_finite(v):
-                fail(f"events.{k}", f"must be a finite number, found {_show(v)}")
-        _check_like("extra", state["extra"], ref["extra"], fail)
+            if not isinstance(k, str) or not is_finite(v):
+                fail(f"events.{k}", f"must be a finite number, found {show(v)}")
+        check_like("extra", state["extra"], ref["extra"], fail)
         self._check_extra_state(state["extra"], ref, fail)
 
-    def _check_window(self, w, S: int, A: int, fail) -> None:
-        """The online TTD window: lists s, a, r, u of one length below m; s in [0, S), a in [0, A)."""
-        if not isinstance(w, dict):
-            fail("window", f"must be a mapping of lists s, a, r, u, found {_show(w)}")
-        for k in ("s", "a", "r", "u"):
-            if k not in w:
-                fail(f"window.{k}", "is missing")
-            if not isinstance(w[k], (list, tuple)):
-                fail(f"window.{k}", f"must be a list, found {_show(w[k])}")
-        lengths = {k: len(w[k]) for k in ("s", "a", "r", "u")}
-        if len(set(lengths.values())) != 1:
-            fail("window", f"lists differ in length ({', '.join(f'{k}: {n}' for k, n in lengths.items())}); "
-                           f"they hold one entry per step")
-        if lengths["s"] >= self.loss.m:
-            fail("window", f"holds {lengths['s']} steps; a TTD window of this run (m = {self.loss.m}) holds at most "
-                           f"{self.loss.m - 1}")
-        for k, n in (("s", S), ("a", A)):
-            for i, x in enumerate(w[k]):
-                if type(x) is not int or not 0 <= x < n:
-                    fail(f"window.{k}[{i}]", f"must be a whole number in [0, {n}), found {_show(x)}")
-        for k in ("r", "u"):
-            for i, x in enumerate(w[k]):
-                if not _is_finite(x):
-                    fail(f"window.{k}[{i}]", f"must be a finite number, found {_show(x)}")
+    def _optional_keys(self, state: dict) -> set:
+        """Keys of :meth:`state_dict` that a checkpoint may lack (older ones, from before they were kept)."""
+        return set()
+
+    def _check_model_state(self, state: dict, ref: dict, fail) -> None:
+        """Checks of what the learner learns (a tabular learner's Q-table and TTD window), run before the
+        env's; ``ref`` is a fresh :meth:`state_dict` of this run."""
 
     def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
         """Checks of the learner's own part (``extra``) beyond its structure; subclasses add theirs."""
@@ -462,14 +286,9 @@ class Learner:
 
     # ------------------------------------------------------------------ outputs
 
-    def save_policy(self) -> None:
-        from ..export import save_policy
-
-        save_policy(self.run_dir.policy_file, som=self.som, q=self.loss.q.detach(),
-                    action_values=self.env.base_env.action_values, advice=self.advice, config=self.cfg,
-                    source=str(self.run_dir.path))
-        atomic_torch_save({"visits": self.visits.clone(), "steps": self.steps, "counted_from": self.visits_from},
-                          self.run_dir.path / VISITS_FILE)
+    def save_policy(self) -> None:  # pragma: no cover - abstract
+        """Write the final policy to the run's ``policy.pt``."""
+        raise NotImplementedError
 
 
 class GreedyTrials:

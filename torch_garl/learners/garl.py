@@ -8,7 +8,9 @@ import torch
 from .. import ga
 from ..policy import GreedyPolicy, PopulationPolicy
 from ..runs import atomic_write_text
-from .base import Learner, _check_finite, _check_like, _is_count, _is_finite, _show, make_learner_env
+from ..build import make_learner_env
+from ..checkpoint import check_finite, check_like, is_count, is_finite, show
+from .tabular import TabularLearner
 
 __all__ = ["GARLLearner", "evaluate_population", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE"]
 
@@ -40,7 +42,7 @@ OUTCOMES = ("open", "greedy", "bred", "random", "given_up")
 PROBLEMS_FILE = "problems.csv"  # in the run directory, written when the run ends
 
 
-class GARLLearner(Learner):
+class GARLLearner(TabularLearner):
     """Stages (a) greedy until a local problem, (b) GA generations from the common start pose until a
     chromosome reaches ``solve_steps`` or ``max_generations`` pass, (c) a new population, repeated
     until the greedy policy runs ``convergence.window`` steps with no failure.
@@ -255,37 +257,37 @@ class GARLLearner(Learner):
         S, A = self.loss.q.shape
         P = self.cfg.ga.population
         if extra["phase"] not in ("greedy", "ga"):
-            fail("extra.phase", f"must be 'greedy' or 'ga', found {_show(extra['phase'])}")
+            fail("extra.phase", f"must be 'greedy' or 'ga', found {show(extra['phase'])}")
         pop = extra["population"]
         if pop is not None:
             if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
                     or tuple(pop.shape) != (P, S):
                 fail("extra.population", f"must be None or int64 [{P}, {S}] (ga.population x states), "
-                                         f"found {_show(pop)}")
+                                         f"found {show(pop)}")
             if pop.numel() and not (0 <= int(pop.min()) and int(pop.max()) < A):
                 fail("extra.population", f"holds actions outside [0, {A})")
         fit = extra["fitness"]
         if fit is not None and (not isinstance(fit, torch.Tensor) or fit.layout != torch.strided
                                 or not fit.is_floating_point() or tuple(fit.shape) != (P,)):
-            fail("extra.fitness", f"must be None or floats [{P}], found {_show(fit)}")
+            fail("extra.fitness", f"must be None or floats [{P}], found {show(fit)}")
         start = extra["start"]
         if start is not None:
-            _check_like("extra.start", start, ref["env"], fail)
-            _check_finite("extra.start", start, fail)
+            check_like("extra.start", start, ref["env"], fail)
+            check_finite("extra.start", start, fail)
         rows = extra["problems"]
         F = len(PROBLEM_FIELDS)
         if not isinstance(rows, torch.Tensor) or rows.layout != torch.strided or rows.dtype != torch.float64 \
                 or rows.dim() != 2 or rows.shape[1] != F or not bool(torch.isfinite(rows).all()):
-            fail("extra.problems", f"must be finite float64 [N, {F}] ({', '.join(PROBLEM_FIELDS)}), found {_show(rows)}")
+            fail("extra.problems", f"must be finite float64 [N, {F}] ({', '.join(PROBLEM_FIELDS)}), found {show(rows)}")
         if type(extra["pending"]) is not bool:
-            fail("extra.pending", f"must be true or false, found {_show(extra['pending'])}")
+            fail("extra.pending", f"must be true or false, found {show(extra['pending'])}")
         if extra["phase"] == "ga" and (pop is None or start is None):
             fail("extra", "is in the GA phase without a population or a start state")
         for key in ("greedy_steps", "generation", "stalled"):
-            if not _is_count(extra[key]):
-                fail(f"extra.{key}", f"must be a whole number in [0, 2**53), found {_show(extra[key])}")
-        if not _is_finite(extra["best"]):
-            fail("extra.best", f"must be a finite number, found {_show(extra['best'])}")
+            if not is_count(extra[key]):
+                fail(f"extra.{key}", f"must be a whole number in [0, 2**53), found {show(extra[key])}")
+        if not is_finite(extra["best"]):
+            fail("extra.best", f"must be a finite number, found {show(extra['best'])}")
 
     def _load_extra_state(self, state: dict) -> None:
         self.phase = state["phase"]

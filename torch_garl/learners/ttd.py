@@ -6,12 +6,13 @@ from __future__ import annotations
 import torch
 
 from ..policy import BoltzmannPolicy, GreedyPolicy
-from .base import GreedyTrials, Learner
+from .base import GreedyTrials
+from .tabular import TabularLearner
 
 __all__ = ["TTDLearner"]
 
 
-class TTDLearner(GreedyTrials, Learner):
+class TTDLearner(GreedyTrials, TabularLearner):
     """One robot explores with Boltzmann actions; every step updates Q by TTD (online). After every
     ``convergence.test_every``-th failure a greedy trial runs (Q still updating); it converges when a
     trial controls the robot for ``convergence.window`` steps without a failure. Greedy-trial steps

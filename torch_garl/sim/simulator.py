@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from .nomad import ROBOT_RADIUS
 from .robot import RobotBodies
 from .sonar import SonarModel
 from .world import World, load_world
@@ -21,7 +22,7 @@ class SimConfig:
     linear_velocity: float = 0.1524  # m/s, constant
     control_period: float = 0.3  # s, one action per period
     substeps: int = 3  # physics sub-steps per control period
-    robot_radius: float = 0.265  # m
+    robot_radius: float = ROBOT_RADIUS  # m
     sonar: SonarModel = field(default_factory=SonarModel)
 
 

@@ -14,6 +14,8 @@ from functools import cached_property
 import numpy as np
 import torch
 
+from .nomad import SONAR_MOUNT_RADIUS
+
 __all__ = ["SonarModel", "RayCaster", "cast_rays_pymunk", "INCH"]
 
 INCH = 0.0254  # m
@@ -28,7 +30,7 @@ class SonarModel:
     """
 
     count: int = 16
-    mount_radius: float = 0.2305
+    mount_radius: float = SONAR_MOUNT_RADIUS
     cone_deg: float = 25.0
     rays: int = 9
     min_range: float = 0.15

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import WorldError
 from ..yamlio import YamlDoc, read_yaml
+from .nomad import ROBOT_RADIUS
 from .sonar import RayCaster
 
 __all__ = [
@@ -44,7 +45,6 @@ __all__ = [
     "MAX_COORD",
 ]
 
-ROBOT_RADIUS = 0.265  # m, Nomad 200 (protocol §1)
 RIGHT_WALL_MAX = 2.0  # m, a start pose must see a wall this close on its right
 MAX_COORD = 1e5  # m, the largest |x| or |y| of a wall point or a pose (beyond it float32 sonar loses mm)
 _ENCLOSURE_RAYS = 72  # directions probed round a pose: it is in the room when a wall lies in each

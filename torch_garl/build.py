@@ -1,0 +1,71 @@
+"""Putting the env together: the one module that knows the env, the SOM and the advice blocks at once.
+
+:func:`make_env` is the user's one-line constructor; :func:`make_learner_env` and
+:func:`make_advice_blocks` build a run's env from its config; :func:`build_default_som` rebuilds
+the SOM shipped with torch_garl from data the env collects.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import torch
+from torchrl.envs import TransformedEnv
+
+from .advice import load_advice_block, load_fuzzy_config, make_advice
+from .collect import collect_sonar
+from .config import EnvConfig, RunConfig
+from .env import AdviceBlock, Nomad200Env, env_config
+from .som import SomConfig, SonarToState, TwoLayerSOM, load_som, save_som
+
+__all__ = ["make_env", "make_learner_env", "make_advice_blocks", "build_default_som"]
+
+
+def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: str | None = None, seed: int = 0,
+             som="default", advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
+    """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
+
+    ``world`` (a world name or a path) defaults to ``"training"`` and ``profile`` (``"ideal"`` or
+    ``"noisy"``) to :data:`~torch_garl.sim.nomad.DEFAULT_PROFILE` (``"noisy"``, as in the configs and
+    the commands): ``make_env()`` is ``make_env("training", batch_size=(), profile="noisy", seed=0)``.
+    With a ``config`` (an :class:`EnvConfig`), its world and profile are kept unless ``world`` /
+    ``profile`` are given, which replace them. ``overrides`` are further :class:`EnvConfig` fields
+    (e.g. ``failure_k=5``), each replacing the config's. The env is wrapped in
+    ``TransformedEnv(env, SonarToState(som))`` and gains the observation ``state`` (the RL state,
+    0..219): ``som`` is ``"default"`` (the SOM shipped with torch_garl), a path to a SOM file or a
+    ``TwoLayerSOM``; ``som=None`` returns the bare :class:`Nomad200Env`.
+    """
+    cfg = env_config(world, profile, config, **overrides)
+    env = Nomad200Env(cfg, batch_size=batch_size, seed=seed, advice=advice)
+    if som is None:
+        return env
+    return TransformedEnv(env, SonarToState(load_som(som)))
+
+
+def make_advice_blocks(cfg: RunConfig) -> list:
+    """The run's advice blocks, in A* order: alpha x theta_fuzzy for each of ``advice.alphas``, then
+    the blocks named by import path in ``advice.blocks``."""
+    blocks = make_advice(tuple(cfg.advice.alphas), load_fuzzy_config(cfg.advice.fuzzy or None)) if cfg.advice.alphas else []
+    return blocks + [load_advice_block(spec) for spec in cfg.advice.blocks]
+
+
+def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
+                     world: str | None = None) -> TransformedEnv:
+    """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state``."""
+    env_cfg = cfg.env if world is None else type(cfg.env)(**{**cfg.env.__dict__, "world": world})
+    env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
+    return TransformedEnv(env, SonarToState(som))
+
+
+def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,
+                      config: SomConfig | None = None) -> TwoLayerSOM:
+    """Collect ``steps`` readings in the training world (the scripted wall follower with bursts of
+    random actions, noisy profile; :func:`~torch_garl.collect.collect_sonar` defaults) and train the
+    default two-layer SOM on them; deterministic in ``seed``."""
+    sonar, _ = collect_sonar("training", steps, robots=16, profile="noisy", seed=seed)
+    som = TwoLayerSOM(config or SomConfig(seed=seed)).fit(torch.as_tensor(sonar))
+    if out is not None:
+        save_som(som, out, meta={"data": f"collect_sonar('training', {steps}, robots=16, profile='noisy', "
+                                         f"seed={seed})"})
+    return som

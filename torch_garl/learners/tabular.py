@@ -1,0 +1,119 @@
+"""The tabular learners' part (TTD and GA + RL): the TTD loss that holds the Q-table [S, |A*|] and its
+online window, the online step, visit counts per SOM state, their share of the checkpoint, and the
+SOM + table policy file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from ..checkpoint import check_like, is_count, show
+from ..errors import CheckpointError
+from ..policy_file import save_policy
+from ..runs import atomic_torch_save
+from ..ttd import TTDLoss
+from .base import Learner
+
+__all__ = ["TabularLearner", "VISITS_FILE", "read_visits"]
+
+VISITS_FILE = "visits.pt"
+"""Beside ``policy.pt`` in a run directory: {"visits": [S] int64, the learning steps taken in each SOM
+state (the state the action was chosen in, greedy, exploring and chromosome steps alike),
+"steps": the run's steps, "counted_from": the step counting began (0, or the step a checkpoint
+without counts was resumed at)}. Written with the final policy; read by the test."""
+
+
+def read_visits(run_path) -> dict | None:
+    """The visit record of a run directory (see :data:`VISITS_FILE`), or None if it has none."""
+    path = Path(run_path) / VISITS_FILE
+    if not path.exists():
+        return None
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+        visits = doc["visits"]
+    except Exception as exc:  # a damaged or foreign file fails in many ways inside torch.load
+        raise CheckpointError(f"{path}: not a readable visit record ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if not isinstance(visits, torch.Tensor) or visits.dim() != 1 or visits.dtype != torch.int64 \
+            or bool((visits < 0).any()):
+        raise CheckpointError(f"{path}: 'visits' must be a [S] int64 tensor of counts >= 0")
+    return doc
+
+
+class TabularLearner(Learner):
+    """A :class:`Learner` whose policy is a Q-table over the SOM states, learnt by TTD(λ, m):
+    ``self.loss`` (:class:`~torch_garl.ttd.TTDLoss`) holds Q [S, |A*|] and the online window, and a
+    checkpoint holds ``self.loss.state_dict()`` as ``ttd``; ``visits`` [S] counts the learning steps
+    taken in each state."""
+
+    def _init_model(self) -> None:
+        t = self.cfg.ttd
+        self.loss = TTDLoss(self.som.n_states, self.n_actions, beta=t.beta, lmbda=t.lmbda, gamma=t.gamma, m=t.m,
+                            q_low=t.q_low, q_high=t.q_high, end_value=t.end_value, generator=torch.Generator().manual_seed(self.cfg.seed))
+        self.visits = torch.zeros(self.som.n_states, dtype=torch.long)  # [S] learning steps per state
+        self.visits_from = 0  # the step visit counting began (a resumed checkpoint without counts: later)
+
+    def step_online(self, policy) -> bool:
+        """One step of ``policy`` in the single-robot env, with the online TTD update. Returns whether
+        the step failed (the env has then restarted the robot)."""
+        td = policy(self.td)
+        self.visits[int(td.get("state"))] += 1
+        td, self.td = self.env.step_and_maybe_reset(td)
+        self.loss.observe_td(td)
+        self.steps += 1
+        return bool(td.get(("next", "terminated")))
+
+    def count_visits(self, states: torch.Tensor) -> None:
+        """Count learning steps taken in ``states`` [N] (SOM states; e.g. the executed chromosome steps)."""
+        self.visits += torch.bincount(states.reshape(-1).long(), minlength=len(self.visits))
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def state_dict(self) -> dict:
+        ttd = {k: v.detach().clone() if isinstance(v, torch.Tensor) else v for k, v in self.loss.state_dict().items()}
+        return {**super().state_dict(), "ttd": ttd, "visits": self.visits.clone(), "visits_from": self.visits_from}
+
+    def _load_state(self, state: dict) -> None:
+        self.loss.load_state_dict(state["ttd"])
+        super()._load_state(state)
+        if "visits" in state:
+            self.visits.copy_(state["visits"])
+            self.visits_from = int(state["visits_from"])
+        else:  # a checkpoint from before visits were counted: count from here on
+            self.visits.zero_()
+            self.visits_from = self.steps
+
+    def _optional_keys(self, state: dict) -> set:
+        return {"visits", "visits_from"} if "visits" not in state else set()  # older checkpoints lack them
+
+    def _check_model_state(self, state: dict, ref: dict, fail) -> None:
+        """The visit counts, and the TTD loss's state: Q [S, |A*|] finite, the window as
+        :meth:`~torch_garl.ttd.TTDLoss.window_fault` wants it."""
+        if "visits" in state:
+            check_like("visits", state["visits"], ref["visits"], fail)
+            if bool((state["visits"] < 0).any()):
+                fail("visits", "holds negative counts")
+            if not is_count(state["visits_from"]) or (is_count(state["steps"]) and state["visits_from"] > state["steps"]):
+                fail("visits_from", f"must be a whole number in [0, steps], found {show(state['visits_from'])}")
+        ttd = state["ttd"]
+        if not isinstance(ttd, dict):
+            fail("ttd", f"must be the TTD loss's state_dict (a mapping), found {show(ttd)}")
+        for key in ref["ttd"]:
+            if key not in ttd:
+                fail(f"ttd.{key}", "is missing")
+        q = ttd["q"]
+        check_like("ttd.q", q, ref["ttd"]["q"], fail)
+        if not bool(torch.isfinite(q).all()):
+            fail("ttd.q", "holds NaN or infinite values")
+        fault = self.loss.window_fault(ttd["_extra_state"])
+        if fault is not None:
+            fail(".".join(filter(None, ("ttd._extra_state", fault[0]))), f"(the TTD window) {fault[1]}")
+
+    # ------------------------------------------------------------------ outputs
+
+    def save_policy(self) -> None:
+        save_policy(self.run_dir.policy_file, som=self.som, q=self.loss.q.detach(),
+                    action_values=self.env.base_env.action_values, advice=self.advice, config=self.cfg,
+                    source=str(self.run_dir.path))
+        atomic_torch_save({"visits": self.visits.clone(), "steps": self.steps, "counted_from": self.visits_from},
+                          self.run_dir.path / VISITS_FILE)
