@@ -64,7 +64,7 @@ def test_a_short_run_completes_and_writes_its_outputs(full_run):
 
 def test_training_steps_change_the_network_and_fit_a_batch():
     learner = DQNLearner(dqn_cfg(600))
-    q_table = learner.loss.q.detach().clone()
+    assert not hasattr(learner, "loss")  # no tabular Q: the DQN learner has none
     before = {k: v.clone() for k, v in learner.net.state_dict().items()}
     while learner.steps < 200:  # warm-up: random actions, no gradient step
         learner._iterate()
@@ -80,7 +80,6 @@ def test_training_steps_change_the_network_and_fit_a_batch():
     online = dict(learner.dqn_loss.value_network_params.flatten_keys(".").items())
     w = next(k for k in online if k.endswith("mlp.0.weight"))
     assert not torch.equal(target[w], online[w])  # a delayed, soft-updated target network
-    assert torch.equal(learner.loss.q.detach(), q_table)  # the tabular Q is never touched
 
     batch = learner.rb.sample()
     first = learner.dqn_loss(batch.clone())["loss"].item()

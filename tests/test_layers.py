@@ -1,4 +1,4 @@
-"""The package's layers (docs/layers.md): each module imports only from its own layer or below, the
+"""The package's layers (docs/layers.md, "Package layers"): each module imports only from its own layer or below, the
 import graph has no cycle, imports sit at the top of a module (but for the few named below), and no
 module imports another's private (``_name``) names.
 

@@ -28,7 +28,7 @@ from torch import nn
 
 from .controllers import sonar_hit_points
 from .errors import ConfigError
-from .sim.nomad import DRIVE_LIMIT
+from .sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS
 from .yamlio import YamlDoc, read_yaml
 
 __all__ = [
@@ -51,7 +51,6 @@ __all__ = [
 INPUTS = ("incr_threshold", "angle", "dist_front")
 """The input linguistic variables, in the order :func:`estimate_inputs` returns them."""
 
-MOUNT_RADIUS = 0.2305  # m, transducers from the robot centre (protocol §1)
 _RIGHT_BACK, _RIGHT, _RIGHT_FRONT = 11, 12, 13  # sonars at -112.5, -90, -67.5 deg
 _FRONT = (15, 0, 1)
 
@@ -64,7 +63,7 @@ def _unit(angle: torch.Tensor) -> torch.Tensor:
 
 
 def wall_estimate(sonar: torch.Tensor, cone_deg: float = 25.0, no_echo: float = 2.5,
-                  mount_radius: float = MOUNT_RADIUS, iterations: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+                  mount_radius: float = SONAR_MOUNT_RADIUS, iterations: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
     """The right wall as a line, from the echoes of sonars 11 and 13: ``(d_lat, angle)``, each [...].
 
     Args:
@@ -112,7 +111,7 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = 25.0, no_echo: float = 
 
 
 def estimate_inputs(sonar: torch.Tensor, target: float = 0.5, cone_deg: float = 25.0, no_echo: float = 2.5,
-                    mount_radius: float = MOUNT_RADIUS,
+                    mount_radius: float = SONAR_MOUNT_RADIUS,
                     offset: float | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The fuzzy controller's inputs from sonar [..., 16] (m): ``(incr_threshold, angle, dist_front)``, each [...].
 
@@ -347,7 +346,7 @@ class FuzzyController(nn.Module):
     # ``rule_terms`` / ``rule_outputs``); ``config`` and ``rules`` stay Python-only.
     __jit_unused_properties__ = ("n_rules",)
 
-    def __init__(self, config: FuzzyConfig | str | Path | None = None, mount_radius: float = MOUNT_RADIUS):
+    def __init__(self, config: FuzzyConfig | str | Path | None = None, mount_radius: float = SONAR_MOUNT_RADIUS):
         super().__init__()
         if not isinstance(config, FuzzyConfig):
             config = load_fuzzy_config(config)

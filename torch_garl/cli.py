@@ -7,7 +7,6 @@ import logging
 import math
 import os
 import sys
-from pathlib import Path
 
 from .errors import ConfigError, TorchGarlError
 from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES

@@ -9,12 +9,12 @@ import math
 import torch
 from torch import nn
 
-from .sim.nomad import DRIVE_LIMIT
+from .sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS
 
 __all__ = ["WallFollower", "nearest_action", "sonar_hit_points"]
 
 
-def sonar_hit_points(sonar: torch.Tensor, index: int, mount_radius: float = 0.2305, count: int = 16) -> torch.Tensor:
+def sonar_hit_points(sonar: torch.Tensor, index: int, mount_radius: float = SONAR_MOUNT_RADIUS, count: int = 16) -> torch.Tensor:
     """Echo points [..., 2] of sonar ``index`` in the robot frame (x forward, y left), for sonar [..., count]."""
     angle = 2 * math.pi * index / count
     r = sonar[..., index] + mount_radius

@@ -20,14 +20,14 @@ from .config import RunConfig
 from .errors import ConfigError, RunDirError
 from .learners.dqn import DQNGreedyPolicy, load_dqn_policy
 from .learners.tabular import read_visits
-from .policy_file import read_policy_file
 from .policy import ConstantPolicy
+from .policy_file import read_policy_file
 from .render import render_png
 from .runs import RunDir, atomic_write_text
+from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
 from .sim.simulator import SimConfig
 from .sim.world import World, load_world
 from .som import load_som
-from .sim.nomad import DEFAULT_PROFILE
 from .trajectory import load_trajectory, save_trajectory
 
 __all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy", "render_run", "verdict", "TEST_VERSION"]
@@ -201,7 +201,7 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     if not rd.policy_file.exists():
         raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
     if profile is not None:
-        if profile not in ("ideal", "noisy"):
+        if profile not in SONAR_PROFILES:
             raise ConfigError(f"evaluate: profile must be 'ideal' or 'noisy', found {profile!r}")
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, profile=profile))
     if cfg.learner == "dqn":

@@ -79,7 +79,7 @@ class ExportedPolicy(nn.Module):
 
 class ExportedDQNPolicy(nn.Module):
     """sonar [*, n_sonars] (m) -> angular velocity [*] (rad/s) of a DQN run: the Q-network on the
-    clipped, scaled sonar (as :class:`~torch_garl.baselines.SonarQNet`, in plain ``nn.Linear`` /
+    clipped, scaled sonar (as :class:`~torch_garl.learners.dqn.SonarQNet`, in plain ``nn.Linear`` /
     ``nn.ReLU``), its argmax, that action's velocity (or its advice block's). Scripts with
     ``torch.jit.script`` and ``torch.export``."""
 

@@ -33,7 +33,7 @@ from torchrl.record.loggers.csv import CSVLogger
 
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
 from .config import RunConfig, from_dict, to_dict
-from .errors import CheckpointError, ConfigError, RunDirError, load_fault
+from .errors import ConfigError, RunDirError
 from .yamlio import read_yaml
 
 __all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]

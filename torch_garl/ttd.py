@@ -113,7 +113,12 @@ class TTDLoss(LossModule):
 
     ``forward`` returns the TorchRL loss ``loss_ttd`` = mean ½(z − Q(s, a))²: with SGD at lr = β it
     gives the same update for pairs met once in the batch (repeated pairs sum their gradients, which
-    is why the learners call :meth:`update`).
+    is why the learners call :meth:`observe` / :meth:`update` / :meth:`replay`, the exact Table 1;
+    ``forward`` is the path for a TorchRL training loop with an optimiser).
+
+    State: ``state_dict()`` holds ``q`` and the online window (``_extra_state``: s, a [n] int64,
+    r, u [n] float64, oldest first, n < m; see :meth:`get_extra_state`), so a checkpoint of the
+    loss is its ``state_dict`` and ``load_state_dict`` continues the stream exactly.
     """
 
     @dataclass

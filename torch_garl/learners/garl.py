@@ -6,10 +6,10 @@ from __future__ import annotations
 import torch
 
 from .. import ga
-from ..policy import GreedyPolicy, PopulationPolicy
-from ..runs import atomic_write_text
 from ..build import make_learner_env
 from ..checkpoint import check_finite, check_like, is_count, is_finite, show
+from ..policy import GreedyPolicy, PopulationPolicy
+from ..runs import atomic_write_text
 from .tabular import TabularLearner
 
 __all__ = ["GARLLearner", "evaluate_population", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE"]
