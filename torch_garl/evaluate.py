@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from . import scoring
+from . import render, scoring
 from .advice import load_fuzzy_config, make_advice
 from .build import make_advice_blocks, make_env, make_learner_env
 from .config import RunConfig
@@ -22,7 +22,6 @@ from .learners.dqn import DQNGreedyPolicy, load_dqn_policy
 from .learners.tabular import read_visits
 from .policy import ConstantPolicy
 from .policy_file import read_policy_file
-from .render import render_png
 from .runs import RunDir, atomic_write_text
 from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
 from .sim.simulator import SimConfig
@@ -298,5 +297,5 @@ def render_run(run: str | Path, out: str | Path, world: str | None = None) -> tu
     title = (f"run {Path(run).resolve().name} ({cfg.learner}, seed {cfg.seed}): greedy policy in "
              f"{{world}}, {traj['pose'].shape[1]} steps per start pose")  # names the run, never a path
     w = load_world(world_name)
-    return render_png(out, w, trajectories, title=title.replace("{world}", w.name), sonar=SimConfig().sonar), w
+    return render.render_png(out, w, trajectories, title=title.replace("{world}", w.name), sonar=SimConfig().sonar), w
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import pyplot, save_figure
+from . import plots
 from .sim.sonar import RayCaster, SonarModel
 from .sim.world import ROBOT_RADIUS, World
 
@@ -106,7 +106,7 @@ def _legend(ax, trajectories, sonar) -> None:
 def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.ndarray]] = (),
                title: str | None = None, sonar: SonarModel | None = None) -> Path:
     """Draw ``world`` and ``trajectories`` into a PNG file, with a legend."""
-    plt = pyplot()
+    plt = plots.pyplot()
     xmin, ymin, xmax, ymax = world.bounds
     fig, ax = plt.subplots(figsize=(3.0 + 0.9 * (xmax - xmin), 0.9 * (ymax - ymin) + 1.0))
     draw_world(ax, world)
@@ -116,4 +116,4 @@ def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.nd
     ax.set_ylim(ymin - 0.5, ymax + 0.5)
     _legend(ax, list(trajectories), sonar)
     ax.set_title(title or world.name)
-    return save_figure(fig, out)
+    return plots.save_figure(fig, out)
