@@ -6,7 +6,8 @@ from __future__ import annotations
 import torch
 
 from .. import ga
-from ..policy import GreedyPolicy, PopulationPolicy
+from ..collectors import GACollector
+from ..policy import GreedyPolicy
 from ..runs import atomic_write_text
 from .base import Learner, _check_finite, _check_like, _is_count, _is_finite, _show, make_learner_env
 
@@ -17,19 +18,10 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
     """Run chromosomes [P, S] side by side in the batched ``env`` (batch [P]) from one start state,
     each until it fails or reaches ``solve_steps``. Returns (trajectories [P, T] with ``mask`` of the
     steps each chromosome executed, fitness [P] = steps before its failure or ``solve_steps``,
-    executed steps [P], which chromosomes reached ``solve_steps`` without failing [P] bool)."""
-    td0 = env.reset(snapshot=start_snapshot)
-    traj = env.rollout(solve_steps, PopulationPolicy(population), auto_reset=False, tensordict=td0,
-                       break_when_all_done=True)
-    term = traj.get(("next", "terminated")).squeeze(-1)  # [P, T]
-    P, T = term.shape
-    failed = term.any(1)
-    first = torch.where(failed, term.float().argmax(1), torch.full((P,), T - 1))
-    executed = first + 1
-    solved = ~failed & (executed >= solve_steps)
-    fitness = torch.where(failed, first, executed).float()
-    traj.set("mask", torch.arange(T)[None, :] < executed[:, None])
-    return traj, fitness, executed, solved
+    executed steps [P], which chromosomes reached ``solve_steps`` without failing [P] bool): one
+    batch of :class:`~torch_garl.collectors.GACollector`."""
+    gen = GACollector(env, population, start=start_snapshot, solve_steps=solve_steps).rollout()
+    return gen["trajectory"], gen["fitness"], gen["executed"], gen["solved"]
 
 
 # Columns of the per-problem record (one row per local problem, in the order met): where the robot

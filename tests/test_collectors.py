@@ -1,0 +1,98 @@
+"""GACollector: one GA generation per batch, exactly what an env rollout of the population gives."""
+
+import pytest
+import torch
+
+from torch_garl import GACollector, PopulationPolicy, make_env
+from torch_garl.collectors import generation_fitness
+from torch_garl.learners.garl import evaluate_population
+
+P, SOLVE = 4, 25
+
+
+@pytest.fixture(scope="module")
+def ga_env():
+    return make_env("training", batch_size=(P,), profile="noisy", seed=5)
+
+
+def _population(seed: int, n_states: int = 220, n_actions: int = 9) -> torch.Tensor:
+    return torch.randint(n_actions, (P, n_states), generator=torch.Generator().manual_seed(seed))
+
+
+def test_generation_fitness_on_hand_made_failures():
+    # chromosome 0 fails at step 2, 1 never (reaches solve_steps = 4), 2 fails at its first step,
+    # 3 never fails but the rollout stopped at 3 steps < solve_steps
+    term = torch.tensor([[0, 0, 1, 0], [0, 0, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0]], dtype=torch.bool)
+    fitness, executed, solved = generation_fitness(term, solve_steps=4)
+    assert fitness.tolist() == [2.0, 4.0, 0.0, 4.0]
+    assert executed.tolist() == [3, 4, 1, 4]
+    assert solved.tolist() == [False, True, False, True]
+    fitness, executed, solved = generation_fitness(term[:, :3], solve_steps=4)
+    assert executed.tolist() == [3, 3, 1, 3] and not solved.any()
+
+
+def test_a_batch_is_the_rollout_of_the_population_from_the_start_state(ga_env):
+    base = ga_env.base_env
+    ga_env.reset()
+    start, rng = base.snapshot(), base.rng_state()
+    pop = _population(0)
+    gen = GACollector(ga_env, pop, start=start, solve_steps=SOLVE).rollout()
+    base.set_rng_state(rng)
+    ref = ga_env.rollout(SOLVE, PopulationPolicy(pop), auto_reset=False, tensordict=ga_env.reset(snapshot=start),
+                         break_when_all_done=True)
+    traj = gen["trajectory"]
+    assert gen.batch_size == (P,) and traj.shape == ref.shape and traj.shape[1] <= SOLVE
+    for key in ("state", "action", ("next", "reward"), ("next", "state"), ("next", "terminated")):
+        assert torch.equal(traj.get(key), ref.get(key)), key
+    fitness, executed, solved = generation_fitness(ref.get(("next", "terminated")).squeeze(-1), SOLVE)
+    assert torch.equal(gen["fitness"], fitness) and torch.equal(gen["executed"], executed)
+    assert torch.equal(gen["solved"], solved)
+    mask = traj.get("mask")
+    assert torch.equal(mask.sum(1), executed) and torch.equal(mask, mask.cummin(1).values)  # a prefix
+    assert (traj.get("action")[mask] == pop[torch.arange(P)[:, None].expand_as(mask)[mask],
+                                            traj.get("state")[mask]]).all()  # robot i follows chromosome i
+
+
+def test_evaluate_population_is_one_collector_batch(ga_env):
+    base = ga_env.base_env
+    ga_env.reset()
+    start, rng = base.snapshot(), base.rng_state()
+    pop = _population(1)
+    traj, fitness, executed, solved = evaluate_population(ga_env, pop, start, SOLVE)
+    base.set_rng_state(rng)
+    gen = GACollector(ga_env, pop, start=start, solve_steps=SOLVE).rollout()
+    assert torch.equal(traj.get("action"), gen["trajectory"].get("action"))
+    assert torch.equal(traj.get("mask"), gen["trajectory"].get("mask"))
+    assert torch.equal(fitness, gen["fitness"]) and torch.equal(solved, gen["solved"])
+
+
+def test_iteration_yields_generations_with_the_population_set_between_them(ga_env):
+    ga_env.reset()
+    start = {k: v[:1] for k, v in ga_env.base_env.snapshot().items()}  # one row fills every robot
+    collector = GACollector(ga_env, _population(2), start=start, solve_steps=SOLVE, max_generations=3)
+    seen = []
+    collector.post_collect_hook = lambda gen: seen.append(gen["trajectory"].get("action")[:, 0].clone())
+    pops, starts = [], []
+    for i, gen in enumerate(collector):
+        pops.append(collector.population)
+        first_states = gen["trajectory"].get("state")[:, 0]
+        starts.append(first_states)
+        assert torch.equal(gen["trajectory"].get("action")[:, 0], collector.population[torch.arange(P), first_states])
+        collector.set_population(_population(10 + i))
+    assert len(pops) == 3 == collector.generations == len(seen)
+    assert not torch.equal(pops[0], pops[1])
+    # every generation starts from the one start state: the same first SOM state for every robot
+    assert all(torch.equal(s, starts[0]) for s in starts) and len(set(starts[0].tolist())) == 1
+    state = collector.state_dict()
+    assert state["generations"] == 3 and torch.equal(state["population"], _population(12))
+
+
+def test_bad_inputs_are_refused_in_words(ga_env):
+    with pytest.raises(ValueError, match="batched"):
+        GACollector(make_env("training"), solve_steps=SOLVE)
+    with pytest.raises(ValueError, match=r"\[P=4, S\]"):
+        GACollector(ga_env, torch.zeros(3, 220, dtype=torch.long), solve_steps=SOLVE)
+    with pytest.raises(ValueError, match="solve_steps"):
+        GACollector(ga_env, solve_steps=0)
+    with pytest.raises(RuntimeError, match="set_population"):
+        GACollector(ga_env, solve_steps=SOLVE).rollout()

@@ -1,0 +1,151 @@
+"""GA exploration as a TorchRL collector (paper §3–4, protocol §5): each batch is one generation, the
+chromosomes of a population run side by side in the batched env from one common start state."""
+
+from __future__ import annotations
+
+import warnings
+from collections import OrderedDict
+from typing import Callable, Iterator
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import EnvBase
+
+with warnings.catch_warnings():  # torchrl 0.15 warns about its own WeightUpdaterBase when the module loads
+    warnings.filterwarnings("ignore", message=".*WeightUpdaterBase.*", category=DeprecationWarning)
+    from torchrl.collectors import BaseCollector
+
+from .policy import PopulationPolicy
+
+__all__ = ["GACollector", "generation_fitness"]
+
+
+def generation_fitness(terminated: torch.Tensor, solve_steps: int):
+    """The outcome of a generation from its failure flags ``terminated`` [P, T] (T ≤ ``solve_steps``).
+
+    Returns (fitness [P] float = the steps a chromosome controlled the robot before its first failure,
+    or ``solve_steps`` if it never failed; executed [P] long = the steps it ran, its failing step
+    included; solved [P] bool = it ran ``solve_steps`` steps without a failure)."""
+    P, T = terminated.shape
+    failed = terminated.any(1)
+    first = torch.where(failed, terminated.float().argmax(1), torch.full((P,), T - 1))
+    executed = first + 1
+    solved = ~failed & (executed >= solve_steps)
+    fitness = torch.where(failed, first, executed).float()
+    return fitness, executed, solved
+
+
+class GACollector(BaseCollector):
+    """Yields one GA generation per batch: chromosome i of the population [P, S] drives robot i of
+    the batched ``env`` (batch [P], one copy of the world each), all from the common start state,
+    each until it fails or reaches ``solve_steps``.
+
+    A batch is a TensorDict of batch [P] with
+
+    | key | shape | meaning |
+    |---|---|---|
+    | ``trajectory`` | [P, T] | the steps of each chromosome (``env.rollout`` layout, ``next`` nested); ``mask`` marks the steps it executed (a prefix; T ≤ ``solve_steps``) |
+    | ``fitness`` | [P] float | steps before the first failure, or ``solve_steps`` (:func:`generation_fitness`) |
+    | ``executed`` | [P] long | steps run, the failing step included |
+    | ``solved`` | [P] bool | ran ``solve_steps`` steps without a failure |
+
+    The GA sets the next population with :meth:`set_population` between batches (the population is
+    the policy's "weights"), and the start state with :meth:`set_start` (a snapshot of the robot
+    meeting a local problem, from ``Nomad200Env.snapshot``; None: ``env.reset()``'s start poses)::
+
+        collector = GACollector(ga_env, population, start=snapshot, solve_steps=100, max_generations=30)
+        for gen in collector:
+            loss.update(gen["trajectory"])
+            if gen["solved"].any():
+                break
+            collector.set_population(ga.new_population(q, collector.population, gen["fitness"], cfg, rng))
+
+    Robots stop counting at their first failure; the env keeps simulating them (masked out) until all
+    have failed or ``solve_steps`` are reached, exactly as ``env.rollout(..., break_when_all_done=True)``.
+    """
+
+    def __init__(self, env: EnvBase, population: torch.Tensor | None = None, *, solve_steps: int,
+                 start: dict | None = None, max_generations: int = -1,
+                 pre_collect_hook: Callable[[], None] | None = None,
+                 post_collect_hook: Callable[[TensorDictBase], None] | None = None):
+        super().__init__(pre_collect_hook=pre_collect_hook, post_collect_hook=post_collect_hook)
+        if len(env.batch_size) != 1:
+            raise ValueError(f"GACollector: the env must be batched [P] (one robot per chromosome), "
+                             f"found batch size {tuple(env.batch_size)}")
+        if int(solve_steps) < 1:
+            raise ValueError(f"GACollector: solve_steps must be >= 1, found {solve_steps}")
+        self.env = env
+        self.solve_steps = int(solve_steps)
+        self.max_generations = int(max_generations)
+        self.policy = PopulationPolicy(torch.zeros(0, dtype=torch.long) if population is None else population)
+        if population is not None:
+            self.set_population(population)
+        self.start = start
+        self.generations = 0
+        self.n_robots = int(env.batch_size[0])
+        self.frames_per_batch = self.requested_frames_per_batch = self.n_robots * self.solve_steps
+        self.total_frames = -1 if self.max_generations < 0 else self.max_generations * self.frames_per_batch
+
+    @property
+    def population(self) -> torch.Tensor:
+        """The population [P, S] the next batch evaluates."""
+        return self.policy.population
+
+    def set_population(self, population: torch.Tensor) -> None:
+        """Evaluate ``population`` [P, S] (long, one action of A* per state) in the next batch."""
+        P = int(self.env.batch_size[0])
+        if population.dim() != 2 or population.shape[0] != P:
+            raise ValueError(f"GACollector: the population must be [P={P}, S] (one chromosome per robot of "
+                             f"the env), found {list(population.shape)}")
+        self.policy.population = population
+
+    def set_start(self, start: dict | None) -> None:
+        """The common start state of the next batches: an env snapshot (one row fills all robots), or
+        None for ``env.reset()``."""
+        self.start = start
+
+    @torch.no_grad()
+    def rollout(self) -> TensorDict:
+        """Evaluate the current population once; returns the generation TensorDict (see the class)."""
+        if self.policy.population.numel() == 0:
+            raise RuntimeError("GACollector: no population to evaluate; call set_population first")
+        td0 = self.env.reset() if self.start is None else self.env.reset(snapshot=self.start)
+        traj = self.env.rollout(self.solve_steps, self.policy, auto_reset=False, tensordict=td0,
+                                break_when_all_done=True)
+        fitness, executed, solved = generation_fitness(traj.get(("next", "terminated")).squeeze(-1),
+                                                       self.solve_steps)
+        traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
+        self.generations += 1
+        return TensorDict({"trajectory": traj, "fitness": fitness, "executed": executed, "solved": solved},
+                          batch_size=traj.shape[:1], device=traj.device)
+
+    def iterator(self) -> Iterator[TensorDictBase]:
+        while self.max_generations < 0 or self.generations < self.max_generations:
+            if self.pre_collect_hook is not None:
+                self.pre_collect_hook()
+            gen = self.rollout()
+            if self.post_collect_hook is not None:
+                self.post_collect_hook(gen)
+            yield gen
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        return self.env.set_seed(seed, static_seed=static_seed)
+
+    def state_dict(self) -> OrderedDict:
+        """The population and the generation count (the env's generator is the env's own state)."""
+        return OrderedDict(population=self.policy.population.clone(), generations=self.generations)
+
+    def load_state_dict(self, state_dict: OrderedDict) -> None:
+        population = state_dict["population"]
+        if population.numel():
+            self.set_population(population.clone())
+        self.generations = int(state_dict["generations"])
+
+    def shutdown(self, timeout: float | None = None, close_env: bool = False, raise_on_error: bool = True) -> None:
+        """Nothing runs in the background; the env is closed only with ``close_env=True`` (a learner
+        keeps its GA env for the next local problem)."""
+        if close_env and not self.env.is_closed:
+            self.env.close(raise_if_closed=raise_on_error)
+
+    def __repr__(self) -> str:
+        return f"GACollector(robots={self.n_robots}, solve_steps={self.solve_steps}, generations={self.generations})"
