@@ -19,7 +19,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("foundations", ["errors", "yamlio", "version", "assets"]),
     ("simulator", ["sim.nomad", "sim.sonar", "sim.world", "sim.robot", "sim.simulator", "sim"]),
     ("pure pieces and the schema", ["task", "ga", "ttd", "controllers", "policy", "config"]),
-    ("env", ["env"]),
+    ("env", ["env", "collectors"]),
     ("state, data, advice", ["som", "data", "advice", "collect"]),
     ("build", ["build"]),
     ("run files", ["runs", "trajectory", "scoring", "plots", "render", "checkpoint", "policy_file"]),
