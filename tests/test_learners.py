@@ -358,30 +358,36 @@ def test_processes_racing_for_a_stale_lock_let_exactly_one_win(tmp_path):
         rd.path.mkdir()
         rd.lock_file.write_text(json.dumps({"host": socket.gethostname(), "pid": _dead_pid()}))
         start = time.time() + 0.3
+        release_r, release_w = os.pipe()  # the winner holds the lock until every child has tried
         children = []
         for _ in range(5):
             r, w = os.pipe()
             pid = os.fork()
-            if pid == 0:  # child: take the lock at the same moment as the others, hold it a while
+            if pid == 0:  # child: take the lock at the same moment as the others
                 os.close(r)
+                os.close(release_w)
                 code = b"?"
                 try:
                     time.sleep(max(0.0, start - time.time()))
                     try:
                         RunDir(rd.path).acquire()
                         code = b"W"
-                        time.sleep(0.5)
                     except Refused:
                         code = b"R"
                 finally:
                     os.write(w, code)
+                    if code == b"W":  # hold the lock (a live pid) however late the others come
+                        os.read(release_r, 1)
                     os._exit(0)
             os.close(w)
             children.append((pid, r))
+        os.close(release_r)
         results = []
         for pid, r in children:
             with os.fdopen(r, "rb") as fh:
-                results.append(fh.read())
+                results.append(fh.read(1))
+        os.close(release_w)  # every child has answered: the winner may go
+        for pid, _ in children:
             os.waitpid(pid, 0)
         assert sorted(results) == [b"R"] * 4 + [b"W"], results
 
