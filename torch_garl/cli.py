@@ -35,11 +35,75 @@ def _policy(name: str, env, seed: int, perturb: float):
 
 
 def cmd_worlds(args) -> int:
+    if getattr(args, "worlds_command", None) == "check":
+        return cmd_worlds_check(args)
+    if getattr(args, "worlds_command", None) == "generate":
+        return cmd_worlds_generate(args)
     from .sim.world import available_worlds, load_world
 
     for name in available_worlds():
         world = load_world(name)
         print(f"{name:10s} {len(world.segments):3d} segments, {len(world.start_poses)} start poses. {world.description}")
+    return 0
+
+
+def _check_minutes(option: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{option}: expected simulated minutes per start pose > 0, found {value:g}")
+
+
+def cmd_worlds_check(args) -> int:
+    from .feasibility import prove_world
+    from .sim.world import available_worlds, load_world
+
+    _check_minutes("--minutes", args.minutes)
+    names = args.worlds or available_worlds()
+    worlds = [load_world(n) for n in names]  # every world valid before any proof runs
+    feasible = True
+    for name, world in zip(names, worlds):
+        proof = prove_world(world, controller=args.controller, minutes=args.minutes, profile=args.profile,
+                            alpha=args.alpha, fuzzy=args.fuzzy)
+        print(f"{world.name} ({name}): {proof.controller} controller, {proof.profile} sonar, {proof.minutes:g} min "
+              f"({proof.steps} steps) per start pose")
+        for k, row in enumerate(proof.poses):
+            x, y, h = row["start_pose"]
+            where = "" if row["first_failure_at"] is None else (
+                f", first at step {row['first_failure_step']} at ({row['first_failure_at'][0]:.2f}, "
+                f"{row['first_failure_at'][1]:.2f})")
+            print(f"  start pose {k} ({x:g}, {y:g}, {h:g} deg): {row['failures']} failures in {row['steps']} steps"
+                  f"{where}: {row['verdict']}")
+        verdict = "feasible" if proof.feasible else f"NOT proved ({proof.failures_per_10min:.1f} failures per 10 min)"
+        print(f"  {world.name}: {verdict}")
+        feasible &= proof.feasible
+    return 0 if feasible else 1
+
+
+def cmd_worlds_generate(args) -> int:
+    from .config import check_seed
+    from .worldgen import generate_suite
+
+    check_seed(args.seed, "--seed")
+    if args.count < 1:
+        raise ConfigError(f"--count: expected an integer >= 1, found {args.count}")
+    _check_minutes("--proof-minutes", args.proof_minutes)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not args.overwrite:
+            raise ConfigError(f"--out {out}: folder is not empty (give --overwrite to replace its rooms)")
+        for old in [*out.glob("room-*.yaml"), *out.glob("room-*.png"), out / "suite.json"]:
+            if old.exists():
+                old.unlink()
+
+    def show(info: dict) -> None:
+        proof = info.get("proof", {})
+        print(f"{info['file']}: {info['name']}, attempt {info['attempt']}, {proof.get('failures', '?')} failures in "
+              f"{proof.get('minutes', 0):g} min per start pose ({proof.get('controller', '')}, ideal sonar); "
+              + "; ".join(info["features"]), flush=True)
+
+    rooms = generate_suite(args.seed, out, args.count, render=args.render, minutes=args.proof_minutes, progress=show)
+    print(f"{len(rooms)} rooms of seed {args.seed} -> {out} (suite.json lists them)")
     return 0
 
 
@@ -308,6 +372,17 @@ def cmd_evaluate(args) -> int:
 
     if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
         raise ConfigError(f"--minutes: expected simulated minutes per start pose > 0, found {args.minutes:g}")
+    if args.worlds:
+        if not args.run:
+            raise TorchGarlError("evaluate: --worlds DIR needs --run RUN")
+        if args.world:
+            raise TorchGarlError("evaluate: give --world or --worlds, not both")
+        from .evaluate import evaluate_worlds
+
+        report, paths = evaluate_worlds(args.run, args.worlds, minutes=args.minutes, profile=args.profile)
+        print(paths["table"].read_text(), end="")
+        print(f"-> {paths['table']}, {paths['figure']}, {paths['json']}")
+        return 0
     if args.run:
         metrics, path = evaluate_run(args.run, world=args.world, minutes=args.minutes, profile=args.profile)
     elif args.policy == "fuzzy":
@@ -505,6 +580,36 @@ def build_parser() -> argparse.ArgumentParser:
                        description="List the worlds shipped with torch_garl: name, wall segments, start poses and "
                                    "description. Any command's --world takes one of these names or a world YAML path.")
     p.set_defaults(func=cmd_worlds)
+    wsub = p.add_subparsers(dest="worlds_command")
+    q = wsub.add_parser("check", help="prove worlds feasible: a shipped controller drives each from every start pose",
+                        description="The proof that a world can be done (protocol §1): a controller shipped with "
+                                    "torch_garl drives it from every start pose for 10 simulated minutes (2,000 steps) "
+                                    "without a failure, ideal sonar. Prints per start pose: failures, steps, verdict. "
+                                    "Exit code 0 when every world is proved, 1 when one is not.")
+    q.add_argument("worlds", nargs="*", help="world names or YAML paths (default: every shipped world)")
+    q.add_argument("--controller", choices=["nearest", "wall", "fuzzy"], default="nearest",
+                   help="nearest (default): the nearest-echo right-wall follower, the proof's controller; wall: the "
+                        "scripted follower that collects the SOM data; fuzzy: the support module's controller alone")
+    q.add_argument("--alpha", type=float, default=1.0, help="fuzzy controller: the advice gain (default 1.0)")
+    q.add_argument("--fuzzy", help="fuzzy controller: rule file (default: the shipped configs/fuzzy.yaml)")
+    q.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per start pose (default: 10)")
+    q.add_argument("--profile", choices=["ideal", "noisy"], default="ideal",
+                   help="sonar profile (default: ideal, as the proof asks)")
+    q.set_defaults(func=cmd_worlds)
+    q = wsub.add_parser("generate", help="write a held-out suite of procedural rooms, each valid and proved feasible",
+                        description="Procedural rooms built from the shapes the task meets (straight walls, convex "
+                                    "and concave corners, corners of 45-135 deg, doorways into alcoves, notches, "
+                                    "curved walls, pillars), each validated by the world loader and proved feasible "
+                                    "(as `worlds check`; a room that fails is drawn again), written as OUT/room-NNN.yaml "
+                                    "with start poses, and OUT/suite.json. The same seed gives byte-identical files.")
+    q.add_argument("--seed", type=int, required=True, help="the suite's seed (0 .. 2**32 - 1)")
+    q.add_argument("--out", required=True, help="folder for the rooms (created; must be empty unless --overwrite)")
+    q.add_argument("--count", type=int, default=10, help="rooms to write (default: 10)")
+    q.add_argument("--render", action="store_true", help="also draw each room to OUT/room-NNN.png")
+    q.add_argument("--proof-minutes", type=float, default=10.0,
+                   help="simulated minutes per start pose of each room's proof (default: 10)")
+    q.add_argument("--overwrite", action="store_true", help="replace the rooms and suite.json already in OUT")
+    q.set_defaults(func=cmd_worlds)
 
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
     p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
@@ -586,6 +691,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=1.0, help="with --policy fuzzy: the advice gain")
     p.add_argument("--out", help="with --policy fuzzy: where to write the metrics (default: reports/fuzzy-alphaA)")
     p.add_argument("--world", help="world to test in (default: the config's test.world, testing)")
+    p.add_argument("--worlds", metavar="DIR",
+                   help="with --run: test in every world (*.yaml) of folder DIR (e.g. from `worlds generate`); "
+                        "writes RUN/eval_worlds_DIR.md (table per world and overall), .png (all trajectories) "
+                        "and .json")
     p.add_argument("--minutes", type=float, help="simulated minutes per start pose (default: 10)")
     p.add_argument("--profile", choices=["ideal", "noisy"],
                    help="sonar profile of the test (default: the run's env.profile; for --policy fuzzy: noisy)")

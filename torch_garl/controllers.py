@@ -1,5 +1,7 @@
 """Hand-written controllers that map sonar to an angular velocity: the scripted right-wall follower
-used for data collection and demos. (The fuzzy controller of the support module is in ``advice``.)
+used for data collection and demos (``WallFollower``), and the follower of the nearest echo on the
+right (``NearestWallFollower``) that proves worlds feasible (protocol §1, ``torch_garl.feasibility``).
+(The fuzzy controller of the support module is in ``advice``.)
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["WallFollower", "nearest_action", "sonar_hit_points"]
+__all__ = ["WallFollower", "NearestWallFollower", "nearest_action", "sonar_hit_points", "nearest_echo"]
 
 
 def sonar_hit_points(sonar: torch.Tensor, index: int, mount_radius: float = 0.2305, count: int = 16) -> torch.Tensor:
@@ -52,4 +54,63 @@ class WallFollower(nn.Module):
         corner = torch.where(sonar[..., 12] < 1.2, 0.6 * self.corner_rate, self.corner_rate)
         omega = torch.where(ending, -corner, omega)
         omega = omega + self.k_front * (self.front_zone - d_front).clamp(min=0.0)
+        return omega.clamp(-self.limit, self.limit)
+
+
+RIGHT_AND_FRONT = (9, 10, 11, 12, 13, 14, 15, 0)
+"""Sonars from -157.5 to 0 deg: where :class:`NearestWallFollower` looks for the wall to follow."""
+
+
+def nearest_echo(sonar: torch.Tensor, candidates=RIGHT_AND_FRONT, mount_radius: float = 0.2305,
+                 lookahead: float = 0.3, ahead_deg: float = 22.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """The nearest echo among sonars ``candidates``, from sonar [..., n] (m): ``(direction, rho)``, each [...].
+
+    ``rho`` is the echo's distance from the robot centre (reading + ``mount_radius``); ``direction``
+    (rad, robot frame, 0 ahead, CCW positive) is the winning sonar's axis, moved towards the nearer of
+    its neighbours by a parabola through the three readings (half a sonar spacing at most). A wall
+    ahead (sonars within ``ahead_deg`` of the heading: 15, 0, 1) counts as nearer by ``lookahead`` ·
+    cos(angle) m, so the robot starts turning before it reaches a wall it must turn away from."""
+    n = sonar.shape[-1]
+    step = 2 * math.pi / n
+    angle = torch.arange(n, dtype=sonar.dtype, device=sonar.device) * step  # [n]
+    rho = sonar + mount_radius
+    cos = torch.cos(angle)
+    seen = rho - lookahead * torch.where(cos >= math.cos(math.radians(ahead_deg)) - 1e-6, cos, 0.0)  # walls ahead nearer
+    index = torch.as_tensor(candidates, device=sonar.device)
+    i = index[seen[..., index].argmin(-1)]  # [...]
+    at = lambda k: seen.gather(-1, (k % n)[..., None]).squeeze(-1)  # noqa: E731
+    r_prev, r0, r_next = at(i - 1), at(i), at(i + 1)
+    curve = r_prev - 2 * r0 + r_next
+    shift = torch.where(curve.abs() > 1e-6, 0.5 * (r_prev - r_next) / curve.where(curve.abs() > 1e-6, 1.0),
+                        torch.zeros_like(curve)).clamp(-0.5, 0.5)
+    direction = torch.remainder(angle[i] + shift * step + math.pi, 2 * math.pi) - math.pi
+    return direction, rho[..., index].amin(-1)
+
+
+class NearestWallFollower(nn.Module):
+    """A right-wall follower that keeps the nearest echo on its right: sonar [..., 16] (m) -> rad/s.
+
+    The wall to follow is the nearest echo of sonars 9 .. 15 and 0 (:func:`nearest_echo`: from behind
+    on the right to straight ahead; walls ahead look nearer by the lookahead, so concave corners are
+    turned early): the robot turns so that this echo lies at -90 deg (its right) and at D* from the
+    sonar ring, omega = k_heading · (direction + 90 deg) + k_dist · (D* + mount radius - rho), clamped
+    to the drive limit. Round a convex corner the nearest echo is the corner itself, which the robot
+    circles at D*; at an acute corner it cuts across at D* from both walls. With no echo within
+    ``reach`` m it turns right at ``search`` rad/s to find the wall again. It sees nothing on its left,
+    so a pillar there is passed, not followed. Unlike :class:`WallFollower` (the SOM data's
+    follower), it is not used to collect data; it is the controller of the worlds' proof.
+    """
+
+    def __init__(self, target: float = 0.5, k_heading: float = 1.5, k_dist: float = 2.0, lookahead: float = 0.3,
+                 reach: float = 2.0, search: float = math.radians(20), mount_radius: float = 0.2305,
+                 limit: float = math.radians(40)):
+        super().__init__()
+        self.target, self.k_heading, self.k_dist, self.lookahead = target, k_heading, k_dist, lookahead
+        self.reach, self.search, self.mount_radius, self.limit = reach, search, mount_radius, limit
+
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        direction, rho = nearest_echo(sonar, mount_radius=self.mount_radius, lookahead=self.lookahead)
+        error = torch.remainder(direction + math.pi / 2 + math.pi, 2 * math.pi) - math.pi  # 0: the echo at -90 deg
+        omega = self.k_heading * error + self.k_dist * (self.target + self.mount_radius - rho)
+        omega = torch.where(rho - self.mount_radius < self.reach, omega, torch.full_like(omega, -self.search))
         return omega.clamp(-self.limit, self.limit)

@@ -27,7 +27,8 @@ from .sim.world import load_world
 from .som import load_som
 from .trajectory import save_trajectory
 
-__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_fuzzy", "verdict", "TEST_VERSION"]
+__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_worlds", "evaluate_fuzzy", "verdict",
+           "world_files", "TEST_VERSION"]
 
 
 class ActionTablePolicy(TensorDictModuleBase):
@@ -181,18 +182,8 @@ def _training_result(rd: RunDir, visits: dict | None) -> dict:
     return out
 
 
-def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
-                 profile: str | None = None, compare_training: bool = True) -> tuple[dict, Path]:
-    """Test the final policy of run directory ``run`` (protocol §7); writes ``eval_<world>.json`` and the
-    trajectories ``eval_<world>.npz`` there (``eval_<world>_<minutes>min.*`` for ``minutes`` other than
-    the config's ``test.minutes``). Returns (metrics, json path).
-
-    ``profile`` (``"ideal"`` or ``"noisy"``) replaces the run's sonar profile for the test. The metrics
-    carry ``training``: the run's own result (converged, learning time, states visited in training)
-    and, unless ``world`` is the training world or ``compare_training`` is false, ``training_world``:
-    the same test (same minutes, same profile) in the run's training world, so that the two can be
-    read side by side. The share of test steps in states training never visited needs the run's
-    visit record (``visits.pt``, written with the final policy since test version 2)."""
+def _load_run(run: str | Path, profile: str | None):
+    """(run dir, config with ``profile`` if given, greedy policy, SOM, visit record, visits [S] or None)."""
     rd = RunDir(run)
     cfg: RunConfig = rd.read_config()
     if not rd.policy_file.exists():
@@ -209,6 +200,29 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     som = load_som(rd.path / "som.pt") if (rd.path / "som.pt").exists() else load_som(cfg.som)
     record = read_visits(rd.path)
     visits = record["visits"] if record is not None and len(record["visits"]) == som.n_states else None
+    return rd, cfg, policy, som, record, visits
+
+
+def _run_test(cfg: RunConfig, policy, som, visits, world: str | Path, minutes: float) -> tuple[dict, dict]:
+    """The protocol §7 test of ``policy`` in ``world``: one robot per start pose, the run's env settings."""
+    k = len(load_world(world).start_poses)
+    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=str(world))
+    return test_policy(env, policy, minutes=minutes, visits=visits)
+
+
+def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
+                 profile: str | None = None, compare_training: bool = True) -> tuple[dict, Path]:
+    """Test the final policy of run directory ``run`` (protocol §7); writes ``eval_<world>.json`` and the
+    trajectories ``eval_<world>.npz`` there (``eval_<world>_<minutes>min.*`` for ``minutes`` other than
+    the config's ``test.minutes``). Returns (metrics, json path).
+
+    ``profile`` (``"ideal"`` or ``"noisy"``) replaces the run's sonar profile for the test. The metrics
+    carry ``training``: the run's own result (converged, learning time, states visited in training)
+    and, unless ``world`` is the training world or ``compare_training`` is false, ``training_world``:
+    the same test (same minutes, same profile) in the run's training world, so that the two can be
+    read side by side. The share of test steps in states training never visited needs the run's
+    visit record (``visits.pt``, written with the final policy since test version 2)."""
+    rd, cfg, policy, som, record, visits = _load_run(run, profile)
     world = world or cfg.test.world
     if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
         raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
@@ -216,9 +230,7 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     other = None if minutes == cfg.test.minutes else minutes  # not the standard test: another file name
 
     def run_test(world_name: str) -> tuple[dict, dict]:
-        k = len(load_world(world_name).start_poses)
-        env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world_name)
-        return test_policy(env, policy, minutes=minutes, visits=visits)
+        return _run_test(cfg, policy, som, visits, world_name, minutes)
 
     metrics, traj = run_test(world)
     metrics["run"] = str(rd.path)
@@ -232,6 +244,115 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
                     {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
     out = atomic_write_text(rd.eval_file(world, other), json.dumps(metrics, indent=2))
     return metrics, out
+
+
+def world_files(folder: str | Path) -> list[Path]:
+    """The world files (``*.yaml``, ``*.yml``) of ``folder``, sorted by name; an error if there are none."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError(f"--worlds {folder}: not a folder")
+    files = sorted(p for p in folder.iterdir() if p.suffix in (".yaml", ".yml") and p.is_file())
+    if not files:
+        raise ConfigError(f"--worlds {folder}: no world files (*.yaml) in it")
+    return files
+
+
+def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None = None,
+                    profile: str | None = None) -> tuple[dict, dict[str, Path]]:
+    """The protocol §7 test of run ``run``'s final policy in every world of folder ``worlds`` (each world
+    loaded and validated first: a bad file is an error before any test runs). Writes, in the run
+    directory, ``eval_worlds_<folder>.json`` (per world: the metrics of :func:`test_policy` without the
+    per-pose rows; overall: failures per 10 min over all start poses of all worlds, and the
+    diagnostics summed or taken over the worlds), ``eval_worlds_<folder>.md`` (the table) and
+    ``eval_worlds_<folder>.png`` (every world's trajectories, a grid of small panels). Returns
+    (report, {"json": ..., "table": ..., "figure": ...})."""
+    files = world_files(worlds)
+    loaded = [load_world(f) for f in files]  # every file valid before any test
+    rd, cfg, policy, som, record, visits = _load_run(run, profile)
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
+    minutes = cfg.test.minutes if minutes is None else minutes
+    rows, panels = [], []
+    for f, world in zip(files, loaded):
+        metrics, traj = _run_test(cfg, policy, som, visits, f, minutes)
+        row = {k: v for k, v in metrics.items() if k not in ("per_start_pose", "failure_sites", "room_centre")}
+        row["file"] = f.name
+        rows.append(row)
+        panels.append((world, [{k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0])], row))
+    poses = sum(r["start_poses"] for r in rows)
+    overall = {
+        "worlds": len(rows),
+        "start_poses": poses,
+        "failures_per_10min": sum(r["failures_per_10min"] * r["start_poses"] for r in rows) / poses,
+        "worlds_without_failure": sum(r["failures_per_10min"] == 0 for r in rows),
+        "fraction_r0": sum(r["fraction_r0"] * r["start_poses"] for r in rows) / poses,
+        "bumper_contacts": sum(r["bumper_contacts"] for r in rows),
+        "distinct_failure_sites": sum(r["distinct_failure_sites"] for r in rows),
+        "longest_clean_run_steps": max(r["longest_clean_run_steps"] for r in rows),
+        "wall_followed": sum(r["wall_followed"] for r in rows) / len(rows),
+        "laps_per_start": sum(r["laps_per_start"] * r["start_poses"] for r in rows) / poses,
+    }
+    if all("unvisited_state_share" in r for r in rows):
+        overall["unvisited_state_share"] = sum(r["unvisited_state_share"] * r["start_poses"] for r in rows) / poses
+    report = {"test_version": TEST_VERSION, "run": str(rd.path), "worlds_folder": str(worlds), "profile": cfg.env.profile,
+              "minutes_per_start": minutes, "training": _training_result(rd, record), "overall": overall,
+              "per_world": rows}
+    stem = f"eval_worlds_{Path(worlds).resolve().name}"
+    paths = {"table": rd.path / f"{stem}.md", "figure": rd.path / f"{stem}.png", "json": rd.path / f"{stem}.json"}
+    atomic_write_text(paths["table"], worlds_table(report))
+    _draw_worlds(paths["figure"], panels, f"run {rd.path.name} ({cfg.learner}, seed {cfg.seed}): greedy policy, "
+                 f"{minutes:g} min per start pose, {cfg.env.profile} sonar")
+    atomic_write_text(paths["json"], json.dumps(report, indent=2))
+    return report, paths
+
+
+_WORLD_COLUMNS = (("failures per 10 min", "failures_per_10min", "{:.1f}"), ("start poses", "start_poses", "{}"),
+                  ("distinct failure sites", "distinct_failure_sites", "{}"),
+                  ("longest run without a failure (steps)", "longest_clean_run_steps", "{}"),
+                  ("wall followed in band", "wall_followed", "{:.0%}"), ("laps per start", "laps_per_start", "{:.1f}"),
+                  ("steps with r = 0", "fraction_r0", "{:.1%}"), ("bumper contacts", "bumper_contacts", "{}"),
+                  ("test steps in unvisited states", "unvisited_state_share", "{:.1%}"))
+
+
+def worlds_table(report: dict) -> str:
+    """The Markdown table of :func:`evaluate_worlds`: one row per world, then the overall row."""
+    head = "| world | " + " | ".join(c[0] for c in _WORLD_COLUMNS) + " |"
+    lines = [f"Test of {report['run']} over {report['worlds_folder']} ({report['profile']} sonar, "
+             f"{report['minutes_per_start']:g} simulated min per start pose)", "", head,
+             "|" + "---|" * (len(_WORLD_COLUMNS) + 1)]
+    for r in [*report["per_world"], {**report["overall"], "world": "**all worlds**"}]:
+        cells = ["–" if r.get(key) is None else fmt.format(r[key]) for _, key, fmt in _WORLD_COLUMNS]
+        lines.append(f"| {r['world']} | " + " | ".join(cells) + " |")
+    o = report["overall"]
+    lines += ["", f"{o['worlds_without_failure']} of {o['worlds']} worlds without a failure; "
+              f"{o['failures_per_10min']:.1f} failures per 10 min over all {o['start_poses']} start poses."]
+    return "\n".join(lines) + "\n"
+
+
+def _draw_worlds(out: Path, panels: list, title: str) -> Path:
+    """One small panel per world: its walls, start poses and test trajectories."""
+    from .plots import pyplot, save_figure
+    from .render import draw_trajectory, draw_world
+
+    plt = pyplot()
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows + 0.4), squeeze=False)
+    for ax, (world, trajectories, row) in zip(axes.flat, panels):
+        draw_world(ax, world)
+        for traj in trajectories:
+            draw_trajectory(ax, traj)
+        xmin, ymin, xmax, ymax = world.bounds
+        ax.set_xlim(xmin - 0.3, xmax + 0.3)
+        ax.set_ylim(ymin - 0.3, ymax + 0.3)
+        ax.set_title(f"{world.name}: {row['failures_per_10min']:.1f} failures / 10 min", fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, out)
 
 
 def verdict(metrics: dict) -> str:
