@@ -92,7 +92,7 @@ def test_the_proof_counts_failures_per_start_pose():
 def test_worlds_check_prints_every_start_pose_and_its_verdict(capsys):
     assert main(["worlds", "check", "corridor", "--minutes", "0.5"]) == 0
     out = capsys.readouterr().out
-    assert out.count("start pose") == len(load_world("corridor").start_poses)
+    assert out.count("  start pose ") == len(load_world("corridor").start_poses)
     assert "0 failures in 100 steps: ok" in out and "corridor: feasible" in out
     assert main(["worlds", "check", "testing", "--controller", "wall", "--minutes", "1"]) == 1
     assert "NOT proved" in capsys.readouterr().out
@@ -141,8 +141,9 @@ def test_one_seed_gives_byte_identical_rooms_and_another_seed_other_rooms(tmp_pa
     assert suite["seed"] == 5 and [r["file"] for r in suite["rooms"]] == ["room-000.yaml", "room-001.yaml"]
     assert all(r["proof"]["failures"] == 0 for r in suite["rooms"])
     text = (tmp_path / "a" / "room-000.yaml").read_text()
-    numbers = [t.strip("[],") for t in text.split() if t.strip("[],").replace(".", "").replace("-", "").isdigit()]
-    assert all(len(n.split(".")[1]) in (1, 3) for n in numbers if "." in n)  # mm (and 0.1 deg headings)
+    rows = [line.split("#")[0].strip()[3:-1].split(", ") for line in text.splitlines() if line.strip().startswith("- [")]
+    assert rows and all(len(v.split(".")[1]) == 3 for row in rows for v in row[:2])  # x, y in mm
+    assert all(len(row[2].split(".")[1]) == 1 for row in rows if len(row) == 3)  # headings to 0.1 deg
 
 
 def test_generate_renders_on_request(tmp_path):
