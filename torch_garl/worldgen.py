@@ -25,9 +25,9 @@ from typing import Callable
 
 import numpy as np
 
-from . import render
 from .errors import TorchGarlError, WorldError
 from .feasibility import prove_world
+from .render import render_png
 from .sim.world import World, parse_world, point_segment_distance
 from .yamlio import read_yaml
 
@@ -343,7 +343,7 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
                          "steps_per_start_pose": p.steps}
         if render:
 
-            render.render_png(out / f"room-{i:03d}.png", world, title=f"{world.name} ({len(world.start_poses)} start poses)")
+            render_png(out / f"room-{i:03d}.png", world, title=f"{world.name} ({len(world.start_poses)} start poses)")
         rooms.append(info)
         if progress is not None:
             progress(info)
