@@ -17,10 +17,33 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
     """Run chromosomes [P, S] side by side in the batched ``env`` (batch [P]) from one start state,
     each until it fails or reaches ``solve_steps``. Returns (trajectories [P, T] with ``mask`` of the
     steps each chromosome executed, fitness [P] = steps before its failure or ``solve_steps``,
-    executed steps [P], which chromosomes reached ``solve_steps`` without failing [P] bool)."""
-    td0 = env.reset(snapshot=start_snapshot)
-    traj = env.rollout(solve_steps, PopulationPolicy(population), auto_reset=False, tensordict=td0,
-                       break_when_all_done=True)
+    executed steps [P], which chromosomes reached ``solve_steps`` without failing [P] bool).
+
+    The trajectories are what ``env.rollout(solve_steps, policy, auto_reset=False, tensordict=...,
+    break_when_all_done=True)`` returns -- every robot steps until all are done, a row that is done
+    repeats its last step -- built by stacking the steps once and padding the done rows at the end
+    instead of at every step."""
+    policy = PopulationPolicy(population)
+    td = env.maybe_reset(env.reset(snapshot=start_snapshot))
+    P = len(population)
+    steps, running = [], torch.ones(P, dtype=torch.bool)
+    last = torch.full((P,), solve_steps - 1)  # the step each row is padded from: its first done step
+    for t in range(solve_steps):
+        td = env.step(policy(td))
+        steps.append(td)
+        done = td.get(("next", "done")).reshape(P)
+        last = torch.where(running & done, t, last)
+        running &= ~done
+        if t == solve_steps - 1 or not running.any():
+            break
+        td = env.step_mdp(td)
+    traj = torch.stack(steps, 1)  # [P, T]
+    T = traj.shape[1]
+    pick = torch.minimum(torch.arange(T)[None, :], last[:, None])  # [P, T]
+    if bool((pick < torch.arange(T)).any()):
+        rows = torch.arange(P)[:, None]
+        traj = traj.apply(lambda x: x[rows, pick], batch_size=[P, T])
+    traj.refine_names(..., "time")
     term = traj.get(("next", "terminated")).squeeze(-1)  # [P, T]
     P, T = term.shape
     failed = term.any(1)
