@@ -2,8 +2,10 @@
 
 Putting all robots in one space (robots share a non-colliding shape group) is the same as B copies
 of the world, at the cost of one ``space.step`` per sub-step. The drive sets each body's velocity
-in its ``velocity_func``, so pymunk's contact solver still acts on the commanded velocity and a
-robot pushed against a wall stops at it instead of passing through.
+in its velocity callback, so pymunk's contact solver still acts on the commanded velocity and a
+robot pushed against a wall stops at it instead of passing through. The callback is a bare cffi
+callback on pymunk's own ``cpBodySetVelocity`` where pymunk exposes its cffi module (its public
+``velocity_func`` otherwise: the same physics, at about three times the cost per call).
 """
 
 from __future__ import annotations
@@ -16,6 +18,11 @@ import pymunk.batch as pb
 
 from .world import World
 
+try:  # pymunk's cffi module: the drive callback then runs without pymunk's Python wrapper per call
+    from pymunk._chipmunk_cffi import ffi as _ffi, lib as _lib
+except ImportError:  # pragma: no cover - another pymunk 7 build: the public velocity_func
+    _ffi = _lib = None
+
 __all__ = ["RobotBodies", "WALL_CATEGORY", "ROBOT_CATEGORY"]
 
 WALL_CATEGORY = 0b01
@@ -27,7 +34,9 @@ class RobotBodies:
 
     Poses are [B, 3] (x, y, heading). The heading is integrated here exactly (synchro-drive: the
     steering turns at the commanded rate whatever the body touches); pymunk moves the bodies.
-    A ``pre_solve`` handler marks every robot whose body touches a wall during a sub-step.
+    A robot touches a wall during a sub-step when one of its contacts is open after it: ``begin``
+    and ``separate`` handlers count each robot's open contacts (the contacts pymunk's ``pre_solve``
+    would be called for, without a Python call per contact and sub-step).
     """
 
     def __init__(self, world: World, batch: int, radius: float, collision_slop: float = 1e-4):
@@ -46,6 +55,11 @@ class RobotBodies:
             space.add(seg)
         self._robot_filter = pymunk.ShapeFilter(group=1, categories=ROBOT_CATEGORY, mask=WALL_CATEGORY)
         self._command: list[tuple[float, float]] = [(0.0, 0.0)] * batch
+        self._fast_drive = _ffi is not None and hasattr(pymunk.Body(1.0, math.inf), "_body")
+        # one C callback per robot, reused by each new body of that robot (kept alive here)
+        self._drive_callbacks = [_ffi.callback("cpBodyVelocityFunc", self._velocity_func_c(i)) for i in range(batch)] \
+            if self._fast_drive else []
+        self._open_contacts = np.zeros(batch, dtype=np.int64)
         self.space = space
         self.bodies: list[pymunk.Body] = []
         self.shapes: list[pymunk.Circle] = []
@@ -55,14 +69,17 @@ class RobotBodies:
             self.shapes.append(shape)
         self.wall_filter = pymunk.ShapeFilter(mask=WALL_CATEGORY)
         self._contact = np.zeros(batch, dtype=bool)
-        space.on_collision(_ROBOT_TYPE, _WALL_TYPE, pre_solve=self._touch)
+        space.on_collision(_ROBOT_TYPE, _WALL_TYPE, begin=self._begin, separate=self._separate)
         self.heading = np.zeros(batch)
         self._buffer = pb.Buffer()
         self._reindex()
 
     def _new_robot(self, i: int) -> tuple[pymunk.Body, pymunk.Circle]:
         body = pymunk.Body(1.0, math.inf)
-        body.velocity_func = self._velocity_func(i)
+        if self._fast_drive:
+            _lib.cpBodySetVelocityUpdateFunc(body._body, self._drive_callbacks[i])
+        else:
+            body.velocity_func = self._velocity_func(i)
         shape = pymunk.Circle(body, self.radius)
         shape.filter = self._robot_filter
         shape.friction = 0.0
@@ -89,11 +106,27 @@ class RobotBodies:
 
         return set_velocity
 
-    def _touch(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+    def _velocity_func_c(self, i: int):
+        """The same as :meth:`_velocity_func`, as a cffi callback on the body's C pointer."""
+        command, set_velocity = self._command, _lib.cpBodySetVelocity
+
+        def set_velocity_c(body, gravity, damping, dt):
+            set_velocity(body, command[i])
+
+        return set_velocity_c
+
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        self._count_contact(arbiter, 1)
+
+    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        self._count_contact(arbiter, -1)
+
+    def _count_contact(self, arbiter: pymunk.Arbiter, change: int) -> None:
         for shape in arbiter.shapes:
-            i = self._index.get(shape.body.id)
+            body = shape.body  # None for a shape being removed (its robot's count is reset there)
+            i = None if body is None else self._index.get(body.id)
             if i is not None:
-                self._contact[i] = True
+                self._open_contacts[i] += change
 
     def _read_vectors(self, attr: str, field) -> np.ndarray:
         """[B, 2] of a body vector (``attr`` "position" or "velocity", pymunk.batch ``field``), in robot order."""
@@ -132,7 +165,8 @@ class RobotBodies:
         arbiters, the solver's bias velocity) may carry over, or a run would depend on where the robot
         was before (and a resumed run would not repeat an uninterrupted one)."""
         old_body, old_shape = self.bodies[i], self.shapes[i]
-        self.space.remove(old_body, old_shape)
+        self.space.remove(old_body, old_shape)  # (pymunk calls separate for its open contacts)
+        self._open_contacts[i] = 0
         body, shape = self._new_robot(i)
         body.position, body.velocity = old_body.position, old_body.velocity
         self.bodies[i], self.shapes[i] = body, shape
@@ -195,6 +229,7 @@ class RobotBodies:
         for j in range(substeps):
             self._command[:] = zip(vx[j + 1], vy[j + 1])
             self.space.step(dt)
+            self._contact |= self._open_contacts > 0
         self.heading = self.heading + period * omega
         return self._contact.copy()
 
