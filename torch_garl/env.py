@@ -132,6 +132,8 @@ class Nomad200Env(EnvBase):
         self._restart_pose = np.zeros((self.n_robots, 3))
         self._last_omega = np.zeros(self.n_robots)
         self._episode_steps = np.zeros(self.n_robots, dtype=np.int64)
+        self._flag_shape = (*batch_size, 1)  # [*B, 1]: flags, reward
+        self._block_shape = (*batch_size, -1)  # [*B, 25]: the float observations
         self._make_specs()
         self.set_seed(seed)
 
@@ -197,10 +199,9 @@ class Nomad200Env(EnvBase):
     def _observation(self, sonar: np.ndarray, poses: np.ndarray, bumper: np.ndarray, failure: np.ndarray,
                      restart: np.ndarray, d_right: np.ndarray, d_front: np.ndarray) -> dict[str, torch.Tensor]:
         """The observation tensors; the float ones are views into one float32 block [B, 25]."""
-        B = tuple(self.batch_size)
         block = torch.from_numpy(np.concatenate(
             [sonar, poses, d_right[:, None], d_front[:, None], restart, self._last_omega[:, None]], axis=1,
-            dtype=np.float32)).reshape(*B, -1)
+            dtype=np.float32)).reshape(self._block_shape)
         n = sonar.shape[-1]
         return {
             "sonar": block[..., :n],
@@ -209,8 +210,8 @@ class Nomad200Env(EnvBase):
             "d_front": block[..., n + 4:n + 5],
             "restart_pose": block[..., n + 5:n + 8],
             "omega": block[..., n + 8:n + 9],
-            "bumper": torch.from_numpy(bumper.copy()).reshape(*B, 1),
-            "failure": torch.from_numpy(failure.copy()).reshape(*B, 1),
+            "bumper": torch.from_numpy(bumper.copy()).reshape(self._flag_shape),
+            "failure": torch.from_numpy(failure.copy()).reshape(self._flag_shape),
         }
 
     # ------------------------------------------------------------------------------------ state
@@ -320,26 +321,23 @@ class Nomad200Env(EnvBase):
         action = tensordict.get("action").reshape(self.n_robots).numpy()
         omega = self._omega_for(action, self.sim.sonar)
         out = self.sim.step(omega)
-        self._last_omega = omega
+        # the env's own arrays change in place: an attribute assignment on an EnvBase is a slow path
+        self._last_omega[:] = omega
         d_right, d_front = wall_distances(out.sonar)
         r = reinforcement(d_right, d_front, self.task_config)
         failure, restart = self.monitor.update(r, out.bumper, out.poses)
-        self._pending_restart |= failure
+        np.logical_or(self._pending_restart, failure, out=self._pending_restart)
         self._restart_pose[failure] = restart[failure]
-        self._episode_steps += 1
+        np.add(self._episode_steps, 1, out=self._episode_steps)
         limit = self.config.max_episode_steps
         truncated = (self._episode_steps >= limit) & ~failure if limit > 0 else np.zeros(self.n_robots, bool)
         obs = self._observation(out.sonar, out.poses, out.bumper, failure, restart, d_right, d_front)
-        B = tuple(self.batch_size)
+        B = self._flag_shape
         terminated = obs["failure"].clone()
-        trunc = torch.from_numpy(truncated).reshape(*B, 1)
-        return TensorDict({
-            **obs,
-            "reward": torch.from_numpy(r.astype(np.float32)).reshape(*B, 1),
-            "done": terminated | trunc,
-            "terminated": terminated,
-            "truncated": trunc,
-        }, batch_size=self.batch_size)
+        trunc = torch.from_numpy(truncated).reshape(B)
+        obs.update(reward=torch.from_numpy(r.astype(np.float32)).reshape(B), done=terminated | trunc,
+                   terminated=terminated, truncated=trunc)
+        return TensorDict(obs, batch_size=self.batch_size)
 
 
 def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: str | None = None, seed: int = 0,

@@ -130,7 +130,8 @@ class RayCaster:
         dt = self.dtype if B >= self.large_batch else np.float64
         ray = self._rays[dt]
         c, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        rot = np.stack([c, -sn, sn, c], -1).reshape(B, 2, 2)  # v_world @ rot = v_robot
+        rot = np.empty((B, 2, 2))  # v_world @ rot = v_robot
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -sn, sn, c
         xy = poses[:, :2]
         s_perp = (self.s_perp @ rot).astype(dt, copy=False)  # [B, S, 2], robot frame
         q_perp = ((self.q_perp - (xy @ self._J)[:, None, :]) @ rot).astype(dt, copy=False)  # [B, S, 2]
@@ -139,14 +140,17 @@ class RayCaster:
         num_t = q_cross_s - s_perp @ ray["origins_t"]  # [B, S, K]   (q - p) × s
         num_u = q_perp @ ray["directions_t"] - ray["p_cross_d"]  # [B, S, K·R]   (q - p) × d
         S = den.shape[1]
+        # (below, temporaries are overwritten in place: the same operations, fewer passes over memory)
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / den
-            t = (num_t[..., None] * inv.reshape(B, S, K, R)).reshape(B, S, K * R)
-            u = num_u * inv
-            np.putmask(t, ~(t > 0) | (np.abs(u - 0.5) > 0.5), np.inf)
+            inv = np.divide(1.0, den)
+            t = np.multiply(num_t[..., None], inv.reshape(B, S, K, R)).reshape(B, S, K * R)
+            u = np.multiply(num_u, inv, out=num_u)
+            off = np.greater(np.abs(np.subtract(u, 0.5, out=u), out=u), 0.5)  # |u - 0.5| > 0.5
+            ahead = np.greater(t, 0)
+            np.putmask(t, np.less_equal(ahead, off, out=off), np.inf)  # not (t > 0) or |u - 0.5| > 0.5
         first = t.min(axis=1)  # [B, K·R]
         if cos_min is not None:  # lost if the nearest hit is a grazing one: |d × s| / |s| = cos(incidence)
-            np.putmask(t, np.abs(den) >= cos_min * ray["length"], np.inf)
+            np.putmask(t, np.greater_equal(np.abs(den, out=den), cos_min * ray["length"], out=ahead), np.inf)
             first = np.where(t.min(axis=1) <= first, np.inf, first)
         return first.reshape(B, K, R)
 
