@@ -17,7 +17,35 @@ with warnings.catch_warnings():  # torchrl 0.15 warns about its own WeightUpdate
 
 from .policy import PopulationPolicy
 
-__all__ = ["GACollector", "generation_fitness"]
+__all__ = ["rollout_until_all_done", "GACollector", "generation_fitness"]
+
+
+@torch.no_grad()
+def rollout_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_steps: int) -> TensorDictBase:
+    """What ``env.rollout(max_steps, policy, auto_reset=False, tensordict=td, break_when_all_done=True)``
+    returns for a batched env [P] -- every robot steps until all are done, a row that is done repeats
+    its last step -- built by stacking the steps once and padding the done rows at the end instead of
+    a ``td.where`` over every row at every step (the same keys, values and random draws)."""
+    td = env.maybe_reset(td)
+    P = int(env.batch_size[0])
+    steps, running = [], torch.ones(P, dtype=torch.bool)
+    last = torch.full((P,), max_steps - 1)  # the step each row is padded from: its first done step
+    for t in range(max_steps):
+        td = env.step(policy(td))
+        steps.append(td)
+        done = td.get(("next", "done")).reshape(P)
+        last = torch.where(running & done, t, last)
+        running &= ~done
+        if t == max_steps - 1 or not running.any():
+            break
+        td = env.step_mdp(td)
+    traj = torch.stack(steps, 1)  # [P, T]
+    T = traj.shape[1]
+    pick = torch.minimum(torch.arange(T)[None, :], last[:, None])  # [P, T]
+    if bool((pick < torch.arange(T)).any()):
+        rows = torch.arange(P)[:, None]
+        traj = traj.apply(lambda x: x[rows, pick], batch_size=[P, T])
+    return traj.refine_names(..., "time")
 
 
 def generation_fitness(terminated: torch.Tensor, solve_steps: int):
@@ -110,8 +138,7 @@ class GACollector(BaseCollector):
         if self.policy.population.numel() == 0:
             raise RuntimeError("GACollector: no population to evaluate; call set_population first")
         td0 = self.env.reset() if self.start is None else self.env.reset(snapshot=self.start)
-        traj = self.env.rollout(self.solve_steps, self.policy, auto_reset=False, tensordict=td0,
-                                break_when_all_done=True)
+        traj = rollout_until_all_done(self.env, self.policy, td0, self.solve_steps)
         fitness, executed, solved = generation_fitness(traj.get(("next", "terminated")).squeeze(-1),
                                                        self.solve_steps)
         traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
