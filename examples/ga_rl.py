@@ -58,7 +58,7 @@ def main(argv=None):
     while steps < cfg.convergence.max_steps and run < cfg.convergence.window:
         # (a) greedy, one step at a time with the online TTD update
         td, next_td = env.step_and_maybe_reset(greedy(td))
-        loss.observe_td(td)
+        loss(td)  # one step of Table 1
         steps, run = steps + 1, run + 1
         if not bool(td.get(("next", "terminated"))):
             td = next_td
@@ -75,7 +75,7 @@ def main(argv=None):
             generations += 1
             hit = gen["solved"].nonzero()
             ran = int(hit[0]) + 1 if len(hit) else g.population  # one robot stops at the first solver
-            loss.update(gen["trajectory"][:ran], carry=len(hit) > 0)  # the solver's window stays open
+            loss(gen["trajectory"][:ran])  # in order; the solver's window stays open (its last step is not done)
             steps += int(gen["executed"][:ran].sum())
             fitness = gen["fitness"]
             if len(hit):

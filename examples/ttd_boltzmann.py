@@ -56,7 +56,7 @@ def main(argv=None):
     frames = failures = 0
     start = time.perf_counter()
     for data in collector:
-        loss.update(data, carry=True)  # [T], time last; a failure flushes the window, the batch end does not
+        loss(data)  # Table 1 on [T], time last; a failure flushes the window, a batch end that is not done does not
         frames += data.numel()
         failures += int(data.get(("next", "terminated")).sum())
     collector.shutdown(close_env=False)

@@ -1,5 +1,5 @@
 """TTD(λ, m) as specified by Table 1 and protocol §4: hand-computed windows, λ = 0, the flush, the two
-ways in, and learning a 5-state chain."""
+ways in, ``forward`` (the learners' path), and learning a 5-state chain."""
 
 import pytest
 import torch
@@ -120,21 +120,75 @@ def test_truncated_returns_match_torchrl_td_lambda_over_windows():
         assert est[0, 0].item() == pytest.approx(ours[t].item(), abs=1e-9)
 
 
-def test_the_torchrl_loss_matches_the_update_for_pairs_seen_once():
-    s, a, r, term = trajectory(T=6, S=20, A=4, seed=5)
-    s = torch.arange(7)  # all pairs distinct
-    loss = TTDLoss(20, 4, m=3, generator=torch.Generator().manual_seed(0))
-    ref = TTDLoss(20, 4, m=3, generator=torch.Generator().manual_seed(0))
-    td = TensorDict({"state": s[:-1], "action": a, ("next", "reward"): r[:, None], ("next", "state"): s[1:],
-                     ("next", "terminated"): term[:, None]}, batch_size=[6])[None]
+def steps_td(s, a, r, term, done=None):
+    """Trajectory tensors as a TensorDict [T] in the env's layout (flags [T, 1])."""
+    done = term if done is None else done
+    return TensorDict({"state": s[:-1], "action": a, ("next", "reward"): r[:, None], ("next", "state"): s[1:],
+                       ("next", "terminated"): term[:, None], ("next", "done"): done[:, None]}, batch_size=[len(a)])
+
+
+def test_forward_on_single_steps_is_table_1_online_and_reports_its_updates():
+    s, a, r, term = trajectory(T=30, seed=7)
+    term[12] = True  # a failure inside: the window is flushed there
+    via_forward = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(5))
+    online = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(5))
+    td = steps_td(s, a, r, term)
+    counts = []
+    for t in range(30):
+        out = via_forward(td[t])
+        online.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), bool(term[t]))
+        counts.append(int(out["updates"]))
+        assert via_forward.window == online.window
+    assert torch.equal(via_forward.q, online.q)
+    assert not via_forward.q.requires_grad or out["loss_ttd"].grad_fn is None  # a figure, not a graph
+    assert counts[:4] == [0, 0, 0, 0] and counts[4] == 1  # the window fills, then one update a step
+    assert counts[12] == 5  # the failure flushes the whole window
+    assert sum(counts) == 30 - via_forward.window
+
+
+def test_forward_loss_is_half_the_mean_squared_error_of_its_updates():
+    # m = 1: each step is updated at once with z = r + γ u, u = max Q(s′) (0 at a failure)
+    loss = TTDLoss(3, 2, beta=0.5, lmbda=LMBDA, gamma=GAMMA, m=1)
+    loss.q.data = torch.tensor([[-1.0, -0.5], [-0.2, -0.4], [0.0, -1.0]])
+    td = steps_td(torch.tensor([0, 1, 2]), torch.tensor([1, 0]), torch.tensor([-1.0, 0.0]),
+                  torch.tensor([False, True]))[None]
     out = loss(td)
-    assert out["loss_ttd"].requires_grad
-    opt = torch.optim.SGD([loss.q], lr=BETA * 6)  # the loss is a mean over 6 steps: lr 6β gives β per pair
-    opt.zero_grad()
-    out["loss_ttd"].backward()
-    opt.step()
-    ref.update(td)
-    assert torch.allclose(loss.q, ref.q, atol=1e-6)
+    d0 = -1.0 + GAMMA * -0.2 - (-0.5)  # Q(1, ·) max before any update: -0.2
+    d1 = 0.0 - (-0.2)  # the failure: u = 0; Q(1, 0) was not changed by the first update
+    assert int(out["updates"]) == 2
+    assert float(out["loss_ttd"]) == pytest.approx(0.5 * (d0 ** 2 + d1 ** 2) / 2, abs=1e-6)
+    assert loss.q[0, 1].item() == pytest.approx(-0.5 + 0.5 * d0, abs=1e-6)
+
+
+def test_forward_on_trajectories_keeps_the_last_window_open_unless_it_is_done():
+    s, a, r, term = trajectory(T=20, seed=8, fail=False)
+    first = steps_td(*trajectory(T=15, seed=9, fail=True))
+    batch = torch.stack([first[:15], steps_td(s, a, r, term)[:15]])  # [2, 15]; the second row has not ended
+    batch.set("mask", torch.ones(2, 15, dtype=torch.bool))
+    open_ = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(6))
+    ref = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(6))
+    open_(batch.clone())
+    ref.update(batch.clone(), carry=True)
+    assert open_.window == ref.window == 9 and torch.equal(open_.q, ref.q)
+    closed = batch.clone()
+    closed.get(("next", "done"))[1, -1] = True  # the robot is moved on after the last step
+    shut = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(6))
+    out = shut(closed)
+    ref = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(6))
+    ref.update(batch.clone(), carry=False)
+    assert shut.window == 0 and torch.equal(shut.q, ref.q) and int(out["updates"]) == 30
+
+
+def test_an_episode_end_inside_a_trajectory_flushes_the_window_there():
+    s, a, r, term = trajectory(T=20, seed=10, fail=False)
+    done = torch.zeros(20, dtype=torch.bool)
+    done[7] = True  # truncated after step 7 (say max_episode_steps): the next step starts a new episode
+    loss = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(7))
+    ref = TTDLoss(7, 3, m=10, generator=torch.Generator().manual_seed(7))
+    loss(steps_td(s, a, r, term, done)[None])
+    for t in range(20):
+        ref.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), False, done=bool(done[t]))
+    assert loss.window == ref.window == 9 and torch.equal(loss.q, ref.q)
 
 
 def test_ttd_learns_the_optimal_policy_of_a_five_state_chain():
@@ -235,7 +289,7 @@ def test_end_value_zero_ends_a_failure_free_episode_with_u_0_as_cichosz():
         loss.observe(0, 1, 0.0, 1, False)
     u_boot = boot.observe(1, 0, 0.0, 2, False, done=True)  # episode truncated, not failed
     u_zero = zero.observe(1, 0, 0.0, 2, False, done=True)
-    assert u_boot == pytest.approx(float(boot.q[2].max())) and u_zero == 0.0
+    assert u_boot == pytest.approx(float(boot.q.detach()[2].max())) and u_zero == 0.0
     assert not torch.equal(boot.q, zero.q)
 
 

@@ -83,7 +83,7 @@ class GACollector(BaseCollector):
 
         collector = GACollector(ga_env, population, start=snapshot, solve_steps=100, max_generations=30)
         for gen in collector:
-            loss.update(gen["trajectory"])
+            loss(gen["trajectory"])
             if gen["solved"].any():
                 break
             collector.set_population(ga.new_population(q, collector.population, gen["fitness"], cfg, rng))

@@ -4,8 +4,9 @@ The maths are pure functions on tensors: :func:`ttd_weights`, :func:`ttd_return`
 recursion of Table 1), :func:`truncated_returns` (every step of a trajectory, windows shortened at
 its end: the flush) and :func:`sequential_update` (Q(s, a) += β (z − Q(s, a)) applied in order, so
 that a pair met twice is updated twice, as one robot would). :class:`TTDLoss` holds the Q-table and
-offers the two ways in: step by step (:meth:`TTDLoss.observe`) and over a batch of trajectories with
-time last (:meth:`TTDLoss.update`).
+takes its data the TorchRL way, ``loss(tensordict)``: one step (batch size ()) or a batch of
+trajectories with time last; :meth:`TTDLoss.observe` and :meth:`TTDLoss.update` are the two paths
+``forward`` takes.
 
 Windows are ordered oldest first here; Table 1 indexes them newest first (k = 0 is the newest).
 """
@@ -111,10 +112,12 @@ class TTDLoss(LossModule):
     ``"bootstrap"`` (ours, the default) keeps u = max_a Q(s′, a), as if the episode went on;
     ``"zero"`` puts u = 0 there, as Cichosz's own TTD code does at every episode end.
 
-    ``forward`` returns the TorchRL loss ``loss_ttd`` = mean ½(z − Q(s, a))²: with SGD at lr = β it
-    gives the same update for pairs met once in the batch (repeated pairs sum their gradients, which
-    is why the learners call :meth:`observe` / :meth:`update` / :meth:`replay`, the exact Table 1;
-    ``forward`` is the path for a TorchRL training loop with an optimiser).
+    ``forward`` (``loss(tensordict)``) is the path the learners take: it applies Table 1 in place
+    (a step through :meth:`observe`, trajectories through :meth:`update`) and returns the figures of
+    the updates it made, ``loss_ttd`` = ½ mean δ² (δ = z − Q(s, a) as Q stood at each update) and
+    ``updates``. Q is not stepped by an optimiser: Table 1 is a sequential rule (each u is taken from Q
+    as it stands when the successor is met, after the updates before it), which no gradient step on
+    a batch reproduces, so ``loss_ttd`` is a figure to log, not a tensor to back-propagate.
 
     State: ``state_dict()`` holds ``q`` and the online window (``_extra_state``: s, a [n] int64,
     r, u [n] float64, oldest first, n < m; see :meth:`get_extra_state`), so a checkpoint of the
@@ -131,6 +134,7 @@ class TTDLoss(LossModule):
             reward: the reinforcement. Defaults to ``("next", "reward")``.
             next_state: the successor state. Defaults to ``("next", "state")``.
             terminated: the step failed (u = 0). Defaults to ``("next", "terminated")``.
+            done: the episode ended after the step (the window is flushed). Defaults to ``("next", "done")``.
             next_state_value: u recorded at collection (optional). Defaults to ``"next_state_value"``.
             mask: valid steps of a padded batch (optional). Defaults to ``"mask"``.
         """
@@ -140,12 +144,13 @@ class TTDLoss(LossModule):
         reward: NestedKey = ("next", "reward")
         next_state: NestedKey = ("next", "state")
         terminated: NestedKey = ("next", "terminated")
+        done: NestedKey = ("next", "done")
         next_state_value: NestedKey = "next_state_value"
         mask: NestedKey = "mask"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
-    out_keys = ["loss_ttd"]
+    out_keys = ["loss_ttd", "updates"]
 
     def __init__(self, n_states: int, n_actions: int, *, beta: float = 0.35, lmbda: float = 0.8,
                  gamma: float = 0.95, m: int = 30, q_low: float = -1.0, q_high: float = 0.0,
@@ -160,6 +165,7 @@ class TTDLoss(LossModule):
         self.beta, self.lmbda, self.gamma, self.m = float(beta), float(lmbda), float(gamma), int(m)
         q = q_low + (q_high - q_low) * torch.rand(n_states, n_actions, generator=generator)
         self.q = nn.Parameter(q)
+        self._q_view: np.ndarray | None = None
         w = [ttd_weights(self.gamma, self.lmbda, n) for n in range(1, self.m + 1)]
         self._w_r = [x[0].numpy() for x in w]
         self._w_u = [x[1].numpy() for x in w]
@@ -167,13 +173,18 @@ class TTDLoss(LossModule):
 
     @property
     def _q_np(self) -> np.ndarray:
-        """Q as a NumPy array sharing its memory: the online path works on it."""
-        return self.q.data.numpy()
+        """Q as a NumPy array sharing its memory: the online path works on it (the view is made again
+        only when Q's storage changes, e.g. ``loss.q.data = ...``)."""
+        view = self._q_view
+        if view is None or view.ctypes.data != self.q.data_ptr():
+            view = self.q.data.numpy()
+            self.__dict__["_q_view"] = view  # a plain attribute, past nn.Module's slow __setattr__
+        return view
 
     @property
     def in_keys(self):
         k = self.tensor_keys
-        return [k.state, k.action, k.reward, k.next_state, k.terminated]
+        return [k.state, k.action, k.reward, k.next_state, k.terminated, k.done]
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -186,6 +197,7 @@ class TTDLoss(LossModule):
         self._a: list[int] = []
         self._r: list[float] = []
         self._u: list[float] = []
+        self._stats = [0.0, 0]  # δ² summed, and the number of updates, since forward began (a list: no Module setattr per step)
 
     @property
     def window(self) -> int:
@@ -249,7 +261,11 @@ class TTDLoss(LossModule):
         self._r.pop(0)
         self._u.pop(0)
         q = self._q_np
-        q[s, a] += self.beta * (z - q[s, a])
+        delta = z - q[s, a]
+        q[s, a] += self.beta * delta
+        stats = self._stats
+        stats[0] += delta * delta
+        stats[1] += 1
 
     def observe(self, state: int, action: int, reward: float, next_state: int, terminated: bool,
                 done: bool | None = None) -> float:
@@ -280,7 +296,7 @@ class TTDLoss(LossModule):
     def observe_td(self, td: TensorDictBase) -> float:
         """:meth:`observe` on a single-step tensordict (batch size ())."""
         k = self.tensor_keys
-        nxt_done = td.get(("next", "done"), None)
+        nxt_done = td.get(k.done, None)
         terminated = bool(td.get(k.terminated))
         return self.observe(int(td.get(k.state)), int(td.get(k.action)), float(td.get(k.reward)),
                             int(td.get(k.next_state)), terminated,
@@ -295,68 +311,61 @@ class TTDLoss(LossModule):
         a = td.get(k.action).reshape(lead)
         r = td.get(k.reward).reshape(lead).double()
         term = td.get(k.terminated).reshape(lead)
+        done = td.get(k.done, None)
+        done = term if done is None else done.reshape(lead) | term
         mask = td.get(k.mask, None)
         mask = torch.ones(lead, dtype=torch.bool) if mask is None else mask.reshape(lead).bool()
         u = td.get(k.next_state_value, None)
-        return s, a, r, term, mask, (None if u is None else u.reshape(lead).double()), td.get(k.next_state).reshape(lead)
-
-    def returns(self, td: TensorDictBase) -> torch.Tensor:
-        """z [..., T] for trajectories with time last, each ending at its last valid step (u = 0 there
-        if it failed), with u from the current Q unless ``next_state_value`` is given."""
-        s, a, r, term, mask, u, s_next = self._batch_inputs(td)
-        if u is None:
-            u = self.q.detach()[s_next].amax(-1).double()
-        u = torch.where(term, torch.zeros_like(u), u)
-        flat_r, flat_u, flat_m = r.reshape(-1, r.shape[-1]), u.reshape(-1, r.shape[-1]), mask.reshape(-1, r.shape[-1])
-        z = torch.zeros_like(flat_r)
-        for i in range(flat_r.shape[0]):
-            n = int(flat_m[i].sum())
-            if n:
-                z[i, :n] = truncated_returns(flat_r[i, :n], flat_u[i, :n], self.gamma, self.lmbda, self.m)
-        return z.reshape(r.shape)
+        return s, a, r, term, done, mask, (None if u is None else u.reshape(lead).double()), td.get(k.next_state).reshape(lead)
 
     @torch.no_grad()
     def update(self, td: TensorDictBase, carry: bool = False) -> int:
         """Apply Table 1 to a batch of trajectories [..., T] (time last), trajectory by trajectory in
         order, as one robot would have met them one after another; a trajectory's valid steps are a
-        prefix (``mask``). Returns the number of updates.
+        prefix (``mask``). The window is flushed at every step that ends an episode (``done``; a
+        failure, u = 0) and at the end of every trajectory (the robot is moved to the next one's
+        start), except the last one when ``carry`` is true: its window stays open for the steps that
+        follow it. Returns the number of steps taken in.
 
         Without ``next_state_value`` every step goes through :meth:`observe`, so u is taken from Q
         as it stands when the successor is met, after the updates of the steps before it (Table 1
-        exactly); a trajectory that ends without failing is flushed at its end (the robot is moved
-        to the next trajectory's start), except the last one when ``carry`` is true: its window
-        stays open for the steps that follow it online. With ``next_state_value`` (u recorded at
-        collection) the returns are computed at once by :func:`truncated_returns` and applied by
-        :func:`sequential_update`, except the last trajectory when ``carry`` is true: it goes through
-        the online window, whose last m − 1 steps stay open."""
-        s, a, r, term, mask, u_given, s_next = self._batch_inputs(td)
+        exactly). With ``next_state_value`` (u recorded at collection) the returns are computed at
+        once by :func:`truncated_returns` and applied by :func:`sequential_update`, except the last
+        trajectory when ``carry`` is true: it goes through the online window; there an episode may
+        end only at a trajectory's last valid step."""
+        s, a, r, term, done, mask, u_given, s_next = self._batch_inputs(td)
         T = s.shape[-1]
-        s, a, r, term, mask, s_next = (x.reshape(-1, T) for x in (s, a, r, term, mask, s_next))
+        s, a, r, term, done, mask, s_next = (x.reshape(-1, T) for x in (s, a, r, term, done, mask, s_next))
         lengths = mask.sum(-1).tolist()
+        rows = [i for i, n in enumerate(lengths) if n]
         if u_given is None:
-            rows = [i for i, n in enumerate(lengths) if n]
-            s, a, r, term, s_next = (x.tolist() for x in (s, a, r, term, s_next))
+            s, a, r, term, done, s_next = (x.tolist() for x in (s, a, r, term, done, s_next))
             for i in rows:
                 n, keep = lengths[i], carry and i == rows[-1]
                 for t in range(n):
                     self.observe(s[i][t], a[i][t], r[i][t], s_next[i][t], term[i][t],
-                                 done=term[i][t] or (t == n - 1 and not keep))
+                                 done=done[i][t] or (t == n - 1 and not keep))
             return int(sum(lengths))
         u_given = u_given.reshape(-1, T)
-        rows = [i for i, n in enumerate(lengths) if n]
         for i in rows:
             n = lengths[i]
+            if bool((done[i, :n - 1] & ~term[i, :n - 1]).any()):
+                raise ValueError("TTD update with next_state_value: an episode ends inside trajectory "
+                                 f"{i} (done before its last valid step); split it there")
             u = torch.where(term[i, :n], torch.zeros_like(u_given[i, :n]), u_given[i, :n])
             if carry and i == rows[-1]:  # the robot carries on from this one: keep its window open
                 for t in range(n):
                     self._push(int(s[i, t]), int(a[i, t]), float(r[i, t]), float(u[t]))
-                    if bool(term[i, t]):
+                    if bool(done[i, t]):
                         self.flush()
                 continue
             if self.end_value == "zero" and not bool(term[i, n - 1]):
                 u = u.clone()
                 u[n - 1] = 0.0
             z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
+            delta = z - self.q.data[s[i, :n], a[i, :n]].double()  # against Q before this trajectory
+            self._stats[0] += float((delta * delta).sum())
+            self._stats[1] += n
             sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
         return int(sum(lengths))
 
@@ -377,14 +386,31 @@ class TTDLoss(LossModule):
             self._s, self._a, self._r, self._u = window
         return n
 
+    @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        k = self.tensor_keys
-        s, a = tensordict.get(k.state), tensordict.get(k.action)
-        z = self.returns(tensordict).to(self.q.dtype).detach()
-        mask = tensordict.get(k.mask, None)
-        mask = torch.ones(s.shape, dtype=torch.bool) if mask is None else mask.reshape(s.shape).bool()
-        with torch.enable_grad():
-            qsa = self.q[s.long(), a.reshape(s.shape).long()]
-            err = (z - qsa)[mask]
-            loss = 0.5 * (err ** 2).mean()
-        return TensorDict({"loss_ttd": loss, "td_error": err.detach().abs().mean()}, batch_size=[])
+        """Table 1 on ``tensordict``, in place; the path the learners take.
+
+        Batch size (): one step of the robot's stream (:meth:`observe`; the window is flushed when
+        ``done``). A batch [..., T], time last: trajectories in order (:meth:`update`), the last one's
+        window left open unless its last valid step ends the episode (``done``): a trajectory that has
+        not ended goes on in the next call, as a TorchRL collector's batches do. To close it (the
+        robot is moved elsewhere), set ``done`` (and ``truncated``) at its last step.
+
+        Returns ``loss_ttd`` = ½ mean δ² over the Q updates this call made (δ = z − Q(s, a) as Q stood
+        at each update; with ``next_state_value``, as Q stood before the trajectory) and ``updates``,
+        their number (0 while the window fills)."""
+        stats = self._stats
+        stats[0], stats[1] = 0.0, 0
+        if tensordict.batch_dims == 0:
+            self.observe_td(tensordict)
+        else:
+            _, _, _, _, done, mask, _, _ = self._batch_inputs(tensordict)
+            T = done.shape[-1]
+            done, mask = done.reshape(-1, T), mask.reshape(-1, T)
+            lengths = mask.sum(-1)
+            rows = torch.nonzero(lengths).flatten()
+            carry = len(rows) > 0 and not bool(done[rows[-1], lengths[rows[-1]] - 1])
+            self.update(tensordict, carry=carry)
+        sq, n = stats
+        return TensorDict({"loss_ttd": torch.tensor(0.5 * sq / n if n else 0.0), "updates": torch.tensor(n)},
+                          batch_size=[])

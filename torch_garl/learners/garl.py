@@ -16,6 +16,15 @@ from .tabular import TabularLearner
 __all__ = ["GARLLearner", "evaluate_population", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE"]
 
 
+def end_episode(traj, row: int, n: int) -> None:
+    """Mark step ``n - 1`` of trajectory ``row`` of ``traj`` [P, T] as the end of an episode
+    (``done``, ``truncated``): the robot is moved on from there, so TTD flushes its window there."""
+    done = traj.get(("next", "done"))
+    if not bool(done[row, n - 1]):  # a failure has ended it already
+        done[row, n - 1] = True
+        traj.get(("next", "truncated"))[row, n - 1] = True
+
+
 def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, solve_steps: int):
     """Run chromosomes [P, S] side by side in the batched ``env`` (batch [P]) from one start state,
     each until it fails or reaches ``solve_steps``. Returns (trajectories [P, T] with ``mask`` of the
@@ -168,11 +177,16 @@ class GARLLearner(TabularLearner):
             t.set("mask", torch.arange(t.shape[1])[None, :] < run[:, None])
             e.copy_(run)
         carry = first is not None and g.resume_from == "solution"
-        if len(passes) == 1:  # in order, as on one robot; the solver's window stays open when the robot carries on
-            self.loss.update(traj, carry=carry)
+        # through TTD in order, as on one robot: each segment's episode ends where the robot is moved on,
+        # the solver's stays open when the robot carries on from it
+        for k, ((p, i), n) in enumerate(zip(segments, lengths)):
+            if not (carry and k == len(segments) - 1):
+                end_episode(passes[p][0], i, n)
+        if len(passes) == 1:
+            self.loss(traj)
         else:
-            for k, (p, i) in enumerate(segments):
-                self.loss.update(passes[p][0][i:i + 1], carry=carry and k == len(segments) - 1)
+            for p, i in segments:
+                self.loss(passes[p][0][i:i + 1])
         executed = sum(e for _, e in passes)
         fitness = torch.where(torch.arange(g.population) < ran, fitness, torch.zeros_like(fitness))  # unrun: unknown
         if g.replay:  # off-line: the generation's best chromosome through TTD again (no robot time)

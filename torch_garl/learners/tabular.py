@@ -59,7 +59,7 @@ class TabularLearner(Learner):
         td = policy(self.td)
         self.visits[int(td.get("state"))] += 1
         td, self.td = self.env.step_and_maybe_reset(td)
-        self.loss.observe_td(td)
+        self.loss(td)  # Table 1, online: the window is flushed when the step ends the episode
         self.steps += 1
         return bool(td.get(("next", "terminated")))
 
