@@ -64,6 +64,9 @@ def test_compare_refuses_runs_made_with_other_settings(tmp_path):
     # how often checkpoints are written does not change a result: the run is reused
     again = compare(["ttd"], 1, out, workers=1, overrides=["convergence.max_steps=300", "logging.checkpoint_every=50"])
     assert [r["reused"] for r in again] == [True] and again[0]["wall_s"] == first[0]["wall_s"]
+    # a section TTD never reads (the GA's) does not change a TTD run either
+    again = compare(["ttd"], 1, out, workers=1, overrides=[*TINY, "ga.open_steps=7", "dqn.lr=0.5"])
+    assert [r["reused"] for r in again] == [True]
     with pytest.raises(RunDirError) as exc:  # another budget: refused, naming the run directory and the key
         compare(["ttd"], 1, out, workers=1, overrides=["convergence.max_steps=400"])
     msg = str(exc.value)
@@ -146,3 +149,15 @@ def test_factor_study_runs_end_to_end_on_a_tiny_grid_and_reuses_its_runs(tmp_pat
     assert "18 runs (0 made now, 18 reused)" in (out / "factors.md").read_text()
     assert main(["experiment", "factors", "--out", str(out), "--factors", "no.such"]) == 2
     assert "unknown factor" in capsys.readouterr().err
+
+
+def test_config_differences_skip_only_the_sections_a_learner_never_reads():
+    from torch_garl.config import RunConfig, load_config
+    from torch_garl.experiments import config_differences
+
+    ttd, garl = load_config(RunConfig, "ttd", []), load_config(RunConfig, "ga_rl", [])
+    assert config_differences(ttd, load_config(RunConfig, "ttd", ["ga.elite=1", "dqn.lr=0.1"])) == []
+    assert [k for k, _, _ in config_differences(ttd, load_config(RunConfig, "ttd", ["boltzmann.t0=3.0"]))] == ["boltzmann.t0"]
+    assert [k for k, _, _ in config_differences(garl, load_config(RunConfig, "ga_rl", ["ga.elite=1"]))] == ["ga.elite"]
+    assert config_differences(garl, load_config(RunConfig, "ga_rl", ["boltzmann.t0=3.0"])) == []
+    assert "learner" in [k for k, _, _ in config_differences(ttd, garl)]  # another learner is always another run

@@ -38,11 +38,15 @@ from .runs import RunDir
 from .train import resume, train
 from .yamlio import short_repr
 
-__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
+__all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs", "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
 IGNORED_KEYS = frozenset({"logging.log_every", "logging.checkpoint_every"})
+
+# Sections of the config a learner never reads (its run is the same whatever they hold): a TTD run is
+# reused after a GA default changed, a GA + RL run after a Boltzmann one.
+UNREAD_SECTIONS = {"ttd": ("ga", "dqn"), "ga_rl": ("boltzmann", "dqn"), "dqn": ("ga", "boltzmann")}
 
 
 def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
@@ -61,10 +65,13 @@ def _flat(data: dict, prefix: str = "") -> dict:
 
 
 def config_differences(stored: RunConfig, wanted: RunConfig) -> list[tuple[str, object, object]]:
-    """``(key, stored value, wanted value)`` for every dotted key whose values differ, less :data:`IGNORED_KEYS`."""
+    """``(key, stored value, wanted value)`` for every dotted key whose values differ, less :data:`IGNORED_KEYS`
+    and the sections the wanted learner never reads (:data:`UNREAD_SECTIONS`)."""
     a, b = _flat(to_dict(stored)), _flat(to_dict(wanted))
     keys = list(dict.fromkeys([*b, *a]))
-    return [(k, a.get(k), b.get(k)) for k in keys if k not in IGNORED_KEYS and a.get(k) != b.get(k)]
+    unread = tuple(f"{name}." for name in UNREAD_SECTIONS.get(wanted.learner, ()))
+    return [(k, a.get(k), b.get(k)) for k in keys
+            if k not in IGNORED_KEYS and not k.startswith(unread) and a.get(k) != b.get(k)]
 
 
 def _describe(path, diffs) -> str:
