@@ -188,10 +188,15 @@ def test_evaluate_run_reports_profile_training_and_diagnostics(small_run):
     assert 0 <= saved["unvisited_state_share"] <= 1 and saved["test_states"] >= saved["unvisited_test_states"]
     sites = saved["failure_sites"]
     assert sum(s["failures"] for s in sites) == round(saved["failures_per_10min"] * 0.1 / 10 * saved["start_poses"])
-    # a result of another profile, or of the old test, is not reused by experiments: run's profile is noisy
+    # another profile than the run's own (noisy) is written beside the standard test, not over it,
+    # and is not the standard test that experiments reuse; neither is a result of the old test
+    assert path.name == "eval_testing_ideal.json" and path.with_suffix(".npz").exists()
     assert not _current_test(RunDir(out), RunDir(out).read_config())
-    metrics, _ = evaluate_run(out, minutes=0.1)
+    ideal_text = path.read_text()
+    metrics, path = evaluate_run(out, minutes=0.1)
+    assert path.name == "eval_testing.json" and (out / "eval_testing_ideal.json").read_text() == ideal_text
     assert metrics["profile"] == "noisy" and _current_test(RunDir(out), RunDir(out).read_config())
+    assert evaluate_run(out, minutes=0.1, profile="noisy")[1].name == "eval_testing.json"  # its own profile: the standard
     old = dict(metrics)
     del old["test_version"]
     path.write_text(json.dumps(old))

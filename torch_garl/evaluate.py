@@ -218,13 +218,16 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     trajectories ``eval_<world>.npz`` there (``eval_<world>_<minutes>min.*`` for ``minutes`` other than
     the config's ``test.minutes``). Returns (metrics, json path).
 
-    ``profile`` (``"ideal"`` or ``"noisy"``) replaces the run's sonar profile for the test. The metrics
+    ``profile`` (``"ideal"`` or ``"noisy"``) replaces the run's sonar profile for the test; a profile
+    other than the run's own writes ``eval_<world>_<profile>.*``, beside the standard test's files. The metrics
     carry ``training``: the run's own result (converged, learning time, states visited in training)
     and, unless ``world`` is the training world or ``compare_training`` is false, ``training_world``:
     the same test (same minutes, same profile) in the run's training world, so that the two can be
     read side by side. The share of test steps in states training never visited needs the run's
     visit record (``visits.pt``, written with the final policy since test version 2)."""
     rd, cfg, policy, som, record, visits = _load_run(run, profile)
+    own_profile = rd.read_config().env.profile
+    other_profile = None if profile is None or profile == own_profile else profile  # not the standard test
     world = world or cfg.test.world
     if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
         raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
@@ -242,9 +245,9 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
         metrics["training_world"] = {k: train_metrics[k] for k in ("world", "failures_per_10min", *_DIAGNOSTICS)
                                      if k in train_metrics}
     # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
-    save_trajectory(rd.eval_file(world, other, ".npz"), traj,
+    save_trajectory(rd.eval_file(world, other, ".npz", other_profile), traj,
                     {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
-    out = atomic_write_text(rd.eval_file(world, other), json.dumps(metrics, indent=2))
+    out = atomic_write_text(rd.eval_file(world, other, profile=other_profile), json.dumps(metrics, indent=2))
     return metrics, out
 
 

@@ -296,11 +296,14 @@ class RunDir:
                               f"not an object)")
         return summary
 
-    def eval_file(self, world: str = "testing", minutes: float | None = None, suffix: str = ".json") -> Path:
+    def eval_file(self, world: str = "testing", minutes: float | None = None, suffix: str = ".json",
+                  profile: str | None = None) -> Path:
         """``eval_<world>.json``: the metrics :func:`torch_garl.evaluate.evaluate_run` wrote for ``world``
         (``.npz``: its trajectories). A test of other than the config's ``test.minutes`` (``minutes``
-        given) goes to ``eval_<world>_<minutes>min.json``, beside the standard one, not over it."""
-        tag = "" if minutes is None else f"_{minutes:g}min"
+        given) goes to ``eval_<world>_<minutes>min.json``, and one with another sonar profile than the
+        run's own (``profile`` given) to ``eval_<world>_<profile>.json``: beside the standard one, not
+        over it."""
+        tag = ("" if minutes is None else f"_{minutes:g}min") + ("" if profile is None else f"_{profile}")
         return self.path / f"eval_{Path(world).stem}{tag}{suffix}"
 
     def read_eval(self, world: str = "testing") -> dict:
