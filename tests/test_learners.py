@@ -9,7 +9,7 @@ from torch_garl import ConfigError, RunDirError
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.learners import GARLLearner, TTDLearner
 from torch_garl.learners.tabular import read_visits
-from torch_garl.learners.garl import evaluate_population
+from torch_garl.learners.garl import OUTCOMES, evaluate_population
 from torch_garl.policy import BoltzmannPolicy
 from torch_garl.runs import RunDir
 from torch_garl.train import resume, train
@@ -448,6 +448,20 @@ def test_replay_costs_no_robot_time_and_moves_q_as_extra_ttd_passes_over_the_bes
         passes.update(traj[best:best + 1])
     assert torch.equal(plain.loss.q, replayed.loss.q)
     assert replayed.events["replay_updates"] == 3 * int(traj.get("mask")[best].sum())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("resume_from", ["solution", "start"])
+def test_the_solvers_ttd_window_stays_open_only_when_the_robot_carries_on_from_it(resume_from):
+    learner = _to_first_generation(cfg_for("ga_rl", 30000, f"ga.resume_from={resume_from}"))
+    while learner.events["solved"] == 0:
+        assert learner.events["given_up"] == 0, "this seed's first local problem is solved in the GA"
+        learner._generation()
+    solver = learner.problems[-1][7]  # whichever chromosome solved it, its steps went through TTD last
+    assert solver in (OUTCOMES.index("greedy"), OUTCOMES.index("bred"), OUTCOMES.index("random"))
+    # carried on: the last m - 1 steps of the solution wait for the greedy steps that follow them;
+    # back to the start: the robot was moved, so the window was flushed at the solution's end
+    assert learner.loss.window == (learner.loss.m - 1 if resume_from == "solution" else 0)
 
 
 @pytest.mark.slow
