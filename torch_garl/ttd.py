@@ -175,9 +175,9 @@ class TTDLoss(LossModule):
     def _q_np(self) -> np.ndarray:
         """Q as a NumPy array sharing its memory: the online path works on it (the view is made again
         only when Q's storage changes, e.g. ``loss.q.data = ...``)."""
-        view = self._q_view
-        if view is None or view.ctypes.data != self.q.data_ptr():
-            view = self.q.data.numpy()
+        view, q = self._q_view, self.q
+        if view is None or view.ctypes.data != q.data_ptr() or view.shape != q.shape:
+            view = q.data.numpy()
             self.__dict__["_q_view"] = view  # a plain attribute, past nn.Module's slow __setattr__
         return view
 
