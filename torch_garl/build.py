@@ -7,6 +7,7 @@ the SOM shipped with torch_garl from data the env collects.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Sequence
 
@@ -51,9 +52,9 @@ def make_advice_blocks(cfg: RunConfig) -> list:
 
 
 def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
-                     world: str | None = None) -> TransformedEnv:
+                     world: str | list[str] | None = None) -> TransformedEnv:
     """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state``."""
-    env_cfg = cfg.env if world is None else type(cfg.env)(**{**cfg.env.__dict__, "world": world})
+    env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
     return TransformedEnv(env, SonarToState(som))
 

@@ -181,14 +181,16 @@ def cmd_collect_sonar(args) -> int:
     from .collect import collect_sonar
     from .config import check_seed
     from .data import check_dataset_path, save_sonar_dataset
+    from .sim.world import world_label
 
     check_seed(args.seed, "--seed")
     _check_probability("--perturb", args.perturb)
     check_dataset_path(args.out)
-    sonar, pose = collect_sonar(args.world, args.steps, robots=args.robots, perturb=args.perturb,
+    world = args.world[0] if len(args.world) == 1 else args.world
+    sonar, pose = collect_sonar(world, args.steps, robots=args.robots, perturb=args.perturb,
                                 burst=tuple(args.burst), profile=args.profile, seed=args.seed)
     out = save_sonar_dataset(args.out, sonar, pose)
-    print(f"collected {len(sonar)} sonar readings in {args.world} ({args.robots} robots, bursts of random actions "
+    print(f"collected {len(sonar)} sonar readings in {world_label(world)} ({args.robots} robots, bursts of random actions "
           f"with probability {args.perturb}) -> {out}")
     return 0
 
@@ -699,7 +701,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
-    p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
+    p.add_argument("--world", nargs="+", default=["training"],
+                   help="world name or YAML path (default: training); several, or a folder of world files, make a "
+                        "world set: each robot starts in a room drawn at random")
     p.add_argument("--steps", type=_positive_int, default=20000, help="readings to record (default: 20000)")
     p.add_argument("--robots", type=int, default=16, help="robots driven side by side (default: 16)")
     p.add_argument("--perturb", type=float, default=0.05,

@@ -14,11 +14,13 @@ from .sim.nomad import DEFAULT_PROFILE
 __all__ = ["collect_sonar"]
 
 
-def collect_sonar(world: str = "training", steps: int = 20000, robots: int = 16, perturb: float = 0.05,
+def collect_sonar(world: str | list[str] = "training", steps: int = 20000, robots: int = 16, perturb: float = 0.05,
                   burst: tuple[int, int] = (3, 8), profile: str = DEFAULT_PROFILE,
                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Return (sonar [N, 16] metres, pose [N, 3]) with N = ``steps`` readings from ``robots`` robots
-    run side by side (each robot contributes ``ceil(steps / robots)`` consecutive readings).
+    run side by side (each robot contributes ``ceil(steps / robots)`` consecutive readings). ``world``
+    is a world, or a world set (a list, or a folder of world files): each robot starts in a room drawn
+    at random and stays there.
 
     Each robot follows the wall with :class:`~torch_garl.controllers.WallFollower`; with probability
     ``perturb`` per step it starts a burst of ``burst`` = (shortest, longest) steps of one random

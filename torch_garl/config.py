@@ -48,7 +48,8 @@ __all__ = [
 class EnvConfig:
     """The simulated Nomad 200 and the task (protocol §1, §3)."""
 
-    world: str = "training"  # world name (envs/NAME.yaml) or path to a world YAML file
+    world: str | list[str] = "training"  # world name (envs/NAME.yaml), path to a world YAML file, or a world set:
+    # a list of them or a folder of world files (rooms side by side, a room drawn at each reset; protocol §1)
     profile: Literal["ideal", "noisy"] = DEFAULT_PROFILE  # sonar realism: noisy = specular loss, noise, 1-inch steps, outliers
     linear_velocity: float = 0.1524  # m/s, constant (paper §5.1)
     control_period: float = 0.3  # s per action (paper §5.1)
@@ -72,8 +73,12 @@ class EnvConfig:
     restart_history: int = 300  # poses kept per robot: how far back repeated restarts can reach
     restart_on_failure: bool = True  # a reset after a failure returns the robot to its restart pose
     max_episode_steps: int = 0  # truncate episodes after this many steps (0: never)
+    room_steps: int = 0  # a world set: truncate a robot's episode after this many steps in one room (failures and
+    # restarts included), so that the next reset draws a room (0: rooms change only by max_episode_steps)
 
     def __post_init__(self) -> None:
+        if isinstance(self.world, list) and not self.world:
+            raise ConfigError("env.world: expected a world or a list of worlds, found []")
         if self.profile not in SONAR_PROFILES:
             raise ConfigError(f"env.profile: expected 'ideal' or 'noisy', found {self.profile!r}")
         check_positive(self, ["linear_velocity", "control_period", "substeps", "robot_radius", "sonar_rays",
@@ -86,7 +91,8 @@ class EnvConfig:
             raise ConfigError("env.d_right_min must be below env.d_right_max")
         if not 0 <= self.outlier_prob <= 1:
             raise ConfigError(f"env.outlier_prob: expected a probability in [0, 1], found {self.outlier_prob}")
-        for name in ("restart_back", "restart_history", "max_episode_steps", "noise_sigma", "quantum", "specular_deg"):
+        for name in ("restart_back", "restart_history", "max_episode_steps", "room_steps", "noise_sigma", "quantum",
+                     "specular_deg"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"env.{name}: expected a value >= 0, found {getattr(self, name)}")
 
@@ -136,9 +142,13 @@ class ConvergenceConfig:
     window: int = 2000  # converged when the greedy policy runs this many steps (10 min) with no failure
     test_every: int = 10  # TTD: a greedy trial after every test_every-th failure
     max_steps: int = 100000  # budget; a run that has not converged by then is reported as not converged
+    every_world: int = 0  # a world set: the converging greedy run must also run this many clean steps in each
+    # room (needs env.room_steps or env.max_episode_steps > 0: robots change rooms only when an episode ends); 0: off
 
     def __post_init__(self) -> None:
         check_positive(self, ["window", "test_every", "max_steps"], prefix="convergence")
+        if self.every_world < 0:
+            raise ConfigError(f"convergence.every_world: expected a number of steps >= 0, found {self.every_world}")
 
 
 _IMPORT_PATH = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")

@@ -15,6 +15,7 @@ from .config import EnvConfig
 from .errors import ConfigError, PoseError
 from .sim.simulator import SimConfig, Simulator
 from .sim.sonar import SonarModel
+from .sim.world import WORLD_GAP
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
 __all__ = ["Nomad200Env", "env_config", "AdviceBlock", "OBSERVATION_KEYS"]
@@ -84,7 +85,7 @@ class Nomad200Env(EnvBase):
     ## Starting State
     | reset | pose of each reset robot |
     |---|---|
-    | ``reset()`` | one of the world's start poses, drawn with the env's private generator |
+    | ``reset()`` | one of the world's start poses, drawn with the env's private generator; in a world set (``env.world`` a list or a folder) a room is drawn first, then one of its start poses |
     | ``reset()`` right after a failure (``restart_on_failure``) | its restart pose: the pose ``restart_back`` steps before the failing sequence began |
     | ``reset(pose=P)`` | P [*B, 3] (or [3] for all robots): x, y in metres, heading in **radians** (world files give ``heading_deg``); a pose outside the room, inside a solid wall or within the robot's radius of a wall, or not finite, is a ``PoseError`` |
     | ``reset(snapshot=S)`` | the state taken by :meth:`snapshot` (one row fills all) |
@@ -97,7 +98,7 @@ class Nomad200Env(EnvBase):
     | flag | when |
     |---|---|
     | ``terminated`` | ``failure``: ``failure_k`` consecutive negative reinforcements or a bumper contact |
-    | ``truncated`` | ``max_episode_steps`` steps since the reset (when > 0) |
+    | ``truncated`` | ``max_episode_steps`` steps since the reset (when > 0); in a world set, also ``room_steps`` steps in one room since the robot was put there (when > 0), failures and restarts included: the next reset draws a room |
     | ``done`` | either |
 
     Args:
@@ -132,10 +133,21 @@ class Nomad200Env(EnvBase):
         self._restart_pose = np.zeros((self.n_robots, 3))
         self._last_omega = np.zeros(self.n_robots)
         self._episode_steps = np.zeros(self.n_robots, dtype=np.int64)
+        self._step_room = np.zeros(self.n_robots, dtype=np.int64)
+        self._room_steps = np.zeros(self.n_robots, dtype=np.int64)  # steps since put in this room (world sets)
+        if self.world.n_parts > 1:
+            self._check_world_set()
         self._flag_shape = (*batch_size, 1)  # [*B, 1]: flags, reward
         self._block_shape = (*batch_size, -1)  # [*B, 25]: the float observations
         self._make_specs()
         self.set_seed(seed)
+
+    def _check_world_set(self) -> None:
+        """A world set's rooms must stand farther apart than the sonar reaches."""
+        if self.config.sonar_max_range >= WORLD_GAP:
+            raise ConfigError(f"env.sonar_max_range: {self.config.sonar_max_range:g} m reaches across the "
+                              f"{WORLD_GAP:g} m between the rooms of the world set {self.world.name!r}; keep it "
+                              f"below {WORLD_GAP:g} m")
 
     # ------------------------------------------------------------------------------------ specs
 
@@ -227,6 +239,8 @@ class Nomad200Env(EnvBase):
         snap.update({"sonar": self.sim.sonar.copy(), "pending_restart": self._pending_restart.copy(),
                      "restart_pose": self._restart_pose.copy(), "last_omega": self._last_omega.copy(),
                      "episode_steps": self._episode_steps.copy()})
+        if self.world.n_parts > 1:
+            snap["room_steps"] = self._room_steps.copy()
         return snap
 
     def _restore(self, index: np.ndarray, snap: dict[str, np.ndarray]) -> None:
@@ -241,6 +255,8 @@ class Nomad200Env(EnvBase):
         self._restart_pose[index] = pick["restart_pose"]
         self._last_omega[index] = pick["last_omega"]
         self._episode_steps[index] = pick["episode_steps"]
+        if "room_steps" in pick:
+            self._room_steps[index] = pick["room_steps"]
 
     def rewind(self, steps: int, index=None) -> None:
         """Put robots (default: all) back where they were ``steps`` steps earlier on their path (as far
@@ -283,9 +299,7 @@ class Nomad200Env(EnvBase):
         if pose is not None:
             targets = self._check_poses(pose)[index]
         else:
-            targets = self.world.start_poses[
-                torch.randint(len(self.world.start_poses), (len(index),), generator=self._rng).numpy()
-            ]
+            targets = self.world.start_poses[self._draw_starts(len(index))]
         resume = self._pending_restart[index] & (pose is None) & self.config.restart_on_failure
         targets = np.where(resume[:, None], self._restart_pose[index], targets)
         self.sim.place(index, targets)
@@ -294,8 +308,37 @@ class Nomad200Env(EnvBase):
         self._pending_restart[index] = False
         self._last_omega[index] = 0.0
         self._episode_steps[index] = 0
+        self._room_steps[index[~resume]] = 0  # a restart after a failure stays in the room
         self._restart_pose[index] = targets
         return self._current_observation()
+
+    def _draw_starts(self, n: int) -> np.ndarray:
+        """Indices [n] of start poses drawn with the private generator: uniform over the world's start
+        poses, or, in a world set, a room drawn uniformly first and then one of its start poses."""
+        world = self.world
+        if world.n_parts == 1:
+            return torch.randint(len(world.start_poses), (n,), generator=self._rng).numpy()
+        rooms = torch.randint(world.n_parts, (n,), generator=self._rng).numpy()
+        counts = np.bincount(world.start_parts, minlength=world.n_parts)
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])  # start poses are grouped by room, in room order
+        pick = (torch.rand(n, generator=self._rng, dtype=torch.float64).numpy() * counts[rooms]).astype(np.int64)
+        return first[rooms] + np.minimum(pick, counts[rooms] - 1)
+
+    def room(self) -> np.ndarray:
+        """[B] int64: the room of a world set each robot is in now (all 0 in a plain world)."""
+        return self.world.part_of(self.sim.poses()[:, :2])
+
+    @property
+    def room_steps(self) -> np.ndarray:
+        """[B] int64 (mutable): each robot's steps in its room since it was put there, failures and
+        restarts included (world sets; ``env.room_steps`` truncates an episode when it is reached). A
+        learner that spends robot time in another env (GA + RL's chromosomes) adds it here."""
+        return self._room_steps
+
+    @property
+    def step_room(self) -> np.ndarray:
+        """[B] int64: the room each robot took its last step in (before any reset that followed it)."""
+        return self._step_room
 
     def _check_poses(self, pose) -> np.ndarray:
         """Poses [n, 3] from ``reset(pose=P)``, P [3] or [n, 3] (x, y in metres, heading in radians),
@@ -331,6 +374,12 @@ class Nomad200Env(EnvBase):
         np.add(self._episode_steps, 1, out=self._episode_steps)
         limit = self.config.max_episode_steps
         truncated = (self._episode_steps >= limit) & ~failure if limit > 0 else np.zeros(self.n_robots, bool)
+        if self.world.n_parts > 1:
+            np.add(self._room_steps, 1, out=self._room_steps)
+            if self.config.room_steps > 0:
+                truncated |= (self._room_steps >= self.config.room_steps) & ~failure
+        if self.world.n_parts > 1:
+            self._step_room[:] = self.world.part_of(out.poses[:, :2])
         obs = self._observation(out.sonar, out.poses, out.bumper, failure, restart, d_right, d_front)
         B = self._flag_shape
         terminated = obs["failure"].clone()
@@ -357,7 +406,7 @@ def env_config(world: str | None = None, profile: str | None = None, config: Env
     base = EnvConfig() if config is None else config
     given = dict(overrides)
     if world is not None:
-        given["world"] = str(world)
+        given["world"] = [str(w) for w in world] if isinstance(world, (list, tuple)) else str(world)
     if profile is not None:
         given["profile"] = profile
     return dataclasses.replace(base, **given)

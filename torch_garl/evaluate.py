@@ -25,7 +25,7 @@ from .policy_file import read_policy_file
 from .runs import RunDir, atomic_write_text
 from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
 from .sim.simulator import SimConfig
-from .sim.world import World, load_world
+from .sim.world import World, load_world, world_files, world_label
 from .som import load_som
 from .trajectory import load_trajectory, save_trajectory
 
@@ -205,10 +205,12 @@ def _load_run(run: str | Path, profile: str | None):
     return rd, cfg, policy, som, record, visits
 
 
-def _run_test(cfg: RunConfig, policy, som, visits, world: str | Path, minutes: float) -> tuple[dict, dict]:
-    """The protocol §7 test of ``policy`` in ``world``: one robot per start pose, the run's env settings."""
+def _run_test(cfg: RunConfig, policy, som, visits, world, minutes: float) -> tuple[dict, dict]:
+    """The protocol §7 test of ``policy`` in ``world`` (a world or a world set): one robot per start
+    pose, the run's env settings."""
     k = len(load_world(world).start_poses)
-    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=str(world))
+    world = world if isinstance(world, list) else str(world)
+    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world)
     return test_policy(env, policy, minutes=minutes, visits=visits)
 
 
@@ -240,7 +242,7 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     metrics, traj = run_test(world)
     metrics["run"] = str(rd.path)
     metrics["training"] = _training_result(rd, record)
-    if compare_training and Path(world).stem != Path(cfg.env.world).stem:
+    if compare_training and world_label(world) != world_label(cfg.env.world):
         train_metrics, _ = run_test(cfg.env.world)
         metrics["training_world"] = {k: train_metrics[k] for k in ("world", "failures_per_10min", *_DIAGNOSTICS)
                                      if k in train_metrics}
@@ -249,17 +251,6 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
                     {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
     out = atomic_write_text(rd.eval_file(world, other, profile=other_profile), json.dumps(metrics, indent=2))
     return metrics, out
-
-
-def world_files(folder: str | Path) -> list[Path]:
-    """The world files (``*.yaml``, ``*.yml``) of ``folder``, sorted by name; an error if there are none."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise ConfigError(f"--worlds {folder}: not a folder")
-    files = sorted(p for p in folder.iterdir() if p.suffix in (".yaml", ".yml") and p.is_file())
-    if not files:
-        raise ConfigError(f"--worlds {folder}: no world files (*.yaml) in it")
-    return files
 
 
 def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None = None,
@@ -271,7 +262,7 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
     diagnostics summed or taken over the worlds), ``eval_worlds_<folder>.md`` (the table) and
     ``eval_worlds_<folder>.png`` (every world's trajectories, a grid of small panels). Returns
     (report, {"json": ..., "table": ..., "figure": ...})."""
-    files = world_files(worlds)
+    files = world_files(worlds, "--worlds")
     loaded = [load_world(f) for f in files]  # every file valid before any test
     rd, cfg, policy, som, record, visits = _load_run(run, profile)
     if minutes is not None and not (math.isfinite(minutes) and minutes > 0):

@@ -16,7 +16,7 @@ import torch
 from ..build import make_advice_blocks, make_learner_env
 from ..checkpoint import check_finite, check_like, is_count, is_finite, show
 from ..config import RunConfig
-from ..errors import CheckpointError
+from ..errors import CheckpointError, ConfigError
 from ..runs import RunDir
 from ..som import load_som
 
@@ -52,6 +52,12 @@ class Learner:
         self.advice = make_advice_blocks(cfg)
         self.env = make_learner_env(cfg, self.som, self.advice)
         self.n_actions = self.env.base_env.n_actions
+        self.rooms = self.env.base_env.world.n_parts  # W: 1, or the rooms of a world set
+        self.clean_room_steps = np.zeros(self.rooms, dtype=np.int64)  # the clean greedy run's steps per room
+        if cfg.convergence.every_world and self.rooms > 1 and not (cfg.env.room_steps or cfg.env.max_episode_steps):
+            raise ConfigError("convergence.every_world needs env.room_steps (or env.max_episode_steps) > 0 with a "
+                              "world set: a robot changes rooms only when its episode ends (a failure restarts it in "
+                              "the same room)")
         self._init_model()
         self.steps = 0
         self.converged = False
@@ -100,6 +106,21 @@ class Learner:
 
     def _progress_figures(self) -> dict:
         return {"min": f"{self.minutes:.1f}"}
+
+    def clean_step(self) -> None:
+        """Count a step of the greedy run without a failure in the room it was taken in (world sets
+        with ``convergence.every_world`` only)."""
+        if self.cfg.convergence.every_world:
+            self.clean_room_steps[self.env.base_env.step_room[0]] += 1
+
+    def clean_everywhere(self) -> bool:
+        """Whether the greedy run has spent ``convergence.every_world`` clean steps in every room (always
+        true when that is 0)."""
+        return bool((self.clean_room_steps >= self.cfg.convergence.every_world).all())
+
+    def clean_run_ended(self) -> None:
+        """The greedy run ended (a failure, or a trial's end): its room counts start again."""
+        self.clean_room_steps[:] = 0
 
     # ------------------------------------------------------------------ run
 
@@ -167,6 +188,7 @@ class Learner:
             "events": dict(self.events),
             "last_log": self._last_log,
             "torch_rng": torch.get_rng_state(),
+            "clean_room_steps": torch.from_numpy(self.clean_room_steps.copy()),
             "extra": self._extra_state(),
         }
 
@@ -201,6 +223,10 @@ class Learner:
         self.events = {k: int(v) if float(v).is_integer() else float(v) for k, v in state["events"].items()}
         self._last_log = int(state["last_log"])
         torch.set_rng_state(state["torch_rng"])
+        if "clean_room_steps" in state:
+            self.clean_room_steps[:] = state["clean_room_steps"].numpy()
+        else:  # older checkpoints (one world) lack it
+            self.clean_room_steps[:] = 0
         self._load_extra_state(state["extra"])
 
     # ------------------------------------------------------------------ checkpoint checks
@@ -227,6 +253,11 @@ class Learner:
         check_finite("env", state["env"], fail)
         for key in ("env_rng", "torch_rng"):
             check_like(key, state[key], ref[key], fail)
+        if "clean_room_steps" in state:
+            rooms = state["clean_room_steps"]
+            check_like("clean_room_steps", rooms, ref["clean_room_steps"], fail)
+            if bool((rooms < 0).any()):
+                fail("clean_room_steps", "holds negative counts")
         for key in ("steps", "last_log"):
             if not is_count(state[key]):
                 fail(key, f"must be a whole number in [0, 2**53), found {show(state[key])}")
@@ -249,7 +280,7 @@ class Learner:
 
     def _optional_keys(self, state: dict) -> set:
         """Keys of :meth:`state_dict` that a checkpoint may lack (older ones, from before they were kept)."""
-        return set()
+        return {"clean_room_steps"}
 
     def _check_model_state(self, state: dict, ref: dict, fail) -> None:
         """Checks of what the learner learns (a tabular learner's Q-table and TTD window), run before the
@@ -294,7 +325,8 @@ class Learner:
 class GreedyTrials:
     """The convergence test of the TTD and DQN learners (protocol §5, §7): after every ``test_every``-th
     exploration failure a greedy trial runs; it converges the run when it lasts
-    ``convergence.window`` steps without a failure. Mixed into a :class:`Learner`."""
+    ``convergence.window`` steps without a failure (and, with ``convergence.every_world``,
+    that many clean steps in every room of a world set). Mixed into a :class:`Learner`."""
 
     in_trial: bool = False
     trial_steps: int = 0
@@ -307,9 +339,13 @@ class GreedyTrials:
                 self.in_trial = True
 
     def trial_step(self, failed: bool, namespace: str) -> None:
-        """Account one step of the running greedy trial (``failed``: the step failed)."""
+        """Account one step of the running greedy trial (``failed``: the step failed). With a world set
+        and ``convergence.every_world``, a trial that has run the window clean goes on until it has
+        also run that many clean steps in every room."""
         self.trial_steps += 1
-        if failed or self.trial_steps >= self.cfg.convergence.window:
+        if not failed:
+            self.clean_step()
+        if failed or (self.trial_steps >= self.cfg.convergence.window and self.clean_everywhere()):
             self.events["greedy_trials"] += 1
             self.events["best_trial"] = max(self.events["best_trial"], self.trial_steps)
             self.log({f"{namespace}/greedy_trial_steps": self.trial_steps, "train/greedy_run": self.trial_steps,
@@ -317,3 +353,4 @@ class GreedyTrials:
             self.converged = not failed
             self.in_trial = False
             self.trial_steps = 0
+            self.clean_run_ended()

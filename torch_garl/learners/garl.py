@@ -3,6 +3,8 @@ chromosomes are whole policies solves it from the common start pose; every step 
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 
 from .. import ga
@@ -69,7 +71,9 @@ class GARLLearner(TabularLearner):
     def __init__(self, cfg, run_dir=None, progress=None):
         super().__init__(cfg, run_dir, progress)
         self.gcfg = cfg.ga
-        self.ga_env = make_learner_env(cfg, self.som, self.advice, batch_size=(cfg.ga.population,), seed_offset=1000)
+        # chromosomes run from a common start until they fail or solve: their episodes are never truncated
+        ga_cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, max_episode_steps=0, room_steps=0))
+        self.ga_env = make_learner_env(ga_cfg, self.som, self.advice, batch_size=(cfg.ga.population,), seed_offset=1000)
         self.greedy = GreedyPolicy(self.loss.q)
         self.generator = torch.Generator().manual_seed(cfg.seed + 1)
         self.n_base = self.env.base_env.n_base_actions
@@ -102,13 +106,15 @@ class GARLLearner(TabularLearner):
             failed = self.step_online(self.greedy)
             self.greedy_steps += 1
             if not failed:
+                self.clean_step()
                 if self.pending and self.greedy_steps >= self.gcfg.solve_steps:
                     self.pending = False  # the second try got through: the failure was noise
-                self.converged = self.greedy_steps >= self.cfg.convergence.window
+                self.converged = self.greedy_steps >= self.cfg.convergence.window and self.clean_everywhere()
                 if self.converged:
                     self.log({"train/greedy_run": self.greedy_steps})
                 return
             self.log({"train/greedy_steps": self.greedy_steps, "train/greedy_run": self.greedy_steps})
+            self.clean_run_ended()
             if self.gcfg.confirm and not self.pending:  # one more greedy try from the restart pose first
                 self.pending, self.greedy_steps = True, 0
                 self.events["dismissed"] += 1  # taken back below if the second try fails
@@ -198,6 +204,7 @@ class GARLLearner(TabularLearner):
             self.count_visits(t.get("state")[t.get("mask")])
         n = int(executed.sum())
         self.steps += n
+        room_time = int(self.env.base_env.room_steps[0]) + n  # a world set: this room's robot time, GA included
         self.events["ga_steps"] += n
         self.events["generations"] += 1
         self.generation += 1
@@ -238,6 +245,7 @@ class GARLLearner(TabularLearner):
             self._end_problem()
         else:
             self.population = self._new_population()
+        self.env.base_env.room_steps[0] = room_time
 
     def _end_problem(self) -> None:
         self.log({"ga/local_problems": self.events["local_problems"], "ga/solved": self.events["solved"],

@@ -84,7 +84,8 @@ class TabularLearner(Learner):
             self.visits_from = self.steps
 
     def _optional_keys(self, state: dict) -> set:
-        return {"visits", "visits_from"} if "visits" not in state else set()  # older checkpoints lack them
+        older = {"visits", "visits_from"} if "visits" not in state else set()  # older checkpoints lack them
+        return super()._optional_keys(state) | older
 
     def _check_model_state(self, state: dict, ref: dict, fail) -> None:
         """The visit counts, and the TTD loss's state: Q [S, |A*|] finite, the window as

@@ -17,6 +17,11 @@ neighbours fold back on each other), and coordinates stay within ``MAX_COORD`` m
 Every start pose must lie inside the room (walls in every direction round it), be clear of every
 wall by more than the robot's radius, outside every solid wall, and have a wall on its right
 (within ``RIGHT_WALL_MAX`` m of the robot's centre).
+
+A **world set** (``load_world`` of a list of worlds, or of a folder of world files) is one
+:class:`World` whose rooms stand side by side along x, ``WORLD_GAP`` m apart: beyond the sonar's
+reach, so a robot in one room never senses another. Its ``parts`` name the rooms; a reset draws a
+room first, then one of that room's start poses (:class:`~torch_garl.env.Nomad200Env`).
 """
 
 from __future__ import annotations
@@ -43,10 +48,15 @@ __all__ = [
     "ROBOT_RADIUS",
     "RIGHT_WALL_MAX",
     "MAX_COORD",
+    "WORLD_GAP",
+    "compose_worlds",
+    "world_files",
+    "world_label",
 ]
 
 RIGHT_WALL_MAX = 2.0  # m, a start pose must see a wall this close on its right
 MAX_COORD = 1e5  # m, the largest |x| or |y| of a wall point or a pose (beyond it float32 sonar loses mm)
+WORLD_GAP = 10.0  # m between the rooms of a world set (more than the sonar's 6.5 m reach)
 _ENCLOSURE_RAYS = 72  # directions probed round a pose: it is in the room when a wall lies in each
 _TOP_KEYS = {"name", "description", "walls", "start_poses"}
 _WALL_KEYS = {"points", "closed", "solid", "name"}
@@ -80,10 +90,25 @@ class World:
     start_poses: np.ndarray
     description: str = ""
     source: str = "<memory>"
+    parts: tuple[str, ...] = ()  # a world set: the names of its rooms, left to right (else empty)
+    part_edges: np.ndarray | None = field(default=None, repr=False)  # [W - 1] x where room i + 1 begins
+    start_parts: np.ndarray | None = field(default=None, repr=False)  # [K] the room of each start pose
     segments: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", np.vstack([w.segments for w in self.walls]).astype(np.float64))
+
+    @property
+    def n_parts(self) -> int:
+        """How many rooms: 1 for a plain world, W for a world set."""
+        return max(1, len(self.parts))
+
+    def part_of(self, xy: np.ndarray) -> np.ndarray:
+        """[N] int64: the room (0 .. W - 1) each point [N, 2] is in; all 0 in a plain world."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.part_edges is None:
+            return np.zeros(len(xy), dtype=np.int64)
+        return np.searchsorted(self.part_edges, xy[:, 0], side="right").astype(np.int64)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -379,13 +404,81 @@ def world_path(name_or_path: str | Path) -> Path:
     raise WorldError(f"unknown world {str(name_or_path)!r}; shipped worlds: {', '.join(available_worlds())}")
 
 
-_CACHE: dict[tuple[str, float, float], World] = {}
+_CACHE: dict[tuple, World] = {}
 
 
-def load_world(name_or_path: str | Path | World, robot_radius: float = ROBOT_RADIUS) -> World:
-    """Load and validate a world by name or path (a :class:`World` passes through)."""
+def world_files(folder: str | Path, what: str = "world folder") -> list[Path]:
+    """The world files (``*.yaml``, ``*.yml``, not hidden) of ``folder``, sorted by name; a
+    :class:`WorldError` naming ``what`` if it is not a folder or holds none."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise WorldError(f"{what} {folder}: not a folder")
+    files = sorted(p for p in folder.iterdir()
+                   if p.suffix in (".yaml", ".yml") and p.is_file() and not p.name.startswith("."))
+    if not files:
+        raise WorldError(f"{what} {folder}: no world files (*.yaml) in it")
+    return files
+
+
+def world_label(spec) -> str:
+    """A short name of a world spec: the stem of a world name or file, a folder's name, or the
+    stems of a list joined by ``+``."""
+    if isinstance(spec, World):
+        return spec.name
+    if isinstance(spec, (list, tuple)):
+        return "+".join(world_label(s) for s in spec)
+    p = Path(spec)
+    return p.name if p.is_dir() else p.stem
+
+
+def compose_worlds(worlds: list[World], name: str | None = None, source: str | None = None) -> World:
+    """One world set of ``worlds`` [W >= 2]: room i is shifted along x so that it begins ``WORLD_GAP`` m
+    after room i - 1 ends (y unchanged); walls keep their names, prefixed with their room's."""
+    walls, poses, parts, edges, x_end = [], [], [], [], None
+    for i, w in enumerate(worlds):
+        x0, _, x1, _ = w.bounds
+        shift = 0.0 if x_end is None else x_end + WORLD_GAP - x0
+        if x_end is not None:
+            edges.append(x_end + WORLD_GAP / 2)
+        for wall in w.walls:
+            label = f"{w.name}: {wall.name}" if wall.name else w.name
+            walls.append(Wall(points=wall.points + np.array([shift, 0.0]), closed=wall.closed, solid=wall.solid,
+                              name=label))
+        poses.append(w.start_poses + np.array([shift, 0.0, 0.0]))
+        parts.append(np.full(len(w.start_poses), i, dtype=np.int64))
+        x_end = x1 + shift
+    if x_end > MAX_COORD:
+        raise WorldError(f"world set of {len(worlds)} worlds: {x_end:g} m wide, beyond MAX_COORD = {MAX_COORD:g} m")
+    return World(name=name or "+".join(w.name for w in worlds), walls=tuple(walls), start_poses=np.vstack(poses),
+                 description=f"a world set of {len(worlds)} rooms: {', '.join(w.name for w in worlds)}",
+                 source=source or ", ".join(w.source for w in worlds), parts=tuple(w.name for w in worlds),
+                 part_edges=np.asarray(edges, dtype=np.float64), start_parts=np.concatenate(parts))
+
+
+def load_world(name_or_path, robot_radius: float = ROBOT_RADIUS) -> World:
+    """Load and validate a world by name or path (a :class:`World` passes through); a list of names /
+    paths, or a folder of world files, is a world set (:func:`compose_worlds`, rooms in the list's
+    order or by file name)."""
     if isinstance(name_or_path, World):
         return name_or_path
+    if isinstance(name_or_path, (list, tuple)):
+        if not name_or_path:
+            raise WorldError("a world set needs at least one world, found []")
+        if len(name_or_path) == 1:
+            return load_world(name_or_path[0], robot_radius)
+        worlds = [load_world(w, robot_radius) for w in name_or_path]
+        key = ("set", tuple(id(w) for w in worlds))
+        if key not in _CACHE:
+            _CACHE[key] = compose_worlds(worlds)
+        return _CACHE[key]
+    if Path(name_or_path).is_dir():
+        files = world_files(name_or_path)
+        worlds = [load_world(f, robot_radius) for f in files]
+        key = ("folder", str(Path(name_or_path).resolve()), tuple(id(w) for w in worlds))
+        if key not in _CACHE:
+            _CACHE[key] = worlds[0] if len(worlds) == 1 else compose_worlds(
+                worlds, name=Path(name_or_path).resolve().name, source=str(name_or_path))
+        return _CACHE[key]
     path = world_path(name_or_path)
     key = (str(path.resolve()), path.stat().st_mtime, robot_radius)
     if key not in _CACHE:
