@@ -494,6 +494,8 @@ def cmd_compare(args) -> int:
 def cmd_experiment(args) -> int:
     if args.name == "factors":
         return cmd_factors(args)
+    if args.name == "generality":
+        return cmd_generality(args)
     from .paper import DEFAULT_SEEDS, run_paper
 
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
@@ -514,15 +516,45 @@ def cmd_factors(args) -> int:
 
     out = args.out or "reports/factors"
     factors = [f.strip() for f in args.factors.split(",")] if args.factors else None
-    learners = tuple(x.strip() for x in args.learners.split(","))
+    learners = _learners(args.learners or "ttd,ga_rl", ("ttd", "ga_rl"))
     rows = levels(factors)
-    n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * args.seeds
-    first = args.first_seed
-    print(f"factor study: {len(rows)} rows, {n} runs (seeds {first}-{first + args.seeds - 1}) -> {out}", flush=True)
-    path = run_factors(out, factors=factors, seeds=args.seeds, learners=learners, overrides=args.overrides,
+    seeds = args.seeds or 10
+    n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * seeds
+    first = 100 if args.first_seed is None else args.first_seed
+    print(f"factor study: {len(rows)} rows, {n} runs (seeds {first}-{first + seeds - 1}) -> {out}", flush=True)
+    path = run_factors(out, factors=factors, seeds=seeds, learners=learners, overrides=args.overrides,
                        first_seed=first,
                        workers=args.workers, backend=args.backend, address=args.address, progress=_report_run)
     print(path.read_text().split("\n\n![factors]")[0])
+    print(f"-> {path}")
+    return 0
+
+
+def _learners(text: str, known: tuple[str, ...]) -> tuple[str, ...]:
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        raise TorchGarlError(f"--learners: expected a comma-separated subset of {', '.join(known)}, found {text!r}")
+    return names
+
+
+def cmd_generality(args) -> int:
+    from .generality import FIRST_SEED, LEARNERS, REGIMES, run_generality
+
+    out = args.out or "reports/generality"
+    learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
+    seeds = args.seeds or (1 if args.quick else 3)
+    first = FIRST_SEED if args.first_seed is None else args.first_seed
+    overrides = list(args.overrides)
+    if args.quick:  # a smoke run: small budgets and suites
+        overrides = ["convergence.max_steps=3000", "dqn.warmup=200", *overrides]
+        args.train_rooms, args.test_rooms = min(args.train_rooms, 2), min(args.test_rooms, 2)
+    print(f"generality: {len(REGIMES)} regimes x {len(learners)} learners x {seeds} seeds "
+          f"(seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
+    path = run_generality(out, seeds=seeds, learners=learners, train_rooms=args.train_rooms, test_rooms=args.test_rooms,
+                          profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
+                          progress=_report_run)
+    print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
 
@@ -651,11 +683,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
-    p.add_argument("name", choices=["paper", "factors"],
-                   help="the experiment: paper (Table of §5 and the DQN baseline) or factors (one factor at a time "
-                        "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes)")
+    p.add_argument("name", choices=["paper", "factors", "generality"],
+                   help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
+                        "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
+                        "or generality (each learner trained in the training world and in a generated set of rooms, "
+                        "tested in a held-out generated suite and the testing world)")
     p.add_argument("--out",
-                   help="report directory (default: reports/paper or reports/factors); runs go to OUT/runs/NAME-SEED, and a finished "
+                   help="report directory (default: reports/NAME); runs go to OUT/runs/..., and a finished "
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "
                         "earlier --quick) is refused, naming the keys that differ: use separate --out directories "
                         "for --quick and full runs, or delete the old runs")
@@ -666,12 +700,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
                                      "see torch_garl.factors.FACTORS)")
-    p.add_argument("--seeds", type=_positive_int, default=10, help="factors: how many seeds each row runs (default 10)")
-    p.add_argument("--first-seed", type=_nonnegative_int, default=100,
-                   help="factors: the first seed (default 100: off the paper experiment's seeds 0-18)")
-    p.add_argument("--learners", default="ttd,ga_rl", help="factors: which learners (default ttd,ga_rl)")
-    p.add_argument("overrides", nargs="*", help="factors: key=value overrides for every run (e.g. a smaller "
-                                               "convergence.max_steps)")
+    p.add_argument("--seeds", type=_positive_int,
+                   help="factors, generality: how many seeds each row runs (default 10 and 3)")
+    p.add_argument("--first-seed", type=_nonnegative_int,
+                   help="factors, generality: the first seed (default 100 and 200: off the paper experiment's 0-18)")
+    p.add_argument("--learners", help="factors, generality: which learners (default ttd,ga_rl and ttd,ga_rl,dqn)")
+    p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy",
+                   help="generality: the sonar of every run and test (default noisy)")
+    p.add_argument("--train-rooms", type=_positive_int, default=6, help="generality: rooms in the training set (default 6)")
+    p.add_argument("--test-rooms", type=_positive_int, default=6, help="generality: rooms in the held-out suite (default 6)")
+    p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "
+                                               "smaller convergence.max_steps)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")
     p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")

@@ -1,0 +1,201 @@
+"""``torch-garl experiment generality``: does a learnt controller follow walls where it never learnt?
+
+Each learner (TTD, GA + RL, DQN) is trained over seeds in two *regimes*:
+
+| regime | trains in | SOM |
+|---|---|---|
+| ``training world`` | the training world (the paper's protocol, §5.1) | the shipped one |
+| ``generated set`` | a world set of generated rooms (``worlds generate --seed TRAIN_SEED``): a room drawn per episode, a robot moved on after ``env.room_steps`` steps in one room, convergence only with ``convergence.every_world`` clean steps in every room | trained on readings from those rooms |
+
+and every final policy is tested (protocol §7, no learning) in a **held-out suite** of generated
+rooms made with another seed (so the train and test rooms are disjoint) and in the testing world.
+Beside the learners, the suite is driven by the proof's controller (the nearest-echo wall follower)
+with the same sonar: what a hand-made sonar controller achieves there bounds what the task allows.
+
+Everything lives under ``OUT``: ``worlds/train-SEED`` and ``worlds/test-SEED`` (the rooms),
+``soms/train-SEED.pt``, ``runs/REGIME/LEARNER-SEED`` (reused when made with the same settings, as
+in :func:`~torch_garl.experiments.compare`), and the report ``generality.md`` / ``.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from .collect import collect_sonar
+from .errors import ConfigError
+from .evaluate import TEST_VERSION, evaluate_worlds
+from .experiments import check_jobs, run_jobs
+from .feasibility import prove_world
+from .runs import RunDir, atomic_write_text
+from .sim.nomad import DEFAULT_PROFILE
+from .sim.world import world_files
+from .som import SomConfig, TwoLayerSOM, save_som
+from .worldgen import generate_suite
+
+__all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES"]
+
+LEARNERS = ("ttd", "ga_rl", "dqn")
+REGIMES = ("training world", "generated set")
+SET_OVERRIDES = ["env.room_steps=500", "convergence.every_world=300"]
+"""The generated-set regime's own settings (beside its world and SOM): a robot moves to a room drawn
+at random after 500 steps (2.5 min) in one, and a run converges when its greedy policy has run the
+2,000-step window clean and at least 300 clean steps in every room."""
+TRAIN_SEED, TEST_SEED = 1001, 7  # the suites' seeds: different seeds, different rooms
+FIRST_SEED = 200  # the runs' seeds: off the paper experiment's (0-18) and the factor study's (100-109)
+
+
+def _key(regime: str) -> str:
+    return regime.replace(" ", "-")
+
+
+def _suite(seed: int, folder: Path, count: int) -> Path:
+    """The generated rooms of ``seed`` in ``folder`` (made once; a folder of another count is refused)."""
+    index = folder / "suite.json"
+    if index.exists():
+        rooms = json.loads(index.read_text())["rooms"]
+        if len(rooms) != count:
+            raise ConfigError(f"{folder}: holds {len(rooms)} rooms of seed {seed}, not {count}; use another --out")
+        return folder
+    generate_suite(seed, folder, count)
+    return folder
+
+
+def _set_som(rooms: Path, path: Path, profile: str) -> Path:
+    """A SOM trained on 20,000 readings from the rooms of ``rooms`` (the shipped SOM's recipe, in them)."""
+    if not path.exists():
+        sonar, _ = collect_sonar(rooms, 20000, robots=16, profile=profile, seed=0)
+        som = TwoLayerSOM(SomConfig(seed=0)).fit(torch.as_tensor(sonar))
+        save_som(som, path, meta={"data": f"collect_sonar({rooms.name}, 20000, robots=16, profile={profile!r}, seed=0)"})
+    return path
+
+
+def _suite_test(run: str, suite: Path, profile: str) -> dict:
+    """The run's test over ``suite`` (``evaluate --worlds``), reused when this test version wrote it."""
+    done = RunDir(run).path / f"eval_worlds_{suite.resolve().name}.json"
+    if done.exists():
+        report = json.loads(done.read_text())
+        if report.get("test_version") == TEST_VERSION and report.get("profile") == profile:
+            return report
+    report, _ = evaluate_worlds(run, suite)
+    return report
+
+
+def _reference(suite: Path, profile: str, minutes: float) -> dict:
+    """The proof's controller (nearest-echo follower) over ``suite`` and in the testing world, same sonar."""
+    proofs = [prove_world(f, "nearest", minutes=minutes, profile=profile) for f in world_files(suite)]
+    poses = sum(len(p.poses) for p in proofs)
+    testing = prove_world("testing", "nearest", minutes=minutes, profile=profile)
+    return {"suite_failures_per_10min": sum(p.failures_per_10min * len(p.poses) for p in proofs) / poses,
+            "suite_worlds_without_failure": sum(p.feasible for p in proofs), "suite_worlds": len(proofs),
+            "testing_failures_per_10min": testing.failures_per_10min}
+
+
+def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learners=LEARNERS, train_rooms: int = 6,
+                   test_rooms: int = 6, train_seed: int = TRAIN_SEED, test_seed: int = TEST_SEED,
+                   profile: str = DEFAULT_PROFILE, overrides: list[str] = (), first_seed: int = FIRST_SEED,
+                   workers: int | None = None, progress=None) -> Path:
+    """Run (or reuse) every regime x learner x seed, test each final policy in the held-out suite and the
+    testing world, and write ``OUT/generality.md`` and ``.json``; returns the path of the report.
+    ``profile`` is the sonar of every run, SOM dataset and test; ``overrides`` apply to every run."""
+    if train_seed == test_seed:
+        raise ConfigError(f"experiment generality: the training and the test rooms need different seeds, "
+                          f"found {train_seed} for both")
+    out = Path(out)
+    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms)
+    suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms)
+    som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}.pt", profile)
+    regime_overrides = {"training world": [], "generated set": [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]}
+    jobs, where = [], {}
+    for regime in REGIMES:
+        for learner in learners:
+            for seed in range(first_seed, first_seed + seeds):
+                path = str(out / "runs" / _key(regime) / f"{learner}-{seed}")
+                jobs.append((learner, seed, path, [f"env.profile={profile}", *overrides, *regime_overrides[regime]]))
+                where[path] = regime
+    check_jobs(jobs)
+    t0 = time.perf_counter()
+    results = run_jobs(jobs, evaluate=True, workers=workers, progress=progress)
+    order = {j[2]: i for i, j in enumerate(jobs)}
+    results.sort(key=lambda r: order[r["run"]])
+    for r in results:
+        r["regime"] = where[r["run"]]
+        r["suite"] = _suite_test(r["run"], suite, profile)["overall"]
+    minutes = RunDir(results[0]["run"]).read_config().test.minutes if results else 10.0
+    reference = _reference(suite, profile, minutes)
+    wall = time.perf_counter() - t0
+    return _write_report(out, results, reference, dict(profile=profile, train_seed=train_seed, test_seed=test_seed,
+                                                       train_rooms=train_rooms, test_rooms=test_rooms,
+                                                       seeds=list(range(first_seed, first_seed + seeds)), wall_s=wall))
+
+
+def _mean(xs) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return statistics.fmean(xs) if xs else None
+
+
+def _f(x, fmt="{:.1f}") -> str:
+    return "–" if x is None else fmt.format(x)
+
+
+def table_rows(results: list[dict]) -> list[dict]:
+    """One row per regime x learner: converged runs, learning time, failures in the held-out suite and
+    in the testing world (means over the runs)."""
+    rows = []
+    for regime in REGIMES:
+        for learner in LEARNERS:
+            rs = [r for r in results if r["regime"] == regime and r["config"] == learner]
+            if not rs:
+                continue
+            conv = [r for r in rs if r["converged"]]
+            rows.append({
+                "regime": regime, "learner": learner, "runs": len(rs), "converged": len(conv),
+                "learning_time_min": _mean(r["learning_time_min"] for r in conv),
+                "minutes_used": _mean(r["minutes"] for r in rs),
+                "suite_failures_per_10min": _mean(r["suite"]["failures_per_10min"] for r in rs),
+                "suite_worlds_without_failure": _mean(r["suite"]["worlds_without_failure"] for r in rs),
+                "suite_wall_followed": _mean(r["suite"]["wall_followed"] for r in rs),
+                "testing_failures_per_10min": _mean(r["test"]["failures_per_10min"] for r in rs),
+            })
+    return rows
+
+
+_NAMES = {"ttd": "TTD", "ga_rl": "GA + RL", "dqn": "DQN"}
+
+
+def markdown(rows: list[dict], reference: dict) -> str:
+    lines = ["| trained on | learner | converged | learning time (min) | minutes used | held-out suite: failures / 10 min "
+             "| suite rooms without a failure | suite wall followed | testing world: failures / 10 min |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['regime']} | {_NAMES[r['learner']]} | {r['converged']}/{r['runs']} | "
+                     f"{_f(r['learning_time_min'])} | {_f(r['minutes_used'])} | {_f(r['suite_failures_per_10min'])} | "
+                     f"{_f(r['suite_worlds_without_failure'])} | {_f(r['suite_wall_followed'], '{:.0%}')} | "
+                     f"{_f(r['testing_failures_per_10min'])} |")
+    lines.append(f"| – | the proof's controller (nearest echo, no learning) | – | – | – | "
+                 f"{reference['suite_failures_per_10min']:.1f} | {reference['suite_worlds_without_failure']} "
+                 f"| – | {reference['testing_failures_per_10min']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _write_report(out: Path, results: list[dict], reference: dict, info: dict) -> Path:
+    rows = table_rows(results)
+    atomic_write_text(out / "generality.json", json.dumps({**info, "reference": reference, "rows": rows,
+                                                           "runs": results}, indent=2, default=str))
+    made = sum(1 for r in results if not r.get("reused"))
+    seeds = info["seeds"]
+    text = ("# Generality: learning time against failures in rooms never met in training\n\n"
+            f"{len(results)} runs ({made} made now), seeds {seeds[0]}-{seeds[-1]}, {info['profile']} sonar in "
+            f"training and tests; wall {info['wall_s'] / 60:.1f} min. Generated set: {info['train_rooms']} rooms of "
+            f"seed {info['train_seed']}, with {', '.join(SET_OVERRIDES)} and a SOM trained in them; held-out suite: "
+            f"{info['test_rooms']} rooms of seed {info['test_seed']}. Learning time: simulated minutes, mean over "
+            "converged runs; failures: the final greedy policy, 10 simulated minutes from every start pose "
+            "(protocol §7), means over runs.\n\n" + markdown(rows, reference) +
+            "\nPer run: `generality.json`; each run's per-room table: `runs/REGIME/LEARNER-SEED/eval_worlds_*.md`.\n")
+    path = out / "generality.md"
+    atomic_write_text(path, text)
+    return path
