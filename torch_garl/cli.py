@@ -100,10 +100,13 @@ def cmd_worlds_generate(args) -> int:
     def show(info: dict) -> None:
         proof = info.get("proof", {})
         print(f"{info['file']}: {info['name']}, attempt {info['attempt']}, {proof.get('failures', '?')} failures in "
-              f"{proof.get('minutes', 0):g} min per start pose ({proof.get('controller', '')}, ideal sonar); "
+              f"{proof.get('minutes', 0):g} min per start pose ({proof.get('controller', '')}, {args.proof_profile} sonar); "
               + "; ".join(info["features"]), flush=True)
 
-    rooms = generate_suite(args.seed, out, args.count, render=args.render, minutes=args.proof_minutes, progress=show)
+    if not (math.isfinite(args.chamfer) and 0 <= args.chamfer <= 0.5):
+        raise ConfigError(f"--chamfer: expected metres in [0, 0.5], found {args.chamfer}")
+    rooms = generate_suite(args.seed, out, args.count, render=args.render, minutes=args.proof_minutes, progress=show,
+                           profile=args.proof_profile, chamfer_m=args.chamfer)
     print(f"{len(rooms)} rooms of seed {args.seed} -> {out} (suite.json lists them)")
     return 0
 
@@ -632,6 +635,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--render", action="store_true", help="also draw each room to OUT/room-NNN.png")
     q.add_argument("--proof-minutes", type=float, default=10.0,
                    help="simulated minutes per start pose of each room's proof (default: 10)")
+    q.add_argument("--chamfer", type=float, default=0.0, metavar="M",
+                   help="cut off every corner that juts towards the robot (doorway jambs, notches, square pillars) "
+                        "M m along each wall, as the training world's convex corners are (0.21 there); default 0: sharp")
+    q.add_argument("--proof-profile", choices=["ideal", "noisy"], default="ideal",
+                   help="the sonar of the proof (default ideal); noisy keeps only rooms the proof's controller also "
+                        "drives through the noisy sonar without a failure (fewer shapes get through: more attempts)")
     q.add_argument("--overwrite", action="store_true", help="replace the rooms and suite.json already in OUT")
     q.set_defaults(func=cmd_worlds)
 

@@ -5,10 +5,14 @@ Each learner (TTD, GA + RL, DQN) is trained over seeds in two *regimes*:
 | regime | trains in | SOM |
 |---|---|---|
 | ``training world`` | the training world (the paper's protocol, §5.1) | the shipped one |
-| ``generated set`` | a world set of generated rooms (``worlds generate --seed TRAIN_SEED``): a room drawn per episode, a robot moved on after ``env.room_steps`` steps in one room, convergence only with ``convergence.every_world`` clean steps in every room | trained on readings from those rooms |
+| ``generated set`` | a world set of generated rooms (``worlds generate --seed TRAIN_SEED``, see below): a room drawn per episode, a robot moved on after ``env.room_steps`` steps in one room, convergence only with ``convergence.every_world`` clean steps in every room | trained on readings from those rooms |
 
 and every final policy is tested (protocol §7, no learning) in a **held-out suite** of generated
 rooms made with another seed (so the train and test rooms are disjoint) and in the testing world.
+Both sets of rooms are made so that the task can be done with the experiment's sonar: their corners
+that jut towards the robot are chamfered (``CHAMFER``, as the training world's) and each room is proved
+with that sonar (``worlds generate --chamfer 0.21 --proof-profile PROFILE``): with sharp jambs and the
+noisy sonar's specular loss even the proof's controller fails in most generated rooms.
 Beside the learners, the suite is driven by the proof's controller (the nearest-echo wall follower)
 with the same sonar: what a hand-made sonar controller achieves there bounds what the task allows.
 
@@ -45,6 +49,7 @@ SET_OVERRIDES = ["env.room_steps=500", "convergence.every_world=300"]
 """The generated-set regime's own settings (beside its world and SOM): a robot moves to a room drawn
 at random after 500 steps (2.5 min) in one, and a run converges when its greedy policy has run the
 2,000-step window clean and at least 300 clean steps in every room."""
+CHAMFER = 0.21  # m: the rooms' jutting corners are cut as the training world's are (worlds generate --chamfer)
 TRAIN_SEED, TEST_SEED = 1001, 7  # the suites' seeds: different seeds, different rooms
 FIRST_SEED = 200  # the runs' seeds: off the paper experiment's (0-18) and the factor study's (100-109)
 
@@ -53,15 +58,18 @@ def _key(regime: str) -> str:
     return regime.replace(" ", "-")
 
 
-def _suite(seed: int, folder: Path, count: int) -> Path:
-    """The generated rooms of ``seed`` in ``folder`` (made once; a folder of another count is refused)."""
+def _suite(seed: int, folder: Path, count: int, profile: str) -> Path:
+    """The generated rooms of ``seed`` in ``folder``: chamfered (``CHAMFER``) and proved with ``profile``
+    sonar; made once, and a folder made otherwise is refused."""
     index = folder / "suite.json"
     if index.exists():
-        rooms = json.loads(index.read_text())["rooms"]
-        if len(rooms) != count:
-            raise ConfigError(f"{folder}: holds {len(rooms)} rooms of seed {seed}, not {count}; use another --out")
+        suite = json.loads(index.read_text())
+        made = (len(suite["rooms"]), suite.get("proof_profile", "ideal"), suite.get("chamfer_m", 0.0))
+        if made != (count, profile, CHAMFER):
+            raise ConfigError(f"{folder}: holds {made[0]} rooms of seed {seed} proved with {made[1]} sonar, chamfer "
+                              f"{made[2]:g} m; this experiment wants {count}, {profile}, {CHAMFER:g} m: use another --out")
         return folder
-    generate_suite(seed, folder, count)
+    generate_suite(seed, folder, count, profile=profile, chamfer_m=CHAMFER)
     return folder
 
 
@@ -106,8 +114,8 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
         raise ConfigError(f"experiment generality: the training and the test rooms need different seeds, "
                           f"found {train_seed} for both")
     out = Path(out)
-    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms)
-    suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms)
+    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile)
+    suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile)
     som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}.pt", profile)
     regime_overrides = {"training world": [], "generated set": [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]}
     jobs, where = [], {}

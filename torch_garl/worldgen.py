@@ -31,7 +31,7 @@ from .render import render_png
 from .sim.world import World, parse_world, point_segment_distance
 from .yamlio import read_yaml
 
-__all__ = ["FEATURES", "CLEARANCE", "Room", "draw_room", "room_yaml", "generate_room", "generate_suite"]
+__all__ = ["FEATURES", "CLEARANCE", "Room", "draw_room", "chamfer", "room_yaml", "generate_room", "generate_suite"]
 
 FEATURES = ("doorway", "alcove", "notch", "arc", "pillar")
 """The shapes a room's edges carry (each room gets ``FEATURES[i % 5]`` for sure, then others at random)."""
@@ -172,6 +172,29 @@ def _pillar(rng: np.random.Generator, anchor: np.ndarray, u: np.ndarray, n: np.n
         f"a round pillar (R = {radius:.2f} m, 8 sides) {gap:.1f} m off a wall"
 
 
+def chamfer(poly: np.ndarray, size: float, convex_turn: float, min_turn_deg: float = 60.0) -> np.ndarray:
+    """The closed polyline ``poly`` [N, 2] with each corner where the robot's wall turns away from it
+    cut off: the vertex is replaced by two points ``size`` m back along the edge before it and on along
+    the edge after it (at most 0.45 of either edge). ``convex_turn`` is the sign of the turn (z of
+    the cross product of the edges) at such a corner: -1 on a room's counter-clockwise boundary (a
+    corner that juts into the room), +1 round a counter-clockwise pillar. Only turns of at least
+    ``min_turn_deg`` are cut (a 90-degree corner becomes two 45-degree ones, as in the training world)."""
+    out = []
+    n = len(poly)
+    for k in range(n):
+        prev, v, nxt = poly[k - 1], poly[k], poly[(k + 1) % n]
+        e_in, e_out = v - prev, nxt - v
+        l_in, l_out = float(np.linalg.norm(e_in)), float(np.linalg.norm(e_out))
+        cross = e_in[0] * e_out[1] - e_in[1] * e_out[0]
+        turn = math.degrees(math.acos(float(np.clip(np.dot(e_in, e_out) / (l_in * l_out), -1.0, 1.0))))
+        if np.sign(cross) == convex_turn and turn >= min_turn_deg:
+            c = min(size, 0.45 * l_in, 0.45 * l_out)
+            out += [v - e_in / l_in * c, v + e_out / l_out * c]
+        else:
+            out.append(v)
+    return np.stack(out)
+
+
 def draw_room(rng: np.random.Generator, required: str | None = None, poses: int = 4) -> Room:
     """Draw one room (not yet checked): a base polygon, features on its edges (``required`` among them),
     pillars, and up to ``poses`` start poses at the middle of the longest free stretches of wall."""
@@ -281,16 +304,24 @@ def _clearance_fault(world: World) -> str | None:
 
 
 def generate_room(seed: int, index: int, name: str | None = None,
-                  prove: Callable[[str, int], bool] | None = None, poses: int = 4) -> tuple[str, World, dict]:
+                  prove: Callable[[str, int], bool] | None = None, poses: int = 4,
+                  chamfer_m: float = 0.0) -> tuple[str, World, dict]:
     """Room ``index`` of ``seed``: (YAML text, its world, info) for the first attempt that the world loader,
-    the clearance rule and ``prove`` ((YAML text, attempt) -> feasible; None: no proof) accept."""
+    the clearance rule and ``prove`` ((YAML text, attempt) -> feasible; None: no proof) accept. With
+    ``chamfer_m`` > 0 every corner that juts towards the robot (doorway jambs, notches, square pillars)
+    is cut off by :func:`chamfer` (the same draws: only those corners differ)."""
     name = name or f"gen-{seed}-{index:03d}"
     required = FEATURES[index % len(FEATURES)]
     rejected: dict[str, int] = {}
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([seed, index, attempt])
         room = draw_room(rng, required=required, poses=poses)
-        description = (f"A procedural room (torch-garl worlds generate --seed {seed}, room {index}, attempt "
+        cut = ""
+        if chamfer_m > 0:
+            room.boundary = chamfer(room.boundary, chamfer_m, -1)
+            room.pillars = [chamfer(p, chamfer_m, +1) for p in room.pillars]
+            cut = f" --chamfer {chamfer_m:g}"
+        description = (f"A procedural room (torch-garl worlds generate --seed {seed}{cut}, room {index}, attempt "
                        f"{attempt}): " + "; ".join(room.features) + ".")
         text = room_yaml(room, name, description)
         if len(room.start_poses) == 0:
@@ -314,10 +345,14 @@ def generate_room(seed: int, index: int, name: str | None = None,
 
 
 def generate_suite(seed: int, out: str | Path, count: int, render: bool = False, minutes: float = 10.0,
-                   progress: Callable[[dict], None] | None = None) -> list[dict]:
+                   progress: Callable[[dict], None] | None = None, profile: str = "ideal",
+                   chamfer_m: float = 0.0) -> list[dict]:
     """Write ``count`` rooms of ``seed`` to ``out``/room-NNN.yaml (and .png with ``render``), each proved
-    feasible for ``minutes`` per start pose (ideal sonar, :func:`torch_garl.feasibility.prove_world`);
-    ``out``/suite.json lists them with their proofs. Returns the rooms' info."""
+    feasible for ``minutes`` per start pose (:func:`torch_garl.feasibility.prove_world`, with ``profile``
+    sonar: ideal by default; ``"noisy"`` keeps only rooms the proof's controller drives without a failure
+    through the noisy sonar too, seed 0 of its noise); ``chamfer_m`` > 0 cuts off the corners that jut
+    towards the robot (:func:`generate_room`). ``out``/suite.json lists the rooms with their proofs.
+    Returns the rooms' info."""
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -330,12 +365,12 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
             trial = out / f".room-{i:03d}-attempt-{attempt}.yaml"  # a path of its own: the loader caches by path
             trial.write_bytes(text.encode("utf-8"))
             try:
-                proofs.append(prove_world(trial, minutes=minutes))
+                proofs.append(prove_world(trial, minutes=minutes, profile=profile))
             finally:
                 trial.unlink()
             return proofs[-1].feasible
 
-        text, world, info = generate_room(seed, i, prove=prove)
+        text, world, info = generate_room(seed, i, prove=prove, chamfer_m=chamfer_m)
         path.write_bytes(text.encode("utf-8"))
         info["file"] = path.name
         p = proofs[-1]
@@ -348,5 +383,9 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
         if progress is not None:
             progress(info)
     suite = {"seed": seed, "count": count, "proof_minutes": minutes, "rooms": rooms}
+    if profile != "ideal":  # suites of the defaults keep the file they always had
+        suite["proof_profile"] = profile
+    if chamfer_m > 0:
+        suite["chamfer_m"] = chamfer_m
     (out / "suite.json").write_bytes((json.dumps(suite, indent=2, sort_keys=True) + "\n").encode("utf-8"))
     return rooms
