@@ -161,3 +161,32 @@ def test_config_differences_skip_only_the_sections_a_learner_never_reads():
     assert [k for k, _, _ in config_differences(garl, load_config(RunConfig, "ga_rl", ["ga.elite=1"]))] == ["ga.elite"]
     assert config_differences(garl, load_config(RunConfig, "ga_rl", ["boltzmann.t0=3.0"])) == []
     assert "learner" in [k for k, _, _ in config_differences(ttd, garl)]  # another learner is always another run
+
+
+@pytest.mark.slow
+def test_generality_experiment_runs_end_to_end_and_reuses_its_runs(tmp_path, capsys):
+    from torch_garl.cli import main
+    from torch_garl.runs import RunDir
+    from torch_garl.sim.world import load_world
+
+    out = tmp_path / "generality"
+    args = ["experiment", "generality", "--out", str(out), "--learners", "ttd", "--seeds", "1", "--train-rooms", "2",
+            "--test-rooms", "1", "--workers", "1", "convergence.max_steps=800", "test.minutes=0.5"]
+    assert main(args) == 0
+    text = (out / "generality.md").read_text()
+    assert "2 runs (2 made now)" in text and "seeds 200-200" in text  # off the paper's and the factor study's seeds
+    assert "| training world | TTD | 0/1 |" in text and "| generated set | TTD | 0/1 |" in text
+    assert "the proof's controller" in text
+    trained = RunDir(out / "runs" / "generated-set" / "ttd-200").read_config()
+    rooms = load_world(trained.env.world)  # the world set of the two training rooms, a SOM trained in them
+    assert rooms.n_parts == 2 and trained.som.endswith("train-1001-noisy.pt") and trained.env.room_steps == 500
+    test_rooms = json.loads((out / "worlds" / "test-7" / "suite.json").read_text())
+    assert test_rooms["proof_profile"] == "noisy" and test_rooms["chamfer_m"] == 0.21
+    assert not {r["name"] for r in test_rooms["rooms"]} & set(rooms.parts)  # train and test rooms are disjoint
+    data = json.loads((out / "generality.json").read_text())
+    assert {r["regime"] for r in data["runs"]} == {"training world", "generated set"}
+    assert all("failures_per_10min" in r["suite"] and "failures_per_10min" in r["test"] for r in data["runs"])
+    assert main(args) == 0  # every run and test reused
+    assert "2 runs (0 made now)" in (out / "generality.md").read_text()
+    assert main(["experiment", "generality", "--out", str(out), "--learners", "sarsa"]) == 2
+    assert "--learners" in capsys.readouterr().err

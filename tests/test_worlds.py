@@ -20,7 +20,7 @@ from torch_garl.controllers import NearestWallFollower, nearest_echo
 from torch_garl.feasibility import prove_world
 from torch_garl.sim.world import available_worlds, load_world, world_path
 from torch_garl.train import train
-from torch_garl.worldgen import CLEARANCE, FEATURES, _clearance_fault, generate_room, generate_suite
+from torch_garl.worldgen import CLEARANCE, FEATURES, _clearance_fault, chamfer, generate_room, generate_suite
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -146,6 +146,35 @@ def test_one_seed_gives_byte_identical_rooms_and_another_seed_other_rooms(tmp_pa
     assert all(len(row[2].split(".")[1]) == 1 for row in rows if len(row) == 3)  # headings to 0.1 deg
 
 
+def test_chamfer_cuts_only_the_corners_that_jut_towards_the_robot():
+    # a room (counter-clockwise) with a notch standing into it from the bottom wall: the notch's two top
+    # corners jut towards the robot, its two feet and the room's four corners do not
+    room = np.array([[0, 0], [3, 0], [3, 1], [5, 1], [5, 0], [8, 0], [8, 6], [0, 6]], dtype=float)
+    cut = chamfer(room, 0.2, -1)
+    assert len(cut) == len(room) + 2
+    assert np.allclose(cut[:2], room[:2]) and np.allclose(cut[-4:], room[-4:])  # untouched corners
+    assert np.allclose(cut[2:6], [[3, 0.8], [3.2, 1], [4.8, 1], [5, 0.8]])  # each jutting corner: 0.2 m along each wall
+    pillar = np.array([[4, 3], [4.5, 3], [4.5, 3.5], [4, 3.5]])  # counter-clockwise: every corner juts out
+    assert len(chamfer(pillar, 0.2, +1)) == 8
+    assert np.allclose(chamfer(pillar, 0.5, +1)[1:3], [[4.225, 3], [4.275, 3]])  # at most 0.45 of a wall
+    octagon = np.stack([[math.cos(a), math.sin(a)] for a in np.arange(8) * math.pi / 4])
+    assert len(chamfer(octagon, 0.2, +1)) == 8  # 45-degree turns stay
+
+
+def test_chamfered_rooms_proved_with_noisy_sonar(tmp_path):
+    out = tmp_path / "noisy"
+    assert main(["worlds", "generate", "--seed", "1001", "--out", str(out), "--count", "1", "--chamfer", "0.21",
+                 "--proof-profile", "noisy", "--proof-minutes", "2"]) == 0
+    suite = json.loads((out / "suite.json").read_text())
+    assert suite["proof_profile"] == "noisy" and suite["chamfer_m"] == 0.21
+    assert suite["rooms"][0]["proof"]["profile"] == "noisy"
+    assert prove_world(out / "room-000.yaml", minutes=2.0, profile="noisy").feasible  # proved again, from the file
+    text = (out / "room-000.yaml").read_text()
+    assert "--chamfer 0.21" in text
+    sharp, _, info = generate_room(1001, 0)  # the same draws without the cut corners differ
+    assert sharp != text and "proof_profile" not in json.dumps(info)
+
+
 def test_generate_renders_on_request(tmp_path):
     assert main(["worlds", "generate", "--seed", "1", "--out", str(tmp_path), "--count", "1", "--proof-minutes",
                  "0.05", "--render"]) == 0
@@ -164,6 +193,8 @@ def test_a_generated_room_is_proved_feasible_for_10_minutes(tmp_path):
     (["--seed", "1", "--count", "0"], ("--count", "found 0")),
     (["--seed", "1", "--proof-minutes", "0"], ("--proof-minutes", "> 0")),
     (["--seed", "1", "--proof-minutes", "nan"], ("--proof-minutes", "> 0")),
+    (["--seed", "1", "--chamfer", "-0.1"], ("--chamfer", "[0, 0.5]")),
+    (["--seed", "1", "--chamfer", "2"], ("--chamfer", "found 2.0")),
 ])
 def test_bad_generate_arguments_are_one_line(tmp_path, capsys, args, needles):
     out = tmp_path / "suite"

@@ -87,6 +87,8 @@ def cmd_worlds_generate(args) -> int:
     if args.count < 1:
         raise ConfigError(f"--count: expected an integer >= 1, found {args.count}")
     _check_minutes("--proof-minutes", args.proof_minutes)
+    if not (math.isfinite(args.chamfer) and 0 <= args.chamfer <= 0.5):
+        raise ConfigError(f"--chamfer: expected metres in [0, 0.5], found {args.chamfer}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
@@ -103,8 +105,6 @@ def cmd_worlds_generate(args) -> int:
               f"{proof.get('minutes', 0):g} min per start pose ({proof.get('controller', '')}, {args.proof_profile} sonar); "
               + "; ".join(info["features"]), flush=True)
 
-    if not (math.isfinite(args.chamfer) and 0 <= args.chamfer <= 0.5):
-        raise ConfigError(f"--chamfer: expected metres in [0, 0.5], found {args.chamfer}")
     rooms = generate_suite(args.seed, out, args.count, render=args.render, minutes=args.proof_minutes, progress=show,
                            profile=args.proof_profile, chamfer_m=args.chamfer)
     print(f"{len(rooms)} rooms of seed {args.seed} -> {out} (suite.json lists them)")
