@@ -247,7 +247,8 @@ def _type_name(tp) -> str:
         return " or ".join(_type_name(a) for a in get_args(tp))
     if origin is list:
         (arg,) = get_args(tp) or (Any,)
-        return f"a list of {_type_name(arg)}"
+        plural = {int: "integers", float: "numbers", str: "strings", bool: "true or false values"}
+        return f"a list of {plural.get(arg, _type_name(arg))}"
     if tp is type(None):
         return "null"
     if dataclasses.is_dataclass(tp):
