@@ -27,7 +27,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn",
                   "learners", "baselines"]),
     ("using runs", ["train", "export", "evaluate"]),
-    ("experiments", ["experiments", "factors", "paper"]),
+    ("experiments", ["experiments", "factors", "paper", "generality"]),
     ("surface", ["torch_garl", "cli"]),
 ]
 
