@@ -9,10 +9,17 @@ from torch_garl.som import default_som_path, load_som
 
 
 @pytest.mark.slow
-def test_build_default_rebuilds_the_shipped_som_exactly():
+def test_build_default_rebuilds_the_shipped_som():
+    """The same data, the same training: every count, index and table equal, every weight equal to a few
+    float32 ulps (the last bit of a sum moves with the CPU's vector instructions: measured 1.2e-7 on an
+    AMD EPYC against the machine that built the asset), and the same state for every reading."""
     shipped = load_som(default_som_path())
     rebuilt = build_default_som(None)  # the defaults of `som build-default`
     for k, v in shipped.state_dict().items():
-        assert torch.equal(v, rebuilt.state_dict()[k]), k
+        w = rebuilt.state_dict()[k]
+        if k.endswith(".weight"):
+            assert v.shape == w.shape and torch.allclose(v, w, rtol=0, atol=1e-6), k
+        else:
+            assert torch.equal(v, w), k
     x = torch.as_tensor(collect_sonar("training", 2000, robots=4, seed=11)[0])
     assert torch.equal(shipped(x), rebuilt(x))
