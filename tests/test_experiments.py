@@ -190,3 +190,26 @@ def test_generality_experiment_runs_end_to_end_and_reuses_its_runs(tmp_path, cap
     assert "2 runs (0 made now)" in (out / "generality.md").read_text()
     assert main(["experiment", "generality", "--out", str(out), "--learners", "sarsa"]) == 2
     assert "--learners" in capsys.readouterr().err
+
+
+def test_a_run_stopped_by_a_signal_stops_the_set_of_runs(monkeypatch, tmp_path, capsys):
+    """Ctrl-C or SIGTERM stops the running learner (its checkpoint saved); then no further run starts, and
+    the command says so with exit code 130 (running it again resumes the stopped run)."""
+    from torch_garl import experiments
+    from torch_garl.cli import main
+
+    started = []
+
+    def fake_run_one(config, seed, out, overrides=(), evaluate=False):
+        started.append(seed)
+        return {"config": config, "seed": seed, "run": out, "stopped": seed == 0, "steps": 123, "converged": False,
+                "learning_time_min": None, "minutes": 0.6, "wall_s": 1.0, "reused": False}
+
+    monkeypatch.setattr(experiments, "run_one", fake_run_one)
+    jobs = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(3)]
+    with pytest.raises(KeyboardInterrupt, match="stopped at step 123"):
+        experiments.run_jobs(jobs, workers=1)
+    assert started == [0]
+    started.clear()
+    assert main(["compare", "--configs", "ttd", "--seeds", "3", "--out", str(tmp_path / "c"), "--workers", "1"]) == 130
+    assert started == [0] and "interrupted" in capsys.readouterr().err

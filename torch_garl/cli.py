@@ -832,8 +832,9 @@ def main(argv: list[str] | None = None) -> int:
     except TorchGarlError as exc:
         print(f"torch-garl {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"torch-garl {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        why = f" ({exc}; the same command resumes it)" if str(exc) else ""
+        print(f"torch-garl {args.command}: interrupted{why}", file=sys.stderr)
         return 130
 
 

@@ -177,14 +177,33 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
             results.append(run_one(c, s, path, ov, evaluate))
             if progress:
                 progress(results[-1])
+            _stop_if_stopped(results[-1])
         return results
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    try:
         futures = [pool.submit(run_one, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
         for f in as_completed(futures):
             results.append(f.result())
             if progress:
                 progress(results[-1])
+            _stop_if_stopped(results[-1])
+    except BaseException:  # Ctrl-C, SIGTERM or a failed run: no job that has not started yet starts
+        workers_now = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in workers_now:  # a run that got the signal saves its checkpoint and ends within seconds;
+            proc.join(timeout=10)  # one the pool had queued before it (no signal) is ended here, and resumes
+            if proc.is_alive():    # from its last checkpoint when the command runs again
+                proc.terminate()
+        raise
+    pool.shutdown(wait=True)
     return results
+
+
+def _stop_if_stopped(summary: dict) -> None:
+    """A run stopped by Ctrl-C or SIGTERM (its checkpoint saved) stops the whole set of runs; running the
+    same command again resumes it and goes on."""
+    if summary.get("stopped"):
+        raise KeyboardInterrupt(f"{summary.get('run')} stopped at step {summary.get('steps')}")
 
 
 def compare(configs: list[str], seeds, out: str | Path, workers: int | None = None, overrides=(),
