@@ -21,3 +21,30 @@ def tmp_world(tmp_path):
         return path
 
     return write
+
+
+@pytest.fixture
+def stopped_run():
+    """``run(cls, cfg, out, stop_at, watch=None)``: what `train` does into the new run directory ``out``,
+    with a stop request once ``stop_at`` steps are done (as Ctrl-C / SIGTERM); returns the learner's
+    summary. ``watch(learner)`` is called at every progress report."""
+    from torch_garl.runs import RunDir
+    from torch_garl.som import load_som, save_som
+
+    def run(cls, cfg, out, stop_at: int, watch=None) -> dict:
+        rd = RunDir(out)
+        with rd:
+            rd.write_config(cfg)
+            save_som(load_som(cfg.som), rd.path / "som.pt")
+            learner = cls(cfg, rd)
+
+            def stop(steps_done, figures):
+                if watch is not None:
+                    watch(learner)
+                if steps_done >= stop_at:
+                    learner._stop = True
+
+            learner.progress = stop
+            return learner.run()
+
+    return run

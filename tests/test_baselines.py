@@ -126,23 +126,11 @@ def test_the_policy_file_loads_with_torch_alone_and_acts_as_the_live_network(tmp
 
 
 @pytest.mark.slow
-def test_a_stopped_run_resumes_and_ends_as_an_uninterrupted_one(tmp_path, full_run):
+def test_a_stopped_run_resumes_and_ends_as_an_uninterrupted_one(tmp_path, full_run, stopped_run):
     out, full = full_run
     cfg = dqn_cfg()
     rd = RunDir(tmp_path / "cut")
-    with rd:  # what `train` does, with a stop request after 700 steps (as Ctrl-C / SIGTERM)
-        from torch_garl.som import load_som, save_som
-
-        rd.write_config(cfg)
-        save_som(load_som(cfg.som), rd.path / "som.pt")
-        learner = DQNLearner(cfg, rd)
-
-        def stop(steps_done, figures):
-            if steps_done >= 700:
-                learner._stop = True
-
-        learner.progress = stop
-        part = learner.run()
+    part = stopped_run(DQNLearner, cfg, rd.path, 700)
     assert part["stopped"] and part["steps"] == 700 and not (rd.path / "policy.pt").exists()
     rest = resume(tmp_path / "cut")
     assert not rest["stopped"] and rest["steps"] == STEPS

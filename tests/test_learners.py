@@ -48,25 +48,10 @@ def test_one_seed_gives_identical_runs(tmp_path, name, steps):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, steps, stop_at", [("ttd", 1500, 700), ("ga_rl", 2500, 1200)])
-def test_a_resumed_run_ends_as_an_uninterrupted_one(tmp_path, name, steps, stop_at):
+def test_a_resumed_run_ends_as_an_uninterrupted_one(tmp_path, name, steps, stop_at, stopped_run):
     cfg = cfg_for(name, steps)
     full = train(cfg, tmp_path / "full")
-
-    cls = TTDLearner if name == "ttd" else GARLLearner
-    rd = RunDir(tmp_path / "cut")
-    with rd:  # what `train` does, with a stop request once stop_at steps are done (as Ctrl-C / SIGTERM)
-        from torch_garl.som import load_som, save_som
-
-        rd.write_config(cfg)
-        save_som(load_som(cfg.som), rd.path / "som.pt")
-        learner = cls(cfg, rd)
-
-        def stop(steps_done, figures):
-            if steps_done >= stop_at:
-                learner._stop = True
-
-        learner.progress = stop
-        part = learner.run()
+    part = stopped_run(TTDLearner if name == "ttd" else GARLLearner, cfg, tmp_path / "cut", stop_at)
     assert part["stopped"] and part["steps"] < steps
     rest = resume(tmp_path / "cut")
     keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731

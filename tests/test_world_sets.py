@@ -12,7 +12,6 @@ from torch_garl.build import make_env
 from torch_garl.collect import collect_sonar
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.learners import GARLLearner, TTDLearner
-from torch_garl.runs import RunDir
 from torch_garl.sim.world import WORLD_GAP, load_world, world_label, world_path
 from torch_garl.train import resume, train
 
@@ -142,28 +141,14 @@ def test_a_failure_ends_the_clean_run_in_every_room():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, steps, stop_at", [("ttd", 1500, 700), ("ga_rl", 5000, 3000)])
-def test_a_multi_world_run_visits_every_room_and_resumes_exactly(tmp_path, name, steps, stop_at):
+def test_a_multi_world_run_visits_every_room_and_resumes_exactly(tmp_path, name, steps, stop_at, stopped_run):
     cfg = load_config(RunConfig, name, [f"convergence.max_steps={steps}", "logging.log_every=200",
                                         "logging.checkpoint_every=100000", "env.world=[training, corridor]",
                                         "env.room_steps=150", "convergence.every_world=500"])
     full = train(cfg, tmp_path / "full")
-    cls = TTDLearner if name == "ttd" else GARLLearner
-    rd = RunDir(tmp_path / "cut")
-    with rd:
-        from torch_garl.som import load_som, save_som
-
-        rd.write_config(cfg)
-        save_som(load_som(cfg.som), rd.path / "som.pt")
-        learner = cls(cfg, rd)
-        rooms = set()
-
-        def stop(steps_done, figures):
-            rooms.update(learner.env.base_env.room().tolist())
-            if steps_done >= stop_at:
-                learner._stop = True
-
-        learner.progress = stop
-        part = learner.run()
+    rooms = set()
+    part = stopped_run(TTDLearner if name == "ttd" else GARLLearner, cfg, tmp_path / "cut", stop_at,
+                       watch=lambda learner: rooms.update(learner.env.base_env.room().tolist()))
     assert part["stopped"] and rooms == {0, 1}  # 150 steps a room: the robot has been in both
     rest = resume(tmp_path / "cut")
     keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731

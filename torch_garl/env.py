@@ -375,11 +375,10 @@ class Nomad200Env(EnvBase):
         limit = self.config.max_episode_steps
         truncated = (self._episode_steps >= limit) & ~failure if limit > 0 else np.zeros(self.n_robots, bool)
         if self.world.n_parts > 1:
+            self._step_room[:] = self.world.part_of(out.poses[:, :2])
             np.add(self._room_steps, 1, out=self._room_steps)
             if self.config.room_steps > 0:
                 truncated |= (self._room_steps >= self.config.room_steps) & ~failure
-        if self.world.n_parts > 1:
-            self._step_room[:] = self.world.part_of(out.poses[:, :2])
         obs = self._observation(out.sonar, out.poses, out.bumper, failure, restart, d_right, d_front)
         B = self._flag_shape
         terminated = obs["failure"].clone()
