@@ -48,3 +48,17 @@ def stopped_run():
             return learner.run()
 
     return run
+
+
+@pytest.fixture
+def same_run():
+    """``check(summary_a, summary_b, dir_a, dir_b)``: two runs of a tabular learner ended alike: the same
+    summary (wall time aside) and the same final Q-table."""
+
+    def check(a: dict, b: dict, dir_a, dir_b) -> None:
+        keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
+        assert keep(a) == keep(b)
+        q = [torch.load(d / "policy.pt", weights_only=True)["tensors"]["q"] for d in (dir_a, dir_b)]
+        assert torch.equal(*q)
+
+    return check

@@ -48,17 +48,13 @@ def test_one_seed_gives_identical_runs(tmp_path, name, steps):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, steps, stop_at", [("ttd", 1500, 700), ("ga_rl", 2500, 1200)])
-def test_a_resumed_run_ends_as_an_uninterrupted_one(tmp_path, name, steps, stop_at, stopped_run):
+def test_a_resumed_run_ends_as_an_uninterrupted_one(tmp_path, name, steps, stop_at, stopped_run, same_run):
     cfg = cfg_for(name, steps)
     full = train(cfg, tmp_path / "full")
     part = stopped_run(TTDLearner if name == "ttd" else GARLLearner, cfg, tmp_path / "cut", stop_at)
     assert part["stopped"] and part["steps"] < steps
     rest = resume(tmp_path / "cut")
-    keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
-    assert keep(rest) == keep(full)
-    q1 = torch.load(tmp_path / "full" / "policy.pt", weights_only=True)["tensors"]["q"]
-    q2 = torch.load(tmp_path / "cut" / "policy.pt", weights_only=True)["tensors"]["q"]
-    assert torch.equal(q1, q2)
+    same_run(rest, full, tmp_path / "cut", tmp_path / "full")
     assert metric_rows(tmp_path / "full") == metric_rows(tmp_path / "cut")
     v1, v2 = read_visits(tmp_path / "full"), read_visits(tmp_path / "cut")  # the training visit record too
     assert torch.equal(v1["visits"], v2["visits"]) and int(v2["visits"].sum()) == steps

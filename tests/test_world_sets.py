@@ -141,7 +141,8 @@ def test_a_failure_ends_the_clean_run_in_every_room():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, steps, stop_at", [("ttd", 1500, 700), ("ga_rl", 5000, 3000)])
-def test_a_multi_world_run_visits_every_room_and_resumes_exactly(tmp_path, name, steps, stop_at, stopped_run):
+def test_a_multi_world_run_visits_every_room_and_resumes_exactly(tmp_path, name, steps, stop_at, stopped_run,
+                                                                same_run):
     cfg = load_config(RunConfig, name, [f"convergence.max_steps={steps}", "logging.log_every=200",
                                         "logging.checkpoint_every=100000", "env.world=[training, corridor]",
                                         "env.room_steps=150", "convergence.every_world=500"])
@@ -151,8 +152,4 @@ def test_a_multi_world_run_visits_every_room_and_resumes_exactly(tmp_path, name,
                        watch=lambda learner: rooms.update(learner.env.base_env.room().tolist()))
     assert part["stopped"] and rooms == {0, 1}  # 150 steps a room: the robot has been in both
     rest = resume(tmp_path / "cut")
-    keep = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s")}  # noqa: E731
-    assert keep(rest) == keep(full)
-    q1 = torch.load(tmp_path / "full" / "policy.pt", weights_only=True)["tensors"]["q"]
-    q2 = torch.load(tmp_path / "cut" / "policy.pt", weights_only=True)["tensors"]["q"]
-    assert torch.equal(q1, q2)
+    same_run(rest, full, tmp_path / "cut", tmp_path / "full")
