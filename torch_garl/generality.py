@@ -114,6 +114,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
         raise ConfigError(f"experiment generality: the training and the test rooms need different seeds, "
                           f"found {train_seed} for both")
     out = Path(out)
+    t0 = time.perf_counter()
     train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile)
     suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile)
     som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}.pt", profile)
@@ -126,7 +127,6 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
                 jobs.append((learner, seed, path, [f"env.profile={profile}", *overrides, *regime_overrides[regime]]))
                 where[path] = regime
     check_jobs(jobs)
-    t0 = time.perf_counter()
     results = run_jobs(jobs, evaluate=True, workers=workers, progress=progress)
     order = {j[2]: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[r["run"]])
@@ -198,7 +198,7 @@ def _write_report(out: Path, results: list[dict], reference: dict, info: dict) -
     seeds = info["seeds"]
     text = ("# Generality: learning time against failures in rooms never met in training\n\n"
             f"{len(results)} runs ({made} made now), seeds {seeds[0]}-{seeds[-1]}, {info['profile']} sonar in "
-            f"training and tests; wall {info['wall_s'] / 60:.1f} min. Generated set: {info['train_rooms']} rooms of "
+            f"training and tests; wall {info['wall_s'] / 60:.1f} min (rooms, SOM, runs and tests). Generated set: {info['train_rooms']} rooms of "
             f"seed {info['train_seed']}, with {', '.join(SET_OVERRIDES)} and a SOM trained in them; held-out suite: "
             f"{info['test_rooms']} rooms of seed {info['test_seed']}. Learning time: simulated minutes, mean over "
             "converged runs; failures: the final greedy policy, 10 simulated minutes from every start pose "
