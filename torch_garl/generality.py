@@ -198,8 +198,8 @@ def _write_report(out: Path, results: list[dict], reference: dict, info: dict) -
     seeds = info["seeds"]
     text = ("# Generality: learning time against failures in rooms never met in training\n\n"
             f"{len(results)} runs ({made} made now), seeds {seeds[0]}-{seeds[-1]}, {info['profile']} sonar in "
-            f"training and tests; wall {info['wall_s'] / 60:.1f} min (rooms, SOM, runs and tests). Generated set: {info['train_rooms']} rooms of "
-            f"seed {info['train_seed']}, with {', '.join(SET_OVERRIDES)} and a SOM trained in them; held-out suite: "
+            f"training and tests; wall {info['wall_s'] / 60:.1f} min (rooms, SOM, runs and tests). Generated set: "
+            f"{info['train_rooms']} rooms of seed {info['train_seed']}, with {', '.join(SET_OVERRIDES)} and a SOM trained in them; held-out suite: "
             f"{info['test_rooms']} rooms of seed {info['test_seed']}. Learning time: simulated minutes, mean over "
             "converged runs; failures: the final greedy policy, 10 simulated minutes from every start pose "
             "(protocol §7), means over runs.\n\n" + markdown(rows, reference) +
