@@ -548,13 +548,13 @@ def cmd_generality(args) -> int:
     learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
     seeds = args.seeds or (1 if args.quick else 3)
     first = FIRST_SEED if args.first_seed is None else args.first_seed
-    overrides = list(args.overrides)
+    overrides, train_rooms, test_rooms = list(args.overrides), args.train_rooms, args.test_rooms
     if args.quick:  # a smoke run: small budgets and suites
         overrides = ["convergence.max_steps=3000", "dqn.warmup=200", *overrides]
-        args.train_rooms, args.test_rooms = min(args.train_rooms, 2), min(args.test_rooms, 2)
+        train_rooms, test_rooms = min(train_rooms, 2), min(test_rooms, 2)
     print(f"generality: {len(REGIMES)} regimes x {len(learners)} learners x {seeds} seeds "
           f"(seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
-    path = run_generality(out, seeds=seeds, learners=learners, train_rooms=args.train_rooms, test_rooms=args.test_rooms,
+    path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                           profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
                           progress=_report_run)
     print(path.read_text().split("\n\nPer run:")[0])

@@ -461,23 +461,18 @@ def load_world(name_or_path, robot_radius: float = ROBOT_RADIUS) -> World:
     order or by file name)."""
     if isinstance(name_or_path, World):
         return name_or_path
-    if isinstance(name_or_path, (list, tuple)):
-        if not name_or_path:
+    folder = not isinstance(name_or_path, (list, tuple)) and Path(name_or_path).is_dir()
+    if folder or isinstance(name_or_path, (list, tuple)):
+        specs = world_files(name_or_path) if folder else list(name_or_path)
+        if not specs:
             raise WorldError("a world set needs at least one world, found []")
-        if len(name_or_path) == 1:
-            return load_world(name_or_path[0], robot_radius)
-        worlds = [load_world(w, robot_radius) for w in name_or_path]
-        key = ("set", tuple(id(w) for w in worlds))
+        worlds = [load_world(w, robot_radius) for w in specs]
+        if len(worlds) == 1:
+            return worlds[0]
+        name = Path(name_or_path).resolve().name if folder else None
+        key = ("set", name, tuple(id(w) for w in worlds))  # its rooms are cached, so their ids stay theirs
         if key not in _CACHE:
-            _CACHE[key] = compose_worlds(worlds)
-        return _CACHE[key]
-    if Path(name_or_path).is_dir():
-        files = world_files(name_or_path)
-        worlds = [load_world(f, robot_radius) for f in files]
-        key = ("folder", str(Path(name_or_path).resolve()), tuple(id(w) for w in worlds))
-        if key not in _CACHE:
-            _CACHE[key] = worlds[0] if len(worlds) == 1 else compose_worlds(
-                worlds, name=Path(name_or_path).resolve().name, source=str(name_or_path))
+            _CACHE[key] = compose_worlds(worlds, name=name, source=str(name_or_path) if folder else None)
         return _CACHE[key]
     path = world_path(name_or_path)
     key = (str(path.resolve()), path.stat().st_mtime, robot_radius)
