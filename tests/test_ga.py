@@ -152,3 +152,26 @@ def test_elite_chromosomes_are_the_fittest_carried_over_unchanged_after_the_gree
     assert nxt.shape == (10, S)
     with pytest.raises(ConfigError, match="elite"):
         ga.GAConfig(population=10, n_greedy=1, elite=7, n_random=3)
+
+
+def test_rank_bred_runs_the_same_bred_chromosomes_fittest_parents_first():
+    S, A = 12, 5
+    q = -torch.rand(S, A, generator=torch.Generator().manual_seed(0))
+    parents = torch.randint(A, (10, S), generator=torch.Generator().manual_seed(1))
+    fitness = torch.tensor([3.0, 9.0, 1.0, 9.0, 0.0, 7.0, 2.0, 2.0, 5.0, 4.0])
+    cfg = ga.GAConfig(population=10, n_greedy=1, n_random=3)
+    ranked_cfg = ga.GAConfig(population=10, n_greedy=1, n_random=3, rank_bred=True)
+    plain = ga.new_population(q, parents, fitness, cfg, torch.Generator().manual_seed(2))
+    ranked = ga.new_population(q, parents, fitness, ranked_cfg, torch.Generator().manual_seed(2))
+    bred = slice(1, 1 + cfg.n_bred)
+    assert torch.equal(ranked[0], plain[0]) and torch.equal(ranked[bred.stop:], plain[bred.stop:])
+    # the same bred chromosomes, in another order
+    assert sorted(map(tuple, ranked[bred].tolist())) == sorted(map(tuple, plain[bred].tolist()))
+    # ... that of their parents' summed fitness, fittest first (the same draws give the same parents)
+    g = torch.Generator().manual_seed(2)
+    ga.random_chromosomes(cfg.n_random, S, A, g)
+    idx = ga.select_parents(fitness, 2 * ((cfg.n_bred + 1) // 2), g, cfg.fitness_eps).reshape(-1, 2)
+    promise = fitness[idx].sum(-1).repeat_interleave(2)[:cfg.n_bred]
+    order = torch.sort(promise, descending=True, stable=True).indices
+    assert torch.equal(ranked[bred], plain[bred][order])
+    assert not torch.equal(order, torch.arange(cfg.n_bred))  # the test would see a change of order

@@ -65,6 +65,7 @@ FACTORS: dict[str, tuple[tuple[str, ...], list[tuple[str, list[str]]]]] = {
     "ga.n_random": (GA, [(str(n), [f"ga.n_random={n}"]) for n in (2, 10)]),
     "ga.confirm": (GA, [("true", ["ga.confirm=true"])]),
     "ga.passes": (GA, [("2", ["ga.passes=2"])]),
+    "ga.rank_bred": (GA, [("true", ["ga.rank_bred=true"])]),
     "ga.elite": (GA, [(str(n), [f"ga.elite={n}"]) for n in (1, 3)]),
     "env.profile": (BOTH, [("ideal", ["env.profile=ideal"])]),
     "env.failure_k": (BOTH, [(str(k), [f"env.failure_k={k}"]) for k in (2, 5)]),

@@ -51,6 +51,9 @@ class GAConfig:
     open_steps: int = 40  # learnt states (ICINCO papers): when the greedy policy moved M > K steps before the
     # local problem, only the states of its last K = open_steps moves stay open to the GA; the states of the
     # first M - K keep their greedy action in every chromosome (0: every state open; 40 measured: docs/evidence.md)
+    rank_bred: bool = False  # ours: the bred chromosomes run fittest parents first (the sum of their parents'
+    # fitness; ties keep the breeding order), so that one robot, which stops at the first solution, tries the
+    # likeliest solutions first
     confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
     # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
@@ -188,10 +191,10 @@ def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: to
     """The next population [P, S], in evaluation order: ``n_greedy`` greedy chromosomes, then the
     ``elite`` fittest of ``population`` unchanged (ties: the earlier), then the ``n_bred`` bred from
     ``population`` by fitness-proportional selection, Q-aware crossover and Q-biased mutation, then
-    ``n_random`` random ones. With no previous population (the first), the elite and bred ones are
-    random too. At ``learnt`` states [S] bool every chromosome, bred or random, keeps
-    the greedy action (the random draws are made all the same, so the rest of the population does
-    not depend on ``learnt``)."""
+    ``n_random`` random ones (``rank_bred``: the bred ones fittest parents first). With no previous
+    population (the first), the elite and bred ones are random too. At ``learnt`` states [S] bool
+    every chromosome, bred or random, keeps the greedy action (the random draws are made all the
+    same, so the rest of the population does not depend on ``learnt``)."""
     S, A = q.shape
     greedy = greedy_chromosome(q)
     parts = [greedy[None].expand(cfg.n_greedy, S)]
@@ -209,8 +212,11 @@ def new_population(q: torch.Tensor, population: torch.Tensor | None, fitness: to
         children = []
         for i, j in idx.tolist():
             children.extend(crossover(q, population[i], population[j], generator, cfg.crossover_eps))
-        bred = torch.stack(children[:n_bred])
-        parts.append(mutate(q, bred, generator, cfg.q_ceiling))
+        bred = mutate(q, torch.stack(children[:n_bred]), generator, cfg.q_ceiling)
+        if cfg.rank_bred:  # fittest parents first; the same chromosomes either way
+            promise = fitness.double()[idx].sum(-1).repeat_interleave(2)[:n_bred]
+            bred = bred[torch.sort(promise, descending=True, stable=True).indices]
+        parts.append(bred)
     parts.append(randoms)
     pop = torch.cat(parts).long()
     if learnt is not None and bool(learnt.any()):
