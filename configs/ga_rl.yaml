@@ -22,7 +22,7 @@ ga:
   patience: 5               # give up early when the best fitness stalls this many generations
   replay: 0                 # off-line replays of each generation's best chromosome through TTD (authors' ICINCO papers; measured, off: docs/evidence.md)
   open_steps: 40            # learnt states: only the states of the greedy run's last K moves stay open to the GA (ICINCO; 0 = all open; measured: docs/evidence.md)
-  rank_bred: false          # the bred chromosomes run fittest parents first (ours)
+  rank_bred: false          # the bred chromosomes run fittest parents first (ours; measured, off: docs/evidence.md)
   confirm: false            # a second greedy try from the restart pose before a GA starts (ours)
 convergence:
   window: 2000
