@@ -63,7 +63,8 @@ class GARLLearner(TabularLearner):
     before (stage c, with the Q-values of now), the first of all is random. Options from the
     authors' ICINCO papers (protocol §5): ``ga.replay`` off-line replays of each generation's best
     chromosome through TTD; ``ga.open_steps`` learnt states that keep their greedy action; and ours,
-    ``ga.confirm``, a second greedy try before a GA starts.
+    ``ga.confirm``, a second greedy try before a GA starts, ``ga.passes``, ``ga.elite`` and
+    ``ga.rank_bred`` (see :class:`~torch_garl.ga.GAConfig`).
     """
 
     name = "ga_rl"
