@@ -320,3 +320,80 @@ def test_the_online_window_is_part_of_the_state_dict():
     long = {k: torch.zeros(m, dtype=v.dtype) for k, v in state["_extra_state"].items()}
     with pytest.raises(ValueError, match="at most 4"):
         TTDLoss(S, A, m=m).load_state_dict({"q": state["q"], "_extra_state": long})
+
+
+def one_robot_td(s, s_next, r, term, done, u=None):
+    """A trajectory [T] with every flag given (flags [T, 1]); ``u`` as ``next_state_value`` if given."""
+    T = len(r)
+    td = TensorDict({"state": torch.tensor(s), "action": torch.zeros(T, dtype=torch.long),
+                     ("next", "reward"): torch.tensor(r, dtype=torch.float64)[:, None],
+                     ("next", "state"): torch.tensor(s_next), ("next", "terminated"): torch.tensor(term)[:, None],
+                     ("next", "done"): torch.tensor(done)[:, None]}, batch_size=[T])
+    if u is not None:
+        td.set("next_state_value", torch.tensor(u, dtype=torch.float64))
+    return td
+
+
+@pytest.mark.parametrize("recorded", [False, True])
+def test_a_failure_inside_a_trajectory_cuts_the_window_there(recorded):
+    """Two one-step failures in one trajectory (β = 1, λ = 1, m = 2): each window ends at its own
+    failure, z = r + γ·0 = −1 for both; run on into the next episode, the first would be
+    −1 + γ·(−1) = −1.95 (found against Cichosz's Java)."""
+    loss = TTDLoss(2, 1, beta=1, lmbda=1, gamma=0.95, m=2, end_value="zero")
+    loss.q.data.zero_()
+    loss(one_robot_td([0, 1], [1, 0], [-1.0, -1.0], [True, True], [True, True], [0.0, 0.0] if recorded else None))
+    assert loss.q.detach()[:, 0].tolist() == pytest.approx([-1.0, -1.0], abs=1e-6)
+    assert loss.window == 0
+
+
+def test_an_episode_end_inside_a_trajectory_with_recorded_u_cuts_the_window_there():
+    """Truncated (done, not failed) after step 0, then two steps and the trajectory's end; β = 1, m = 3,
+    Q = 0, u recorded as (2, 1, 3). end_value zero: u = 0 at both episode ends, so
+    z0 = −1 + γ·0 = −1, z2 = 0 + γ·0 = 0, z1 = −1 + γ(λ·z2 + (1 − λ)·1) = −1 + 0.95·0.2 = −0.81.
+    end_value bootstrap keeps u: z0 = −1 + 0.95·2 = 0.9, z2 = 0.95·3 = 2.85,
+    z1 = −1 + 0.95·(0.8·2.85 + 0.2·1) = 1.356."""
+    td = one_robot_td([0, 1, 2], [1, 2, 0], [-1.0, -1.0, 0.0], [False, False, False], [True, False, False],
+                      [2.0, 1.0, 3.0])
+    for end_value, q in (("zero", [-1.0, -0.81, 0.0]), ("bootstrap", [0.9, 1.356, 2.85])):
+        loss = TTDLoss(3, 1, beta=1, lmbda=0.8, gamma=0.95, m=3, end_value=end_value)
+        loss.q.data.zero_()
+        loss.update(td[None])
+        assert loss.q.detach()[:, 0].tolist() == pytest.approx(q, abs=1e-6), end_value
+
+
+@pytest.mark.parametrize("end_value, q", [("zero", -1.0), ("bootstrap", -1.0 + 0.95 * 5)])
+def test_carry_with_recorded_u_ends_a_truncated_episode_as_forward_does(end_value, q):
+    """One truncated step (done, not failed), r = −1, recorded u = 5, β = 1: with end_value zero
+    z = r + γ·0 = −1 whichever path takes it (the carried window used to keep u: −1 + 4.75);
+    with bootstrap z = −1 + 0.95·5 = 3.75."""
+    td = one_robot_td([0], [0], [-1.0], [False], [True], [5.0])[None]
+    for carry in (False, True):
+        loss = TTDLoss(1, 1, beta=1, lmbda=0.8, gamma=0.95, m=3, end_value=end_value)
+        loss.q.data.zero_()
+        loss.update(td.clone(), carry=carry)
+        assert loss.q.item() == pytest.approx(q, abs=1e-6) and loss.window == 0, carry
+    loss = TTDLoss(1, 1, beta=1, lmbda=0.8, gamma=0.95, m=3, end_value=end_value)
+    loss.q.data.zero_()
+    loss(td.clone())
+    assert loss.q.item() == pytest.approx(q, abs=1e-6)
+
+
+def test_a_failure_not_marked_done_ends_the_episode_on_every_path():
+    """Step 0 fails (terminated) with done left False; then two steps, the last a failure. β = 1,
+    λ = 0.8, m = 3, Q = 0. The failure ends the episode: z0 = −1 + γ·0 = −1; step 2: z2 = −1;
+    step 1 (u = max Q(s2) = 0 when met): z1 = 0 + γ(λ·z2 + (1 − λ)·0) = −0.76. Carried on past
+    the failure, step 0 would get −1 + γλ·(−0.76) = −1.5776."""
+    td = one_robot_td([0, 1, 2], [1, 2, 0], [-1.0, 0.0, -1.0], [True, False, True], [False, False, True])
+    expected = [-1.0, -0.76, -1.0]
+    paths = {"single steps": lambda loss: [loss(td[t]) for t in range(3)],
+             "batch": lambda loss: loss(td[None]),
+             "batch, recorded u": lambda loss: loss(td.clone().set("next_state_value",
+                                                                    torch.zeros(3, dtype=torch.float64))[None]),
+             "observe": lambda loss: [loss.observe(t, 0, [-1.0, 0.0, -1.0][t], (t + 1) % 3, t != 1, done=t == 2)
+                                      for t in range(3)]}
+    for name, run in paths.items():
+        loss = TTDLoss(3, 1, beta=1, lmbda=0.8, gamma=0.95, m=3)
+        loss.q.data.zero_()
+        run(loss)
+        assert loss.q.detach()[:, 0].tolist() == pytest.approx(expected, abs=1e-6), name
+        assert loss.window == 0, name

@@ -133,7 +133,7 @@ class TTDLoss(LossModule):
             action: the action taken. Defaults to ``"action"``.
             reward: the reinforcement. Defaults to ``("next", "reward")``.
             next_state: the successor state. Defaults to ``("next", "state")``.
-            terminated: the step failed (u = 0). Defaults to ``("next", "terminated")``.
+            terminated: the step failed (u = 0; the episode ends). Defaults to ``("next", "terminated")``.
             done: the episode ended after the step (the window is flushed). Defaults to ``("next", "done")``.
             next_state_value: u recorded at collection (optional). Defaults to ``"next_state_value"``.
             mask: valid steps of a padded batch (optional). Defaults to ``"mask"``.
@@ -269,9 +269,10 @@ class TTDLoss(LossModule):
 
     def observe(self, state: int, action: int, reward: float, next_state: int, terminated: bool,
                 done: bool | None = None) -> float:
-        """One step of Table 1; returns the u it stored. At ``done`` (default: ``terminated``) the
-        window is flushed with progressively shorter returns and cleared."""
-        done = terminated if done is None else done
+        """One step of Table 1; returns the u it stored. At ``done`` the window is flushed with
+        progressively shorter returns and cleared; a failure (``terminated``) always ends the episode,
+        whatever ``done`` says (as in a batch, where done is taken as ``done | terminated``)."""
+        done = terminated or bool(done)
         zero = terminated or (done and self.end_value == "zero")
         u = 0.0 if zero else float(self._q_np[next_state].max())
         self._push(state, action, reward, u)
@@ -297,10 +298,9 @@ class TTDLoss(LossModule):
         """:meth:`observe` on a single-step tensordict (batch size ())."""
         k = self.tensor_keys
         nxt_done = td.get(k.done, None)
-        terminated = bool(td.get(k.terminated))
         return self.observe(int(td.get(k.state)), int(td.get(k.action)), float(td.get(k.reward)),
-                            int(td.get(k.next_state)), terminated,
-                            terminated if nxt_done is None else bool(nxt_done))
+                            int(td.get(k.next_state)), bool(td.get(k.terminated)),
+                            nxt_done is not None and bool(nxt_done))
 
     # ------------------------------------------------------------------ batch
 
@@ -330,9 +330,10 @@ class TTDLoss(LossModule):
         Without ``next_state_value`` every step goes through :meth:`observe`, so u is taken from Q
         as it stands when the successor is met, after the updates of the steps before it (Table 1
         exactly). With ``next_state_value`` (u recorded at collection) the returns are computed at
-        once by :func:`truncated_returns` and applied by :func:`sequential_update`, except the last
-        trajectory when ``carry`` is true: it goes through the online window; there an episode may
-        end only at a trajectory's last valid step."""
+        once by :func:`truncated_returns`, each window cut at the episode ends inside the trajectory,
+        and applied by :func:`sequential_update`, except the last trajectory when ``carry`` is true:
+        it goes through the online window. Either way the given u is replaced by 0 where Table 1 puts
+        0: at a failure, and with ``end_value: zero`` at every other episode end."""
         s, a, r, term, done, mask, u_given, s_next = self._batch_inputs(td)
         T = s.shape[-1]
         s, a, r, term, done, mask, s_next = (x.reshape(-1, T) for x in (s, a, r, term, done, mask, s_next))
@@ -348,21 +349,21 @@ class TTDLoss(LossModule):
             return int(sum(lengths))
         u_given = u_given.reshape(-1, T)
         for i in rows:
-            n = lengths[i]
-            if bool((done[i, :n - 1] & ~term[i, :n - 1]).any()):
-                raise ValueError("TTD update with next_state_value: an episode ends inside trajectory "
-                                 f"{i} (done before its last valid step); split it there")
-            u = torch.where(term[i, :n], torch.zeros_like(u_given[i, :n]), u_given[i, :n])
-            if carry and i == rows[-1]:  # the robot carries on from this one: keep its window open
+            n, keep = lengths[i], carry and i == rows[-1]
+            ends = done[i, :n].clone()  # the steps after which an episode ends (failures included)
+            if not keep:  # the robot is moved on after the trajectory
+                ends[n - 1] = True
+            zero = term[i, :n] | (ends if self.end_value == "zero" else torch.zeros_like(ends))
+            u = torch.where(zero, torch.zeros_like(u_given[i, :n]), u_given[i, :n])
+            if keep:  # the robot carries on from this one: keep its window open
                 for t in range(n):
                     self._push(int(s[i, t]), int(a[i, t]), float(r[i, t]), float(u[t]))
-                    if bool(done[i, t]):
+                    if bool(ends[t]):
                         self.flush()
                 continue
-            if self.end_value == "zero" and not bool(term[i, n - 1]):
-                u = u.clone()
-                u[n - 1] = 0.0
-            z = truncated_returns(r[i, :n], u, self.gamma, self.lmbda, self.m)
+            cuts = [0, *(torch.nonzero(ends).flatten() + 1).tolist()]  # one window stream per episode
+            z = torch.cat([truncated_returns(r[i, b:e], u[b:e], self.gamma, self.lmbda, self.m)
+                           for b, e in zip(cuts, cuts[1:])])
             delta = z - self.q.data[s[i, :n], a[i, :n]].double()  # against Q before this trajectory
             self._stats[0] += float((delta * delta).sum())
             self._stats[1] += n
