@@ -97,6 +97,18 @@ def test_a_bad_seed_in_a_config_file_names_its_line_and_the_range(tmp_path, caps
     assert RunConfig(seed=2**32 - 1).seed == 2**32 - 1  # the largest seed NumPy takes
 
 
+@pytest.mark.parametrize("text", ["", "\n\n", "# every default, said nowhere\n", "~\n"])
+def test_an_empty_config_file_is_refused_in_one_line_naming_it(tmp_path, capsys, text):
+    cfg = tmp_path / "empty.yaml"
+    cfg.write_text(text)
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 2
+    one_error_line(capsys, "empty.yaml", "empty", "learner: ttd")
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="empty.yaml: the config file is empty"):
+        load_config(RunConfig, cfg)
+
+
 @pytest.mark.parametrize("command", [["drive", "--out", "d.npz"], ["collect-sonar", "--out", "c.npz"],
                                      ["som", "build-default", "--out", "s.pt"]])
 def test_a_bad_seed_option_is_one_line(tmp_path, capsys, command):

@@ -400,9 +400,15 @@ def config_path(name_or_path: str | Path) -> Path:
 
 
 def load_config(cls, path: str | Path, overrides: list[str] = ()):
-    """Read YAML file ``path`` into dataclass ``cls``, then apply ``overrides``."""
+    """Read YAML file ``path`` into dataclass ``cls``, then apply ``overrides``. An empty file (or one
+    of comments only) is refused: it would silently stand for every default."""
     resolved = config_path(path)
     doc = read_yaml(resolved, ConfigError)
+    if doc.data is None:
+        first = dataclasses.fields(cls)[0]
+        example = f"{first.name}: {getattr(cls(), first.name)}"
+        raise ConfigError(f"{resolved}: the config file is empty (no keys); expected a mapping of settings, "
+                          f"e.g. {example!r}")
     cfg = from_dict(cls, doc.data, doc)
     return apply_overrides(cfg, list(overrides)) if overrides else cfg
 
