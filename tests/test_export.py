@@ -153,6 +153,34 @@ def test_load_policy_is_at_the_top_level():
     assert torch_garl.load_policy is load_policy and "load_policy" in torch_garl.__all__
 
 
+def test_export_refuses_a_suffix_that_names_no_policy_format(run, tmp_path, capsys):
+    for name, extra in (("p.txt", []), ("p", []), ("p.bin", ["--format", "pt"])):
+        out = tmp_path / name
+        assert main(["export", "--run", str(run), "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and str(out) in err and "unknown suffix" in err and "*.pt" in err, err
+        assert not out.exists()
+    with pytest.raises(ExportError, match=r"p\.txt: unknown suffix '\.txt'"):
+        export_run(run, tmp_path / "p.txt")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix", [".pt", ".safetensors"])
+def test_a_truncated_policy_file_is_called_truncated(tmp_path, suffix):
+    if suffix == ".safetensors" and not HAS_SAFETENSORS:
+        pytest.skip("safetensors is not installed")
+    som = load_som("default")
+    whole = save_policy(tmp_path / f"whole{suffix}", som=som, q=torch.zeros(som.n_states, 9),
+                        action_values=torch.zeros(9)).read_bytes()
+    for keep in (len(whole) // 2, len(whole) - 1):  # cut in the middle, or by its last byte only
+        cut = tmp_path / f"cut{suffix}"
+        cut.write_bytes(whole[:keep])
+        with pytest.raises(ExportError) as exc:
+            load_policy(cut)
+        text = str(exc.value)
+        assert str(cut) in text and "truncated" in text and "Errno" not in text and "OSError" not in text, text
+
+
 @needs_safetensors
 def test_the_format_follows_the_suffix_and_a_contradicting_format_is_refused(run, recorded_sonar, tmp_path, capsys):
     from safetensors.torch import load_file

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+
 __all__ = [
     "TorchGarlError",
     "WorldError",
@@ -58,8 +60,17 @@ def load_fault(exc: BaseException) -> str:
     text = str(exc)
     if "weights_only" in text or "Weights only" in text or "Unpickl" in type(exc).__name__:
         return "not a torch file of tensors and plain values: damaged, or holding pickled objects"
+    # a torch.save archive cut short: read by name, torch finds no zip directory at its end; read from
+    # an open file, it seeks before the start (EINVAL, no file name)
+    if ("PytorchStreamReader" in text and "central directory" in text) or (
+            isinstance(exc, OSError) and exc.errno == errno.EINVAL and exc.filename is None):
+        return "truncated: the file ends before its torch.save archive does"
     if "PytorchStreamReader" in text or "zip archive" in text:
-        return "not a torch.save archive, or a truncated one"
+        return "a damaged torch.save archive"
+    if type(exc).__name__ == "SafetensorError" and "not fully covered" in text:
+        return "truncated: the file ends before its safetensors data does"
+    if type(exc).__name__ == "SafetensorError" and "invalid header length" in text:
+        return "truncated or damaged: the safetensors header's length does not fit the file"
     if type(exc).__name__ == "SafetensorError":
         return f"not a valid safetensors file ({text[:120]})"
     if isinstance(exc, (KeyError, IndexError, EOFError, AttributeError, TypeError, ValueError)):

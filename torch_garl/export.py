@@ -16,7 +16,7 @@ from .build import make_advice_blocks
 from .errors import ConfigError, ExportError, RunDirError
 from .policy_file import (DQN_POLICY_FORMAT, DQN_POLICY_VERSION, POLICY_FORMAT, POLICY_TENSORS, POLICY_VERSION,
                           advice_metadata, check_dqn, check_policy, fuzzy_gains, policy_file_format, read_dqn_file,
-                          read_payload, read_policy_file, save_policy, write_policy_file)
+                          SUFFIX_FORMATS, read_payload, read_policy_file, save_policy, write_policy_file)
 from .runs import RunDir
 from .sim.nomad import DRIVE_LIMIT
 
@@ -123,7 +123,14 @@ def export_run(run: str | Path, out: str | Path, fmt: str | None = None) -> tupl
 
     A tabular run (TTD, GA + RL) gives a SOM + table policy file; a DQN run its Q-network (format
     ``torch_garl.dqn_policy``), with the advice blocks' gains and fuzzy rules where it had advice
-    actions. :func:`load_policy` reads either."""
+    actions. :func:`load_policy` reads either.
+
+    ``out`` must be named ``*.pt``, ``*.pth`` or ``*.safetensors``: any other suffix (``p.txt``, none)
+    is an :class:`ExportError`, so an export is never written under a name that hides what it is."""
+    out = Path(out)
+    if out.suffix.lower() not in SUFFIX_FORMATS:
+        raise ExportError(f"{out}: unknown suffix {out.suffix or '(none)'!r} for an exported policy; "
+                          f"name the file {' or '.join('*' + x for x in SUFFIX_FORMATS)}")
     rd = RunDir(run)
     fmt = policy_file_format(out, fmt)  # a mismatch is refused before anything is read
     if not rd.policy_file.exists():

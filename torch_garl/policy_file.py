@@ -46,7 +46,8 @@ from .version import __version__
 
 __all__ = ["save_policy", "policy_tensors", "read_payload", "read_tensor_payload", "read_policy_file", "read_dqn_file",
            "check_policy", "check_dqn", "write_policy_file", "policy_file_format", "fuzzy_gains", "advice_metadata",
-           "POLICY_FORMAT", "POLICY_VERSION", "POLICY_TENSORS", "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION"]
+           "POLICY_FORMAT", "POLICY_VERSION", "POLICY_TENSORS", "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION",
+           "SUFFIX_FORMATS"]
 
 POLICY_FORMAT = "torch_garl.policy"
 POLICY_VERSION = 1
@@ -114,7 +115,7 @@ def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.
     return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice), fmt)
 
 
-_SUFFIX_FORMATS = {".safetensors": "safetensors", ".pt": "pt", ".pth": "pt"}
+SUFFIX_FORMATS = {".safetensors": "safetensors", ".pt": "pt", ".pth": "pt"}  # the format each suffix names
 
 
 def policy_file_format(path: str | Path, fmt: str | None = None) -> str:
@@ -122,7 +123,7 @@ def policy_file_format(path: str | Path, fmt: str | None = None) -> str:
     names (``.safetensors``; ``.pt`` / ``.pth``; anything else: ``pt``). An ``fmt`` that contradicts
     the suffix (``pt`` as ``x.safetensors``, ``safetensors`` as ``x.pt``) is an :class:`ExportError`."""
     path = Path(path)
-    implied = _SUFFIX_FORMATS.get(path.suffix.lower())
+    implied = SUFFIX_FORMATS.get(path.suffix.lower())
     if fmt is None:
         return implied or "pt"
     if fmt not in ("pt", "safetensors"):
