@@ -66,10 +66,15 @@ def test_config_show_of_an_unknown_config_is_one_line_and_exit_2(capsys):
     assert len(err.splitlines()) == 1 and "shipped configs" in err
 
 
-def test_every_field_of_the_schema_has_a_comment_or_a_self_explaining_name():
-    # fields left without a comment continue the line above them (q_high after q_low, ...)
-    for cls in (RunConfig, SomConfig):
-        for key, value, default, comment in describe_config(cls()):
-            if value is None:  # a section: its docstring
-                assert comment, key
+@pytest.mark.parametrize("schema", [
+    RunConfig,
+    pytest.param(SomConfig, marks=pytest.mark.xfail(
+        strict=True, reason="7 SomConfig fields in torch_garl/som.py still lack a comment (issue 24 item 18); "
+                            "drop this mark once they have one")),
+])
+def test_every_field_of_the_schema_has_a_comment(schema):
+    """Every key `config show` prints carries a one-line comment: a section its docstring's first line,
+    a field the comment on its line (a field that only continues the one above says so: "... to")."""
+    missing = [key for key, value, default, comment in describe_config(schema()) if not comment]
+    assert not missing, f"{schema.__name__}: no comment on {', '.join(missing)}"
     assert field_comments(RunConfig)["seed"].startswith("seeds everything")

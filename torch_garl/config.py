@@ -106,7 +106,7 @@ class TTDConfig:
     gamma: float = 0.95  # discount γ
     m: int = 30  # window length
     q_low: float = -1.0  # Q starts uniform in [q_low, q_high)
-    q_high: float = 0.0
+    q_high: float = 0.0  # ... its upper end (excluded)
     end_value: Literal["bootstrap", "zero"] = "bootstrap"  # u at the last step of an episode that ends without a
     # failure: bootstrap = max Q(s', .) (ours), zero = 0 (Cichosz's code)
 
@@ -183,7 +183,7 @@ class DQNConfig:
     train_every: int = 1  # env steps per gradient step
     target_update: float = 0.01  # soft target-network update rate (tau)
     eps_start: float = 1.0  # epsilon-greedy exploration, decayed linearly ...
-    eps_end: float = 0.05
+    eps_end: float = 0.05  # ... to this epsilon ...
     eps_steps: int = 20000  # ... over this many steps
     test_every: int = 10  # a greedy trial after every test_every-th failure (as the TTD learner)
 
