@@ -9,13 +9,16 @@ the robot before its first failure.
     python examples/dqn_sonar.py                                      # configs/dqn.yaml
     python examples/dqn_sonar.py convergence.max_steps=300 dqn.warmup=100 --out /tmp/dqn   # tiny
 
-Prints one JSON line; with ``--out`` writes ``qnet.pt`` (the actor's state dict) there.
+Prints one JSON line on stdout (TorchRL's log lines go to stderr); with ``--out`` writes ``qnet.pt``
+(the actor's state dict) there.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import sys
 import time
 from pathlib import Path
 
@@ -43,6 +46,8 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
+    for handler in logging.getLogger("torchrl").handlers:  # TorchRL logs to stdout: to stderr, stdout is the JSON
+        handler.setStream(sys.stderr)
     cfg = load_config(RunConfig, args.config, args.overrides)
     torch.manual_seed(cfg.seed)
     d = cfg.dqn

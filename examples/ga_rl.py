@@ -7,7 +7,9 @@ batched env from there, one generation per batch, until a chromosome controls th
 ``ga.solve_steps`` steps (the robot carries on from where it left it) or ``ga.max_generations`` pass
 (the robot is put back ``env.restart_back`` steps and tries again). The chromosomes that ran before
 the solver, and the solver, feed TTD in order. A simplified :class:`torch_garl.learners.GARLLearner`
-(no patience, budget or per-problem records); ``torch-garl train --config ga_rl`` runs the full one.
+(no patience or per-problem records); ``torch-garl train --config ga_rl`` runs the full one. The
+budget ``convergence.max_steps`` counts every robot-step, the GA's included, and is met exactly: a
+generation it ends inside is cut after the last step that fits, as one robot would have stopped.
 
     python examples/ga_rl.py                                          # configs/ga_rl.yaml
     python examples/ga_rl.py convergence.max_steps=300 --out /tmp/garl   # a tiny budget
@@ -75,10 +77,16 @@ def main(argv=None):
             generations += 1
             hit = gen["solved"].nonzero()
             ran = int(hit[0]) + 1 if len(hit) else g.population  # one robot stops at the first solver
-            loss(gen["trajectory"][:ran])  # in order; the solver's window stays open (its last step is not done)
-            steps += int(gen["executed"][:ran].sum())
+            # ... and at the budget: it runs the chromosomes one after another, so keep the steps that fit
+            executed = gen["executed"][:ran]
+            left = cfg.convergence.max_steps - steps - (executed.cumsum(0) - executed)  # budget left at each
+            kept = left.clamp(min=0).minimum(executed)
+            traj = gen["trajectory"][:ran]
+            traj.set("mask", traj.get("mask") & (torch.arange(traj.shape[1]) < kept[:, None]))
+            loss(traj)  # in order; the solver's window stays open (its last step is not done)
+            steps += int(kept.sum())
             fitness = gen["fitness"]
-            if len(hit):
+            if len(hit) and int(kept[-1]) == int(executed[-1]):  # the solver ran in full
                 winner = {k: v[ran - 1:ran] for k, v in ga_env.base_env.snapshot().items()}
                 break
             if steps >= cfg.convergence.max_steps:

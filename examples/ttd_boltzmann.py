@@ -1,9 +1,10 @@
 """TTD(λ, m) with Boltzmann exploration through a stock TorchRL ``Collector`` (paper §5.1).
 
 The Boltzmann policy over the Q-table drives one robot; the collector hands over batches of frames
-(failures and restarts inside them); ``TTDLoss.update`` applies Table 1 to each batch in order, its
-window carried from one batch to the next, so the learning stream is the online one, with the policy
-at most one batch behind the Q-table. A greedy test run then reports how long the greedy policy
+(failures and restarts inside them); ``loss(data)`` (``TTDLoss.forward``) applies Table 1 to each
+batch in order, its window carried from one batch to the next (a batch whose last step ends no
+episode leaves it open), so the learning stream is the online one, with the policy at most one batch
+behind the Q-table. A greedy test run then reports how long the greedy policy
 controls the robot before its first failure (no learning).
 
     python examples/ttd_boltzmann.py                                  # configs/ttd.yaml: 100k steps

@@ -1,6 +1,7 @@
 """The TorchRL scripts of examples/ run as a user runs them (a subprocess each, a tiny budget): each
 exits 0, prints its one JSON summary line and writes the file it promises."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -25,14 +26,22 @@ SCRIPTS = {
 
 
 def _run(script: str, args: list[str], out: Path) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-           "RL_LOGGING_LEVEL": "WARNING", "OMP_NUM_THREADS": "1"}
+    env = {k: v for k, v in os.environ.items() if k not in ("RL_LOGGING_LEVEL", "TORCHRL_CONSOLE_STREAM")}
+    env.update(PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1")
     res = subprocess.run([sys.executable, str(ROOT / "examples" / script), *args, "--out", str(out)],
                          capture_output=True, text=True, env=env, cwd=out.parent, timeout=600)
     assert res.returncode == 0, f"{script} exited {res.returncode}:\n{res.stderr[-3000:]}"
-    lines = [line for line in res.stdout.splitlines() if line.startswith("{")]
-    assert lines, f"{script} printed no JSON summary:\n{res.stdout[-2000:]}"
-    return json.loads(lines[-1])
+    lines = res.stdout.splitlines()  # TorchRL's INFO lines (on by default) belong on stderr
+    assert len(lines) == 1 and lines[0].startswith("{"), f"{script}: stdout is not one JSON line:\n{res.stdout[-2000:]}"
+    return json.loads(lines[0])
+
+
+def _example(script: str):
+    """The module of ``examples/<script>``, imported (its ``main`` not run)."""
+    spec = importlib.util.spec_from_file_location(f"example_{Path(script).stem}", ROOT / "examples" / script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_each_script_is_short_and_in_the_readme():
@@ -60,4 +69,13 @@ def test_the_script_runs_on_a_tiny_budget(script, tmp_path):
     else:
         assert any(k.endswith("weight") for k in saved)
     if script == "ga_rl.py":  # the greedy policy failed at least once: a GA ran, and its steps count
-        assert summary["local_problems"] >= 1 and summary["generations"] >= 1 and summary["steps"] >= STEPS
+        assert summary["local_problems"] >= 1 and summary["generations"] >= 1 and summary["steps"] == STEPS
+
+
+@pytest.mark.parametrize("budget", [300, 1000])
+def test_ga_rl_meets_its_step_budget_exactly(budget, capsys):
+    """convergence.max_steps counts every robot-step, the GA's included: a generation the budget ends
+    inside is cut there (at 300 the first generation used to run on to 349 steps)."""
+    summary = _example("ga_rl.py").main([f"convergence.max_steps={budget}"])
+    assert summary["steps"] == budget and summary["generations"] >= 1 and not summary["converged"]
+    assert capsys.readouterr().out.strip() == json.dumps(summary)
