@@ -68,9 +68,7 @@ def test_config_show_of_an_unknown_config_is_one_line_and_exit_2(capsys):
 
 @pytest.mark.parametrize("schema", [
     RunConfig,
-    pytest.param(SomConfig, marks=pytest.mark.xfail(
-        strict=True, reason="7 SomConfig fields in torch_garl/som.py still lack a comment (issue 24 item 18); "
-                            "drop this mark once they have one")),
+    SomConfig,
 ])
 def test_every_field_of_the_schema_has_a_comment(schema):
     """Every key `config show` prints carries a one-line comment: a section its docstring's first line,

@@ -26,7 +26,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
                    "worldgen"]),
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn",
                   "learners", "baselines"]),
-    ("using runs", ["train", "export", "evaluate"]),
+    ("using runs", ["train", "export", "evaluate", "capacity"]),
     ("experiments", ["experiments", "factors", "paper", "generality"]),
     ("surface", ["torch_garl", "cli"]),
 ]

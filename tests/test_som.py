@@ -135,3 +135,88 @@ def test_default_som_sees_many_states_along_a_scripted_wall_following_run():
     policy = ControllerPolicy(WallFollower(), env.action_values)
     td = env.rollout(2500, policy, break_when_any_done=False)
     assert td["next", "state"].unique().numel() >= 100
+
+
+# ------------------------------------------------------------------ mapper options (issue 22): each a torch module
+
+FEATURE_NAMES = ["right_distance", "right_direction", "front_distance"]
+MAPPER_OPTIONS = {
+    "paper, 880 states": dict(layer2_rows=40, layer2_cols=22),
+    "features, one layer": dict(layers=1, features=FEATURE_NAMES, front_sonars=[], right_sonars=[]),
+    "raw sonar, one layer": dict(layers=1),
+    "raw sonar and features, two layers": dict(features=FEATURE_NAMES),
+    "right group 9-13, clip 3 m": dict(right_sonars=[9, 10, 11, 12, 13], clip_max=3.0),
+}
+
+
+@pytest.mark.parametrize("option", MAPPER_OPTIONS, ids=list(MAPPER_OPTIONS))
+def test_each_mapper_option_is_a_seeded_torch_module_that_saves_and_loads(option, tmp_path):
+    cfg = SomConfig(epochs=2, seed=4, **{"layer2_rows": 10, "layer2_cols": 11, **MAPPER_OPTIONS[option]})
+    som = TwoLayerSOM(cfg).fit(fake_sonar())
+    assert isinstance(som, torch.nn.Module) and som.n_states == cfg.layer2_rows * cfg.layer2_cols
+    s = fake_sonar(400, seed=1)
+    states = som(s)
+    assert states.dtype == torch.long and states.shape == (400,) and 0 <= states.min() and states.max() < som.n_states
+    assert torch.equal(states, som.state_direct(s)) and som(s.reshape(4, 100, 16)).shape == (4, 100)
+    assert len(som.maps) == (1 if cfg.layers == 1 else len(cfg.groups) + 1)
+    twin = TwoLayerSOM(cfg).fit(fake_sonar())  # one seed, one mapper
+    assert all(torch.equal(x, y) for x, y in zip(som.state_dict().values(), twin.state_dict().values()))
+    again = load_som(save_som(som, tmp_path / "m.pt"))
+    assert again.config == cfg and torch.equal(again(s), states)
+    assert som.is_paper_layout == (option.startswith("paper") or option.startswith("right"))
+
+
+def test_the_paper_config_draws_as_before_and_a_third_map_comes_after_right():
+    paper, featured = TwoLayerSOM(SomConfig(seed=2)), TwoLayerSOM(SomConfig(seed=2, features=FEATURE_NAMES))
+    assert torch.equal(paper.front.weight, featured.front.weight) and torch.equal(paper.right.weight, featured.right.weight)
+    assert featured.feature_map.dim == 3 and featured.layer2.dim == 6 and featured.table.numel() == 64 ** 3
+    assert paper.feature_map is None and paper.layer2.dim == 4 and paper.is_paper_layout
+
+
+def test_derived_features_read_the_nearest_echo_on_the_right_and_the_wall_ahead():
+    from torch_garl.som import derived_features
+
+    sonar = torch.full((1, 16), 6.5)
+    sonar[0, 12] = 0.5  # a wall at 0.5 m straight to the right (-90 deg), nothing ahead
+    f = derived_features(sonar, FEATURE_NAMES, (0.15, 2.0))[0]
+    assert f[0] == pytest.approx((0.5 - 0.15) / 1.85, abs=1e-5)  # right_distance: the reading itself
+    assert f[1] == pytest.approx(90.0 / 202.5, abs=1e-3)  # right_direction: -90 deg on [-180, 22.5]
+    assert f[2] == 1.0  # front_distance: clipped at 2 m
+    sonar[0, 0] = 0.3  # a wall ahead, nearer than the one on the right
+    g = derived_features(sonar, FEATURE_NAMES, (0.15, 2.0))[0]
+    assert g[1] > f[1] and g[2] == pytest.approx((0.3 - 0.15) / 1.85, abs=1e-5)
+
+
+@pytest.mark.parametrize("bad, message", [
+    (dict(features=["left_distance"]), "som.features"),
+    (dict(layers=3), "som.layers"),
+    (dict(front_sonars=[], right_sonars=[]), "no inputs"),
+    (dict(right_sonars=[10, 10]), "twice"),
+])
+def test_bad_mapper_options_are_config_errors(bad, message):
+    from torch_garl import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        SomConfig(**bad)
+
+
+@pytest.mark.parametrize("option", ["features, one layer", "raw sonar and features, two layers"])
+def test_env_with_a_general_mapper_passes_check_env_specs(option):
+    som = TwoLayerSOM(SomConfig(epochs=1, **MAPPER_OPTIONS[option])).fit(fake_sonar())
+    env = make_env("corridor", batch_size=(3,), som=som)
+    check_env_specs(env)
+    td = env.rollout(20, break_when_any_done=False)
+    assert env.observation_spec["state"].n == 220 and td["next", "state"].max() < 220
+
+
+def test_a_policy_over_a_general_mapper_exports_and_loads_as_the_table_drives(tmp_path):
+    from torch_garl.export import ExportedMapperPolicy, load_policy
+    from torch_garl.policy_file import save_policy
+
+    som = TwoLayerSOM(SomConfig(epochs=1, **MAPPER_OPTIONS["features, one layer"])).fit(fake_sonar())
+    q = -torch.rand(220, 9, generator=torch.Generator().manual_seed(0))
+    values = torch.deg2rad(torch.arange(-40.0, 41.0, 10.0))
+    policy = load_policy(save_policy(tmp_path / "p.pt", som=som, q=q, action_values=values))
+    assert isinstance(policy, ExportedMapperPolicy)
+    s = fake_sonar(200, seed=5)
+    assert torch.equal(policy(s), values[q.argmax(-1)[som(s)]])

@@ -234,12 +234,12 @@ def cmd_som_train(args) -> int:
 
 
 def _print_eval(figures: dict) -> None:
+    keys = [m for m in ("front", "right", "features", "layer2") if f"{m}_qe" in figures]
+    maps = [m.replace("layer2", "layer 2") for m in keys]
     rows = [
         ("samples", f"{figures['samples']:.0f}"),
-        ("quantisation error (front / right / layer 2)",
-         f"{figures['front_qe']:.4f} / {figures['right_qe']:.4f} / {figures['layer2_qe']:.4f}"),
-        ("topographic error (front / right / layer 2)",
-         f"{figures['front_te']:.4f} / {figures['right_te']:.4f} / {figures['layer2_te']:.4f}"),
+        (f"quantisation error ({' / '.join(maps)})", " / ".join(f"{figures[f'{m}_qe']:.4f}" for m in keys)),
+        (f"topographic error ({' / '.join(maps)})", " / ".join(f"{figures[f'{m}_te']:.4f}" for m in keys)),
         ("states used / dead units", f"{figures['states_used']:.0f} / {figures['dead_units']:.0f}"),
         ("state-occupancy entropy", f"{figures['entropy_bits']:.3f} bits ({figures['entropy_norm']:.3f} of the maximum)"),
     ]
@@ -279,6 +279,33 @@ def cmd_som_build_default(args) -> int:
     out = args.out or default_som_path()
     som = build_default_som(out, steps=args.steps, seed=args.seed)
     print(f"default SOM ({som.n_states} states) -> {out}")
+    return 0
+
+
+def cmd_som_capacity(args) -> int:
+    from tqdm import tqdm
+
+    from .capacity import capacity, capacity_table, expand_worlds, write_capacity
+    from .config import check_seed
+    from .som import load_som
+
+    check_seed(args.seed, "--seed")
+    _check_minutes("--minutes", args.minutes)
+    if args.profile not in SONAR_PROFILES:
+        raise ConfigError(f"--profile: expected one of {', '.join(SONAR_PROFILES)}, found {args.profile!r}")
+    som = load_som(args.som)
+    data, worlds = expand_worlds(args.data_worlds, "--data-worlds"), expand_worlds(args.worlds, "--worlds")
+    with tqdm(total=len(data) + len(worlds), unit="world", desc="capacity", dynamic_ncols=True, file=sys.stderr) as bar:
+        def step(message: str) -> None:
+            bar.set_postfix_str(message, refresh=False)
+            bar.update()
+
+        report = capacity(som, worlds, data, profile=args.profile, minutes=args.minutes, steps=args.steps,
+                          seed=args.seed, progress=step)
+    print(capacity_table(report, args.som), end="")
+    if args.out:
+        paths = write_capacity(report, args.out, args.som)
+        print(f"-> {paths['table']}, {paths['json']}")
     return 0
 
 
@@ -798,6 +825,23 @@ def build_parser() -> argparse.ArgumentParser:
     data_args(p, required=False)
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_som_plot)
+
+    p = som_sub.add_parser("capacity", help="the mapper's ceiling without a learner: the proof's controller cloned "
+                           "onto its states, tested beside the controller",
+                           description="Clone the proof's controller (nearest-echo wall follower) onto the SOM's "
+                           "states from readings in --data-worlds (majority action per state; states without readings "
+                           "take the controller's most common action), then run protocol 7's test of that table and "
+                           "of the controller in every world of --worlds (same sonar, same noise seed).")
+    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--worlds", nargs="+", required=True, help="worlds to test in: names, files or folders of world files")
+    p.add_argument("--data-worlds", nargs="+", default=["training"],
+                   help="worlds whose readings build the clone (names, files or folders; default: training)")
+    p.add_argument("--profile", default=DEFAULT_PROFILE, help=f"sonar profile (default: {DEFAULT_PROFILE})")
+    p.add_argument("--steps", type=_positive_int, default=20000, help="readings per data world (default: 20000)")
+    p.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per start pose (default: 10)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the data and the test's sonar noise (default: 0)")
+    p.add_argument("--out", help="folder for capacity.md and capacity.json")
+    p.set_defaults(func=cmd_som_capacity)
 
     p = som_sub.add_parser("build-default", help="rebuild the shipped default SOM from simulator data")
     p.add_argument("--steps", type=_positive_int, default=20000,

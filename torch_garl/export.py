@@ -15,12 +15,13 @@ from .advice import AdviceBlock, FuzzyController, load_advice_block, parse_fuzzy
 from .build import make_advice_blocks
 from .errors import ConfigError, ExportError, RunDirError
 from .policy_file import (DQN_POLICY_FORMAT, DQN_POLICY_VERSION, POLICY_FORMAT, POLICY_TENSORS, POLICY_VERSION,
-                          advice_metadata, check_dqn, check_policy, fuzzy_gains, policy_file_format, read_dqn_file,
+                          advice_metadata, check_dqn, check_policy, fuzzy_gains, policy_file_format, policy_mapper,
+                          read_dqn_file,
                           SUFFIX_FORMATS, read_payload, read_policy_file, save_policy, write_policy_file)
 from .runs import RunDir
 from .sim.nomad import DRIVE_LIMIT
 
-__all__ = ["load_policy", "export_run", "ExportedPolicy", "ExportedDQNPolicy",
+__all__ = ["load_policy", "export_run", "ExportedPolicy", "ExportedMapperPolicy", "ExportedDQNPolicy",
            # re-exported from torch_garl.policy_file, where they live:
            "save_policy", "read_policy_file", "read_dqn_file", "write_policy_file", "policy_file_format",
            "POLICY_FORMAT", "POLICY_VERSION", "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION"]
@@ -69,6 +70,37 @@ class ExportedPolicy(nn.Module):
         omega = self.state_omega[state]
         if len(self.advice) == 0:
             return omega
+        a = self.greedy[state]
+        j = 0
+        for block in self.advice:
+            omega = torch.where(a == self.n_base + j, block(sonar).to(omega.dtype), omega)
+            j += 1
+        return omega
+
+
+class ExportedMapperPolicy(nn.Module):
+    """sonar [*, 16] (m) -> angular velocity [*] (rad/s) of a policy whose state mapper is stored whole
+    (features, one layer or three maps: ``som_config`` in the metadata): the mapper's state, the
+    greedy action, its velocity (or its advice block's). Tensor code, as :class:`ExportedPolicy`."""
+
+    def __init__(self, mapper: nn.Module, tensors: dict[str, torch.Tensor], advice: nn.ModuleList | None = None):
+        super().__init__()
+        self.mapper = mapper
+        for k in ("greedy", "q", "action_values", "advice_alpha"):
+            self.register_buffer(k, tensors[k].clone())
+        self.n_base = int(tensors["action_values"].shape[0])
+        self.advice = advice if advice is not None else nn.ModuleList()
+        self.register_buffer("state_omega", self.action_values[self.greedy.clamp(max=self.n_base - 1)])
+
+    def state(self, sonar: torch.Tensor) -> torch.Tensor:
+        return self.mapper(sonar)
+
+    def action(self, sonar: torch.Tensor) -> torch.Tensor:
+        return self.greedy[self.state(sonar)]
+
+    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+        state = self.state(sonar)
+        omega = self.state_omega[state]
         a = self.greedy[state]
         j = 0
         for block in self.advice:
@@ -183,7 +215,7 @@ class _Clamped(nn.Module):
         return self.block(sonar).clamp(-self.limit, self.limit)
 
 
-def load_policy(path: str | Path) -> ExportedPolicy | ExportedDQNPolicy:
+def load_policy(path: str | Path) -> ExportedPolicy | ExportedMapperPolicy | ExportedDQNPolicy:
     """The policy in ``path`` as an ``nn.Module``: sonar [*, 16] (m) -> angular velocity [*] (rad/s).
 
     ``path`` is an exported file (``torch-garl export``, ``pt`` or safetensors, told apart by
@@ -203,6 +235,9 @@ def load_policy(path: str | Path) -> ExportedPolicy | ExportedDQNPolicy:
     limit = float(tensors["action_values"].abs().max())  # the drive limit: the env clamps advice to it
     if fmt == DQN_POLICY_FORMAT:
         policy = ExportedDQNPolicy(tensors, len(meta["hidden"]) + 1, _advice_blocks(path, tensors["advice_alpha"], meta, limit))
+    elif meta.get("som_config") is not None:
+        policy = ExportedMapperPolicy(policy_mapper(path, tensors, meta), tensors,
+                                      _advice_blocks(path, tensors["advice_alpha"], meta, limit))
     else:
         policy = ExportedPolicy(tensors, _advice_blocks(path, tensors["advice_alpha"], meta, limit))
     policy.metadata = meta

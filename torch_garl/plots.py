@@ -33,12 +33,12 @@ def plot_som(som, out: str | Path, sonar: torch.Tensor | None = None) -> Path:
     """Each layer's U-matrix (top row) and hit map (bottom row): hits on ``sonar`` [N, 16] when
     given, else the training hits stored in the SOM."""
     plt = pyplot()
-    layers = [("front (layer 1)", som.front), ("right (layer 1)", som.right), ("states (layer 2)", som.layer2)]
+    layers = som.maps  # [(name, KohonenMap)], layer 1 first, the state map last
     hits = {}
     if sonar is not None:
-        f, r = som.layer1(sonar)
-        hits = {"front (layer 1)": f, "right (layer 1)": r, "states (layer 2)": som(sonar)}
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+        hits = {name: units for (name, _), units in zip(layers, som.layer1(sonar))}
+        hits[layers[-1][0]] = som(sonar)
+    fig, axes = plt.subplots(2, len(layers), figsize=(4.4 * len(layers), 7.5), squeeze=False)
     for col, (name, m) in enumerate(layers):
         im = axes[0, col].imshow(m.u_matrix().numpy(), cmap="viridis")
         axes[0, col].set_title(f"{name}: U-matrix ({m.rows}x{m.cols})")

@@ -51,16 +51,20 @@ class ControllerPolicy(TensorDictModuleBase):
     With ``perturb`` > 0, each robot starts, with that probability at each step, a burst of
     ``burst`` = (shortest, longest) steps of one random action (used to spread sonar datasets around
     the controller's path: the robot leaves its line and comes back). ``burst=(1, 1)`` gives single
-    random steps.
+    random steps. With ``label_key``, the controller's own action is written there too, at every
+    step, bursts included (what the controller would have done: the label a clone learns from).
     """
 
     in_keys = ["sonar"]
     out_keys = ["action"]
 
     def __init__(self, controller: nn.Module, action_values: torch.Tensor, perturb: float = 0.0,
-                 burst: tuple[int, int] = (1, 1), seed: int = 0):
+                 burst: tuple[int, int] = (1, 1), seed: int = 0, label_key: str | None = None):
         super().__init__()
         self.controller = controller
+        self.label_key = label_key
+        if label_key is not None:
+            self.out_keys = ["action", label_key]
         self.register_buffer("action_values", torch.as_tensor(action_values, dtype=torch.float32))
         if not 0.0 <= perturb <= 1.0:  # NaN fails too
             raise ConfigError(f"perturb: expected a probability in [0, 1], found {perturb}")
@@ -72,6 +76,8 @@ class ControllerPolicy(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         action = nearest_action(self.controller(td.get("sonar")), self.action_values)
+        if self.label_key is not None:
+            td.set(self.label_key, action)
         if self.perturb > 0:
             shape, g = action.shape, self.generator
             if self._left is None or self._left.shape != shape:

@@ -20,6 +20,12 @@ torch alone. Tensor names (all float32 unless said):
 | ``action_values`` | [A] | angular velocity (rad/s) of each base action |
 | ``advice_alpha`` | [J] | gain of each advice block (J = A* − A); the fuzzy rules are in the metadata |
 
+A mapper other than the paper's layout (``TwoLayerSOM.is_paper_layout`` false: features, one layer,
+three maps, no table) is stored whole instead of the first seven tensors: ``som.<name>`` for every
+tensor of its ``state_dict`` and its :class:`~torch_garl.som.SomConfig` as ``som_config`` in the
+metadata (:func:`policy_mapper` rebuilds it); ``greedy``, ``q``, ``action_values`` and
+``advice_alpha`` are as above.
+
 A DQN run exports its Q-network instead (format ``torch_garl.dqn_policy``, as the run's own
 ``policy.pt``): ``clip`` [2], ``mlp.{2i}.weight`` / ``mlp.{2i}.bias`` of the ``nn.Linear`` layers
 (ReLU between them; widths ``n_sonars``, ``hidden``…, ``n_actions`` in the metadata),
@@ -32,6 +38,7 @@ The writers take the format from the file's suffix (``.safetensors``; ``.pt`` / 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -39,13 +46,14 @@ from pathlib import Path
 import torch
 
 from .advice import AdviceBlock, parse_fuzzy_dict
-from .config import to_dict
+from .config import from_dict, to_dict
 from .errors import ConfigError, ExportError, load_fault
 from .runs import atomic_torch_save, atomic_write
+from .som import SomConfig, TwoLayerSOM
 from .version import __version__
 
 __all__ = ["save_policy", "policy_tensors", "read_payload", "read_tensor_payload", "read_policy_file", "read_dqn_file",
-           "check_policy", "check_dqn", "write_policy_file", "policy_file_format", "fuzzy_gains", "advice_metadata",
+           "check_policy", "check_dqn", "policy_mapper", "write_policy_file", "policy_file_format", "fuzzy_gains", "advice_metadata",
            "POLICY_FORMAT", "POLICY_VERSION", "POLICY_TENSORS", "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION",
            "SUFFIX_FORMATS"]
 
@@ -57,9 +65,18 @@ POLICY_TENSORS = ("front_weight", "right_weight", "front_index", "right_index", 
              "greedy", "q", "action_values", "advice_alpha")
 
 
+MAPPER_PREFIX = "som."
+"""Prefix of a general mapper's tensors in a policy file (its ``state_dict`` names follow)."""
+
+
 def policy_tensors(som, q: torch.Tensor, action_values: torch.Tensor, advice=()) -> dict[str, torch.Tensor]:
     """The tensors of a policy (see the module docstring)."""
     q = q.detach().float().contiguous()
+    if not som.is_paper_layout:
+        return {**{MAPPER_PREFIX + k: v.detach().clone().contiguous() for k, v in som.state_dict().items()},
+                "greedy": q.argmax(-1), "q": q,
+                "action_values": torch.as_tensor(action_values, dtype=torch.float32).clone(),
+                "advice_alpha": fuzzy_gains(advice)}
     return {
         "front_weight": som.front.weight.detach().float().contiguous(),
         "right_weight": som.right.weight.detach().float().contiguous(),
@@ -102,17 +119,21 @@ def advice_metadata(advice, config) -> dict:
     return {"advice_limit": float(fuzzy[0].limit) if fuzzy else None, "fuzzy": rules, "advice_blocks": specs}
 
 
-def _metadata(config, source: str | None, advice) -> dict:
-    return {"format": POLICY_FORMAT, "version": POLICY_VERSION, "torch_garl": __version__,
+def _metadata(config, source: str | None, advice, som=None) -> dict:
+    meta = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "torch_garl": __version__,
             "source_run": source, "config": to_dict(config) if config is not None else None,
             **advice_metadata(advice, config)}
+    if som is not None and not som.is_paper_layout:
+        meta["som_config"] = dataclasses.asdict(som.config)
+    return meta
 
 
 def save_policy(path: str | Path, *, som, q: torch.Tensor, action_values: torch.Tensor, advice=(), config=None,
                 source: str | None = None, fmt: str | None = None) -> Path:
     """Write a policy file atomically; ``fmt`` is ``"pt"`` or ``"safetensors"`` (default: by suffix).
     Advice blocks you wrote are recorded by their import paths, ``config.advice.blocks``."""
-    return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice), fmt)
+    return write_policy_file(path, policy_tensors(som, q, action_values, advice), _metadata(config, source, advice, som),
+                             fmt)
 
 
 SUFFIX_FORMATS = {".safetensors": "safetensors", ".pt": "pt", ".pth": "pt"}  # the format each suffix names
@@ -242,12 +263,36 @@ def check_policy(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tenso
         raise ExportError(f"{path}: policy format version {meta.get('version')!r}; this torch_garl reads {POLICY_VERSION}")
     if not isinstance(tensors, dict):
         raise ExportError(f"{path}: no tensors")
+    if meta.get("som_config") is not None:  # a general mapper, stored whole
+        _check_advice_meta(path, meta)
+        som = policy_mapper(path, tensors, meta)
+        _check_table(path, tensors, som.n_states, _n_custom(path, meta))
+        return tensors, meta
     missing = [k for k in POLICY_TENSORS if k not in tensors]
     if missing:
         raise ExportError(f"{path}: missing tensor(s) {', '.join(missing)}")
     _check_advice_meta(path, meta)
     _check_shapes(path, tensors, _n_custom(path, meta))
     return tensors, meta
+
+
+def policy_mapper(path: str | Path, tensors: dict, meta: dict):
+    """The state mapper of a policy file that stores one whole (``som_config`` in the metadata, its
+    tensors under ``som.``): a :class:`~torch_garl.som.TwoLayerSOM`, checked as a SOM file is."""
+    try:
+        cfg = from_dict(SomConfig, meta["som_config"])
+        state = {k[len(MAPPER_PREFIX):]: v for k, v in tensors.items() if str(k).startswith(MAPPER_PREFIX)}
+        if not all(isinstance(v, torch.Tensor) and v.layout == torch.strided for v in state.values()):
+            raise ValueError("the mapper's tensors must be dense")
+        som = TwoLayerSOM(cfg)
+        som.load_state_dict(state)
+    except Exception as exc:  # a damaged config or state dict fails in many ways
+        raise ExportError(f"{path}: the policy's state mapper is damaged: {type(exc).__name__}: {str(exc)[:200]}") from None
+    if not all(torch.isfinite(m.weight).all() for _, m in som.maps):
+        raise ExportError(f"{path}: the policy's state mapper has non-finite weights")
+    if som.table.numel() and (int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states):
+        raise ExportError(f"{path}: the policy's state table holds states outside 0..{som.n_states - 1}")
+    return som
 
 
 def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
@@ -288,11 +333,26 @@ def _check_shapes(path: Path, t: dict[str, torch.Tensor], n_custom: int = 0) -> 
                   f"do not match the weights' {d_f} / {d_r} inputs")
     if t["clip"].shape != (2,) or not float(t["clip"][0]) < float(t["clip"][1]):
         raise bad("clip must be [low, high] with low < high")
+    if not all(torch.isfinite(t[k]).all() for k in ("front_weight", "right_weight", "layer2_weight", "clip")):
+        raise bad("non-finite values in the weights or clip")
     S = t["layer2_weight"].shape[0]
     if t["state_table"].shape != (u_f * u_r,) or t["state_table"].dtype != torch.int64:
         raise bad(f"state_table must be int64 [{u_f * u_r}], found {t['state_table'].dtype} {tuple(t['state_table'].shape)}")
     if int(t["state_table"].min()) < 0 or int(t["state_table"].max()) >= S:
         raise bad(f"state_table holds states outside 0..{S - 1}")
+    _check_table(path, t, S, n_custom)
+
+
+def _check_table(path: Path, t: dict, S: int, n_custom: int) -> None:
+    """``q`` [S, A*], ``greedy`` [S], ``action_values`` [A], ``advice_alpha`` [J]: dense, typed, consistent."""
+    def bad(msg):
+        return ExportError(f"{path}: {msg}")
+
+    for k, dtype in (("greedy", torch.int64), ("q", torch.float32), ("action_values", torch.float32),
+                     ("advice_alpha", torch.float32)):
+        v = t.get(k)
+        if not isinstance(v, torch.Tensor) or v.layout != torch.strided or v.dtype != dtype:
+            raise bad(f"{k} must be a dense {dtype} tensor, found {type(v).__name__ if v is None else v.dtype}")
     q = t["q"]
     if q.dim() != 2 or q.shape[0] != S:
         raise bad(f"q must be [{S}, A*], found {tuple(q.shape)}")
@@ -301,9 +361,8 @@ def _check_shapes(path: Path, t: dict[str, torch.Tensor], n_custom: int = 0) -> 
         raise bad(f"q has {q.shape[1]} actions but action_values + advice_alpha (+ advice_blocks) give {A} + {J}")
     if t["greedy"].shape != (S,) or int(t["greedy"].min()) < 0 or int(t["greedy"].max()) >= A + J:
         raise bad(f"greedy must be [{S}] indices into A* (0..{A + J - 1})")
-    finite = ("front_weight", "right_weight", "layer2_weight", "q", "action_values", "clip", "advice_alpha")
-    if not all(torch.isfinite(t[k]).all() for k in finite):
-        raise bad("non-finite values in the weights, clip, Q, action values or advice gains")
+    if not all(torch.isfinite(t[k]).all() for k in ("q", "action_values", "advice_alpha")):
+        raise bad("non-finite values in Q, the action values or the advice gains")
 
 
 def _positive_int(value) -> bool:

@@ -19,11 +19,15 @@ from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
 from .config import check_seed, from_dict
-
+from .controllers import nearest_echo
 from .errors import CheckpointError, ConfigError, DatasetError, load_fault
+from .sim.nomad import SONAR_MOUNT_RADIUS, SONARS
+from .task import FRONT_SONARS
 
 __all__ = [
     "SomConfig",
+    "FEATURES",
+    "derived_features",
     "KohonenMap",
     "TwoLayerSOM",
     "SonarToState",
@@ -186,31 +190,57 @@ class KohonenMap(nn.Module):
         return total / count.clamp_min(1)
 
 
+FEATURES = ("right_distance", "right_direction", "front_distance")
+"""Derived inputs a state mapper may take beside the raw readings (``SomConfig.features``; ours), each
+scaled to [0, 1]: what a right-wall follower steers by (:func:`~torch_garl.controllers.nearest_echo`,
+the proof's controller's own perception).
+
+| name | what | scaled from |
+|---|---|---|
+| ``right_distance`` | reading of the nearest echo of sonars 9 .. 15, 0 (the wall to follow) | [clip_min, clip_max] m |
+| ``right_direction`` | its direction in the robot frame (walls ahead counted 0.3 m nearer, as the controller does) | [-180, +22.5] deg |
+| ``front_distance`` | min(sonar 15, 0, 1): the wall ahead | [clip_min, clip_max] m |
+"""
+DIRECTION_RANGE = (-math.pi, math.radians(22.5))  # rad: where the nearest right-hand echo can lie
+TABLE_LIMIT = 1 << 21  # entries: above this many layer-1 winner combinations layer 2 is searched, not tabulated
+
+
 @dataclass
 class SomConfig:
-    """The two-layer state mapper (protocol §2) and its training."""
+    """The Kohonen state mapper (protocol §2) and its training: the paper's two layers by default."""
 
-    front_sonars: list[int] = field(default_factory=lambda: [14, 15, 0, 1, 2])  # -45 ... +45 deg
-    right_sonars: list[int] = field(default_factory=lambda: [10, 11, 12, 13])  # -135 ... -67.5 deg
+    front_sonars: list[int] = field(default_factory=lambda: [14, 15, 0, 1, 2])  # -45 ... +45 deg ([]: no front map)
+    right_sonars: list[int] = field(default_factory=lambda: [10, 11, 12, 13])  # -135 ... -67.5 deg ([]: no right map)
+    features: list[str] = field(default_factory=list)  # derived inputs, a map of their own (ours): right_distance, right_direction, front_distance
+    layers: int = 2  # 2: a layer-1 map per input group, layer 2 over their winners (paper); 1: one map over all inputs (ours)
     clip_min: float = 0.15  # m, readings are clipped to [clip_min, clip_max] and scaled to [0, 1]
-    clip_max: float = 2.0  # m
-    layer1_rows: int = 8  # each layer-1 map (front, right) is rows x cols
-    layer1_cols: int = 8
-    layer2_rows: int = 20  # layer 2: rows x cols = the number of RL states (220)
-    layer2_cols: int = 11
+    clip_max: float = 2.0  # m, the top of the clip range
+    layer1_rows: int = 8  # each layer-1 map (front, right, features) is rows x cols
+    layer1_cols: int = 8  # ... by cols
+    layer2_rows: int = 20  # layer 2: rows x cols = the number of RL states (220); with layers: 1 the only map
+    layer2_cols: int = 11  # ... by cols
     epochs: int = 10  # passes over the data, per map
-    batch_size: int = 256
-    lr_start: float = 0.5
-    lr_end: float = 0.01
+    batch_size: int = 256  # readings per Kohonen update
+    lr_start: float = 0.5  # learning rate at the start, decaying exponentially to lr_end
+    lr_end: float = 0.01  # learning rate at the end
     sigma_start: float = 0.0  # neighbourhood radius at the start, in grid units (0: half the grid's longer side)
-    sigma_end: float = 0.3
-    seed: int = 0
+    sigma_end: float = 0.3  # neighbourhood radius at the end, in grid units
+    seed: int = 0  # seeds the initial weights and the shuffling
 
     def __post_init__(self) -> None:
         for name in ("front_sonars", "right_sonars"):
             idx = getattr(self, name)
-            if not idx or any(not 0 <= i < 16 for i in idx):
-                raise ConfigError(f"som.{name}: expected sonar indices in 0..15, found {idx}")
+            if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < SONARS for i in idx):
+                raise ConfigError(f"som.{name}: expected sonar indices in 0..{SONARS - 1}, found {idx}")
+            if len(set(idx)) != len(idx):
+                raise ConfigError(f"som.{name}: a sonar is listed twice in {idx}")
+        unknown = [f for f in self.features if f not in FEATURES]
+        if unknown or len(set(self.features)) != len(self.features):
+            raise ConfigError(f"som.features: expected distinct names among {', '.join(FEATURES)}, found {self.features}")
+        if not (self.front_sonars or self.right_sonars or self.features):
+            raise ConfigError("som: no inputs (front_sonars, right_sonars and features are all empty)")
+        if self.layers not in (1, 2):
+            raise ConfigError(f"som.layers: expected 1 or 2, found {self.layers}")
         if not 0 <= self.clip_min < self.clip_max:
             raise ConfigError(f"som.clip_min/clip_max: expected 0 <= min < max, found {self.clip_min}, {self.clip_max}")
         for name in ("layer1_rows", "layer1_cols", "layer2_rows", "layer2_cols", "epochs", "batch_size"):
@@ -220,27 +250,58 @@ class SomConfig:
             raise ConfigError("som: learning rates and sigma_end must be > 0, sigma_start >= 0")
         check_seed(self.seed, "som.seed")
 
+    @property
+    def groups(self) -> list[str]:
+        """The input groups in use, in map order: ``front``, ``right``, ``features``."""
+        return [g for g, inputs in (("front", self.front_sonars), ("right", self.right_sonars),
+                                    ("features", self.features)) if inputs]
+
+
+def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> torch.Tensor:
+    """The derived inputs ``names`` (see :data:`FEATURES`) of sonar [..., 16] (m), each in [0, 1]: [..., len(names)]."""
+    lo, hi = clip
+    direction, rho = nearest_echo(sonar.float())
+    values = {
+        "right_distance": ((rho - SONAR_MOUNT_RADIUS).clamp(lo, hi) - lo) / (hi - lo),
+        "right_direction": ((direction - DIRECTION_RANGE[0]) / (DIRECTION_RANGE[1] - DIRECTION_RANGE[0])).clamp(0.0, 1.0),
+        "front_distance": (sonar[..., list(FRONT_SONARS)].float().amin(-1).clamp(lo, hi) - lo) / (hi - lo),
+    }
+    return torch.stack([values[n] for n in names], -1)
+
 
 class TwoLayerSOM(nn.Module):
-    """Front and right sonar groups → one layer-1 map each → a layer-2 map whose winner is the state.
+    """Input groups → one layer-1 map each → a layer-2 map whose winner is the state (the paper's
+    mapper with the default config: front and right sonar groups, 220 states).
 
     ``forward(sonar [..., 16] metres) -> state [...] (long, 0 .. n_states - 1)``. Layer 2 sees the
-    concatenated normalised grid coordinates of the two layer-1 winners (protocol §2). A lookup table of
-    layer 2 over every pair of layer-1 winners (derived from the weights, rebuilt by
-    :meth:`refresh`) makes the mapping two small nearest-unit searches and a gather.
+    concatenated normalised grid coordinates of the layer-1 winners (protocol §2). The groups are the
+    front sonars, the right sonars and the derived ``features`` (:data:`FEATURES`), each present when
+    its config list is not empty. With ``layers: 1`` there is no layer 1: the state map ``layer2``
+    takes every group's inputs side by side. A lookup table of layer 2 over every combination of
+    layer-1 winners (derived from the weights, rebuilt by :meth:`refresh`) makes the mapping small
+    nearest-unit searches and a gather, while the combinations number at most :data:`TABLE_LIMIT`.
     """
 
     def __init__(self, config: SomConfig | None = None):
         super().__init__()
         self.config = cfg = config if config is not None else SomConfig()
         g = torch.Generator().manual_seed(cfg.seed)
-        self.front = KohonenMap(cfg.layer1_rows, cfg.layer1_cols, len(cfg.front_sonars), generator=g)
-        self.right = KohonenMap(cfg.layer1_rows, cfg.layer1_cols, len(cfg.right_sonars), generator=g)
-        self.layer2 = KohonenMap(cfg.layer2_rows, cfg.layer2_cols, 4, generator=g)
+        dims = {"front": len(cfg.front_sonars), "right": len(cfg.right_sonars), "features": len(cfg.features)}
+        self.groups = cfg.groups
+        maps = {}
+        if cfg.layers == 2:  # drawn in group order, then layer 2: the paper's mapper draws front, right, layer 2
+            maps = {name: KohonenMap(cfg.layer1_rows, cfg.layer1_cols, dims[name], generator=g) for name in self.groups}
+        self.front = maps.get("front")
+        self.right = maps.get("right")
+        self.feature_map = maps.get("features")
+        state_dim = 2 * len(self.groups) if cfg.layers == 2 else sum(dims[n] for n in self.groups)
+        self.layer2 = KohonenMap(cfg.layer2_rows, cfg.layer2_cols, state_dim, generator=g)
         self.register_buffer("front_index", torch.tensor(cfg.front_sonars, dtype=torch.long))
         self.register_buffer("right_index", torch.tensor(cfg.right_sonars, dtype=torch.long))
         self.register_buffer("clip", torch.tensor([cfg.clip_min, cfg.clip_max], dtype=torch.float32))
-        self.register_buffer("table", torch.zeros(self.front.units * self.right.units, dtype=torch.long))
+        combos = math.prod(m.units for m in self.layer1_maps) if cfg.layers == 2 else 0
+        self.tabulated = 0 < combos <= TABLE_LIMIT
+        self.register_buffer("table", torch.zeros(combos if self.tabulated else 0, dtype=torch.long))
         self.refresh()
 
     @property
@@ -248,46 +309,82 @@ class TwoLayerSOM(nn.Module):
         return self.layer2.units
 
     @property
+    def layer1_maps(self) -> list[KohonenMap]:
+        """The layer-1 maps, in group order (none with ``layers: 1``)."""
+        return [m for m in (self.front, self.right, self.feature_map) if m is not None]
+
+    @property
+    def maps(self) -> list[tuple[str, KohonenMap]]:
+        """(name, map) of every map, layer 1 first, the state map last (for plots and reports)."""
+        named = [(f"{n} (layer 1)", m) for n, m in zip(self.groups, self.layer1_maps)]
+        return named + [("states (layer 2)" if named else "states (one layer)", self.layer2)]
+
+    @property
+    def is_paper_layout(self) -> bool:
+        """Two layers over a front and a right sonar map and nothing else: the mapper the policy file's
+        fixed tensors (``front_weight``, ``state_table``, ...) describe."""
+        return self.config.layers == 2 and self.groups == ["front", "right"] and self.tabulated
+
+    @property
     def min_samples(self) -> int:
         """The fewest readings :meth:`fit` trains on: one per unit of the largest map (layer 2: one per state)."""
-        return max(self.front.units, self.right.units, self.layer2.units)
+        return max(m.units for _, m in self.maps)
 
-    def preprocess(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Clip to [clip_min, clip_max], scale to [0, 1]; return (front [..., 5], right [..., 4])."""
+    def preprocess(self, sonar: torch.Tensor) -> list[torch.Tensor]:
+        """Each group's inputs in [0, 1], in group order: readings clipped to [clip_min, clip_max] and
+        scaled (front [..., F], right [..., R]), the derived features [..., len(features)]."""
         lo, hi = self.clip[0], self.clip[1]
         x = (sonar.float().clamp(lo, hi) - lo) / (hi - lo)
-        return x[..., self.front_index], x[..., self.right_index]
+        inputs = {"front": lambda: x[..., self.front_index], "right": lambda: x[..., self.right_index],
+                  "features": lambda: derived_features(sonar, self.config.features, (float(lo), float(hi)))}
+        return [inputs[name]() for name in self.groups]
 
-    def layer1(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Winners of the front and right maps, each [...]."""
-        f, r = self.preprocess(sonar)
-        return self.front(f), self.right(r)
+    def layer1(self, sonar: torch.Tensor) -> list[torch.Tensor]:
+        """Winners of the layer-1 maps, each [...], in group order (front, right, features as present)."""
+        return [m(x) for m, x in zip(self.layer1_maps, self.preprocess(sonar))]
 
-    def layer2_input(self, front_unit: torch.Tensor, right_unit: torch.Tensor) -> torch.Tensor:
-        """[..., 4] normalised grid coordinates of the two layer-1 winners."""
-        return torch.cat([self.front.normalised_coordinates(front_unit), self.right.normalised_coordinates(right_unit)], -1)
+    def layer2_input(self, *units: torch.Tensor) -> torch.Tensor:
+        """[..., 2G] normalised grid coordinates of the G layer-1 winners (in group order)."""
+        return torch.cat([m.normalised_coordinates(u) for m, u in zip(self.layer1_maps, units)], -1)
+
+    def _table_index(self, units: list[torch.Tensor]) -> torch.Tensor:
+        index = torch.zeros_like(units[0])
+        for m, u in zip(self.layer1_maps, units):
+            index = index * m.units + u
+        return index
 
     @torch.no_grad()
     def refresh(self) -> None:
         """Rebuild the layer-2 lookup table from the current weights."""
-        f, r = torch.meshgrid(torch.arange(self.front.units), torch.arange(self.right.units), indexing="ij")
-        self.table.copy_(self.layer2(self.layer2_input(f.reshape(-1), r.reshape(-1))))
+        if not self.tabulated:
+            return
+        grids = torch.meshgrid(*[torch.arange(m.units) for m in self.layer1_maps], indexing="ij")
+        self.table.copy_(self.layer2(self.layer2_input(*[u.reshape(-1) for u in grids])))
 
     @torch.no_grad()
     def forward(self, sonar: torch.Tensor) -> torch.Tensor:
-        f, r = self.layer1(sonar)
-        return self.table[f * self.right.units + r]
+        if self.tabulated:
+            return self.table[self._table_index(self.layer1(sonar))]
+        return self.state_direct(sonar)
 
     def state_direct(self, sonar: torch.Tensor) -> torch.Tensor:
-        """The state computed through layer 2 itself (no table); equals :meth:`forward`."""
-        f, r = self.layer1(sonar)
-        return self.layer2(self.layer2_input(f, r))
+        """The state computed through the state map itself (no table); equals :meth:`forward`."""
+        if self.config.layers == 1:
+            return self.layer2(torch.cat(self.preprocess(sonar), -1))
+        return self.layer2(self.layer2_input(*self.layer1(sonar)))
+
+    def state_input(self, sonar: torch.Tensor) -> torch.Tensor:
+        """What the state map sees for sonar [N, 16]: [N, D] (layer-1 coordinates, or the inputs themselves)."""
+        if self.config.layers == 1:
+            return torch.cat(self.preprocess(sonar), -1)
+        return self.layer2_input(*self.layer1(sonar))
 
     @torch.no_grad()
     def fit(self, sonar: torch.Tensor, progress: Callable[[int], None] | None = None) -> "TwoLayerSOM":
-        """Train both layers on sonar readings [N, 16] (metres), reproducibly from ``config.seed``."""
+        """Train every map on sonar readings [N, 16] (metres), layer 1 first, reproducibly from ``config.seed``."""
         cfg = self.config
-        n = sonar.reshape(-1, sonar.shape[-1]).shape[0]
+        sonar = sonar.reshape(-1, sonar.shape[-1])
+        n = sonar.shape[0]
         if n < self.min_samples:
             raise DatasetError(f"{n} sonar reading(s): training the SOM needs at least {self.min_samples}, one per unit "
                                f"of its largest map ({self.n_states} layer-2 states)")
@@ -295,38 +392,35 @@ class TwoLayerSOM(nn.Module):
         sigma = lambda m: (cfg.sigma_start or max(m.rows, m.cols) / 2.0, cfg.sigma_end)  # noqa: E731
         kw = dict(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=(cfg.lr_start, cfg.lr_end), generator=g,
                   progress=progress)
-        f, r = self.preprocess(sonar.reshape(-1, sonar.shape[-1]))
-        self.front.fit(f, sigma=sigma(self.front), **kw)
-        self.right.fit(r, sigma=sigma(self.right), **kw)
-        z = self.layer2_input(self.front(f), self.right(r))
-        self.layer2.fit(z, sigma=sigma(self.layer2), **kw)
+        for m, x in zip(self.layer1_maps, self.preprocess(sonar)):
+            m.fit(x, sigma=sigma(m), **kw)
+        self.layer2.fit(self.state_input(sonar), sigma=sigma(self.layer2), **kw)
         self.refresh()
         return self
 
     def evaluate(self, sonar: torch.Tensor, labels: list | None = None) -> dict[str, float]:
-        """Quality figures on readings [N, 16]: per-layer quantisation / topographic error, dead
-        layer-2 units, state-occupancy entropy (bits, and normalised by log2 of the state count) and,
-        with ``labels``, the label purity of the states (count-weighted majority fraction)."""
+        """Quality figures on readings [N, 16]: per-map quantisation / topographic error (``front_qe``,
+        ``right_qe``, ``features_qe``, ``layer2_qe``, ...), dead state units, state-occupancy entropy
+        (bits, and normalised by log2 of the state count) and, with ``labels``, the label purity of the
+        states (count-weighted majority fraction)."""
         sonar = sonar.reshape(-1, sonar.shape[-1])
-        f, r = self.preprocess(sonar)
-        z = self.layer2_input(self.front(f), self.right(r))
+        out = {"samples": float(len(sonar))}
+        for name, m, x in zip(self.groups, self.layer1_maps, self.preprocess(sonar)):
+            out[f"{name}_qe"] = m.quantisation_error(x)
+            out[f"{name}_te"] = m.topographic_error(x)
+        z = self.state_input(sonar)
+        out["layer2_qe"] = self.layer2.quantisation_error(z)
+        out["layer2_te"] = self.layer2.topographic_error(z)
         states = self(sonar)
         counts = torch.bincount(states, minlength=self.n_states).double()
         p = counts[counts > 0] / counts.sum()
         entropy = max(0.0, float(-(p * p.log2()).sum()))  # one state used: 0 bits, never -0.0
-        out = {
-            "samples": float(len(sonar)),
-            "front_qe": self.front.quantisation_error(f),
-            "front_te": self.front.topographic_error(f),
-            "right_qe": self.right.quantisation_error(r),
-            "right_te": self.right.topographic_error(r),
-            "layer2_qe": self.layer2.quantisation_error(z),
-            "layer2_te": self.layer2.topographic_error(z),
+        out.update({
             "states_used": float((counts > 0).sum()),
             "dead_units": float((counts == 0).sum()),
             "entropy_bits": entropy,
             "entropy_norm": entropy / math.log2(self.n_states) if self.n_states > 1 else 0.0,
-        }
+        })
         if labels is not None:
             out["purity"] = label_purity(states, labels)
         return out
@@ -385,9 +479,9 @@ def load_som(source) -> TwoLayerSOM:
         som.load_state_dict(state)
     except Exception as exc:  # a damaged config or state dict fails in many ways
         raise CheckpointError(f"{path}: SOM file is damaged: {type(exc).__name__}: {str(exc)[:200]}") from None
-    if not all(torch.isfinite(m.weight).all() for m in (som.front, som.right, som.layer2)):
+    if not all(torch.isfinite(m.weight).all() for _, m in som.maps):
         raise CheckpointError(f"{path}: SOM file is damaged: non-finite weights")
-    if int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states:
+    if som.table.numel() and (int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states):
         raise CheckpointError(f"{path}: SOM file is damaged: its state table holds states outside 0..{som.n_states - 1}")
     som.meta = payload.get("meta", {})
     return som

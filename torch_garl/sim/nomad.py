@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["ROBOT_RADIUS", "SONAR_MOUNT_RADIUS", "DRIVE_LIMIT", "SONAR_PROFILES", "DEFAULT_PROFILE"]
+__all__ = ["ROBOT_RADIUS", "SONARS", "SONAR_MOUNT_RADIUS", "DRIVE_LIMIT", "SONAR_PROFILES", "DEFAULT_PROFILE"]
 
 ROBOT_RADIUS = 0.265
 """m: the body circle (a 53 cm robot)."""
+
+SONARS = 16
+"""The transducers of the sonar ring, every 22.5°, sonar 0 straight ahead, numbered counter-clockwise."""
 
 SONAR_MOUNT_RADIUS = 0.2305
 """m: the sonar transducers from the robot's centre."""

@@ -1,0 +1,216 @@
+"""The learner-free ceiling of a state mapper (protocol §2, capacity): the proof's controller cloned
+onto the mapper's states, then tested as a learned policy is (§7), beside the controller itself.
+
+A tabular learner can do no better than the best table over its states. The best table we know how
+to build is the clone of a controller that does the task: drive the proof's controller
+(:class:`~torch_garl.controllers.NearestWallFollower`) with bursts of random actions (as the SOM data
+are collected, §2), label every reading with the action the controller chooses there (during a burst
+too: what it would have done to recover), and give each state the action it was labelled with most
+often (ties: the lowest action index). A state without readings gets the controller's most common
+action overall. If two situations that need different actions fall into one state, no table serves
+both: the clone's failures beside the controller's (0 in a proved world) measure what the mapper
+merges away, with no learner in the way.
+
+| figure | meaning |
+|---|---|
+| ``failures_per_10min`` | the clone's, protocol §7's test (``controller_failures_per_10min``: the controller's, same env seed) |
+| ``majority_share`` | share of the labelled readings whose label is their state's majority action |
+| ``agreement`` | share of the clone's test steps on which it took the action the controller would have |
+| ``states_used`` | states with readings (data), states met in the test (``test_states``) |
+| ``unvisited_state_share`` | share of the clone's test steps in states without readings |
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+from torchrl.envs import TransformedEnv
+
+from .controllers import NearestWallFollower, nearest_action
+from .env import Nomad200Env, env_config
+from .evaluate import ActionTablePolicy, test_policy
+from .policy import ControllerPolicy
+from .runs import atomic_write_text
+from .sim.nomad import DEFAULT_PROFILE
+from .sim.world import load_world, world_files, world_label
+from .som import SonarToState
+
+__all__ = ["Clone", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
+
+LABEL_KEY = "controller_action"
+"""Where the data's driving policy writes the controller's own action (the clone's label)."""
+TEST_SEED_OFFSET = 7919  # the test's sonar noise is not the data's (as evaluate's test is not the run's)
+
+
+@dataclass
+class Clone:
+    """A controller cloned onto a mapper's states: ``table`` [S] (the action of each state), ``counts``
+    [S, A] (how often the controller chose each action in each state), ``fallback`` (the action of
+    states without readings)."""
+
+    table: torch.Tensor
+    counts: torch.Tensor
+    fallback: int
+
+    @property
+    def readings(self) -> int:
+        return int(self.counts.sum())
+
+    @property
+    def visits(self) -> torch.Tensor:
+        """[S] readings per state."""
+        return self.counts.sum(-1)
+
+    @property
+    def states_used(self) -> int:
+        return int((self.visits > 0).sum())
+
+    @property
+    def majority_share(self) -> float:
+        """Share of the readings whose label is their state's majority action (1.0: the mapper merges
+        no two situations the controller tells apart)."""
+        return float(self.counts.max(-1).values.sum()) / max(self.readings, 1)
+
+
+def expand_worlds(specs: Sequence[str | Path], what: str = "--worlds") -> list[Path | str]:
+    """World specs as single worlds: a folder becomes its world files (sorted), a name or file stays."""
+    out: list[Path | str] = []
+    for spec in specs:
+        out.extend(world_files(spec, what) if Path(spec).is_dir() else [spec])
+    for w in out:
+        load_world(w)  # every world valid before anything runs
+    return out
+
+
+def _controller(env) -> nn.Module:
+    return NearestWallFollower(limit=env.omega_limit)
+
+
+@torch.no_grad()
+def clone_controller(mapper: nn.Module, data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000,
+                     robots: int = 16, perturb: float = 0.05, burst: tuple[int, int] = (3, 8),
+                     profile: str = DEFAULT_PROFILE, seed: int = 0,
+                     progress: Callable[[str], None] | None = None) -> Clone:
+    """Clone the proof's controller onto ``mapper``'s states (sonar [N, 16] -> state [N], with
+    ``n_states``) from ``steps`` readings in each world of ``data_worlds`` (``robots`` robots side by
+    side per world, driven by the controller with bursts of random actions: ``perturb``, ``burst``
+    as :func:`~torch_garl.collect.collect_sonar`)."""
+    counts = None
+    for i, world in enumerate(data_worlds):
+        env = Nomad200Env(env_config(str(world), profile), batch_size=(robots,), seed=seed + i)
+        if counts is None:
+            counts = torch.zeros(mapper.n_states, env.n_actions, dtype=torch.long)
+        policy = ControllerPolicy(_controller(env), env.action_values, perturb=perturb, burst=burst, seed=seed + i,
+                                  label_key=LABEL_KEY)
+        td = env.rollout(-(-steps // robots), policy, break_when_any_done=False)
+        sonar, label = td.get("sonar").reshape(-1, td.get("sonar").shape[-1])[:steps], td.get(LABEL_KEY).reshape(-1)[:steps]
+        counts.index_put_((mapper(sonar).reshape(-1), label), torch.ones_like(label), accumulate=True)
+        if progress is not None:
+            progress(f"{world_label(world)}: {len(label)} readings")
+    fallback = int(counts.sum(0).argmax())
+    table = torch.where(counts.sum(-1) > 0, counts.argmax(-1), torch.full((mapper.n_states,), fallback))
+    return Clone(table=table, counts=counts, fallback=fallback)
+
+
+def _test_env(world, mapper: nn.Module, profile: str, seed: int) -> TransformedEnv:
+    k = len(load_world(world).start_poses)
+    env = Nomad200Env(env_config(str(world), profile), batch_size=(k,), seed=seed)
+    return TransformedEnv(env, SonarToState(mapper))
+
+
+@torch.no_grad()
+def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Sequence[str | Path] = ("training",),
+             profile: str = DEFAULT_PROFILE, minutes: float = 10.0, steps: int = 20000, seed: int = 0,
+             progress: Callable[[str], None] | None = None) -> dict:
+    """The capacity test of ``mapper``: :func:`clone_controller` from ``data_worlds``, then protocol §7's
+    test of the clone and of the controller in each world of ``worlds`` (folders expanded), with the
+    same env seed for both. Returns the report: ``clone`` (readings, states used, majority share),
+    ``per_world`` rows and ``overall`` (failures per 10 min over all start poses of all worlds)."""
+    started = time.perf_counter()
+    data_worlds, worlds = expand_worlds(data_worlds, "--data-worlds"), expand_worlds(worlds, "--worlds")
+    clone = clone_controller(mapper, data_worlds, steps=steps, profile=profile, seed=seed, progress=progress)
+    table_policy = ActionTablePolicy(clone.table)
+    rows = []
+    for world in worlds:
+        test_seed = seed + TEST_SEED_OFFSET
+        clone_env = _test_env(world, mapper, profile, test_seed)
+        metrics, traj = test_policy(clone_env, table_policy, minutes=minutes, visits=clone.visits)
+        ctrl_env = _test_env(world, mapper, profile, test_seed)
+        controller = ControllerPolicy(_controller(ctrl_env.base_env), ctrl_env.base_env.action_values)
+        ctrl, _ = test_policy(ctrl_env, controller, minutes=minutes)
+        wanted = nearest_action(_controller(clone_env.base_env)(torch.as_tensor(traj["sonar"])),
+                                clone_env.base_env.action_values).numpy()
+        rows.append({
+            "world": metrics["world"], "file": str(world), "start_poses": metrics["start_poses"],
+            "failures_per_10min": metrics["failures_per_10min"],
+            "controller_failures_per_10min": ctrl["failures_per_10min"],
+            "distinct_failure_sites": metrics["distinct_failure_sites"],
+            "wall_followed": metrics["wall_followed"], "controller_wall_followed": ctrl["wall_followed"],
+            "fraction_r0": metrics["fraction_r0"],
+            "agreement": float((wanted == traj["action"]).mean()),
+            "test_states": int(len(np.unique(traj["state"]))),
+            "unvisited_state_share": metrics["unvisited_state_share"],
+        })
+        if progress is not None:
+            progress(f"{rows[-1]['world']}: clone {rows[-1]['failures_per_10min']:.1f}, controller "
+                     f"{rows[-1]['controller_failures_per_10min']:.1f} failures / 10 min")
+    poses = sum(r["start_poses"] for r in rows)
+    mean = lambda key: sum(r[key] * r["start_poses"] for r in rows) / poses  # noqa: E731
+    overall = {
+        "worlds": len(rows), "start_poses": poses,
+        **{k: mean(k) for k in ("failures_per_10min", "controller_failures_per_10min", "wall_followed",
+                                "controller_wall_followed", "fraction_r0", "agreement", "unvisited_state_share")},
+        "distinct_failure_sites": sum(r["distinct_failure_sites"] for r in rows),
+        "worlds_without_failure": sum(r["failures_per_10min"] == 0 for r in rows),
+    }
+    return {
+        "profile": profile, "minutes_per_start": minutes, "seed": seed,
+        "data_worlds": [str(w) for w in data_worlds], "worlds": [str(w) for w in worlds],
+        "clone": {"readings": clone.readings, "states": int(mapper.n_states), "states_used": clone.states_used,
+                  "majority_share": clone.majority_share, "fallback_action": clone.fallback,
+                  "table": clone.table.tolist()},
+        "per_world": rows, "overall": overall, "wall_s": time.perf_counter() - started,
+    }
+
+
+_COLUMNS = (("clone: failures / 10 min", "failures_per_10min", "{:.1f}"),
+            ("controller: failures / 10 min", "controller_failures_per_10min", "{:.1f}"),
+            ("clone: distinct failure sites", "distinct_failure_sites", "{}"),
+            ("clone: wall followed", "wall_followed", "{:.0%}"),
+            ("controller: wall followed", "controller_wall_followed", "{:.0%}"),
+            ("clone = controller's action", "agreement", "{:.0%}"),
+            ("test steps in unvisited states", "unvisited_state_share", "{:.1%}"))
+
+
+def capacity_table(report: dict, name: str = "mapper") -> str:
+    """The Markdown report of :func:`capacity`: one row per world, then all worlds."""
+    c = report["clone"]
+    lines = [f"Capacity of {name}: the proof's controller cloned onto its {c['states']} states from "
+             f"{c['readings']:,} readings in {', '.join(world_label(w) for w in report['data_worlds'])} "
+             f"({c['states_used']} states used, majority share {c['majority_share']:.2f}; states without readings "
+             f"take action {c['fallback_action']}); {report['profile']} sonar, {report['minutes_per_start']:g} min per "
+             f"start pose", "",
+             "| world | " + " | ".join(col[0] for col in _COLUMNS) + " |", "|" + "---|" * (len(_COLUMNS) + 1)]
+    for r in [*report["per_world"], {**report["overall"], "world": "**all worlds**"}]:
+        lines.append(f"| {r['world']} | " + " | ".join(fmt.format(r[key]) for _, key, fmt in _COLUMNS) + " |")
+    o = report["overall"]
+    lines += ["", f"The clone fails {o['failures_per_10min']:.1f} times per 10 min over all {o['start_poses']} start "
+              f"poses (the controller {o['controller_failures_per_10min']:.1f}); {o['worlds_without_failure']} of "
+              f"{o['worlds']} worlds without a failure. Wall time {report['wall_s']:.0f} s."]
+    return "\n".join(lines) + "\n"
+
+
+def write_capacity(report: dict, out: str | Path, name: str = "mapper") -> dict[str, Path]:
+    """``capacity.json`` and ``capacity.md`` in folder ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = atomic_write_text(out / "capacity.md", capacity_table(report, name))
+    js = atomic_write_text(out / "capacity.json", json.dumps(report, indent=2))
+    return {"table": md, "json": js}
