@@ -42,7 +42,7 @@ def stopped_run():
                 if watch is not None:
                     watch(learner)
                 if steps_done >= stop_at:
-                    learner._stop = True
+                    learner.stop()
 
             learner.progress = stop
             return learner.run()

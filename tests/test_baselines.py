@@ -67,11 +67,11 @@ def test_training_steps_change_the_network_and_fit_a_batch():
     assert not hasattr(learner, "loss")  # no tabular Q: the DQN learner has none
     before = {k: v.clone() for k, v in learner.net.state_dict().items()}
     while learner.steps < 200:  # warm-up: random actions, no gradient step
-        learner._iterate()
+        learner.step()
     assert learner.events["updates"] == 0
     assert all(torch.equal(v, learner.net.state_dict()[k]) for k, v in before.items())
     while learner.steps < 400:
-        learner._iterate()
+        learner.step()
     assert learner.events["updates"] == 200
     after = learner.net.state_dict()
     assert not torch.equal(before["mlp.0.weight"], after["mlp.0.weight"])
@@ -113,7 +113,7 @@ def test_the_policy_file_loads_with_torch_alone_and_acts_as_the_live_network(tmp
 
     learner = DQNLearner(dqn_cfg(300))
     while learner.steps < 300:
-        learner._iterate()
+        learner.step()
     path = learner.save_policy(tmp_path / "p.pt")
     net = load_dqn_policy(path)
     g = torch.Generator().manual_seed(0)

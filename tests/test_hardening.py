@@ -934,11 +934,11 @@ def run_checkpoint_bytes(name: str) -> bytes:
     learner = learner_class(_run_cfg(name))(_run_cfg(name))
     if name == "ttd":
         for _ in range(150):
-            learner._iterate()
+            learner.step()
         assert 0 < learner.loss.window < learner.loss.m
     else:
         while not (learner.phase == "ga" and learner.generation >= 1):
-            learner._iterate()
+            learner.step()
         assert learner.population is not None and learner.fitness is not None
     with tempfile.TemporaryDirectory() as d:
         return RunDir(Path(d)).save_checkpoint(learner.state_dict()).read_bytes()
@@ -1041,7 +1041,7 @@ def _resume_and_step(name: str):
         for _ in range(3):  # what it accepted, it can learn from (as Learner.run would: until done)
             if learner.done:
                 break
-            learner._iterate()
+            learner.step()
         return learner
 
     return resume_it

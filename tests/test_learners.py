@@ -124,7 +124,7 @@ def test_ga_solves_a_local_problem_in_the_corridor():
     cfg = cfg_for("ga_rl", 30000, "env.world=corridor")
     learner = GARLLearner(cfg)
     while learner.events["local_problems"] < 1 or learner.phase == "ga":
-        learner._iterate()
+        learner.step()
         assert learner.steps < 30000
     assert learner.events["solved"] == 1 and learner.events["given_up"] == 0
     assert learner.events["generations"] <= cfg.ga.max_generations
@@ -403,7 +403,7 @@ def test_damaged_test_results_are_a_run_dir_error(tmp_path):
 def _to_first_generation(cfg):
     learner = GARLLearner(cfg)
     while learner.phase != "ga":
-        learner._iterate()
+        learner.step()
     return learner
 
 
@@ -418,8 +418,8 @@ def test_replay_costs_no_robot_time_and_moves_q_as_extra_ttd_passes_over_the_bes
     seen = []
     real = garl.evaluate_population
     monkeypatch.setattr(garl, "evaluate_population", lambda *a: seen.append(real(*a)) or seen[-1])
-    plain._generation()
-    replayed._generation()
+    plain.step()
+    replayed.step()
     assert replayed.steps == plain.steps  # replays are computation, not robot time
     traj, fitness, executed, _ = seen[0]
     best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
@@ -437,7 +437,7 @@ def test_the_solvers_ttd_window_stays_open_only_when_the_robot_carries_on_from_i
     learner = _to_first_generation(cfg_for("ga_rl", 30000, f"ga.resume_from={resume_from}"))
     while learner.events["solved"] == 0:
         assert learner.events["given_up"] == 0, "this seed's first local problem is solved in the GA"
-        learner._generation()
+        learner.step()
     solver = learner.problems[-1][7]  # whichever chromosome solved it, its steps went through TTD last
     assert solver in (OUTCOMES.index("greedy"), OUTCOMES.index("bred"), OUTCOMES.index("random"))
     # carried on: the last m - 1 steps of the solution wait for the greedy steps that follow them;
@@ -458,10 +458,10 @@ def test_open_steps_hold_the_greedy_action_at_the_learnt_states_of_every_chromos
 def test_confirm_gives_the_greedy_policy_a_second_try_before_a_ga():
     learner = GARLLearner(cfg_for("ga_rl", 30000, "ga.confirm=true"))
     while not learner.pending:
-        learner._iterate()
+        learner.step()
     assert learner.phase == "greedy" and learner.events["local_problems"] == 0
     while learner.pending and learner.phase == "greedy":
-        learner._iterate()
+        learner.step()
     # either the second try failed within solve_steps (a GA starts) or it got through (noise dismissed)
     assert (learner.phase == "ga") == (learner.events["local_problems"] == 1)
     assert learner.events["dismissed"] == (0 if learner.phase == "ga" else 1)
@@ -478,7 +478,7 @@ def test_passes_make_a_solution_get_through_twice_and_chromosomes_never_run_have
     while not learner.events["solved"]:
         calls.clear()
         before = learner.steps
-        learner._iterate()
+        learner.step()
     assert len(calls) == 2  # the solving generation ran a second pass from the common start
     solvers = (learner.fitness == 60).nonzero().flatten()  # 30 steps, twice
     assert len(solvers) == 1
@@ -504,3 +504,26 @@ def test_a_version_1_checkpoint_is_refused_in_words(tmp_path):
     with pytest.raises(CheckpointError, match=r"checkpoint\.pt: a version 1 checkpoint.*reads version 2.*--overwrite"):
         load_checkpoint(path)
 
+
+
+def test_a_learner_steps_by_hand_and_stops_when_asked():
+    learner = TTDLearner(cfg_for("ttd", 1000))
+    for _ in range(5):
+        learner.step()
+    assert learner.steps == 5 and not learner.stopping
+    learner.stop()
+    assert learner.stopping
+    summary = learner.run()  # asked to stop before it started: no step more, a stopped summary
+    assert summary["stopped"] and summary["steps"] == 5
+
+
+def test_a_ga_rl_step_is_one_greedy_step_or_one_whole_generation():
+    learner = GARLLearner(cfg_for("ga_rl", 30000, "env.profile=ideal", "ga.population=6", "ga.n_random=2"))
+    while learner.phase == "greedy":
+        before = learner.steps
+        learner.step()
+        assert learner.steps == before + 1
+    assert learner.events["local_problems"] == 1 and learner.events["generations"] == 0
+    before = learner.steps
+    learner.step()
+    assert learner.events["generations"] == 1 and learner.steps - before == learner.events["ga_steps"] > 0

@@ -153,3 +153,17 @@ def test_a_multi_world_run_visits_every_room_and_resumes_exactly(tmp_path, name,
     assert part["stopped"] and rooms == {0, 1}  # 150 steps a room: the robot has been in both
     rest = resume(tmp_path / "cut")
     same_run(rest, full, tmp_path / "cut", tmp_path / "full")
+
+
+def test_room_time_is_added_through_the_env_and_its_counter_is_read_only():
+    env = make_env(SET, batch_size=(2,), som=None, seed=5)
+    env.reset()
+    with pytest.raises(ValueError):  # the env's own array is not handed out for writing
+        env.room_steps[0] = 5
+    with pytest.raises(ValueError):
+        env.step_room[0] = 1
+    env.add_room_time(7, index=1)
+    env.add_room_time(3)
+    assert env.room_steps.tolist() == [3, 10]
+    with pytest.raises(ValueError, match="add_room_time: expected a whole number of steps >= 0"):
+        env.add_room_time(-1)

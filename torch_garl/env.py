@@ -330,15 +330,29 @@ class Nomad200Env(EnvBase):
 
     @property
     def room_steps(self) -> np.ndarray:
-        """[B] int64 (mutable): each robot's steps in its room since it was put there, failures and
+        """[B] int64, read-only: each robot's steps in its room since it was put there, failures and
         restarts included (world sets; ``env.room_steps`` truncates an episode when it is reached). A
-        learner that spends robot time in another env (GA + RL's chromosomes) adds it here."""
-        return self._room_steps
+        learner that spends robot time in another env (GA + RL's chromosomes) adds it with
+        :meth:`add_room_time`."""
+        view = self._room_steps.view()
+        view.flags.writeable = False
+        return view
+
+    def add_room_time(self, steps: int, index=None) -> None:
+        """Count ``steps`` more robot steps in the room of robots ``index`` (default: all): time the robot
+        spent in another env, as GA + RL's chromosomes run in theirs. It counts towards ``env.room_steps``
+        as the env's own steps do."""
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+            raise ValueError(f"add_room_time: expected a whole number of steps >= 0, found {steps!r}")
+        index = slice(None) if index is None else np.atleast_1d(np.asarray(index, dtype=np.int64))
+        self._room_steps[index] += steps
 
     @property
     def step_room(self) -> np.ndarray:
-        """[B] int64: the room each robot took its last step in (before any reset that followed it)."""
-        return self._step_room
+        """[B] int64, read-only: the room each robot took its last step in (before any reset that followed it)."""
+        view = self._step_room.view()
+        view.flags.writeable = False
+        return view
 
     def _check_poses(self, pose) -> np.ndarray:
         """Poses [n, 3] from ``reset(pose=P)``, P [3] or [n, 3] (x, y in metres, heading in radians),

@@ -37,9 +37,12 @@ def seed_everything(seed: int) -> None:
 
 class Learner:
     """Base of every learner: the run loop, logging, Ctrl-C / SIGTERM, the summary and the checkpoint's
-    common part (env snapshot, generators, counters). Subclasses implement :meth:`_iterate` (one step
+    common part (env snapshot, generators, counters). Subclasses implement :meth:`step` (one step
     or one generation), :meth:`save_policy`, :meth:`_extra_state` / :meth:`_load_extra_state` and
-    their part of the summary; :class:`~torch_garl.learners.tabular.TabularLearner` adds the Q-table."""
+    their part of the summary; :class:`~torch_garl.learners.tabular.TabularLearner` adds the Q-table.
+
+    :meth:`run` learns to the end; :meth:`step` takes one step of it by hand (a test, a notebook), and
+    :meth:`stop` asks a running :meth:`run` to stop at the next step, as Ctrl-C does."""
 
     name = "learner"
 
@@ -124,12 +127,26 @@ class Learner:
 
     # ------------------------------------------------------------------ run
 
-    def _iterate(self) -> None:  # pragma: no cover - abstract
+    def step(self) -> None:  # pragma: no cover - abstract
+        """One step of learning: one env step (TTD, DQN, GA + RL's greedy phase) or, in GA + RL's GA
+        phase, one whole generation (its robot time and TTD updates counted). :meth:`run` calls it until
+        the run is done; called by hand it takes no notice of :attr:`done` or :meth:`stop`."""
         raise NotImplementedError
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to stop after the step it is taking (as Ctrl-C and SIGTERM do): it then saves
+        a checkpoint and returns a summary with ``stopped`` (the run resumes from there). Safe to call
+        from a progress callback or a signal handler."""
+        self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        """Whether :meth:`stop` has been asked for (by a call, Ctrl-C or SIGTERM)."""
+        return self._stop
 
     def _on_signal(self, signum, frame) -> None:
         log.warning("signal %s: stopping at the next step and saving a checkpoint", signum)
-        self._stop = True
+        self.stop()
 
     def run(self) -> dict:
         """Learn until converged, out of budget, or stopped by Ctrl-C / SIGTERM (then a checkpoint
@@ -141,7 +158,7 @@ class Learner:
         t0 = time.perf_counter()
         try:
             while not self.done and not self._stop:
-                self._iterate()
+                self.step()
                 self._periodic(t0)
         finally:
             for sig, h in handlers.items():

@@ -165,7 +165,10 @@ class DQNLearner(GreedyTrials, Learner):
         self._last_batch_sonar = batch.get("sonar")
         return self.last_loss
 
-    def _iterate(self) -> None:
+    def step(self) -> None:
+        """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): one env step, random
+        in the warm-up, epsilon-greedy after it, greedy in a trial; the replay buffer and the gradient
+        steps follow it."""
         if self.in_trial:
             self.trial_step(self.step_dqn(self.actor), "dqn")
             return

@@ -101,7 +101,9 @@ class GARLLearner(TabularLearner):
         return ga.new_population(q, self.population, self.fitness, self.gcfg, self.generator, n_base=self.n_base,
                                  advice_prob=advice_prob, learnt=self.learnt)
 
-    def _iterate(self) -> None:
+    def step(self) -> None:
+        """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): in the greedy phase one greedy
+        step (a failure may open a local problem); in the GA phase one whole generation (:meth:`_generation`)."""
         if self.phase == "greedy":
             self.run_states.append(int(self.td.get("state")))
             failed = self.step_online(self.greedy)
@@ -205,7 +207,7 @@ class GARLLearner(TabularLearner):
             self.count_visits(t.get("state")[t.get("mask")])
         n = int(executed.sum())
         self.steps += n
-        room_time = int(self.env.base_env.room_steps[0]) + n  # a world set: this room's robot time, GA included
+        self.env.base_env.add_room_time(n)  # a world set: this room's robot time, GA included
         self.events["ga_steps"] += n
         self.events["generations"] += 1
         self.generation += 1
@@ -233,9 +235,9 @@ class GARLLearner(TabularLearner):
             self.solutions[len(self.problems) - 1] = states.tolist()
             if g.resume_from == "solution":
                 winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
-                self.td = self.env.reset(snapshot=winner)
+                self._move_robot(winner)
             else:  # back to the common start: the greedy policy meets the solved problem again at once
-                self.td = self.env.reset(snapshot=self.start)
+                self._move_robot(self.start)
             self._end_problem()
         elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
             self.events["given_up"] += 1
@@ -246,7 +248,15 @@ class GARLLearner(TabularLearner):
             self._end_problem()
         else:
             self.population = self._new_population()
-        self.env.base_env.room_steps[0] = room_time
+
+    def _move_robot(self, snapshot: dict) -> None:
+        """Put the robot where ``snapshot`` has it (the solver's end, or the common start), keeping its own
+        count of robot time in the room (:meth:`~torch_garl.env.Nomad200Env.add_room_time`): a snapshot
+        of the GA's env, or one taken before the generations, counts less."""
+        base = self.env.base_env
+        if "room_steps" in snapshot:
+            snapshot = {**snapshot, "room_steps": base.room_steps.copy()}
+        self.td = self.env.reset(snapshot=snapshot)
 
     def _end_problem(self) -> None:
         self.log({"ga/local_problems": self.events["local_problems"], "ga/solved": self.events["solved"],

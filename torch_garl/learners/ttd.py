@@ -29,7 +29,9 @@ class TTDLearner(GreedyTrials, TabularLearner):
         self.trial_steps = 0
         self.events.update(failures=0, greedy_trials=0, best_trial=0)
 
-    def _iterate(self) -> None:
+    def step(self) -> None:
+        """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): one env step, Boltzmann-explored
+        or, in a greedy trial, greedy; TTD updates Q online."""
         if self.in_trial:
             self.trial_step(self.step_online(self.greedy), "ttd")
         else:
