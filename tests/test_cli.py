@@ -48,6 +48,27 @@ def test_worlds_lists_the_shipped_worlds(capsys):
     assert main(["worlds"]) == 0
     out = capsys.readouterr().out
     assert "training" in out and "testing" in out and "corridor" in out
+    assert main(["worlds", "list"]) == 0  # as a user would guess it: the same list
+    assert capsys.readouterr().out == out
+
+
+@pytest.mark.parametrize("refused", ["run directory", "world"])
+def test_a_train_refusal_is_one_line_with_no_progress_bar_before_it(tmp_path, capsys, refused):
+    from torch_garl.config import RunConfig
+    from torch_garl.runs import RunDir
+
+    out = tmp_path / "run"
+    if refused == "run directory":  # a directory that holds a run already
+        out.mkdir()
+        RunDir(out).write_config(RunConfig())
+        argv, fault = ["train", "--out", str(out)], "already holds a run"
+    else:
+        argv, fault = ["train", "--out", str(out), "env.world=atlantis"], "unknown world 'atlantis'"
+    assert main(argv) == 2  # with the progress bar on, as a user runs it
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert len(captured.err.splitlines()) == 1 and "\r" not in captured.err, repr(captured.err)
+    assert captured.err.startswith("torch-garl train: error: ") and fault in captured.err
 
 
 def test_overrides_may_follow_the_options(tmp_path):

@@ -7,7 +7,8 @@ import yaml
 
 import torch_garl
 from torch_garl.cli import build_parser, main
-from torch_garl.config import RunConfig, describe_config, field_comments, from_dict, load_config
+from torch_garl.config import (OTHER_CONFIGS, RunConfig, available_configs, describe_config, field_comments,
+                               from_dict, load_config, run_configs)
 from torch_garl.som import SomConfig
 
 
@@ -64,6 +65,26 @@ def test_config_show_of_an_unknown_config_is_one_line_and_exit_2(capsys):
     assert main(["config", "show", "no_such_config"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "shipped configs" in err
+
+
+def test_the_shipped_run_configs_are_listed_apart_from_the_som_and_fuzzy_files(tmp_path, capsys):
+    assert run_configs() == ["dqn", "ga_rl", "ga_rl_advice1", "ga_rl_advice2", "ttd"]
+    assert sorted(OTHER_CONFIGS) == ["fuzzy", "som"] and set(available_configs()) == {*run_configs(), *OTHER_CONFIGS}
+    for name in run_configs():
+        load_config(RunConfig, name)
+    assert main(["train", "--config", "no_such_config", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert f"shipped configs: {', '.join(run_configs())} (run configs); also fuzzy (" in err
+    for name in OTHER_CONFIGS:  # named as what they are, not "unknown key 'description'"
+        for argv in (["train", "--config", name, "--out", str(tmp_path / name)],
+                     ["compare", "--configs", name, "--seeds", "1", "--out", str(tmp_path / name)]):
+            assert main(argv) == 2
+            err = capsys.readouterr().err
+            assert len(err.splitlines()) == 1 and "unknown key" not in err, err
+            assert f"{name}.yaml: {OTHER_CONFIGS[name]}, not a run config; shipped run configs: " \
+                   f"{', '.join(run_configs())}" in err
+        assert not (tmp_path / name).exists()
+    assert main(["config", "show", "fuzzy"]) == 0 and "load_fuzzy_config" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("schema", [

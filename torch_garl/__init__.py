@@ -4,20 +4,51 @@ The public surface: the simulated Nomad 200 as a TorchRL env (:class:`Nomad200En
 :func:`make_env`), the world loader, the pieces a TorchRL script trains with (:class:`TTDLoss`, the
 policies, the GA operators in :mod:`torch_garl.ga`, :class:`GACollector`, the run config),
 :func:`load_policy` (an exported policy as an ``nn.Module``), and the error types.
+
+The names load on first use (PEP 562): ``import torch_garl`` (and so any ``torch_garl.*`` import,
+the command line's included) imports neither torch nor TorchRL until a name that needs them is
+read; ``from torch_garl import make_env`` works as ever. Only the error types and ``__version__``
+load at once (they import no torch).
 """
 
-from . import ga
-from .build import make_env
-from .collectors import GACollector
-from .config import EnvConfig, RunConfig, load_config
-from .env import Nomad200Env
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
 from .errors import (CheckpointError, ConfigError, DatasetError, ExportError, PoseError, RunDirError,
                      TorchGarlError, WorldError)
-from .export import load_policy
-from .policy import BoltzmannPolicy, GreedyPolicy, PopulationPolicy
-from .sim.world import World, available_worlds, load_world
-from .ttd import TTDLoss
 from .version import __version__
+
+if TYPE_CHECKING:  # what the lazy names below resolve to, for type checkers and tests/test_layers.py
+    from . import ga
+    from .build import make_env
+    from .collectors import GACollector
+    from .config import EnvConfig, RunConfig, load_config
+    from .env import Nomad200Env
+    from .export import load_policy
+    from .policy import BoltzmannPolicy, GreedyPolicy, PopulationPolicy
+    from .sim.world import World, available_worlds, load_world
+    from .ttd import TTDLoss
+
+# public name -> the module (relative to the package) it lives in; "ga" is a module itself
+_LAZY = {
+    "Nomad200Env": "env",
+    "make_env": "build",
+    "EnvConfig": "config",
+    "RunConfig": "config",
+    "load_config": "config",
+    "TTDLoss": "ttd",
+    "GreedyPolicy": "policy",
+    "BoltzmannPolicy": "policy",
+    "PopulationPolicy": "policy",
+    "GACollector": "collectors",
+    "ga": "ga",
+    "World": "sim.world",
+    "load_world": "sim.world",
+    "available_worlds": "sim.world",
+    "load_policy": "export",
+}
 
 
 __all__ = [
@@ -46,3 +77,17 @@ __all__ = [
     "PoseError",
     "__version__",
 ]
+
+
+def __getattr__(name: str):
+    """A public name of :data:`__all__`, imported from its module on first use (then kept here)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = importlib.import_module(f".{_LAZY[name]}", __name__)
+    value = module if name == "ga" else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

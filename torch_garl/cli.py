@@ -36,6 +36,7 @@ def _policy(name: str, env, seed: int, perturb: float):
 
 
 def cmd_worlds(args) -> int:
+    """``worlds`` and ``worlds list``: the shipped worlds; ``worlds check`` / ``worlds generate``."""
     if getattr(args, "worlds_command", None) == "check":
         return cmd_worlds_check(args)
     if getattr(args, "worlds_command", None) == "generate":
@@ -310,18 +311,27 @@ def cmd_som_capacity(args) -> int:
 
 
 class _Bar:
-    """A tqdm bar in robot-minutes, fed by a learner's progress callback."""
+    """A tqdm bar in robot-minutes, fed by a learner's progress callback. The bar is drawn at the first
+    report, once the run has started: a run refused before (its directory, a world, a file) prints its
+    one error line alone."""
 
     def __init__(self, cfg):
+        self.cfg = cfg
+        self.per_min = 60.0 / cfg.env.control_period
+        self.bar = None
+        self.last = 0
+
+    def _open(self):
         from tqdm import tqdm
 
-        self.per_min = 60.0 / cfg.env.control_period
+        cfg = self.cfg
         self.bar = tqdm(total=round(cfg.convergence.max_steps / self.per_min, 1), unit="robot-min", dynamic_ncols=True,
                         desc=f"{cfg.learner} seed {cfg.seed}", bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} {unit} "
                         "[{elapsed}<{remaining}{postfix}]")
-        self.last = 0
 
     def __call__(self, steps: int, figures: dict) -> None:
+        if self.bar is None:
+            self._open()
         if steps - self.last >= 100 or not figures:
             self.bar.n = round(steps / self.per_min, 1)
             self.bar.set_postfix(figures, refresh=False)
@@ -329,7 +339,8 @@ class _Bar:
             self.last = steps
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _print_summary(summary: dict, run: str) -> None:
@@ -482,14 +493,18 @@ def _yaml_value(value) -> str:
 
 def cmd_config_show(args) -> int:
     from .config import RunConfig, config_path, describe_config, load_config
-    from .som import SomConfig
 
     path = config_path(args.name)
     if path.stem == "fuzzy" or path.parent.name == "rings":  # rule files and ring descriptions: no typed schema
         print(f"# {args.name}: {path} (read by {'torch_garl.advice.load_fuzzy_config' if path.stem == 'fuzzy' else 'torch_garl.data: a ring description'}); its comments document its keys")
         print(path.read_text(), end="")
         return 0
-    schema = SomConfig if path.stem == "som" else RunConfig
+    if path.stem == "som":  # the SOM's own schema (loading it loads torch; every run config's does not)
+        from .som import SomConfig
+
+        schema = SomConfig
+    else:
+        schema = RunConfig
     rows = describe_config(load_config(schema, path))
     sections = {k.rsplit(".", 1)[0] for k, *_ in rows if "." in k}
     print(f"# {args.name}: {path} over {schema.__module__}.{schema.__qualname__}: each key with its value in this "
@@ -635,6 +650,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "description. Any command's --world takes one of these names or a world YAML path.")
     p.set_defaults(func=cmd_worlds)
     wsub = p.add_subparsers(dest="worlds_command")
+    q = wsub.add_parser("list", help="list the shipped worlds (the same as `torch-garl worlds`)",
+                        description="List the worlds shipped with torch_garl: name, wall segments, start poses and "
+                                    "description (the same as `torch-garl worlds`).")
+    q.set_defaults(func=cmd_worlds)
     q = wsub.add_parser("check", help="prove worlds feasible: a shipped controller drives each from every start pose",
                         description="The proof that a world can be done (protocol §1): a controller shipped with "
                                     "torch_garl drives it from every start pose for 10 simulated minutes (2,000 steps) "

@@ -1,6 +1,10 @@
 """Typed configs: dataclasses are the schema, YAML files in ``configs/`` hold values, and dotted
 ``key=value`` overrides change them. Every unknown key or wrong type is a :class:`ConfigError`
 naming the file, line and key and what was expected.
+
+This module imports no torch (nor anything that does): ``torch-garl config show`` and the argument
+checks of every command read the schema without loading torch, so they answer at once. The GA's
+options (:class:`GAConfig`) live here for that reason; :mod:`torch_garl.ga` re-exports them.
 """
 
 from __future__ import annotations
@@ -19,7 +23,6 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 import yaml
 
 from .errors import ConfigError
-from .ga import GAConfig
 from .sim.nomad import DEFAULT_PROFILE, ROBOT_RADIUS, SONAR_MOUNT_RADIUS, SONAR_PROFILES
 from .yamlio import YamlDoc, format_key, read_yaml, short_repr
 
@@ -27,6 +30,7 @@ __all__ = [
     "EnvConfig",
     "TTDConfig",
     "BoltzmannConfig",
+    "GAConfig",
     "ConvergenceConfig",
     "AdviceConfig",
     "DQNConfig",
@@ -39,6 +43,8 @@ __all__ = [
     "apply_overrides",
     "config_path",
     "available_configs",
+    "run_configs",
+    "OTHER_CONFIGS",
     "field_comments",
     "describe_config",
 ]
@@ -109,6 +115,8 @@ class TTDConfig:
     q_high: float = 0.0  # ... its upper end (excluded)
     end_value: Literal["bootstrap", "zero"] = "bootstrap"  # u at the last step of an episode that ends without a
     # failure: bootstrap = max Q(s', .) (ours), zero = 0 (Cichosz's code)
+    soft_sigma: float = 0.0  # soft states (ours): updates also move Q of the state map's neighbours within this
+    # radius, grid units (0: hard states, the paper's)
 
     def __post_init__(self) -> None:
         if self.end_value not in ("bootstrap", "zero"):
@@ -120,6 +128,8 @@ class TTDConfig:
             raise ConfigError(f"ttd.m: expected an integer >= 1, found {self.m}")
         if not self.q_low < self.q_high:
             raise ConfigError("ttd.q_low must be below ttd.q_high")
+        if not (math.isfinite(self.soft_sigma) and self.soft_sigma >= 0):
+            raise ConfigError(f"ttd.soft_sigma: expected a radius >= 0 in grid units (0: hard states), found {self.soft_sigma}")
 
 
 @dataclass
@@ -133,6 +143,59 @@ class BoltzmannConfig:
     def __post_init__(self) -> None:
         if not (self.t0 > 0 and 0 < self.decay <= 1 and 0 < self.floor <= self.t0):
             raise ConfigError(f"boltzmann: expected t0 > 0, 0 < decay <= 1, 0 < floor <= t0; found {self}")
+
+
+@dataclass
+class GAConfig:
+    """The GA of protocol §5 (paper §5.2)."""
+
+    population: int = 20  # chromosomes per generation
+    n_greedy: int = 1  # the greedy chromosome (all that has been learnt)
+    n_random: int = 6  # random chromosomes (with P_SM advice actions when advice is on)
+    elite: int = 0  # ours: the best chromosomes of the last evaluated generation, carried over unchanged
+    # (after the greedy one; they take places of bred ones)
+    solve_steps: int = 100  # a local problem is solved by a chromosome that controls the robot this long
+    passes: int = 1  # ours: ... this long from the common start this many times running (sonar noise differs)
+    max_generations: int = 30  # give the local problem up after this many generations
+    patience: int = 5  # ... or once the best fitness has not improved for this many generations (0: never)
+    resume_from: str = "solution"  # after a solution the greedy policy goes on from: solution (where the solver
+    # ended) or start (the common start pose, so that it meets the solved problem again at once)
+    replay: int = 0  # off-line replay (authors' ICINCO papers): after each evaluated generation, the best
+    # chromosome's states, actions and reinforcements go through TTD this many more times (no robot time)
+    open_steps: int = 40  # learnt states (ICINCO papers): when the greedy policy moved M > K steps before the
+    # local problem, only the states of its last K = open_steps moves stay open to the GA; the states of the
+    # first M - K keep their greedy action in every chromosome (0: every state open; 40 measured: docs/evidence.md)
+    rank_bred: bool = False  # ours: the bred chromosomes run fittest parents first (the sum of their parents'
+    # fitness; ties keep the breeding order), so that one robot, which stops at the first solution, tries the
+    # likeliest solutions first
+    confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
+    # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
+    q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
+    crossover_eps: float = 1e-6  # ε in the crossover swap probability
+    fitness_eps: float = 1e-3  # added to every fitness in the selection
+
+    def __post_init__(self) -> None:
+        if self.population < 1 or self.n_greedy < 0 or self.n_random < 0:
+            raise ConfigError(f"ga: population must be >= 1 and n_greedy, n_random >= 0, found "
+                              f"{self.population}, {self.n_greedy}, {self.n_random}")
+        if self.elite < 0:
+            raise ConfigError(f"ga.elite: expected an integer >= 0, found {self.elite}")
+        if self.n_greedy + self.elite + self.n_random > self.population:
+            raise ConfigError(f"ga: n_greedy + elite + n_random ({self.n_greedy + self.elite + self.n_random}) "
+                              f"exceeds the population ({self.population})")
+        if self.solve_steps < 1 or self.passes < 1 or self.max_generations < 1 or self.patience < 0:
+            raise ConfigError("ga: solve_steps, passes and max_generations must be >= 1, patience >= 0")
+        if self.replay < 0 or self.open_steps < 0:
+            raise ConfigError(f"ga.replay and ga.open_steps: expected integers >= 0, found {self.replay}, "
+                              f"{self.open_steps}")
+        if self.resume_from not in ("solution", "start"):
+            raise ConfigError(f"ga.resume_from: expected 'solution' or 'start', found {self.resume_from!r}")
+        if self.q_ceiling >= 0:
+            raise ConfigError(f"ga.q_ceiling: expected a negative number, found {self.q_ceiling}")
+
+    @property
+    def n_bred(self) -> int:
+        return self.population - self.n_greedy - self.elite - self.n_random
 
 
 @dataclass
@@ -382,9 +445,26 @@ def _config_dirs() -> list[Path]:
     return [d for d in (here / "configs", here.parent / "configs") if d.is_dir()]
 
 
+OTHER_CONFIGS = {
+    "som": "the SOM's config (torch_garl.som.SomConfig; torch-garl som train --config som)",
+    "fuzzy": "the fuzzy controller's rules (torch_garl.advice.load_fuzzy_config; a run config's advice.fuzzy)",
+}
+"""The shipped config files that are not run configs (:class:`RunConfig`), with what each is."""
+
+
 def available_configs() -> list[str]:
-    """Names of the configs shipped with torch_garl."""
+    """Names of the configs shipped with torch_garl (run configs and the others of :data:`OTHER_CONFIGS`)."""
     return sorted({p.stem for d in _config_dirs() for p in d.glob("*.yaml")})
+
+
+def run_configs() -> list[str]:
+    """Names of the shipped run configs (``ttd``, ``ga_rl``, ...): what ``train --config`` and ``compare``
+    take by name."""
+    return [n for n in available_configs() if n not in OTHER_CONFIGS]
+
+
+def _shipped(path: Path) -> bool:
+    return any(path.resolve().parent == d.resolve() for d in _config_dirs())
 
 
 def config_path(name_or_path: str | Path) -> Path:
@@ -396,13 +476,18 @@ def config_path(name_or_path: str | Path) -> Path:
         for cand in (d / p.name, d / f"{p.name}.yaml", d / f"{p.stem}.yaml"):
             if cand.exists() and p.suffix in ("", ".yaml", ".yml"):
                 return cand
-    raise ConfigError(f"{name_or_path}: config file not found; shipped configs: {', '.join(available_configs())}")
+    others = ", ".join(f"{n} ({OTHER_CONFIGS[n].split(' (')[0]})" for n in available_configs() if n in OTHER_CONFIGS)
+    raise ConfigError(f"{name_or_path}: config file not found; shipped configs: {', '.join(run_configs())} (run "
+                      f"configs)" + (f"; also {others}" if others else ""))
 
 
 def load_config(cls, path: str | Path, overrides: list[str] = ()):
     """Read YAML file ``path`` into dataclass ``cls``, then apply ``overrides``. An empty file (or one
     of comments only) is refused: it would silently stand for every default."""
     resolved = config_path(path)
+    if cls is RunConfig and resolved.stem in OTHER_CONFIGS and _shipped(resolved):
+        raise ConfigError(f"{resolved}: {OTHER_CONFIGS[resolved.stem]}, not a run config; shipped run configs: "
+                          f"{', '.join(run_configs())}")
     doc = read_yaml(resolved, ConfigError)
     if doc.data is None:
         first = dataclasses.fields(cls)[0]

@@ -10,11 +10,9 @@ actions with probability P_SM (:func:`p_sm`, §4.1).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
-from .errors import ConfigError
+from .config import GAConfig
 
 __all__ = [
     "GAConfig",
@@ -29,59 +27,6 @@ __all__ = [
     "new_population",
     "learnt_states",
 ]
-
-
-@dataclass
-class GAConfig:
-    """The GA of protocol §5 (paper §5.2)."""
-
-    population: int = 20  # chromosomes per generation
-    n_greedy: int = 1  # the greedy chromosome (all that has been learnt)
-    n_random: int = 6  # random chromosomes (with P_SM advice actions when advice is on)
-    elite: int = 0  # ours: the best chromosomes of the last evaluated generation, carried over unchanged
-    # (after the greedy one; they take places of bred ones)
-    solve_steps: int = 100  # a local problem is solved by a chromosome that controls the robot this long
-    passes: int = 1  # ours: ... this long from the common start this many times running (sonar noise differs)
-    max_generations: int = 30  # give the local problem up after this many generations
-    patience: int = 5  # ... or once the best fitness has not improved for this many generations (0: never)
-    resume_from: str = "solution"  # after a solution the greedy policy goes on from: solution (where the solver
-    # ended) or start (the common start pose, so that it meets the solved problem again at once)
-    replay: int = 0  # off-line replay (authors' ICINCO papers): after each evaluated generation, the best
-    # chromosome's states, actions and reinforcements go through TTD this many more times (no robot time)
-    open_steps: int = 40  # learnt states (ICINCO papers): when the greedy policy moved M > K steps before the
-    # local problem, only the states of its last K = open_steps moves stay open to the GA; the states of the
-    # first M - K keep their greedy action in every chromosome (0: every state open; 40 measured: docs/evidence.md)
-    rank_bred: bool = False  # ours: the bred chromosomes run fittest parents first (the sum of their parents'
-    # fitness; ties keep the breeding order), so that one robot, which stops at the first solution, tries the
-    # likeliest solutions first
-    confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
-    # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
-    q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
-    crossover_eps: float = 1e-6  # ε in the crossover swap probability
-    fitness_eps: float = 1e-3  # added to every fitness in the selection
-
-    def __post_init__(self) -> None:
-        if self.population < 1 or self.n_greedy < 0 or self.n_random < 0:
-            raise ConfigError(f"ga: population must be >= 1 and n_greedy, n_random >= 0, found "
-                              f"{self.population}, {self.n_greedy}, {self.n_random}")
-        if self.elite < 0:
-            raise ConfigError(f"ga.elite: expected an integer >= 0, found {self.elite}")
-        if self.n_greedy + self.elite + self.n_random > self.population:
-            raise ConfigError(f"ga: n_greedy + elite + n_random ({self.n_greedy + self.elite + self.n_random}) "
-                              f"exceeds the population ({self.population})")
-        if self.solve_steps < 1 or self.passes < 1 or self.max_generations < 1 or self.patience < 0:
-            raise ConfigError("ga: solve_steps, passes and max_generations must be >= 1, patience >= 0")
-        if self.replay < 0 or self.open_steps < 0:
-            raise ConfigError(f"ga.replay and ga.open_steps: expected integers >= 0, found {self.replay}, "
-                              f"{self.open_steps}")
-        if self.resume_from not in ("solution", "start"):
-            raise ConfigError(f"ga.resume_from: expected 'solution' or 'start', found {self.resume_from!r}")
-        if self.q_ceiling >= 0:
-            raise ConfigError(f"ga.q_ceiling: expected a negative number, found {self.q_ceiling}")
-
-    @property
-    def n_bred(self) -> int:
-        return self.population - self.n_greedy - self.elite - self.n_random
 
 
 def greedy_chromosome(q: torch.Tensor) -> torch.Tensor:
