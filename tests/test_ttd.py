@@ -397,3 +397,40 @@ def test_a_failure_not_marked_done_ends_the_episode_on_every_path():
         run(loss)
         assert loss.q.detach()[:, 0].tolist() == pytest.approx(expected, abs=1e-6), name
         assert loss.window == 0, name
+
+
+# ------------------------------------------------------------------ soft states (issue 22 item 3, ours)
+
+def test_soft_states_move_the_neighbours_towards_the_same_return_by_their_weight():
+    q0 = torch.tensor([[-0.2, -0.4], [-0.6, -0.8], [-0.1, -0.3]])
+    h = torch.tensor([[1.0, 0.5, 0.0], [0.5, 1.0, 0.5], [0.0, 0.5, 1.0]])
+    loss = TTDLoss(3, 2, beta=0.5, lmbda=0.8, gamma=0.95, m=1, neighbours=h)
+    loss.q.data.copy_(q0)
+    loss.observe(0, 0, -1.0, 1, terminated=True)  # a failure: z = r = -1
+    expected = q0.clone()
+    expected[0, 0] = -0.2 + 0.5 * (-1.0 + 0.2)  # the winner, as with hard states
+    expected[1, 0] = -0.6 + 0.5 * 0.5 * (-1.0 + 0.6)  # its neighbour, at half the rate, towards the same z
+    assert torch.allclose(loss.q.data, expected)  # state 2 (h = 0) and action 1 untouched
+
+
+def test_soft_states_with_no_neighbour_are_bit_for_bit_hard_states():
+    s, a, r, term = trajectory(T=120, S=7, A=3, seed=4)
+    hard = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(1))
+    soft = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(1), neighbours=torch.eye(7))
+    for loss in (hard, soft):
+        for t in range(len(s) - 1):
+            loss.observe(int(s[t]), int(a[t]), float(r[t]), int(s[t + 1]), bool(term[t]))
+    assert torch.equal(hard.q, soft.q)
+
+
+def test_soft_states_refuse_a_batch_with_recorded_u_and_bad_weights():
+    loss = TTDLoss(2, 1, m=2, neighbours=torch.tensor([[1.0, 0.3], [0.3, 1.0]]))
+    td = TensorDict({"state": torch.tensor([[0, 1]]), "action": torch.tensor([[0, 0]]),
+                     "next_state_value": torch.zeros(1, 2),
+                     "next": {"reward": torch.zeros(1, 2, 1), "state": torch.tensor([[1, 0]]),
+                              "terminated": torch.zeros(1, 2, 1, dtype=torch.bool),
+                              "done": torch.zeros(1, 2, 1, dtype=torch.bool)}}, batch_size=[1, 2])
+    with pytest.raises(ValueError, match="online path"):
+        loss.update(td)
+    with pytest.raises(ValueError, match="weights in"):
+        TTDLoss(2, 1, neighbours=torch.tensor([[1.0, 2.0], [0.0, 1.0]]))

@@ -33,19 +33,22 @@ import torch
 from torch import nn
 from torchrl.envs import TransformedEnv
 
+from .config import EnvConfig
 from .controllers import NearestWallFollower, nearest_action
 from .env import Nomad200Env, env_config
 from .evaluate import ActionTablePolicy, test_policy
 from .policy import ControllerPolicy
+from . import scoring
 from .runs import atomic_write_text
 from .sim.nomad import DEFAULT_PROFILE
 from .sim.world import load_world, world_files, world_label
 from .som import SonarToState
 
-__all__ = ["Clone", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
+__all__ = ["Clone", "controller_readings", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
 
 LABEL_KEY = "controller_action"
 """Where the data's driving policy writes the controller's own action (the clone's label)."""
+N_ACTIONS = len(EnvConfig().actions_deg)  # the clone's actions: the env's default A (the controller snaps to it)
 TEST_SEED_OFFSET = 7919  # the test's sonar noise is not the data's (as evaluate's test is not the run's)
 
 
@@ -94,73 +97,110 @@ def _controller(env) -> nn.Module:
 
 
 @torch.no_grad()
-def clone_controller(mapper: nn.Module, data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000,
-                     robots: int = 16, perturb: float = 0.05, burst: tuple[int, int] = (3, 8),
-                     profile: str = DEFAULT_PROFILE, seed: int = 0,
-                     progress: Callable[[str], None] | None = None) -> Clone:
-    """Clone the proof's controller onto ``mapper``'s states (sonar [N, 16] -> state [N], with
-    ``n_states``) from ``steps`` readings in each world of ``data_worlds`` (``robots`` robots side by
-    side per world, driven by the controller with bursts of random actions: ``perturb``, ``burst``
-    as :func:`~torch_garl.collect.collect_sonar`)."""
-    counts = None
+def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000, robots: int = 16,
+                        perturb: float = 0.05, burst: tuple[int, int] = (3, 8), profile: str = DEFAULT_PROFILE,
+                        seed: int = 0, progress: Callable[[str], None] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sonar [N, 16] m, label [N]): ``steps`` readings in each world of ``data_worlds`` (``robots``
+    robots side by side per world, driven by the proof's controller with bursts of random actions:
+    ``perturb``, ``burst`` as :func:`~torch_garl.collect.collect_sonar`), each labelled with the action
+    the controller chose on it (during a burst too)."""
+    sonars, labels = [], []
     for i, world in enumerate(data_worlds):
         env = Nomad200Env(env_config(str(world), profile), batch_size=(robots,), seed=seed + i)
-        if counts is None:
-            counts = torch.zeros(mapper.n_states, env.n_actions, dtype=torch.long)
         policy = ControllerPolicy(_controller(env), env.action_values, perturb=perturb, burst=burst, seed=seed + i,
                                   label_key=LABEL_KEY)
         td = env.rollout(-(-steps // robots), policy, break_when_any_done=False)
-        sonar, label = td.get("sonar").reshape(-1, td.get("sonar").shape[-1])[:steps], td.get(LABEL_KEY).reshape(-1)[:steps]
-        counts.index_put_((mapper(sonar).reshape(-1), label), torch.ones_like(label), accumulate=True)
+        sonars.append(td.get("sonar").reshape(-1, td.get("sonar").shape[-1])[:steps])
+        labels.append(td.get(LABEL_KEY).reshape(-1)[:steps])
         if progress is not None:
-            progress(f"{world_label(world)}: {len(label)} readings")
+            progress(f"{world_label(world)}: {len(labels[-1])} readings")
+    return torch.cat(sonars), torch.cat(labels)
+
+
+@torch.no_grad()
+def clone_readings(mapper: nn.Module, sonar: torch.Tensor, label: torch.Tensor, n_actions: int) -> Clone:
+    """The clone of labelled readings (:func:`controller_readings`) on ``mapper``'s states: each state
+    takes its majority label (ties: the lowest action), a state without readings the commonest label."""
+    counts = torch.zeros(mapper.n_states, n_actions, dtype=torch.long)
+    counts.index_put_((mapper(sonar).reshape(-1), label.reshape(-1)), torch.ones_like(label.reshape(-1)), accumulate=True)
     fallback = int(counts.sum(0).argmax())
     table = torch.where(counts.sum(-1) > 0, counts.argmax(-1), torch.full((mapper.n_states,), fallback))
     return Clone(table=table, counts=counts, fallback=fallback)
 
 
-def _test_env(world, mapper: nn.Module, profile: str, seed: int) -> TransformedEnv:
-    k = len(load_world(world).start_poses)
-    env = Nomad200Env(env_config(str(world), profile), batch_size=(k,), seed=seed)
+def clone_controller(mapper: nn.Module, data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000,
+                     robots: int = 16, perturb: float = 0.05, burst: tuple[int, int] = (3, 8),
+                     profile: str = DEFAULT_PROFILE, seed: int = 0,
+                     progress: Callable[[str], None] | None = None) -> Clone:
+    """Clone the proof's controller onto ``mapper``'s states (sonar [N, 16] -> state [N], with
+    ``n_states``): :func:`controller_readings` in ``data_worlds``, then :func:`clone_readings`."""
+    sonar, label = controller_readings(data_worlds, steps, robots, perturb, burst, profile, seed, progress)
+    return clone_readings(mapper, sonar, label, N_ACTIONS)
+
+
+def _test_env(worlds: list, mapper: nn.Module, profile: str, seed: int) -> TransformedEnv:
+    """One robot per start pose of every world, side by side in one env (a world set: the rooms 10 m
+    apart, beyond the sonar's reach, so each robot meets only its own room), with the mapper's state."""
+    spec = [str(w) for w in worlds] if len(worlds) > 1 else str(worlds[0])
+    k = len(load_world(spec).start_poses)
+    env = Nomad200Env(env_config(spec, profile), batch_size=(k,), seed=seed)
     return TransformedEnv(env, SonarToState(mapper))
+
+
+def _room_rows(worlds: list, suite, traj: dict, ctrl: dict, visits: torch.Tensor, reach: float, minutes: float,
+               wanted: np.ndarray) -> list[dict]:
+    """Per world of the suite: the clone's and the controller's figures from one side-by-side test."""
+    parts = suite.start_parts if suite.start_parts is not None else np.zeros(len(suite.start_poses), dtype=np.int64)
+    rows = []
+    for r, world in enumerate(worlds):
+        room = load_world(world)
+        k = np.flatnonzero(parts == r)
+        shift = np.array([*(suite.start_poses[k[0], :2] - room.start_poses[0, :2]), 0.0])
+        row = {"world": room.name, "file": str(world), "start_poses": len(k)}
+        for who, t in (("", traj), ("controller_", ctrl)):
+            failure, in_band = t["failure"][k], t["reward"][k] == 0
+            where = t["next_pose"][k] - shift
+            row[f"{who}failures_per_10min"] = float(failure.sum() * 10.0 / minutes / len(k))
+            row[f"{who}distinct_failure_sites"] = int(len(scoring.failure_sites(where[failure][:, :2])[0]))
+            row[f"{who}wall_followed"] = scoring.wall_followed(room, where, in_band, reach)[0]
+            row[f"{who}fraction_r0"] = float(in_band.mean())
+        row["agreement"] = float((wanted[k] == traj["action"][k]).mean())
+        row["test_states"] = int(len(np.unique(traj["state"][k])))
+        row["unvisited_state_share"] = scoring.unvisited_share(traj["state"][k], visits.numpy())[0]
+        rows.append(row)
+    return rows
 
 
 @torch.no_grad()
 def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Sequence[str | Path] = ("training",),
              profile: str = DEFAULT_PROFILE, minutes: float = 10.0, steps: int = 20000, seed: int = 0,
-             progress: Callable[[str], None] | None = None) -> dict:
+             progress: Callable[[str], None] | None = None,
+             readings: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict:
     """The capacity test of ``mapper``: :func:`clone_controller` from ``data_worlds``, then protocol §7's
-    test of the clone and of the controller in each world of ``worlds`` (folders expanded), with the
-    same env seed for both. Returns the report: ``clone`` (readings, states used, majority share),
-    ``per_world`` rows and ``overall`` (failures per 10 min over all start poses of all worlds)."""
+    test of the clone and of the controller from every start pose of every world of ``worlds``
+    (folders expanded; all side by side in one env, the same env seed for both). Returns the report:
+    ``clone`` (readings, states used, majority share, the table), ``per_world`` rows and ``overall``
+    (failures per 10 min over all start poses of all worlds). ``readings`` (from
+    :func:`controller_readings` in ``data_worlds``) spares collecting them again, when several mappers
+    are measured on the same data."""
     started = time.perf_counter()
     data_worlds, worlds = expand_worlds(data_worlds, "--data-worlds"), expand_worlds(worlds, "--worlds")
-    clone = clone_controller(mapper, data_worlds, steps=steps, profile=profile, seed=seed, progress=progress)
-    table_policy = ActionTablePolicy(clone.table)
-    rows = []
-    for world in worlds:
-        test_seed = seed + TEST_SEED_OFFSET
-        clone_env = _test_env(world, mapper, profile, test_seed)
-        metrics, traj = test_policy(clone_env, table_policy, minutes=minutes, visits=clone.visits)
-        ctrl_env = _test_env(world, mapper, profile, test_seed)
-        controller = ControllerPolicy(_controller(ctrl_env.base_env), ctrl_env.base_env.action_values)
-        ctrl, _ = test_policy(ctrl_env, controller, minutes=minutes)
-        wanted = nearest_action(_controller(clone_env.base_env)(torch.as_tensor(traj["sonar"])),
-                                clone_env.base_env.action_values).numpy()
-        rows.append({
-            "world": metrics["world"], "file": str(world), "start_poses": metrics["start_poses"],
-            "failures_per_10min": metrics["failures_per_10min"],
-            "controller_failures_per_10min": ctrl["failures_per_10min"],
-            "distinct_failure_sites": metrics["distinct_failure_sites"],
-            "wall_followed": metrics["wall_followed"], "controller_wall_followed": ctrl["wall_followed"],
-            "fraction_r0": metrics["fraction_r0"],
-            "agreement": float((wanted == traj["action"]).mean()),
-            "test_states": int(len(np.unique(traj["state"]))),
-            "unvisited_state_share": metrics["unvisited_state_share"],
-        })
-        if progress is not None:
-            progress(f"{rows[-1]['world']}: clone {rows[-1]['failures_per_10min']:.1f}, controller "
-                     f"{rows[-1]['controller_failures_per_10min']:.1f} failures / 10 min")
+    if readings is None:
+        readings = controller_readings(data_worlds, steps, profile=profile, seed=seed, progress=progress)
+    clone = clone_readings(mapper, *readings, N_ACTIONS)
+    test_seed = seed + TEST_SEED_OFFSET
+    clone_env = _test_env(worlds, mapper, profile, test_seed)
+    _, traj = test_policy(clone_env, ActionTablePolicy(clone.table), minutes=minutes)
+    if progress is not None:
+        progress(f"clone tested from {clone_env.batch_size[0]} start poses")
+    ctrl_env = _test_env(worlds, mapper, profile, test_seed)
+    base = ctrl_env.base_env
+    _, ctrl = test_policy(ctrl_env, ControllerPolicy(_controller(base), base.action_values), minutes=minutes)
+    if progress is not None:
+        progress("controller tested")
+    wanted = nearest_action(_controller(base)(torch.as_tensor(traj["sonar"])), base.action_values).numpy()
+    reach = base.config.d_right_max + base.config.sonar_mount_radius
+    rows = _room_rows(worlds, base.world, traj, ctrl, clone.visits, reach, minutes, wanted)
     poses = sum(r["start_poses"] for r in rows)
     mean = lambda key: sum(r[key] * r["start_poses"] for r in rows) / poses  # noqa: E731
     overall = {
@@ -169,6 +209,7 @@ def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Seque
                                 "controller_wall_followed", "fraction_r0", "agreement", "unvisited_state_share")},
         "distinct_failure_sites": sum(r["distinct_failure_sites"] for r in rows),
         "worlds_without_failure": sum(r["failures_per_10min"] == 0 for r in rows),
+        "test_states": int(len(np.unique(traj["state"]))),
     }
     return {
         "profile": profile, "minutes_per_start": minutes, "seed": seed,

@@ -107,6 +107,7 @@ def cmd_worlds_generate(args) -> int:
               + "; ".join(info["features"]), flush=True)
 
     rooms = generate_suite(args.seed, out, args.count, render=args.render, minutes=args.proof_minutes, progress=show,
+                           proof_seeds=args.proof_seeds,
                            profile=args.proof_profile, chamfer_m=args.chamfer)
     print(f"{len(rooms)} rooms of seed {args.seed} -> {out} (suite.json lists them)")
     return 0
@@ -294,9 +295,12 @@ def cmd_som_capacity(args) -> int:
     _check_minutes("--minutes", args.minutes)
     if args.profile not in SONAR_PROFILES:
         raise ConfigError(f"--profile: expected one of {', '.join(SONAR_PROFILES)}, found {args.profile!r}")
+    import torch
+
+    torch.set_num_threads(1)  # small matrix products, one robot batch: more threads only wait on each other
     som = load_som(args.som)
     data, worlds = expand_worlds(args.data_worlds, "--data-worlds"), expand_worlds(args.worlds, "--worlds")
-    with tqdm(total=len(data) + len(worlds), unit="world", desc="capacity", dynamic_ncols=True, file=sys.stderr) as bar:
+    with tqdm(total=len(data) + 2, unit="step", desc="capacity", dynamic_ncols=True, file=sys.stderr) as bar:
         def step(message: str) -> None:
             bar.set_postfix_str(message, refresh=False)
             bar.update()
@@ -596,9 +600,11 @@ def cmd_generality(args) -> int:
         train_rooms, test_rooms = min(train_rooms, 2), min(test_rooms, 2)
     print(f"generality: {len(REGIMES)} regimes x {len(learners)} learners x {seeds} seeds "
           f"(seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
+    mappers = [m.strip() for m in (args.mappers or "paper").split(",") if m.strip()]
+    kw = {k: v for k, v in (("train_seed", args.train_seed), ("test_seed", args.test_seed)) if v is not None}
     path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                           profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
-                          progress=_report_run)
+                          progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds, **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -687,6 +693,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--proof-profile", choices=["ideal", "noisy"], default="ideal",
                    help="the sonar of the proof (default ideal); noisy keeps only rooms the proof's controller also "
                         "drives through the noisy sonar without a failure (fewer shapes get through: more attempts)")
+    q.add_argument("--proof-seeds", type=_positive_int, default=1, metavar="N",
+                   help="with --proof-profile noisy: prove each room with noise seeds 0 .. N-1, all without a failure "
+                        "(default: 1; a room one noise draw lets through can still trap the controller under another)")
     q.add_argument("--overwrite", action="store_true", help="replace the rooms and suite.json already in OUT")
     q.set_defaults(func=cmd_worlds)
 
@@ -764,6 +773,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="generality: the sonar of every run and test (default noisy)")
     p.add_argument("--train-rooms", type=_positive_int, default=6, help="generality: rooms in the training set (default 6)")
     p.add_argument("--test-rooms", type=_positive_int, default=6, help="generality: rooms in the held-out suite (default 6)")
+    p.add_argument("--train-seed", type=_nonnegative_int, help="generality: seed of the generated training set (default 1001)")
+    p.add_argument("--test-seed", type=_nonnegative_int, help="generality: seed of the held-out suite (default 7)")
+    p.add_argument("--proof-seeds", type=_positive_int, default=1,
+                   help="generality: noise seeds each generated room is proved with (default 1)")
+    p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe) "
+                                     "and/or SOM config YAML files such as configs/mappers/*.yaml (default: paper)")
     p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "
                                                "smaller convergence.max_steps)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")

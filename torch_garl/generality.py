@@ -16,9 +16,17 @@ noisy sonar's specular loss even the proof's controller fails in most generated 
 Beside the learners, the suite is driven by the proof's controller (the nearest-echo wall follower)
 with the same sonar: what a hand-made sonar controller achieves there bounds what the task allows.
 
+**Mappers** (a row factor, ours): the tabular learners see the world through a state mapper. By
+default it is the paper's (``paper``: the shipped SOM in the training world, the same recipe trained
+on the set's readings in the generated set); each further mapper is a SOM config YAML
+(:class:`~torch_garl.som.SomConfig`, e.g. ``configs/mappers/*.yaml``), trained on the same readings as
+the paper's in each regime (20,000 readings of the scripted follower with bursts, seed 0). DQN reads
+the raw sonar, so its runs do not depend on the mapper and are made once, under ``paper``.
+
 Everything lives under ``OUT``: ``worlds/train-SEED`` and ``worlds/test-SEED`` (the rooms),
-``soms/train-SEED.pt``, ``runs/REGIME/LEARNER-SEED`` (reused when made with the same settings, as
-in :func:`~torch_garl.experiments.compare`), and the report ``generality.md`` / ``.json``.
+``soms/...``, ``runs/REGIME/LEARNER-SEED`` (the paper's mapper) and ``runs/MAPPER/REGIME/LEARNER-SEED``
+(another), each reused when made with the same settings, as in
+:func:`~torch_garl.experiments.compare`, and the report ``generality.md`` / ``.json``.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from pathlib import Path
 import torch
 
 from .collect import collect_sonar
+from .config import load_config
 from .errors import ConfigError
 from .evaluate import TEST_VERSION, evaluate_worlds
 from .experiments import check_jobs, run_jobs
@@ -58,28 +67,45 @@ def _key(regime: str) -> str:
     return regime.replace(" ", "-")
 
 
-def _suite(seed: int, folder: Path, count: int, profile: str) -> Path:
+def _suite(seed: int, folder: Path, count: int, profile: str, proof_seeds: int = 1) -> Path:
     """The generated rooms of ``seed`` in ``folder``: chamfered (``CHAMFER``) and proved with ``profile``
-    sonar; made once, and a folder made otherwise is refused."""
+    sonar (``proof_seeds`` noise seeds); made once, and a folder made otherwise is refused."""
     index = folder / "suite.json"
+    proof_seeds = proof_seeds if profile != "ideal" else 1
     if index.exists():
         suite = json.loads(index.read_text())
-        made = (len(suite["rooms"]), suite.get("proof_profile", "ideal"), suite.get("chamfer_m", 0.0))
-        if made != (count, profile, CHAMFER):
-            raise ConfigError(f"{folder}: holds {made[0]} rooms of seed {seed} proved with {made[1]} sonar, chamfer "
-                              f"{made[2]:g} m; this experiment wants {count}, {profile}, {CHAMFER:g} m: use another --out")
+        made = (len(suite["rooms"]), suite.get("proof_profile", "ideal"), suite.get("chamfer_m", 0.0),
+                suite.get("proof_seeds", 1))
+        if made != (count, profile, CHAMFER, proof_seeds):
+            raise ConfigError(f"{folder}: holds {made[0]} rooms of seed {seed} proved with {made[1]} sonar ({made[3]} "
+                              f"noise seeds), chamfer {made[2]:g} m; this experiment wants {count}, {profile} "
+                              f"({proof_seeds}), {CHAMFER:g} m: use another --out")
         return folder
-    generate_suite(seed, folder, count, profile=profile, chamfer_m=CHAMFER)
+    generate_suite(seed, folder, count, profile=profile, chamfer_m=CHAMFER, proof_seeds=proof_seeds)
     return folder
 
 
-def _set_som(rooms: Path, path: Path, profile: str) -> Path:
-    """A SOM trained on 20,000 readings from the rooms of ``rooms`` (the shipped SOM's recipe, in them)."""
+def _set_som(rooms: Path | str, path: Path, profile: str, config: SomConfig | None = None) -> Path:
+    """A SOM of ``config`` (default: the paper's) trained on 20,000 readings from the rooms of ``rooms``
+    (the shipped SOM's recipe, in them)."""
     if not path.exists():
         sonar, _ = collect_sonar(rooms, 20000, robots=16, profile=profile, seed=0)
-        som = TwoLayerSOM(SomConfig(seed=0)).fit(torch.as_tensor(sonar))
-        save_som(som, path, meta={"data": f"collect_sonar({rooms.name}, 20000, robots=16, profile={profile!r}, seed=0)"})
+        som = TwoLayerSOM(config or SomConfig(seed=0)).fit(torch.as_tensor(sonar))
+        name = rooms.name if isinstance(rooms, Path) else rooms
+        save_som(som, path, meta={"data": f"collect_sonar({name}, 20000, robots=16, profile={profile!r}, seed=0)"})
     return path
+
+
+PAPER = "paper"
+"""The name of the paper's mapper in ``mappers`` (the shipped SOM in the training world)."""
+
+
+def _mapper_config(spec: str) -> tuple[str, SomConfig | None]:
+    """(name, config) of a mapper spec: ``paper`` (None: the paper's) or a SOM config YAML (name: its stem)."""
+    if spec == PAPER:
+        return PAPER, None
+    path = Path(spec)
+    return path.stem, load_config(SomConfig, path)
 
 
 def _suite_test(run: str, suite: Path, profile: str) -> dict:
@@ -106,38 +132,51 @@ def _reference(suite: Path, profile: str, minutes: float) -> dict:
 def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learners=LEARNERS, train_rooms: int = 6,
                    test_rooms: int = 6, train_seed: int = TRAIN_SEED, test_seed: int = TEST_SEED,
                    profile: str = DEFAULT_PROFILE, overrides: list[str] = (), first_seed: int = FIRST_SEED,
-                   workers: int | None = None, progress=None) -> Path:
-    """Run (or reuse) every regime x learner x seed, test each final policy in the held-out suite and the
-    testing world, and write ``OUT/generality.md`` and ``.json``; returns the path of the report.
-    ``profile`` is the sonar of every run, SOM dataset and test; ``overrides`` apply to every run."""
+                   workers: int | None = None, progress=None, mappers: list[str] = (PAPER,),
+                   proof_seeds: int = 1) -> Path:
+    """Run (or reuse) every mapper x regime x learner x seed, test each final policy in the held-out suite
+    and the testing world, and write ``OUT/generality.md`` and ``.json``; returns the path of the report.
+    ``profile`` is the sonar of every run, SOM dataset and test; ``overrides`` apply to every run;
+    ``mappers``: ``paper`` and/or SOM config YAML paths (see the module docstring); ``proof_seeds``: the
+    noise seeds each generated room is proved with (:func:`~torch_garl.worldgen.generate_suite`)."""
     if train_seed == test_seed:
         raise ConfigError(f"experiment generality: the training and the test rooms need different seeds, "
                           f"found {train_seed} for both")
+    named = [_mapper_config(m) for m in mappers]  # every config valid before anything runs
+    if len({n for n, _ in named}) != len(named):
+        raise ConfigError(f"experiment generality: two mappers of one name in {list(mappers)}")
     out = Path(out)
     t0 = time.perf_counter()
-    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile)
-    suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile)
-    som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}.pt", profile)
-    regime_overrides = {"training world": [], "generated set": [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]}
+    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile, proof_seeds)
+    suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
     jobs, where = [], {}
-    for regime in REGIMES:
-        for learner in learners:
-            for seed in range(first_seed, first_seed + seeds):
-                path = str(out / "runs" / _key(regime) / f"{learner}-{seed}")
-                jobs.append((learner, seed, path, [f"env.profile={profile}", *overrides, *regime_overrides[regime]]))
-                where[path] = regime
+    for name, config in named:
+        som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}{'' if config is None else '-' + name}.pt",
+                       profile, config)
+        own = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
+        regime_overrides = {"training world": own, "generated set": [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]}
+        for regime in REGIMES:
+            for learner in learners:
+                if learner == "dqn" and config is not None:  # raw sonar: no mapper
+                    continue
+                for seed in range(first_seed, first_seed + seeds):
+                    runs = out / "runs" if config is None else out / "runs" / name
+                    path = str(runs / _key(regime) / f"{learner}-{seed}")
+                    jobs.append((learner, seed, path, [f"env.profile={profile}", *overrides, *regime_overrides[regime]]))
+                    where[path] = (name, regime)
     check_jobs(jobs)
     results = run_jobs(jobs, evaluate=True, workers=workers, progress=progress)
     order = {j[2]: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[r["run"]])
     for r in results:
-        r["regime"] = where[r["run"]]
+        r["mapper"], r["regime"] = where[r["run"]]
         r["suite"] = _suite_test(r["run"], suite, profile)["overall"]
     minutes = RunDir(results[0]["run"]).read_config().test.minutes if results else 10.0
     reference = _reference(suite, profile, minutes)
     wall = time.perf_counter() - t0
     return _write_report(out, results, reference, dict(profile=profile, train_seed=train_seed, test_seed=test_seed,
                                                        train_rooms=train_rooms, test_rooms=test_rooms,
+                                                       mappers=[n for n, _ in named], proof_seeds=proof_seeds,
                                                        seeds=list(range(first_seed, first_seed + seeds)), wall_s=wall))
 
 
@@ -151,24 +190,24 @@ def _f(x, fmt="{:.1f}") -> str:
 
 
 def table_rows(results: list[dict]) -> list[dict]:
-    """One row per regime x learner: converged runs, learning time, failures in the held-out suite and
-    in the testing world (means over the runs)."""
+    """One row per mapper x regime x learner: converged runs, learning time, failures in the held-out
+    suite and in the testing world (means over the runs)."""
     rows = []
-    for regime in REGIMES:
-        for learner in LEARNERS:
-            rs = [r for r in results if r["regime"] == regime and r["config"] == learner]
-            if not rs:
-                continue
-            conv = [r for r in rs if r["converged"]]
-            rows.append({
-                "regime": regime, "learner": learner, "runs": len(rs), "converged": len(conv),
-                "learning_time_min": _mean(r["learning_time_min"] for r in conv),
-                "minutes_used": _mean(r["minutes"] for r in rs),
-                "suite_failures_per_10min": _mean(r["suite"]["failures_per_10min"] for r in rs),
-                "suite_worlds_without_failure": _mean(r["suite"]["worlds_without_failure"] for r in rs),
-                "suite_wall_followed": _mean(r["suite"]["wall_followed"] for r in rs),
-                "testing_failures_per_10min": _mean(r["test"]["failures_per_10min"] for r in rs),
-            })
+    mappers = list(dict.fromkeys(r.get("mapper", PAPER) for r in results))
+    for mapper, regime, learner in ((m, g, n) for m in mappers for g in REGIMES for n in LEARNERS):
+        rs = [r for r in results if r.get("mapper", PAPER) == mapper and r["regime"] == regime and r["config"] == learner]
+        if not rs:
+            continue
+        conv = [r for r in rs if r["converged"]]
+        rows.append({
+            "mapper": mapper, "regime": regime, "learner": learner, "runs": len(rs), "converged": len(conv),
+            "learning_time_min": _mean(r["learning_time_min"] for r in conv),
+            "minutes_used": _mean(r["minutes"] for r in rs),
+            "suite_failures_per_10min": _mean(r["suite"]["failures_per_10min"] for r in rs),
+            "suite_worlds_without_failure": _mean(r["suite"]["worlds_without_failure"] for r in rs),
+            "suite_wall_followed": _mean(r["suite"]["wall_followed"] for r in rs),
+            "testing_failures_per_10min": _mean(r["test"]["failures_per_10min"] for r in rs),
+        })
     return rows
 
 
@@ -176,15 +215,16 @@ _NAMES = {"ttd": "TTD", "ga_rl": "GA + RL", "dqn": "DQN"}
 
 
 def markdown(rows: list[dict], reference: dict) -> str:
-    lines = ["| trained on | learner | converged | learning time (min) | minutes used | held-out suite: failures / 10 min "
-             "| suite rooms without a failure | suite wall followed | testing world: failures / 10 min |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mapper | trained on | learner | converged | learning time (min) | minutes used | held-out suite: failures "
+             "/ 10 min | suite rooms without a failure | suite wall followed | testing world: failures / 10 min |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['regime']} | {_NAMES[r['learner']]} | {r['converged']}/{r['runs']} | "
+        mapper = "– (raw sonar)" if r["learner"] == "dqn" else r.get("mapper", PAPER)
+        lines.append(f"| {mapper} | {r['regime']} | {_NAMES[r['learner']]} | {r['converged']}/{r['runs']} | "
                      f"{_f(r['learning_time_min'])} | {_f(r['minutes_used'])} | {_f(r['suite_failures_per_10min'])} | "
                      f"{_f(r['suite_worlds_without_failure'])} | {_f(r['suite_wall_followed'], '{:.0%}')} | "
                      f"{_f(r['testing_failures_per_10min'])} |")
-    lines.append(f"| – | the proof's controller (nearest echo, no learning) | – | – | – | "
+    lines.append(f"| – | – | the proof's controller (nearest echo, no learning) | – | – | – | "
                  f"{reference['suite_failures_per_10min']:.1f} | {reference['suite_worlds_without_failure']} "
                  f"| – | {reference['testing_failures_per_10min']:.1f} |")
     return "\n".join(lines) + "\n"
@@ -200,7 +240,8 @@ def _write_report(out: Path, results: list[dict], reference: dict, info: dict) -
             f"{len(results)} runs ({made} made now), seeds {seeds[0]}-{seeds[-1]}, {info['profile']} sonar in "
             f"training and tests; wall {info['wall_s'] / 60:.1f} min (rooms, SOM, runs and tests). Generated set: "
             f"{info['train_rooms']} rooms of seed {info['train_seed']}, with {', '.join(SET_OVERRIDES)} and a SOM trained in them; held-out suite: "
-            f"{info['test_rooms']} rooms of seed {info['test_seed']}. Learning time: simulated minutes, mean over "
+            f"{info['test_rooms']} rooms of seed {info['test_seed']} (rooms proved with {info.get('proof_seeds', 1)} "
+            f"noise seed(s)); mappers: {', '.join(info.get('mappers', [PAPER]))}. Learning time: simulated minutes, mean over "
             "converged runs; failures: the final greedy policy, 10 simulated minutes from every start pose "
             "(protocol §7), means over runs.\n\n" + markdown(rows, reference) +
             "\nPer run: `generality.json`; each run's per-room table: `runs/REGIME/LEARNER-SEED/eval_worlds_*.md`.\n")

@@ -28,6 +28,7 @@ __all__ = [
     "SomConfig",
     "FEATURES",
     "derived_features",
+    "state_neighbourhood",
     "KohonenMap",
     "TwoLayerSOM",
     "SonarToState",
@@ -424,6 +425,16 @@ class TwoLayerSOM(nn.Module):
         if labels is not None:
             out["purity"] = label_purity(states, labels)
         return out
+
+
+def state_neighbourhood(som: "TwoLayerSOM", sigma: float, floor: float = 0.05) -> torch.Tensor:
+    """[S, S] Kohonen neighbourhood of the state map: h(s, v) = exp(−|g_s − g_v|² / 2σ²) on its grid
+    (σ in grid units), 0 below ``floor``; h(s, s) = 1. The soft states of TTD (``ttd.soft_sigma``)."""
+    if not sigma > 0:
+        raise ConfigError(f"state neighbourhood: sigma must be > 0 grid units, found {sigma}")
+    grid = som.layer2.grid
+    h = neighbourhood(grid, torch.arange(len(grid)), sigma)
+    return torch.where(h >= floor, h, torch.zeros_like(h))
 
 
 def label_purity(states: torch.Tensor, labels: list) -> float:

@@ -94,6 +94,22 @@ def sequential_update(q: torch.Tensor, state: torch.Tensor, action: torch.Tensor
     return q
 
 
+def _spread(neighbours: torch.Tensor, n_states: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per state s: (the other states v with h(s, v) > 0 [k] int64, their weights h [k] float64) of
+    ``neighbours`` [S, S]."""
+    h = torch.as_tensor(neighbours, dtype=torch.float64)
+    if h.shape != (n_states, n_states) or not bool(torch.isfinite(h).all()) or bool(((h < 0) | (h > 1)).any()):
+        raise ValueError(f"TTD neighbours: expected [{n_states}, {n_states}] weights in [0, 1], found "
+                         f"{list(h.shape)}")
+    h = h.clone()
+    h.fill_diagonal_(0.0)
+    out = []
+    for row in h.numpy():
+        near = np.flatnonzero(row > 0)
+        out.append((near, row[near].copy()))
+    return out
+
+
 class TTDLoss(LossModule):
     """TTD(λ, m) over a tabular Q [S, |A*|] (a parameter, initialised uniformly in [q_low, q_high)).
 
@@ -118,6 +134,14 @@ class TTDLoss(LossModule):
     ``updates``. Q is not stepped by an optimiser: Table 1 is a sequential rule (each u is taken from Q
     as it stands when the successor is met, after the updates before it), which no gradient step on
     a batch reproduces, so ``loss_ttd`` is a figure to log, not a tensor to back-propagate.
+
+    **Soft states** (ours, off by default): with ``neighbours`` [S, S] (weights h(s, v) in [0, 1], e.g.
+    the Kohonen neighbourhood of the state map, :func:`~torch_garl.som.state_neighbourhood`), each
+    update of Q(s, a) towards its return z also moves Q(v, a) of every neighbour v of s towards the same
+    z, by β h(s, v) (z − Q(v, a)): a solution found in one state reaches the states noise sends the robot
+    through at the same place. Q is read at the winner alone, as without them. Without ``neighbours``
+    the updates are bit for bit those of hard states. They take the online path only (a batch with
+    ``next_state_value`` is refused).
 
     State: ``state_dict()`` holds ``q`` and the online window (``_extra_state``: s, a [n] int64,
     r, u [n] float64, oldest first, n < m; see :meth:`get_extra_state`), so a checkpoint of the
@@ -154,7 +178,8 @@ class TTDLoss(LossModule):
 
     def __init__(self, n_states: int, n_actions: int, *, beta: float = 0.35, lmbda: float = 0.8,
                  gamma: float = 0.95, m: int = 30, q_low: float = -1.0, q_high: float = 0.0,
-                 end_value: str = "bootstrap", generator: torch.Generator | None = None):
+                 end_value: str = "bootstrap", generator: torch.Generator | None = None,
+                 neighbours: torch.Tensor | None = None):
         super().__init__()
         if end_value not in ("bootstrap", "zero"):
             raise ValueError(f"TTD end_value: expected 'bootstrap' or 'zero', found {end_value!r}")
@@ -169,6 +194,7 @@ class TTDLoss(LossModule):
         w = [ttd_weights(self.gamma, self.lmbda, n) for n in range(1, self.m + 1)]
         self._w_r = [x[0].numpy() for x in w]
         self._w_u = [x[1].numpy() for x in w]
+        self._spread = None if neighbours is None else _spread(neighbours, n_states)
         self.clear()
 
     @property
@@ -263,6 +289,9 @@ class TTDLoss(LossModule):
         q = self._q_np
         delta = z - q[s, a]
         q[s, a] += self.beta * delta
+        if self._spread is not None:  # soft states: the neighbours of s move towards the same return
+            near, h = self._spread[s]
+            q[near, a] += self.beta * h * (z - q[near, a])
         stats = self._stats
         stats[0] += delta * delta
         stats[1] += 1
@@ -347,6 +376,8 @@ class TTDLoss(LossModule):
                     self.observe(s[i][t], a[i][t], r[i][t], s_next[i][t], term[i][t],
                                  done=done[i][t] or (t == n - 1 and not keep))
             return int(sum(lengths))
+        if self._spread is not None:
+            raise ValueError("TTD with soft states (neighbours) takes the online path: leave next_state_value out")
         u_given = u_given.reshape(-1, T)
         for i in rows:
             n, keep = lengths[i], carry and i == rows[-1]

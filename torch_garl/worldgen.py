@@ -346,13 +346,18 @@ def generate_room(seed: int, index: int, name: str | None = None,
 
 def generate_suite(seed: int, out: str | Path, count: int, render: bool = False, minutes: float = 10.0,
                    progress: Callable[[dict], None] | None = None, profile: str = "ideal",
-                   chamfer_m: float = 0.0) -> list[dict]:
+                   chamfer_m: float = 0.0, proof_seeds: int = 1) -> list[dict]:
     """Write ``count`` rooms of ``seed`` to ``out``/room-NNN.yaml (and .png with ``render``), each proved
     feasible for ``minutes`` per start pose (:func:`torch_garl.feasibility.prove_world`, with ``profile``
     sonar: ideal by default; ``"noisy"`` keeps only rooms the proof's controller drives without a failure
-    through the noisy sonar too, seed 0 of its noise); ``chamfer_m`` > 0 cuts off the corners that jut
-    towards the robot (:func:`generate_room`). ``out``/suite.json lists the rooms with their proofs.
-    Returns the rooms' info."""
+    through the noisy sonar too, with seeds 0 .. ``proof_seeds`` - 1 of its noise: one seed by default,
+    and a room one noise draw lets through may still trap the controller under another, so a suite
+    meant to measure against the controller's own 0 failures wants several); ``chamfer_m`` > 0 cuts off
+    the corners that jut towards the robot (:func:`generate_room`). ``out``/suite.json lists the rooms
+    with their proofs. Returns the rooms' info."""
+    if proof_seeds < 1:
+        raise TorchGarlError(f"worlds generate: proof_seeds must be >= 1, found {proof_seeds}")
+    seeds = range(proof_seeds if profile != "ideal" else 1)  # ideal sonar draws no noise: one proof says all
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -365,7 +370,10 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
             trial = out / f".room-{i:03d}-attempt-{attempt}.yaml"  # a path of its own: the loader caches by path
             trial.write_bytes(text.encode("utf-8"))
             try:
-                proofs.append(prove_world(trial, minutes=minutes, profile=profile))
+                for noise in seeds:  # stop at the first noise seed that fails
+                    proofs.append(prove_world(trial, minutes=minutes, profile=profile, seed=noise))
+                    if not proofs[-1].feasible:
+                        break
             finally:
                 trial.unlink()
             return proofs[-1].feasible
@@ -376,6 +384,8 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
         p = proofs[-1]
         info["proof"] = {"controller": p.controller, "profile": p.profile, "minutes": p.minutes, "failures": p.failures,
                          "steps_per_start_pose": p.steps}
+        if len(seeds) > 1:
+            info["proof"]["noise_seeds"] = len(seeds)
         if render:
 
             render_png(out / f"room-{i:03d}.png", world, title=f"{world.name} ({len(world.start_poses)} start poses)")
@@ -387,5 +397,7 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
         suite["proof_profile"] = profile
     if chamfer_m > 0:
         suite["chamfer_m"] = chamfer_m
+    if len(seeds) > 1:
+        suite["proof_seeds"] = len(seeds)
     (out / "suite.json").write_bytes((json.dumps(suite, indent=2, sort_keys=True) + "\n").encode("utf-8"))
     return rooms

@@ -12,6 +12,7 @@ from ..checkpoint import check_like, is_count, show
 from ..errors import CheckpointError
 from ..policy_file import save_policy
 from ..runs import atomic_torch_save
+from ..som import state_neighbourhood
 from ..ttd import TTDLoss
 from .base import Learner
 
@@ -49,7 +50,8 @@ class TabularLearner(Learner):
     def _init_model(self) -> None:
         t = self.cfg.ttd
         self.loss = TTDLoss(self.som.n_states, self.n_actions, beta=t.beta, lmbda=t.lmbda, gamma=t.gamma, m=t.m,
-                            q_low=t.q_low, q_high=t.q_high, end_value=t.end_value, generator=torch.Generator().manual_seed(self.cfg.seed))
+                            q_low=t.q_low, q_high=t.q_high, end_value=t.end_value, generator=torch.Generator().manual_seed(self.cfg.seed),
+                            neighbours=state_neighbourhood(self.som, t.soft_sigma) if t.soft_sigma > 0 else None)
         self.visits = torch.zeros(self.som.n_states, dtype=torch.long)  # [S] learning steps per state
         self.visits_from = 0  # the step visit counting began (a resumed checkpoint without counts: later)
 
