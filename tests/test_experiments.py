@@ -2,6 +2,11 @@
 
 import importlib.util
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -213,3 +218,74 @@ def test_a_run_stopped_by_a_signal_stops_the_set_of_runs(monkeypatch, tmp_path, 
     started.clear()
     assert main(["compare", "--configs", "ttd", "--seeds", "3", "--out", str(tmp_path / "c"), "--workers", "1"]) == 130
     assert started == [0] and "interrupted" in capsys.readouterr().err
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (Linux /proc)."""
+    from pathlib import Path
+
+    kids = []
+    for p in Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and int((p / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(p.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    from pathlib import Path
+
+    try:  # a zombie (ended, not yet reaped by its new parent) has ended
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the workers through /proc")
+def test_pool_workers_die_with_their_parent_and_leave_their_runs_resumable(tmp_path):
+    """kill -9 of `compare --workers 2` (an OOM killer, a CI timeout): no worker outlives it by more
+    than a few seconds, and each run stopped as on Ctrl-C (a checkpoint, a summary that says so)."""
+    from torch_garl.train import resume_status
+
+    out = tmp_path / "cmp"
+    runs = [out / "runs" / f"ttd-{s}" for s in (0, 1)]
+    err = (tmp_path / "stderr.txt").open("w")
+    parent = subprocess.Popen([sys.executable, "-m", "torch_garl.cli", "compare", "--configs", "ttd", "--seeds", "2",
+                               "--workers", "2", "--out", str(out), "convergence.max_steps=100000",
+                               "logging.checkpoint_every=200"],
+                              stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+    workers = []
+    try:
+        t0 = time.monotonic()
+        while not all((r / "checkpoint.pt").exists() for r in runs):  # both workers are training
+            assert parent.poll() is None, (tmp_path / "stderr.txt").read_text()
+            assert time.monotonic() - t0 < 240, "the workers did not start training"
+            time.sleep(0.2)
+        workers = _children(parent.pid)
+        assert len(workers) >= 2  # the two pool workers (and multiprocessing's resource tracker)
+        parent.kill()
+        parent.wait()
+        t1 = time.monotonic()
+        while any(_alive(w) for w in workers) and time.monotonic() - t1 < 10:
+            time.sleep(0.1)
+        survivors = [w for w in workers if _alive(w)]
+        assert not survivors, f"workers {survivors} outlived their parent by 10 s"
+    finally:  # never leave one behind, whatever failed
+        workers = workers or _children(parent.pid)
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
+        try:  # and anything else of its process group (start_new_session: the parent's pid)
+            os.killpg(parent.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        err.close()
+    for r in runs:
+        assert resume_status(r) is None  # not finished, and resumable: its checkpoint is there
+        assert json.loads((r / "summary.json").read_text())["stopped"] is True

@@ -15,15 +15,25 @@ tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existin
 :func:`run_one`, so a seed gives the same result on either backend (runs are seeded and
 single-threaded; nothing depends on the worker). Run directories are written by the workers: on a
 multi-machine cluster give ``--out`` a path on a shared file system.
+
+Workers die with their parent: a pool worker whose parent process is gone (``kill -9``, an OOM
+killer, a CI timeout, a lost terminal) gets SIGTERM (Linux: ``prctl(PR_SET_PDEATHSIG)``; elsewhere a
+thread that checks the parent every second sends it), so its run saves a checkpoint and the worker
+exits; the same command resumes the run.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
+import signal
 import statistics
+import sys
 import multiprocessing as mp
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
@@ -38,7 +48,8 @@ from .runs import RunDir
 from .train import resume, train
 from .yamlio import short_repr
 
-__all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs", "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
+__all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs",
+           "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
@@ -163,6 +174,54 @@ def check_jobs(jobs: list[tuple[str, int, str, list[str]]]) -> None:
         raise _mismatch_error(mismatches)
 
 
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+PARENT_POLL_S = 1.0  # where there is no parent-death signal: how often a worker checks its parent
+
+
+def _parent_death_signal(sig: int) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux ``prctl``); whether it could."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)  # the process's own symbols: libc's prctl among them
+        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int, sig: int) -> None:
+    """Send ``sig`` to this process once its parent is no longer ``parent`` (it died: the worker was
+    handed to another process)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os.kill(os.getpid(), sig)
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool worker initializer: SIGTERM this worker when its parent process ``parent`` dies.
+
+    A run that gets it stops at its next step and saves a checkpoint (:meth:`Learner.run
+    <torch_garl.learners.base.Learner.run>` handles SIGTERM as Ctrl-C), and :func:`_run_in_worker`
+    then ends the worker; an idle worker ends at once (SIGTERM's default). On Linux the kernel sends
+    the signal (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread checks the parent every
+    :data:`PARENT_POLL_S` seconds. A parent that died before this ran is caught as well."""
+    if not _parent_death_signal(signal.SIGTERM):
+        threading.Thread(target=_watch_parent, args=(parent, signal.SIGTERM), daemon=True,
+                         name="torch_garl-parent-watch").start()
+    if os.getppid() != parent:  # gone already, before the kernel was asked
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _run_in_worker(parent: int, *job) -> dict:
+    """:func:`run_one` in a pool worker; a worker whose parent has died ends once the run has stopped
+    (its checkpoint saved), instead of waiting for work that will never come."""
+    try:
+        return run_one(*job)
+    finally:
+        if os.getppid() != parent:
+            os._exit(128 + signal.SIGTERM)
+
+
 def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
              backend: str = "process", address: str | None = None, progress=None) -> list[dict]:
     """Run (or reuse) each job ``(config name, seed, run directory, overrides)`` with :func:`run_one`,
@@ -179,9 +238,11 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
                 progress(results[-1])
             _stop_if_stopped(results[-1])
         return results
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    me = os.getpid()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
+                               initargs=(me,))
     try:
-        futures = [pool.submit(run_one, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
+        futures = [pool.submit(_run_in_worker, me, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
         for f in as_completed(futures):
             results.append(f.result())
             if progress:
