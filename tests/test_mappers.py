@@ -1,0 +1,88 @@
+"""Learners over other state mappers (issue 22): soft states, runs over a general mapper, the generality
+experiment with the mapper as a row factor, and rooms proved with several noise seeds."""
+
+import json
+
+import pytest
+import torch
+
+from torch_garl.config import RunConfig, load_config
+from torch_garl.export import ExportedMapperPolicy, load_policy
+from torch_garl.runs import RunDir
+from torch_garl.som import SomConfig, TwoLayerSOM, save_som, state_neighbourhood
+from torch_garl.train import train
+
+FEATURES = ["right_distance", "right_direction", "front_distance"]
+
+
+def cfg_for(name, steps, *extra):
+    return load_config(RunConfig, name, [f"convergence.max_steps={steps}", "logging.log_every=200",
+                                         "logging.checkpoint_every=100000", *extra])
+
+
+def test_the_state_neighbourhood_is_the_kohonen_neighbourhood_of_the_state_map():
+    som = TwoLayerSOM(SomConfig(layer2_rows=4, layer2_cols=3))
+    h = state_neighbourhood(som, sigma=1.0)
+    assert h.shape == (12, 12) and torch.equal(h.diagonal(), torch.ones(12))
+    assert h[0, 1] == pytest.approx(torch.exp(torch.tensor(-0.5)).item())  # one grid step: e^(-1/2)
+    assert h[0, 11] == 0.0  # far apart: below the floor
+    assert torch.allclose(h, h.T)
+
+
+@pytest.mark.parametrize("name", ["ttd", "ga_rl"])
+def test_soft_states_are_off_by_default_and_change_the_run_when_on(tmp_path, name):
+    hard = train(cfg_for(name, 400), tmp_path / "hard")
+    soft = train(cfg_for(name, 400, "ttd.soft_sigma=1.0"), tmp_path / "soft")
+    q_hard, q_soft = (torch.load(tmp_path / d / "policy.pt", weights_only=True)["tensors"]["q"] for d in ("hard", "soft"))
+    assert not torch.equal(q_hard, q_soft)
+    assert RunDir(tmp_path / "hard").read_config().ttd.soft_sigma == 0.0  # the paper's hard states
+    assert hard["steps"] == soft["steps"] == 400
+
+
+def test_a_run_over_a_general_mapper_saves_a_policy_that_drives_as_its_table(tmp_path):
+    from torch_garl.collect import collect_sonar
+
+    sonar, _ = collect_sonar("training", 2000, robots=8, seed=1)
+    som = TwoLayerSOM(SomConfig(epochs=2, layers=1, features=FEATURES, front_sonars=[], right_sonars=[]))
+    path = save_som(som.fit(torch.as_tensor(sonar)), tmp_path / "features.pt")
+    summary = train(cfg_for("ga_rl", 600, f"som={path}"), tmp_path / "run")
+    assert summary["steps"] <= 600
+    policy = load_policy(tmp_path / "run" / "policy.pt")
+    assert isinstance(policy, ExportedMapperPolicy)
+    q = torch.load(tmp_path / "run" / "policy.pt", weights_only=True)["tensors"]["q"]
+    s = torch.as_tensor(sonar[:300])
+    assert torch.equal(policy.action(s), q.argmax(-1)[som(s)])
+
+
+def test_rooms_proved_with_several_noise_seeds_record_them(tmp_path):
+    from torch_garl.cli import main
+
+    out = tmp_path / "rooms"
+    assert main(["worlds", "generate", "--seed", "1001", "--out", str(out), "--count", "1", "--chamfer", "0.21",
+                 "--proof-profile", "noisy", "--proof-minutes", "1", "--proof-seeds", "2"]) == 0
+    suite = json.loads((out / "suite.json").read_text())
+    assert suite["proof_seeds"] == 2 and suite["rooms"][0]["proof"]["noise_seeds"] == 2
+    with pytest.raises(SystemExit) as exit_:  # an argparse error: one usage line and exit 2
+        main(["worlds", "generate", "--seed", "1", "--out", str(tmp_path / "x"), "--proof-seeds", "0"])
+    assert exit_.value.code == 2
+
+
+@pytest.mark.slow
+def test_generality_with_a_mapper_as_a_row_factor(tmp_path):
+    from torch_garl.cli import main
+
+    mapper = tmp_path / "feat.yaml"
+    mapper.write_text("layers: 1\nfeatures: [right_distance, right_direction, front_distance]\n"
+                      "front_sonars: []\nright_sonars: []\nepochs: 2\n")
+    out = tmp_path / "generality"
+    args = ["experiment", "generality", "--out", str(out), "--learners", "ttd,dqn", "--seeds", "1", "--train-rooms", "1",
+            "--test-rooms", "1", "--workers", "1", "--test-seed", "31", "--mappers", f"paper,{mapper}",
+            "convergence.max_steps=600", "dqn.warmup=100", "test.minutes=0.5"]
+    assert main(args) == 0
+    text = (out / "generality.md").read_text()
+    assert "| paper | training world | TTD | 0/1 |" in text and "| feat | generated set | TTD | 0/1 |" in text
+    assert text.count("| DQN |") == 2  # DQN reads the raw sonar: made once per regime, not per mapper
+    assert "6 runs (6 made now)" in text and "mappers: paper, feat" in text
+    trained = RunDir(out / "runs" / "feat" / "training-world" / "ttd-200").read_config()
+    assert trained.som.endswith("training-noisy-feat.pt") and trained.env.world == "training"
+    assert main(args) == 0 and "6 runs (0 made now)" in (out / "generality.md").read_text()
