@@ -3,7 +3,8 @@
     python benchmarks/all.py [--quick]
 
 Rows: env throughput at B = 1, 20, 256 (and the per-ray pymunk reference), state mapping, policy
-inference, and for each learner one full run from its default config (seed 0): robot-steps/s, wall
+inference, the command line's quick answers (``cli_startup.py``: --version, --help, config show, an
+argument error; target <= 1 s each), and for each learner one full run from its default config (seed 0): robot-steps/s, wall
 seconds, real-time factor (simulated seconds per wall second) and the peak memory of the process
 that ran it. Learners run one at a time, each in its own process, on one torch thread.
 """
@@ -51,6 +52,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     sys.path.insert(0, HERE)
+    import cli_startup
     import env_throughput
     import policy_inference
     import som_speed  # noqa: F401  (its figures are printed by its own script)
@@ -65,6 +67,9 @@ def main(argv=None) -> int:
     inf = policy_inference.measure()
     rows.append(("policy inference, one sonar vector", f"{inf['single_us']:.0f} us", "target <= 100 us"))
     rows.append(("policy inference, batches of 1024", f"{inf['batched']:,.0f} vectors/s", "target >= 100,000"))
+    for r in cli_startup.measure(repeats=3):
+        if r["target_s"] is not None:
+            rows.append((r["name"], f"{r['median_s']:.2f} s wall (median of 3)", f"target <= {r['target_s']:g} s"))
     budget = ["convergence.max_steps=20000"] if args.quick else []
     for name in args.learners:
         t = time.perf_counter()
