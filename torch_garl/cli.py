@@ -1,4 +1,8 @@
-"""The torch-garl command line: thin subcommands over the library."""
+"""The torch-garl command line: thin subcommands over the library.
+
+Imports no torch at the top (tests/test_cli_startup.py): each command loads its modules when it runs, so
+that ``--version``, every ``--help``, ``config show`` of a run config and argument errors answer at once.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""The project's own error types: every bad input ends in one of these, naming the file and the fault."""
+"""The project's own error types: every bad input ends in one of these, naming the file and the fault.
+
+Imports no torch (the command line reports with these before loading any)."""
 
 from __future__ import annotations
 

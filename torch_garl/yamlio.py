@@ -1,4 +1,6 @@
-"""YAML reading that remembers where each key sits, so errors can name the file and line."""
+"""YAML reading that remembers where each key sits, so errors can name the file and line.
+
+Imports no torch: the config schema reads YAML through it before anything loads torch."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""The Nomad 200's measures and the sonar profiles (protocol §1): the one place every layer takes them from."""
+"""The Nomad 200's measures and the sonar profiles (protocol §1): the one place every layer takes them from.
+
+Imports no torch: the command line's options and the config schema read these without loading it."""
 
 from __future__ import annotations
 
