@@ -62,10 +62,12 @@ def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offs
 def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,
                       config: SomConfig | None = None) -> TwoLayerSOM:
     """Collect ``steps`` readings in the training world (the scripted wall follower with bursts of
-    random actions, noisy profile; :func:`~torch_garl.collect.collect_sonar` defaults) and train the
-    default two-layer SOM on them; deterministic in ``seed``."""
+    random actions, noisy profile; :func:`~torch_garl.collect.collect_sonar` defaults) and train a SOM
+    of ``config`` (default: the paper's two layers, the shipped ``default``; ``configs/mappers/general.yaml``
+    gives the shipped ``general``) on them, its seed ``seed``; deterministic in ``seed``."""
     sonar, _ = collect_sonar("training", steps, robots=16, profile="noisy", seed=seed)
-    som = TwoLayerSOM(config or SomConfig(seed=seed)).fit(torch.as_tensor(sonar))
+    config = SomConfig(seed=seed) if config is None else dataclasses.replace(config, seed=seed)
+    som = TwoLayerSOM(config).fit(torch.as_tensor(sonar))
     if out is not None:
         save_som(som, out, meta={"data": f"collect_sonar('training', {steps}, robots=16, profile='noisy', "
                                          f"seed={seed})"})

@@ -282,9 +282,15 @@ def cmd_som_build_default(args) -> int:
     from .som import default_som_path
 
     check_seed(args.seed, "--seed")
-    out = args.out or default_som_path()
-    som = build_default_som(out, steps=args.steps, seed=args.seed)
-    print(f"default SOM ({som.n_states} states) -> {out}")
+    config = None
+    if args.name != "default":  # a shipped mapper of its own config: configs/mappers/NAME.yaml
+        from .config import load_config, mapper_config_path
+        from .som import SomConfig
+
+        config = load_config(SomConfig, mapper_config_path(args.name))
+    out = args.out or default_som_path(args.name)
+    som = build_default_som(out, steps=args.steps, seed=args.seed, config=config)
+    print(f"{args.name} SOM ({som.n_states} states) -> {out}")
     return 0
 
 
@@ -886,7 +892,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sonar readings collected in the training world to train it on (default: 20000, as shipped)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the data collection and the SOM training (default: 0, as shipped)")
-    p.add_argument("--out", help="output (default: the package's assets/default_som.pt)")
+    p.add_argument("--name", choices=["default", "general"], default="default",
+                   help="which shipped SOM: default (the paper's two layers, 220 states) or general "
+                        "(configs/mappers/general.yaml, one map over the nearest echo on the right and the distance ahead)")
+    p.add_argument("--out", help="output (default: the package's assets/default_som.pt, or general_som.pt)")
     p.set_defaults(func=cmd_som_build_default)
     return parser
 

@@ -40,6 +40,7 @@ __all__ = [
     "from_dict",
     "to_dict",
     "load_config",
+    "mapper_config_path",
     "apply_overrides",
     "config_path",
     "available_configs",
@@ -481,6 +482,20 @@ def config_path(name_or_path: str | Path) -> Path:
                       f"configs)" + (f"; also {others}" if others else ""))
 
 
+def mapper_config_path(name_or_path: str | Path) -> Path:
+    """Resolve a state mapper's SOM config: a path, or the name of one shipped in ``configs/mappers/``
+    (``general``, ``paper880``, ...)."""
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    for d in _config_dirs():
+        cand = d / "mappers" / f"{p.stem}.yaml"
+        if p.suffix in ("", ".yaml", ".yml") and cand.exists():
+            return cand
+    shipped = sorted({c.stem for d in _config_dirs() for c in (d / "mappers").glob("*.yaml")})
+    raise ConfigError(f"{name_or_path}: mapper config not found; shipped mappers: {', '.join(shipped)}")
+
+
 def load_config(cls, path: str | Path, overrides: list[str] = ()):
     """Read YAML file ``path`` into dataclass ``cls``, then apply ``overrides``. An empty file (or one
     of comments only) is refused: it would silently stand for every default."""
@@ -504,7 +519,7 @@ class RunConfig:
 
     learner: Literal["ttd", "ga_rl", "dqn"] = "ttd"  # which learning loop
     seed: int = 0  # seeds everything: torch, numpy, the env, the policy, the GA
-    som: str = "default"  # state mapper: "default" (shipped) or a path to a SOM file
+    som: str = "default"  # state mapper: a shipped SOM ("default": the paper's; "general") or a path to a SOM file
     env: EnvConfig = field(default_factory=EnvConfig)
     ttd: TTDConfig = field(default_factory=TTDConfig)
     boltzmann: BoltzmannConfig = field(default_factory=BoltzmannConfig)

@@ -39,7 +39,7 @@ from pathlib import Path
 import torch
 
 from .collect import collect_sonar
-from .config import load_config
+from .config import load_config, mapper_config_path
 from .errors import ConfigError
 from .evaluate import TEST_VERSION, evaluate_worlds
 from .experiments import check_jobs, run_jobs
@@ -101,10 +101,11 @@ PAPER = "paper"
 
 
 def _mapper_config(spec: str) -> tuple[str, SomConfig | None]:
-    """(name, config) of a mapper spec: ``paper`` (None: the paper's) or a SOM config YAML (name: its stem)."""
+    """(name, config) of a mapper spec: ``paper`` (None: the paper's), a shipped mapper (``general``:
+    ``configs/mappers/general.yaml``) or a SOM config YAML (name: its stem)."""
     if spec == PAPER:
         return PAPER, None
-    path = Path(spec)
+    path = mapper_config_path(spec)
     return path.stem, load_config(SomConfig, path)
 
 

@@ -40,6 +40,7 @@ __all__ = [
     "save_som",
     "load_som",
     "default_som_path",
+    "SHIPPED_SOMS",
 ]
 
 SOM_FORMAT = "torch_garl.som"
@@ -461,11 +462,20 @@ def save_som(som: TwoLayerSOM, path: str | Path, meta: dict | None = None) -> Pa
     return path
 
 
+SHIPPED_SOMS = {"default": "default_som.pt", "general": "general_som.pt"}
+"""The state mappers shipped with torch_garl, by name (``som: NAME`` in a config): ``default``, the
+paper's 220 states (protocol §2); ``general``, ``configs/mappers/general.yaml`` (the nearest echo on
+the right and the distance ahead, one map of 220 states; protocol §2, "A mapper that can express wall
+following anywhere"). Both are trained on the same 20,000 readings of the training world and rebuilt
+exactly by ``torch-garl som build-default [--config configs/mappers/general.yaml --out ...]``."""
+
+
 def load_som(source) -> TwoLayerSOM:
-    """A :class:`TwoLayerSOM` from a path, ``"default"`` (the shipped map) or a module (returned)."""
+    """A :class:`TwoLayerSOM` from a path, a shipped name (:data:`SHIPPED_SOMS`: ``"default"``,
+    ``"general"``) or a module (returned)."""
     if isinstance(source, TwoLayerSOM):
         return source
-    path = default_som_path() if str(source) == "default" else Path(source)
+    path = default_som_path(str(source)) if str(source) in SHIPPED_SOMS else Path(source)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
@@ -498,9 +508,10 @@ def load_som(source) -> TwoLayerSOM:
     return som
 
 
-def default_som_path() -> Path:
-    """The SOM shipped with torch_garl, trained on the training world (``torch-garl som build-default``)."""
-    return Path(__file__).resolve().parent / "assets" / "default_som.pt"
+def default_som_path(name: str = "default") -> Path:
+    """The file of a SOM shipped with torch_garl (:data:`SHIPPED_SOMS`), trained on the training world
+    (``torch-garl som build-default``)."""
+    return Path(__file__).resolve().parent / "assets" / SHIPPED_SOMS[name]
 
 
 # ----------------------------------------------------------------------------------------- TorchRL
