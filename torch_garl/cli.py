@@ -608,13 +608,14 @@ def cmd_generality(args) -> int:
     if args.quick:  # a smoke run: small budgets and suites
         overrides = ["convergence.max_steps=3000", "dqn.warmup=200", *overrides]
         train_rooms, test_rooms = min(train_rooms, 2), min(test_rooms, 2)
-    print(f"generality: {len(REGIMES)} regimes x {len(learners)} learners x {seeds} seeds "
-          f"(seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
     mappers = [m.strip() for m in (args.mappers or "paper").split(",") if m.strip()]
+    regimes = [r.strip() for r in (args.regimes or ",".join(REGIMES)).split(",") if r.strip()]
+    print(f"generality: {len(mappers)} mapper(s) x {len(regimes)} regime(s) x {len(learners)} learners x {seeds} "
+          f"seeds (seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
     kw = {k: v for k, v in (("train_seed", args.train_seed), ("test_seed", args.test_seed)) if v is not None}
     path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                           profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
-                          progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds, **kw)
+                          progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds, regimes=regimes, **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -787,6 +788,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-seed", type=_nonnegative_int, help="generality: seed of the held-out suite (default 7)")
     p.add_argument("--proof-seeds", type=_positive_int, default=1,
                    help="generality: noise seeds each generated room is proved with (default 1)")
+    p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
     p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe) "
                                      "and/or SOM config YAML files such as configs/mappers/*.yaml (default: paper)")
     p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "

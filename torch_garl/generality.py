@@ -134,12 +134,16 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
                    test_rooms: int = 6, train_seed: int = TRAIN_SEED, test_seed: int = TEST_SEED,
                    profile: str = DEFAULT_PROFILE, overrides: list[str] = (), first_seed: int = FIRST_SEED,
                    workers: int | None = None, progress=None, mappers: list[str] = (PAPER,),
-                   proof_seeds: int = 1) -> Path:
+                   proof_seeds: int = 1, regimes=REGIMES) -> Path:
     """Run (or reuse) every mapper x regime x learner x seed, test each final policy in the held-out suite
     and the testing world, and write ``OUT/generality.md`` and ``.json``; returns the path of the report.
     ``profile`` is the sonar of every run, SOM dataset and test; ``overrides`` apply to every run;
     ``mappers``: ``paper`` and/or SOM config YAML paths (see the module docstring); ``proof_seeds``: the
-    noise seeds each generated room is proved with (:func:`~torch_garl.worldgen.generate_suite`)."""
+    noise seeds each generated room is proved with (:func:`~torch_garl.worldgen.generate_suite`);
+    ``regimes``: a subset of :data:`REGIMES` (default both)."""
+    unknown = [r for r in regimes if r not in REGIMES]
+    if unknown or not regimes:
+        raise ConfigError(f"experiment generality: regimes must be among {', '.join(REGIMES)}, found {list(regimes)}")
     if train_seed == test_seed:
         raise ConfigError(f"experiment generality: the training and the test rooms need different seeds, "
                           f"found {train_seed} for both")
@@ -148,15 +152,19 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
         raise ConfigError(f"experiment generality: two mappers of one name in {list(mappers)}")
     out = Path(out)
     t0 = time.perf_counter()
-    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile, proof_seeds)
+    with_set = "generated set" in regimes
+    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile, proof_seeds) \
+        if with_set else None
     suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
     jobs, where = [], {}
     for name, config in named:
-        som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}{'' if config is None else '-' + name}.pt",
-                       profile, config)
         own = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
-        regime_overrides = {"training world": own, "generated set": [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]}
-        for regime in REGIMES:
+        regime_overrides = {"training world": own}
+        if with_set:
+            som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}{'' if config is None else '-' + name}.pt",
+                           profile, config)
+            regime_overrides["generated set"] = [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]
+        for regime in (r for r in REGIMES if r in regimes):
             for learner in learners:
                 if learner == "dqn" and config is not None:  # raw sonar: no mapper
                     continue
