@@ -1,5 +1,6 @@
 """Worlds that can be done and a held-out suite (issue 13, items 2 and 3): every shipped world has its proof
-(a shipped controller drives it from every start pose for 10 minutes without a failure, ideal sonar);
+(a shipped controller drives it from every start pose for 10 minutes without a failure, ideal sonar; with
+the noisy sonar too, except the sharp variants kept for ideal-sonar tests, issue 22 item 5);
 `worlds generate` writes valid, feasible rooms, byte-identical for one seed; `evaluate --worlds` tests a
 run over a folder of worlds; bad arguments are one line and exit code 2."""
 
@@ -77,9 +78,52 @@ def test_every_shipped_world_is_proved_feasible(world):
     assert proof.feasible, proof.as_dict()
 
 
+SHARP = [w for w in available_worlds() if w.endswith("-sharp")]  # kept for ideal-sonar tests
+
+
+def test_the_testing_world_passes_the_noisy_proof():
+    """Issue 22 item 5: the world where learned controllers are judged is one the proof's controller drives
+    with the sonar it is tested with (noisy, sonar seed 0, 10 minutes per start pose; a few seconds)."""
+    proof = prove_world("testing", controller="nearest", minutes=10.0, profile="noisy", seed=0)
+    assert proof.steps == 2000 and len(proof.poses) == 4
+    assert proof.feasible, proof.as_dict()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("world", available_worlds())
+def test_every_shipped_world_passes_the_proof_with_its_sonar(world):
+    """Every shipped world passes the noisy proof (sonar seed 0); a sharp variant the ideal one (~5 s each)."""
+    profile = "ideal" if world in SHARP else "noisy"
+    proof = prove_world(world, controller="nearest", minutes=10.0, profile=profile, seed=0)
+    assert proof.steps == 2000
+    assert proof.feasible, proof.as_dict()
+
+
+def test_the_testing_world_is_the_sharp_one_chamfered():
+    """``testing`` is ``testing-sharp`` with worldgen.chamfer's rule: 0.21 m cuts (the generator's
+    ``--chamfer 0.21``), 0.3 m at the wedge's two convex corners (the training world's cut); the same
+    start poses, the wedge's tip and the round pillar untouched."""
+    assert "testing-sharp" in SHARP
+    sharp, cut = load_world("testing-sharp"), load_world("testing")
+    np.testing.assert_array_equal(sharp.start_poses, cut.start_poses)
+    assert [w.name for w in sharp.walls] == [w.name for w in cut.walls]
+    for a, b in zip(sharp.walls, cut.walls):
+        sign = +1 if a.solid else -1
+        small, large = chamfer(a.points, 0.21, sign), chamfer(a.points, 0.3, sign)
+        assert b.points.shape == small.shape == large.shape
+        as_small = np.isclose(b.points, small, atol=1e-3).all(axis=1)
+        as_large = np.isclose(b.points, large, atol=1e-3).all(axis=1)
+        assert (as_small | as_large).all(), a.name
+        wedge = b.points[~as_small]
+        assert len(wedge) == (4 if a.name == "outer boundary" else 0) and (wedge[:, 1] >= 7.0).all() and (abs(wedge[:, 0] - 5.0) < 1.5).all()
+    outer, round_pillar = cut.walls[0].points, cut.walls[2].points
+    assert len(outer) == len(sharp.walls[0].points) + 4 and [5.0, 9.0] in outer.tolist()  # 6 corners cut, tip kept
+    np.testing.assert_array_equal(round_pillar, sharp.walls[2].points)  # 45-degree turns stay
+
+
 def test_the_proof_counts_failures_per_start_pose():
     """A proof that must fail (the straight-ahead drive of the fuzzy rules cannot be forced, so: the data
-    follower's known failure at the testing world's recess, short) names the pose, the step and the place."""
+    follower's known failures in the testing world, at its wedge, short) names the pose, the step and the place."""
     proof = prove_world("testing", controller="wall", minutes=1.0, profile="ideal")
     assert proof.steps == 200 and len(proof.poses) == len(load_world("testing").start_poses)
     failing = [p for p in proof.poses if p["failures"]]
