@@ -28,7 +28,7 @@ from torch import nn
 
 from .controllers import sonar_hit_points
 from .errors import ConfigError
-from .sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS
+from .sim.nomad import DRIVE_LIMIT, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS
 from .yamlio import YamlDoc, read_yaml
 
 __all__ = [
@@ -62,7 +62,7 @@ def _unit(angle: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.cos(angle), torch.sin(angle)], -1)
 
 
-def wall_estimate(sonar: torch.Tensor, cone_deg: float = 25.0, no_echo: float = 2.5,
+def wall_estimate(sonar: torch.Tensor, cone_deg: float = SONAR_CONE_DEG, no_echo: float = 2.5,
                   mount_radius: float = SONAR_MOUNT_RADIUS, iterations: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
     """The right wall as a line, from the echoes of sonars 11 and 13: ``(d_lat, angle)``, each [...].
 
@@ -110,7 +110,7 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = 25.0, no_echo: float = 
     return torch.where(seen, d_lat, nearest), torch.where(seen, angle, torch.zeros_like(angle))
 
 
-def estimate_inputs(sonar: torch.Tensor, target: float = 0.5, cone_deg: float = 25.0, no_echo: float = 2.5,
+def estimate_inputs(sonar: torch.Tensor, target: float = 0.5, cone_deg: float = SONAR_CONE_DEG, no_echo: float = 2.5,
                     mount_radius: float = SONAR_MOUNT_RADIUS,
                     offset: float | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The fuzzy controller's inputs from sonar [..., 16] (m): ``(incr_threshold, angle, dist_front)``, each [...].
@@ -182,7 +182,7 @@ class FuzzyConfig:
     rules: tuple[FuzzyRule, ...]
     target: float = 0.5
     no_echo: float = 2.5
-    cone_deg: float = 25.0
+    cone_deg: float = SONAR_CONE_DEG
     source: str = "<memory>"
 
     def to_dict(self) -> dict:

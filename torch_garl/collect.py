@@ -9,7 +9,7 @@ import torch
 from .controllers import WallFollower
 from .env import Nomad200Env, env_config
 from .policy import ControllerPolicy
-from .sim.nomad import DEFAULT_PROFILE
+from .sim.nomad import DEFAULT_PROFILE, SONARS
 
 __all__ = ["collect_sonar"]
 
@@ -33,6 +33,6 @@ def collect_sonar(world: str | list[str] = "training", steps: int = 20000, robot
     per_robot = -(-steps // robots)
     with torch.no_grad():
         td = env.rollout(per_robot, policy, break_when_any_done=False)
-    sonar = td.get(("next", "sonar")).reshape(-1, 16)[:steps].numpy()
+    sonar = td.get(("next", "sonar")).reshape(-1, SONARS)[:steps].numpy()
     pose = td.get(("next", "pose")).reshape(-1, 3)[:steps].numpy()
     return sonar, pose

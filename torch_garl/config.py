@@ -23,7 +23,8 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 import yaml
 
 from .errors import ConfigError
-from .sim.nomad import DEFAULT_PROFILE, ROBOT_RADIUS, SONAR_MOUNT_RADIUS, SONAR_PROFILES
+from .sim.nomad import (ACTIONS_DEG, CONTROL_PERIOD, DEFAULT_PROFILE, INCH, LINEAR_VELOCITY, ROBOT_RADIUS,
+                        SONAR_CONE_DEG, SONAR_MAX_RANGE, SONAR_MIN_RANGE, SONAR_MOUNT_RADIUS, SONAR_PROFILES, SONAR_RAYS)
 from .yamlio import YamlDoc, format_key, read_yaml, short_repr
 
 __all__ = [
@@ -58,19 +59,20 @@ class EnvConfig:
     world: str | list[str] = "training"  # world name (envs/NAME.yaml), path to a world YAML file, or a world set:
     # a list of them or a folder of world files (rooms side by side, a room drawn at each reset; protocol §1)
     profile: Literal["ideal", "noisy"] = DEFAULT_PROFILE  # sonar realism: noisy = specular loss, noise, 1-inch steps, outliers
-    linear_velocity: float = 0.1524  # m/s, constant (paper §5.1)
-    control_period: float = 0.3  # s per action (paper §5.1)
+    linear_velocity: float = LINEAR_VELOCITY  # m/s, constant (paper §5.1)
+    control_period: float = CONTROL_PERIOD  # s per action (paper §5.1)
     substeps: int = 3  # pymunk sub-steps per control period
     robot_radius: float = ROBOT_RADIUS  # m, body circle
-    actions_deg: list[float] = field(default_factory=lambda: [-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0])  # angular velocities of A, deg/s, CCW positive
+    actions_deg: list[float] = field(default_factory=lambda: list(ACTIONS_DEG))  # angular velocities of A, deg/s, CCW
+    # positive (default -40 .. 40 in steps of 10: up to the drive limit)
     sonar_mount_radius: float = SONAR_MOUNT_RADIUS  # m, transducers from the centre
-    sonar_cone_deg: float = 25.0  # beam width
-    sonar_rays: int = 9  # rays per beam
-    sonar_min_range: float = 0.15  # m
-    sonar_max_range: float = 6.5  # m, also the reading when nothing echoes
+    sonar_cone_deg: float = SONAR_CONE_DEG  # beam width
+    sonar_rays: int = SONAR_RAYS  # rays per beam
+    sonar_min_range: float = SONAR_MIN_RANGE  # m
+    sonar_max_range: float = SONAR_MAX_RANGE  # m, also the reading when nothing echoes
     specular_deg: float = 40.0  # noisy: a ray hitting a surface farther than this from its normal is lost
     noise_sigma: float = 0.01  # noisy: Gaussian noise, fraction of the range
-    quantum: float = 0.0254  # noisy: readings quantised to this step (m)
+    quantum: float = INCH  # noisy: readings quantised to this step (m)
     outlier_prob: float = 0.02  # noisy: fraction of readings replaced by max range
     d_right_min: float = 0.25  # r = -1 when d_right is below this (m)
     d_right_max: float = 0.90  # r = -1 when d_right is above this (m)

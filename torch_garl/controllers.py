@@ -11,12 +11,13 @@ import math
 import torch
 from torch import nn
 
-from .sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS
+from .sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS, SONARS
 
 __all__ = ["WallFollower", "NearestWallFollower", "nearest_action", "sonar_hit_points", "nearest_echo"]
 
 
-def sonar_hit_points(sonar: torch.Tensor, index: int, mount_radius: float = SONAR_MOUNT_RADIUS, count: int = 16) -> torch.Tensor:
+def sonar_hit_points(sonar: torch.Tensor, index: int, mount_radius: float = SONAR_MOUNT_RADIUS,
+                     count: int = SONARS) -> torch.Tensor:
     """Echo points [..., 2] of sonar ``index`` in the robot frame (x forward, y left), for sonar [..., count]."""
     angle = 2 * math.pi * index / count
     r = sonar[..., index] + mount_radius

@@ -31,19 +31,20 @@ import numpy as np
 import torch
 
 from .errors import DatasetError, load_fault
+from .sim.nomad import INCH, SONARS
 from .yamlio import read_yaml
 
 __all__ = ["RingSpec", "SonarDataset", "load_ring", "map_ring", "load_sonar_dataset", "save_sonar_dataset",
            "check_dataset_path", "NOMAD_RING"]
 
-_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": INCH}
 
 
 @dataclass(frozen=True)
 class RingSpec:
     """How the columns of a dataset sit around the robot (see the module docstring)."""
 
-    count: int = 16
+    count: int = SONARS
     first_angle_deg: float = 0.0
     direction: str = "ccw"
     units: str = "m"
@@ -98,7 +99,7 @@ def load_ring(path: str | Path) -> RingSpec:
     return RingSpec(**kw)
 
 
-def map_ring(readings: np.ndarray, ring: RingSpec, out_count: int = 16) -> np.ndarray:
+def map_ring(readings: np.ndarray, ring: RingSpec, out_count: int = SONARS) -> np.ndarray:
     """Readings [N, ring.count] in the ring's units -> [N, out_count] metres on the Nomad layout."""
     x = np.asarray(readings, dtype=np.float64) * _UNITS[ring.units]
     src = np.mod(ring.angles_deg(), 360.0)

@@ -266,17 +266,18 @@ def problems_figure(run: str | Path, out: str | Path) -> Path | None:
     colours = {"greedy": "tab:green", "bred": "tab:blue", "random": "tab:orange", "given_up": "tab:red",
                "open": "tab:gray"}
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.2, 1]})
+    env = RunDir(run).read_config().env
     for o, c in colours.items():
         ps = [p for p in probs if p["outcome"] == o]
         if ps:
-            ax.bar([p["step"] * 0.3 / 60 for p in ps], [p["ga_steps"] for p in ps], width=0.6, color=c,
+            ax.bar([p["step"] * env.control_period / 60 for p in ps], [p["ga_steps"] for p in ps], width=0.6, color=c,
                    label=f"solved by {o}" if o in ("greedy", "bred", "random") else o.replace("_", " "))
             bx.scatter([p["x"] for p in ps], [p["y"] for p in ps], color=c, s=18, zorder=3)
     ax.set_xlabel("robot time at the local problem (simulated minutes)")
     ax.set_ylabel("GA robot-steps spent on it")
     ax.legend(fontsize=8)
     ax.set_title(f"{Path(run).parent.name}/{Path(run).name}: {len(probs)} local problems")
-    for seg in load_world(RunDir(run).read_config().env.world).segments:
+    for seg in load_world(env.world).segments:
         bx.plot(seg[[0, 2]], seg[[1, 3]], color="black", lw=1.5)
     bx.set_aspect("equal")
     bx.set_title("where they arose (restart poses)")

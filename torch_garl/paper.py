@@ -77,10 +77,11 @@ def _learning_curves(results: list[dict], path: Path) -> str:
     for k, cfg in enumerate(dict.fromkeys(r["config"] for r in results)):
         curves = []
         for r in (x for x in results if x["config"] == cfg):
-            rows = RunDir(r["run"]).metric("train/greedy_run")
+            run = RunDir(r["run"])
+            rows = run.metric("train/greedy_run")
             if not rows:
                 continue
-            t = np.array([s for s, _ in rows]) * 0.3 / 60.0
+            t = np.array([s for s, _ in rows]) * run.read_config().env.control_period / 60.0
             best = np.maximum.accumulate(np.array([v for _, v in rows]))
             curves.append(np.interp(grid, t, best, left=0.0, right=best[-1]))
         if not curves:

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import EnvConfig
+
 __all__ = ["TaskConfig", "RIGHT_SONARS", "FRONT_SONARS", "wall_distances", "reinforcement", "FailureMonitor"]
 
 RIGHT_SONARS = (11, 12, 13)
@@ -26,14 +28,15 @@ FRONT_SONARS = (15, 0, 1)
 
 @dataclass(frozen=True)
 class TaskConfig:
-    """Thresholds of protocol §3 (sonar readings in metres, measured from the transducer)."""
+    """Thresholds of protocol §3 (sonar readings in metres, measured from the transducer). The defaults
+    are :class:`~torch_garl.config.EnvConfig`'s (their one place); the env passes its config's values."""
 
-    d_right_min: float = 0.25  # closer than this to the right wall: r = -1
-    d_right_max: float = 0.90  # farther than this from the right wall: r = -1
-    d_front_min: float = 0.30  # closer than this to a wall ahead: r = -1
-    k: int = 3  # consecutive negative reinforcements that make a failure
-    back: int = 10  # the restart pose is this many steps before the failing sequence began
-    history: int = 300  # poses kept per robot (how far back repeated restarts can go)
+    d_right_min: float = EnvConfig.d_right_min  # closer than this to the right wall: r = -1
+    d_right_max: float = EnvConfig.d_right_max  # farther than this from the right wall: r = -1
+    d_front_min: float = EnvConfig.d_front_min  # closer than this to a wall ahead: r = -1
+    k: int = EnvConfig.failure_k  # consecutive negative reinforcements that make a failure
+    back: int = EnvConfig.restart_back  # the restart pose is this many steps before the failing sequence began
+    history: int = EnvConfig.restart_history  # poses kept per robot (how far back repeated restarts can go)
 
 
 def wall_distances(sonar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

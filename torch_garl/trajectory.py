@@ -10,18 +10,17 @@ import torch
 
 from .errors import DatasetError
 from .runs import atomic_write
+from .sim.nomad import SONARS
 
 __all__ = ["record", "save_trajectory", "load_trajectory", "check_trajectory_path", "TRAJECTORY_KEYS"]
 
 # per-step arrays: [T, ...] for a single robot; [B, T, ...] for a batch
 TRAJECTORY_KEYS = ("pose", "next_pose", "sonar", "action", "omega", "reward", "failure", "bumper")
 
-SONAR_COUNT = 16  # the Nomad 200 ring
-
 # what each known array holds per step (beyond the [T] or [B, T] lead) and which dtype kinds it may have:
 # b bool, i / u integers, f floats
 _STEP_ARRAYS = {
-    "pose": ((3,), "iuf"), "next_pose": ((3,), "iuf"), "sonar": ((SONAR_COUNT,), "iuf"), "action": ((), "iu"),
+    "pose": ((3,), "iuf"), "next_pose": ((3,), "iuf"), "sonar": ((SONARS,), "iuf"), "action": ((), "iu"),
     "omega": ((), "iuf"), "reward": ((), "iuf"), "failure": ((), "biu"), "bumper": ((), "biu"),
 }
 _MUST_BE_FINITE = ("pose", "next_pose", "reward")

@@ -6,10 +6,21 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["ROBOT_RADIUS", "SONARS", "SONAR_MOUNT_RADIUS", "DRIVE_LIMIT", "SONAR_PROFILES", "DEFAULT_PROFILE"]
+__all__ = ["ROBOT_RADIUS", "LINEAR_VELOCITY", "CONTROL_PERIOD", "DRIVE_LIMIT_DEG", "DRIVE_LIMIT", "ACTIONS_DEG",
+           "SONARS", "SONAR_MOUNT_RADIUS", "SONAR_CONE_DEG", "SONAR_RAYS", "SONAR_MIN_RANGE", "SONAR_MAX_RANGE", "INCH",
+           "SONAR_PROFILES", "DEFAULT_PROFILE"]
+
+INCH = 0.0254
+"""m: one inch (the noisy sonar's reading step; ``in`` of a ring description)."""
 
 ROBOT_RADIUS = 0.265
 """m: the body circle (a 53 cm robot)."""
+
+LINEAR_VELOCITY = 0.1524
+"""m/s: the constant forward speed (6 inches per second; paper §5.1)."""
+
+CONTROL_PERIOD = 0.3
+"""s: one action per control period (paper §5.1); a step is 0.3 s of robot time."""
 
 SONARS = 16
 """The transducers of the sonar ring, every 22.5°, sonar 0 straight ahead, numbered counter-clockwise."""
@@ -17,8 +28,26 @@ SONARS = 16
 SONAR_MOUNT_RADIUS = 0.2305
 """m: the sonar transducers from the robot's centre."""
 
-DRIVE_LIMIT = math.radians(40.0)
-"""rad/s: the largest angular velocity (40 °/s, the widest action of A); advice is clamped to it."""
+SONAR_CONE_DEG = 25.0
+"""°: the beam width of one transducer."""
+
+SONAR_RAYS = 9
+"""Rays cast across one beam (the simulator's sampling of the cone)."""
+
+SONAR_MIN_RANGE = 0.15
+"""m: the shortest reading."""
+
+SONAR_MAX_RANGE = 6.5
+"""m: the longest reading, also the reading when nothing echoes."""
+
+DRIVE_LIMIT_DEG = 40.0
+"""°/s: the largest angular velocity, the widest action of A."""
+
+DRIVE_LIMIT = math.radians(DRIVE_LIMIT_DEG)
+"""rad/s: :data:`DRIVE_LIMIT_DEG`; advice and the controllers are clamped to it."""
+
+ACTIONS_DEG = tuple(DRIVE_LIMIT_DEG * k / 4 for k in range(-4, 5))
+"""°/s: the default action set A, −40 … 40 in steps of 10 (up to :data:`DRIVE_LIMIT_DEG`), CCW positive."""
 
 SONAR_PROFILES = ("ideal", "noisy")
 """``ideal``: exact ranges; ``noisy``: specular loss, Gaussian noise, 1-inch steps, outliers."""

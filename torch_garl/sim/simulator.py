@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .nomad import ROBOT_RADIUS
+from .nomad import CONTROL_PERIOD, LINEAR_VELOCITY, ROBOT_RADIUS
 from .robot import RobotBodies
 from .sonar import SonarModel
 from .world import World, load_world
@@ -19,8 +19,8 @@ __all__ = ["SimConfig", "SimStep", "Simulator"]
 class SimConfig:
     """Robot and physics constants (protocol §1)."""
 
-    linear_velocity: float = 0.1524  # m/s, constant
-    control_period: float = 0.3  # s, one action per period
+    linear_velocity: float = LINEAR_VELOCITY  # m/s, constant
+    control_period: float = CONTROL_PERIOD  # s, one action per period
     substeps: int = 3  # physics sub-steps per control period
     robot_radius: float = ROBOT_RADIUS  # m
     sonar: SonarModel = field(default_factory=SonarModel)

@@ -14,11 +14,9 @@ from functools import cached_property
 import numpy as np
 import torch
 
-from .nomad import SONAR_MOUNT_RADIUS
+from .nomad import SONAR_CONE_DEG, SONAR_MAX_RANGE, SONAR_MIN_RANGE, SONAR_MOUNT_RADIUS, SONAR_RAYS, SONARS
 
-__all__ = ["SonarModel", "RayCaster", "cast_rays_pymunk", "INCH"]
-
-INCH = 0.0254  # m
+__all__ = ["SonarModel", "RayCaster", "cast_rays_pymunk"]
 
 
 @dataclass(frozen=True)
@@ -29,12 +27,12 @@ class SonarModel:
     realism; 0 switches each off (the ``ideal`` profile has all four off).
     """
 
-    count: int = 16
+    count: int = SONARS
     mount_radius: float = SONAR_MOUNT_RADIUS
-    cone_deg: float = 25.0
-    rays: int = 9
-    min_range: float = 0.15
-    max_range: float = 6.5
+    cone_deg: float = SONAR_CONE_DEG
+    rays: int = SONAR_RAYS
+    min_range: float = SONAR_MIN_RANGE
+    max_range: float = SONAR_MAX_RANGE
     specular_deg: float = 0.0
     noise_sigma: float = 0.0
     quantum: float = 0.0
