@@ -18,6 +18,21 @@ def test_drive_records_and_renders(tmp_path, capsys):
     assert "60 steps" in capsys.readouterr().out
 
 
+def test_drive_nearest_is_the_proofs_controller_and_follows_the_training_world(tmp_path, capsys):
+    """`drive --policy nearest` (the README's example) drives the nearest-echo follower of `worlds check`: with the
+    default noisy sonar it runs clean in the training world, where the scripted `wall` follower fails."""
+    runs = {}
+    for policy in ("nearest", "wall"):
+        out = tmp_path / f"{policy}.npz"
+        assert main(["drive", "--world", "training", "--steps", "300", "--policy", policy, "--out", str(out)]) == 0
+        runs[policy] = load_trajectory(out)
+    traj, meta = runs["nearest"]
+    assert meta["policy"] == "nearest" and meta["profile"] == "noisy"
+    assert int(traj["failure"].sum()) == 0 and (traj["reward"] == 0).all()
+    assert int(runs["wall"][0]["failure"].sum()) > 0
+    assert "policy nearest: 0 failures" in capsys.readouterr().out
+
+
 def test_render_a_recorded_trajectory(tmp_path):
     out = tmp_path / "d.npz"
     main(["drive", "--world", "training", "--steps", "30", "--policy", "random", "--out", str(out)])

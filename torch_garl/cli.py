@@ -25,7 +25,7 @@ def _check_probability(option: str, value: float) -> None:
 
 
 def _policy(name: str, env, seed: int, perturb: float):
-    from .controllers import WallFollower
+    from .controllers import NearestWallFollower, WallFollower
     from .policy import ConstantPolicy, ControllerPolicy, RandomPolicy
 
     if name == "fuzzy":  # the env was built with one advice block: always take its action
@@ -34,8 +34,9 @@ def _policy(name: str, env, seed: int, perturb: float):
         return RandomPolicy(env.n_actions, seed=seed)
     if name == "straight":
         return ConstantPolicy(int(env.action_values.abs().argmin()))
-    if name == "wall":
-        return ControllerPolicy(WallFollower(limit=env.omega_limit), env.action_values, perturb=perturb, seed=seed)
+    if name in ("wall", "nearest"):
+        follower = WallFollower if name == "wall" else NearestWallFollower
+        return ControllerPolicy(follower(limit=env.omega_limit), env.action_values, perturb=perturb, seed=seed)
     raise TorchGarlError(f"--policy: unknown policy {name!r}")
 
 
@@ -713,9 +714,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
     p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
     p.add_argument("--steps", type=_positive_int, default=1000, help="control steps of 0.3 s (default: 1000)")
-    p.add_argument("--policy", choices=["random", "straight", "wall", "fuzzy"], default="wall",
-                   help="wall: the scripted follower; fuzzy: the support module's fuzzy controller alone")
-    p.add_argument("--perturb", type=float, default=0.0, help="wall policy: probability of a random action")
+    p.add_argument("--policy", choices=["random", "straight", "wall", "nearest", "fuzzy"], default="wall",
+                   help="wall: the scripted follower (collects the SOM data); nearest: the nearest-echo follower, the "
+                        "proof's controller (as `worlds check`); fuzzy: the support module's fuzzy controller alone")
+    p.add_argument("--perturb", type=float, default=0.0,
+                   help="wall and nearest policies: probability of a random action")
     p.add_argument("--alpha", type=float, default=1.0, help="fuzzy policy: the advice gain (1.0 advice1, 1.7 advice2)")
     p.add_argument("--fuzzy", help="fuzzy policy: rule file (default: the shipped configs/fuzzy.yaml)")
     p.add_argument("--profile", choices=SONAR_PROFILES, default=DEFAULT_PROFILE, help=PROFILE_HELP)
