@@ -112,3 +112,111 @@ def test_protocol_states_the_values_the_code_uses():
     ]
     missing = [s for s in stated if s not in PROTOCOL]
     assert not missing, missing
+
+
+# ------------------------------------------------------------------------------ torch-garl command lines
+
+PLACEHOLDERS = {"RUN": "runs/x", "DIR": "suites/x", "WORLD": "training", "A": "1.0", "P": "0.1", "N": "1", "M": "1"}
+"""Dummy values for the README's placeholders (``--run RUN``, ``[WORLD ...]``, ``--alpha A``)."""
+
+
+def _torch_garl_lines(text: str) -> list[str]:
+    """Every `torch-garl ...` command of ``text``: the lines of its ```bash blocks (continuations joined, `&&`
+    chains split, `.venv/bin/torch-garl` too) and its inline code spans that start with `torch-garl `."""
+    found = []
+    for block in re.findall(r"^```bash\n(.*?)^```", text, re.S | re.M):
+        for line in block.replace("\\\n", " ").splitlines():
+            for part in line.split("&&"):
+                words = part.split()
+                if words and words[0].rpartition("/")[2] == "torch-garl":
+                    found.append(part.strip())
+    prose = re.sub(r"^```.*?^```", "", text, flags=re.S | re.M)
+    found += re.findall(r"`((?:\.venv/bin/)?torch-garl [^`]*)`", prose)
+    return found
+
+
+def _argvs(line: str) -> list[list[str]]:
+    """The argument lists a README line stands for: comments dropped, [optional] parts kept, each choice of
+    an `a|b|c` taken in turn, placeholders given dummy values, `...` dropped."""
+    import itertools
+    import shlex
+
+    words = []
+    for w in shlex.split(line, comments=True)[1:]:
+        if "=" not in w:  # `'env.world=[training, corridor]'` is one override, brackets and all
+            w = w.strip("[]")
+        if w and w != "...":
+            words.append([PLACEHOLDERS.get(v, v) for v in w.split("|")])
+    return [list(argv) for argv in itertools.product(*words)]
+
+
+def _subparsers(parser):
+    import argparse
+
+    return next((a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction)), {})
+
+
+def _check_command(line: str) -> None:
+    """`line` parses with the real parser: `--help` of each (sub-)subcommand it names exits 0, and every option it
+    uses is one of that subcommand's (by its full name); anything else left over is a key=value override."""
+    import contextlib
+    import io
+
+    from torch_garl.cli import build_parser, main
+
+    def exits(argv) -> object:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            try:
+                main(argv)
+            except SystemExit as exc:  # argparse's --help and --version: SystemExit(0)
+                return exc.code
+        return "no exit"
+
+    for argv in _argvs(line):
+        parser = build_parser()
+        if argv == ["--version"]:
+            assert exits(argv) == 0, line
+            continue
+        path, parsers = [], [parser]
+        while len(path) < len(argv) and argv[len(path)] in _subparsers(parsers[-1]):
+            parsers.append(_subparsers(parsers[-1])[argv[len(path)]])
+            path.append(argv[len(path)])
+            assert exits([*path, "--help"]) == 0, f"{line}: `torch-garl {' '.join(path)} --help` does not exit 0"
+        assert path, f"{line}: names no subcommand of torch-garl"
+        try:
+            with contextlib.redirect_stderr(io.StringIO()) as err:
+                args, extra = parser.parse_known_args(argv)
+        except SystemExit:
+            raise AssertionError(f"{line}: {err.getvalue().strip().splitlines()[-1]}") from None
+        stray = [w for w in extra if "=" not in w or w.startswith("-")]
+        assert not stray and (not extra or hasattr(args, "overrides")), f"{line}: unknown arguments {stray or extra}"
+        known = {s for p in parsers for a in p._actions for s in a.option_strings}
+        unknown = [w for w in argv if w.startswith("-") and w.split("=")[0] not in known]
+        assert not unknown, f"{line}: {' '.join(path)} has no option {unknown} (abbreviations are not allowed)"
+
+
+README_COMMANDS = _torch_garl_lines(README)
+
+
+def test_the_readme_has_its_torch_garl_lines():
+    named = {_argvs(line)[0][0] for line in README_COMMANDS}
+    assert len(README_COMMANDS) >= 25 and {"train", "evaluate", "drive", "worlds", "som", "experiment", "export",
+                                           "render", "compare", "collect-sonar", "config", "--version"} <= named
+
+
+@pytest.mark.parametrize("line", README_COMMANDS, ids=[f"cmd{i}" for i in range(len(README_COMMANDS))])
+def test_every_torch_garl_line_of_the_readme_parses(line):
+    _check_command(line)
+
+
+@pytest.mark.parametrize("line, fault", [
+    ("torch-garl drive --world training --no-such-option 3 --out d.npz", "no-such-option"),
+    ("torch-garl drive --world training --policy nowhere --out d.npz", "invalid choice"),
+    ("torch-garl no-such-command --out x", "names no subcommand"),
+    ("torch-garl som no-such-sub --out x", "invalid choice"),
+    ("torch-garl train --conf configs/ttd.yaml", "abbreviations"),
+    ("torch-garl render --out d.png stray", "unknown arguments"),
+])
+def test_the_command_check_fails_on_a_name_that_does_not_exist(line, fault):
+    with pytest.raises(AssertionError, match=fault):
+        _check_command(line)
