@@ -190,12 +190,13 @@ def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Seque
     clone = clone_readings(mapper, *readings, N_ACTIONS)
     test_seed = seed + TEST_SEED_OFFSET
     clone_env = _test_env(worlds, mapper, profile, test_seed)
-    _, traj = test_policy(clone_env, ActionTablePolicy(clone.table), minutes=minutes)
+    _, traj = test_policy(clone_env, ActionTablePolicy(clone.table), minutes=minutes, score=False)
     if progress is not None:
         progress(f"clone tested from {clone_env.batch_size[0]} start poses")
     ctrl_env = _test_env(worlds, mapper, profile, test_seed)
     base = ctrl_env.base_env
-    _, ctrl = test_policy(ctrl_env, ControllerPolicy(_controller(base), base.action_values), minutes=minutes)
+    _, ctrl = test_policy(ctrl_env, ControllerPolicy(_controller(base), base.action_values), minutes=minutes,
+                          score=False)
     if progress is not None:
         progress("controller tested")
     wanted = nearest_action(_controller(base)(torch.as_tensor(traj["sonar"])), base.action_values).numpy()

@@ -59,7 +59,7 @@ _DIAGNOSTICS = ("distinct_failure_sites", "longest_clean_run_steps", "longest_cl
 
 @torch.no_grad()
 def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
-                visits: torch.Tensor | None = None) -> tuple[dict, dict]:
+                visits: torch.Tensor | None = None, score: bool = True) -> tuple[dict, dict]:
     """Run ``policy`` in ``env`` (batched, one robot per start pose of its world: robot k starts at
     start pose k) for ``minutes``, without learning; a failure restarts the robot by the env's own rule
     (its restart pose, back along its path). Returns (metrics, trajectories [K, T, ...]).
@@ -76,6 +76,9 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
     | ``wall_followed`` | share of the world's wall length followed within the reward band (``scoring.wall_followed``) |
     | ``laps_per_start`` | mean over robots of the times it went round the room (``scoring.laps``) |
     | ``unvisited_state_share`` | share of test steps in SOM states training never visited (with ``visits`` [S]) |
+
+    With ``score=False`` only the trajectories are returned (metrics ``{}``), for a caller that scores
+    them itself (the capacity test, whose world set of rooms is scored room by room).
     """
     base = env.base_env if hasattr(env, "base_env") else env
     world, cfg = base.world, base.config
@@ -91,6 +94,14 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
     bumper = nxt.get("bumper").squeeze(-1).numpy()
     d_right = nxt.get("d_right").squeeze(-1).numpy()
     state = traj.get("state").numpy() if "state" in traj.keys() else None
+    trajectories = {
+        "pose": traj.get("pose").numpy(), "next_pose": nxt.get("pose").numpy(), "sonar": traj.get("sonar").numpy(),
+        "action": traj.get("action").numpy(), "reward": reward, "failure": failure, "bumper": bumper,
+    }
+    if state is not None:
+        trajectories["state"] = state
+    if not score:
+        return {}, trajectories
     step_len = cfg.linear_velocity * cfg.control_period
     per10 = 10.0 / minutes
     reach = cfg.d_right_max + cfg.sonar_mount_radius
@@ -144,12 +155,6 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
     if state is not None and visits is not None:
         share, met, unseen = scoring.unvisited_share(state, visits.numpy())
         metrics.update(unvisited_state_share=share, test_states=met, unvisited_test_states=unseen)
-    trajectories = {
-        "pose": traj.get("pose").numpy(), "next_pose": nxt.get("pose").numpy(), "sonar": traj.get("sonar").numpy(),
-        "action": traj.get("action").numpy(), "reward": reward, "failure": failure, "bumper": bumper,
-    }
-    if state is not None:
-        trajectories["state"] = state
     return metrics, trajectories
 
 
