@@ -86,3 +86,19 @@ def test_generality_with_a_mapper_as_a_row_factor(tmp_path):
     trained = RunDir(out / "runs" / "feat" / "training-world" / "ttd-200").read_config()
     assert trained.som.endswith("training-noisy-feat.pt") and trained.env.world == "training"
     assert main(args) == 0 and "6 runs (0 made now)" in (out / "generality.md").read_text()
+
+
+@pytest.mark.slow
+def test_mapper_study_measures_each_candidate_once_and_writes_its_table(tmp_path):
+    from torch_garl.mappers import run_mapper_study
+
+    out = tmp_path / "mappers"
+    kw = dict(candidates=["paper@training", "general@training"], test_seed=31, proof_seeds=1, minutes=0.5, rooms=1,
+              steps=2000)
+    text = run_mapper_study(out, **kw).read_text()
+    assert "2 candidates (2 measured now)" in text and "| paper | training | 220 (" in text and "| general | training |" in text
+    report = json.loads((out / "capacity" / "general@training.json").read_text())
+    assert report["clone"]["readings"] == 4000 and report["overall"]["worlds"] == 1  # training + 1 room; 1 room tested
+    assert "2 candidates (0 measured now)" in run_mapper_study(out, **kw).read_text()  # reused
+    with pytest.raises(Exception, match="seed of its own"):
+        run_mapper_study(out, candidates=["paper@training"], test_seed=7)

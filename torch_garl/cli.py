@@ -556,6 +556,8 @@ def cmd_experiment(args) -> int:
         return cmd_factors(args)
     if args.name == "generality":
         return cmd_generality(args)
+    if args.name == "mappers":
+        return cmd_mappers(args)
     from .paper import DEFAULT_SEEDS, run_paper
 
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
@@ -598,6 +600,30 @@ def _learners(text: str, known: tuple[str, ...]) -> tuple[str, ...]:
     return names
 
 
+def cmd_mappers(args) -> int:
+    import torch
+
+    from .mappers import CANDIDATES, run_mapper_study
+
+    _check_minutes("--minutes", args.minutes)
+    torch.set_num_threads(1)  # as `som capacity`
+    candidates = [c.strip() for c in args.mappers.split(",") if c.strip()] if args.mappers else list(CANDIDATES)
+    out = args.out or "reports/mappers"
+    print(f"mappers: {len(candidates)} candidates -> {out}", flush=True)
+
+    def show(key: str, report: dict) -> None:
+        o = report["overall"]
+        print(f"  {key}: clone {o['failures_per_10min']:.1f}, controller {o['controller_failures_per_10min']:.1f} "
+              f"failures / 10 min ({report['wall_s']:.0f} s)", flush=True)
+
+    kw = {k: v for k, v in (("test_seed", args.test_seed), ("train_seed", args.train_seed)) if v is not None}
+    path = run_mapper_study(out, candidates, proof_seeds=args.proof_seeds or 3,
+                            minutes=args.minutes, profile=args.profile, progress=show, **kw)
+    print(path.read_text())
+    print(f"-> {path}")
+    return 0
+
+
 def cmd_generality(args) -> int:
     from .generality import FIRST_SEED, LEARNERS, REGIMES, run_generality
 
@@ -616,7 +642,7 @@ def cmd_generality(args) -> int:
     kw = {k: v for k, v in (("train_seed", args.train_seed), ("test_seed", args.test_seed)) if v is not None}
     path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                           profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
-                          progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds, regimes=regimes, **kw)
+                          progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes, **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -761,11 +787,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
-    p.add_argument("name", choices=["paper", "factors", "generality"],
+    p.add_argument("name", choices=["paper", "factors", "generality", "mappers"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
                         "or generality (each learner trained in the training world and in a generated set of rooms, "
-                        "tested in a held-out generated suite and the testing world)")
+                        "tested in a held-out generated suite and the testing world) or mappers (the capacity "
+                        "of every candidate state mapper of configs/mappers/ on one held-out suite)")
     p.add_argument("--out",
                    help="report directory (default: reports/NAME); runs go to OUT/runs/..., and a finished "
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "
@@ -788,12 +815,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train-rooms", type=_positive_int, default=6, help="generality: rooms in the training set (default 6)")
     p.add_argument("--test-rooms", type=_positive_int, default=6, help="generality: rooms in the held-out suite (default 6)")
     p.add_argument("--train-seed", type=_nonnegative_int, help="generality: seed of the generated training set (default 1001)")
-    p.add_argument("--test-seed", type=_nonnegative_int, help="generality: seed of the held-out suite (default 7)")
-    p.add_argument("--proof-seeds", type=_positive_int, default=1,
-                   help="generality: noise seeds each generated room is proved with (default 1)")
+    p.add_argument("--test-seed", type=_nonnegative_int,
+                   help="generality, mappers: seed of the held-out suite (default 7; mappers: 4242)")
+    p.add_argument("--proof-seeds", type=_positive_int,
+                   help="generality, mappers: noise seeds each generated room is proved with (default 1; mappers: 3)")
+    p.add_argument("--minutes", type=float, default=10.0,
+                   help="mappers: simulated minutes per start pose of each capacity test (default 10)")
     p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
-    p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe) "
-                                     "and/or SOM config YAML files such as configs/mappers/*.yaml (default: paper)")
+    p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
+                                     "shipped names of configs/mappers/ (general, ...) and/or SOM config YAML files "
+                                     "(default: paper); mappers: the candidates NAME@DATA, DATA training or set "
+                                     "(default: torch_garl.mappers.CANDIDATES)")
     p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "
                                                "smaller convergence.max_steps)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")

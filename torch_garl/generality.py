@@ -50,7 +50,7 @@ from .sim.world import world_files
 from .som import SomConfig, TwoLayerSOM, save_som
 from .worldgen import generate_suite
 
-__all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES"]
+__all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES", "generated_suite"]
 
 LEARNERS = ("ttd", "ga_rl", "dqn")
 REGIMES = ("training world", "generated set")
@@ -67,7 +67,7 @@ def _key(regime: str) -> str:
     return regime.replace(" ", "-")
 
 
-def _suite(seed: int, folder: Path, count: int, profile: str, proof_seeds: int = 1) -> Path:
+def generated_suite(seed: int, folder: Path, count: int, profile: str, proof_seeds: int = 1) -> Path:
     """The generated rooms of ``seed`` in ``folder``: chamfered (``CHAMFER``) and proved with ``profile``
     sonar (``proof_seeds`` noise seeds); made once, and a folder made otherwise is refused."""
     index = folder / "suite.json"
@@ -153,9 +153,9 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     out = Path(out)
     t0 = time.perf_counter()
     with_set = "generated set" in regimes
-    train_set = _suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile, proof_seeds) \
+    train_set = generated_suite(train_seed, out / "worlds" / f"train-{train_seed}", train_rooms, profile, proof_seeds) \
         if with_set else None
-    suite = _suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
+    suite = generated_suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
     jobs, where = [], {}
     for name, config in named:
         own = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
