@@ -81,27 +81,45 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
     them itself (the capacity test, whose world set of rooms is scored room by room).
     """
     base = env.base_env if hasattr(env, "base_env") else env
-    world, cfg = base.world, base.config
-    starts = torch.as_tensor(world.start_poses, dtype=torch.float32)
-    steps = int(round(minutes * 60.0 / cfg.control_period))
+    trajectories = rollout_test(env, policy, minutes)
+    if not score:
+        return {}, trajectories
+    return score_test(base.world, base.config, trajectories, minutes, target, visits), trajectories
+
+
+@torch.no_grad()
+def rollout_test(env, policy, minutes: float) -> dict:
+    """The rollout of :func:`test_policy`: robot k from start pose k of the env's world, ``minutes``
+    without learning; returns the trajectories [K, T, ...] as NumPy arrays (``pose``, ``next_pose``,
+    ``sonar``, ``action``, ``reward``, ``failure``, ``bumper``, ``d_right`` and, with a mapper, ``state``)."""
+    base = env.base_env if hasattr(env, "base_env") else env
+    starts = torch.as_tensor(base.world.start_poses, dtype=torch.float32)
+    steps = int(round(minutes * 60.0 / base.config.control_period))
     td0 = env.reset(pose=starts)
     # auto_reset=False: rollout(auto_reset=True) would reset again, to random start poses (TorchRL note)
     traj = env.rollout(steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
     nxt = traj.get("next")
-    pose, next_pose = traj.get("pose").double().numpy(), nxt.get("pose").double().numpy()  # [K, T, 3]
-    reward = nxt.get("reward").squeeze(-1).numpy()  # [K, T]
-    failure = nxt.get("failure").squeeze(-1).numpy()
-    bumper = nxt.get("bumper").squeeze(-1).numpy()
-    d_right = nxt.get("d_right").squeeze(-1).numpy()
-    state = traj.get("state").numpy() if "state" in traj.keys() else None
-    trajectories = {
+    out = {
         "pose": traj.get("pose").numpy(), "next_pose": nxt.get("pose").numpy(), "sonar": traj.get("sonar").numpy(),
-        "action": traj.get("action").numpy(), "reward": reward, "failure": failure, "bumper": bumper,
+        "action": traj.get("action").numpy(), "reward": nxt.get("reward").squeeze(-1).numpy(),
+        "failure": nxt.get("failure").squeeze(-1).numpy(), "bumper": nxt.get("bumper").squeeze(-1).numpy(),
+        "d_right": nxt.get("d_right").squeeze(-1).numpy(),
     }
-    if state is not None:
-        trajectories["state"] = state
-    if not score:
-        return {}, trajectories
+    if "state" in traj.keys():
+        out["state"] = traj.get("state").numpy()
+    return out
+
+
+def score_test(world: World, cfg, trajectories: dict, minutes: float, target: float = 0.5,
+               visits: torch.Tensor | None = None, starts=None) -> dict:
+    """The metrics of :func:`test_policy` from its trajectories [K, T, ...] in ``world`` (robot k from
+    ``starts[k]``, default the world's start poses); ``cfg`` the env's config (control period, speed,
+    reward band, mount radius)."""
+    starts = torch.as_tensor(world.start_poses if starts is None else starts, dtype=torch.float32)
+    pose, next_pose = trajectories["pose"].astype(np.float64), trajectories["next_pose"].astype(np.float64)
+    reward, failure, bumper = trajectories["reward"], trajectories["failure"], trajectories["bumper"]
+    d_right = trajectories["d_right"]
+    state = trajectories.get("state")
     step_len = cfg.linear_velocity * cfg.control_period
     per10 = 10.0 / minutes
     reach = cfg.d_right_max + cfg.sonar_mount_radius
@@ -155,7 +173,9 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
     if state is not None and visits is not None:
         share, met, unseen = scoring.unvisited_share(state, visits.numpy())
         metrics.update(unvisited_state_share=share, test_states=met, unvisited_test_states=unseen)
-    return metrics, trajectories
+    return metrics
+
+
 
 
 def _sites(centres: np.ndarray, counts: np.ndarray) -> list[dict]:
@@ -219,6 +239,28 @@ def _run_test(cfg: RunConfig, policy, som, visits, world, minutes: float) -> tup
     return test_policy(env, policy, minutes=minutes, visits=visits)
 
 
+def _rooms_side_by_side(cfg: RunConfig, policy, som, files: list, minutes: float) -> list[dict]:
+    """The test in every world of ``files`` at once: the rooms side by side in one world set (10 m
+    apart, beyond the sonar's reach: each robot meets only its own room), one robot per start pose of
+    each; returns each room's trajectories [K_room, T, ...] in the room's own coordinates."""
+    if len(files) == 1:
+        return [_run_test(cfg, policy, som, None, files[0], minutes)[1]]
+    k = len(load_world([str(f) for f in files]).start_poses)
+    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919,
+                           world=[str(f) for f in files])
+    suite = env.base_env.world
+    traj = rollout_test(env, policy, minutes)
+    out = []
+    for r, f in enumerate(files):
+        room = load_world(f)
+        idx = np.flatnonzero(suite.start_parts == r)
+        shift = np.array([*(suite.start_poses[idx[0], :2] - room.start_poses[0, :2]), 0.0], dtype=np.float32)
+        part = {key: v[idx] for key, v in traj.items()}
+        part["pose"], part["next_pose"] = part["pose"] - shift, part["next_pose"] - shift
+        out.append(part)
+    return out
+
+
 def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
                  profile: str | None = None, compare_training: bool = True) -> tuple[dict, Path]:
     """Test the final policy of run directory ``run`` (protocol §7); writes ``eval_<world>.json`` and the
@@ -266,7 +308,9 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
     per-pose rows; overall: failures per 10 min over all start poses of all worlds, and the
     diagnostics summed or taken over the worlds), ``eval_worlds_<folder>.md`` (the table) and
     ``eval_worlds_<folder>.png`` (every world's trajectories, a grid of small panels). Returns
-    (report, {"json": ..., "table": ..., "figure": ...})."""
+    (report, {"json": ..., "table": ..., "figure": ...}). The worlds are tested side by side in one
+    env (a world set, each robot in its own room; one rollout for the whole folder), each scored in
+    its own coordinates as :func:`test_policy` scores one world."""
     files = world_files(worlds, "--worlds")
     loaded = [load_world(f) for f in files]  # every file valid before any test
     rd, cfg, policy, som, record, visits = _load_run(run, profile)
@@ -274,8 +318,8 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
         raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
     minutes = cfg.test.minutes if minutes is None else minutes
     rows, panels = [], []
-    for f, world in zip(files, loaded):
-        metrics, traj = _run_test(cfg, policy, som, visits, f, minutes)
+    for f, world, traj in zip(files, loaded, _rooms_side_by_side(cfg, policy, som, files, minutes)):
+        metrics = score_test(world, cfg.env, traj, minutes, visits=visits)
         row = {k: v for k, v in metrics.items() if k not in ("per_start_pose", "failure_sites", "room_centre")}
         row["file"] = f.name
         rows.append(row)
