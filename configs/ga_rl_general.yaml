@@ -1,0 +1,39 @@
+# GA + RL over the general mapper (protocol §2, issue 22): the paper's GA + RL in the training world, its
+# states from the shipped `general` SOM (one map over the nearest echo on the right and the distance
+# ahead, 220 states), whose cloned table drives about as well as the proof's controller in rooms it never
+# saw. The config for a controller meant for your own rooms: train it here, test it there
+# (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "State mappers".
+learner: ga_rl
+seed: 0
+som: general                 # the general mapper (protocol §2); the paper's is `default`
+env:
+  world: training
+  profile: noisy
+ttd:
+  beta: 0.35
+  lmbda: 0.8
+  gamma: 0.95
+  m: 30
+ga:
+  population: 20            # 1 greedy + 6 random + 13 bred (paper §5.2)
+  n_greedy: 1
+  n_random: 6
+  elite: 0                  # the fittest of the last generation carried over unchanged (ours; measured: docs/evidence.md)
+  solve_steps: 100          # a chromosome that controls the robot 100 steps (30 s) solves the problem
+  passes: 1                 # ... that many times running from the common start (ours; measured: docs/evidence.md)
+  max_generations: 30
+  patience: 5               # give up early when the best fitness stalls this many generations
+  replay: 0                 # off-line replays of each generation's best chromosome through TTD (authors' ICINCO papers; measured, off: docs/evidence.md)
+  open_steps: 40            # learnt states: only the states of the greedy run's last K moves stay open to the GA (ICINCO; 0 = all open; measured: docs/evidence.md)
+  rank_bred: false          # the bred chromosomes run fittest parents first (ours; measured, off: docs/evidence.md)
+  confirm: false            # a second greedy try from the restart pose before a GA starts (ours)
+convergence:
+  window: 2000
+  max_steps: 100000
+logging:
+  logger: csv
+  log_every: 1000
+  checkpoint_every: 10000
+test:
+  world: testing
+  minutes: 10.0
