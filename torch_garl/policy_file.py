@@ -46,10 +46,10 @@ from pathlib import Path
 import torch
 
 from .advice import AdviceBlock, parse_fuzzy_dict
-from .config import from_dict, to_dict
+from .config import to_dict
 from .errors import ConfigError, ExportError, load_fault
 from .runs import atomic_torch_save, atomic_write
-from .som import SomConfig, TwoLayerSOM
+from .som import som_from_state
 from .version import __version__
 
 __all__ = ["save_policy", "policy_tensors", "read_payload", "read_tensor_payload", "read_policy_file", "read_dqn_file",
@@ -279,20 +279,11 @@ def check_policy(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tenso
 def policy_mapper(path: str | Path, tensors: dict, meta: dict):
     """The state mapper of a policy file that stores one whole (``som_config`` in the metadata, its
     tensors under ``som.``): a :class:`~torch_garl.som.TwoLayerSOM`, checked as a SOM file is."""
+    state = {k[len(MAPPER_PREFIX):]: v for k, v in tensors.items() if str(k).startswith(MAPPER_PREFIX)}
     try:
-        cfg = from_dict(SomConfig, meta["som_config"])
-        state = {k[len(MAPPER_PREFIX):]: v for k, v in tensors.items() if str(k).startswith(MAPPER_PREFIX)}
-        if not all(isinstance(v, torch.Tensor) and v.layout == torch.strided for v in state.values()):
-            raise ValueError("the mapper's tensors must be dense")
-        som = TwoLayerSOM(cfg)
-        som.load_state_dict(state)
-    except Exception as exc:  # a damaged config or state dict fails in many ways
-        raise ExportError(f"{path}: the policy's state mapper is damaged: {type(exc).__name__}: {str(exc)[:200]}") from None
-    if not all(torch.isfinite(m.weight).all() for _, m in som.maps):
-        raise ExportError(f"{path}: the policy's state mapper has non-finite weights")
-    if som.table.numel() and (int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states):
-        raise ExportError(f"{path}: the policy's state table holds states outside 0..{som.n_states - 1}")
-    return som
+        return som_from_state(meta.get("som_config"), state)
+    except ValueError as exc:
+        raise ExportError(f"{path}: the policy's state mapper is damaged: {exc}") from None
 
 
 def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:

@@ -39,6 +39,7 @@ __all__ = [
     "topographic_error",
     "save_som",
     "load_som",
+    "som_from_state",
     "default_som_path",
     "SHIPPED_SOMS",
 ]
@@ -470,6 +471,29 @@ following anywhere"). Both are trained on the same 20,000 readings of the traini
 exactly by ``torch-garl som build-default [--config configs/mappers/general.yaml --out ...]``."""
 
 
+def som_from_state(config, state) -> TwoLayerSOM:
+    """A :class:`TwoLayerSOM` rebuilt from its config (a mapping, as :func:`save_som` writes it) and
+    its ``state_dict``, checked: map sizes in range, dense tensors, finite weights, a state table
+    inside 0 .. S - 1. Any fault is a ``ValueError`` that says what is wrong (the callers name the file)."""
+    try:
+        cfg = from_dict(SomConfig, config)
+        if cfg.layer1_rows * cfg.layer1_cols > 10_000 or cfg.layer2_rows * cfg.layer2_cols > 100_000:
+            raise ValueError(f"map sizes {cfg.layer1_rows}x{cfg.layer1_cols} / {cfg.layer2_rows}x{cfg.layer2_cols} "
+                             f"are out of range")
+        if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) and v.layout ==
+                                                  torch.strided for k, v in state.items()):
+            raise ValueError("state_dict must map names to dense tensors")
+        som = TwoLayerSOM(cfg)
+        som.load_state_dict(state)
+    except Exception as exc:  # a damaged config or state dict fails in many ways
+        raise ValueError(f"{type(exc).__name__}: {str(exc)[:200]}") from None
+    if not all(torch.isfinite(m.weight).all() for _, m in som.maps):
+        raise ValueError("non-finite weights")
+    if som.table.numel() and (int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states):
+        raise ValueError(f"its state table holds states outside 0..{som.n_states - 1}")
+    return som
+
+
 def load_som(source) -> TwoLayerSOM:
     """A :class:`TwoLayerSOM` from a path, a shipped name (:data:`SHIPPED_SOMS`: ``"default"``,
     ``"general"``) or a module (returned)."""
@@ -488,22 +512,9 @@ def load_som(source) -> TwoLayerSOM:
     if type(version) is not int or version != SOM_VERSION:
         raise CheckpointError(f"{path}: SOM file version {version!r}, this torch_garl reads {SOM_VERSION}")
     try:
-        cfg = from_dict(SomConfig, payload["config"])
-        if cfg.layer1_rows * cfg.layer1_cols > 10_000 or cfg.layer2_rows * cfg.layer2_cols > 100_000:
-            raise ValueError(f"map sizes {cfg.layer1_rows}x{cfg.layer1_cols} / {cfg.layer2_rows}x{cfg.layer2_cols} "
-                             f"are out of range")
-        state = payload["state_dict"]
-        if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) and v.layout ==
-                                                  torch.strided for k, v in state.items()):
-            raise ValueError("state_dict must map names to dense tensors")
-        som = TwoLayerSOM(cfg)
-        som.load_state_dict(state)
-    except Exception as exc:  # a damaged config or state dict fails in many ways
-        raise CheckpointError(f"{path}: SOM file is damaged: {type(exc).__name__}: {str(exc)[:200]}") from None
-    if not all(torch.isfinite(m.weight).all() for _, m in som.maps):
-        raise CheckpointError(f"{path}: SOM file is damaged: non-finite weights")
-    if som.table.numel() and (int(som.table.min()) < 0 or int(som.table.max()) >= som.n_states):
-        raise CheckpointError(f"{path}: SOM file is damaged: its state table holds states outside 0..{som.n_states - 1}")
+        som = som_from_state(payload.get("config"), payload.get("state_dict"))
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: SOM file is damaged: {exc}") from None
     som.meta = payload.get("meta", {})
     return som
 
