@@ -78,13 +78,14 @@ class ExportedPolicy(nn.Module):
         return omega
 
 
-class ExportedMapperPolicy(nn.Module):
+class ExportedMapperPolicy(ExportedPolicy):
     """sonar [*, 16] (m) -> angular velocity [*] (rad/s) of a policy whose state mapper is stored whole
     (features, one layer or three maps: ``som_config`` in the metadata): the mapper's state, the
-    greedy action, its velocity (or its advice block's). Tensor code, as :class:`ExportedPolicy`."""
+    greedy action, its velocity (or its advice block's), as :class:`ExportedPolicy`. The mapper is a
+    :class:`~torch_garl.som.TwoLayerSOM` with Python control flow: ``torch.jit.script`` does not take it."""
 
     def __init__(self, mapper: nn.Module, tensors: dict[str, torch.Tensor], advice: nn.ModuleList | None = None):
-        super().__init__()
+        nn.Module.__init__(self)  # not ExportedPolicy's: no fixed two-map tensors to fold
         self.mapper = mapper
         for k in ("greedy", "q", "action_values", "advice_alpha"):
             self.register_buffer(k, tensors[k].clone())
@@ -94,19 +95,6 @@ class ExportedMapperPolicy(nn.Module):
 
     def state(self, sonar: torch.Tensor) -> torch.Tensor:
         return self.mapper(sonar)
-
-    def action(self, sonar: torch.Tensor) -> torch.Tensor:
-        return self.greedy[self.state(sonar)]
-
-    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
-        state = self.state(sonar)
-        omega = self.state_omega[state]
-        a = self.greedy[state]
-        j = 0
-        for block in self.advice:
-            omega = torch.where(a == self.n_base + j, block(sonar).to(omega.dtype), omega)
-            j += 1
-        return omega
 
 
 class ExportedDQNPolicy(nn.Module):
