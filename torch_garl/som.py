@@ -338,9 +338,15 @@ class TwoLayerSOM(nn.Module):
         scaled (front [..., F], right [..., R]), the derived features [..., len(features)]."""
         lo, hi = self.clip[0], self.clip[1]
         x = (sonar.float().clamp(lo, hi) - lo) / (hi - lo)
-        inputs = {"front": lambda: x[..., self.front_index], "right": lambda: x[..., self.right_index],
-                  "features": lambda: derived_features(sonar, self.config.features, (float(lo), float(hi)))}
-        return [inputs[name]() for name in self.groups]
+        out = []
+        for name in self.groups:  # the per-step path of every learner: nothing built beyond the inputs
+            if name == "front":
+                out.append(x[..., self.front_index])
+            elif name == "right":
+                out.append(x[..., self.right_index])
+            else:
+                out.append(derived_features(sonar, self.config.features, (float(lo), float(hi))))
+        return out
 
     def layer1(self, sonar: torch.Tensor) -> list[torch.Tensor]:
         """Winners of the layer-1 maps, each [...], in group order (front, right, features as present)."""
@@ -351,8 +357,8 @@ class TwoLayerSOM(nn.Module):
         return torch.cat([m.normalised_coordinates(u) for m, u in zip(self.layer1_maps, units)], -1)
 
     def _table_index(self, units: list[torch.Tensor]) -> torch.Tensor:
-        index = torch.zeros_like(units[0])
-        for m, u in zip(self.layer1_maps, units):
+        index = units[0]
+        for m, u in zip(self.layer1_maps[1:], units[1:]):
             index = index * m.units + u
         return index
 
