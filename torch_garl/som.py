@@ -378,9 +378,7 @@ class TwoLayerSOM(nn.Module):
 
     def state_direct(self, sonar: torch.Tensor) -> torch.Tensor:
         """The state computed through the state map itself (no table); equals :meth:`forward`."""
-        if self.config.layers == 1:
-            return self.layer2(torch.cat(self.preprocess(sonar), -1))
-        return self.layer2(self.layer2_input(*self.layer1(sonar)))
+        return self.layer2(self.state_input(sonar))
 
     def state_input(self, sonar: torch.Tensor) -> torch.Tensor:
         """What the state map sees for sonar [N, 16]: [N, D] (layer-1 coordinates, or the inputs themselves)."""
