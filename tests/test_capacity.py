@@ -59,6 +59,23 @@ def test_clone_counts_every_reading_and_gives_unvisited_states_the_commonest_act
     assert torch.equal(again.counts, clone.counts)  # one seed, one clone
 
 
+def test_a_mapper_with_memory_is_cloned_on_the_turn_commanded_before_each_reading():
+    from torch_garl.capacity import clone_readings, controller_readings
+    from torch_garl.som import SomConfig, TwoLayerSOM, memory_slot
+
+    sonar, label, omega = controller_readings(["corridor"], steps=320, robots=4, seed=0)
+    assert sonar.shape == (320, 16) and omega.shape == (320, 1)
+    first = omega.reshape(4, 80)[:, 0]  # robot by robot: each robot's first reading follows its reset
+    assert (first == 0).all() and (omega != 0).any()  # 0 after the reset, then the commanded turns
+    som = TwoLayerSOM(SomConfig(epochs=1, memory="turn")).fit(sonar)
+    clone = clone_readings(som, sonar, label, 9, omega)
+    assert clone.counts.shape == (660, 9) and clone.readings == 320
+    slots = clone.visits.reshape(3, 220).sum(-1)  # readings per slot: right, straight, left
+    assert torch.equal(slots, torch.bincount(memory_slot(omega, "turn"), minlength=3))
+    report = capacity(som, ["corridor"], ["corridor"], minutes=0.5, readings=(sonar, label, omega))
+    assert report["clone"]["states"] == 660 and max(report["clone"]["table"]) < 9
+
+
 def test_capacity_command_on_a_tiny_case_writes_its_table_and_report(tmp_path, capsys):
     out = tmp_path / "cap"
     code = main(["som", "capacity", "--som", "default", "--worlds", "corridor", "--data-worlds", "corridor",

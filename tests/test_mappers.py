@@ -54,6 +54,23 @@ def test_a_run_over_a_general_mapper_saves_a_policy_that_drives_as_its_table(tmp
     assert torch.equal(policy.action(s), q.argmax(-1)[som(s)])
 
 
+def test_a_run_over_a_mapper_with_memory_learns_on_units_times_turns(tmp_path):
+    from torch_garl.collect import collect_sonar
+
+    sonar, _ = collect_sonar("training", 2000, robots=8, seed=1)
+    som = TwoLayerSOM(SomConfig(epochs=2, layers=1, features=FEATURES, front_sonars=[], right_sonars=[],
+                                memory="turn")).fit(torch.as_tensor(sonar))
+    path = save_som(som, tmp_path / "turn.pt")
+    train(cfg_for("ttd", 500, f"som={path}"), tmp_path / "run")
+    q = torch.load(tmp_path / "run" / "policy.pt", weights_only=True)["tensors"]["q"]
+    visits = torch.load(tmp_path / "run" / "visits.pt", weights_only=True)
+    visits = visits["visits"] if isinstance(visits, dict) else visits
+    assert q.shape == (660, 9) and visits.shape == (660,)
+    assert (visits.reshape(3, 220).sum(-1) > 0).sum() >= 2  # the robot turned: states of more than one slot
+    policy = load_policy(tmp_path / "run" / "policy.pt")
+    assert isinstance(policy, ExportedMapperPolicy) and policy.mapper.n_states == 660
+
+
 def test_rooms_proved_with_several_noise_seeds_record_them(tmp_path):
     from torch_garl.cli import main
 

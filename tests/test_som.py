@@ -220,3 +220,67 @@ def test_a_policy_over_a_general_mapper_exports_and_loads_as_the_table_drives(tm
     assert isinstance(policy, ExportedMapperPolicy)
     s = fake_sonar(200, seed=5)
     assert torch.equal(policy(s), values[q.argmax(-1)[som(s)]])
+
+
+# ------------------------------------------------------------------ memory of the last turn (issue 22)
+
+
+@pytest.mark.parametrize("memory, slots", [("turn", 3), ("action", 9)])
+def test_a_mapper_with_memory_is_a_seeded_torch_module_of_units_times_slots(memory, slots, tmp_path):
+    from torch_garl.som import memory_slot
+
+    cfg = SomConfig(epochs=2, seed=4, layer2_rows=10, layer2_cols=11, memory=memory)
+    som = TwoLayerSOM(cfg).fit(fake_sonar())
+    assert som.units == 110 and som.memory_slots == slots and som.n_states == 110 * slots
+    s = fake_sonar(400, seed=1)
+    omega = torch.deg2rad(torch.tensor([-40.0, -10.0, 0.0, 3.0, 10.0, 40.0])).repeat(67)[:400, None]
+    states = som(s, omega)
+    slot = memory_slot(omega, memory)
+    assert torch.equal(states, slot * 110 + som.unit(s)) and states.max() < som.n_states
+    if memory == "turn":  # right, straight, left
+        assert slot[:6].tolist() == [0, 0, 1, 1, 2, 2]
+    else:  # the nearest of the nine actions -40 ... 40 deg/s
+        assert slot[:6].tolist() == [0, 3, 4, 4, 5, 8]
+    assert som.is_paper_layout is False  # stored whole in a policy file: the fixed tensors hold no memory
+    with pytest.raises(ValueError, match="omega"):
+        som(s)
+    twin = TwoLayerSOM(cfg).fit(fake_sonar())
+    assert torch.equal(twin(s, omega), states)
+    again = load_som(save_som(som, tmp_path / "m.pt"))
+    assert again.config.memory == memory and torch.equal(again(s, omega), states)
+
+
+def test_soft_states_of_a_mapper_with_memory_stay_in_their_slot():
+    from torch_garl.som import state_neighbourhood
+
+    som = TwoLayerSOM(SomConfig(layer2_rows=4, layer2_cols=3, memory="turn"))
+    h = state_neighbourhood(som, sigma=1.0)
+    plain = state_neighbourhood(TwoLayerSOM(SomConfig(layer2_rows=4, layer2_cols=3)), sigma=1.0)
+    assert h.shape == (36, 36) and torch.equal(h[12:24, 12:24], plain) and h[:12, 12:].abs().sum() == 0
+
+
+def test_env_with_a_memory_mapper_reads_the_last_turn_and_passes_check_env_specs():
+    from torch_garl.som import memory_slot
+
+    som = TwoLayerSOM(SomConfig(epochs=1, memory="turn")).fit(fake_sonar())
+    env = make_env("corridor", batch_size=(3,), som=som)
+    check_env_specs(env)
+    assert env.observation_spec["state"].n == 660
+    td = env.rollout(20, break_when_any_done=False)
+    nxt = td["next"]
+    assert torch.equal(nxt["state"], memory_slot(nxt["omega"], "turn") * 220 + som.unit(nxt["sonar"]))
+    assert (td["state"][:, 0] // 220 == 1).all()  # after a reset: straight on (omega 0)
+
+
+def test_a_policy_over_a_memory_mapper_exports_and_takes_the_last_turn(tmp_path):
+    from torch_garl.export import ExportedMapperPolicy, load_policy
+    from torch_garl.policy_file import save_policy
+
+    som = TwoLayerSOM(SomConfig(epochs=1, memory="turn")).fit(fake_sonar())
+    q = -torch.rand(660, 9, generator=torch.Generator().manual_seed(0))
+    values = torch.deg2rad(torch.arange(-40.0, 41.0, 10.0))
+    policy = load_policy(save_policy(tmp_path / "p.pt", som=som, q=q, action_values=values))
+    assert isinstance(policy, ExportedMapperPolicy) and policy.mapper.config.memory == "turn"
+    s, omega = fake_sonar(200, seed=5), values[torch.arange(200) % 9][:, None]
+    assert torch.equal(policy(s, omega), values[q.argmax(-1)[som(s, omega)]])
+    assert torch.equal(policy.action(s, omega), q.argmax(-1)[som(s, omega)])

@@ -44,7 +44,7 @@ from .sim.nomad import DEFAULT_PROFILE
 from .sim.world import load_world, world_files, world_label
 from .som import SonarToState
 
-__all__ = ["Clone", "controller_readings", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
+__all__ = ["Clone", "controller_readings", "mapper_states", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
 
 LABEL_KEY = "controller_action"
 """Where the data's driving policy writes the controller's own action (the clone's label)."""
@@ -99,12 +99,14 @@ def _controller(env) -> nn.Module:
 @torch.no_grad()
 def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000, robots: int = 16,
                         perturb: float = 0.05, burst: tuple[int, int] = (3, 8), profile: str = DEFAULT_PROFILE,
-                        seed: int = 0, progress: Callable[[str], None] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """(sonar [N, 16] m, label [N]): ``steps`` readings in each world of ``data_worlds`` (``robots``
-    robots side by side per world, driven by the proof's controller with bursts of random actions:
-    ``perturb``, ``burst`` as :func:`~torch_garl.collect.collect_sonar`), each labelled with the action
-    the controller chose on it (during a burst too)."""
-    sonars, labels = [], []
+                        seed: int = 0, progress: Callable[[str], None] | None = None
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(sonar [N, 16] m, label [N], omega [N, 1] rad/s): ``steps`` readings in each world of
+    ``data_worlds`` (``robots`` robots side by side per world, driven by the proof's controller with
+    bursts of random actions: ``perturb``, ``burst`` as :func:`~torch_garl.collect.collect_sonar`), each
+    labelled with the action the controller chose on it (during a burst too), with the angular velocity
+    commanded before it (what a mapper with memory reads, ``SomConfig.memory``)."""
+    sonars, labels, omegas = [], [], []
     for i, world in enumerate(data_worlds):
         env = Nomad200Env(env_config(str(world), profile), batch_size=(robots,), seed=seed + i)
         policy = ControllerPolicy(_controller(env), env.action_values, perturb=perturb, burst=burst, seed=seed + i,
@@ -112,17 +114,29 @@ def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps
         td = env.rollout(-(-steps // robots), policy, break_when_any_done=False)
         sonars.append(td.get("sonar").reshape(-1, td.get("sonar").shape[-1])[:steps])
         labels.append(td.get(LABEL_KEY).reshape(-1)[:steps])
+        omegas.append(td.get("omega").reshape(-1, 1)[:steps])
         if progress is not None:
             progress(f"{world_label(world)}: {len(labels[-1])} readings")
-    return torch.cat(sonars), torch.cat(labels)
+    return torch.cat(sonars), torch.cat(labels), torch.cat(omegas)
+
+
+def mapper_states(mapper: nn.Module, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+    """``mapper``'s states [N] of readings: ``mapper(sonar, omega)`` for a mapper with memory
+    (``memory_slots`` > 1), else ``mapper(sonar)``."""
+    if getattr(mapper, "memory_slots", 1) > 1:
+        return mapper(sonar, omega)
+    return mapper(sonar)
 
 
 @torch.no_grad()
-def clone_readings(mapper: nn.Module, sonar: torch.Tensor, label: torch.Tensor, n_actions: int) -> Clone:
+def clone_readings(mapper: nn.Module, sonar: torch.Tensor, label: torch.Tensor, n_actions: int,
+                   omega: torch.Tensor | None = None) -> Clone:
     """The clone of labelled readings (:func:`controller_readings`) on ``mapper``'s states: each state
-    takes its majority label (ties: the lowest action), a state without readings the commonest label."""
+    takes its majority label (ties: the lowest action), a state without readings the commonest label.
+    ``omega``: the readings' last commanded angular velocity, for a mapper with memory."""
     counts = torch.zeros(mapper.n_states, n_actions, dtype=torch.long)
-    counts.index_put_((mapper(sonar).reshape(-1), label.reshape(-1)), torch.ones_like(label.reshape(-1)), accumulate=True)
+    states = mapper_states(mapper, sonar, omega).reshape(-1)
+    counts.index_put_((states, label.reshape(-1)), torch.ones_like(label.reshape(-1)), accumulate=True)
     fallback = int(counts.sum(0).argmax())
     table = torch.where(counts.sum(-1) > 0, counts.argmax(-1), torch.full((mapper.n_states,), fallback))
     return Clone(table=table, counts=counts, fallback=fallback)
@@ -134,8 +148,8 @@ def clone_controller(mapper: nn.Module, data_worlds: Sequence[str | Path] = ("tr
                      progress: Callable[[str], None] | None = None) -> Clone:
     """Clone the proof's controller onto ``mapper``'s states (sonar [N, 16] -> state [N], with
     ``n_states``): :func:`controller_readings` in ``data_worlds``, then :func:`clone_readings`."""
-    sonar, label = controller_readings(data_worlds, steps, robots, perturb, burst, profile, seed, progress)
-    return clone_readings(mapper, sonar, label, N_ACTIONS)
+    sonar, label, omega = controller_readings(data_worlds, steps, robots, perturb, burst, profile, seed, progress)
+    return clone_readings(mapper, sonar, label, N_ACTIONS, omega)
 
 
 def _test_env(worlds: list, mapper: nn.Module, profile: str, seed: int) -> TransformedEnv:
@@ -175,7 +189,7 @@ def _room_rows(worlds: list, suite, traj: dict, ctrl: dict, visits: torch.Tensor
 def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Sequence[str | Path] = ("training",),
              profile: str = DEFAULT_PROFILE, minutes: float = 10.0, steps: int = 20000, seed: int = 0,
              progress: Callable[[str], None] | None = None,
-             readings: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict:
+             readings: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> dict:
     """The capacity test of ``mapper``: :func:`clone_controller` from ``data_worlds``, then protocol §7's
     test of the clone and of the controller from every start pose of every world of ``worlds``
     (folders expanded; all side by side in one env, the same env seed for both). Returns the report:
@@ -187,7 +201,8 @@ def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Seque
     data_worlds, worlds = expand_worlds(data_worlds, "--data-worlds"), expand_worlds(worlds, "--worlds")
     if readings is None:
         readings = controller_readings(data_worlds, steps, profile=profile, seed=seed, progress=progress)
-    clone = clone_readings(mapper, *readings, N_ACTIONS)
+    sonar, label, omega = readings
+    clone = clone_readings(mapper, sonar, label, N_ACTIONS, omega)
     test_seed = seed + TEST_SEED_OFFSET
     clone_env = _test_env(worlds, mapper, profile, test_seed)
     _, traj = test_policy(clone_env, ActionTablePolicy(clone.table), minutes=minutes, score=False)

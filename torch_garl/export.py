@@ -66,7 +66,10 @@ class ExportedPolicy(nn.Module):
         return self.greedy[self.state(sonar)]
 
     def forward(self, sonar: torch.Tensor) -> torch.Tensor:
-        state = self.state(sonar)
+        return self.velocity(self.state(sonar), sonar)
+
+    def velocity(self, state: torch.Tensor, sonar: torch.Tensor) -> torch.Tensor:
+        """Angular velocity [*] (rad/s) of the greedy action of ``state`` [*] (its advice block's on ``sonar``)."""
         omega = self.state_omega[state]
         if len(self.advice) == 0:
             return omega
@@ -93,8 +96,16 @@ class ExportedMapperPolicy(ExportedPolicy):
         self.advice = advice if advice is not None else nn.ModuleList()
         self.register_buffer("state_omega", self.action_values[self.greedy.clamp(max=self.n_base - 1)])
 
-    def state(self, sonar: torch.Tensor) -> torch.Tensor:
-        return self.mapper(sonar)
+    def state(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+        """The mapper's state [*]; a mapper with memory (``som.memory``) also takes ``omega`` [*, 1], the
+        angular velocity commanded on the step before (this policy's last output; 0 after a reset)."""
+        return self.mapper(sonar, omega) if self.mapper.memory_slots > 1 else self.mapper(sonar)
+
+    def action(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+        return self.greedy[self.state(sonar, omega)]
+
+    def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+        return self.velocity(self.state(sonar, omega), sonar)
 
 
 class ExportedDQNPolicy(nn.Module):

@@ -37,7 +37,8 @@ __all__ = ["CANDIDATES", "DATASETS", "run_mapper_study", "mapper_table"]
 CANDIDATES = ("paper@training", "general@training", "paper880@training", "general880@training",
               "paper_features@training", "raw1@training", "raw_features1@training", "paper440@training",
               "paper1760@training", "right9_880@training", "clip3_880@training", "general@set", "paper@set",
-              "general110@training", "general55@training", "general_2features@training")
+              "general110@training", "general55@training", "general_2features@training", "paper_turn@training",
+              "general_turn@training", "general_action@training")
 """The rows of the study, NAME@DATA: a mapper config of ``configs/mappers/`` and a dataset of :data:`DATASETS`."""
 DATASETS = ("training", "set")
 
@@ -90,7 +91,7 @@ def run_mapper_study(out: str | Path = "reports/mappers", candidates=CANDIDATES,
         if readings is None:
             if readings_file.exists():
                 readings = torch.load(readings_file, weights_only=True)
-            else:
+            if readings is None or len(readings) != 3:  # (sonar, label, omega); older studies kept two
                 readings = controller_readings(["training", *world_files(train_set)], steps, profile=profile)
                 torch.save(readings, readings_file)
         report = capacity(som, [suite], ["training", train_set], profile=profile, minutes=minutes, readings=readings)

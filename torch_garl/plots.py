@@ -37,7 +37,7 @@ def plot_som(som, out: str | Path, sonar: torch.Tensor | None = None) -> Path:
     hits = {}
     if sonar is not None:
         hits = {name: units for (name, _), units in zip(layers, som.layer1(sonar))}
-        hits[layers[-1][0]] = som(sonar)
+        hits[layers[-1][0]] = som.unit(sonar)
     fig, axes = plt.subplots(2, len(layers), figsize=(4.4 * len(layers), 7.5), squeeze=False)
     for col, (name, m) in enumerate(layers):
         im = axes[0, col].imshow(m.u_matrix().numpy(), cmap="viridis")

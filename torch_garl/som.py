@@ -21,12 +21,14 @@ from torchrl.envs import Transform
 from .config import check_seed, from_dict
 from .controllers import nearest_echo
 from .errors import CheckpointError, ConfigError, DatasetError, load_fault
-from .sim.nomad import SONAR_MOUNT_RADIUS, SONARS
+from .sim.nomad import ACTIONS_DEG, SONAR_MOUNT_RADIUS, SONARS
 from .task import FRONT_SONARS
 
 __all__ = [
     "SomConfig",
     "FEATURES",
+    "MEMORY",
+    "memory_slot",
     "derived_features",
     "state_neighbourhood",
     "KohonenMap",
@@ -205,6 +207,13 @@ the proof's controller's own perception).
 | ``front_distance`` | min(sonar 15, 0, 1): the wall ahead | [clip_min, clip_max] m |
 """
 DIRECTION_RANGE = (-math.pi, math.radians(22.5))  # rad: where the nearest right-hand echo can lie
+MEMORY = {"none": 1, "turn": 3, "action": len(ACTIONS_DEG)}
+"""The memory a state mapper may keep in its state (``SomConfig.memory``; ours), by its number of
+slots: the state is ``slot * units + unit``, ``unit`` the state map's winner and ``slot`` the last
+commanded angular velocity ω (the env's ``omega`` observation, 0 after a reset), which the sonar alone
+cannot tell: ``turn``, its sign (right, straight, left: three slots); ``action``, the nearest of the
+default actions (:data:`~torch_garl.sim.nomad.ACTIONS_DEG`, nine slots). With ``none`` the state is the
+winner, as in the paper."""
 TABLE_LIMIT = 1 << 21  # entries: above this many layer-1 winner combinations layer 2 is searched, not tabulated
 
 
@@ -229,6 +238,7 @@ class SomConfig:
     sigma_start: float = 0.0  # neighbourhood radius at the start, in grid units (0: half the grid's longer side)
     sigma_end: float = 0.3  # neighbourhood radius at the end, in grid units
     seed: int = 0  # seeds the initial weights and the shuffling
+    memory: str = "none"  # the last commanded turn in the state (ours): none, turn (3 slots) or action (9 slots)
 
     def __post_init__(self) -> None:
         for name in ("front_sonars", "right_sonars"):
@@ -242,6 +252,8 @@ class SomConfig:
             raise ConfigError(f"som.features: expected distinct names among {', '.join(FEATURES)}, found {self.features}")
         if not (self.front_sonars or self.right_sonars or self.features):
             raise ConfigError("som: no inputs (front_sonars, right_sonars and features are all empty)")
+        if self.memory not in MEMORY:
+            raise ConfigError(f"som.memory: expected one of {', '.join(MEMORY)}, found {self.memory!r}")
         if self.layers not in (1, 2):
             raise ConfigError(f"som.layers: expected 1 or 2, found {self.layers}")
         if not 0 <= self.clip_min < self.clip_max:
@@ -258,6 +270,24 @@ class SomConfig:
         """The input groups in use, in map order: ``front``, ``right``, ``features``."""
         return [g for g, inputs in (("front", self.front_sonars), ("right", self.right_sonars),
                                     ("features", self.features)) if inputs]
+
+
+_ACTION_OMEGA = torch.tensor([math.radians(a) for a in ACTIONS_DEG])
+_TURN_EPS = math.radians(min(abs(a) for a in ACTIONS_DEG if a) / 2)  # rad/s: below it, straight on
+
+
+def memory_slot(omega: torch.Tensor, memory: str) -> torch.Tensor:
+    """The memory slot [...] (long) of the last commanded angular velocity ``omega`` [...] or [..., 1]
+    (rad/s, CCW positive) under ``memory`` (:data:`MEMORY`): ``turn`` 0 right, 1 straight, 2 left;
+    ``action`` the index of the nearest default action; ``none`` 0."""
+    if omega.dim() and omega.shape[-1] == 1:
+        omega = omega[..., 0]
+    omega = omega.float()
+    if memory == "turn":
+        return (omega > -_TURN_EPS).long() + (omega > _TURN_EPS).long()
+    if memory == "action":
+        return (omega[..., None] - _ACTION_OMEGA).abs().argmin(-1)
+    return torch.zeros(omega.shape, dtype=torch.long)
 
 
 def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> torch.Tensor:
@@ -283,6 +313,10 @@ class TwoLayerSOM(nn.Module):
     takes every group's inputs side by side. A lookup table of layer 2 over every combination of
     layer-1 winners (derived from the weights, rebuilt by :meth:`refresh`) makes the mapping small
     nearest-unit searches and a gather, while the combinations number at most :data:`TABLE_LIMIT`.
+
+    With ``memory`` (:data:`MEMORY`; ours) the state also holds the last commanded turn:
+    ``forward(sonar, omega)`` with the env's ``omega`` [..., 1] gives ``slot * units + unit`` of
+    ``n_states = units * slots`` states; :meth:`unit` is the state map's winner alone.
     """
 
     def __init__(self, config: SomConfig | None = None):
@@ -308,8 +342,19 @@ class TwoLayerSOM(nn.Module):
         self.refresh()
 
     @property
-    def n_states(self) -> int:
+    def units(self) -> int:
+        """Units of the state map (layer 2): the states without memory."""
         return self.layer2.units
+
+    @property
+    def memory_slots(self) -> int:
+        """Slots of the memory (:data:`MEMORY`): 1 without memory."""
+        return MEMORY[self.config.memory]
+
+    @property
+    def n_states(self) -> int:
+        """RL states: ``units * memory_slots``."""
+        return self.layer2.units * self.memory_slots
 
     @property
     def layer1_maps(self) -> list[KohonenMap]:
@@ -324,9 +369,10 @@ class TwoLayerSOM(nn.Module):
 
     @property
     def is_paper_layout(self) -> bool:
-        """Two layers over a front and a right sonar map and nothing else: the mapper the policy file's
+        """Two layers over a front and a right sonar map and nothing else (no memory): the mapper the policy file's
         fixed tensors (``front_weight``, ``state_table``, ...) describe."""
-        return self.config.layers == 2 and self.groups == ["front", "right"] and self.tabulated
+        return (self.config.layers == 2 and self.groups == ["front", "right"] and self.tabulated
+                and self.config.memory == "none")
 
     @property
     def min_samples(self) -> int:
@@ -371,10 +417,21 @@ class TwoLayerSOM(nn.Module):
         self.table.copy_(self.layer2(self.layer2_input(*[u.reshape(-1) for u in grids])))
 
     @torch.no_grad()
-    def forward(self, sonar: torch.Tensor) -> torch.Tensor:
+    def unit(self, sonar: torch.Tensor) -> torch.Tensor:
+        """The state map's winner [...] for sonar [..., 16] (the state, without memory)."""
         if self.tabulated:
             return self.table[self._table_index(self.layer1(sonar))]
         return self.state_direct(sonar)
+
+    @torch.no_grad()
+    def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+        unit = self.unit(sonar)
+        if self.memory_slots == 1:
+            return unit
+        if omega is None:
+            raise ValueError(f"this state mapper keeps the last turn in its state (som.memory: "
+                             f"{self.config.memory}): call it with the last commanded angular velocity omega")
+        return memory_slot(omega, self.config.memory) * self.units + unit
 
     def state_direct(self, sonar: torch.Tensor) -> torch.Tensor:
         """The state computed through the state map itself (no table); equals :meth:`forward`."""
@@ -418,15 +475,15 @@ class TwoLayerSOM(nn.Module):
         z = self.state_input(sonar)
         out["layer2_qe"] = self.layer2.quantisation_error(z)
         out["layer2_te"] = self.layer2.topographic_error(z)
-        states = self(sonar)
-        counts = torch.bincount(states, minlength=self.n_states).double()
+        states = self.unit(sonar)  # the state map's figures: the memory is not learned
+        counts = torch.bincount(states, minlength=self.units).double()
         p = counts[counts > 0] / counts.sum()
         entropy = max(0.0, float(-(p * p.log2()).sum()))  # one state used: 0 bits, never -0.0
         out.update({
             "states_used": float((counts > 0).sum()),
             "dead_units": float((counts == 0).sum()),
             "entropy_bits": entropy,
-            "entropy_norm": entropy / math.log2(self.n_states) if self.n_states > 1 else 0.0,
+            "entropy_norm": entropy / math.log2(self.units) if self.units > 1 else 0.0,
         })
         if labels is not None:
             out["purity"] = label_purity(states, labels)
@@ -440,7 +497,8 @@ def state_neighbourhood(som: "TwoLayerSOM", sigma: float, floor: float = 0.05) -
         raise ConfigError(f"state neighbourhood: sigma must be > 0 grid units, found {sigma}")
     grid = som.layer2.grid
     h = neighbourhood(grid, torch.arange(len(grid)), sigma)
-    return torch.where(h >= floor, h, torch.zeros_like(h))
+    h = torch.where(h >= floor, h, torch.zeros_like(h))
+    return torch.block_diag(*[h] * som.memory_slots)  # with memory: neighbours in the same slot only
 
 
 def label_purity(states: torch.Tensor, labels: list) -> float:
@@ -533,14 +591,16 @@ def default_som_path(name: str = "default") -> Path:
 
 
 class SonarToState(Transform):
-    """Adds ``state`` (``Categorical(n_states)``): the SOM winner of each observation's ``sonar``."""
+    """Adds ``state`` (``Categorical(n_states)``): the SOM winner of each observation's ``sonar`` (and,
+    for a mapper with memory, of the last commanded turn ``omega``)."""
 
-    def __init__(self, som: TwoLayerSOM, in_key: str = "sonar", out_key: str = "state"):
-        super().__init__(in_keys=[in_key], out_keys=[out_key])
+    def __init__(self, som: TwoLayerSOM, in_key: str = "sonar", out_key: str = "state", omega_key: str = "omega"):
+        memory = getattr(som, "memory_slots", 1) > 1
+        super().__init__(in_keys=[in_key, omega_key] if memory else [in_key], out_keys=[out_key])
         self.som = som
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.out_keys[0], self.som(next_tensordict.get(self.in_keys[0])))
+        next_tensordict.set(self.out_keys[0], self.som(*(next_tensordict.get(k) for k in self.in_keys)))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
