@@ -366,7 +366,11 @@ def _print_summary(summary: dict, run: str) -> None:
             ("robot-steps / s", summary["steps_per_s"])]
     rows += [(k.replace("_", " "), v) for k, v in summary.items()
              if k not in {"learner", "seed", "converged", "learning_time_min", "minutes", "steps", "wall_s",
-                          "steps_per_s", "stopped"}]
+                          "steps_per_s", "stopped", "from"}]
+    if summary.get("from"):
+        f = summary["from"]
+        rows.append(("started from", f"{f['run']} ({f['learner']}, {f['steps']} steps in {f['world']}; copied "
+                                     f"{', '.join(f['copied'])})"))
     if summary.get("stopped"):
         rows.append(("stopped", f"yes: resume with torch-garl train --resume {run}"))
     width = max(len(str(k)) for k, _ in rows)
@@ -393,6 +397,8 @@ def cmd_train(args) -> int:
 
         if args.overwrite:
             raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
+        if args.from_run:
+            raise TorchGarlError("train: --from starts a new run (--out); it cannot go with --resume")
         cfg = RunDir(args.resume).read_config()
         finished = resume_status(args.resume)
         if finished is not None:
@@ -407,10 +413,17 @@ def cmd_train(args) -> int:
     else:
         if not args.out:
             raise TorchGarlError("train: give --out runs/NAME (or --resume runs/NAME)")
-        cfg = load_config(RunConfig, args.config, args.overrides) if args.config else apply_overrides(RunConfig(), args.overrides)
+        if args.config:
+            cfg = load_config(RunConfig, args.config, args.overrides)
+        elif args.from_run:
+            from .train import source_config
+
+            cfg = source_config(args.from_run, args.overrides)
+        else:
+            cfg = apply_overrides(RunConfig(), args.overrides)
         bar = _Bar(cfg) if not args.no_progress else None
         try:
-            summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite)
+            summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)
         finally:
             if bar:
                 bar.close()
@@ -767,6 +780,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="if --out already holds a run, delete it and train again (a run still writing there is "
                         "refused); without it such a directory is refused")
     p.add_argument("--resume", metavar="RUN", help="continue a stopped run from its last checkpoint")
+    p.add_argument("--from", dest="from_run", metavar="RUN",
+                   help="start a new run (--out) from finished run RUN's learned state (Q, TTD's temperatures, "
+                        "GA + RL's last population, DQN's networks and epsilon) in the world of the config or an "
+                        "override (e.g. env.world=testing seed=5); without --config it takes RUN's config and SOM. "
+                        "RUN is only read; one of another learner, SOM or action set is refused")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
     p.set_defaults(func=cmd_train)

@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
+import torch
+
 from .build import make_advice_blocks
-from .config import RunConfig
-from .errors import CheckpointError, RunDirError
+from .config import RunConfig, apply_overrides
+from .errors import CheckpointError, ConfigError, RunDirError
 from .learners import learner_class
-from .runs import RunDir
+from .runs import RunDir, atomic_write_text
 from .sim.world import load_world
 from .som import load_som, save_som
 
-__all__ = ["train", "resume", "resume_status"]
+__all__ = ["train", "resume", "resume_status", "learned_from", "source_config"]
+
+ORIGIN_FILE = "from.json"
+"""In a run started from another (``train --from``): which run, at which step, what was copied."""
 
 
 def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
@@ -39,8 +45,66 @@ def _already_a_run(rd: RunDir) -> RunDirError:
                        f"--overwrite, or choose another --out")
 
 
-def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = False) -> dict:
+def source_config(source: str | Path, overrides: list[str] = ()) -> RunConfig:
+    """The config of a run started from finished run ``source`` without a config of its own: the
+    source's, its SOM read from the source's copy, then ``overrides`` (a world, a seed, ...)."""
+    src = RunDir(source)
+    cfg = dataclasses.replace(src.read_config(), som=str(src.path / "som.pt"))
+    return apply_overrides(cfg, list(overrides))
+
+
+def _same_som(a, b) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return a.config == b.config and sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def learned_from(source: str | Path, cfg: RunConfig) -> tuple[dict, dict]:
+    """(learned state, origin) of finished run ``source`` for a new run of ``cfg`` (``train --from``):
+    its final checkpoint's :meth:`~torch_garl.learners.base.Learner.learned_of`. Refused in one line
+    (a :class:`~torch_garl.errors.TorchGarlError`) unless the source has finished and fits: the same
+    learner, the same SOM (tensors and config), the same actions and advice blocks. The shapes of what
+    it learned are checked again when the new run adopts it."""
+    src = RunDir(source)
+    scfg = src.read_config()  # not a run directory: a RunDirError
+    where = f"--from {src.path}"
+    summary = src.read_summary()
+    if summary is None or summary.get("stopped"):
+        raise RunDirError(f"{where}: the run has not finished; finish it first (train --resume {src.path})")
+    if scfg.learner != cfg.learner:
+        raise ConfigError(f"{where}: a {scfg.learner} run cannot start a {cfg.learner} run (learner: {cfg.learner})")
+    if list(scfg.env.actions_deg) != list(cfg.env.actions_deg) or scfg.advice != cfg.advice:
+        raise ConfigError(f"{where}: its action set differs (env.actions_deg {scfg.env.actions_deg} or the advice "
+                          f"blocks); a new run needs the source's actions")
+    if not _same_som(load_som(src.path / "som.pt"), load_som(cfg.som)):
+        raise ConfigError(f"{where}: the new run's SOM ({cfg.som}) is not the source's; leave som out to use the "
+                          f"source's ({src.path / 'som.pt'})")
+    if not src.checkpoint_file.exists():
+        raise CheckpointError(f"{src.checkpoint_file}: missing: the source's learned state is kept there")
+    state = src.load_checkpoint()
+    learned = learner_class(cfg).learned_of(state, str(src.checkpoint_file))
+    origin = {"run": str(src.path), "learner": scfg.learner, "seed": scfg.seed, "steps": int(state["steps"]),
+              "minutes": summary.get("minutes"), "converged": summary.get("converged"),
+              "world": scfg.env.world, "copied": sorted(learned)}
+    return learned, origin
+
+
+def _start(cfg: RunConfig, rd: RunDir, progress, learned: dict | None, origin: dict | None):
+    learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
+    if learned is not None:
+        learner.adopt(learned, f"--from {origin['run']}")
+        learner.origin = origin
+    learner.cfg = cfg
+    return learner
+
+
+def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = False,
+          start_from: str | Path | None = None) -> dict:
     """Run ``cfg`` into the new run directory ``out``; returns the summary (also in summary.json).
+
+    ``start_from``: a finished run whose learned state the new run starts from (:func:`learned_from`:
+    Q, TTD's temperatures, GA + RL's last population, DQN's networks and ε), in the world of ``cfg``,
+    with its own seed, counters and directory; the source is only read, and named in the summary
+    (``from``) and in ``from.json``. A source that does not fit is refused before anything is written.
 
     A directory that already holds a run is refused, unless ``overwrite``: then, once its lock is
     taken (a run still writing there is refused), everything in it is deleted first. A directory
@@ -53,16 +117,22 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
     if rd.exists() and not overwrite:
         raise _already_a_run(rd)
     _check_inputs(cfg)
+    learned = origin = None
+    if start_from is not None:
+        if Path(start_from).resolve() == rd.path.resolve():
+            raise RunDirError(f"--from {start_from}: a run cannot start from itself; choose another --out")
+        learned, origin = learned_from(start_from, cfg)
+        learner_class(cfg)(cfg).adopt(learned, f"--from {origin['run']}")  # every shape fits, before anything is written
     with rd:
         if rd.exists():  # (another process may have made it a run while this one waited for the lock)
             if not overwrite:
                 raise _already_a_run(rd)
             rd.clear()
         _save_run_som(cfg, rd)
+        if origin is not None:
+            atomic_write_text(rd.path / ORIGIN_FILE, json.dumps(origin, indent=2))
         rd.write_config(cfg)
-        learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
-        learner.cfg = cfg
-        return learner.run()
+        return _start(cfg, rd, progress, learned, origin).run()
 
 
 def resume_status(out: str | Path) -> dict | None:
@@ -94,10 +164,14 @@ def resume(out: str | Path, progress=None) -> dict:
         if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
             _save_run_som(cfg, rd)
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
+        if (rd.path / ORIGIN_FILE).exists():  # started from another run: its learned state is in the checkpoint
+            learner.origin = json.loads((rd.path / ORIGIN_FILE).read_text())
         if rd.checkpoint_file.exists():
             learner.load_state_dict(rd.load_checkpoint(), source=rd.checkpoint_file)
             rd.truncate_metrics(learner.steps)
         else:  # killed before its first checkpoint: it starts again, so drop what it had logged
             rd.truncate_metrics(-1)
+            if getattr(learner, "origin", None) is not None:  # ... from the source's learned state again
+                learner.adopt(learned_from(learner.origin["run"], cfg)[0], f"--from {learner.origin['run']}")
         learner.cfg = cfg
         return learner.run()

@@ -45,6 +45,9 @@ class Learner:
     :meth:`stop` asks a running :meth:`run` to stop at the next step, as Ctrl-C does."""
 
     name = "learner"
+    LEARNED: tuple[tuple[str, ...], ...] = ()
+    """Where what the learner learns lies in :meth:`state_dict` (key paths): what ``train --from``
+    copies into a new run, and nothing else (subclasses name theirs)."""
 
     def __init__(self, cfg: RunConfig, run_dir: RunDir | None = None, progress: Progress | None = None):
         self.cfg = cfg
@@ -66,6 +69,7 @@ class Learner:
         self.converged = False
         self.wall_s = 0.0
         self.events: dict[str, int] = {}
+        self.origin: dict | None = None  # the run this one started from (``train --from``), for the summary
         self.td = self.env.reset()
         self._stop = False
         self._loggers = run_dir.loggers(cfg.logging.logger) if run_dir is not None else []
@@ -188,6 +192,7 @@ class Learner:
             "wall_s": round(self.wall_s, 3),
             "steps_per_s": round(self.steps / max(self.wall_s, 1e-9), 1),
             **{k: v for k, v in self.events.items()},
+            **({"from": self.origin} if self.origin is not None else {}),
         }
 
     # ------------------------------------------------------------------ checkpoints
@@ -245,6 +250,43 @@ class Learner:
         else:  # older checkpoints (one world) lack it
             self.clean_room_steps[:] = 0
         self._load_extra_state(state["extra"])
+
+    # ------------------------------------------------------------------ learning on from another run
+
+    @classmethod
+    def learned_of(cls, state: dict, where: str = "the checkpoint") -> dict:
+        """What a run has learned, from its :meth:`state_dict` (e.g. its final checkpoint): the entries
+        of :data:`LEARNED`, keyed ``"a.b"``; a :class:`CheckpointError` naming ``where`` if one is missing."""
+        out = {}
+        for path in cls.LEARNED:
+            value = state
+            for k in path:
+                if not isinstance(value, dict) or k not in value:
+                    raise CheckpointError(f"{where}: checkpoint key {'.'.join(path)!r} is missing")
+                value = value[k]
+            out[".".join(path)] = value
+        return out
+
+    def learned_state(self) -> dict:
+        """What this run has learned so far (:meth:`learned_of` of its :meth:`state_dict`)."""
+        return self.learned_of(self.state_dict())
+
+    def adopt(self, learned: dict, where: str = "the source run") -> None:
+        """Start from another run's learned state (:meth:`learned_of`): it replaces this run's in its
+        own :meth:`state_dict`, which is then checked as a checkpoint is and loaded. Everything else
+        (counters, generators, the env and the robot, logs) stays this run's. A part that does not fit
+        (another state count or action set) is a :class:`CheckpointError` naming ``where`` and the key,
+        before anything of the learner changes."""
+        state = self.state_dict()
+        for path in self.LEARNED:
+            key = ".".join(path)
+            if key not in learned:
+                raise CheckpointError(f"{where}: checkpoint key {key!r} is missing")
+            node = state
+            for k in path[:-1]:
+                node = node[k]
+            node[path[-1]] = learned[key]
+        self.load_state_dict(state, source=where)
 
     # ------------------------------------------------------------------ checkpoint checks
 

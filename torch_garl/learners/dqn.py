@@ -92,6 +92,7 @@ class DQNLearner(GreedyTrials, Learner):
     docstring)."""
 
     name = "dqn"
+    LEARNED = (("extra", "loss_module"), ("extra", "eps"), ("extra", "explore_steps"))  # the networks, ε where it stood
 
     def __init__(self, cfg, run_dir=None, progress=None):
         torch.set_num_threads(1)
@@ -145,7 +146,8 @@ class DQNLearner(GreedyTrials, Learner):
                                 "done": nxt.get("done"), "terminated": nxt.get("terminated")}, []),
         }, []))
         d = self.cfg.dqn
-        if self.steps > d.warmup and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0:
+        learning = self.steps > d.warmup or self.explore_steps > 0  # a run started from another: no warm-up
+        if learning and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0:
             self.train_step()
         return bool(nxt.get("terminated"))
 
@@ -172,7 +174,7 @@ class DQNLearner(GreedyTrials, Learner):
         if self.in_trial:
             self.trial_step(self.step_dqn(self.actor), "dqn")
             return
-        if self.steps < self.cfg.dqn.warmup:
+        if self.steps < self.cfg.dqn.warmup and self.explore_steps == 0:  # (``train --from``: ε where it stood)
             failed = self.step_dqn(self._random_policy)
         else:
             failed = self.step_dqn(self.explore)

@@ -68,6 +68,7 @@ class GARLLearner(TabularLearner):
     """
 
     name = "ga_rl"
+    LEARNED = (("ttd", "q"), ("extra", "population"), ("extra", "fitness"))  # Q, the last population and its fitness
 
     def __init__(self, cfg, run_dir=None, progress=None):
         super().__init__(cfg, run_dir, progress)

@@ -47,6 +47,8 @@ class TabularLearner(Learner):
     checkpoint holds ``self.loss.state_dict()`` as ``ttd``; ``visits`` [S] counts the learning steps
     taken in each state."""
 
+    LEARNED = (("ttd", "q"),)  # the Q-table [S, |A*|]
+
     def _init_model(self) -> None:
         t = self.cfg.ttd
         self.loss = TTDLoss(self.som.n_states, self.n_actions, beta=t.beta, lmbda=t.lmbda, gamma=t.gamma, m=t.m,

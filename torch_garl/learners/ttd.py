@@ -19,6 +19,7 @@ class TTDLearner(GreedyTrials, TabularLearner):
     are learning steps."""
 
     name = "ttd"
+    LEARNED = (("ttd", "q"), ("extra", "temperature"))  # Q and the per-state temperatures (paper §5.2's argument)
 
     def __init__(self, cfg, run_dir=None, progress=None):
         super().__init__(cfg, run_dir, progress)
