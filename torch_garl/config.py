@@ -142,10 +142,15 @@ class BoltzmannConfig:
     t0: float = 1.0  # initial temperature of every state
     decay: float = 0.999  # T(s) <- decay * T(s) at each visit of s
     floor: float = 0.01  # temperatures never drop below this
+    reheat: float = 0.0  # ours, off: at a failure, the states of the last reheat_steps steps are heated to >= this
+    reheat_steps: int = 13  # ... that many steps back (failure_k + restart_back: the failing stretch)
 
     def __post_init__(self) -> None:
         if not (self.t0 > 0 and 0 < self.decay <= 1 and 0 < self.floor <= self.t0):
             raise ConfigError(f"boltzmann: expected t0 > 0, 0 < decay <= 1, 0 < floor <= t0; found {self}")
+        if not (0 <= self.reheat <= self.t0) or self.reheat_steps < 1:
+            raise ConfigError(f"boltzmann.reheat: expected 0 (off) .. t0 ({self.t0:g}) and reheat_steps >= 1, found "
+                              f"{self.reheat:g} and {self.reheat_steps}")
 
 
 @dataclass

@@ -29,14 +29,35 @@ class TTDLearner(GreedyTrials, TabularLearner):
         self.in_trial = False
         self.trial_steps = 0
         self.events.update(failures=0, greedy_trials=0, best_trial=0)
+        self.recent: list[int] = []  # boltzmann.reheat: the states of the last reheat_steps steps
+        if b.reheat > 0:
+            self.events["reheated_states"] = 0
 
     def step(self) -> None:
         """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): one env step, Boltzmann-explored
-        or, in a greedy trial, greedy; TTD updates Q online."""
+        or, in a greedy trial, greedy; TTD updates Q online. With ``boltzmann.reheat`` a failure heats the
+        states of the failing stretch again (:meth:`reheat`)."""
+        b = self.cfg.boltzmann
+        if b.reheat > 0:
+            self.recent = (self.recent + [int(self.td.get("state"))])[-b.reheat_steps:]
         if self.in_trial:
-            self.trial_step(self.step_online(self.greedy), "ttd")
+            failed = self.step_online(self.greedy)
+            self.trial_step(failed, "ttd")
         else:
-            self.explored(self.step_online(self.explore), self.cfg.convergence.test_every)
+            failed = self.step_online(self.explore)
+            self.explored(failed, self.cfg.convergence.test_every)
+        if failed and b.reheat > 0:
+            self.reheat()
+
+    def reheat(self) -> None:
+        """Ours (``boltzmann.reheat``), what the paper's argument for GA + RL (§5.2) implies a fair TTD
+        would do: once the temperatures are low, Boltzmann TTD acts almost greedily and cannot leave a
+        policy that fails where the robot now is; so at a failure the temperatures of the states of
+        the last ``reheat_steps`` steps are raised to at least ``reheat``, and they explore again there."""
+        states = torch.tensor(sorted(set(self.recent)), dtype=torch.long)
+        t = self.explore.temperature
+        self.events["reheated_states"] += int((t[states] < self.cfg.boltzmann.reheat).sum())
+        t[states] = t[states].clamp(min=self.cfg.boltzmann.reheat)
 
     def _periodic_figures(self) -> dict:
         t = self.explore.temperature
@@ -50,17 +71,25 @@ class TTDLearner(GreedyTrials, TabularLearner):
                 "trial": self.trial_steps if self.in_trial else self.events["best_trial"]}
 
     def _extra_state(self) -> dict:
-        return {"temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state(),
-                "in_trial": self.in_trial, "trial_steps": self.trial_steps}
+        extra = {"temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state(),
+                 "in_trial": self.in_trial, "trial_steps": self.trial_steps}
+        if self.cfg.boltzmann.reheat > 0:  # (only then: checkpoints of runs without it keep their layout)
+            extra["recent"] = torch.tensor(self.recent, dtype=torch.long)
+        return extra
 
     def _check_extra_state(self, extra: dict, ref: dict, fail) -> None:
         """The temperatures of a checkpoint: finite and >= 0."""
         t = extra["temperature"]
         if not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
             fail("extra.temperature", "must be finite and >= 0")
+        recent = extra.get("recent")
+        if recent is not None and recent.numel() and not (0 <= int(recent.min()) and int(recent.max()) < len(t)):
+            fail("extra.recent", f"holds states outside [0, {len(t)})")
 
     def _load_extra_state(self, state: dict) -> None:
         self.explore.temperature.copy_(state["temperature"])
         self.explore.generator.set_state(state["explore_rng"])
         self.in_trial = bool(state["in_trial"])
         self.trial_steps = int(state["trial_steps"])
+        if "recent" in state:
+            self.recent = state["recent"].tolist()
