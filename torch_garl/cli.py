@@ -553,6 +553,12 @@ def _report_run(r: dict) -> None:
     print(f"  {r['config']} seed {r['seed']}: {state} ({made})", flush=True)
 
 
+def _report_moved_run(r: dict) -> None:
+    state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
+    made = "reused" if r.get("reused") else f"{r['wall_s']:.0f} s wall"
+    print(f"  {r['run']}: {state} ({made})", flush=True)
+
+
 def cmd_compare(args) -> int:
     from .experiments import compare, markdown_table, stats_table
 
@@ -571,6 +577,8 @@ def cmd_experiment(args) -> int:
         return cmd_generality(args)
     if args.name == "mappers":
         return cmd_mappers(args)
+    if args.name == "adaptation":
+        return cmd_adaptation(args)
     from .paper import DEFAULT_SEEDS, run_paper
 
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
@@ -658,6 +666,30 @@ def cmd_generality(args) -> int:
                           progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes, **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
+    return 0
+
+
+def cmd_adaptation(args) -> int:
+    from .adaptation import LEARNERS, run_adaptation
+    from .generality import FIRST_SEED
+
+    out = args.out or "reports/adaptation"
+    learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
+    seeds = args.seeds or (1 if args.quick else 5)
+    first = FIRST_SEED if args.first_seed is None else args.first_seed
+    overrides, adapt, rooms = list(args.overrides), [], args.test_rooms
+    if args.quick:  # a smoke run: small budgets, two rooms, short tests
+        overrides = ["convergence.max_steps=3000", "dqn.warmup=200", "test.minutes=1", *overrides]
+        adapt, rooms = ["convergence.max_steps=1500"], min(rooms, 2)
+    mappers = [m.strip() for m in (args.mappers or "paper").split(",") if m.strip()]
+    print(f"adaptation: {len(mappers)} mapper(s) x {len(learners)} learners x {seeds} seeds (seeds {first}-"
+          f"{first + seeds - 1}) x {rooms} rooms, {args.profile} sonar -> {out}", flush=True)
+    kw = {"test_seed": args.test_seed} if args.test_seed is not None else {}
+    path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms, profile=args.profile,
+                          overrides=overrides, adapt_overrides=adapt, first_seed=first, workers=args.workers,
+                          progress=_report_moved_run, proof_seeds=args.proof_seeds or 1, **kw)
+    print(path.read_text())
+    print(f"-> {path}, {path.with_suffix('.png')}, {path.with_suffix('.json')}")
     return 0
 
 
@@ -805,12 +837,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
-    p.add_argument("name", choices=["paper", "factors", "generality", "mappers"],
+    p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
                         "or generality (each learner trained in the training world and in a generated set of rooms, "
                         "tested in a held-out generated suite and the testing world) or mappers (the capacity "
-                        "of every candidate state mapper of configs/mappers/ on one held-out suite)")
+                        "of every candidate state mapper of configs/mappers/ on one held-out suite) or adaptation "
+                        "(learners trained in the training world moved to each held-out room, learning on there "
+                        "with train --from, beside the same learners from scratch)")
     p.add_argument("--out",
                    help="report directory (default: reports/NAME); runs go to OUT/runs/..., and a finished "
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "

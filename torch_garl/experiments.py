@@ -112,10 +112,12 @@ def check_reusable(path, cfg: RunConfig) -> None:
         raise _mismatch_error([(str(path), diffs)])
 
 
-def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), evaluate: bool = False) -> dict:
+def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), evaluate: bool = False,
+            start_from: str | None = None) -> dict:
     """Run one (config, seed) into ``out`` unless it has finished there already; returns its summary,
     with ``reused`` true when the run had finished before this call. A run in ``out`` made with another
-    resolved config is refused (:class:`RunDirError`), see the module's docstring."""
+    resolved config is refused (:class:`RunDirError`), see the module's docstring. ``start_from``: a
+    finished run whose learned state the new run starts from (``train --from``)."""
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     cfg = _config(config_name, seed, list(overrides))
@@ -124,7 +126,7 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     summary = rd.read_summary() if rd.exists() else None
     reused = summary is not None and not summary.get("stopped")
     if not reused:
-        summary = resume(out) if rd.exists() else train(cfg, out)
+        summary = resume(out) if rd.exists() else train(cfg, out, start_from=start_from)
     if evaluate and not _current_test(rd, cfg):
         evaluate_run(out)
     if evaluate:
@@ -162,14 +164,15 @@ def _overrides(overrides, config: str) -> list[str]:
     return list(overrides.get(config, ())) if isinstance(overrides, dict) else list(overrides)
 
 
-def check_jobs(jobs: list[tuple[str, int, str, list[str]]]) -> None:
+def check_jobs(jobs: list[tuple]) -> None:
     """Before anything runs: every job's config loads (a :class:`~torch_garl.errors.ConfigError`
     otherwise), and no job's run directory holds a run made with other settings (a
-    :class:`RunDirError` naming each such directory and the keys that differ)."""
-    for c, ov in dict.fromkeys((c, tuple(ov)) for c, _, _, ov in jobs):  # fail fast on a bad config
+    :class:`RunDirError` naming each such directory and the keys that differ). A job is ``(config
+    name, seed, run directory, overrides)``, and may add the run it starts from (:func:`run_one`)."""
+    for c, ov in dict.fromkeys((j[0], tuple(j[3])) for j in jobs):  # fail fast on a bad config
         _config(c, 0, list(ov))
     # ... and on runs made with other settings (Ray workers check again where they write)
-    mismatches = [(path, d) for c, s, path, ov in jobs if (d := _differences_at(path, _config(c, s, ov)))]
+    mismatches = [(j[2], d) for j in jobs if (d := _differences_at(j[2], _config(j[0], j[1], j[3])))]
     if mismatches:
         raise _mismatch_error(mismatches)
 
@@ -224,7 +227,7 @@ def _run_in_worker(parent: int, *job) -> dict:
 
 def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
              backend: str = "process", address: str | None = None, progress=None) -> list[dict]:
-    """Run (or reuse) each job ``(config name, seed, run directory, overrides)`` with :func:`run_one`,
+    """Run (or reuse) each job ``(config name, seed, run directory, overrides[, start from])`` with :func:`run_one`,
     in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
     the order they finished."""
     if backend == "ray":
@@ -232,8 +235,8 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     results = []
     workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
     if workers == 1:
-        for c, s, path, ov in jobs:
-            results.append(run_one(c, s, path, ov, evaluate))
+        for c, s, path, ov, *start in jobs:
+            results.append(run_one(c, s, path, ov, evaluate, *start))
             if progress:
                 progress(results[-1])
             _stop_if_stopped(results[-1])
@@ -242,7 +245,7 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
                                initargs=(me,))
     try:
-        futures = [pool.submit(_run_in_worker, me, c, s, path, ov, evaluate) for c, s, path, ov in jobs]
+        futures = [pool.submit(_run_in_worker, me, c, s, path, ov, evaluate, *start) for c, s, path, ov, *start in jobs]
         for f in as_completed(futures):
             results.append(f.result())
             if progress:
@@ -376,7 +379,7 @@ def run_jobs_ray(jobs: list[tuple], evaluate: bool, address: str | None = None, 
         started = True
     try:
         task = ray.remote(num_cpus=1)(run_one)
-        pending = {task.remote(c, s, path, list(ov), evaluate): (c, s) for c, s, path, ov in jobs}
+        pending = {task.remote(c, s, path, list(ov), evaluate, *start): (c, s) for c, s, path, ov, *start in jobs}
         results = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

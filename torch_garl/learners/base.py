@@ -35,6 +35,10 @@ def seed_everything(seed: int) -> None:
 
 
 
+LATER_EVENTS = frozenset({"ga_failures"})
+"""Event counters added after checkpoints were first written: one missing from a checkpoint counts from 0."""
+
+
 class Learner:
     """Base of every learner: the run loop, logging, Ctrl-C / SIGTERM, the summary and the checkpoint's
     common part (env snapshot, generators, counters). Subclasses implement :meth:`step` (one step
@@ -242,7 +246,8 @@ class Learner:
         self.steps = int(state["steps"])
         self.converged = bool(state["converged"])
         self.wall_s = float(state["wall_s"])
-        self.events = {k: int(v) if float(v).is_integer() else float(v) for k, v in state["events"].items()}
+        loaded = {k: int(v) if float(v).is_integer() else float(v) for k, v in state["events"].items()}
+        self.events = {**{k: 0 for k in self.events if k in LATER_EVENTS}, **loaded}  # older checkpoints: counted from 0
         self._last_log = int(state["last_log"])
         torch.set_rng_state(state["torch_rng"])
         if "clean_room_steps" in state:
@@ -329,7 +334,7 @@ class Learner:
         if not isinstance(events, dict):
             fail("events", f"must be a mapping, found {show(events)}")
         for k in ref["events"]:
-            if k not in events:
+            if k not in events and k not in LATER_EVENTS:
                 fail(f"events.{k}", "is missing")
         for k, v in events.items():
             if not isinstance(k, str) or not is_finite(v):

@@ -91,7 +91,8 @@ class GARLLearner(TabularLearner):
         self.learnt = torch.zeros(self.som.n_states, dtype=torch.bool)  # states the GA leaves at greedy
         self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0, recurrent=0,
                            adopted_states=0, solution_states=0, solved_by_greedy=0, recurrent_states=0,
-                           recurrent_known_states=0, dismissed=0, replay_updates=0, learnt_states=0)
+                           recurrent_known_states=0, dismissed=0, replay_updates=0, learnt_states=0,
+                           ga_failures=0)
         self.problems: list[list[float]] = []  # PROBLEM_FIELDS per local problem
         self.solutions: dict[int, list[int]] = {}  # problem index -> the states its solver went through
         self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
@@ -210,6 +211,7 @@ class GARLLearner(TabularLearner):
         self.steps += n
         self.env.base_env.add_room_time(n)  # a world set: this room's robot time, GA included
         self.events["ga_steps"] += n
+        self.events["ga_failures"] += len(segments) - (first is not None)  # chromosome runs that failed (robot time)
         self.events["generations"] += 1
         self.generation += 1
         self.fitness = fitness
@@ -220,7 +222,8 @@ class GARLLearner(TabularLearner):
         self.stalled = 0 if best > self.best else self.stalled + 1
         self.best = max(self.best, best)
         self.log({"ga/generation": self.generation, "ga/best_fitness": float(fitness[:ran].max()),
-                  "ga/mean_fitness": float(fitness[:ran].mean())})
+                  "ga/mean_fitness": float(fitness[:ran].mean()),
+                  "train/failures": self.events["local_problems"] + self.events["ga_failures"]})  # robot failures so far
         if first is not None:
             self.events["solved"] += 1
             by = ("greedy" if first < g.n_greedy else "elite" if first < g.n_greedy + g.elite

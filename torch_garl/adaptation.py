@@ -1,0 +1,285 @@
+"""Learning that goes on after the robot is moved (issue 23): the paper's claim (§5.2) that GA + RL is
+not trapped in a new environment where cold Boltzmann TTD is.
+
+Learners trained in the training world (reused as ``experiment generality`` makes them: the same
+run directories, SOMs and settings, so a generality study's runs are reused) are each moved to each
+room of a held-out generated suite and learn on there until protocol §7's convergence (10 simulated
+minutes clean, in that room), with ``train --from``: TTD continuing with its temperatures (as the
+paper's argument has it) and, ours, TTD whose temperatures are raised again where it fails
+(``boltzmann.reheat``), GA + RL, DQN. The same learners also learn from scratch in the same rooms.
+
+Per run it reports: converged or not, robot time to converge in the room, failures on the way
+(GA + RL: its greedy failures, one per local problem, and its chromosomes' failures), GA generations,
+the share of Q-values the room changed (moved tabular learners), and the §7 test in the room and, for the
+moved runs, back in the training world (does it forget?), beside the source's own test there. A
+figure shows the cumulative failures over robot time after the move, variant by variant.
+
+Layout under ``OUT``: the sources as ``experiment generality`` keeps them (``runs/[MAPPER/]training-world/
+LEARNER-SEED``), the moved and scratch runs as ``adaptation/[MAPPER/]VARIANT/ROOM/LEARNER-SEED``, and
+``adaptation.md``, ``adaptation.json``, ``adaptation.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import RunConfig, load_config
+from .errors import ConfigError
+from .evaluate import evaluate_run
+from .experiments import check_jobs, run_jobs
+from .generality import FIRST_SEED, PAPER, TEST_SEED, _key, _mapper_config, _set_som, generated_suite
+from .plots import pyplot, save_figure
+from .runs import RunDir, atomic_write_text
+from .sim.nomad import DEFAULT_PROFILE
+from .sim.world import load_world, world_files
+
+__all__ = ["VARIANTS", "LEARNERS", "ADAPT_STEPS", "REHEAT", "run_adaptation", "adaptation_table"]
+
+LEARNERS = ("ttd", "ga_rl", "dqn")
+VARIANTS = ("moved", "moved-reheat", "scratch")
+"""How a run in a room starts: ``moved`` from the source's learned state; ``moved-reheat`` the same
+with ``boltzmann.reheat`` (TTD only); ``scratch`` from nothing."""
+ADAPT_STEPS = 24000  # steps (120 simulated min) a run in a room may use before it counts as not converged
+REHEAT = 0.5  # moved-reheat's boltzmann.reheat (half the initial temperature)
+_NAMES = {"ttd": "TTD", "ga_rl": "GA + RL", "dqn": "DQN"}
+RAW = "raw sonar"  # DQN's "mapper"
+
+
+def _test(run: str | Path, world: str | Path) -> dict:
+    """Protocol §7's test of ``run`` in ``world`` (reused when written)."""
+    rd = RunDir(run)
+    path = rd.eval_file(str(world))
+    if path.exists():
+        return json.loads(path.read_text())
+    metrics, _ = evaluate_run(run, world=str(world), compare_training=False)
+    return metrics
+
+
+def _q(run: str | Path) -> torch.Tensor | None:
+    tensors = torch.load(RunDir(run).policy_file, weights_only=True).get("tensors", {})
+    return tensors.get("q")
+
+
+def _failures(summary: dict) -> int | None:
+    """Robot failures of a run: TTD's and DQN's ``failures``; GA + RL's greedy failures (local problems)
+    and its chromosomes' (``ga_failures``; None for a run of a torch_garl that did not count them)."""
+    if "failures" in summary:
+        return summary["failures"]
+    if "ga_failures" not in summary:
+        return None
+    return summary["local_problems"] + summary["ga_failures"]
+
+
+def _failure_curve(run: str | Path, period: float) -> list[tuple[float, float]]:
+    """(robot minutes, cumulative failures) of the run's ``train/failures`` log (GA + RL: greedy and
+    chromosome failures, logged at each generation)."""
+    return [(0.0, 0.0)] + [(step * period / 60.0, value) for step, value in RunDir(run).metric("train/failures")]
+
+
+def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learners=LEARNERS, mappers=(PAPER,),
+                   test_rooms: int = 6, test_seed: int = TEST_SEED, profile: str = DEFAULT_PROFILE,
+                   overrides: list[str] = (), adapt_overrides: list[str] = (), first_seed: int = FIRST_SEED,
+                   workers: int | None = None, progress=None, proof_seeds: int = 1, rooms: list[int] | None = None,
+                   variants=VARIANTS) -> Path:
+    """Train (or reuse) the sources, move each to each room of the held-out suite of ``test_seed`` (and
+    learn there from scratch), test everything, and write ``OUT/adaptation.md`` / ``.json`` / ``.png``;
+    returns the report's path. ``overrides`` apply to every run (sources too, as in ``experiment
+    generality``); ``adapt_overrides`` to the runs in the rooms only (after ``convergence.max_steps=``
+    :data:`ADAPT_STEPS`); ``rooms``: indices of the suite's rooms to use (default all)."""
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown or not variants:
+        raise ConfigError(f"experiment adaptation: variants must be among {', '.join(VARIANTS)}, found {list(variants)}")
+    named = [_mapper_config(m) for m in mappers]
+    out = Path(out)
+    t0 = time.perf_counter()
+    suite = generated_suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
+    room_files = world_files(suite)
+    if rooms is not None:
+        if any(not 0 <= r < len(room_files) for r in rooms):
+            raise ConfigError(f"experiment adaptation: --rooms must be among 0..{len(room_files) - 1}, found {rooms}")
+        room_files = [room_files[r] for r in rooms]
+    base = [f"env.profile={profile}", *overrides]
+    sources, where = [], {}
+    seed_range = range(first_seed, first_seed + seeds)
+    for name, config in named:
+        som = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
+        runs = out / "runs" if config is None else out / "runs" / name
+        for learner in (x for x in learners if x != "dqn"):
+            for seed in seed_range:
+                path = str(runs / _key("training world") / f"{learner}-{seed}")
+                sources.append((learner, seed, path, [*base, *som]))
+                where[path] = name
+    if "dqn" in learners:  # raw sonar, no mapper: one DQN per seed, where experiment generality keeps it
+        for seed in seed_range:
+            path = str(out / "runs" / _key("training world") / f"dqn-{seed}")
+            sources.append(("dqn", seed, path, base))
+            where[path] = RAW
+    check_jobs(sources)
+    run_jobs(sources, evaluate=False, workers=workers)
+    jobs, meta = [], {}
+    adapt = [f"convergence.max_steps={ADAPT_STEPS}", *adapt_overrides]
+    for learner, seed, src, _ in sources:
+        name = where[src]
+        for room in room_files:
+            label = load_world(room).name
+            for variant in variants:
+                if variant == "moved-reheat" and learner != "ttd":
+                    continue
+                extra = [f"boltzmann.reheat={REHEAT}"] if variant == "moved-reheat" else []
+                folder = out / "adaptation" / (name if name not in (PAPER, RAW) else "") / variant / Path(room).stem
+                path = str(folder / f"{learner}-{seed}")
+                ov = [f"env.world={room}", f"test.world={room}", *adapt, *extra]
+                config = str(Path(src) / "config.yaml")
+                jobs.append((config, seed, path, ov, src) if variant.startswith("moved") else (config, seed, path, ov))
+                meta[path] = dict(mapper=name, learner=learner, seed=seed, variant=variant, room=label,
+                                  room_file=str(room), source=src)
+    check_jobs(jobs)
+    done = run_jobs(jobs, evaluate=False, workers=workers, progress=progress)
+    by_run = {r["run"]: r for r in done}
+    results = []
+    for path, m in meta.items():
+        s = by_run[path]
+        cfg = RunDir(path).read_config()
+        row = {**m, "converged": s["converged"], "learning_time_min": s.get("learning_time_min"),
+               "minutes": s["minutes"], "failures": _failures(s),
+               "local_problems": s.get("local_problems"), "generations": s.get("generations"),
+               "room_failures_per_10min": _test(path, m["room_file"])["failures_per_10min"]}
+        if m["variant"].startswith("moved"):
+            row["training_failures_per_10min"] = _test(path, "training")["failures_per_10min"]
+            row["source_training_failures_per_10min"] = _test(m["source"], "training")["failures_per_10min"]
+            q_new, q_old = _q(path), _q(m["source"])
+            row["q_changed"] = None if q_new is None or q_old is None else float((q_new != q_old).double().mean())
+        row["curve"] = _failure_curve(path, cfg.env.control_period)
+        results.append(row)
+    wall = time.perf_counter() - t0
+    cfg = RunDir(next(iter(meta))).read_config() if meta else RunConfig()
+    return _write_report(out, results, dict(profile=profile, test_seed=test_seed, rooms=[load_world(r).name for r in room_files],
+                                            seeds=list(seed_range), mappers=[n for n, _ in named], proof_seeds=proof_seeds,
+                                            adapt_steps=cfg.convergence.max_steps, window=cfg.convergence.window,
+                                            period=cfg.env.control_period, test_minutes=cfg.test.minutes, reheat=REHEAT,
+                                            adapt_overrides=list(adapt_overrides), wall_s=wall))
+
+
+def _mean(xs) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return statistics.fmean(xs) if xs else None
+
+
+def _f(x, fmt="{:.1f}") -> str:
+    return "–" if x is None else fmt.format(x)
+
+
+def _groups(results: list[dict]) -> dict[tuple, list[dict]]:
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["mapper"], r["learner"], r["variant"]), []).append(r)
+    return groups
+
+
+def _tag(mapper: str) -> str:
+    return "" if mapper in (PAPER, RAW) else f" ({mapper})"
+
+
+def _label(mapper: str, learner: str, variant: str) -> str:
+    what = {"moved": "moved", "moved-reheat": "moved, reheating", "scratch": "from scratch"}[variant]
+    return f"{_NAMES[learner]} {what}" + ("" if mapper in (PAPER, RAW) else f" ({mapper})")
+
+
+def adaptation_table(results: list[dict], info: dict) -> str:
+    """The Markdown report: overall rows per mapper x learner x variant, then the time to converge room by room."""
+    n_rooms = len(info["rooms"])
+    lines = ["# Adaptation: learning on after the robot is moved to a room it never saw\n",
+             f"{len(results)} runs in {n_rooms} rooms of the held-out suite of seed {info['test_seed']} (proved with "
+             f"{info['proof_seeds']} noise seed(s)); sources trained in the training world, seeds "
+             f"{info['seeds'][0]}-{info['seeds'][-1]}; {info['profile']} sonar; each run in a room converges after "
+             f"{info['window'] * info['period'] / 60:g} simulated minutes clean there or stops at "
+             f"{info['adapt_steps'] * info['period'] / 60:g} min ({info['adapt_steps']} steps); reheating: "
+             f"boltzmann.reheat={info['reheat']:g}; wall {info['wall_s'] / 60:.1f} min. Learning time: robot minutes in "
+             f"the room, mean over converged runs; failures: on the way (GA + RL: its greedy failures and its chromosomes'); tests: protocol "
+             f"§7, {info['test_minutes']:g} min from every start pose.\n",
+             "| learner | start | converged | learning time (min) | minutes used | failures on the way | GA generations "
+             "| Q-values changed | room test: failures / 10 min | training world after: failures / 10 min (before) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    groups = _groups(results)
+    for (mapper, learner, variant), rows in groups.items():
+        conv = [r for r in rows if r["converged"]]
+        moved = variant.startswith("moved")
+        after = _f(_mean(r.get("training_failures_per_10min") for r in rows)) + \
+            f" ({_f(_mean(r.get('source_training_failures_per_10min') for r in rows))})" if moved else "–"
+        lines.append(f"| {_NAMES[learner]}{_tag(mapper)} | {variant} | {len(conv)}/{len(rows)} "
+                     f"| {_f(_mean(r['learning_time_min'] for r in conv))} | {_f(_mean(r['minutes'] for r in rows))} "
+                     f"| {_f(_mean(r['failures'] for r in rows))} | {_f(_mean(r['generations'] for r in rows))} "
+                     f"| {_f(_mean(r.get('q_changed') for r in rows), '{:.1%}')} "
+                     f"| {_f(_mean(r['room_failures_per_10min'] for r in rows))} | {after} |")
+    lines += ["", "Robot minutes to converge, room by room (converged runs / runs in brackets):", "",
+              "| learner | start | " + " | ".join(info["rooms"]) + " |", "|---|---|" + "---|" * n_rooms]
+    for (mapper, learner, variant), rows in groups.items():
+        cells = []
+        for room in info["rooms"]:
+            here = [r for r in rows if r["room"] == room]
+            conv = [r["learning_time_min"] for r in here if r["converged"]]
+            cells.append(f"{_f(_mean(conv))} ({len(conv)}/{len(here)})")
+        lines.append(f"| {_NAMES[learner]}{_tag(mapper)} | {variant} | " + " | ".join(cells) + " |")
+    lines += ["", _claim(groups)]
+    return "\n".join(lines) + "\n"
+
+
+def _claim(groups: dict) -> str:
+    """The paper's claim against what was measured: GA + RL moved vs TTD moved (and vs GA + RL from scratch)."""
+    def time_of(key):
+        rows = groups.get(key, [])
+        # not converged: the whole budget (a lower bound of its time), so that a trapped learner counts
+        return _mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in rows), rows
+
+    parts = []
+    for mapper in dict.fromkeys(k[0] for k in groups if k[0] != RAW):
+        garl, g_rows = time_of((mapper, "ga_rl", "moved"))
+        ttd, t_rows = time_of((mapper, "ttd", "moved"))
+        scratch, _ = time_of((mapper, "ga_rl", "scratch"))
+        if garl is None or ttd is None:
+            continue
+        faster_rooms = sum(
+            1 for room in dict.fromkeys(r["room"] for r in g_rows)
+            if (_mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in g_rows if r["room"] == room) or 0)
+            * 3 <= (_mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in t_rows if r["room"] == room) or 0))
+        parts.append(f"{'' if mapper == PAPER else mapper + ': '}GA + RL moved adapts in {garl:.1f} robot min against "
+                     f"TTD moved {ttd:.1f} (TTD / GA + RL {ttd / garl:.2f}; a run that did not converge counts its whole "
+                     f"budget), at least 3x faster in {faster_rooms} of {len(set(r['room'] for r in g_rows))} rooms"
+                     + (f"; GA + RL from scratch there {scratch:.1f}." if scratch is not None else "."))
+    claim = ("The paper (§5.2): once Boltzmann TTD has cooled it acts almost greedily and is trapped where its "
+             "policy fails; GA + RL's random chromosomes start the search again. Measured: ")
+    return claim + (" ".join(parts) if parts else "no pair of moved GA + RL and TTD runs.")
+
+
+def _figure(results: list[dict], path: Path) -> Path:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.8))
+    for (mapper, learner, variant), rows in _groups(results).items():
+        horizon = max(max(m for m, _ in r["curve"]) for r in rows)
+        grid = np.linspace(0.0, horizon, 200)
+        ys = []
+        for r in rows:
+            xs, vs = np.array([c[0] for c in r["curve"]]), np.array([c[1] for c in r["curve"]])
+            idx = np.searchsorted(xs, grid, side="right") - 1
+            ys.append(vs[np.clip(idx, 0, len(vs) - 1)])
+        ax.plot(grid, np.mean(ys, axis=0), label=_label(mapper, learner, variant),
+                linestyle="--" if variant == "scratch" else "-")
+    ax.set_xlabel("robot minutes after the move (in the new room)")
+    ax.set_ylabel("failures so far (mean over runs)")
+    ax.set_title("Learning on in rooms never seen: failures after the move")
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def _write_report(out: Path, results: list[dict], info: dict) -> Path:
+    path = out / "adaptation.md"
+    atomic_write_text(out / "adaptation.json", json.dumps({**info, "runs": results}, indent=2))
+    _figure(results, out / "adaptation.png")
+    atomic_write_text(path, adaptation_table(results, info))
+    return path
