@@ -110,8 +110,8 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     for name, config in named:
         som = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
         runs = out / "runs" if config is None else out / "runs" / name
-        for learner in (x for x in learners if x != "dqn"):
-            for seed in seed_range:
+        for seed in seed_range:  # seed by seed, so that a study cut short has every learner on its first seeds
+            for learner in (x for x in learners if x != "dqn"):
                 path = str(runs / _key("training world") / f"{learner}-{seed}")
                 sources.append((learner, seed, path, [*base, *som]))
                 where[path] = name
