@@ -685,6 +685,11 @@ def cmd_adaptation(args) -> int:
     print(f"adaptation: {len(mappers)} mapper(s) x {len(learners)} learners x {seeds} seeds (seeds {first}-"
           f"{first + seeds - 1}) x {rooms} rooms, {args.profile} sonar -> {out}", flush=True)
     kw = {"test_seed": args.test_seed} if args.test_seed is not None else {}
+    if args.rooms:
+        try:
+            kw["rooms"] = [int(r) for r in args.rooms.split(",") if r.strip()]
+        except ValueError:
+            raise ConfigError(f"--rooms: expected comma-separated room indices, e.g. 0,1, found {args.rooms!r}") from None
     path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms, profile=args.profile,
                           overrides=overrides, adapt_overrides=adapt, first_seed=first, workers=args.workers,
                           progress=_report_moved_run, proof_seeds=args.proof_seeds or 1, **kw)
@@ -874,6 +879,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--minutes", type=float, default=10.0,
                    help="mappers: simulated minutes per start pose of each capacity test (default 10)")
     p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
+    p.add_argument("--rooms", help="adaptation: comma-separated indices of the held-out suite's rooms to move the "
+                                   "learners to (default: all --test-rooms)")
     p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
                                      "shipped names of configs/mappers/ (general, ...) and/or SOM config YAML files "
                                      "(default: paper); mappers: the candidates NAME@DATA, DATA training or set "
