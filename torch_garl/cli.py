@@ -682,14 +682,14 @@ def cmd_adaptation(args) -> int:
         overrides = ["convergence.max_steps=3000", "dqn.warmup=200", "test.minutes=1", *overrides]
         adapt, rooms = ["convergence.max_steps=1500"], min(rooms, 2)
     mappers = [m.strip() for m in (args.mappers or "paper").split(",") if m.strip()]
-    print(f"adaptation: {len(mappers)} mapper(s) x {len(learners)} learners x {seeds} seeds (seeds {first}-"
-          f"{first + seeds - 1}) x {rooms} rooms, {args.profile} sonar -> {out}", flush=True)
     kw = {"test_seed": args.test_seed} if args.test_seed is not None else {}
     if args.rooms:
         try:
             kw["rooms"] = [int(r) for r in args.rooms.split(",") if r.strip()]
         except ValueError:
             raise ConfigError(f"--rooms: expected comma-separated room indices, e.g. 0,1, found {args.rooms!r}") from None
+    print(f"adaptation: {len(mappers)} mapper(s) x {len(learners)} learners x {seeds} seeds (seeds {first}-"
+          f"{first + seeds - 1}) x {len(kw.get('rooms', range(rooms)))} rooms, {args.profile} sonar -> {out}", flush=True)
     path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms, profile=args.profile,
                           overrides=overrides, adapt_overrides=adapt, first_seed=first, workers=args.workers,
                           progress=_report_moved_run, proof_seeds=args.proof_seeds or 1, **kw)
