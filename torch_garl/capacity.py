@@ -42,9 +42,9 @@ from . import scoring
 from .runs import atomic_write_text
 from .sim.nomad import DEFAULT_PROFILE
 from .sim.world import load_world, world_files, world_label
-from .som import SonarToState
+from .som import SonarToState, mapper_states
 
-__all__ = ["Clone", "controller_readings", "mapper_states", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
+__all__ = ["Clone", "controller_readings", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
 
 LABEL_KEY = "controller_action"
 """Where the data's driving policy writes the controller's own action (the clone's label)."""
@@ -118,14 +118,6 @@ def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps
         if progress is not None:
             progress(f"{world_label(world)}: {len(labels[-1])} readings")
     return torch.cat(sonars), torch.cat(labels), torch.cat(omegas)
-
-
-def mapper_states(mapper: nn.Module, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
-    """``mapper``'s states [N] of readings: ``mapper(sonar, omega)`` for a mapper with memory
-    (``memory_slots`` > 1), else ``mapper(sonar)``."""
-    if getattr(mapper, "memory_slots", 1) > 1:
-        return mapper(sonar, omega)
-    return mapper(sonar)
 
 
 @torch.no_grad()

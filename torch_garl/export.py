@@ -20,6 +20,7 @@ from .policy_file import (DQN_POLICY_FORMAT, DQN_POLICY_VERSION, POLICY_FORMAT, 
                           SUFFIX_FORMATS, read_payload, read_policy_file, save_policy, write_policy_file)
 from .runs import RunDir
 from .sim.nomad import DRIVE_LIMIT
+from .som import mapper_states
 
 __all__ = ["load_policy", "export_run", "ExportedPolicy", "ExportedMapperPolicy", "ExportedDQNPolicy",
            # re-exported from torch_garl.policy_file, where they live:
@@ -99,7 +100,7 @@ class ExportedMapperPolicy(ExportedPolicy):
     def state(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
         """The mapper's state [*]; a mapper with memory (``som.memory``) also takes ``omega`` [*, 1], the
         angular velocity commanded on the step before (this policy's last output; 0 after a reset)."""
-        return self.mapper(sonar, omega) if self.mapper.memory_slots > 1 else self.mapper(sonar)
+        return mapper_states(self.mapper, sonar, omega)
 
     def action(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
         return self.greedy[self.state(sonar, omega)]

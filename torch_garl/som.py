@@ -29,6 +29,7 @@ __all__ = [
     "FEATURES",
     "MEMORY",
     "memory_slot",
+    "mapper_states",
     "derived_features",
     "state_neighbourhood",
     "KohonenMap",
@@ -590,6 +591,14 @@ def default_som_path(name: str = "default") -> Path:
 # ----------------------------------------------------------------------------------------- TorchRL
 
 
+def mapper_states(mapper: nn.Module, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+    """``mapper``'s states of readings: ``mapper(sonar, omega)`` for a mapper with memory
+    (``memory_slots`` > 1; ``omega`` the last commanded angular velocity), else ``mapper(sonar)``."""
+    if getattr(mapper, "memory_slots", 1) > 1:
+        return mapper(sonar, omega)
+    return mapper(sonar)
+
+
 class SonarToState(Transform):
     """Adds ``state`` (``Categorical(n_states)``): the SOM winner of each observation's ``sonar`` (and,
     for a mapper with memory, of the last commanded turn ``omega``)."""
@@ -600,7 +609,8 @@ class SonarToState(Transform):
         self.som = som
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.out_keys[0], self.som(*(next_tensordict.get(k) for k in self.in_keys)))
+        omega = next_tensordict.get(self.in_keys[1]) if len(self.in_keys) > 1 else None
+        next_tensordict.set(self.out_keys[0], mapper_states(self.som, next_tensordict.get(self.in_keys[0]), omega))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
