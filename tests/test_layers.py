@@ -27,7 +27,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn",
                   "learners", "baselines"]),
     ("using runs", ["train", "export", "evaluate", "capacity"]),
-    ("experiments", ["experiments", "factors", "paper", "generality", "mappers"]),
+    ("experiments", ["experiments", "factors", "paper", "generality", "mappers", "adaptation"]),
     ("surface", ["torch_garl", "cli"]),
 ]
 

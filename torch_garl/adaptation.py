@@ -33,7 +33,7 @@ from .config import RunConfig, load_config
 from .errors import ConfigError
 from .evaluate import evaluate_run
 from .experiments import check_jobs, run_jobs
-from .generality import FIRST_SEED, PAPER, TEST_SEED, _key, _mapper_config, _set_som, generated_suite
+from .generality import FIRST_SEED, PAPER, TEST_SEED, generated_suite, mapper_spec, regime_folder, som_for_rooms
 from .plots import pyplot, save_figure
 from .runs import RunDir, atomic_write_text
 from .sim.nomad import DEFAULT_PROFILE
@@ -95,7 +95,7 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise ConfigError(f"experiment adaptation: variants must be among {', '.join(VARIANTS)}, found {list(variants)}")
-    named = [_mapper_config(m) for m in mappers]
+    named = [mapper_spec(m) for m in mappers]
     out = Path(out)
     t0 = time.perf_counter()
     suite = generated_suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
@@ -108,16 +108,16 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     sources, where = [], {}
     seed_range = range(first_seed, first_seed + seeds)
     for name, config in named:
-        som = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
+        som = [] if config is None else [f"som={som_for_rooms('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
         runs = out / "runs" if config is None else out / "runs" / name
         for seed in seed_range:  # seed by seed, so that a study cut short has every learner on its first seeds
             for learner in (x for x in learners if x != "dqn"):
-                path = str(runs / _key("training world") / f"{learner}-{seed}")
+                path = str(runs / regime_folder("training world") / f"{learner}-{seed}")
                 sources.append((learner, seed, path, [*base, *som]))
                 where[path] = name
     if "dqn" in learners:  # raw sonar, no mapper: one DQN per seed, where experiment generality keeps it
         for seed in seed_range:
-            path = str(out / "runs" / _key("training world") / f"dqn-{seed}")
+            path = str(out / "runs" / regime_folder("training world") / f"dqn-{seed}")
             sources.append(("dqn", seed, path, base))
             where[path] = RAW
     check_jobs(sources)

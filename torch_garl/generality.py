@@ -50,7 +50,8 @@ from .sim.world import world_files
 from .som import SomConfig, TwoLayerSOM, save_som
 from .worldgen import generate_suite
 
-__all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES", "generated_suite"]
+__all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES", "generated_suite", "mapper_spec", "regime_folder",
+           "som_for_rooms"]
 
 LEARNERS = ("ttd", "ga_rl", "dqn")
 REGIMES = ("training world", "generated set")
@@ -63,7 +64,8 @@ TRAIN_SEED, TEST_SEED = 1001, 7  # the suites' seeds: different seeds, different
 FIRST_SEED = 200  # the runs' seeds: off the paper experiment's (0-18) and the factor study's (100-109)
 
 
-def _key(regime: str) -> str:
+def regime_folder(regime: str) -> str:
+    """The folder of a regime's runs under ``OUT/runs/[MAPPER/]``: ``training-world``, ``generated-set``."""
     return regime.replace(" ", "-")
 
 
@@ -85,7 +87,7 @@ def generated_suite(seed: int, folder: Path, count: int, profile: str, proof_see
     return folder
 
 
-def _set_som(rooms: Path | str, path: Path, profile: str, config: SomConfig | None = None) -> Path:
+def som_for_rooms(rooms: Path | str, path: Path, profile: str, config: SomConfig | None = None) -> Path:
     """A SOM of ``config`` (default: the paper's) trained on 20,000 readings from the rooms of ``rooms``
     (the shipped SOM's recipe, in them)."""
     if not path.exists():
@@ -100,7 +102,7 @@ PAPER = "paper"
 """The name of the paper's mapper in ``mappers`` (the shipped SOM in the training world)."""
 
 
-def _mapper_config(spec: str) -> tuple[str, SomConfig | None]:
+def mapper_spec(spec: str) -> tuple[str, SomConfig | None]:
     """(name, config) of a mapper spec: ``paper`` (None: the paper's), a shipped mapper (``general``:
     ``configs/mappers/general.yaml``) or a SOM config YAML (name: its stem)."""
     if spec == PAPER:
@@ -147,7 +149,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     if train_seed == test_seed:
         raise ConfigError(f"experiment generality: the training and the test rooms need different seeds, "
                           f"found {train_seed} for both")
-    named = [_mapper_config(m) for m in mappers]  # every config valid before anything runs
+    named = [mapper_spec(m) for m in mappers]  # every config valid before anything runs
     if len({n for n, _ in named}) != len(named):
         raise ConfigError(f"experiment generality: two mappers of one name in {list(mappers)}")
     out = Path(out)
@@ -158,10 +160,10 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     suite = generated_suite(test_seed, out / "worlds" / f"test-{test_seed}", test_rooms, profile, proof_seeds)
     jobs, where = [], {}
     for name, config in named:
-        own = [] if config is None else [f"som={_set_som('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
+        own = [] if config is None else [f"som={som_for_rooms('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
         regime_overrides = {"training world": own}
         if with_set:
-            som = _set_som(train_set, out / "soms" / f"train-{train_seed}-{profile}{'' if config is None else '-' + name}.pt",
+            som = som_for_rooms(train_set, out / "soms" / f"train-{train_seed}-{profile}{'' if config is None else '-' + name}.pt",
                            profile, config)
             regime_overrides["generated set"] = [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]
         for regime in (r for r in REGIMES if r in regimes):
@@ -170,7 +172,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
                     continue
                 for seed in range(first_seed, first_seed + seeds):
                     runs = out / "runs" if config is None else out / "runs" / name
-                    path = str(runs / _key(regime) / f"{learner}-{seed}")
+                    path = str(runs / regime_folder(regime) / f"{learner}-{seed}")
                     jobs.append((learner, seed, path, [f"env.profile={profile}", *overrides, *regime_overrides[regime]]))
                     where[path] = (name, regime)
     check_jobs(jobs)
