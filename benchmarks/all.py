@@ -29,7 +29,7 @@ LEARNER_SNIPPET = r"""
 import json, resource, sys, time, torch
 torch.set_num_threads(1)
 from torch_garl.config import RunConfig, load_config
-from torch_garl.train import train
+from torch_garl.learners.train import train
 cfg = load_config(RunConfig, sys.argv[1], sys.argv[3:])
 t = time.perf_counter()
 s = train(cfg, sys.argv[2])

@@ -25,7 +25,7 @@ import torch
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 from torch_garl import make_env  # noqa: E402
-from torch_garl.policy import RandomPolicy  # noqa: E402
+from torch_garl.rules.policy import RandomPolicy  # noqa: E402
 from torch_garl.sim import Simulator  # noqa: E402
 from torch_garl.sim.sonar import cast_rays_pymunk  # noqa: E402
 

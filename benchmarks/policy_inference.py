@@ -17,8 +17,8 @@ import torch
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
-from torch_garl.export import load_policy, save_policy  # noqa: E402
-from torch_garl.som import load_som  # noqa: E402
+from torch_garl.files.export import load_policy, save_policy  # noqa: E402
+from torch_garl.perception.som import load_som  # noqa: E402
 
 
 def measure(n_single: int = 3000, n_batches: int = 300) -> dict:

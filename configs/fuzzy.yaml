@@ -1,5 +1,5 @@
 # The fuzzy controller of the support module (protocol §6, paper §5.3), read by
-# torch_garl.advice.load_fuzzy_config and used by FuzzyController / make_advice.
+# torch_garl.rules.advice.load_fuzzy_config and used by FuzzyController / make_advice.
 #
 # Zero-order Sugeno: a rule fires with the minimum of its antecedents' memberships (a variable a
 # rule does not name counts as 1); ANG_SPEED = sum(w_k * out_k) / sum(w_k) over the rules.

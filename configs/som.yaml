@@ -1,4 +1,4 @@
-# The two-layer Kohonen state mapper of protocol §2 (torch_garl.som.SomConfig).
+# The two-layer Kohonen state mapper of protocol §2 (torch_garl.perception.som.SomConfig).
 front_sonars: [14, 15, 0, 1, 2]   # -45 ... +45 deg
 right_sonars: [10, 11, 12, 13]    # -135 ... -67.5 deg
 clip_min: 0.15                    # m; readings are clipped to [clip_min, clip_max] and scaled to [0, 1]

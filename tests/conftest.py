@@ -28,8 +28,8 @@ def stopped_run():
     """``run(cls, cfg, out, stop_at, watch=None)``: what `train` does into the new run directory ``out``,
     with a stop request once ``stop_at`` steps are done (as Ctrl-C / SIGTERM); returns the learner's
     summary. ``watch(learner)`` is called at every progress report."""
-    from torch_garl.runs import RunDir
-    from torch_garl.som import load_som, save_som
+    from torch_garl.files.runs import RunDir
+    from torch_garl.perception.som import load_som, save_som
 
     def run(cls, cfg, out, stop_at: int, watch=None) -> dict:
         rd = RunDir(out)

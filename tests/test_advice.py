@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from torch_garl import make_env
-from torch_garl.advice import (INPUTS, AdviceBlock, FuzzyController, estimate_inputs, load_fuzzy_config,
+from torch_garl.rules.advice import (INPUTS, AdviceBlock, FuzzyController, estimate_inputs, load_fuzzy_config,
                                make_advice, trapezoid, triangle, wall_estimate)
-from torch_garl.controllers import sonar_hit_points
+from torch_garl.rules.controllers import sonar_hit_points
 from torch_garl.errors import ConfigError
-from torch_garl.policy import ConstantPolicy
+from torch_garl.rules.policy import ConstantPolicy
 from torch_garl.sim import Simulator
 from torch_garl.sim.world import Wall, World
 
@@ -292,7 +292,7 @@ def test_an_advice_action_executes_the_blocks_angular_velocity():
     import math as _math
 
     from torch_garl import make_env
-    from torch_garl.advice import AdviceBlock, FuzzyController
+    from torch_garl.rules.advice import AdviceBlock, FuzzyController
 
     block = AdviceBlock(FuzzyController(), alpha=1.7)
     env = make_env("training", profile="ideal", som=None, advice=[block])
@@ -311,8 +311,8 @@ def test_an_advice_action_executes_the_blocks_angular_velocity():
 def test_the_fuzzy_controller_alone_does_not_converge_in_the_training_world():
     """Paper §5.3: the fuzzy controller cannot do the task alone at the robot's speed."""
     from torch_garl import make_env
-    from torch_garl.advice import make_advice
-    from torch_garl.policy import ConstantPolicy
+    from torch_garl.rules.advice import make_advice
+    from torch_garl.rules.policy import ConstantPolicy
 
     for alpha in (1.0, 1.7):
         env = make_env("training", profile="noisy", seed=0, som=None, advice=make_advice((alpha,)))
@@ -334,10 +334,10 @@ def turn_left():
 
 def test_a_block_you_write_enters_a_run_by_import_path_and_its_export(tmp_path, monkeypatch):
     from torch_garl.config import RunConfig, load_config
-    from torch_garl.evaluate import evaluate_run
-    from torch_garl.export import export_run, load_policy
-    from torch_garl.build import make_advice_blocks
-    from torch_garl.train import train
+    from torch_garl.reports.evaluate import evaluate_run
+    from torch_garl.files.export import export_run, load_policy
+    from torch_garl.perception.build import make_advice_blocks
+    from torch_garl.learners.train import train
 
     (tmp_path / "my_blocks.py").write_text(BLOCK_MODULE)
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -357,7 +357,7 @@ def test_a_block_you_write_enters_a_run_by_import_path_and_its_export(tmp_path, 
 
 def test_a_block_path_that_does_not_import_is_a_config_error(tmp_path):
     from torch_garl.config import RunConfig, load_config
-    from torch_garl.build import make_advice_blocks
+    from torch_garl.perception.build import make_advice_blocks
 
     with pytest.raises(ConfigError, match="advice.blocks"):
         load_config(RunConfig, "ga_rl", ["advice.blocks=[not an import path]"])

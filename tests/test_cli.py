@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from torch_garl.cli import main
-from torch_garl.trajectory import load_trajectory
+from torch_garl.files.trajectory import load_trajectory
 
 
 def test_drive_records_and_renders(tmp_path, capsys):
@@ -70,7 +70,7 @@ def test_worlds_lists_the_shipped_worlds(capsys):
 @pytest.mark.parametrize("refused", ["run directory", "world"])
 def test_a_train_refusal_is_one_line_with_no_progress_bar_before_it(tmp_path, capsys, refused):
     from torch_garl.config import RunConfig
-    from torch_garl.runs import RunDir
+    from torch_garl.files.runs import RunDir
 
     out = tmp_path / "run"
     if refused == "run directory":  # a directory that holds a run already
@@ -113,7 +113,7 @@ def test_steps_below_one_are_refused_by_the_parser(command, capsys):
 
 def test_render_a_batched_trajectory_file(tmp_path):
     """A file of B robots ([B, T, ...], as `evaluate` writes) is drawn as one path per robot."""
-    from torch_garl.trajectory import save_trajectory
+    from torch_garl.files.trajectory import save_trajectory
 
     assert main(["drive", "--world", "training", "--steps", "30", "--policy", "wall", "--out", str(tmp_path / "d.npz")]) == 0
     one, _ = load_trajectory(tmp_path / "d.npz")

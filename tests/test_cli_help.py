@@ -9,7 +9,7 @@ import torch_garl
 from torch_garl.cli import build_parser, main
 from torch_garl.config import (OTHER_CONFIGS, RunConfig, available_configs, describe_config, field_comments,
                                from_dict, load_config, run_configs)
-from torch_garl.som import SomConfig
+from torch_garl.perception.som import SomConfig
 
 
 def test_version_prints_the_package_version(capsys):

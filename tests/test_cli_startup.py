@@ -47,7 +47,7 @@ def _subcommands(parser: argparse.ArgumentParser, path=()):
 @pytest.mark.parametrize("argvs, codes, shows", [
     ([["--version"]], [0], f"torch-garl {torch_garl.__version__}"),
     ([["config", "show", "ga_rl"]], [0], "learner: ga_rl  # which learning loop"),
-    ([["config", "show", "fuzzy"]], [0], "torch_garl.advice.load_fuzzy_config"),
+    ([["config", "show", "fuzzy"]], [0], "torch_garl.rules.advice.load_fuzzy_config"),
     ([["train", "--no-such-option"]], [2], "unrecognized arguments: --no-such-option"),
     ([["drive", "--steps", "0", "--out", "x.npz"]], [2], "expected an integer >= 1, found 0"),
     ([["no-such-command"]], [2], "invalid choice: 'no-such-command'"),
@@ -86,13 +86,13 @@ def test_light_modules_stay_light(module, free_of):
 
 def test_the_lazy_package_keeps_its_public_names():
     from torch_garl import make_env  # noqa: F401  (a from-import of a lazy name)
-    from torch_garl.build import make_env as built
+    from torch_garl.perception.build import make_env as built
     from torch_garl.sim import World
 
     assert torch_garl.make_env is built and torch_garl.World is World
     assert set(torch_garl.__all__) <= set(dir(torch_garl))
     for name in torch_garl.__all__:
         assert getattr(torch_garl, name) is not None, name
-    assert torch_garl.ga.__name__ == "torch_garl.ga"
+    assert torch_garl.ga.__name__ == "torch_garl.rules.ga"
     with pytest.raises(AttributeError, match="has no attribute 'no_such_name'"):
         torch_garl.no_such_name  # noqa: B018

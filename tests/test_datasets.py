@@ -8,7 +8,7 @@ import torch
 
 from torch_garl import DatasetError
 from torch_garl.cli import main
-from torch_garl.data import RingSpec, load_ring, load_sonar_dataset, map_ring, save_sonar_dataset
+from torch_garl.perception.datasets import RingSpec, load_ring, load_sonar_dataset, map_ring, save_sonar_dataset
 
 UCI = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "uci-wall-following",
                    "sensor_readings_24.data")

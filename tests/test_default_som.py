@@ -3,9 +3,9 @@
 import pytest
 import torch
 
-from torch_garl.collect import collect_sonar
-from torch_garl.build import build_default_som
-from torch_garl.som import default_som_path, load_som
+from torch_garl.perception.collect import collect_sonar
+from torch_garl.perception.build import build_default_som
+from torch_garl.perception.som import default_som_path, load_som
 
 
 @pytest.mark.slow
@@ -18,7 +18,7 @@ def test_build_default_rebuilds_the_shipped_som(name):
     config = None
     if name != "default":  # `som build-default --name general`: the shipped mapper config
         from torch_garl.config import load_config, mapper_config_path
-        from torch_garl.som import SomConfig
+        from torch_garl.perception.som import SomConfig
 
         config = load_config(SomConfig, mapper_config_path(name))
     rebuilt = build_default_som(None, config=config)  # the defaults of `som build-default`

@@ -7,7 +7,7 @@ import torch
 from torchrl.envs import SerialEnv, StepCounter, TransformedEnv, check_env_specs
 
 from torch_garl import ConfigError, Nomad200Env, make_env
-from torch_garl.policy import RandomPolicy
+from torch_garl.rules.policy import RandomPolicy
 
 
 @pytest.mark.parametrize("batch_size", [(), (20,)])
@@ -126,7 +126,7 @@ def test_batch_size_must_be_flat():
 
 
 def test_truncation_after_max_episode_steps():
-    from torch_garl.policy import ConstantPolicy
+    from torch_garl.rules.policy import ConstantPolicy
 
     env = make_env("corridor", profile="ideal", max_episode_steps=5)
     td = env.rollout(12, ConstantPolicy(int(env.action_values.abs().argmin())), break_when_any_done=False)

@@ -10,15 +10,15 @@ import torch
 
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.build import make_env
-from torch_garl.evaluate import TEST_VERSION, ActionTablePolicy, evaluate_run, test_policy
-from torch_garl.experiments import _current_test
+from torch_garl.perception.build import make_env
+from torch_garl.reports.evaluate import TEST_VERSION, ActionTablePolicy, evaluate_run, test_policy
+from torch_garl.experiments.compare import _current_test
 from torch_garl.learners.tabular import read_visits
-from torch_garl.runs import RunDir
-from torch_garl.scoring import failure_sites, laps, longest_clean_run, room_centre, unvisited_share, wall_followed
+from torch_garl.files.runs import RunDir
+from torch_garl.reports.scoring import failure_sites, laps, longest_clean_run, room_centre, unvisited_share, wall_followed
 from torch_garl.sim.world import load_world
-from torch_garl.som import load_som
-from torch_garl.train import train
+from torch_garl.perception.som import load_som
+from torch_garl.learners.train import train
 
 test_policy.__test__ = False  # a library function named test_*, not a pytest test
 
@@ -237,7 +237,7 @@ def test_a_checkpoint_without_visit_counts_resumes_counting_from_its_step():
 
 
 def test_verdict_tells_a_trap_from_failures_everywhere():
-    from torch_garl.evaluate import verdict
+    from torch_garl.reports.evaluate import verdict
 
     site = lambda x, n: {"x": x, "y": 0.0, "failures": n}  # noqa: E731
     base = {"world": "testing", "training": {"converged": True, "final_greedy_run_steps": 2000}}

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from torch_garl.experiments import compare, stats_table
+from torch_garl.experiments.compare import compare, stats_table
 
 SMALL = ["convergence.max_steps=2500", "logging.checkpoint_every=100000"]
 
@@ -42,7 +42,7 @@ def test_ray_backend_gives_the_same_per_seed_results(tmp_path):
 
 @pytest.mark.slow
 def test_quick_paper_experiment(tmp_path):
-    from torch_garl.paper import run_paper
+    from torch_garl.experiments.paper import run_paper
 
     path = run_paper(tmp_path / "paper", quick=True)
     text = path.read_text()
@@ -61,7 +61,7 @@ TINY = ["convergence.max_steps=300", "logging.checkpoint_every=100000"]
 
 def test_compare_refuses_runs_made_with_other_settings(tmp_path):
     from torch_garl.errors import RunDirError
-    from torch_garl.experiments import run_one
+    from torch_garl.experiments.compare import run_one
 
     out = tmp_path / "cmp"
     first = compare(["ttd"], 1, out, workers=1, overrides=TINY)
@@ -88,8 +88,8 @@ def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
     --quick run is test_quick_paper_experiment): seed counts, --out, --backend / --address, reuse."""
     from torch_garl import experiments, paper
     from torch_garl.cli import main
-    from torch_garl.experiments import run_one
-    from torch_garl.runs import RunDir
+    from torch_garl.experiments.compare import run_one
+    from torch_garl.files.runs import RunDir
 
     tiny = ["convergence.max_steps=300", "test.minutes=0.1", "logging.checkpoint_every=100000"]
     monkeypatch.setattr(paper, "QUICK_OVERRIDES", tiny)
@@ -133,7 +133,7 @@ def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
 @pytest.mark.slow
 def test_factor_study_runs_end_to_end_on_a_tiny_grid_and_reuses_its_runs(tmp_path, capsys):
     from torch_garl.cli import main
-    from torch_garl.factors import read_problems
+    from torch_garl.experiments.factors import read_problems
 
     out = tmp_path / "factors"
     args = ["experiment", "factors", "--out", str(out), "--factors", "ga.replay,env.failure_k", "--seeds", "2",
@@ -158,7 +158,7 @@ def test_factor_study_runs_end_to_end_on_a_tiny_grid_and_reuses_its_runs(tmp_pat
 
 def test_config_differences_skip_only_the_sections_a_learner_never_reads():
     from torch_garl.config import RunConfig, load_config
-    from torch_garl.experiments import config_differences
+    from torch_garl.experiments.compare import config_differences
 
     ttd, garl = load_config(RunConfig, "ttd", []), load_config(RunConfig, "ga_rl", [])
     assert config_differences(ttd, load_config(RunConfig, "ttd", ["ga.elite=1", "dqn.lr=0.1"])) == []
@@ -171,7 +171,7 @@ def test_config_differences_skip_only_the_sections_a_learner_never_reads():
 @pytest.mark.slow
 def test_generality_experiment_runs_end_to_end_and_reuses_its_runs(tmp_path, capsys):
     from torch_garl.cli import main
-    from torch_garl.runs import RunDir
+    from torch_garl.files.runs import RunDir
     from torch_garl.sim.world import load_world
 
     out = tmp_path / "generality"
@@ -248,7 +248,7 @@ def _alive(pid: int) -> bool:
 def test_pool_workers_die_with_their_parent_and_leave_their_runs_resumable(tmp_path):
     """kill -9 of `compare --workers 2` (an OOM killer, a CI timeout): no worker outlives it by more
     than a few seconds, and each run stopped as on Ctrl-C (a checkpoint, a summary that says so)."""
-    from torch_garl.train import resume_status
+    from torch_garl.learners.train import resume_status
 
     out = tmp_path / "cmp"
     runs = [out / "runs" / f"ttd-{s}" for s in (0, 1)]

@@ -14,7 +14,7 @@ import torch_garl
 from torch_garl import ExportError
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.export import (
+from torch_garl.files.export import (
     ExportedDQNPolicy,
     export_run,
     load_policy,
@@ -22,8 +22,8 @@ from torch_garl.export import (
     save_policy,
     write_policy_file,
 )
-from torch_garl.som import load_som
-from torch_garl.train import train
+from torch_garl.perception.som import load_som
+from torch_garl.learners.train import train
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 HAS_SAFETENSORS = importlib.util.find_spec("safetensors") is not None
@@ -137,7 +137,7 @@ def test_tampered_files_are_refused(run, tmp_path):
 
 
 def test_an_advice_policy_runs_its_fuzzy_blocks(tmp_path):
-    from torch_garl.advice import make_advice
+    from torch_garl.rules.advice import make_advice
 
     advice = make_advice((1.7,))
     q = torch.full((220, 10), -1.0)
@@ -217,7 +217,7 @@ def test_the_format_follows_the_suffix_and_a_contradicting_format_is_refused(run
 @pytest.fixture(scope="module")
 def advice_policy(tmp_path_factory):
     """A policy whose greedy action is advice2 in some states, advice1 in others, base actions elsewhere."""
-    from torch_garl.advice import make_advice
+    from torch_garl.rules.advice import make_advice
 
     advice = make_advice((1.0, 1.7))
     q = -torch.rand(220, 11, generator=torch.Generator().manual_seed(0))
@@ -315,7 +315,7 @@ def test_a_dqn_run_exports_and_loads_as_its_network(dqn, recorded_sonar, tmp_pat
 
 @pytest.mark.slow
 def test_a_dqn_run_with_advice_exports_its_advice_blocks(tmp_path, recorded_sonar):
-    from torch_garl.advice import make_advice
+    from torch_garl.rules.advice import make_advice
 
     run = dqn_run(tmp_path / "run", "advice.alphas=[1.7]", "convergence.max_steps=300")
     path, meta = export_run(run, tmp_path / "d.pt")

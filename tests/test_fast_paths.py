@@ -10,7 +10,7 @@ import torch
 from torch_garl.config import RunConfig, load_config
 from torch_garl.learners import GARLLearner
 from torch_garl.learners.garl import evaluate_population
-from torch_garl.policy import PopulationPolicy
+from torch_garl.rules.policy import PopulationPolicy
 from torch_garl.sim import Simulator, robot
 from torch_garl.sim.world import Wall, World
 

@@ -7,7 +7,7 @@ import torch
 
 from torch_garl import ga
 from torch_garl.errors import ConfigError
-from torch_garl.ga import GAConfig
+from torch_garl.rules.ga import GAConfig
 
 
 Q_ROW = torch.tensor([[-0.9, -0.2, -0.5, -0.5, -1.4, -0.05]])  # one state, six actions

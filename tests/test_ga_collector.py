@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from torch_garl import GACollector, PopulationPolicy, make_env
-from torch_garl.collectors import generation_fitness
+from torch_garl.rules.ga_collector import generation_fitness
 from torch_garl.learners.garl import evaluate_population
 
 P, SOLVE = 4, 25

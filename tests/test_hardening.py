@@ -32,14 +32,14 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from torch_garl.advice import load_fuzzy_config, make_advice
+from torch_garl.rules.advice import load_fuzzy_config, make_advice
 from torch_garl.config import RunConfig, apply_overrides, load_config, to_dict
-from torch_garl.data import load_ring, load_sonar_dataset
+from torch_garl.perception.datasets import load_ring, load_sonar_dataset
 from torch_garl.errors import CheckpointError, ConfigError, DatasetError, ExportError, TorchGarlError, WorldError
-from torch_garl.export import load_policy, read_policy_file, save_policy
-from torch_garl.runs import RunDir, load_checkpoint
+from torch_garl.files.export import load_policy, read_policy_file, save_policy
+from torch_garl.files.runs import RunDir, load_checkpoint
 from torch_garl.sim.world import load_world
-from torch_garl.som import SomConfig, load_som, save_som
+from torch_garl.perception.som import SomConfig, load_som, save_som
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -1143,7 +1143,7 @@ def test_regressions_ga_checkpoint(tmp_path, fault):
 def trajectory_bytes(batched: bool) -> bytes:
     import tempfile
 
-    from torch_garl.trajectory import save_trajectory
+    from torch_garl.files.trajectory import save_trajectory
 
     rng = np.random.default_rng(0)
     lead = (2, 12) if batched else (12,)
@@ -1219,7 +1219,7 @@ def _npz_bytes(obj) -> bytes:
 
 @lru_cache(maxsize=1)
 def _axes():
-    from torch_garl.plots import pyplot
+    from torch_garl.reports.plots import pyplot
 
     return pyplot().subplots()[1]
 
@@ -1227,9 +1227,9 @@ def _axes():
 def _load_and_draw(path: Path):
     """What `torch-garl render` does with a trajectory file: load it, split a batch into one path per
     robot (as --run does), draw each with sonar rays; the world is the metadata's."""
-    from torch_garl.render import draw_trajectory
+    from torch_garl.reports.render import draw_trajectory
     from torch_garl.sim.simulator import SimConfig
-    from torch_garl.trajectory import load_trajectory
+    from torch_garl.files.trajectory import load_trajectory
 
     traj, meta = load_trajectory(path)
     assert isinstance(meta, dict) and isinstance(meta.get("world", ""), str)
@@ -1272,7 +1272,7 @@ TRAJECTORY_REGRESSIONS = {
 
 @pytest.mark.parametrize("fault", sorted(TRAJECTORY_REGRESSIONS))
 def test_regressions_trajectory(tmp_path, fault):
-    from torch_garl.trajectory import load_trajectory
+    from torch_garl.files.trajectory import load_trajectory
 
     arrays = _trajectory_arrays(False)
     TRAJECTORY_REGRESSIONS[fault](arrays)

@@ -10,9 +10,9 @@ from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.learners import GARLLearner, TTDLearner
 from torch_garl.learners.tabular import read_visits
 from torch_garl.learners.garl import OUTCOMES, evaluate_population
-from torch_garl.policy import BoltzmannPolicy
-from torch_garl.runs import RunDir
-from torch_garl.train import resume, train
+from torch_garl.rules.policy import BoltzmannPolicy
+from torch_garl.files.runs import RunDir
+from torch_garl.learners.train import resume, train
 
 
 def cfg_for(name, steps, *extra):
@@ -111,7 +111,7 @@ def test_batched_chromosome_evaluation_equals_one_at_a_time():
     pop[0] = learner.loss.q.detach().argmax(-1)
     start = learner.env.base_env.snapshot()
     _, fitness, executed, _ = evaluate_population(learner.ga_env, pop, start, 100)
-    from torch_garl.build import make_learner_env
+    from torch_garl.perception.build import make_learner_env
 
     single = make_learner_env(cfg, learner.som, [], batch_size=(1,), seed_offset=5)
     for i in range(6):
@@ -175,7 +175,7 @@ def test_two_runs_in_one_directory_are_refused(tmp_path):
     import subprocess
     import sys
 
-    code = ("from torch_garl.runs import RunDir; from torch_garl.errors import RunDirError\n"
+    code = ("from torch_garl.files.runs import RunDir; from torch_garl.errors import RunDirError\n"
             f"try:\n    RunDir(r'{rd.path}').acquire()\nexcept RunDirError as e:\n    print('refused:', e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout
     assert "refused:" in out and "another run" in out
@@ -219,7 +219,7 @@ def test_a_run_killed_as_it_starts_resumes(tmp_path, monkeypatch):
     """train() writes som.pt before config.yaml (which makes a directory a run): killed right after,
     the run resumes; a run directory without its som.pt (an older torch_garl, killed between the two)
     gets it rebuilt from the config."""
-    import torch_garl.train as train_mod
+    import torch_garl.learners.train as train_mod
 
     cfg = cfg_for("ttd", 400)
     full = train(cfg, tmp_path / "full")
@@ -410,7 +410,7 @@ def _to_first_generation(cfg):
 @pytest.mark.slow
 def test_replay_costs_no_robot_time_and_moves_q_as_extra_ttd_passes_over_the_best_chromosome(monkeypatch):
     from torch_garl.learners import garl
-    from torch_garl.ttd import TTDLoss
+    from torch_garl.rules.ttd import TTDLoss
 
     plain = _to_first_generation(cfg_for("ga_rl", 30000))
     replayed = _to_first_generation(cfg_for("ga_rl", 30000, "ga.replay=3"))
@@ -497,7 +497,7 @@ def test_dqn_has_no_q_table_and_its_checkpoint_none():
 
 def test_a_version_1_checkpoint_is_refused_in_words(tmp_path):
     from torch_garl.errors import CheckpointError
-    from torch_garl.runs import atomic_torch_save, load_checkpoint
+    from torch_garl.files.runs import atomic_torch_save, load_checkpoint
 
     path = atomic_torch_save({"format": "torch_garl.checkpoint", "version": 1, "learner": "ttd"},
                              tmp_path / "checkpoint.pt")

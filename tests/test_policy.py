@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torch_garl.policy import BoltzmannPolicy, boltzmann_probabilities
+from torch_garl.rules.policy import BoltzmannPolicy, boltzmann_probabilities
 
 
 def test_boltzmann_probabilities_are_eq_4_on_a_crafted_row():

@@ -15,8 +15,8 @@ PYTHON_BLOCKS = re.findall(r"^```python\n(.*?)^```", README, re.S | re.M)
 def workdir(tmp_path_factory):
     """What the blocks read: a `policy.pt` (the default SOM and a random Q-table, no advice) in the
     working directory, as `torch-garl export` writes it."""
-    from torch_garl.export import save_policy
-    from torch_garl.som import load_som
+    from torch_garl.files.export import save_policy
+    from torch_garl.perception.som import load_som
 
     d = tmp_path_factory.mktemp("readme")
     som = load_som("default")
@@ -92,7 +92,7 @@ def test_protocol_links_reach_existing_files_and_headings():
 
 def test_protocol_states_the_values_the_code_uses():
     from torch_garl.config import RunConfig
-    from torch_garl.som import SomConfig
+    from torch_garl.perception.som import SomConfig
 
     cfg, som = RunConfig(), SomConfig()
     e, t, b, g, c = cfg.env, cfg.ttd, cfg.boltzmann, cfg.ga, cfg.convergence

@@ -36,7 +36,7 @@ def test_a_ray_is_drawn_to_its_reading_but_never_past_the_wall_on_its_axis():
 
 def _figure(monkeypatch):
     figures = []
-    monkeypatch.setattr("torch_garl.plots.save_figure", lambda fig, out: figures.append(fig) or out)
+    monkeypatch.setattr("torch_garl.reports.plots.save_figure", lambda fig, out: figures.append(fig) or out)
     return figures
 
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from torch_garl import make_env
-from torch_garl.policy import RandomPolicy
+from torch_garl.rules.policy import RandomPolicy
 from torch_garl.sim.world import _point_in_polygon, point_segment_distance
 
 

@@ -6,7 +6,7 @@ import os
 import socket
 
 from torch_garl.cli import main
-from torch_garl.runs import RunDir
+from torch_garl.files.runs import RunDir
 
 TINY = ["convergence.max_steps=60", "logging.log_every=20"]
 

@@ -7,7 +7,7 @@ import torch
 from torchrl.envs import check_env_specs
 
 from torch_garl import CheckpointError, make_env
-from torch_garl.som import (KohonenMap, SomConfig, SonarToState, TwoLayerSOM, load_som, neighbourhood, save_som,
+from torch_garl.perception.som import (KohonenMap, SomConfig, SonarToState, TwoLayerSOM, load_som, neighbourhood, save_som,
                             som_step, winners)
 
 
@@ -128,8 +128,8 @@ def test_sonar_to_state_on_a_bare_env():
 
 @pytest.mark.slow
 def test_default_som_sees_many_states_along_a_scripted_wall_following_run():
-    from torch_garl.controllers import WallFollower
-    from torch_garl.policy import ControllerPolicy
+    from torch_garl.rules.controllers import WallFollower
+    from torch_garl.rules.policy import ControllerPolicy
 
     env = make_env("training", profile="noisy", seed=0)
     policy = ControllerPolicy(WallFollower(), env.action_values)
@@ -174,7 +174,7 @@ def test_the_paper_config_draws_as_before_and_a_third_map_comes_after_right():
 
 
 def test_derived_features_read_the_nearest_echo_on_the_right_and_the_wall_ahead():
-    from torch_garl.som import derived_features
+    from torch_garl.perception.som import derived_features
 
     sonar = torch.full((1, 16), 6.5)
     sonar[0, 12] = 0.5  # a wall at 0.5 m straight to the right (-90 deg), nothing ahead
@@ -210,8 +210,8 @@ def test_env_with_a_general_mapper_passes_check_env_specs(option):
 
 
 def test_a_policy_over_a_general_mapper_exports_and_loads_as_the_table_drives(tmp_path):
-    from torch_garl.export import ExportedMapperPolicy, load_policy
-    from torch_garl.policy_file import save_policy
+    from torch_garl.files.export import ExportedMapperPolicy, load_policy
+    from torch_garl.files.policy_file import save_policy
 
     som = TwoLayerSOM(SomConfig(epochs=1, **MAPPER_OPTIONS["features, one layer"])).fit(fake_sonar())
     q = -torch.rand(220, 9, generator=torch.Generator().manual_seed(0))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from torch_garl.task import FailureMonitor, TaskConfig, reinforcement, wall_distances
+from torch_garl.rules.task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
 CFG = TaskConfig()
 

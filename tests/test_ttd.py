@@ -5,7 +5,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torch_garl.ttd import TTDLoss, sequential_update, truncated_returns, ttd_return, ttd_weights
+from torch_garl.rules.ttd import TTDLoss, sequential_update, truncated_returns, ttd_return, ttd_weights
 
 GAMMA, LMBDA, BETA = 0.95, 0.8, 0.35
 

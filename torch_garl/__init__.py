@@ -2,7 +2,7 @@
 
 The public surface: the simulated Nomad 200 as a TorchRL env (:class:`Nomad200Env`,
 :func:`make_env`), the world loader, the pieces a TorchRL script trains with (:class:`TTDLoss`, the
-policies, the GA operators in :mod:`torch_garl.ga`, :class:`GACollector`, the run config),
+policies, the GA operators in :mod:`torch_garl.rules.ga`, :class:`GACollector`, the run config),
 :func:`load_policy` (an exported policy as an ``nn.Module``), and the error types.
 
 The names load on first use (PEP 562): ``import torch_garl`` (and so any ``torch_garl.*`` import,
@@ -21,33 +21,33 @@ from .errors import (CheckpointError, ConfigError, DatasetError, ExportError, Po
 from .version import __version__
 
 if TYPE_CHECKING:  # what the lazy names below resolve to, for type checkers and tests/test_layers.py
-    from . import ga
-    from .build import make_env
-    from .collectors import GACollector
     from .config import EnvConfig, RunConfig, load_config
-    from .env import Nomad200Env
-    from .export import load_policy
-    from .policy import BoltzmannPolicy, GreedyPolicy, PopulationPolicy
+    from .files.export import load_policy
+    from .perception.build import make_env
+    from .rules import ga
+    from .rules.env import Nomad200Env
+    from .rules.ga_collector import GACollector
+    from .rules.policy import BoltzmannPolicy, GreedyPolicy, PopulationPolicy
+    from .rules.ttd import TTDLoss
     from .sim.world import World, available_worlds, load_world
-    from .ttd import TTDLoss
 
 # public name -> the module (relative to the package) it lives in; "ga" is a module itself
 _LAZY = {
-    "Nomad200Env": "env",
-    "make_env": "build",
+    "Nomad200Env": "rules.env",
+    "make_env": "perception.build",
     "EnvConfig": "config",
     "RunConfig": "config",
     "load_config": "config",
-    "TTDLoss": "ttd",
-    "GreedyPolicy": "policy",
-    "BoltzmannPolicy": "policy",
-    "PopulationPolicy": "policy",
-    "GACollector": "collectors",
-    "ga": "ga",
+    "TTDLoss": "rules.ttd",
+    "GreedyPolicy": "rules.policy",
+    "BoltzmannPolicy": "rules.policy",
+    "PopulationPolicy": "rules.policy",
+    "GACollector": "rules.ga_collector",
+    "ga": "rules.ga",
     "World": "sim.world",
     "load_world": "sim.world",
     "available_worlds": "sim.world",
-    "load_policy": "export",
+    "load_policy": "files.export",
 }
 
 

@@ -25,8 +25,8 @@ def _check_probability(option: str, value: float) -> None:
 
 
 def _policy(name: str, env, seed: int, perturb: float):
-    from .controllers import NearestWallFollower, WallFollower
-    from .policy import ConstantPolicy, ControllerPolicy, RandomPolicy
+    from .rules.controllers import NearestWallFollower, WallFollower
+    from .rules.policy import ConstantPolicy, ControllerPolicy, RandomPolicy
 
     if name == "fuzzy":  # the env was built with one advice block: always take its action
         return ConstantPolicy(env.n_base_actions)
@@ -60,8 +60,8 @@ def _check_minutes(option: str, value: float) -> None:
 
 
 def cmd_worlds_check(args) -> int:
-    from .feasibility import prove_world
     from .sim.world import available_worlds, load_world
+    from .worlds.feasibility import prove_world
 
     _check_minutes("--minutes", args.minutes)
     names = args.worlds or available_worlds()
@@ -87,7 +87,7 @@ def cmd_worlds_check(args) -> int:
 
 def cmd_worlds_generate(args) -> int:
     from .config import check_seed
-    from .worldgen import generate_suite
+    from .worlds.worldgen import generate_suite
 
     check_seed(args.seed, "--seed")
     if args.count < 1:
@@ -120,15 +120,15 @@ def cmd_worlds_generate(args) -> int:
 
 def cmd_drive(args) -> int:
     from .config import check_seed
-    from .build import make_env
-    from .trajectory import check_trajectory_path, record, save_trajectory
+    from .files.trajectory import check_trajectory_path, record, save_trajectory
+    from .perception.build import make_env
 
     check_seed(args.seed, "--seed")
     _check_probability("--perturb", args.perturb)
     check_trajectory_path(args.out)  # before driving: a name save_trajectory would refuse
     advice = []
     if args.policy == "fuzzy":
-        from .advice import load_fuzzy_config, make_advice
+        from .rules.advice import load_fuzzy_config, make_advice
 
         advice = make_advice((args.alpha,), load_fuzzy_config(args.fuzzy))
     env = make_env(args.world, profile=args.profile, seed=args.seed, som=None, advice=advice)
@@ -142,7 +142,7 @@ def cmd_drive(args) -> int:
     print(f"drove {args.steps} steps ({args.steps * env.config.control_period / 60:.1f} simulated min) in "
           f"{args.world} with policy {args.policy}: {n_fail} failures, r = 0 on {ok:.1%} of steps -> {out}")
     if args.png:
-        from .render import render_png
+        from .reports.render import render_png
 
         render_png(args.png, env.world, [traj], title=f"{env.world.name}: {args.policy} policy, {args.steps} steps",
                    sonar=env.sim_config.sonar)
@@ -151,15 +151,15 @@ def cmd_drive(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from .render import render_png
+    from .files.trajectory import load_trajectory
+    from .reports.render import render_png
     from .sim.simulator import SimConfig
     from .sim.world import load_world
-    from .trajectory import load_trajectory
 
     trajectories, title = [], None  # titles name the run or the policy, never a path of this machine
     world_name = args.world
     if args.run:
-        from .evaluate import render_run
+        from .reports.evaluate import render_run
 
         out, world = render_run(args.run, args.out, world=world_name)
         print(f"rendered {world.name} -> {out}")
@@ -188,9 +188,9 @@ def _progress(total: int, desc: str, unit: str = "it"):
 
 
 def cmd_collect_sonar(args) -> int:
-    from .collect import collect_sonar
     from .config import check_seed
-    from .data import check_dataset_path, save_sonar_dataset
+    from .perception.collect import collect_sonar
+    from .perception.datasets import check_dataset_path, save_sonar_dataset
     from .sim.world import world_label
 
     check_seed(args.seed, "--seed")
@@ -206,7 +206,7 @@ def cmd_collect_sonar(args) -> int:
 
 
 def _load_data(args):
-    from .data import load_sonar_dataset
+    from .perception.datasets import load_sonar_dataset
 
     data = load_sonar_dataset(args.data, ring=args.ring, skip_bad=args.skip_bad)
     if data.skipped:
@@ -216,7 +216,7 @@ def _load_data(args):
 
 def cmd_som_train(args) -> int:
     from .config import load_config
-    from .som import SomConfig, TwoLayerSOM, save_som
+    from .perception.som import SomConfig, TwoLayerSOM, save_som
 
     cfg = load_config(SomConfig, args.config, args.overrides) if args.config else SomConfig()
     if args.overrides and not args.config:
@@ -258,7 +258,7 @@ def _print_eval(figures: dict) -> None:
 
 
 def cmd_som_eval(args) -> int:
-    from .som import load_som
+    from .perception.som import load_som
 
     som = load_som(args.som)
     data = _load_data(args)
@@ -267,8 +267,8 @@ def cmd_som_eval(args) -> int:
 
 
 def cmd_som_plot(args) -> int:
-    from .plots import plot_som
-    from .som import load_som
+    from .perception.som import load_som
+    from .reports.plots import plot_som
 
     som = load_som(args.som)
     sonar = _load_data(args).sonar if args.data else None
@@ -279,14 +279,14 @@ def cmd_som_plot(args) -> int:
 
 def cmd_som_build_default(args) -> int:
     from .config import check_seed
-    from .build import build_default_som
-    from .som import default_som_path
+    from .perception.build import build_default_som
+    from .perception.som import default_som_path
 
     check_seed(args.seed, "--seed")
     config = None
     if args.name != "default":  # a shipped mapper of its own config: configs/mappers/NAME.yaml
         from .config import load_config, mapper_config_path
-        from .som import SomConfig
+        from .perception.som import SomConfig
 
         config = load_config(SomConfig, mapper_config_path(args.name))
     out = args.out or default_som_path(args.name)
@@ -298,9 +298,9 @@ def cmd_som_build_default(args) -> int:
 def cmd_som_capacity(args) -> int:
     from tqdm import tqdm
 
-    from .capacity import capacity, capacity_table, expand_worlds, write_capacity
     from .config import check_seed
-    from .som import load_som
+    from .perception.som import load_som
+    from .reports.capacity import capacity, capacity_table, expand_worlds, write_capacity
 
     check_seed(args.seed, "--seed")
     _check_minutes("--minutes", args.minutes)
@@ -375,7 +375,7 @@ def _print_summary(summary: dict, run: str) -> None:
 
 def _finished_run(run: str, summary: dict) -> int:
     """``train --resume`` of a finished run: say so, with its summary; a damaged checkpoint is still an error."""
-    from .runs import RunDir
+    from .files.runs import RunDir
 
     _print_summary(summary, run)
     print(f"run directory: {run} (finished already: nothing to resume)")
@@ -385,11 +385,11 @@ def _finished_run(run: str, summary: dict) -> int:
 
 def cmd_train(args) -> int:
     from .config import RunConfig, apply_overrides, load_config
-    from .train import resume, train
+    from .learners.train import resume, train
 
     if args.resume:
-        from .runs import RunDir
-        from .train import resume_status
+        from .files.runs import RunDir
+        from .learners.train import resume_status
 
         if args.overwrite:
             raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
@@ -421,7 +421,7 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import evaluate_fuzzy, evaluate_run, verdict
+    from .reports.evaluate import evaluate_fuzzy, evaluate_run, verdict
 
     if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
         raise ConfigError(f"--minutes: expected simulated minutes per start pose > 0, found {args.minutes:g}")
@@ -430,7 +430,7 @@ def cmd_evaluate(args) -> int:
             raise TorchGarlError("evaluate: --worlds DIR needs --run RUN")
         if args.world:
             raise TorchGarlError("evaluate: give --world or --worlds, not both")
-        from .evaluate import evaluate_worlds
+        from .reports.evaluate import evaluate_worlds
 
         report, paths = evaluate_worlds(args.run, args.worlds, minutes=args.minutes, profile=args.profile)
         print(paths["table"].read_text(), end="")
@@ -511,11 +511,11 @@ def cmd_config_show(args) -> int:
 
     path = config_path(args.name)
     if path.stem == "fuzzy" or path.parent.name == "rings":  # rule files and ring descriptions: no typed schema
-        print(f"# {args.name}: {path} (read by {'torch_garl.advice.load_fuzzy_config' if path.stem == 'fuzzy' else 'torch_garl.data: a ring description'}); its comments document its keys")
+        print(f"# {args.name}: {path} (read by {'torch_garl.rules.advice.load_fuzzy_config' if path.stem == 'fuzzy' else 'torch_garl.perception.datasets: a ring description'}); its comments document its keys")
         print(path.read_text(), end="")
         return 0
     if path.stem == "som":  # the SOM's own schema (loading it loads torch; every run config's does not)
-        from .som import SomConfig
+        from .perception.som import SomConfig
 
         schema = SomConfig
     else:
@@ -541,7 +541,7 @@ def _report_run(r: dict) -> None:
 
 
 def cmd_compare(args) -> int:
-    from .experiments import compare, markdown_table, stats_table
+    from .experiments.compare import compare, markdown_table, stats_table
 
     seeds = args.seeds if args.seed_list is None else args.seed_list
     results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
@@ -558,7 +558,7 @@ def cmd_experiment(args) -> int:
         return cmd_generality(args)
     if args.name == "mappers":
         return cmd_mappers(args)
-    from .paper import DEFAULT_SEEDS, run_paper
+    from .experiments.paper import DEFAULT_SEEDS, run_paper
 
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
                                "ga_rl_advice2": args.advice_seeds, "dqn": args.dqn_seeds}.items() if v is not None}
@@ -574,7 +574,7 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_factors(args) -> int:
-    from .factors import levels, run_factors
+    from .experiments.factors import levels, run_factors
 
     out = args.out or "reports/factors"
     factors = [f.strip() for f in args.factors.split(",")] if args.factors else None
@@ -603,7 +603,7 @@ def _learners(text: str, known: tuple[str, ...]) -> tuple[str, ...]:
 def cmd_mappers(args) -> int:
     import torch
 
-    from .mappers import CANDIDATES, run_mapper_study
+    from .experiments.mappers import CANDIDATES, run_mapper_study
 
     _check_minutes("--minutes", args.minutes)
     torch.set_num_threads(1)  # as `som capacity`
@@ -625,7 +625,7 @@ def cmd_mappers(args) -> int:
 
 
 def cmd_generality(args) -> int:
-    from .generality import FIRST_SEED, LEARNERS, REGIMES, run_generality
+    from .experiments.generality import FIRST_SEED, LEARNERS, REGIMES, run_generality
 
     out = args.out or "reports/generality"
     learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
@@ -649,7 +649,7 @@ def cmd_generality(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import export_run, policy_file_format
+    from .files.export import export_run, policy_file_format
 
     fmt = policy_file_format(args.out, args.format)  # by the suffix unless --format; a mismatch is refused
     path, meta = export_run(args.run, args.out, fmt=fmt)
@@ -804,7 +804,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--advice-seeds", type=int, help="seeds of each advice variant (default 10)")
     p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
-                                     "see torch_garl.factors.FACTORS)")
+                                     "see torch_garl.experiments.factors.FACTORS)")
     p.add_argument("--seeds", type=_positive_int,
                    help="factors, generality: how many seeds each row runs (default 10 and 3)")
     p.add_argument("--first-seed", type=_nonnegative_int,
@@ -825,7 +825,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
                                      "shipped names of configs/mappers/ (general, ...) and/or SOM config YAML files "
                                      "(default: paper); mappers: the candidates NAME@DATA, DATA training or set "
-                                     "(default: torch_garl.mappers.CANDIDATES)")
+                                     "(default: torch_garl.experiments.mappers.CANDIDATES)")
     p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "
                                                "smaller convergence.max_steps)")
     p.add_argument("--workers", type=int, help="processes (default: one per core)")

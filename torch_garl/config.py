@@ -4,7 +4,7 @@ naming the file, line and key and what was expected.
 
 This module imports no torch (nor anything that does): ``torch-garl config show`` and the argument
 checks of every command read the schema without loading torch, so they answer at once. The GA's
-options (:class:`GAConfig`) live here for that reason; :mod:`torch_garl.ga` re-exports them.
+options (:class:`GAConfig`) live here for that reason; :mod:`torch_garl.rules.ga` re-exports them.
 """
 
 from __future__ import annotations
@@ -227,7 +227,7 @@ class AdviceConfig:
     alphas: list[float] = field(default_factory=list)  # [] = no advice; [1.0] = advice1; [1.7] = advice2
     fuzzy: str = ""  # fuzzy rule file ("" = the shipped configs/fuzzy.yaml)
     blocks: list[str] = field(default_factory=list)  # blocks you write: "module:factory" import paths, each
-    # factory called with no arguments (torch_garl.advice.load_advice_block); their actions follow the fuzzy ones
+    # factory called with no arguments (torch_garl.rules.advice.load_advice_block); their actions follow the fuzzy ones
 
     def __post_init__(self) -> None:
         for i, spec in enumerate(self.blocks):
@@ -449,8 +449,8 @@ def _config_dirs() -> list[Path]:
 
 
 OTHER_CONFIGS = {
-    "som": "the SOM's config (torch_garl.som.SomConfig; torch-garl som train --config som)",
-    "fuzzy": "the fuzzy controller's rules (torch_garl.advice.load_fuzzy_config; a run config's advice.fuzzy)",
+    "som": "the SOM's config (torch_garl.perception.som.SomConfig; torch-garl som train --config som)",
+    "fuzzy": "the fuzzy controller's rules (torch_garl.rules.advice.load_fuzzy_config; a run config's advice.fuzzy)",
 }
 """The shipped config files that are not run configs (:class:`RunConfig`), with what each is."""
 

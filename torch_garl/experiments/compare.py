@@ -40,13 +40,13 @@ from pathlib import Path
 
 import torch
 
-from .config import RunConfig, load_config, to_dict
-from .errors import RunDirError, TorchGarlError
-from .evaluate import TEST_VERSION, evaluate_run
-from .plots import pyplot, save_figure
-from .runs import RunDir
-from .train import resume, train
-from .yamlio import short_repr
+from ..config import RunConfig, load_config, to_dict
+from ..errors import RunDirError, TorchGarlError
+from ..files.runs import RunDir
+from ..learners.train import resume, train
+from ..reports.evaluate import TEST_VERSION, evaluate_run
+from ..reports.plots import pyplot, save_figure
+from ..yamlio import short_repr
 
 __all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs",
            "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]

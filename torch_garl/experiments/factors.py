@@ -4,7 +4,7 @@ Each *level* of a factor is a set of config overrides applied to the learners it
 own factors to GA + RL only, the Boltzmann temperature to TTD only, the shared protocol to both).
 Every level runs its learners over the same seeds; the default row is shared by every factor.
 Runs live in ``OUT/runs/LEVEL/LEARNER-SEED`` and a finished run there is reused when it was made
-with the same settings (as in :func:`~torch_garl.experiments.compare`). The report (``factors.md``,
+with the same settings (as in :func:`~torch_garl.experiments.compare.compare`). The report (``factors.md``,
 ``factors.json``, ``factors.csv``, ``factors.png``) lists every row that ran, the bad ones too, and
 ``robot_time.md`` / ``problems/`` show where the GA + RL runs' robot time went (local problems by
 outcome, steps per problem, greedy steps between problems, the places problems arise).
@@ -21,13 +21,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .build import build_default_som
-from .errors import ConfigError
-from .experiments import check_jobs, run_jobs
-from .learners.garl import OUTCOMES, PROBLEMS_FILE
-from .plots import pyplot, save_figure
-from .runs import RunDir
-from .sim.world import load_world
+from ..errors import ConfigError
+from ..files.runs import RunDir
+from ..learners.garl import OUTCOMES, PROBLEMS_FILE
+from ..perception.build import build_default_som
+from ..reports.plots import pyplot, save_figure
+from ..sim.world import load_world
+from .compare import check_jobs, run_jobs
 
 __all__ = ["Level", "FACTORS", "LEARNERS", "levels", "run_factors", "read_problems", "robot_time_table",
            "problems_figure"]

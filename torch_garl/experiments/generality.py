@@ -19,14 +19,14 @@ with the same sonar: what a hand-made sonar controller achieves there bounds wha
 **Mappers** (a row factor, ours): the tabular learners see the world through a state mapper. By
 default it is the paper's (``paper``: the shipped SOM in the training world, the same recipe trained
 on the set's readings in the generated set); each further mapper is a SOM config YAML
-(:class:`~torch_garl.som.SomConfig`, e.g. ``configs/mappers/*.yaml``), trained on the same readings as
+(:class:`~torch_garl.perception.som.SomConfig`, e.g. ``configs/mappers/*.yaml``), trained on the same readings as
 the paper's in each regime (20,000 readings of the scripted follower with bursts, seed 0). DQN reads
 the raw sonar, so its runs do not depend on the mapper and are made once, under ``paper``.
 
 Everything lives under ``OUT``: ``worlds/train-SEED`` and ``worlds/test-SEED`` (the rooms),
 ``soms/...``, ``runs/REGIME/LEARNER-SEED`` (the paper's mapper) and ``runs/MAPPER/REGIME/LEARNER-SEED``
 (another), each reused when made with the same settings, as in
-:func:`~torch_garl.experiments.compare`, and the report ``generality.md`` / ``.json``.
+:func:`~torch_garl.experiments.compare.compare`, and the report ``generality.md`` / ``.json``.
 """
 
 from __future__ import annotations
@@ -38,17 +38,17 @@ from pathlib import Path
 
 import torch
 
-from .collect import collect_sonar
-from .config import load_config, mapper_config_path
-from .errors import ConfigError
-from .evaluate import TEST_VERSION, evaluate_worlds
-from .experiments import check_jobs, run_jobs
-from .feasibility import prove_world
-from .runs import RunDir, atomic_write_text
-from .sim.nomad import DEFAULT_PROFILE
-from .sim.world import world_files
-from .som import SomConfig, TwoLayerSOM, save_som
-from .worldgen import generate_suite
+from ..config import load_config, mapper_config_path
+from ..errors import ConfigError
+from ..files.runs import RunDir, atomic_write_text
+from ..perception.collect import collect_sonar
+from ..perception.som import SomConfig, TwoLayerSOM, save_som
+from ..reports.evaluate import TEST_VERSION, evaluate_worlds
+from ..sim.nomad import DEFAULT_PROFILE
+from ..sim.world import world_files
+from ..worlds.feasibility import prove_world
+from ..worlds.worldgen import generate_suite
+from .compare import check_jobs, run_jobs
 
 __all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES", "generated_suite"]
 
@@ -139,7 +139,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     and the testing world, and write ``OUT/generality.md`` and ``.json``; returns the path of the report.
     ``profile`` is the sonar of every run, SOM dataset and test; ``overrides`` apply to every run;
     ``mappers``: ``paper`` and/or SOM config YAML paths (see the module docstring); ``proof_seeds``: the
-    noise seeds each generated room is proved with (:func:`~torch_garl.worldgen.generate_suite`);
+    noise seeds each generated room is proved with (:func:`~torch_garl.worlds.worldgen.generate_suite`);
     ``regimes``: a subset of :data:`REGIMES` (default both)."""
     unknown = [r for r in regimes if r not in REGIMES]
     if unknown or not regimes:

@@ -4,7 +4,7 @@ Each candidate is a SOM config (``configs/mappers/NAME.yaml``; ``paper`` is the 
 of two datasets of the default SOM's recipe (the scripted follower with bursts of random actions,
 seed 0): ``training`` (20,000 readings in the training world, the shipped SOMs' data) or ``set``
 (40,000 readings in the training world and the generated rooms of ``train_seed``). Every candidate is
-measured by :func:`~torch_garl.capacity.capacity` against the same readings of the proof's controller
+measured by :func:`~torch_garl.reports.capacity.capacity` against the same readings of the proof's controller
 (20,000 in the training world and in each of those rooms) in the held-out suite of ``test_seed``
 (chamfered, proved with the noisy sonar and ``proof_seeds`` noise seeds).
 
@@ -22,15 +22,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .capacity import capacity, controller_readings
-from .collect import collect_sonar
-from .config import load_config, mapper_config_path
-from .errors import ConfigError
+from ..config import load_config, mapper_config_path
+from ..errors import ConfigError
+from ..files.runs import atomic_write_text
+from ..perception.collect import collect_sonar
+from ..perception.som import SomConfig, TwoLayerSOM, load_som, save_som
+from ..reports.capacity import capacity, controller_readings
+from ..sim.nomad import DEFAULT_PROFILE
+from ..sim.world import world_files
 from .generality import TEST_SEED, TRAIN_SEED, generated_suite
-from .runs import atomic_write_text
-from .sim.nomad import DEFAULT_PROFILE
-from .sim.world import world_files
-from .som import SomConfig, TwoLayerSOM, load_som, save_som
 
 __all__ = ["CANDIDATES", "DATASETS", "run_mapper_study", "mapper_table"]
 

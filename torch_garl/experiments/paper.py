@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluate import render_run
-from .experiments import box_plot, compare, stats_table
-from .plots import pyplot, save_figure
-from .runs import RunDir
+from ..files.runs import RunDir
+from ..reports.evaluate import render_run
+from ..reports.plots import pyplot, save_figure
+from .compare import box_plot, compare, stats_table
 
 __all__ = ["PAPER", "DEFAULT_SEEDS", "run_paper"]
 
@@ -42,7 +42,7 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
     Runs go to ``out/runs/NAME-SEED``; a finished run there is reused only if it was made with the
     settings asked for now (``quick`` included). One made with others, e.g. by an earlier ``--quick``
     into the same ``out``, is refused with a :class:`~torch_garl.errors.RunDirError` naming it and the
-    differing keys (see :mod:`torch_garl.experiments`): use another ``out`` or delete those runs.
+    differing keys (see :mod:`torch_garl.experiments.compare`): use another ``out`` or delete those runs.
     The report says how many runs this invocation made and how many it reused.
     """
     out = Path(out)
@@ -169,7 +169,7 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
     lines += ["", "Means over runs. Failure sites: failure positions clustered with a 1 m radius; wall followed: "
               "the share of the world's wall length on the robot's right within the reward band at some step with "
               "r = 0; laps: turns round the room's most open point; unvisited states: SOM states no training step "
-              "visited (`torch_garl.scoring`)."]
+              "visited (`torch_garl.reports.scoring`)."]
     lines += ["", "## Figures", "", f"![learning times]({figs['box']})", "", f"![learning curves]({figs['curves']})", ""]
     if "traj_training" in figs:
         lines += [f"A final GA + RL policy ({figs['traj_run']}) in the training and the testing world:", "",

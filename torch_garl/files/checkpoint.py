@@ -1,7 +1,7 @@
 """The checkpoint schema: the file's format and version, its reader, and the checks a learner runs on a
 checkpoint's values before it loads any of them (each fault a :class:`CheckpointError` naming the key).
 
-A checkpoint (``checkpoint.pt`` in a run directory, written by :meth:`~torch_garl.runs.RunDir.save_checkpoint`)
+A checkpoint (``checkpoint.pt`` in a run directory, written by :meth:`~torch_garl.files.runs.RunDir.save_checkpoint`)
 is a ``torch.save`` dict of tensors, numbers and strings, read with ``weights_only=True``: ``format``,
 ``version``, then the learner's :meth:`~torch_garl.learners.base.Learner.state_dict` -- the env snapshot and
 generators, counters, and the learner's own part (a tabular learner's ``ttd``: the TTD loss's
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from .errors import CheckpointError, load_fault
+from ..errors import CheckpointError, load_fault
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "load_checkpoint", "show", "is_finite", "is_count",
            "check_like", "check_finite", "MAX_INT"]

@@ -1,5 +1,5 @@
 """Exported policies as ``nn.Module``: :func:`load_policy` reads a policy file (see
-:mod:`torch_garl.policy_file` for the formats and their tensors) and returns an :class:`ExportedPolicy`
+:mod:`torch_garl.files.policy_file` for the formats and their tensors) and returns an :class:`ExportedPolicy`
 (SOM + table) or an :class:`ExportedDQNPolicy` (Q-network), each mapping sonar [*, 16] to rad/s in
 tensor code only; :func:`export_run` copies a run's final policy to a file of either format.
 """
@@ -11,18 +11,18 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .advice import AdviceBlock, FuzzyController, load_advice_block, parse_fuzzy_dict
-from .build import make_advice_blocks
-from .errors import ConfigError, ExportError, RunDirError
+from ..errors import ConfigError, ExportError, RunDirError
+from ..perception.build import make_advice_blocks
+from ..rules.advice import AdviceBlock, FuzzyController, load_advice_block, parse_fuzzy_dict
+from ..sim.nomad import DRIVE_LIMIT
 from .policy_file import (DQN_POLICY_FORMAT, DQN_POLICY_VERSION, POLICY_FORMAT, POLICY_TENSORS, POLICY_VERSION,
                           advice_metadata, check_dqn, check_policy, fuzzy_gains, policy_file_format, policy_mapper,
                           read_dqn_file,
                           SUFFIX_FORMATS, read_payload, read_policy_file, save_policy, write_policy_file)
 from .runs import RunDir
-from .sim.nomad import DRIVE_LIMIT
 
 __all__ = ["load_policy", "export_run", "ExportedPolicy", "ExportedMapperPolicy", "ExportedDQNPolicy",
-           # re-exported from torch_garl.policy_file, where they live:
+           # re-exported from torch_garl.files.policy_file, where they live:
            "save_policy", "read_policy_file", "read_dqn_file", "write_policy_file", "policy_file_format",
            "POLICY_FORMAT", "POLICY_VERSION", "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION"]
 
@@ -82,7 +82,7 @@ class ExportedMapperPolicy(ExportedPolicy):
     """sonar [*, 16] (m) -> angular velocity [*] (rad/s) of a policy whose state mapper is stored whole
     (features, one layer or three maps: ``som_config`` in the metadata): the mapper's state, the
     greedy action, its velocity (or its advice block's), as :class:`ExportedPolicy`. The mapper is a
-    :class:`~torch_garl.som.TwoLayerSOM` with Python control flow: ``torch.jit.script`` does not take it."""
+    :class:`~torch_garl.perception.som.TwoLayerSOM` with Python control flow: ``torch.jit.script`` does not take it."""
 
     def __init__(self, mapper: nn.Module, tensors: dict[str, torch.Tensor], advice: nn.ModuleList | None = None):
         nn.Module.__init__(self)  # not ExportedPolicy's: no fixed two-map tensors to fold

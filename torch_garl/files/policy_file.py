@@ -2,7 +2,7 @@
 of tensors and strings) or safetensors, with one reader per file kind (:func:`read_payload` tells
 them apart by content). ``save_policy`` writes a learned controller (both SOM layers, the
 pre-processing constants, the greedy action table, the Q-table, the actions' angular velocities,
-the advice parameters) with JSON metadata; :func:`torch_garl.export.load_policy` turns a file into
+the advice parameters) with JSON metadata; :func:`torch_garl.files.export.load_policy` turns a file into
 an ``nn.Module`` mapping sonar [*, 16] to rad/s.
 
 Nothing in the file is a pickled object: ``torch.load(path, weights_only=True)`` reads it with
@@ -22,7 +22,7 @@ torch alone. Tensor names (all float32 unless said):
 
 A mapper other than the paper's layout (``TwoLayerSOM.is_paper_layout`` false: features, one layer,
 three maps, no table) is stored whole instead of the first seven tensors: ``som.<name>`` for every
-tensor of its ``state_dict`` and its :class:`~torch_garl.som.SomConfig` as ``som_config`` in the
+tensor of its ``state_dict`` and its :class:`~torch_garl.perception.som.SomConfig` as ``som_config`` in the
 metadata (:func:`policy_mapper` rebuilds it); ``greedy``, ``q``, ``action_values`` and
 ``advice_alpha`` are as above.
 
@@ -30,7 +30,7 @@ A DQN run exports its Q-network instead (format ``torch_garl.dqn_policy``, as th
 ``policy.pt``): ``clip`` [2], ``mlp.{2i}.weight`` / ``mlp.{2i}.bias`` of the ``nn.Linear`` layers
 (ReLU between them; widths ``n_sonars``, ``hidden``…, ``n_actions`` in the metadata),
 ``action_values`` [A] and, with advice actions, ``advice_alpha`` [J] and the fuzzy rules in the
-metadata; :class:`~torch_garl.export.ExportedDQNPolicy` runs it.
+metadata; :class:`~torch_garl.files.export.ExportedDQNPolicy` runs it.
 
 The writers take the format from the file's suffix (``.safetensors``; ``.pt`` / ``.pth``; else
 ``pt``) and refuse a format the suffix contradicts; the readers tell the formats apart by content.
@@ -45,12 +45,12 @@ from pathlib import Path
 
 import torch
 
-from .advice import AdviceBlock, parse_fuzzy_dict
-from .config import to_dict
-from .errors import ConfigError, ExportError, load_fault
+from ..config import to_dict
+from ..errors import ConfigError, ExportError, load_fault
+from ..perception.som import som_from_state
+from ..rules.advice import AdviceBlock, parse_fuzzy_dict
+from ..version import __version__
 from .runs import atomic_torch_save, atomic_write
-from .som import som_from_state
-from .version import __version__
 
 __all__ = ["save_policy", "policy_tensors", "read_payload", "read_tensor_payload", "read_policy_file", "read_dqn_file",
            "check_policy", "check_dqn", "policy_mapper", "write_policy_file", "policy_file_format", "fuzzy_gains", "advice_metadata",
@@ -278,7 +278,7 @@ def check_policy(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tenso
 
 def policy_mapper(path: str | Path, tensors: dict, meta: dict):
     """The state mapper of a policy file that stores one whole (``som_config`` in the metadata, its
-    tensors under ``som.``): a :class:`~torch_garl.som.TwoLayerSOM`, checked as a SOM file is."""
+    tensors under ``som.``): a :class:`~torch_garl.perception.som.TwoLayerSOM`, checked as a SOM file is."""
     state = {k[len(MAPPER_PREFIX):]: v for k, v in tensors.items() if str(k).startswith(MAPPER_PREFIX)}
     try:
         return som_from_state(meta.get("som_config"), state)

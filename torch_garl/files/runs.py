@@ -6,7 +6,7 @@ Layout of ``runs/NAME``::
     metrics/scalars/   TorchRL CSVLogger output: one CSV (step, value) per metric, e.g. train/minutes.csv
     tensorboard/       TensorboardLogger output (logging.logger: tensorboard | both)
     checkpoint.pt      tensors and numbers only (torch.load(weights_only=True)), written atomically
-    policy.pt          the final greedy policy (see torch_garl.export)
+    policy.pt          the final greedy policy (see torch_garl.files.export)
     summary.json       converged, learning time (simulated minutes), steps, wall seconds, ...
     run.lock           host and process id of the run writing here (a second run is refused)
 
@@ -31,10 +31,10 @@ import torch
 import yaml
 from torchrl.record.loggers.csv import CSVLogger
 
+from ..config import RunConfig, from_dict, to_dict
+from ..errors import ConfigError, RunDirError
+from ..yamlio import read_yaml
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
-from .config import RunConfig, from_dict, to_dict
-from .errors import ConfigError, RunDirError
-from .yamlio import read_yaml
 
 __all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
 
@@ -298,7 +298,7 @@ class RunDir:
 
     def eval_file(self, world: str = "testing", minutes: float | None = None, suffix: str = ".json",
                   profile: str | None = None) -> Path:
-        """``eval_<world>.json``: the metrics :func:`torch_garl.evaluate.evaluate_run` wrote for ``world``
+        """``eval_<world>.json``: the metrics :func:`torch_garl.reports.evaluate.evaluate_run` wrote for ``world``
         (``.npz``: its trajectories). A test of other than the config's ``test.minutes`` (``minutes``
         given) goes to ``eval_<world>_<minutes>min.json``, and one with another sonar profile than the
         run's own (``profile`` given) to ``eval_<world>_<profile>.json``: beside the standard one, not

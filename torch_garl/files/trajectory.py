@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .errors import DatasetError
+from ..errors import DatasetError
+from ..sim.nomad import SONARS
 from .runs import atomic_write
-from .sim.nomad import SONARS
 
 __all__ = ["record", "save_trajectory", "load_trajectory", "check_trajectory_path", "TRAJECTORY_KEYS"]
 

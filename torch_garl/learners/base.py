@@ -13,12 +13,12 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..build import make_advice_blocks, make_learner_env
-from ..checkpoint import check_finite, check_like, is_count, is_finite, show
 from ..config import RunConfig
 from ..errors import CheckpointError, ConfigError
-from ..runs import RunDir
-from ..som import load_som
+from ..files.checkpoint import check_finite, check_like, is_count, is_finite, show
+from ..files.runs import RunDir
+from ..perception.build import make_advice_blocks, make_learner_env
+from ..perception.som import load_som
 
 __all__ = ["Learner", "GreedyTrials", "seed_everything"]
 

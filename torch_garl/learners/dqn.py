@@ -43,8 +43,8 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 
 from ..config import to_dict
 from ..errors import CheckpointError, ExportError
-from ..policy_file import DQN_POLICY_FORMAT, DQN_POLICY_VERSION, read_tensor_payload
-from ..runs import atomic_torch_save
+from ..files.policy_file import DQN_POLICY_FORMAT, DQN_POLICY_VERSION, read_tensor_payload
+from ..files.runs import atomic_torch_save
 from ..version import __version__
 from .base import GreedyTrials, Learner
 

@@ -7,12 +7,12 @@ import dataclasses
 
 import torch
 
-from .. import ga
-from ..build import make_learner_env
-from ..checkpoint import check_finite, check_like, is_count, is_finite, show
-from ..collectors import GACollector
-from ..policy import GreedyPolicy
-from ..runs import atomic_write_text
+from ..files.checkpoint import check_finite, check_like, is_count, is_finite, show
+from ..files.runs import atomic_write_text
+from ..perception.build import make_learner_env
+from ..rules import ga
+from ..rules.ga_collector import GACollector
+from ..rules.policy import GreedyPolicy
 from .tabular import TabularLearner
 
 __all__ = ["GARLLearner", "evaluate_population", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE"]
@@ -32,7 +32,7 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
     each until it fails or reaches ``solve_steps``. Returns (trajectories [P, T] with ``mask`` of the
     steps each chromosome executed, fitness [P] = steps before its failure or ``solve_steps``,
     executed steps [P], which chromosomes reached ``solve_steps`` without failing [P] bool): one
-    batch of :class:`~torch_garl.collectors.GACollector`."""
+    batch of :class:`~torch_garl.rules.ga_collector.GACollector`."""
     gen = GACollector(env, population, start=start_snapshot, solve_steps=solve_steps).rollout()
     return gen["trajectory"], gen["fitness"], gen["executed"], gen["solved"]
 
@@ -64,7 +64,7 @@ class GARLLearner(TabularLearner):
     authors' ICINCO papers (protocol §5): ``ga.replay`` off-line replays of each generation's best
     chromosome through TTD; ``ga.open_steps`` learnt states that keep their greedy action; and ours,
     ``ga.confirm``, a second greedy try before a GA starts, ``ga.passes``, ``ga.elite`` and
-    ``ga.rank_bred`` (see :class:`~torch_garl.ga.GAConfig`).
+    ``ga.rank_bred`` (see :class:`~torch_garl.rules.ga.GAConfig`).
     """
 
     name = "ga_rl"
@@ -251,7 +251,7 @@ class GARLLearner(TabularLearner):
 
     def _move_robot(self, snapshot: dict) -> None:
         """Put the robot where ``snapshot`` has it (the solver's end, or the common start), keeping its own
-        count of robot time in the room (:meth:`~torch_garl.env.Nomad200Env.add_room_time`): a snapshot
+        count of robot time in the room (:meth:`~torch_garl.rules.env.Nomad200Env.add_room_time`): a snapshot
         of the GA's env, or one taken before the generations, counts less."""
         base = self.env.base_env
         if "room_steps" in snapshot:

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import torch
 
-from ..checkpoint import check_like, is_count, show
 from ..errors import CheckpointError
-from ..policy_file import save_policy
-from ..runs import atomic_torch_save
-from ..som import state_neighbourhood
-from ..ttd import TTDLoss
+from ..files.checkpoint import check_like, is_count, show
+from ..files.policy_file import save_policy
+from ..files.runs import atomic_torch_save
+from ..perception.som import state_neighbourhood
+from ..rules.ttd import TTDLoss
 from .base import Learner
 
 __all__ = ["TabularLearner", "VISITS_FILE", "read_visits"]
@@ -43,7 +43,7 @@ def read_visits(run_path) -> dict | None:
 
 class TabularLearner(Learner):
     """A :class:`Learner` whose policy is a Q-table over the SOM states, learnt by TTD(λ, m):
-    ``self.loss`` (:class:`~torch_garl.ttd.TTDLoss`) holds Q [S, |A*|] and the online window, and a
+    ``self.loss`` (:class:`~torch_garl.rules.ttd.TTDLoss`) holds Q [S, |A*|] and the online window, and a
     checkpoint holds ``self.loss.state_dict()`` as ``ttd``; ``visits`` [S] counts the learning steps
     taken in each state."""
 
@@ -91,7 +91,7 @@ class TabularLearner(Learner):
 
     def _check_model_state(self, state: dict, ref: dict, fail) -> None:
         """The visit counts, and the TTD loss's state: Q [S, |A*|] finite, the window as
-        :meth:`~torch_garl.ttd.TTDLoss.window_fault` wants it."""
+        :meth:`~torch_garl.rules.ttd.TTDLoss.window_fault` wants it."""
         if "visits" in state:
             check_like("visits", state["visits"], ref["visits"], fail)
             if bool((state["visits"] < 0).any()):

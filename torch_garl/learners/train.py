@@ -5,13 +5,13 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from .build import make_advice_blocks
-from .config import RunConfig
-from .errors import CheckpointError, RunDirError
-from .learners import learner_class
-from .runs import RunDir
-from .sim.world import load_world
-from .som import load_som, save_som
+from ..config import RunConfig
+from ..errors import CheckpointError, RunDirError
+from ..files.runs import RunDir
+from ..perception.build import make_advice_blocks
+from ..perception.som import load_som, save_som
+from ..sim.world import load_world
+from . import learner_class
 
 __all__ = ["train", "resume", "resume_status"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from ..policy import BoltzmannPolicy, GreedyPolicy
+from ..rules.policy import BoltzmannPolicy, GreedyPolicy
 from .base import GreedyTrials
 from .tabular import TabularLearner
 

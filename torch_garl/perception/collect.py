@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .controllers import WallFollower
-from .env import Nomad200Env, env_config
-from .policy import ControllerPolicy
-from .sim.nomad import DEFAULT_PROFILE, SONARS
+from ..rules.controllers import WallFollower
+from ..rules.env import Nomad200Env, env_config
+from ..rules.policy import ControllerPolicy
+from ..sim.nomad import DEFAULT_PROFILE, SONARS
 
 __all__ = ["collect_sonar"]
 
@@ -22,7 +22,7 @@ def collect_sonar(world: str | list[str] = "training", steps: int = 20000, robot
     is a world, or a world set (a list, or a folder of world files): each robot starts in a room drawn
     at random and stays there.
 
-    Each robot follows the wall with :class:`~torch_garl.controllers.WallFollower`; with probability
+    Each robot follows the wall with :class:`~torch_garl.rules.controllers.WallFollower`; with probability
     ``perturb`` per step it starts a burst of ``burst`` = (shortest, longest) steps of one random
     action, so the data also hold the situations just off the follower's line (heading away from or
     into the wall, corners taken badly) that a learner meets."""

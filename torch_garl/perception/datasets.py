@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .errors import DatasetError, load_fault
-from .sim.nomad import INCH, SONARS
-from .yamlio import read_yaml
+from ..errors import DatasetError, load_fault
+from ..sim.nomad import INCH, SONARS
+from ..yamlio import read_yaml
 
 __all__ = ["RingSpec", "SonarDataset", "load_ring", "map_ring", "load_sonar_dataset", "save_sonar_dataset",
            "check_dataset_path", "NOMAD_RING"]

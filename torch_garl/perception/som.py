@@ -18,11 +18,11 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
-from .config import check_seed, from_dict
-from .controllers import nearest_echo
-from .errors import CheckpointError, ConfigError, DatasetError, load_fault
-from .sim.nomad import SONAR_MOUNT_RADIUS, SONARS
-from .task import FRONT_SONARS
+from ..config import check_seed, from_dict
+from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
+from ..rules.controllers import nearest_echo
+from ..rules.task import FRONT_SONARS
+from ..sim.nomad import SONAR_MOUNT_RADIUS, SONARS
 
 __all__ = [
     "SomConfig",
@@ -195,7 +195,7 @@ class KohonenMap(nn.Module):
 
 FEATURES = ("right_distance", "right_direction", "front_distance")
 """Derived inputs a state mapper may take beside the raw readings (``SomConfig.features``; ours), each
-scaled to [0, 1]: what a right-wall follower steers by (:func:`~torch_garl.controllers.nearest_echo`,
+scaled to [0, 1]: what a right-wall follower steers by (:func:`~torch_garl.rules.controllers.nearest_echo`,
 the proof's controller's own perception).
 
 | name | what | scaled from |

@@ -3,7 +3,7 @@ onto the mapper's states, then tested as a learned policy is (§7), beside the c
 
 A tabular learner can do no better than the best table over its states. The best table we know how
 to build is the clone of a controller that does the task: drive the proof's controller
-(:class:`~torch_garl.controllers.NearestWallFollower`) with bursts of random actions (as the SOM data
+(:class:`~torch_garl.rules.controllers.NearestWallFollower`) with bursts of random actions (as the SOM data
 are collected, §2), label every reading with the action the controller chooses there (during a burst
 too: what it would have done to recover), and give each state the action it was labelled with most
 often (ties: the lowest action index). A state without readings gets the controller's most common
@@ -33,16 +33,16 @@ import torch
 from torch import nn
 from torchrl.envs import TransformedEnv
 
-from .config import EnvConfig
-from .controllers import NearestWallFollower, nearest_action
-from .env import Nomad200Env, env_config
-from .evaluate import ActionTablePolicy, test_policy
-from .policy import ControllerPolicy
+from ..config import EnvConfig
+from ..files.runs import atomic_write_text
+from ..perception.som import SonarToState
+from ..rules.controllers import NearestWallFollower, nearest_action
+from ..rules.env import Nomad200Env, env_config
+from ..rules.policy import ControllerPolicy
+from ..sim.nomad import DEFAULT_PROFILE
+from ..sim.world import load_world, world_files, world_label
 from . import scoring
-from .runs import atomic_write_text
-from .sim.nomad import DEFAULT_PROFILE
-from .sim.world import load_world, world_files, world_label
-from .som import SonarToState
+from .evaluate import ActionTablePolicy, test_policy
 
 __all__ = ["Clone", "controller_readings", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
 
@@ -102,7 +102,7 @@ def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps
                         seed: int = 0, progress: Callable[[str], None] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(sonar [N, 16] m, label [N]): ``steps`` readings in each world of ``data_worlds`` (``robots``
     robots side by side per world, driven by the proof's controller with bursts of random actions:
-    ``perturb``, ``burst`` as :func:`~torch_garl.collect.collect_sonar`), each labelled with the action
+    ``perturb``, ``burst`` as :func:`~torch_garl.perception.collect.collect_sonar`), each labelled with the action
     the controller chose on it (during a burst too)."""
     sonars, labels = [], []
     for i, world in enumerate(data_worlds):

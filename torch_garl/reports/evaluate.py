@@ -13,21 +13,21 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from ..config import RunConfig
+from ..errors import ConfigError, RunDirError
+from ..files.policy_file import read_policy_file
+from ..files.runs import RunDir, atomic_write_text
+from ..files.trajectory import load_trajectory, save_trajectory
+from ..learners.dqn import DQNGreedyPolicy, load_dqn_policy
+from ..learners.tabular import read_visits
+from ..perception.build import make_advice_blocks, make_env, make_learner_env
+from ..perception.som import load_som
+from ..rules.advice import load_fuzzy_config, make_advice
+from ..rules.policy import ConstantPolicy
+from ..sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
+from ..sim.simulator import SimConfig
+from ..sim.world import World, load_world, world_files, world_label
 from . import plots, render, scoring
-from .advice import load_fuzzy_config, make_advice
-from .build import make_advice_blocks, make_env, make_learner_env
-from .config import RunConfig
-from .errors import ConfigError, RunDirError
-from .learners.dqn import DQNGreedyPolicy, load_dqn_policy
-from .learners.tabular import read_visits
-from .policy import ConstantPolicy
-from .policy_file import read_policy_file
-from .runs import RunDir, atomic_write_text
-from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
-from .sim.simulator import SimConfig
-from .sim.world import World, load_world, world_files, world_label
-from .som import load_som
-from .trajectory import load_trajectory, save_trajectory
 
 __all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_worlds", "evaluate_fuzzy", "render_run",
            "verdict", "world_files", "TEST_VERSION"]
@@ -67,7 +67,7 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
     Metrics, over all start poses and per pose (``per_start_pose[k]`` is the robot that started at
     ``start_poses[k]``): failures per 10 min, fraction of steps with r = 0, mean |d_right − D*|, bumper
     contacts, metres travelled while r = 0 ("along walls"), and the diagnostics of
-    :mod:`torch_garl.scoring`:
+    :mod:`torch_garl.reports.scoring`:
 
     | key | meaning |
     |---|---|

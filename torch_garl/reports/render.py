@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sim.sonar import RayCaster, SonarModel
+from ..sim.world import ROBOT_RADIUS, World
 from . import plots
-from .sim.sonar import RayCaster, SonarModel
-from .sim.world import ROBOT_RADIUS, World
 
 __all__ = ["draw_world", "draw_trajectory", "render_png", "sonar_echo_distances"]
 

@@ -2,7 +2,7 @@
 (one place the controller cannot pass) from a bad controller (failures everywhere).
 
 Conventions: ``pose`` [K, T, 3] is the pose each step starts from, ``next_pose`` [K, T, 3] the pose
-after it, where the step's reward and failure are read (:mod:`torch_garl.task`); a failure restarts
+after it, where the step's reward and failure are read (:mod:`torch_garl.rules.task`); a failure restarts
 the robot, so ``pose[:, t + 1]`` differs from ``next_pose[:, t]`` where step t failed.
 """
 
@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .sim.world import Wall, World, point_segment_distance
+from ..sim.world import Wall, World, point_segment_distance
 
 __all__ = ["failure_sites", "longest_clean_run", "wall_followed", "room_centre", "laps", "unvisited_share",
            "FOLLOW_CONE_DEG", "SITE_RADIUS"]

@@ -26,10 +26,10 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from ..errors import ConfigError
+from ..sim.nomad import DRIVE_LIMIT, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS
+from ..yamlio import YamlDoc, read_yaml
 from .controllers import sonar_hit_points
-from .errors import ConfigError
-from .sim.nomad import DRIVE_LIMIT, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS
-from .yamlio import YamlDoc, read_yaml
 
 __all__ = [
     "INPUTS",
@@ -72,7 +72,7 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = SONAR_CONE_DEG, no_echo
             comes from the ray of the cone closest to the wall's normal, not from the beam axis.
             The echo point of each sonar is placed along that ray (the normal estimated from the
             current line, clamped to the cone), starting from the axis points of
-            :func:`~torch_garl.controllers.sonar_hit_points` and refined ``iterations`` times.
+            :func:`~torch_garl.rules.controllers.sonar_hit_points` and refined ``iterations`` times.
             With ``cone_deg=0`` the line is the one through the axis points. (The axis points alone
             are off by up to 11 deg and 6 cm for the simulator's 25 deg beams.)
         no_echo: a reading of sonar 11 or 13 at or beyond this (m) gives no line.

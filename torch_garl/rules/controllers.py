@@ -1,6 +1,6 @@
 """Hand-written controllers that map sonar to an angular velocity: the scripted right-wall follower
 used for data collection and demos (``WallFollower``), and the follower of the nearest echo on the
-right (``NearestWallFollower``) that proves worlds feasible (protocol §1, ``torch_garl.feasibility``).
+right (``NearestWallFollower``) that proves worlds feasible (protocol §1, ``torch_garl.worlds.feasibility``).
 (The fuzzy controller of the support module is in ``advice``.)
 """
 
@@ -11,7 +11,7 @@ import math
 import torch
 from torch import nn
 
-from .sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS, SONARS
+from ..sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS, SONARS
 
 __all__ = ["WallFollower", "NearestWallFollower", "nearest_action", "sonar_hit_points", "nearest_echo"]
 

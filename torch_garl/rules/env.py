@@ -11,11 +11,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .config import EnvConfig
-from .errors import ConfigError, PoseError
-from .sim.simulator import SimConfig, Simulator
-from .sim.sonar import SonarModel
-from .sim.world import WORLD_GAP
+from ..config import EnvConfig
+from ..errors import ConfigError, PoseError
+from ..sim.simulator import SimConfig, Simulator
+from ..sim.sonar import SonarModel
+from ..sim.world import WORLD_GAP
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
 __all__ = ["Nomad200Env", "env_config", "AdviceBlock", "OBSERVATION_KEYS"]
@@ -91,7 +91,7 @@ class Nomad200Env(EnvBase):
     | ``reset(snapshot=S)`` | the state taken by :meth:`snapshot` (one row fills all) |
 
     After a restart the robot's path is the path that led to the restart pose, so failing again soon
-    after goes back further (see :mod:`torch_garl.task`). A ``_reset`` mask in the tensordict picks
+    after goes back further (see :mod:`torch_garl.rules.task`). A ``_reset`` mask in the tensordict picks
     which robots are reset.
 
     ## Episode End
@@ -404,7 +404,7 @@ class Nomad200Env(EnvBase):
 
 def env_config(world: str | None = None, profile: str | None = None, config: EnvConfig | None = None,
                **overrides) -> EnvConfig:
-    """The :class:`EnvConfig` that :func:`~torch_garl.build.make_env` builds its env from.
+    """The :class:`EnvConfig` that :func:`~torch_garl.perception.build.make_env` builds its env from.
 
     Without a ``config``: :class:`EnvConfig`'s defaults (world ``"training"``, profile
     :data:`~torch_garl.sim.nomad.DEFAULT_PROFILE`). With one, its world and profile are kept unless

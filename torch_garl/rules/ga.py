@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from .config import GAConfig
+from ..config import GAConfig
 
 __all__ = [
     "GAConfig",

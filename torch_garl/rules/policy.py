@@ -7,8 +7,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from ..errors import ConfigError
 from .controllers import nearest_action
-from .errors import ConfigError
 
 __all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "GreedyPolicy", "BoltzmannPolicy", "PopulationPolicy",
            "boltzmann_probabilities"]

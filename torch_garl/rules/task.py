@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import EnvConfig
+from ..config import EnvConfig
 
 __all__ = ["TaskConfig", "RIGHT_SONARS", "FRONT_SONARS", "wall_distances", "reinforcement", "FailureMonitor"]
 

@@ -136,7 +136,7 @@ class TTDLoss(LossModule):
     a batch reproduces, so ``loss_ttd`` is a figure to log, not a tensor to back-propagate.
 
     **Soft states** (ours, off by default): with ``neighbours`` [S, S] (weights h(s, v) in [0, 1], e.g.
-    the Kohonen neighbourhood of the state map, :func:`~torch_garl.som.state_neighbourhood`), each
+    the Kohonen neighbourhood of the state map, :func:`~torch_garl.perception.som.state_neighbourhood`), each
     update of Q(s, a) towards its return z also moves Q(v, a) of every neighbour v of s towards the same
     z, by β h(s, v) (z − Q(v, a)): a solution found in one state reaches the states noise sends the robot
     through at the same place. Q is read at the winner alone, as without them. Without ``neighbours``

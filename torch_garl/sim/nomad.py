@@ -53,4 +53,4 @@ SONAR_PROFILES = ("ideal", "noisy")
 """``ideal``: exact ranges; ``noisy``: specular loss, Gaussian noise, 1-inch steps, outliers."""
 
 DEFAULT_PROFILE = "noisy"
-"""The sonar profile of every default: the configs, :func:`~torch_garl.build.make_env`, the commands."""
+"""The sonar profile of every default: the configs, :func:`~torch_garl.perception.build.make_env`, the commands."""

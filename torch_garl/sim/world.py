@@ -21,7 +21,7 @@ wall by more than the robot's radius, outside every solid wall, and have a wall 
 A **world set** (``load_world`` of a list of worlds, or of a folder of world files) is one
 :class:`World` whose rooms stand side by side along x, ``WORLD_GAP`` m apart: beyond the sonar's
 reach, so a robot in one room never senses another. Its ``parts`` name the rooms; a reset draws a
-room first, then one of that room's start poses (:class:`~torch_garl.env.Nomad200Env`).
+room first, then one of that room's start poses (:class:`~torch_garl.rules.env.Nomad200Env`).
 """
 
 from __future__ import annotations

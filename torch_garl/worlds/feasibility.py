@@ -7,8 +7,8 @@ place, and the verdict. The controllers (``CONTROLLERS``):
 
 | name | controller |
 |---|---|
-| ``nearest`` | :class:`~torch_garl.controllers.NearestWallFollower`: the proof's controller (default) |
-| ``wall`` | :class:`~torch_garl.controllers.WallFollower`: the scripted follower that collects the SOM data |
+| ``nearest`` | :class:`~torch_garl.rules.controllers.NearestWallFollower`: the proof's controller (default) |
+| ``wall`` | :class:`~torch_garl.rules.controllers.WallFollower`: the scripted follower that collects the SOM data |
 | ``fuzzy`` | the support module's fuzzy controller alone, alpha · theta_fuzzy (``configs/fuzzy.yaml``) |
 """
 
@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .advice import load_fuzzy_config, make_advice
-from .controllers import NearestWallFollower, WallFollower
-from .build import make_env
-from .errors import ConfigError
-from .policy import ConstantPolicy, ControllerPolicy
-from .sim.world import World, load_world
+from ..errors import ConfigError
+from ..perception.build import make_env
+from ..rules.advice import load_fuzzy_config, make_advice
+from ..rules.controllers import NearestWallFollower, WallFollower
+from ..rules.policy import ConstantPolicy, ControllerPolicy
+from ..sim.world import World, load_world
 
 __all__ = ["CONTROLLERS", "PROOF_MINUTES", "Proof", "make_controller_env", "prove_world"]
 

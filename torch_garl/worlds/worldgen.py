@@ -6,7 +6,7 @@ notch (a block standing into the room: two convex and two concave corners), a cu
 polyline arc, bulging out or in), and pillars (square or round, solid) standing off a wall. Each
 room is checked by the world loader (:func:`~torch_garl.sim.world.parse_world`), by a clearance rule
 (walls that are not neighbours along the boundary stay ``CLEARANCE`` m apart, so the robot can pass
-between them) and by the proof of :mod:`torch_garl.feasibility`; a room that fails any of them is
+between them) and by the proof of :mod:`torch_garl.worlds.feasibility`; a room that fails any of them is
 drawn again (the next attempt of the same room).
 
 Stable seeds: room ``i`` of seed ``N``, attempt ``a``, draws from ``numpy.random.default_rng([N, i, a])``
@@ -25,11 +25,11 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import TorchGarlError, WorldError
+from ..errors import TorchGarlError, WorldError
+from ..reports.render import render_png
+from ..sim.world import World, parse_world, point_segment_distance
+from ..yamlio import read_yaml
 from .feasibility import prove_world
-from .render import render_png
-from .sim.world import World, parse_world, point_segment_distance
-from .yamlio import read_yaml
 
 __all__ = ["FEATURES", "CLEARANCE", "Room", "draw_room", "chamfer", "room_yaml", "generate_room", "generate_suite"]
 
@@ -348,7 +348,7 @@ def generate_suite(seed: int, out: str | Path, count: int, render: bool = False,
                    progress: Callable[[dict], None] | None = None, profile: str = "ideal",
                    chamfer_m: float = 0.0, proof_seeds: int = 1) -> list[dict]:
     """Write ``count`` rooms of ``seed`` to ``out``/room-NNN.yaml (and .png with ``render``), each proved
-    feasible for ``minutes`` per start pose (:func:`torch_garl.feasibility.prove_world`, with ``profile``
+    feasible for ``minutes`` per start pose (:func:`torch_garl.worlds.feasibility.prove_world`, with ``profile``
     sonar: ideal by default; ``"noisy"`` keeps only rooms the proof's controller drives without a failure
     through the noisy sonar too, with seeds 0 .. ``proof_seeds`` - 1 of its noise: one seed by default,
     and a room one noise draw lets through may still trap the controller under another, so a suite
