@@ -19,8 +19,8 @@ import torch
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
-from torch_garl.reports.capacity import capacity, controller_readings  # noqa: E402
 from torch_garl.perception.som import load_som  # noqa: E402
+from torch_garl.reports.capacity import capacity, controller_readings  # noqa: E402
 
 
 def main(argv=None) -> int:

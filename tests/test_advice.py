@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from torch_garl import make_env
-from torch_garl.rules.advice import (INPUTS, AdviceBlock, FuzzyController, estimate_inputs, load_fuzzy_config,
-                               make_advice, trapezoid, triangle, wall_estimate)
-from torch_garl.rules.controllers import sonar_hit_points
 from torch_garl.errors import ConfigError
+from torch_garl.rules.advice import (INPUTS, AdviceBlock, FuzzyController, estimate_inputs, load_fuzzy_config,
+                                     make_advice, trapezoid, triangle, wall_estimate)
+from torch_garl.rules.controllers import sonar_hit_points
 from torch_garl.rules.policy import ConstantPolicy
 from torch_garl.sim import Simulator
 from torch_garl.sim.world import Wall, World
@@ -334,10 +334,10 @@ def turn_left():
 
 def test_a_block_you_write_enters_a_run_by_import_path_and_its_export(tmp_path, monkeypatch):
     from torch_garl.config import RunConfig, load_config
-    from torch_garl.reports.evaluate import evaluate_run
     from torch_garl.files.export import export_run, load_policy
-    from torch_garl.perception.build import make_advice_blocks
     from torch_garl.learners.train import train
+    from torch_garl.perception.build import make_advice_blocks
+    from torch_garl.reports.evaluate import evaluate_run
 
     (tmp_path / "my_blocks.py").write_text(BLOCK_MODULE)
     monkeypatch.syspath_prepend(str(tmp_path))

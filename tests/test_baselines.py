@@ -7,9 +7,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torch_garl.learners.dqn import DQNLearner, load_dqn_policy
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.files.runs import RunDir
+from torch_garl.learners.dqn import DQNLearner, load_dqn_policy
 from torch_garl.learners.train import resume, train
 
 pytestmark = pytest.mark.slow  # the DQN baseline learns (tens of seconds): in the slow command

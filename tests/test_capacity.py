@@ -6,11 +6,11 @@ import pytest
 import torch
 from torch import nn
 
-from torch_garl.reports.capacity import capacity, clone_controller
 from torch_garl.cli import main
+from torch_garl.perception.som import load_som
+from torch_garl.reports.capacity import capacity, clone_controller
 from torch_garl.rules.controllers import NearestWallFollower, nearest_action
 from torch_garl.sim.nomad import DRIVE_LIMIT
-from torch_garl.perception.som import load_som
 
 
 class ControllerActionMapper(nn.Module):

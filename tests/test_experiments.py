@@ -86,7 +86,7 @@ def test_compare_refuses_runs_made_with_other_settings(tmp_path):
 def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
     """`torch-garl experiment paper --quick` end to end through the CLI, with tiny budgets (the real
     --quick run is test_quick_paper_experiment): seed counts, --out, --backend / --address, reuse."""
-    from torch_garl import experiments, paper
+    from torch_garl.experiments import compare as compare_module, paper
     from torch_garl.cli import main
     from torch_garl.experiments.compare import run_one
     from torch_garl.files.runs import RunDir
@@ -117,7 +117,7 @@ def test_cli_experiment_paper_quick_wiring(tmp_path, monkeypatch, capsys):
             progress(r)
         return results
 
-    monkeypatch.setattr(experiments, "run_jobs_ray", fake_ray)
+    monkeypatch.setattr(compare_module, "run_jobs_ray", fake_ray)
     assert main([*args, "--backend", "ray", "--address", "auto"]) == 0  # every run reused
     assert calls == [("auto", True, [str(out / "runs" / n) for n in ("ttd-0", "ga_rl-0", "ga_rl-1", "dqn-0")])]
     assert "(reused)" in capsys.readouterr().out
@@ -200,7 +200,7 @@ def test_generality_experiment_runs_end_to_end_and_reuses_its_runs(tmp_path, cap
 def test_a_run_stopped_by_a_signal_stops_the_set_of_runs(monkeypatch, tmp_path, capsys):
     """Ctrl-C or SIGTERM stops the running learner (its checkpoint saved); then no further run starts, and
     the command says so with exit code 130 (running it again resumes the stopped run)."""
-    from torch_garl import experiments
+    from torch_garl.experiments import compare as compare_module
     from torch_garl.cli import main
 
     started = []
@@ -210,10 +210,10 @@ def test_a_run_stopped_by_a_signal_stops_the_set_of_runs(monkeypatch, tmp_path, 
         return {"config": config, "seed": seed, "run": out, "stopped": seed == 0, "steps": 123, "converged": False,
                 "learning_time_min": None, "minutes": 0.6, "wall_s": 1.0, "reused": False}
 
-    monkeypatch.setattr(experiments, "run_one", fake_run_one)
+    monkeypatch.setattr(compare_module, "run_one", fake_run_one)
     jobs = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(3)]
     with pytest.raises(KeyboardInterrupt, match="stopped at step 123"):
-        experiments.run_jobs(jobs, workers=1)
+        compare_module.run_jobs(jobs, workers=1)
     assert started == [0]
     started.clear()
     assert main(["compare", "--configs", "ttd", "--seeds", "3", "--out", str(tmp_path / "c"), "--workers", "1"]) == 130

@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from torch_garl import GACollector, PopulationPolicy, make_env
-from torch_garl.rules.ga_collector import generation_fitness
 from torch_garl.learners.garl import evaluate_population
+from torch_garl.rules.ga_collector import generation_fitness
 
 P, SOLVE = 4, 25
 

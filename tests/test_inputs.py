@@ -23,17 +23,17 @@ from hypothesis import strategies as st
 from torch_garl import cli
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.perception.datasets import RingSpec, load_ring, map_ring
-from torch_garl.perception.build import make_env
-from torch_garl.rules.env import Nomad200Env
 from torch_garl.errors import (CheckpointError, ConfigError, DatasetError, ExportError, PoseError, RunDirError,
                                TorchGarlError)
 from torch_garl.files.export import load_policy
-from torch_garl.rules.policy import ControllerPolicy
 from torch_garl.files.runs import RunDir, load_checkpoint
-from torch_garl.sim.world import ROBOT_RADIUS, available_worlds, load_world, point_segment_distance
-from torch_garl.perception.som import SomConfig, TwoLayerSOM, load_som
 from torch_garl.learners.train import resume, train
+from torch_garl.perception.build import make_env
+from torch_garl.perception.datasets import RingSpec, load_ring, map_ring
+from torch_garl.perception.som import SomConfig, TwoLayerSOM, load_som
+from torch_garl.rules.env import Nomad200Env
+from torch_garl.rules.policy import ControllerPolicy
+from torch_garl.sim.world import ROBOT_RADIUS, available_worlds, load_world, point_segment_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 UCI_RING = ROOT / "configs" / "rings" / "scitos-g5-uci.yaml"

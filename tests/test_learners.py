@@ -7,12 +7,12 @@ import torch
 
 from torch_garl import ConfigError, RunDirError
 from torch_garl.config import RunConfig, apply_overrides, load_config
-from torch_garl.learners import GARLLearner, TTDLearner
-from torch_garl.learners.tabular import read_visits
-from torch_garl.learners.garl import OUTCOMES, evaluate_population
-from torch_garl.rules.policy import BoltzmannPolicy
 from torch_garl.files.runs import RunDir
+from torch_garl.learners import GARLLearner, TTDLearner
+from torch_garl.learners.garl import OUTCOMES, evaluate_population
+from torch_garl.learners.tabular import read_visits
 from torch_garl.learners.train import resume, train
+from torch_garl.rules.policy import BoltzmannPolicy
 
 
 def cfg_for(name, steps, *extra):

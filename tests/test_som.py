@@ -7,8 +7,8 @@ import torch
 from torchrl.envs import check_env_specs
 
 from torch_garl import CheckpointError, make_env
-from torch_garl.perception.som import (KohonenMap, SomConfig, SonarToState, TwoLayerSOM, load_som, neighbourhood, save_som,
-                            som_step, winners)
+from torch_garl.perception.som import (KohonenMap, SomConfig, SonarToState, TwoLayerSOM, load_som, neighbourhood,
+                                       save_som, som_step, winners)
 
 
 def clustered(n=3000, centres=8, dim=3, seed=0):

@@ -17,10 +17,10 @@ import torch
 
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.rules.controllers import NearestWallFollower, nearest_echo
-from torch_garl.worlds.feasibility import prove_world
-from torch_garl.sim.world import available_worlds, load_world, world_path
 from torch_garl.learners.train import train
+from torch_garl.rules.controllers import NearestWallFollower, nearest_echo
+from torch_garl.sim.world import available_worlds, load_world, world_path
+from torch_garl.worlds.feasibility import prove_world
 from torch_garl.worlds.worldgen import CLEARANCE, FEATURES, _clearance_fault, chamfer, generate_room, generate_suite
 
 ROOT = Path(__file__).resolve().parents[1]

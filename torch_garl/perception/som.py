@@ -526,7 +526,7 @@ def load_som(source) -> TwoLayerSOM:
 def default_som_path(name: str = "default") -> Path:
     """The file of a SOM shipped with torch_garl (:data:`SHIPPED_SOMS`), trained on the training world
     (``torch-garl som build-default``)."""
-    return Path(__file__).resolve().parent / "assets" / SHIPPED_SOMS[name]
+    return Path(__file__).resolve().parents[1] / "assets" / SHIPPED_SOMS[name]  # torch_garl/assets
 
 
 # ----------------------------------------------------------------------------------------- TorchRL

@@ -199,8 +199,8 @@ _RULE_KEYS = {"if", "then"}
 
 def default_fuzzy_config_path() -> Path:
     """The shipped ``fuzzy.yaml``: ``torch_garl/configs/`` when installed, ``<repo>/configs/`` in a checkout."""
-    here = Path(__file__).resolve().parent
-    candidates = (here / "configs" / "fuzzy.yaml", here.parent / "configs" / "fuzzy.yaml")
+    package = Path(__file__).resolve().parents[1]  # torch_garl/
+    candidates = (package / "configs" / "fuzzy.yaml", package.parent / "configs" / "fuzzy.yaml")
     for path in candidates:
         if path.is_file():
             return path
