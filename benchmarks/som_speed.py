@@ -18,7 +18,7 @@ import torch
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
-from torch_garl.perception.collect import collect_sonar  # noqa: E402
+from torch_garl.perception.datasets import collect_sonar  # noqa: E402
 from torch_garl.perception.som import SomConfig, TwoLayerSOM, load_som  # noqa: E402
 
 

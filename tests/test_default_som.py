@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from torch_garl.perception.collect import collect_sonar
 from torch_garl.perception.build import build_default_som
+from torch_garl.perception.datasets import collect_sonar
 from torch_garl.perception.som import default_som_path, load_som
 
 

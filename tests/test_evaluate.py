@@ -10,15 +10,16 @@ import torch
 
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
-from torch_garl.perception.build import make_env
-from torch_garl.reports.evaluate import TEST_VERSION, ActionTablePolicy, evaluate_run, test_policy
 from torch_garl.experiments.compare import _current_test
-from torch_garl.learners.tabular import read_visits
 from torch_garl.files.runs import RunDir
-from torch_garl.reports.scoring import failure_sites, laps, longest_clean_run, room_centre, unvisited_share, wall_followed
-from torch_garl.sim.world import load_world
-from torch_garl.perception.som import load_som
+from torch_garl.learners.tabular import read_visits
 from torch_garl.learners.train import train
+from torch_garl.perception.build import make_env
+from torch_garl.perception.som import load_som
+from torch_garl.reports.evaluate import TEST_VERSION, evaluate_run, test_policy
+from torch_garl.reports.scoring import failure_sites, laps, longest_clean_run, room_centre, unvisited_share, wall_followed
+from torch_garl.rules.policy import ActionTablePolicy
+from torch_garl.sim.world import load_world
 
 test_policy.__test__ = False  # a library function named test_*, not a pytest test
 

@@ -32,14 +32,14 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from torch_garl.rules.advice import load_fuzzy_config, make_advice
 from torch_garl.config import RunConfig, apply_overrides, load_config, to_dict
-from torch_garl.perception.datasets import load_ring, load_sonar_dataset
 from torch_garl.errors import CheckpointError, ConfigError, DatasetError, ExportError, TorchGarlError, WorldError
 from torch_garl.files.export import load_policy, read_policy_file, save_policy
 from torch_garl.files.runs import RunDir, load_checkpoint
-from torch_garl.sim.world import load_world
+from torch_garl.perception.datasets import load_ring, load_sonar_dataset
 from torch_garl.perception.som import SomConfig, load_som, save_som
+from torch_garl.rules.advice import load_fuzzy_config, make_advice
+from torch_garl.sim.world import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -1219,7 +1219,7 @@ def _npz_bytes(obj) -> bytes:
 
 @lru_cache(maxsize=1)
 def _axes():
-    from torch_garl.reports.plots import pyplot
+    from torch_garl.reports.render import pyplot
 
     return pyplot().subplots()[1]
 
@@ -1227,9 +1227,9 @@ def _axes():
 def _load_and_draw(path: Path):
     """What `torch-garl render` does with a trajectory file: load it, split a batch into one path per
     robot (as --run does), draw each with sonar rays; the world is the metadata's."""
+    from torch_garl.files.trajectory import load_trajectory
     from torch_garl.reports.render import draw_trajectory
     from torch_garl.sim.simulator import SimConfig
-    from torch_garl.files.trajectory import load_trajectory
 
     traj, meta = load_trajectory(path)
     assert isinstance(meta, dict) and isinstance(meta.get("world", ""), str)

@@ -9,8 +9,8 @@ import torch
 from torch_garl.config import RunConfig, load_config
 from torch_garl.files.export import ExportedMapperPolicy, load_policy
 from torch_garl.files.runs import RunDir
-from torch_garl.perception.som import SomConfig, TwoLayerSOM, save_som, state_neighbourhood
 from torch_garl.learners.train import train
+from torch_garl.perception.som import SomConfig, TwoLayerSOM, save_som, state_neighbourhood
 
 FEATURES = ["right_distance", "right_direction", "front_distance"]
 
@@ -40,7 +40,7 @@ def test_soft_states_are_off_by_default_and_change_the_run_when_on(tmp_path, nam
 
 
 def test_a_run_over_a_general_mapper_saves_a_policy_that_drives_as_its_table(tmp_path):
-    from torch_garl.perception.collect import collect_sonar
+    from torch_garl.perception.datasets import collect_sonar
 
     sonar, _ = collect_sonar("training", 2000, robots=8, seed=1)
     som = TwoLayerSOM(SomConfig(epochs=2, layers=1, features=FEATURES, front_sonars=[], right_sonars=[]))

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from torch_garl import render
+from torch_garl.reports import render
 from torch_garl.cli import main
 from torch_garl.sim.sonar import SonarModel
 from torch_garl.sim.world import Wall, World
@@ -36,7 +36,7 @@ def test_a_ray_is_drawn_to_its_reading_but_never_past_the_wall_on_its_axis():
 
 def _figure(monkeypatch):
     figures = []
-    monkeypatch.setattr("torch_garl.reports.plots.save_figure", lambda fig, out: figures.append(fig) or out)
+    monkeypatch.setattr("torch_garl.reports.render.save_figure", lambda fig, out: figures.append(fig) or out)
     return figures
 
 

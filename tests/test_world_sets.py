@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from torch_garl import ConfigError, WorldError
-from torch_garl.perception.build import make_env
-from torch_garl.perception.collect import collect_sonar
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.learners import GARLLearner, TTDLearner
-from torch_garl.sim.world import WORLD_GAP, load_world, world_label, world_path
 from torch_garl.learners.train import resume, train
+from torch_garl.perception.build import make_env
+from torch_garl.perception.datasets import collect_sonar
+from torch_garl.sim.world import WORLD_GAP, load_world, world_label, world_path
 
 SET = ["training", "corridor", "testing"]
 

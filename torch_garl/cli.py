@@ -189,8 +189,7 @@ def _progress(total: int, desc: str, unit: str = "it"):
 
 def cmd_collect_sonar(args) -> int:
     from .config import check_seed
-    from .perception.collect import collect_sonar
-    from .perception.datasets import check_dataset_path, save_sonar_dataset
+    from .perception.datasets import check_dataset_path, collect_sonar, save_sonar_dataset
     from .sim.world import world_label
 
     check_seed(args.seed, "--seed")
@@ -268,7 +267,7 @@ def cmd_som_eval(args) -> int:
 
 def cmd_som_plot(args) -> int:
     from .perception.som import load_som
-    from .reports.plots import plot_som
+    from .reports.render import plot_som
 
     som = load_som(args.som)
     sonar = _load_data(args).sonar if args.data else None

@@ -45,7 +45,7 @@ from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.train import resume, train
 from ..reports.evaluate import TEST_VERSION, evaluate_run
-from ..reports.plots import pyplot, save_figure
+from ..reports.render import pyplot, save_figure
 from ..yamlio import short_repr
 
 __all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs",

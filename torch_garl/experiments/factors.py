@@ -25,7 +25,7 @@ from ..errors import ConfigError
 from ..files.runs import RunDir
 from ..learners.garl import OUTCOMES, PROBLEMS_FILE
 from ..perception.build import build_default_som
-from ..reports.plots import pyplot, save_figure
+from ..reports.render import pyplot, save_figure
 from ..sim.world import load_world
 from .compare import check_jobs, run_jobs
 

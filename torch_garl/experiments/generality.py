@@ -41,7 +41,7 @@ import torch
 from ..config import load_config, mapper_config_path
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
-from ..perception.collect import collect_sonar
+from ..perception.datasets import collect_sonar
 from ..perception.som import SomConfig, TwoLayerSOM, save_som
 from ..reports.evaluate import TEST_VERSION, evaluate_worlds
 from ..sim.nomad import DEFAULT_PROFILE

@@ -25,7 +25,7 @@ import torch
 from ..config import load_config, mapper_config_path
 from ..errors import ConfigError
 from ..files.runs import atomic_write_text
-from ..perception.collect import collect_sonar
+from ..perception.datasets import collect_sonar
 from ..perception.som import SomConfig, TwoLayerSOM, load_som, save_som
 from ..reports.capacity import capacity, controller_readings
 from ..sim.nomad import DEFAULT_PROFILE

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..files.runs import RunDir
 from ..reports.evaluate import render_run
-from ..reports.plots import pyplot, save_figure
+from ..reports.render import pyplot, save_figure
 from .compare import box_plot, compare, stats_table
 
 __all__ = ["PAPER", "DEFAULT_SEEDS", "run_paper"]

@@ -16,15 +16,15 @@ from torchrl.envs import TransformedEnv
 
 from ..config import EnvConfig, RunConfig
 from ..rules.advice import load_advice_block, load_fuzzy_config, make_advice
-from ..rules.env import AdviceBlock, Nomad200Env, env_config
-from .collect import collect_sonar
+from ..rules.env import AdviceFn, Nomad200Env, env_config
+from .datasets import collect_sonar
 from .som import SomConfig, SonarToState, TwoLayerSOM, load_som, save_som
 
 __all__ = ["make_env", "make_learner_env", "make_advice_blocks", "build_default_som"]
 
 
 def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: str | None = None, seed: int = 0,
-             som="default", advice: Sequence[AdviceBlock] = (), config: EnvConfig | None = None, **overrides):
+             som="default", advice: Sequence[AdviceFn] = (), config: EnvConfig | None = None, **overrides):
     """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
 
     ``world`` (a world name or a path) defaults to ``"training"`` and ``profile`` (``"ideal"`` or
@@ -62,7 +62,7 @@ def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offs
 def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,
                       config: SomConfig | None = None) -> TwoLayerSOM:
     """Collect ``steps`` readings in the training world (the scripted wall follower with bursts of
-    random actions, noisy profile; :func:`~torch_garl.perception.collect.collect_sonar` defaults) and train a SOM
+    random actions, noisy profile; :func:`~torch_garl.perception.datasets.collect_sonar` defaults) and train a SOM
     of ``config`` (default: the paper's two layers, the shipped ``default``; ``configs/mappers/general.yaml``
     gives the shipped ``general``) on them, its seed ``seed``; deterministic in ``seed``."""
     sonar, _ = collect_sonar("training", steps, robots=16, profile="noisy", seed=seed)

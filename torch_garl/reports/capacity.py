@@ -38,11 +38,11 @@ from ..files.runs import atomic_write_text
 from ..perception.som import SonarToState
 from ..rules.controllers import NearestWallFollower, nearest_action
 from ..rules.env import Nomad200Env, env_config
-from ..rules.policy import ControllerPolicy
+from ..rules.policy import ActionTablePolicy, ControllerPolicy
 from ..sim.nomad import DEFAULT_PROFILE
 from ..sim.world import load_world, world_files, world_label
 from . import scoring
-from .evaluate import ActionTablePolicy, test_policy
+from .evaluate import test_policy
 
 __all__ = ["Clone", "controller_readings", "clone_readings", "clone_controller", "capacity", "capacity_table", "expand_worlds", "LABEL_KEY"]
 
@@ -102,7 +102,7 @@ def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps
                         seed: int = 0, progress: Callable[[str], None] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(sonar [N, 16] m, label [N]): ``steps`` readings in each world of ``data_worlds`` (``robots``
     robots side by side per world, driven by the proof's controller with bursts of random actions:
-    ``perturb``, ``burst`` as :func:`~torch_garl.perception.collect.collect_sonar`), each labelled with the action
+    ``perturb``, ``burst`` as :func:`~torch_garl.perception.datasets.collect_sonar`), each labelled with the action
     the controller chose on it (during a burst too)."""
     sonars, labels = [], []
     for i, world in enumerate(data_worlds):

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 
 from ..config import RunConfig
 from ..errors import ConfigError, RunDirError
@@ -23,29 +21,14 @@ from ..learners.tabular import read_visits
 from ..perception.build import make_advice_blocks, make_env, make_learner_env
 from ..perception.som import load_som
 from ..rules.advice import load_fuzzy_config, make_advice
-from ..rules.policy import ConstantPolicy
+from ..rules.policy import ActionTablePolicy, ConstantPolicy
 from ..sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
 from ..sim.simulator import SimConfig
 from ..sim.world import World, load_world, world_files, world_label
-from . import plots, render, scoring
+from . import render, scoring
 
-__all__ = ["ActionTablePolicy", "test_policy", "evaluate_run", "evaluate_worlds", "evaluate_fuzzy", "render_run",
+__all__ = ["test_policy", "evaluate_run", "evaluate_worlds", "evaluate_fuzzy", "render_run",
            "verdict", "world_files", "TEST_VERSION"]
-
-
-class ActionTablePolicy(TensorDictModuleBase):
-    """A fixed policy: action = table[state] (e.g. the greedy table of a finished run)."""
-
-    in_keys = ["state"]
-    out_keys = ["action"]
-
-    def __init__(self, table: torch.Tensor):
-        super().__init__()
-        self.register_buffer("table", torch.as_tensor(table, dtype=torch.long))
-
-    def forward(self, td: TensorDictBase) -> TensorDictBase:
-        td.set("action", self.table[td.get("state")])
-        return td
 
 
 TEST_VERSION = 2
@@ -345,8 +328,8 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
     stem = f"eval_worlds_{Path(worlds).resolve().name}"
     paths = {"table": rd.path / f"{stem}.md", "figure": rd.path / f"{stem}.png", "json": rd.path / f"{stem}.json"}
     atomic_write_text(paths["table"], worlds_table(report))
-    _draw_worlds(paths["figure"], panels, f"run {rd.path.name} ({cfg.learner}, seed {cfg.seed}): greedy policy, "
-                 f"{minutes:g} min per start pose, {cfg.env.profile} sonar")
+    render.render_worlds_png(paths["figure"], panels, f"run {rd.path.name} ({cfg.learner}, seed {cfg.seed}): greedy "
+                             f"policy, {minutes:g} min per start pose, {cfg.env.profile} sonar")
     atomic_write_text(paths["json"], json.dumps(report, indent=2))
     return report, paths
 
@@ -372,29 +355,6 @@ def worlds_table(report: dict) -> str:
     lines += ["", f"{o['worlds_without_failure']} of {o['worlds']} worlds without a failure; "
               f"{o['failures_per_10min']:.1f} failures per 10 min over all {o['start_poses']} start poses."]
     return "\n".join(lines) + "\n"
-
-
-def _draw_worlds(out: Path, panels: list, title: str) -> Path:
-    """One small panel per world: its walls, start poses and test trajectories."""
-    plt = plots.pyplot()
-    cols = min(4, len(panels))
-    rows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows + 0.4), squeeze=False)
-    for ax, (world, trajectories, row) in zip(axes.flat, panels):
-        render.draw_world(ax, world)
-        for traj in trajectories:
-            render.draw_trajectory(ax, traj)
-        xmin, ymin, xmax, ymax = world.bounds
-        ax.set_xlim(xmin - 0.3, xmax + 0.3)
-        ax.set_ylim(ymin - 0.3, ymax + 0.3)
-        ax.set_title(f"{world.name}: {row['failures_per_10min']:.1f} failures / 10 min", fontsize=9)
-        ax.tick_params(labelsize=7)
-        ax.set_xlabel("")
-        ax.set_ylabel("")
-    for ax in list(axes.flat)[len(panels):]:
-        ax.axis("off")
-    fig.suptitle(title, fontsize=10)
-    return plots.save_figure(fig, out)
 
 
 def verdict(metrics: dict) -> str:

@@ -1,4 +1,5 @@
-"""Pictures of worlds and trajectories (matplotlib, imported lazily)."""
+"""Every figure of the package: worlds and trajectories, a test over a folder of worlds, and the SOM's
+U-matrices and hit maps (matplotlib, imported lazily: pyplot on the Agg backend, on first use)."""
 
 from __future__ import annotations
 
@@ -6,12 +7,33 @@ import math
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from ..sim.sonar import RayCaster, SonarModel
 from ..sim.world import ROBOT_RADIUS, World
-from . import plots
 
-__all__ = ["draw_world", "draw_trajectory", "render_png", "sonar_echo_distances"]
+__all__ = ["pyplot", "save_figure", "draw_world", "draw_trajectory", "render_png", "render_worlds_png",
+           "sonar_echo_distances", "plot_som"]
+
+
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (imported on first use)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Lay out, write (creating the folder) and close a figure."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return path
 
 
 def draw_world(ax, world: World, start_poses: bool = True) -> None:
@@ -106,7 +128,7 @@ def _legend(ax, trajectories, sonar) -> None:
 def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.ndarray]] = (),
                title: str | None = None, sonar: SonarModel | None = None) -> Path:
     """Draw ``world`` and ``trajectories`` into a PNG file, with a legend."""
-    plt = plots.pyplot()
+    plt = pyplot()
     xmin, ymin, xmax, ymax = world.bounds
     fig, ax = plt.subplots(figsize=(3.0 + 0.9 * (xmax - xmin), 0.9 * (ymax - ymin) + 1.0))
     draw_world(ax, world)
@@ -116,4 +138,54 @@ def render_png(out: str | Path, world: World, trajectories: list[dict[str, np.nd
     ax.set_ylim(ymin - 0.5, ymax + 0.5)
     _legend(ax, list(trajectories), sonar)
     ax.set_title(title or world.name)
-    return plots.save_figure(fig, out)
+    return save_figure(fig, out)
+
+
+def render_worlds_png(out: str | Path, panels: list, title: str) -> Path:
+    """One small panel per world into the PNG ``out``: its walls, start poses and trajectories;
+    ``panels`` are (world, [trajectory], row) with ``row["failures_per_10min"]`` for the panel's title
+    (the figure of :func:`torch_garl.reports.evaluate.evaluate_worlds`)."""
+    plt = pyplot()
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows + 0.4), squeeze=False)
+    for ax, (world, trajectories, row) in zip(axes.flat, panels):
+        draw_world(ax, world)
+        for traj in trajectories:
+            draw_trajectory(ax, traj)
+        xmin, ymin, xmax, ymax = world.bounds
+        ax.set_xlim(xmin - 0.3, xmax + 0.3)
+        ax.set_ylim(ymin - 0.3, ymax + 0.3)
+        ax.set_title(f"{world.name}: {row['failures_per_10min']:.1f} failures / 10 min", fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, out)
+
+
+def plot_som(som, out: str | Path, sonar: torch.Tensor | None = None) -> Path:
+    """Each layer's U-matrix (top row) and hit map (bottom row): hits on ``sonar`` [N, 16] when
+    given, else the training hits stored in the SOM."""
+    plt = pyplot()
+    layers = som.maps  # [(name, KohonenMap)], layer 1 first, the state map last
+    hits = {}
+    if sonar is not None:
+        hits = {name: units for (name, _), units in zip(layers, som.layer1(sonar))}
+        hits[layers[-1][0]] = som(sonar)
+    fig, axes = plt.subplots(2, len(layers), figsize=(4.4 * len(layers), 7.5), squeeze=False)
+    for col, (name, m) in enumerate(layers):
+        im = axes[0, col].imshow(m.u_matrix().numpy(), cmap="viridis")
+        axes[0, col].set_title(f"{name}: U-matrix ({m.rows}x{m.cols})")
+        fig.colorbar(im, ax=axes[0, col], shrink=0.8)
+        h = torch.bincount(hits[name], minlength=m.units) if name in hits else m.hits
+        im = axes[1, col].imshow(h.reshape(m.rows, m.cols).float().numpy(), cmap="magma")
+        dead = int((h == 0).sum())
+        axes[1, col].set_title(f"{name}: hits ({dead} dead units)")
+        fig.colorbar(im, ax=axes[1, col], shrink=0.8)
+    for ax in axes.flat:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    return save_figure(fig, out, dpi=100)

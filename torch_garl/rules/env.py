@@ -18,10 +18,11 @@ from ..sim.sonar import SonarModel
 from ..sim.world import WORLD_GAP
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
-__all__ = ["Nomad200Env", "env_config", "AdviceBlock", "OBSERVATION_KEYS"]
+__all__ = ["Nomad200Env", "env_config", "AdviceFn", "OBSERVATION_KEYS"]
 
-AdviceBlock = Callable[[torch.Tensor], torch.Tensor]
-"""An advice block maps sonar [B, 16] (metres, float32) to an angular velocity [B] in rad/s."""
+AdviceFn = Callable[[torch.Tensor], torch.Tensor]
+"""What the env takes as advice: any callable from sonar [B, 16] (metres, float32) to an angular velocity
+[B] in rad/s (:class:`torch_garl.rules.advice.AdviceBlock`, the support module's block, is one)."""
 
 OBSERVATION_KEYS = ("sonar", "pose", "d_right", "d_front", "bumper", "failure", "restart_pose", "omega")
 
@@ -109,7 +110,7 @@ class Nomad200Env(EnvBase):
     """
 
     def __init__(self, config: EnvConfig | None = None, batch_size: Sequence[int] | torch.Size = (),
-                 seed: int = 0, advice: Sequence[AdviceBlock] = ()):
+                 seed: int = 0, advice: Sequence[AdviceFn] = ()):
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:
             raise ConfigError(f"batch_size: expected () or (B,), found {tuple(batch_size)}")
@@ -181,7 +182,7 @@ class Nomad200Env(EnvBase):
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32)
         self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=B)
 
-    def add_advice(self, block: AdviceBlock) -> int:
+    def add_advice(self, block: AdviceFn) -> int:
         """Append an advice block to A*; returns its action index. Rebuilds the specs."""
         self.advice.append(block)
         self._make_specs()

@@ -10,8 +10,8 @@ from torch import nn
 from ..errors import ConfigError
 from .controllers import nearest_action
 
-__all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "GreedyPolicy", "BoltzmannPolicy", "PopulationPolicy",
-           "boltzmann_probabilities"]
+__all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "ActionTablePolicy", "GreedyPolicy", "BoltzmannPolicy",
+           "PopulationPolicy", "boltzmann_probabilities"]
 
 
 class RandomPolicy(TensorDictModuleBase):
@@ -90,6 +90,21 @@ class ControllerPolicy(TensorDictModuleBase):
             action = torch.where(self._left > 0, self._random, action)
             self._left = (self._left - 1).clamp(min=0)
         td.set("action", action)
+        return td
+
+
+class ActionTablePolicy(TensorDictModuleBase):
+    """A fixed policy: action = table[state] (e.g. the greedy table of a finished run)."""
+
+    in_keys = ["state"]
+    out_keys = ["action"]
+
+    def __init__(self, table: torch.Tensor):
+        super().__init__()
+        self.register_buffer("table", torch.as_tensor(table, dtype=torch.long))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set("action", self.table[td.get("state")])
         return td
 
 
