@@ -18,27 +18,32 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torch_garl"
 LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch_garl
     ("foundations", ["errors", "yamlio", "version", "assets"]),
     ("simulator", ["sim.nomad", "sim.sonar", "sim.world", "sim.robot", "sim.simulator", "sim"]),
-    ("pure pieces and the schema", ["task", "ga", "ttd", "controllers", "policy", "config"]),
-    ("env", ["env", "collectors"]),
-    ("state, data, advice", ["som", "data", "advice", "collect"]),
-    ("build", ["build"]),
-    ("run files", ["runs", "trajectory", "scoring", "plots", "render", "checkpoint", "policy_file", "feasibility",
-                   "worldgen"]),
-    ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn",
-                  "learners", "baselines"]),
-    ("using runs", ["train", "export", "evaluate", "capacity"]),
-    ("experiments", ["experiments", "factors", "paper", "generality", "mappers"]),
+    ("the schema", ["config"]),
+    ("learning rules", ["rules.task", "rules.ga", "rules.ttd", "rules.controllers", "rules.policy", "rules.advice",
+                        "rules"]),
+    ("the env", ["rules.env", "rules.ga_collector"]),
+    ("perception", ["perception.som", "perception.datasets", "perception.build", "perception"]),
+    ("files", ["files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
+    ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn", "learners",
+                  "learners.train"]),
+    ("reports", ["reports.scoring", "reports.render", "reports.evaluate", "reports.capacity", "reports"]),
+    ("worlds", ["worlds.feasibility", "worlds.worldgen", "worlds"]),
+    ("experiments", ["experiments.compare", "experiments.factors", "experiments.paper", "experiments.generality",
+                     "experiments.mappers", "experiments"]),
     ("surface", ["torch_garl", "cli"]),
 ]
+
+# The package's top level holds only its foundations, the schema and its surface; every other module
+# lives in the folder (subpackage) of its layers, and a folder's layers follow one another in LAYERS.
+TOP_LEVEL = {"errors", "yamlio", "version", "assets", "config", "torch_garl", "cli"}
 
 # Imports allowed inside a function: (importing module, imported module prefix, why).
 IN_FUNCTION_ALLOWED: list[tuple[str, str, str]] = [
     ("*", "ray", "optional dependency (pip install 'torch_garl[ray]')"),
     ("*", "safetensors", "optional dependency (pip install 'torch_garl[safetensors]')"),
     ("*", "torchrl.record.loggers.tensorboard", "optional dependency (TensorBoard)"),
-    ("runs", "fcntl", "POSIX only: the run lock's flock is a no-op where it is missing"),
-    ("plots", "matplotlib", "pyplot on the Agg backend, chosen on first use, never at import"),
-    ("render", "matplotlib", "drawing classes, loaded with pyplot on first use"),
+    ("files.runs", "fcntl", "POSIX only: the run lock's flock is a no-op where it is missing"),
+    ("reports.render", "matplotlib", "pyplot on the Agg backend and its drawing classes, loaded on first use"),
     ("cli", "", "lazy loading: `torch-garl --help` imports no learner"),
 ]
 
@@ -80,7 +85,7 @@ class _Imports(ast.NodeVisitor):
             target = ".".join(base + ([node.module] if node.module else []))
         else:
             target = node.module or ""
-        for alias in node.names:  # `from torch_garl import ga` imports the module torch_garl.ga
+        for alias in node.names:  # `from .rules import ga` imports the module torch_garl.rules.ga
             sub = f"{target}.{alias.name}"
             if sub in self.known:
                 self.found.append((sub, [], node.lineno, self.depth > 0))
@@ -117,9 +122,12 @@ def find_faults(modules: dict[str, Path]) -> list[str]:
     internal = _internal(graph, modules)
     layer = _layer_of()
     faults = []
-    for m in modules:
+    for m, path in modules.items():
         if m not in layer:
             faults.append(f"{m}: in no layer of tests/test_layers.py (and docs/layers.md): place it")
+        top = m.count(".") == 1 and path.name != "__init__.py"  # torch_garl/NAME.py
+        if top and m.removeprefix("torch_garl.") not in TOP_LEVEL:
+            faults.append(f"{m}: a module at the top level of the package: put it in the folder of its layer")
     for m, imps in internal.items():
         for t, names, line, _ in imps:
             if m in layer and t in layer and layer[t] > layer[m]:
@@ -197,7 +205,68 @@ def test_every_layer_names_existing_modules():
     assert not missing, f"LAYERS names modules that do not exist: {missing}"
 
 
+def folder_faults(layers: list[tuple[str, list[str]]]) -> list[str]:
+    """Where a folder (subpackage) is not one run of consecutive layers of its own: a folder that shares
+    a layer with another folder, or whose layers have another folder's layer between them. The
+    top-level modules (:data:`TOP_LEVEL`) belong to no folder."""
+    def folder(name: str) -> str:
+        return "" if name in TOP_LEVEL else name.split(".")[0]
+
+    faults, seen, last = [], [], None
+    for title, names in layers:
+        here = sorted({folder(n) for n in names} - {""})
+        if len(here) > 1:
+            faults.append(f"layer {title!r} mixes the folders {', '.join(here)}: one folder per layer")
+        for f in here:
+            if f != last and f in seen:
+                faults.append(f"folder {f}/ comes back at layer {title!r}, after other folders: "
+                              "keep its layers together")
+            if f not in seen:
+                seen.append(f)
+            last = f
+    return faults
+
+
+def test_each_folder_is_one_run_of_layers():
+    faults = folder_faults(LAYERS)
+    assert not faults, "\n".join(faults)
+
+
+def _top_level_names(path: Path) -> set[str]:
+    """The names a module defines at its top level (classes, functions, assignments)."""
+    names = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names |= {t.id for t in targets if isinstance(t, ast.Name)}
+    return names
+
+
+def test_the_confusing_arrangements_are_gone():
+    """Issue 24, item 15: each file says what it holds."""
+    gone = ["evaluate", "collect", "collectors", "baselines", "plots", "data", "env", "policy"]
+    assert [n for n in gone if (PACKAGE / f"{n}.py").exists()] == []
+    modules = _modules()
+    assert not any(m.endswith((".collect", ".plots")) for m in modules), "fold: datasets, render"
+    assert "class ActionTablePolicy" in (PACKAGE / "rules" / "policy.py").read_text()  # a policy, with the policies
+    evaluate = (PACKAGE / "reports" / "evaluate.py").read_text()
+    assert "ActionTablePolicy(TensorDictModuleBase)" not in evaluate
+    assert "pyplot" not in evaluate and "subplots" not in evaluate  # the figures are render's
+    defined = {m: _top_level_names(path) for m, path in modules.items()}
+    assert [m for m, names in defined.items() if "AdviceBlock" in names] == ["torch_garl.rules.advice"]  # one name
+
+
 # ---------------------------------------------------------------------------- the checker can fail
+
+
+@pytest.mark.parametrize("layers, fault", [
+    ([("a", ["rules.task", "perception.som"])], "mixes the folders perception, rules"),
+    ([("a", ["rules.task"]), ("b", ["perception.som"]), ("c", ["rules.env"])], "folder rules/ comes back"),
+])
+def test_the_folder_check_finds_each_kind_of_fault(layers, fault):
+    assert any(fault in f for f in folder_faults(layers)), folder_faults(layers)
 
 
 def _package(tmp_path: Path, files: dict[str, str]) -> dict[str, Path]:
@@ -217,13 +286,19 @@ def fake(tmp_path):
 
 
 @pytest.mark.parametrize("files, fault", [
-    ({"errors.py": "", "env.py": "from .learners import base\n", "learners/__init__.py": "",
-      "learners/base.py": ""}, "imports torch_garl.learners.base, a higher layer"),
-    ({"env.py": "from .som import x\n", "som.py": "from .collect import y\n",
-      "collect.py": "def f():\n    from .env import z\n"}, "import cycle: torch_garl.collect -> torch_garl.env"),
-    ({"som.py": "def f():\n    import numpy\n"}, "imports numpy inside a function"),
-    ({"ttd.py": "", "policy.py": "from .ttd import _private\n"}, "imports private name(s) _private"),
+    ({"errors.py": "", "rules/__init__.py": "", "rules/env.py": "from ..learners import base\n",
+      "learners/__init__.py": "", "learners/base.py": ""}, "imports torch_garl.learners.base, a higher layer"),
+    ({"rules/__init__.py": "", "rules/env.py": "from ..perception.som import x\n", "perception/__init__.py": "",
+      "perception/som.py": "from .datasets import y\n",
+      "perception/datasets.py": "def f():\n    from ..rules.env import z\n"},
+     "import cycle: torch_garl.perception.datasets -> torch_garl.rules.env"),
+    ({"perception/__init__.py": "", "perception/som.py": "def f():\n    import numpy\n"},
+     "imports numpy inside a function"),
+    ({"rules/__init__.py": "", "rules/ttd.py": "", "rules/policy.py": "from .ttd import _private\n"},
+     "imports private name(s) _private"),
     ({"brand_new.py": ""}, "torch_garl.brand_new: in no layer"),
+    ({"brand_new.py": ""}, "torch_garl.brand_new: a module at the top level"),
+    ({"rules/__init__.py": "", "rules/brand_new.py": ""}, "torch_garl.rules.brand_new: in no layer"),
 ])
 def test_the_checker_finds_each_kind_of_fault(fake, files, fault):
     modules = fake(files)
@@ -232,9 +307,23 @@ def test_the_checker_finds_each_kind_of_fault(fake, files, fault):
 
 
 def test_the_checker_allows_what_is_documented(fake):
-    modules = fake({"runs.py": "def f():\n    from torchrl.record.loggers.tensorboard import T\n",
-                    "policy_file.py": "def g():\n    from safetensors import safe_open\n",
-                    "cli.py": "def h():\n    from .train import train\n", "train.py": "from .errors import E\n",
-                    "errors.py": "", "ttd.py": "from . import version\n", "version.py": "__version__ = '0'\n",
-                    "env.py": "from .ttd import __all__\n"})
+    modules = fake({"files/__init__.py": "",
+                    "files/runs.py": ("def f():\n    from torchrl.record.loggers.tensorboard import T\n"
+                                      "    import fcntl\n"),
+                    "files/policy_file.py": "def g():\n    from safetensors import safe_open\n",
+                    "cli.py": "def h():\n    from .learners.train import train\n", "learners/__init__.py": "",
+                    "learners/train.py": "from ..errors import E\n", "errors.py": "", "rules/__init__.py": "",
+                    "rules/ttd.py": "from .. import version\n", "version.py": "__version__ = '0'\n",
+                    "rules/env.py": "from .ttd import __all__\n",
+                    "reports/__init__.py": "", "reports/render.py": "def p():\n    import matplotlib\n"})
     assert [f for f in find_faults(modules) if "in no layer" not in f] == []
+
+
+def test_the_wheel_ships_every_folder():
+    """pyproject's ``packages`` names every subpackage of torch_garl (a folder left out would be missing
+    from an installed wheel, yet found in a source checkout)."""
+    import tomllib
+
+    listed = set(tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {".".join(p.parent.relative_to(PACKAGE.parent).parts) for p in PACKAGE.rglob("__init__.py")}
+    assert folders - listed == set(), f"pyproject.toml's packages lacks {sorted(folders - listed)}"
