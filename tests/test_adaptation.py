@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from torch_garl.config import RunConfig, load_config
-from torch_garl.runs import RunDir
-from torch_garl.train import resume, train
+from torch_garl.files.runs import RunDir
+from torch_garl.learners.train import resume, train
 
 
 def cfg_for(name, steps, *extra):
@@ -39,7 +39,7 @@ def test_a_checkpoint_from_before_chromosome_failures_were_counted_still_resumes
 
 @pytest.mark.slow
 def test_adaptation_end_to_end_on_a_tiny_case(tmp_path):
-    from torch_garl.adaptation import run_adaptation
+    from torch_garl.experiments.adaptation import run_adaptation
 
     out = tmp_path / "adapt"
     path = run_adaptation(out, seeds=1, learners=("ttd", "ga_rl"), test_rooms=1, test_seed=31, workers=1,

@@ -6,11 +6,11 @@ import pytest
 import torch
 from torch import nn
 
-from torch_garl.capacity import capacity, clone_controller
 from torch_garl.cli import main
-from torch_garl.controllers import NearestWallFollower, nearest_action
+from torch_garl.perception.som import load_som
+from torch_garl.reports.capacity import capacity, clone_controller
+from torch_garl.rules.controllers import NearestWallFollower, nearest_action
 from torch_garl.sim.nomad import DRIVE_LIMIT
-from torch_garl.som import load_som
 
 
 class ControllerActionMapper(nn.Module):
@@ -60,8 +60,8 @@ def test_clone_counts_every_reading_and_gives_unvisited_states_the_commonest_act
 
 
 def test_a_mapper_with_memory_is_cloned_on_the_turn_commanded_before_each_reading():
-    from torch_garl.capacity import clone_readings, controller_readings
-    from torch_garl.som import SomConfig, TwoLayerSOM, memory_slot
+    from torch_garl.reports.capacity import clone_readings, controller_readings
+    from torch_garl.perception.som import SomConfig, TwoLayerSOM, memory_slot
 
     sonar, label, omega = controller_readings(["corridor"], steps=320, robots=4, seed=0)
     assert sonar.shape == (320, 16) and omega.shape == (320, 1)

@@ -11,8 +11,8 @@ import torch
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
 from torch_garl.learners import learner_class
-from torch_garl.runs import RunDir
-from torch_garl.train import learned_from, source_config, train
+from torch_garl.files.runs import RunDir
+from torch_garl.learners.train import learned_from, source_config, train
 
 SHORT = {"ttd": ["convergence.max_steps=300"], "ga_rl": ["convergence.max_steps=400", "ga.population=8"],
          "dqn": ["convergence.max_steps=300", "dqn.warmup=100", "dqn.batch_size=16"]}

@@ -6,7 +6,7 @@ import torch
 from torch_garl import ConfigError
 from torch_garl.config import BoltzmannConfig, RunConfig, load_config
 from torch_garl.learners import TTDLearner
-from torch_garl.train import resume, train
+from torch_garl.learners.train import resume, train
 
 
 def cfg_for(steps, *extra):

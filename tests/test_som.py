@@ -7,8 +7,8 @@ import torch
 from torchrl.envs import check_env_specs
 
 from torch_garl import CheckpointError, make_env
-from torch_garl.som import (KohonenMap, SomConfig, SonarToState, TwoLayerSOM, load_som, neighbourhood, save_som,
-                            som_step, winners)
+from torch_garl.perception.som import (KohonenMap, SomConfig, SonarToState, TwoLayerSOM, load_som, neighbourhood,
+                                       save_som, som_step, winners)
 
 
 def clustered(n=3000, centres=8, dim=3, seed=0):
@@ -128,8 +128,8 @@ def test_sonar_to_state_on_a_bare_env():
 
 @pytest.mark.slow
 def test_default_som_sees_many_states_along_a_scripted_wall_following_run():
-    from torch_garl.controllers import WallFollower
-    from torch_garl.policy import ControllerPolicy
+    from torch_garl.rules.controllers import WallFollower
+    from torch_garl.rules.policy import ControllerPolicy
 
     env = make_env("training", profile="noisy", seed=0)
     policy = ControllerPolicy(WallFollower(), env.action_values)
@@ -174,7 +174,7 @@ def test_the_paper_config_draws_as_before_and_a_third_map_comes_after_right():
 
 
 def test_derived_features_read_the_nearest_echo_on_the_right_and_the_wall_ahead():
-    from torch_garl.som import derived_features
+    from torch_garl.perception.som import derived_features
 
     sonar = torch.full((1, 16), 6.5)
     sonar[0, 12] = 0.5  # a wall at 0.5 m straight to the right (-90 deg), nothing ahead
@@ -210,8 +210,8 @@ def test_env_with_a_general_mapper_passes_check_env_specs(option):
 
 
 def test_a_policy_over_a_general_mapper_exports_and_loads_as_the_table_drives(tmp_path):
-    from torch_garl.export import ExportedMapperPolicy, load_policy
-    from torch_garl.policy_file import save_policy
+    from torch_garl.files.export import ExportedMapperPolicy, load_policy
+    from torch_garl.files.policy_file import save_policy
 
     som = TwoLayerSOM(SomConfig(epochs=1, **MAPPER_OPTIONS["features, one layer"])).fit(fake_sonar())
     q = -torch.rand(220, 9, generator=torch.Generator().manual_seed(0))
@@ -227,7 +227,7 @@ def test_a_policy_over_a_general_mapper_exports_and_loads_as_the_table_drives(tm
 
 @pytest.mark.parametrize("memory, slots", [("turn", 3), ("action", 9)])
 def test_a_mapper_with_memory_is_a_seeded_torch_module_of_units_times_slots(memory, slots, tmp_path):
-    from torch_garl.som import memory_slot
+    from torch_garl.perception.som import memory_slot
 
     cfg = SomConfig(epochs=2, seed=4, layer2_rows=10, layer2_cols=11, memory=memory)
     som = TwoLayerSOM(cfg).fit(fake_sonar())
@@ -251,7 +251,7 @@ def test_a_mapper_with_memory_is_a_seeded_torch_module_of_units_times_slots(memo
 
 
 def test_soft_states_of_a_mapper_with_memory_stay_in_their_slot():
-    from torch_garl.som import state_neighbourhood
+    from torch_garl.perception.som import state_neighbourhood
 
     som = TwoLayerSOM(SomConfig(layer2_rows=4, layer2_cols=3, memory="turn"))
     h = state_neighbourhood(som, sigma=1.0)
@@ -260,7 +260,7 @@ def test_soft_states_of_a_mapper_with_memory_stay_in_their_slot():
 
 
 def test_env_with_a_memory_mapper_reads_the_last_turn_and_passes_check_env_specs():
-    from torch_garl.som import memory_slot
+    from torch_garl.perception.som import memory_slot
 
     som = TwoLayerSOM(SomConfig(epochs=1, memory="turn")).fit(fake_sonar())
     env = make_env("corridor", batch_size=(3,), som=som)
@@ -273,8 +273,8 @@ def test_env_with_a_memory_mapper_reads_the_last_turn_and_passes_check_env_specs
 
 
 def test_a_policy_over_a_memory_mapper_exports_and_takes_the_last_turn(tmp_path):
-    from torch_garl.export import ExportedMapperPolicy, load_policy
-    from torch_garl.policy_file import save_policy
+    from torch_garl.files.export import ExportedMapperPolicy, load_policy
+    from torch_garl.files.policy_file import save_policy
 
     som = TwoLayerSOM(SomConfig(epochs=1, memory="turn")).fit(fake_sonar())
     q = -torch.rand(660, 9, generator=torch.Generator().manual_seed(0))

@@ -1,0 +1,394 @@
+"""Experiments over seeds: ``compare`` runs learners side by side in processes and writes a table
+and a box plot; results are read back from the run directories (nothing is typed in by hand).
+
+Run ``SEED`` of config ``NAME`` lives in ``OUT/runs/NAME-SEED``. A later call with the same ``OUT``
+reuses a finished run there (and resumes a stopped one) only if its stored resolved config
+(``config.yaml``) equals the one now asked for, ignoring :data:`IGNORED_KEYS` (how often metrics and
+checkpoints are written). A run made with other settings (say by ``experiment paper --quick``, then
+``experiment paper`` with the same ``--out``) is refused with a :class:`~torch_garl.errors.RunDirError`
+naming each such run directory and the keys that differ, before anything runs: use another ``--out``,
+or delete those run directories to make them again with the new settings.
+
+Seeds beyond one machine: ``compare(..., backend="ray", address=ADDR)`` runs the same jobs as Ray
+tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existing cluster
+(``ray://host:10001`` or ``auto``) or, with no address, starting a local one. Each task runs
+:func:`run_one`, so a seed gives the same result on either backend (runs are seeded and
+single-threaded; nothing depends on the worker). Run directories are written by the workers: on a
+multi-machine cluster give ``--out`` a path on a shared file system.
+
+Workers die with their parent: a pool worker whose parent process is gone (``kill -9``, an OOM
+killer, a CI timeout, a lost terminal) gets SIGTERM (Linux: ``prctl(PR_SET_PDEATHSIG)``; elsewhere a
+thread that checks the parent every second sends it), so its run saves a checkpoint and the worker
+exits; the same command resumes the run.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import signal
+import statistics
+import sys
+import multiprocessing as mp
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from ..config import RunConfig, load_config, to_dict
+from ..errors import RunDirError, TorchGarlError
+from ..files.runs import RunDir
+from ..learners.train import resume, train
+from ..reports.evaluate import TEST_VERSION, evaluate_run
+from ..reports.render import pyplot, save_figure
+from ..yamlio import short_repr
+
+__all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs",
+           "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
+
+# Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
+# it learns or how it is tested: a run made with other values of these is still reused.
+IGNORED_KEYS = frozenset({"logging.log_every", "logging.checkpoint_every"})
+
+# Sections of the config a learner never reads (its run is the same whatever they hold): a TTD run is
+# reused after a GA default changed, a GA + RL run after a Boltzmann one.
+UNREAD_SECTIONS = {"ttd": ("ga", "dqn"), "ga_rl": ("boltzmann", "dqn"), "dqn": ("ga", "boltzmann")}
+
+
+def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
+    cfg = load_config(RunConfig, name, overrides)
+    return replace(cfg, seed=seed)
+
+
+def _flat(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_differences(stored: RunConfig, wanted: RunConfig) -> list[tuple[str, object, object]]:
+    """``(key, stored value, wanted value)`` for every dotted key whose values differ, less :data:`IGNORED_KEYS`
+    and the sections the wanted learner never reads (:data:`UNREAD_SECTIONS`)."""
+    a, b = _flat(to_dict(stored)), _flat(to_dict(wanted))
+    keys = list(dict.fromkeys([*b, *a]))
+    unread = tuple(f"{name}." for name in UNREAD_SECTIONS.get(wanted.learner, ()))
+    return [(k, a.get(k), b.get(k)) for k in keys
+            if k not in IGNORED_KEYS and not k.startswith(unread) and a.get(k) != b.get(k)]
+
+
+def _describe(path, diffs) -> str:
+    shown = "; ".join(f"{k}: {short_repr(old, 40)} there, {short_repr(new, 40)} now" for k, old, new in diffs[:6])
+    more = f"; and {len(diffs) - 6} more" if len(diffs) > 6 else ""
+    return f"{path} ({shown}{more})"
+
+
+def _mismatch_error(mismatches: list[tuple[str, list]]) -> RunDirError:
+    listed = "\n  ".join(_describe(p, d) for p, d in mismatches[:10])
+    more = f"\n  ... and {len(mismatches) - 10} more" if len(mismatches) > 10 else ""
+    n = len(mismatches)
+    return RunDirError(f"refusing to reuse {n} run{'s' if n > 1 else ''} made with other settings than asked for now "
+                       f"(the run directory, then the keys that differ):\n  {listed}{more}\n"
+                       "Use another --out, or delete these run directories to run them again with these settings.")
+
+
+def _differences_at(path, cfg: RunConfig) -> list:
+    rd = RunDir(path)
+    return config_differences(rd.read_config(), cfg) if rd.exists() else []
+
+
+def check_reusable(path, cfg: RunConfig) -> None:
+    """Raise :class:`RunDirError` if ``path`` holds a run whose resolved config differs from ``cfg``."""
+    diffs = _differences_at(path, cfg)
+    if diffs:
+        raise _mismatch_error([(str(path), diffs)])
+
+
+def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), evaluate: bool = False,
+            start_from: str | None = None) -> dict:
+    """Run one (config, seed) into ``out`` unless it has finished there already; returns its summary,
+    with ``reused`` true when the run had finished before this call. A run in ``out`` made with another
+    resolved config is refused (:class:`RunDirError`), see the module's docstring. ``start_from``: a
+    finished run whose learned state the new run starts from (``train --from``)."""
+    torch.set_num_threads(1)
+    os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+    cfg = _config(config_name, seed, list(overrides))
+    check_reusable(out, cfg)
+    rd = RunDir(out)
+    summary = rd.read_summary() if rd.exists() else None
+    reused = summary is not None and not summary.get("stopped")
+    if not reused:
+        summary = resume(out) if rd.exists() else train(cfg, out, start_from=start_from)
+    if evaluate and not _current_test(rd, cfg):
+        evaluate_run(out)
+    if evaluate:
+        summary = {**summary, "test": rd.read_eval("testing")}
+    summary = dict(summary)
+    summary["config"] = config_name
+    summary["run"] = str(out)
+    summary["reused"] = reused
+    return summary
+
+
+def _current_test(rd: RunDir, cfg) -> bool:
+    """Whether the run's testing-world results can be reused: written by this version of the test
+    (an older one did not start the robots at the start poses), with the run's own sonar profile
+    (``evaluate --profile`` may have replaced them)."""
+    if not rd.eval_file("testing").exists():
+        return False
+    try:
+        test = rd.read_eval("testing")
+    except RunDirError:
+        return False
+    return test.get("test_version") == TEST_VERSION and test.get("profile") == cfg.env.profile
+
+
+def _label(name: str) -> str:
+    return Path(name).stem
+
+
+def _seeds(seeds, config: str) -> list[int]:
+    s = seeds.get(config, 0) if isinstance(seeds, dict) else seeds
+    return list(range(s)) if isinstance(s, int) else list(s)
+
+
+def _overrides(overrides, config: str) -> list[str]:
+    return list(overrides.get(config, ())) if isinstance(overrides, dict) else list(overrides)
+
+
+def check_jobs(jobs: list[tuple]) -> None:
+    """Before anything runs: every job's config loads (a :class:`~torch_garl.errors.ConfigError`
+    otherwise), and no job's run directory holds a run made with other settings (a
+    :class:`RunDirError` naming each such directory and the keys that differ). A job is ``(config
+    name, seed, run directory, overrides)``, and may add the run it starts from (:func:`run_one`)."""
+    for c, ov in dict.fromkeys((j[0], tuple(j[3])) for j in jobs):  # fail fast on a bad config
+        _config(c, 0, list(ov))
+    # ... and on runs made with other settings (Ray workers check again where they write)
+    mismatches = [(j[2], d) for j in jobs if (d := _differences_at(j[2], _config(j[0], j[1], j[3])))]
+    if mismatches:
+        raise _mismatch_error(mismatches)
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+PARENT_POLL_S = 1.0  # where there is no parent-death signal: how often a worker checks its parent
+
+
+def _parent_death_signal(sig: int) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux ``prctl``); whether it could."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)  # the process's own symbols: libc's prctl among them
+        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int, sig: int) -> None:
+    """Send ``sig`` to this process once its parent is no longer ``parent`` (it died: the worker was
+    handed to another process)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os.kill(os.getpid(), sig)
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool worker initializer: SIGTERM this worker when its parent process ``parent`` dies.
+
+    A run that gets it stops at its next step and saves a checkpoint (:meth:`Learner.run
+    <torch_garl.learners.base.Learner.run>` handles SIGTERM as Ctrl-C), and :func:`_run_in_worker`
+    then ends the worker; an idle worker ends at once (SIGTERM's default). On Linux the kernel sends
+    the signal (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread checks the parent every
+    :data:`PARENT_POLL_S` seconds. A parent that died before this ran is caught as well."""
+    if not _parent_death_signal(signal.SIGTERM):
+        threading.Thread(target=_watch_parent, args=(parent, signal.SIGTERM), daemon=True,
+                         name="torch_garl-parent-watch").start()
+    if os.getppid() != parent:  # gone already, before the kernel was asked
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _run_in_worker(parent: int, *job) -> dict:
+    """:func:`run_one` in a pool worker; a worker whose parent has died ends once the run has stopped
+    (its checkpoint saved), instead of waiting for work that will never come."""
+    try:
+        return run_one(*job)
+    finally:
+        if os.getppid() != parent:
+            os._exit(128 + signal.SIGTERM)
+
+
+def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
+             backend: str = "process", address: str | None = None, progress=None) -> list[dict]:
+    """Run (or reuse) each job ``(config name, seed, run directory, overrides[, start from])`` with :func:`run_one`,
+    in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
+    the order they finished."""
+    if backend == "ray":
+        return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
+    results = []
+    workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
+    if workers == 1:
+        for c, s, path, ov, *start in jobs:
+            results.append(run_one(c, s, path, ov, evaluate, *start))
+            if progress:
+                progress(results[-1])
+            _stop_if_stopped(results[-1])
+        return results
+    me = os.getpid()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
+                               initargs=(me,))
+    try:
+        futures = [pool.submit(_run_in_worker, me, c, s, path, ov, evaluate, *start) for c, s, path, ov, *start in jobs]
+        for f in as_completed(futures):
+            results.append(f.result())
+            if progress:
+                progress(results[-1])
+            _stop_if_stopped(results[-1])
+    except BaseException:  # Ctrl-C, SIGTERM or a failed run: no job that has not started yet starts
+        workers_now = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in workers_now:  # a run that got the signal saves its checkpoint and ends within seconds;
+            proc.join(timeout=10)  # one the pool had queued before it (no signal) is ended here, and resumes
+            if proc.is_alive():    # from its last checkpoint when the command runs again
+                proc.terminate()
+        raise
+    pool.shutdown(wait=True)
+    return results
+
+
+def _stop_if_stopped(summary: dict) -> None:
+    """A run stopped by Ctrl-C or SIGTERM (its checkpoint saved) stops the whole set of runs; running the
+    same command again resumes it and goes on."""
+    if summary.get("stopped"):
+        raise KeyboardInterrupt(f"{summary.get('run')} stopped at step {summary.get('steps')}")
+
+
+def compare(configs: list[str], seeds, out: str | Path, workers: int | None = None, overrides=(),
+            evaluate: bool = False, backend: str = "process", address: str | None = None,
+            progress=None) -> list[dict]:
+    """Run every config for its seeds into ``out/runs/NAME-SEED`` (reusing finished runs made with
+    the same settings) and write ``results.json``, ``results.csv``, ``table.md`` and
+    ``learning_times.png`` under ``out``. Each result has ``reused``: whether its run had finished before.
+
+    ``seeds``: a count (seeds 0 .. N-1), a list, or a dict config -> count / list; ``overrides``: a
+    list of key=value for every config, or a dict config -> list. ``backend``: ``process`` (a pool
+    of processes on this machine) or ``ray`` (a Ray cluster at ``address``, or a local one).
+    A run directory holding a run made with another resolved config is a :class:`RunDirError`
+    (naming it and the differing keys), raised before anything runs.
+    """
+    out = Path(out)
+    jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))
+            for c in configs for s in _seeds(seeds, c)]
+    check_jobs(jobs)
+    results = run_jobs(jobs, evaluate=evaluate, workers=workers, backend=backend, address=address, progress=progress)
+    order = {(c, s): i for i, (c, s, _, _) in enumerate(jobs)}
+    results.sort(key=lambda r: order[(r["config"], r["seed"])])
+    write_report(results, out)
+    return results
+
+
+def load_results(out: str | Path) -> list[dict]:
+    return json.loads((Path(out) / "results.json").read_text())
+
+
+def _budget_minutes(r: dict) -> float:
+    return r["minutes"]
+
+
+def stats_table(results: list[dict]) -> list[dict]:
+    """Per config: runs, converged, mean / median / std / min / max learning time (converged runs;
+    ``mean_all`` counts a non-converged run at the minutes it used, a lower bound), wall time."""
+    rows = []
+    for cfg in dict.fromkeys(r["config"] for r in results):
+        rs = [r for r in results if r["config"] == cfg]
+        times = [r["learning_time_min"] for r in rs if r["converged"]]
+        all_times = [r["learning_time_min"] if r["converged"] else _budget_minutes(r) for r in rs]
+        walls = [r["wall_s"] for r in rs]
+        rows.append({
+            "config": _label(cfg),
+            "runs": len(rs),
+            "converged": len(times),
+            "mean": statistics.fmean(times) if times else math.nan,
+            "median": statistics.median(times) if times else math.nan,
+            "std": statistics.stdev(times) if len(times) > 1 else math.nan,
+            "min": min(times) if times else math.nan,
+            "max": max(times) if times else math.nan,
+            "mean_all": statistics.fmean(all_times) if all_times else math.nan,
+            "wall_mean_s": statistics.fmean(walls) if walls else math.nan,
+            "wall_median_s": statistics.median(walls) if walls else math.nan,
+        })
+    return rows
+
+
+def markdown_table(rows: list[dict]) -> str:
+    head = ("| learner | runs | converged | mean (min) | median | std | min | max | mean, unconverged at budget "
+            "| wall s (mean / median) |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    f = lambda x: "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"  # noqa: E731
+    body = "".join(f"| {r['config']} | {r['runs']} | {r['converged']} | {f(r['mean'])} | {f(r['median'])} | {f(r['std'])} "
+                   f"| {f(r['min'])} | {f(r['max'])} | {f(r['mean_all'])} | {f(r['wall_mean_s'])} / {f(r['wall_median_s'])} |\n"
+                   for r in rows)
+    return head + body
+
+
+def write_report(results: list[dict], out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    keys = ["config", "seed", "converged", "learning_time_min", "minutes", "steps", "wall_s", "steps_per_s", "run"]
+    lines = [",".join(keys)] + [",".join(str(r.get(k, "")) for k in keys) for r in results]
+    (out / "results.csv").write_text("\n".join(lines) + "\n")
+    rows = stats_table(results)
+    (out / "table.md").write_text(markdown_table(rows))
+    box_plot(results, out / "learning_times.png")
+
+
+def box_plot(results: list[dict], path: Path) -> Path:
+    plt = pyplot()
+    cfgs = list(dict.fromkeys(r["config"] for r in results))
+    data = [[r["learning_time_min"] for r in results if r["config"] == c and r["converged"]] for c in cfgs]
+    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(cfgs), 4.5))
+    ax.boxplot([d if d else [math.nan] for d in data], showmeans=True)
+    ax.set_xticks(range(1, len(cfgs) + 1), [_label(c) for c in cfgs])
+    for i, c in enumerate(cfgs, start=1):
+        rs = [r for r in results if r["config"] == c]
+        ax.scatter([i] * len(data[i - 1]), data[i - 1], s=12, alpha=0.6, zorder=3)
+        nc = sum(1 for r in rs if not r["converged"])
+        if nc:
+            ax.annotate(f"{nc} not converged", (i, 0), xytext=(0, 4), textcoords="offset points", ha="center", fontsize=8)
+    ax.set_ylabel("learning time (simulated minutes)")
+    ax.set_title("Learning time to convergence (converged runs)")
+    ax.set_ylim(bottom=0)
+    return save_figure(fig, path)
+
+
+def run_jobs_ray(jobs: list[tuple], evaluate: bool, address: str | None = None, progress=None) -> list[dict]:
+    """Run (config, seed, run_dir, overrides) jobs as Ray tasks (one CPU each); returns their summaries."""
+    try:
+        import ray
+    except ImportError:
+        raise TorchGarlError("--backend ray needs Ray: pip install 'torch_garl[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1)(run_one)
+        pending = {task.remote(c, s, path, list(ov), evaluate, *start): (c, s) for c, s, path, ov, *start in jobs}
+        results = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                pending.pop(ref)
+                results.append(ray.get(ref))
+                if progress:
+                    progress(results[-1])
+        return results
+    finally:
+        if started:
+            ray.shutdown()
