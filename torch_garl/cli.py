@@ -546,16 +546,15 @@ def cmd_config_show(args) -> int:
     return 0
 
 
-def _report_run(r: dict) -> None:
+def _report_run(r: dict, name: str | None = None) -> None:
     state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
     made = "reused" if r.get("reused") else f"{r['wall_s']:.0f} s wall"
-    print(f"  {r['config']} seed {r['seed']}: {state} ({made})", flush=True)
+    print(f"  {name or r['config'] + ' seed ' + str(r['seed'])}: {state} ({made})", flush=True)
 
 
 def _report_moved_run(r: dict) -> None:
-    state = f"converged in {r['learning_time_min']:.1f} min" if r["converged"] else "not converged"
-    made = "reused" if r.get("reused") else f"{r['wall_s']:.0f} s wall"
-    print(f"  {r['run']}: {state} ({made})", flush=True)
+    """A run of ``experiment adaptation``, named by its directory (its config is the source's config.yaml)."""
+    _report_run(r, r["run"])
 
 
 def cmd_compare(args) -> int:

@@ -230,12 +230,17 @@ def adaptation_table(results: list[dict], info: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _budget_time(rows: list[dict]) -> float | None:
+    """Mean robot minutes of ``rows``, a run that did not converge counting its whole budget (a lower
+    bound of its time, so that a trapped learner counts)."""
+    return _mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in rows)
+
+
 def _claim(groups: dict) -> str:
     """The paper's claim against what was measured: GA + RL moved vs TTD moved (and vs GA + RL from scratch)."""
     def time_of(key):
         rows = groups.get(key, [])
-        # not converged: the whole budget (a lower bound of its time), so that a trapped learner counts
-        return _mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in rows), rows
+        return _budget_time(rows), rows
 
     parts = []
     for mapper in dict.fromkeys(k[0] for k in groups if k[0] != RAW):
@@ -244,13 +249,13 @@ def _claim(groups: dict) -> str:
         scratch, _ = time_of((mapper, "ga_rl", "scratch"))
         if garl is None or ttd is None:
             continue
-        faster_rooms = sum(
-            1 for room in dict.fromkeys(r["room"] for r in g_rows)
-            if (_mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in g_rows if r["room"] == room) or 0)
-            * 3 <= (_mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in t_rows if r["room"] == room) or 0))
+        rooms = list(dict.fromkeys(r["room"] for r in g_rows))
+        in_room = lambda rows, room: [r for r in rows if r["room"] == room]  # noqa: E731
+        faster_rooms = sum(1 for room in rooms
+                           if 3 * (_budget_time(in_room(g_rows, room)) or 0) <= (_budget_time(in_room(t_rows, room)) or 0))
         parts.append(f"{'' if mapper == PAPER else mapper + ': '}GA + RL moved adapts in {garl:.1f} robot min against "
                      f"TTD moved {ttd:.1f} (TTD / GA + RL {ttd / garl:.2f}; a run that did not converge counts its whole "
-                     f"budget), at least 3x faster in {faster_rooms} of {len(set(r['room'] for r in g_rows))} rooms"
+                     f"budget), at least 3x faster in {faster_rooms} of {len(rooms)} rooms"
                      + (f"; GA + RL from scratch there {scratch:.1f}." if scratch is not None else "."))
     claim = ("The paper (§5.2): once Boltzmann TTD has cooled it acts almost greedily and is trapped where its "
              "policy fails; GA + RL's random chromosomes start the search again. Measured: ")
