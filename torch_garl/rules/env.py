@@ -283,7 +283,7 @@ class Nomad200Env(EnvBase):
                                 *wall_distances(self.sim.sonar))
         done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
         return TensorDict({**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()},
-                          batch_size=self.batch_size)
+                          batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, pose: torch.Tensor | None = None,
                snapshot: dict | None = None, **kwargs):
@@ -400,7 +400,8 @@ class Nomad200Env(EnvBase):
         trunc = torch.from_numpy(truncated).reshape(B)
         obs.update(reward=torch.from_numpy(r.astype(np.float32)).reshape(B), done=terminated | trunc,
                    terminated=terminated, truncated=trunc)
-        return TensorDict(obs, batch_size=self.batch_size)
+        # on the env's device: a TensorDict without one is copied by TorchRL (``.to``) when set as "next"
+        return TensorDict(obs, batch_size=self.batch_size, device=self.device)
 
 
 def env_config(world: str | None = None, profile: str | None = None, config: EnvConfig | None = None,
