@@ -1,6 +1,6 @@
 """The fast paths give exactly what the plain ones give: the GA's hand-stepped rollout against
 ``env.rollout``, the C drive callback against pymunk's ``velocity_func``, the contact counts against a
-``pre_solve`` handler."""
+``pre_solve`` handler; the env's TensorDicts on its device."""
 
 import math
 
@@ -92,3 +92,27 @@ def test_open_contact_counts_flag_the_steps_a_pre_solve_handler_sees():
         if k % 40 == 39:
             sim.place(np.arange(3), np.array([[3.6, 1.0, 0.0], [2.0, 2.0, 1.0], [0.5, 3.0, math.pi]]))
     assert touched > 20
+
+
+def test_env_builds_its_tensordicts_on_its_device_so_torchrl_does_not_copy_them():
+    """``_step`` / ``_reset`` give TensorDicts on the env's device: without one, TorchRL copied every
+    step's observation (``TensorDict.to``) when it set ``"next"`` (benchmarks/step_costs.py)."""
+    from torch_garl import make_env
+
+    env = make_env(som=None)
+    reset = env._reset()
+    assert reset.device == env.device
+    out = env._step(reset.set("action", torch.tensor(4)))
+    assert out.device == env.device
+    data = env.step(env.reset().set("action", torch.tensor(4)))
+    assert data.get("next").device == env.device
+
+
+def test_step_costs_benchmark_prints_every_layer():
+    import runpy
+    from pathlib import Path
+
+    bench = runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "step_costs.py"))
+    rows = bench["measure"](steps=20, repeats=1)
+    assert [name for name, _ in rows][0].startswith("null env") and len(rows) == 7
+    assert all(s > 0 for _, s in rows)
