@@ -78,6 +78,8 @@ class EnvConfig:
     d_right_max: float = 0.90  # r = -1 when d_right is above this (m)
     d_front_min: float = 0.30  # r = -1 when d_front is below this (m)
     failure_k: int = 3  # consecutive negative reinforcements that make a failure
+    reward_shaping: float = 0.0  # ours (issue 22): the learners' reward inside the band is -reward_shaping * |d_right - shaping_target| / (d_right_max - d_right_min) instead of 0; failures and tests keep the paper's r (0: the paper's)
+    shaping_target: float = 0.5  # m, the distance to the right wall that the shaped reward prefers (D* of the proof's controller)
     restart_back: int = 10  # restart this many steps before the failing sequence began
     restart_history: int = 300  # poses kept per robot: how far back repeated restarts can reach
     restart_on_failure: bool = True  # a reset after a failure returns the robot to its restart pose
@@ -98,6 +100,8 @@ class EnvConfig:
             raise ConfigError("env.sonar_min_range must be below env.sonar_max_range")
         if not self.d_right_min < self.d_right_max:
             raise ConfigError("env.d_right_min must be below env.d_right_max")
+        if self.reward_shaping < 0:
+            raise ConfigError(f"env.reward_shaping: expected 0 (off) or a positive scale, found {self.reward_shaping}")
         if not 0 <= self.outlier_prob <= 1:
             raise ConfigError(f"env.outlier_prob: expected a probability in [0, 1], found {self.outlier_prob}")
         for name in ("restart_back", "restart_history", "max_episode_steps", "room_steps", "noise_sigma", "quantum",

@@ -12,11 +12,11 @@ from pathlib import Path
 from typing import Sequence
 
 import torch
-from torchrl.envs import TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 
 from ..config import EnvConfig, RunConfig
 from ..rules.advice import load_advice_block, load_fuzzy_config, make_advice
-from ..rules.env import AdviceFn, Nomad200Env, env_config
+from ..rules.env import AdviceFn, Nomad200Env, ShapedReward, env_config
 from .datasets import collect_sonar
 from .som import SomConfig, SonarToState, TwoLayerSOM, load_som, save_som
 
@@ -53,9 +53,13 @@ def make_advice_blocks(cfg: RunConfig) -> list:
 
 def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
                      world: str | list[str] | None = None) -> TransformedEnv:
-    """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state``."""
+    """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state`` (and, with
+    ``env.reward_shaping``, :class:`~torch_garl.rules.env.ShapedReward` after it)."""
     env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
+    if env_cfg.reward_shaping > 0:  # ours: the learners' reward graded in the band (tests keep the paper's r)
+        shaped = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max)
+        return TransformedEnv(env, Compose(SonarToState(som), shaped))
     return TransformedEnv(env, SonarToState(som))
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, Transform
 
 from ..config import EnvConfig
 from ..errors import ConfigError, PoseError
@@ -18,7 +18,7 @@ from ..sim.sonar import SonarModel
 from ..sim.world import WORLD_GAP
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
-__all__ = ["Nomad200Env", "env_config", "AdviceFn", "OBSERVATION_KEYS"]
+__all__ = ["Nomad200Env", "ShapedReward", "env_config", "AdviceFn", "OBSERVATION_KEYS"]
 
 AdviceFn = Callable[[torch.Tensor], torch.Tensor]
 """What the env takes as advice: any callable from sonar [B, 16] (metres, float32) to an angular velocity
@@ -425,3 +425,25 @@ def env_config(world: str | None = None, profile: str | None = None, config: Env
     if profile is not None:
         given["profile"] = profile
     return dataclasses.replace(base, **given)
+
+
+class ShapedReward(Transform):
+    """Ours (``env.reward_shaping``, issue 22): the learners' reward graded inside the band. Where the
+    paper's r is 0, the reward becomes -scale · |d_right - target| / (d_max - d_min), so that of the many
+    tables that keep the robot in the band, the one that keeps it near ``target`` learns the highest
+    values. Out of the band r stays -1. Only the learners' env carries it
+    (:func:`~torch_garl.perception.build.make_learner_env`): failures come from the env's own r, and
+    tests are scored with the paper's r."""
+
+    def __init__(self, scale: float, target: float, d_min: float, d_max: float):
+        super().__init__(in_keys=["reward", "d_right"], out_keys=["reward"])
+        self.scale, self.target, self.width = float(scale), float(target), float(d_max - d_min)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        r, d = next_tensordict.get("reward"), next_tensordict.get("d_right")
+        graded = -self.scale * (d - self.target).abs() / self.width
+        next_tensordict.set("reward", torch.where(r == 0, graded.to(r.dtype), r))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset  # a reset has no reward
