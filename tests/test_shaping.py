@@ -3,6 +3,7 @@ transform on the learners' env only; failures, restarts and tests keep the paper
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
@@ -65,3 +66,15 @@ def test_a_ttd_run_learns_from_the_shaped_reward():
             learner.step()
         runs[shaping] = learner.loss.q.detach().clone()
     assert not torch.equal(runs[0.0], runs[0.3])  # the same seed: only the reward differs
+
+
+def test_a_shaped_run_is_tested_with_the_papers_reward(tmp_path):
+    from torch_garl.learners.train import train
+    from torch_garl.reports.evaluate import evaluate_run
+
+    run = tmp_path / "run"
+    train(load_config(RunConfig, "ttd", ["convergence.max_steps=100", "env.reward_shaping=0.3",
+                                         "env.world=corridor", "test.world=corridor"]), run)
+    metrics, out = evaluate_run(run, minutes=0.5)
+    reward = np.load(out.with_suffix(".npz"))["reward"]
+    assert set(np.unique(reward).tolist()) <= {0.0, -1.0} and (reward == 0).any()

@@ -52,12 +52,13 @@ def make_advice_blocks(cfg: RunConfig) -> list:
 
 
 def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
-                     world: str | list[str] | None = None) -> TransformedEnv:
+                     world: str | list[str] | None = None, shaped: bool = True) -> TransformedEnv:
     """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state`` (and, with
-    ``env.reward_shaping``, :class:`~torch_garl.rules.env.ShapedReward` after it)."""
+    ``env.reward_shaping`` and ``shaped``, :class:`~torch_garl.rules.env.ShapedReward` after it; a test
+    env passes ``shaped=False``: tests score the paper's r)."""
     env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
-    if env_cfg.reward_shaping > 0:  # ours: the learners' reward graded in the band (tests keep the paper's r)
+    if shaped and env_cfg.reward_shaping > 0:  # ours: the learners' reward graded in the band
         shaped = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max)
         return TransformedEnv(env, Compose(SonarToState(som), shaped))
     return TransformedEnv(env, SonarToState(som))

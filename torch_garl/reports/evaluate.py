@@ -218,7 +218,8 @@ def _run_test(cfg: RunConfig, policy, som, visits, world, minutes: float) -> tup
     pose, the run's env settings."""
     k = len(load_world(world).start_poses)
     world = world if isinstance(world, list) else str(world)
-    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world)
+    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world,
+                           shaped=False)
     return test_policy(env, policy, minutes=minutes, visits=visits)
 
 
@@ -230,7 +231,7 @@ def _rooms_side_by_side(cfg: RunConfig, policy, som, files: list, minutes: float
         return [_run_test(cfg, policy, som, None, files[0], minutes)[1]]
     k = len(load_world([str(f) for f in files]).start_poses)
     env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919,
-                           world=[str(f) for f in files])
+                           world=[str(f) for f in files], shaped=False)
     suite = env.base_env.world
     traj = rollout_test(env, policy, minutes)
     out = []
