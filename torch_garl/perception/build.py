@@ -59,8 +59,8 @@ def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offs
     env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
     if shaped and env_cfg.reward_shaping > 0:  # ours: the learners' reward graded in the band
-        shaped = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max)
-        return TransformedEnv(env, Compose(SonarToState(som), shaped))
+        graded = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max)
+        return TransformedEnv(env, Compose(SonarToState(som), graded))
     return TransformedEnv(env, SonarToState(som))
 
 
