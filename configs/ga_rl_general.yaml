@@ -1,19 +1,23 @@
 # GA + RL over the general mapper (protocol §2, issue 22): the paper's GA + RL in the training world, its
 # states from the shipped `general` SOM (one map over the nearest echo on the right and the distance
 # ahead, 220 states), whose cloned table drives about as well as the proof's controller in rooms it never
-# saw. The config for a controller meant for your own rooms: train it here, test it there
-# (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "State mappers".
+# saw; with soft states and the shaped reward (ours, protocol §2 and §3), which made it learn faster and
+# fail less in held-out rooms than GA + RL over the same mapper without them. The config for a
+# controller meant for your own rooms: train it here, test it there
+# (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "A shaped reward".
 learner: ga_rl
 seed: 0
 som: general                 # the general mapper (protocol §2); the paper's is `default`
 env:
   world: training
   profile: noisy
+  reward_shaping: 0.2       # ours: inside the band the reward is -0.2 |d_right - 0.5 m| / 0.65 m, not 0 (tests keep the paper's r)
 ttd:
   beta: 0.35
   lmbda: 0.8
   gamma: 0.95
   m: 30
+  soft_sigma: 0.5           # ours: soft states, each update also moves the state map's nearest Kohonen neighbours
 ga:
   population: 20            # 1 greedy + 6 random + 13 bred (paper §5.2)
   n_greedy: 1
