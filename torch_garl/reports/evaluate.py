@@ -215,7 +215,7 @@ def _load_run(run: str | Path, profile: str | None):
 
 def _run_test(cfg: RunConfig, policy, som, visits, world, minutes: float) -> tuple[dict, dict]:
     """The protocol §7 test of ``policy`` in ``world`` (a world or a world set): one robot per start
-    pose, the run's env settings."""
+    pose, the run's env settings with the paper's reward (no ``env.reward_shaping``)."""
     k = len(load_world(world).start_poses)
     world = world if isinstance(world, list) else str(world)
     env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world,
