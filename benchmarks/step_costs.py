@@ -69,8 +69,9 @@ class NullEnv(EnvBase):
 class ConstantState(Transform):
     """Adds ``state`` = 0 to every observation (TorchRL's transform machinery, no SOM)."""
 
-    def __init__(self):
+    def __init__(self, n_states: int):
         super().__init__(in_keys=["sonar"], out_keys=["state"])
+        self.n_states = n_states
 
     def _call(self, next_tensordict):
         next_tensordict.set("state", torch.zeros((), dtype=torch.int64))
@@ -81,14 +82,19 @@ class ConstantState(Transform):
 
     def transform_observation_spec(self, observation_spec):
         from torchrl.data import Categorical
-        observation_spec["state"] = Categorical(220, shape=(), dtype=torch.int64)
+        observation_spec["state"] = Categorical(self.n_states, shape=(), dtype=torch.int64)
         return observation_spec
+
+
+def random_actions(steps: int, n_actions: int) -> torch.Tensor:
+    """[steps] uniformly random actions, the same in every row."""
+    return torch.randint(0, n_actions, (steps,), generator=torch.Generator().manual_seed(0))
 
 
 def loop(env, steps: int, act=None, learn=None) -> float:
     """Seconds for ``steps`` steps of the learners' loop on ``env``."""
     td = env.reset()
-    actions = torch.randint(0, 9, (steps,), generator=torch.Generator().manual_seed(0))  # the same in every row
+    actions = random_actions(steps, env.action_spec.n)
     t = time.perf_counter()
     for k in range(steps):
         if act is None:
@@ -116,7 +122,7 @@ def measure(steps: int, repeats: int) -> list[tuple[str, float]]:
 
     def simulator():  # the same random actions as the env rows, without the failure monitor's restarts
         sim = bare.sim
-        omega = bare._omega[torch.randint(0, 9, (steps,), generator=torch.Generator().manual_seed(0)).numpy()]
+        omega = bare._omega[random_actions(steps, bare.n_actions).numpy()]
         t = time.perf_counter()
         for k in range(steps):
             sim.step(omega[k:k + 1])
@@ -124,7 +130,7 @@ def measure(steps: int, repeats: int) -> list[tuple[str, float]]:
 
     rows = [
         ("null env (TorchRL's step_and_maybe_reset)", best(lambda: loop(null, steps), repeats)),
-        ("null env + transform", best(lambda: loop(TransformedEnv(NullEnv(bare), ConstantState()), steps), repeats)),
+        ("null env + transform", best(lambda: loop(TransformedEnv(NullEnv(bare), ConstantState(som.n_states)), steps), repeats)),
         ("simulator alone (no TorchRL)", best(simulator, repeats)),
         ("Nomad200Env", best(lambda: loop(bare, steps), repeats)),
         ("Nomad200Env + SonarToState (default SOM)", best(lambda: loop(env, steps), repeats)),
