@@ -1,10 +1,11 @@
 # GA + RL over the general mapper (protocol §2, issue 22): the paper's GA + RL in the training world, its
 # states from the shipped `general` SOM (one map over the nearest echo on the right and the distance
 # ahead, 220 states), whose cloned table drives about as well as the proof's controller in rooms it never
-# saw; with soft states and the shaped reward (ours, protocol §2 and §3), which made it learn faster and
-# fail less in held-out rooms than GA + RL over the same mapper without them. The config for a
-# controller meant for your own rooms: train it here, test it there
-# (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "A shaped reward".
+# saw; with soft states, the shaped reward and a 40-minute convergence window (ours, protocol §2, §3 and
+# §7), which together made it fail less in held-out rooms than GA + RL over the same mapper without
+# them. The config for a controller meant for your own rooms: train it here, test it there
+# (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "A shaped reward" and
+# "A longer convergence window".
 learner: ga_rl
 seed: 0
 som: general                 # the general mapper (protocol §2); the paper's is `default`
@@ -32,7 +33,7 @@ ga:
   rank_bred: false          # the bred chromosomes run fittest parents first (ours; measured, off: docs/evidence.md)
   confirm: false            # a second greedy try from the restart pose before a GA starts (ours)
 convergence:
-  window: 2000
+  window: 8000              # ours: 40 clean greedy minutes, not the paper's 10 (Q keeps learning the shaped reward on them; measured: docs/evidence.md)
   max_steps: 100000
 logging:
   logger: csv

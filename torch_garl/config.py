@@ -214,7 +214,7 @@ class GAConfig:
 class ConvergenceConfig:
     """Convergence and the step budget (protocol §7)."""
 
-    window: int = 2000  # converged when the greedy policy runs this many steps (10 min) with no failure
+    window: int = 2000  # converged when the greedy policy runs this many steps (2000: the paper's 10 min) with no failure
     test_every: int = 10  # TTD: a greedy trial after every test_every-th failure
     max_steps: int = 100000  # budget; a run that has not converged by then is reported as not converged
     every_world: int = 0  # a world set: the converging greedy run must also run this many clean steps in each
