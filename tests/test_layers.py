@@ -27,9 +27,9 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn", "learners",
                   "learners.train"]),
     ("reports", ["reports.scoring", "reports.render", "reports.evaluate", "reports.capacity", "reports"]),
-    ("worlds", ["worlds.feasibility", "worlds.worldgen", "worlds"]),
+    ("worlds", ["worlds.feasibility", "worlds.worldgen", "worlds.corners", "worlds"]),
     ("experiments", ["experiments.compare", "experiments.factors", "experiments.paper", "experiments.generality",
-                     "experiments.mappers", "experiments.adaptation", "experiments"]),
+                     "experiments.mappers", "experiments.adaptation", "experiments.corners", "experiments"]),
     ("surface", ["torch_garl", "cli"]),
 ]
 

@@ -46,6 +46,8 @@ def cmd_worlds(args) -> int:
         return cmd_worlds_check(args)
     if getattr(args, "worlds_command", None) == "generate":
         return cmd_worlds_generate(args)
+    if getattr(args, "worlds_command", None) == "corners":
+        return cmd_worlds_corners(args)
     from .sim.world import available_worlds, load_world
 
     for name in available_worlds():
@@ -115,6 +117,32 @@ def cmd_worlds_generate(args) -> int:
                            proof_seeds=args.proof_seeds,
                            profile=args.proof_profile, chamfer_m=args.chamfer)
     print(f"{len(rooms)} rooms of seed {args.seed} -> {out} (suite.json lists them)")
+    return 0
+
+
+def cmd_worlds_corners(args) -> int:
+    from .worlds.corners import corner_suite, parse_angles
+
+    angles = parse_angles(args.angles)
+    _check_minutes("--proof-minutes", args.proof_minutes)
+    if not (math.isfinite(args.arm) and 3.0 <= args.arm <= 20.0):
+        raise ConfigError(f"--arm: expected metres in [3, 20], found {args.arm}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.glob("corner-*.yaml")) and not args.overwrite:
+        raise ConfigError(f"--out {out}: holds corner rooms already (give --overwrite to replace them)")
+
+    def show(info: dict) -> None:
+        p = info["proof"]
+        print(f"{info['file']}: {info['angle_deg']:g} deg, {p['failures']} failures of the proof's controller in "
+              f"{p['minutes']:g} min per start pose x {p['noise_seeds']} noise seeds ({p['profile']} sonar): "
+              f"{'proved' if p['feasible'] else 'NOT proved'}", flush=True)
+
+    rooms = corner_suite(angles, out, arm=args.arm, minutes=args.proof_minutes, profile=args.proof_profile,
+                         proof_seeds=args.proof_seeds, progress=show)
+    proved = sum(r["proof"]["feasible"] for r in rooms)
+    print(f"{len(rooms)} corner rooms -> {out} ({proved} proved; corners.json lists them)")
     return 0
 
 
@@ -577,6 +605,8 @@ def cmd_experiment(args) -> int:
         return cmd_mappers(args)
     if args.name == "adaptation":
         return cmd_adaptation(args)
+    if args.name == "corners":
+        return cmd_corners(args)
     from .experiments.paper import DEFAULT_SEEDS, run_paper
 
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
@@ -624,7 +654,8 @@ def cmd_mappers(args) -> int:
 
     from .experiments.mappers import CANDIDATES, run_mapper_study
 
-    _check_minutes("--minutes", args.minutes)
+    if args.minutes is not None:
+        _check_minutes("--minutes", args.minutes)
     torch.set_num_threads(1)  # as `som capacity`
     candidates = [c.strip() for c in args.mappers.split(",") if c.strip()] if args.mappers else list(CANDIDATES)
     out = args.out or "reports/mappers"
@@ -637,8 +668,32 @@ def cmd_mappers(args) -> int:
 
     kw = {k: v for k, v in (("test_seed", args.test_seed), ("train_seed", args.train_seed)) if v is not None}
     path = run_mapper_study(out, candidates, proof_seeds=args.proof_seeds or 3,
-                            minutes=args.minutes, profile=args.profile, progress=show, **kw)
+                            minutes=10.0 if args.minutes is None else args.minutes, profile=args.profile, progress=show, **kw)
     print(path.read_text())
+    print(f"-> {path}")
+    return 0
+
+
+def cmd_corners(args) -> int:
+    from .experiments.corners import DEFAULT_ANGLES, FIRST_SEED, run_corners
+    from .worlds.corners import parse_angles
+
+    minutes = 5.0 if args.minutes is None else args.minutes
+    _check_minutes("--minutes", minutes)
+    parse_angles(args.angles or DEFAULT_ANGLES)  # refused before anything runs
+    if args.in_place_angles:
+        parse_angles(args.in_place_angles)
+    out = args.out or "reports/corners"
+    configs = args.configs or ["configs/ga_rl_general.yaml"]
+    seeds = args.seeds or (1 if args.quick else 5)
+    first = FIRST_SEED if args.first_seed is None else args.first_seed
+    print(f"corners: {', '.join(configs)} x {seeds} seeds ({first}-{first + seeds - 1}), {args.in_place_seeds} "
+          f"in place per room -> {out}", flush=True)
+    path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
+                       in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
+                       profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
+                       workers=args.workers, progress=_report_run)
+    print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
 
@@ -784,6 +839,25 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: 1; a room one noise draw lets through can still trap the controller under another)")
     q.add_argument("--overwrite", action="store_true", help="replace the rooms and suite.json already in OUT")
     q.set_defaults(func=cmd_worlds)
+    q = wsub.add_parser("corners", help="write rooms whose only hard feature is one concave corner of a given angle",
+                        description="One kite room per angle: a concave corner of that angle at (0, 0) between two "
+                                    "walls --arm m long, right angles at their far ends, an obtuse corner closing "
+                                    "the room; a start pose mid-wall on each wall. Each room is proved (as `worlds "
+                                    "check`) and written whatever its proof, OUT/corner-DDD.yaml, with "
+                                    "OUT/corners.json listing the angles and proofs: the diagnosis of failures by "
+                                    "corner angle (evaluate --worlds OUT, som capacity --worlds OUT).")
+    q.add_argument("--angles", default="45:90:5",
+                   help="FIRST:LAST:STEP or a comma-separated list, degrees in [45, 90] (default: 45:90:5)")
+    q.add_argument("--out", required=True, help="folder for the rooms (created)")
+    q.add_argument("--arm", type=float, default=6.0, help="length of each wall of the corner, m (default: 6)")
+    q.add_argument("--proof-minutes", type=float, default=10.0,
+                   help="simulated minutes per start pose of each room's proof (default: 10)")
+    q.add_argument("--proof-profile", choices=["ideal", "noisy"], default="noisy",
+                   help="the sonar of the proof (default: noisy, the sonar learnt and tested with)")
+    q.add_argument("--proof-seeds", type=_positive_int, default=3, metavar="N",
+                   help="noise seeds 0 .. N-1 of the proof (default: 3)")
+    q.add_argument("--overwrite", action="store_true", help="replace the corner rooms already in OUT")
+    q.set_defaults(func=cmd_worlds)
 
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
     p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
@@ -840,14 +914,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
-    p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation"],
+    p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation", "corners"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
                         "or generality (each learner trained in the training world and in a generated set of rooms, "
                         "tested in a held-out generated suite and the testing world) or mappers (the capacity "
                         "of every candidate state mapper of configs/mappers/ on one held-out suite) or adaptation "
                         "(learners trained in the training world moved to each held-out room, learning on there "
-                        "with train --from, beside the same learners from scratch)")
+                        "with train --from, beside the same learners from scratch) or corners (failures by "
+                        "concave corner angle: one kite room per angle, the proof's controller, its clone, configs "
+                        "trained in their world and learning in the room)")
     p.add_argument("--out",
                    help="report directory (default: reports/NAME); runs go to OUT/runs/..., and a finished "
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "
@@ -874,8 +950,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="generality, mappers: seed of the held-out suite (default 7; mappers: 4242)")
     p.add_argument("--proof-seeds", type=_positive_int,
                    help="generality, mappers: noise seeds each generated room is proved with (default 1; mappers: 3)")
-    p.add_argument("--minutes", type=float, default=10.0,
-                   help="mappers: simulated minutes per start pose of each capacity test (default 10)")
+    p.add_argument("--minutes", type=float,
+                   help="mappers, corners: simulated minutes per start pose of each test (default 10 and 5)")
+    p.add_argument("--configs", nargs="+", help="corners: config names or paths (default: configs/ga_rl_general.yaml)")
+    p.add_argument("--angles", help="corners: corner angles, FIRST:LAST:STEP or a list, degrees (default 45:90:5)")
+    p.add_argument("--in-place-seeds", type=_nonnegative_int, default=0,
+                   help="corners: seeds of each config learning from scratch in each corner room (default 0)")
+    p.add_argument("--in-place-angles", help="corners: the rooms to learn in (default: every angle)")
     p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
     p.add_argument("--rooms", help="adaptation: comma-separated indices of the held-out suite's rooms to move the "
                                    "learners to (default: all --test-rooms)")

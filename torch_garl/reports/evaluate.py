@@ -304,7 +304,7 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
     rows, panels = [], []
     for f, world, traj in zip(files, loaded, _rooms_side_by_side(cfg, policy, som, files, minutes)):
         metrics = score_test(world, cfg.env, traj, minutes, visits=visits)
-        row = {k: v for k, v in metrics.items() if k not in ("per_start_pose", "failure_sites", "room_centre")}
+        row = {k: v for k, v in metrics.items() if k not in ("per_start_pose", "room_centre")}
         row["file"] = f.name
         rows.append(row)
         panels.append((world, [{k: v[i] for k, v in traj.items()} for i in range(traj["pose"].shape[0])], row))

@@ -1,0 +1,251 @@
+"""``torch-garl experiment corners``: failures by concave corner angle (issue 30's diagnosis).
+
+One kite room per angle (:mod:`torch_garl.worlds.corners`: its only hard feature one concave corner
+of that angle at (0, 0)), and per angle:
+
+| row | what |
+|---|---|
+| the proof's controller | the nearest-echo follower, no learning (the rooms' proofs, noise seeds 0 .. N-1) |
+| the clone | the proof's controller cloned onto the config's mapper (:func:`~torch_garl.reports.capacity.capacity`) |
+| trained | each config's runs over seeds in its own world (the training world for the shipped configs), tested in every corner room |
+| in place | the config learning from scratch in the corner room itself (``convergence.max_steps`` = ``IN_PLACE_STEPS``) |
+
+Failures per 10 min, and the share of them at the corner (within ``CORNER_RADIUS`` of it). The
+in-place runs' local problems (GA + RL's ``problems.csv``) say where learning stops: how many lie at
+the corner, how many were given up, how many generations each took.
+
+Everything lives under ``OUT``: ``worlds/corners`` (the rooms), ``capacity.json``, ``runs/trained/
+LABEL-SEED``, ``runs/in-place/ROOM/LABEL-SEED`` (each reused when made with the same settings, as
+:func:`~torch_garl.experiments.compare.compare` does), and the report ``corners.md`` / ``.json`` /
+``.png`` (failures against corner angle, a line per policy).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+import time
+from pathlib import Path
+
+from ..config import RunConfig, load_config
+from ..errors import ConfigError
+from ..files.runs import RunDir, atomic_write_text
+from ..perception.som import load_som
+from ..reports import render
+from ..reports.capacity import capacity
+from ..reports.evaluate import TEST_VERSION, evaluate_worlds
+from ..sim.world import world_files
+from ..worlds.corners import ARM, corner_suite, parse_angles
+from .compare import check_jobs, run_jobs
+
+__all__ = ["run_corners", "CORNER_RADIUS", "IN_PLACE_STEPS", "corner_table"]
+
+CORNER_RADIUS = 2.5
+"""m: a failure or local problem this near the corner's vertex is "at the corner" (the robot turns
+0.73 m / sin(angle / 2) from the vertex: 1.9 m at 45 deg, 1.0 m at 90)."""
+IN_PLACE_STEPS = 24000  # 120 simulated minutes: the adaptation experiment's budget
+FIRST_SEED = 300  # off the paper's 0-18, the factor study's 100-119 and generality's 200-219
+DEFAULT_ANGLES = "45:90:5"
+
+
+def _rooms(out: Path, angles: list[float], profile: str, proof_seeds: int) -> list[dict]:
+    """The corner rooms in ``out``/worlds/corners, made once (a folder made otherwise is refused)."""
+    folder = out / "worlds" / "corners"
+    index = folder / "corners.json"
+    if index.exists():
+        rooms = json.loads(index.read_text())["rooms"]
+        made = ([r["angle_deg"] for r in rooms], {r["proof"]["profile"] for r in rooms},
+                {r["proof"]["noise_seeds"] for r in rooms})
+        if made != (angles, {profile}, {proof_seeds if profile != "ideal" else 1}):
+            raise ConfigError(f"{folder}: holds corner rooms of {made[0]} deg proved with {made[1]} sonar, "
+                              f"{made[2]} noise seeds; this experiment wants {angles}, {profile}, {proof_seeds}: "
+                              f"use another --out")
+        return rooms
+    return corner_suite(angles, folder, arm=ARM, profile=profile, proof_seeds=proof_seeds)
+
+
+def _at_corner(sites: list[dict]) -> int:
+    return sum(s["failures"] for s in sites if (s["x"] ** 2 + s["y"] ** 2) ** 0.5 <= CORNER_RADIUS)
+
+
+def _suite_test(run: str, folder: Path, minutes: float) -> dict:
+    """The run's test in every corner room, reused when this test version wrote it for ``minutes``."""
+    done = RunDir(run).path / f"eval_worlds_{folder.resolve().name}.json"
+    if done.exists():
+        report = json.loads(done.read_text())
+        if report.get("test_version") == TEST_VERSION and report.get("minutes_per_start") == minutes \
+                and all("failure_sites" in r for r in report["per_world"]):
+            return report
+    return evaluate_worlds(run, folder, minutes=minutes)[0]
+
+
+def _problems(run: str) -> list[dict]:
+    path = RunDir(run).path / "problems.csv"
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _label(config: str) -> str:
+    return Path(config).stem
+
+
+def _mean(xs) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return statistics.fmean(xs) if xs else None
+
+
+def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_general.yaml",), seeds: int = 5,
+                first_seed: int = FIRST_SEED, angles: str = DEFAULT_ANGLES, in_place_seeds: int = 0,
+                in_place_angles: str | None = None, minutes: float = 5.0, profile: str = "noisy",
+                proof_seeds: int = 3, overrides: list[str] = (), workers: int | None = None,
+                progress=None, clone: bool = True) -> Path:
+    """Run (or reuse) every part of the corner diagnosis and write ``OUT/corners.md``, ``.json`` and
+    ``.png``; returns the report's path. ``configs``: config names or paths, each trained over
+    ``seeds`` seeds from ``first_seed`` and tested ``minutes`` per start pose in every corner room;
+    ``in_place_seeds`` of each learning from scratch in each room of ``in_place_angles`` (default: every
+    angle); ``overrides`` apply to every run; ``clone``: the capacity row (the first config's mapper)."""
+    wanted = parse_angles(angles)
+    in_place = parse_angles(in_place_angles) if in_place_angles else wanted
+    if not set(in_place) <= set(wanted):
+        raise ConfigError(f"--in-place-angles: {sorted(set(in_place) - set(wanted))} not among --angles {wanted}")
+    out = Path(out)
+    t0 = time.perf_counter()
+    rooms = _rooms(out, wanted, profile, proof_seeds)
+    folder = out / "worlds" / "corners"
+    files = {r["angle_deg"]: folder / r["file"] for r in rooms}
+    labels = [_label(c) for c in configs]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"experiment corners: two configs of one name in {list(configs)}")
+    common = [f"env.profile={profile}", *overrides]
+    jobs = [(c, s, str(out / "runs" / "trained" / f"{lab}-{s}"), common)
+            for c, lab in zip(configs, labels) for s in range(first_seed, first_seed + seeds)]
+    place_jobs = [(c, s, str(out / "runs" / "in-place" / files[a].stem / f"{lab}-{s}"),
+                   [*common, f"env.world={files[a]}", f"test.world={files[a]}",
+                    f"convergence.max_steps={IN_PLACE_STEPS}"])
+                  for a in in_place for c, lab in zip(configs, labels)
+                  for s in range(first_seed, first_seed + in_place_seeds)]
+    check_jobs(jobs + place_jobs)
+    trained = run_jobs(jobs, evaluate=False, workers=workers, progress=progress)
+    placed = run_jobs(place_jobs, evaluate=False, workers=workers, progress=progress) if place_jobs else []
+    by_run = {r["run"]: r for r in trained + placed}
+
+    policies = {"the proof's controller": {r["angle_deg"]: (r["proof"]["failures_per_10min"], None) for r in rooms}}
+    info = {"profile": profile, "minutes_per_start": minutes, "arm_m": ARM, "angles": wanted,
+            "proof_seeds": proof_seeds, "seeds": list(range(first_seed, first_seed + seeds)), "configs": list(configs),
+            "overrides": list(overrides), "corner_radius_m": CORNER_RADIUS}
+    if clone:
+        cfg = load_config(RunConfig, configs[0], list(overrides))
+        report = capacity(load_som(cfg.som), list(files.values()), profile=profile, minutes=minutes)
+        atomic_write_text(out / "capacity.json", json.dumps(report, indent=2))
+        policies[f"the clone over {cfg.som}"] = {
+            a: (row["failures_per_10min"], None) for a, row in zip(files, report["per_world"])}
+    per_run = []
+    for (c, s, path, _), lab in zip(jobs, [lab for lab in labels for _ in range(seeds)]):
+        test = _suite_test(path, folder, minutes)
+        summary = by_run[path]
+        per_run.append({"config": lab, "seed": s, "run": path, "converged": summary["converged"],
+                        "learning_time_min": summary.get("learning_time_min"),
+                        "per_angle": {a: {"failures_per_10min": w["failures_per_10min"],
+                                          "at_corner_per_10min": _at_corner(w["failure_sites"]) * 10.0 / minutes
+                                          / w["start_poses"]}
+                                      for a, w in zip(files, test["per_world"])}})
+    for lab in labels:
+        rs = [r for r in per_run if r["config"] == lab]
+        policies[f"{lab}, trained"] = {a: (_mean(r["per_angle"][a]["failures_per_10min"] for r in rs),
+                                           max(r["per_angle"][a]["failures_per_10min"] for r in rs)) for a in wanted}
+    in_place_rows = []
+    for c, s, path, _ in place_jobs:
+        summary = by_run[path]
+        probs = _problems(path)
+        near = [p for p in probs if (float(p["x"]) ** 2 + float(p["y"]) ** 2) ** 0.5 <= CORNER_RADIUS]
+        angle = next(a for a, f in files.items() if f.stem == Path(path).parent.name)
+        in_place_rows.append({
+            "angle_deg": angle, "config": _label(c), "seed": s, "run": path, "converged": summary["converged"],
+            "learning_time_min": summary.get("learning_time_min"), "minutes": summary["minutes"],
+            "local_problems": len(probs), "at_corner": len(near),
+            "given_up": sum(p["outcome"] == "given_up" for p in probs),
+            "given_up_at_corner": sum(p["outcome"] == "given_up" for p in near),
+            "generations_at_corner": _mean(float(p["generations"]) for p in near),
+            "outcomes_at_corner": {o: sum(p["outcome"] == o for p in near) for o in {p["outcome"] for p in near}},
+        })
+    info["wall_s"] = time.perf_counter() - t0
+    result = {**info, "rooms": rooms, "policies": {k: {str(a): v for a, v in p.items()} for k, p in policies.items()},
+              "runs": per_run, "in_place": in_place_rows}
+    atomic_write_text(out / "corners.json", json.dumps(result, indent=2, default=str))
+    _figure(policies, out / "corners.png", minutes)
+    path = out / "corners.md"
+    atomic_write_text(path, corner_table(result))
+    return path
+
+
+def _f(x, fmt="{:.1f}") -> str:
+    return "–" if x is None else fmt.format(x)
+
+
+def corner_table(result: dict) -> str:
+    """The Markdown report of :func:`run_corners`."""
+    angles = result["angles"]
+    lines = ["# Failures by concave corner angle\n",
+             f"One kite room per angle (its only hard feature one concave corner; walls {result['arm_m']:g} m), "
+             f"{result['profile']} sonar, {result['minutes_per_start']:g} simulated min per start pose (4 start "
+             f"poses); failures per 10 min (worst seed in brackets). Seeds {result['seeds'][0]}-{result['seeds'][-1]}"
+             f"{'; overrides ' + ' '.join(result['overrides']) if result['overrides'] else ''}. "
+             f"Wall {result['wall_s'] / 60:.1f} min.\n",
+             "| policy | " + " | ".join(f"{a:g}°" for a in angles) + " |", "|---|" + "---|" * len(angles)]
+    for name, per in result["policies"].items():
+        cells = [f"{_f(v[0])}" + ("" if v[1] is None else f" ({v[1]:.1f})") for v in (per[str(a)] for a in angles)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    runs = result["runs"]
+    if runs:
+        lines += ["", "Share of the trained policies' failures at the corner (within "
+                  f"{result['corner_radius_m']:g} m of its vertex):", "",
+                  "| config | " + " | ".join(f"{a:g}°" for a in angles) + " |", "|---|" + "---|" * len(angles)]
+        for lab in dict.fromkeys(r["config"] for r in runs):
+            rs = [r for r in runs if r["config"] == lab]
+            cells = []
+            for a in angles:
+                tot = sum(r["per_angle"][a]["failures_per_10min"] for r in rs)
+                at = sum(r["per_angle"][a]["at_corner_per_10min"] for r in rs)
+                cells.append("–" if tot == 0 else f"{at / tot:.0%}")
+            lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    rows = result["in_place"]
+    if rows:
+        lines += ["", "Learning in place, from scratch in the corner room (at most "
+                  f"{IN_PLACE_STEPS * 0.3 / 60:g} simulated min):", "",
+                  "| angle | config | converged | learning time (min) | local problems | at the corner | given up "
+                  "(at the corner) | generations per corner problem | outcomes at the corner |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for a in dict.fromkeys(r["angle_deg"] for r in rows):
+            for lab in dict.fromkeys(r["config"] for r in rows):
+                rs = [r for r in rows if r["angle_deg"] == a and r["config"] == lab]
+                conv = [r for r in rs if r["converged"]]
+                outcomes: dict[str, int] = {}
+                for r in rs:
+                    for k, v in r["outcomes_at_corner"].items():
+                        outcomes[k] = outcomes.get(k, 0) + v
+                lines.append(
+                    f"| {a:g}° | {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
+                    f"{_f(_mean(r['local_problems'] for r in rs))} | {_f(_mean(r['at_corner'] for r in rs))} | "
+                    f"{_f(_mean(r['given_up'] for r in rs))} ({_f(_mean(r['given_up_at_corner'] for r in rs))}) | "
+                    f"{_f(_mean(r['generations_at_corner'] for r in rs))} | "
+                    + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())) + " |")
+    lines += ["", "Per run: `corners.json`; each trained run's per-room table: `runs/trained/LABEL-SEED/eval_worlds_corners.md`."]
+    return "\n".join(lines) + "\n"
+
+
+def _figure(policies: dict, path: Path, minutes: float) -> Path:
+    plt = render.pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, per in policies.items():
+        xs = sorted(per)
+        ax.plot(xs, [per[a][0] for a in xs], marker="o", label=name)
+    ax.set_xlabel("concave corner angle (deg)")
+    ax.set_ylabel(f"failures per 10 min ({minutes:g} min per start pose)")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Failures by corner angle (one kite room per angle)")
+    return render.save_figure(fig, path)
