@@ -527,3 +527,25 @@ def test_a_ga_rl_step_is_one_greedy_step_or_one_whole_generation():
     before = learner.steps
     learner.step()
     assert learner.events["generations"] == 1 and learner.steps - before == learner.events["ga_steps"] > 0
+
+
+def test_back_off_tries_a_given_up_problem_again_from_further_back_on_the_path():
+    """``ga.back_off``: a problem the GA gives up (here after one generation) is searched again from the
+    pose ``back_off`` steps earlier on the robot's path, ``back_offs`` times; then it is given up."""
+    learner = GARLLearner(cfg_for("ga_rl", 30000, "env.profile=ideal", "ga.population=6", "ga.n_random=2",
+                                  "ga.max_generations=1", "ga.solve_steps=300", "ga.back_off=5", "ga.back_offs=2"))
+    while learner.phase == "greedy":
+        learner.step()
+    mon = learner.env.base_env.monitor
+    t = int(mon.t[0])
+    path = [mon.history[0, (t - k) % mon.horizon, :2] for k in (0, 5, 10)]
+    assert learner.start["body.xy"][0] == pytest.approx(path[0])
+    for backed in (1, 2):
+        learner.step()
+        assert learner.events["solved"] == 0, "no chromosome of this seed drives 300 steps from the problem"
+        assert learner.phase == "ga" and learner.events["backed_off"] == backed and learner.events["given_up"] == 0
+        assert learner.start["body.xy"][0] == pytest.approx(path[backed], abs=1e-9)
+        assert learner.generation == 0 and learner.problems[-1][5] == backed  # generations of the one problem
+    learner.step()
+    assert learner.events["given_up"] == 1 and learner.phase == "greedy" and learner.backed_off == 0
+    assert learner.events["local_problems"] == 1

@@ -180,6 +180,10 @@ class GAConfig:
     rank_bred: bool = False  # ours: the bred chromosomes run fittest parents first (the sum of their parents'
     # fitness; ties keep the breeding order), so that one robot, which stops at the first solution, tries the
     # likeliest solutions first
+    back_off: int = 0  # ours: a local problem the GA gives up is tried again from a common start this many steps
+    # further back along the robot's path (a turn that must begin before the restart pose), up to back_offs
+    # times, before the greedy policy takes over (0: off, the problem is given up at once)
+    back_offs: int = 2  # ... how many times the common start moves back for one local problem
     confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
     # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
@@ -200,6 +204,9 @@ class GAConfig:
         if self.replay < 0 or self.open_steps < 0:
             raise ConfigError(f"ga.replay and ga.open_steps: expected integers >= 0, found {self.replay}, "
                               f"{self.open_steps}")
+        if self.back_off < 0 or self.back_offs < 0:
+            raise ConfigError(f"ga.back_off and ga.back_offs: expected integers >= 0, found {self.back_off}, "
+                              f"{self.back_offs}")
         if self.resume_from not in ("solution", "start"):
             raise ConfigError(f"ga.resume_from: expected 'solution' or 'start', found {self.resume_from!r}")
         if self.q_ceiling >= 0:

@@ -49,7 +49,7 @@ FIRST_SEED = 300  # off the paper's 0-18, the factor study's 100-119 and general
 DEFAULT_ANGLES = "45:90:5"
 
 
-def _rooms(out: Path, angles: list[float], profile: str, proof_seeds: int) -> list[dict]:
+def _rooms(out: Path, angles: list[float], profile: str, proof_seeds: int, proof_minutes: float) -> list[dict]:
     """The corner rooms in ``out``/worlds/corners, made once (a folder made otherwise is refused)."""
     folder = out / "worlds" / "corners"
     index = folder / "corners.json"
@@ -62,7 +62,7 @@ def _rooms(out: Path, angles: list[float], profile: str, proof_seeds: int) -> li
                               f"{made[2]} noise seeds; this experiment wants {angles}, {profile}, {proof_seeds}: "
                               f"use another --out")
         return rooms
-    return corner_suite(angles, folder, arm=ARM, profile=profile, proof_seeds=proof_seeds)
+    return corner_suite(angles, folder, arm=ARM, minutes=proof_minutes, profile=profile, proof_seeds=proof_seeds)
 
 
 def _at_corner(sites: list[dict]) -> int:
@@ -101,19 +101,20 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
                 first_seed: int = FIRST_SEED, angles: str = DEFAULT_ANGLES, in_place_seeds: int = 0,
                 in_place_angles: str | None = None, minutes: float = 5.0, profile: str = "noisy",
                 proof_seeds: int = 3, overrides: list[str] = (), workers: int | None = None,
-                progress=None, clone: bool = True) -> Path:
+                progress=None, clone: bool = True, clone_readings: int = 20000, proof_minutes: float = 10.0) -> Path:
     """Run (or reuse) every part of the corner diagnosis and write ``OUT/corners.md``, ``.json`` and
     ``.png``; returns the report's path. ``configs``: config names or paths, each trained over
     ``seeds`` seeds from ``first_seed`` and tested ``minutes`` per start pose in every corner room;
     ``in_place_seeds`` of each learning from scratch in each room of ``in_place_angles`` (default: every
-    angle); ``overrides`` apply to every run; ``clone``: the capacity row (the first config's mapper)."""
+    angle); ``overrides`` apply to every run; ``clone``: the capacity row (the first config's mapper, cloned
+    from ``clone_readings`` readings in the training world); ``proof_minutes``: per start pose of each proof."""
     wanted = parse_angles(angles)
     in_place = parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):
         raise ConfigError(f"--in-place-angles: {sorted(set(in_place) - set(wanted))} not among --angles {wanted}")
     out = Path(out)
     t0 = time.perf_counter()
-    rooms = _rooms(out, wanted, profile, proof_seeds)
+    rooms = _rooms(out, wanted, profile, proof_seeds, proof_minutes)
     folder = out / "worlds" / "corners"
     files = {r["angle_deg"]: folder / r["file"] for r in rooms}
     labels = [_label(c) for c in configs]
@@ -123,8 +124,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     jobs = [(c, s, str(out / "runs" / "trained" / f"{lab}-{s}"), common)
             for c, lab in zip(configs, labels) for s in range(first_seed, first_seed + seeds)]
     place_jobs = [(c, s, str(out / "runs" / "in-place" / files[a].stem / f"{lab}-{s}"),
-                   [*common, f"env.world={files[a]}", f"test.world={files[a]}",
-                    f"convergence.max_steps={IN_PLACE_STEPS}"])
+                   [f"env.profile={profile}", f"env.world={files[a]}", f"test.world={files[a]}",
+                    f"convergence.max_steps={IN_PLACE_STEPS}", *overrides])  # the caller's overrides win
                   for a in in_place for c, lab in zip(configs, labels)
                   for s in range(first_seed, first_seed + in_place_seeds)]
     check_jobs(jobs + place_jobs)
@@ -138,7 +139,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
             "overrides": list(overrides), "corner_radius_m": CORNER_RADIUS}
     if clone:
         cfg = load_config(RunConfig, configs[0], list(overrides))
-        report = capacity(load_som(cfg.som), list(files.values()), profile=profile, minutes=minutes)
+        report = capacity(load_som(cfg.som), list(files.values()), profile=profile, minutes=minutes,
+                          steps=clone_readings)
         atomic_write_text(out / "capacity.json", json.dumps(report, indent=2))
         policies[f"the clone over {cfg.som}"] = {
             a: (row["failures_per_10min"], None) for a, row in zip(files, report["per_world"])}

@@ -35,7 +35,7 @@ def seed_everything(seed: int) -> None:
 
 
 
-LATER_EVENTS = frozenset({"ga_failures"})
+LATER_EVENTS = frozenset({"ga_failures", "backed_off"})
 """Event counters added after checkpoints were first written: one missing from a checkpoint counts from 0."""
 
 

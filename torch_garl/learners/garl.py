@@ -86,13 +86,14 @@ class GARLLearner(TabularLearner):
         self.generation = 0
         self.best = 0.0  # best fitness met on the current local problem
         self.stalled = 0  # generations since it last improved
+        self.backed_off = 0  # ga.back_off: times the current problem's common start moved back
         self.pending = False  # ga.confirm: a greedy failure waits for the second try
         self.start: dict | None = None
         self.learnt = torch.zeros(self.som.n_states, dtype=torch.bool)  # states the GA leaves at greedy
         self.events.update(local_problems=0, solved=0, given_up=0, generations=0, ga_steps=0, recurrent=0,
                            adopted_states=0, solution_states=0, solved_by_greedy=0, recurrent_states=0,
                            recurrent_known_states=0, dismissed=0, replay_updates=0, learnt_states=0,
-                           ga_failures=0)
+                           ga_failures=0, backed_off=0)
         self.problems: list[list[float]] = []  # PROBLEM_FIELDS per local problem
         self.solutions: dict[int, list[int]] = {}  # problem index -> the states its solver went through
         self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
@@ -243,6 +244,9 @@ class GARLLearner(TabularLearner):
             else:  # back to the common start: the greedy policy meets the solved problem again at once
                 self._move_robot(self.start)
             self._end_problem()
+        elif (self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience)) \
+                and g.back_off and self.backed_off < g.back_offs:
+            self._back_off()
         elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
             self.events["given_up"] += 1
             problem[7] = OUTCOMES.index("given_up")
@@ -252,6 +256,18 @@ class GARLLearner(TabularLearner):
             self._end_problem()
         else:
             self.population = self._new_population()
+
+    def _back_off(self) -> None:
+        """``ga.back_off``: the same local problem, its common start ``back_off`` steps further back on the
+        robot's path, a fresh search from there (generations, best fitness and patience start again)."""
+        base = self.env.base_env
+        base.rewind(self.gcfg.back_off)
+        self.td = self.env.reset(snapshot=base.snapshot())
+        self.start = base.snapshot()
+        self.backed_off += 1
+        self.events["backed_off"] += 1
+        self.generation, self.best, self.stalled = 0, 0.0, 0
+        self.population = self._new_population()
 
     def _move_robot(self, snapshot: dict) -> None:
         """Put the robot where ``snapshot`` has it (the solver's end, or the common start), keeping its own
@@ -266,7 +282,7 @@ class GARLLearner(TabularLearner):
         self.log({"ga/local_problems": self.events["local_problems"], "ga/solved": self.events["solved"],
                   "ga/given_up": self.events["given_up"], "ga/generations_used": self.generation})
         self.phase, self.generation, self.greedy_steps = "greedy", 0, 0
-        self.best, self.stalled = 0.0, 0
+        self.best, self.stalled, self.backed_off = 0.0, 0, 0
         self.start = None
         self.learnt = torch.zeros_like(self.learnt)
 
@@ -299,6 +315,7 @@ class GARLLearner(TabularLearner):
             "generation": self.generation,
             "best": self.best,
             "stalled": self.stalled,
+            "backed_off": self.backed_off,
             "pending": self.pending,
             "learnt": self.learnt,
             "population": self.population,
@@ -343,7 +360,9 @@ class GARLLearner(TabularLearner):
             fail("extra.pending", f"must be true or false, found {show(extra['pending'])}")
         if extra["phase"] == "ga" and (pop is None or start is None):
             fail("extra", "is in the GA phase without a population or a start state")
-        for key in ("greedy_steps", "generation", "stalled"):
+        for key in ("greedy_steps", "generation", "stalled", "backed_off"):
+            if key == "backed_off" and key not in extra:  # an older checkpoint
+                continue
             if not is_count(extra[key]):
                 fail(f"extra.{key}", f"must be a whole number in [0, 2**53), found {show(extra[key])}")
         if not is_finite(extra["best"]):
@@ -355,6 +374,7 @@ class GARLLearner(TabularLearner):
         self.generation = int(state["generation"])
         self.best = float(state["best"])
         self.stalled = int(state["stalled"])
+        self.backed_off = int(state.get("backed_off", 0))  # older checkpoints: no back-off
         self.pending = state["pending"]
         self.learnt = state["learnt"].clone()
         self.population = state["population"]
