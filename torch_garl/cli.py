@@ -1050,7 +1050,10 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Clone the proof's controller (nearest-echo wall follower) onto the SOM's "
                            "states from readings in --data-worlds (majority action per state; states without readings "
                            "take the controller's most common action), then run protocol 7's test of that table and "
-                           "of the controller in every world of --worlds (same sonar, same noise seed).")
+                           "of the controller in every world of --worlds (same sonar, same noise seed). The shipped "
+                           "`general` mapper's inputs are the proof's controller's own perception (the nearest echo on "
+                           "the right, its direction, the distance ahead), so its clone is near the controller by "
+                           "construction; the paper's `default` maps the raw readings.")
     p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
     p.add_argument("--worlds", nargs="+", required=True, help="worlds to test in: names, files or folders of world files")
     p.add_argument("--data-worlds", nargs="+", default=["training"],
