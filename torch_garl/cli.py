@@ -674,6 +674,13 @@ def cmd_mappers(args) -> int:
     return 0
 
 
+def _folder(option: str, path: str) -> Path:
+    folder = Path(path)
+    if not folder.is_dir():
+        raise ConfigError(f"{option} {path}: not a folder")
+    return folder
+
+
 def cmd_corners(args) -> int:
     from .experiments.corners import DEFAULT_ANGLES, FIRST_SEED, run_corners
     from .worlds.corners import parse_angles
@@ -692,7 +699,7 @@ def cmd_corners(args) -> int:
     path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
                        in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
                        profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
-                       workers=args.workers, progress=_report_run)
+                       workers=args.workers, progress=_report_run, suites=[_folder("--suites", d) for d in args.suites])
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -957,6 +964,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--in-place-seeds", type=_nonnegative_int, default=0,
                    help="corners: seeds of each config learning from scratch in each corner room (default 0)")
     p.add_argument("--in-place-angles", help="corners: the rooms to learn in (default: every angle)")
+    p.add_argument("--suites", nargs="+", default=[], metavar="DIR",
+                   help="corners: held-out folders of rooms (e.g. from `worlds generate`) to test every trained run in "
+                        "too, beside the testing world")
     p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
     p.add_argument("--rooms", help="adaptation: comma-separated indices of the held-out suite's rooms to move the "
                                    "learners to (default: all --test-rooms)")

@@ -34,7 +34,7 @@ from ..files.runs import RunDir, atomic_write_text
 from ..perception.som import load_som
 from ..reports import render
 from ..reports.capacity import capacity
-from ..reports.evaluate import TEST_VERSION, evaluate_worlds
+from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_worlds
 from ..sim.world import world_files
 from ..worlds.corners import ARM, corner_suite, parse_angles
 from .compare import check_jobs, run_jobs
@@ -80,6 +80,18 @@ def _suite_test(run: str, folder: Path, minutes: float) -> dict:
     return evaluate_worlds(run, folder, minutes=minutes)[0]
 
 
+def _world_test(run: str, world: str, minutes: float) -> dict:
+    """The run's test in ``world`` for ``minutes`` per start pose, reused when this test version wrote it."""
+    rd = RunDir(run)
+    cfg = rd.read_config()
+    done = rd.eval_file(world, None if minutes == cfg.test.minutes else minutes)
+    if done.exists():
+        report = json.loads(done.read_text())
+        if report.get("test_version") == TEST_VERSION:
+            return report
+    return evaluate_run(run, world=world, minutes=minutes, compare_training=False)[0]
+
+
 def _problems(run: str) -> list[dict]:
     path = RunDir(run).path / "problems.csv"
     if not path.exists():
@@ -101,13 +113,16 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
                 first_seed: int = FIRST_SEED, angles: str = DEFAULT_ANGLES, in_place_seeds: int = 0,
                 in_place_angles: str | None = None, minutes: float = 5.0, profile: str = "noisy",
                 proof_seeds: int = 3, overrides: list[str] = (), workers: int | None = None,
-                progress=None, clone: bool = True, clone_readings: int = 20000, proof_minutes: float = 10.0) -> Path:
+                progress=None, clone: bool = True, clone_readings: int = 20000, proof_minutes: float = 10.0,
+                suites=(), worlds=("testing",)) -> Path:
     """Run (or reuse) every part of the corner diagnosis and write ``OUT/corners.md``, ``.json`` and
     ``.png``; returns the report's path. ``configs``: config names or paths, each trained over
     ``seeds`` seeds from ``first_seed`` and tested ``minutes`` per start pose in every corner room;
     ``in_place_seeds`` of each learning from scratch in each room of ``in_place_angles`` (default: every
     angle); ``overrides`` apply to every run; ``clone``: the capacity row (the first config's mapper, cloned
-    from ``clone_readings`` readings in the training world); ``proof_minutes``: per start pose of each proof."""
+    from ``clone_readings`` readings in the training world); ``proof_minutes``: per start pose of each proof;
+    ``suites`` (folders of rooms, e.g. held-out ``worlds generate`` suites) and ``worlds`` (world names):
+    every trained run is also tested there, ``minutes`` per start pose (the held-out table)."""
     wanted = parse_angles(angles)
     in_place = parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):
@@ -136,7 +151,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     policies = {"the proof's controller": {r["angle_deg"]: (r["proof"]["failures_per_10min"], None) for r in rooms}}
     info = {"profile": profile, "minutes_per_start": minutes, "arm_m": ARM, "angles": wanted,
             "proof_seeds": proof_seeds, "seeds": list(range(first_seed, first_seed + seeds)), "configs": list(configs),
-            "overrides": list(overrides), "corner_radius_m": CORNER_RADIUS}
+            "overrides": list(overrides), "corner_radius_m": CORNER_RADIUS,
+            "held_out": [Path(f).name for f in suites] + list(worlds)}
     if clone:
         cfg = load_config(RunConfig, configs[0], list(overrides))
         report = capacity(load_som(cfg.som), list(files.values()), profile=profile, minutes=minutes,
@@ -148,8 +164,12 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     for (c, s, path, _), lab in zip(jobs, [lab for lab in labels for _ in range(seeds)]):
         test = _suite_test(path, folder, minutes)
         summary = by_run[path]
+        held_out = {Path(f).name: _suite_test(path, Path(f), minutes)["overall"]["failures_per_10min"] for f in suites}
+        held_out.update({w: _world_test(path, w, minutes)["failures_per_10min"] for w in worlds})
         per_run.append({"config": lab, "seed": s, "run": path, "converged": summary["converged"],
-                        "learning_time_min": summary.get("learning_time_min"),
+                        "learning_time_min": summary.get("learning_time_min"), "minutes": summary.get("minutes"),
+                        "held_out": held_out,
+                        **{k: summary.get(k) for k in ("local_problems", "recurrent", "given_up", "backed_off")},
                         "per_angle": {a: {"failures_per_10min": w["failures_per_10min"],
                                           "at_corner_per_10min": _at_corner(w["failure_sites"]) * 10.0 / minutes
                                           / w["start_poses"]}
@@ -213,6 +233,19 @@ def corner_table(result: dict) -> str:
                 at = sum(r["per_angle"][a]["at_corner_per_10min"] for r in rs)
                 cells.append("–" if tot == 0 else f"{at / tot:.0%}")
             lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    if runs and result.get("held_out"):
+        places = result["held_out"]
+        lines += ["", f"The same trained policies in held-out rooms ({result['minutes_per_start']:g} min per start "
+                  "pose; failures per 10 min, mean over seeds and the worst seed in brackets), and how they learnt:",
+                  "", "| config | converged | learning time (min) | " + " | ".join(places) +
+                  " | local problems | recurrent | given up | backed off |", "|---|---|---|" + "---|" * (len(places) + 4)]
+        for lab in dict.fromkeys(r["config"] for r in runs):
+            rs = [r for r in runs if r["config"] == lab]
+            conv = [r for r in rs if r["converged"]]
+            cells = [f"{_mean(r['held_out'][w] for r in rs):.1f} ({max(r['held_out'][w] for r in rs):.1f})" for w in places]
+            extra = [_f(_mean(r.get(k) for r in rs)) for k in ("local_problems", "recurrent", "given_up", "backed_off")]
+            lines.append(f"| {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
+                         + " | ".join(cells + extra) + " |")
     rows = result["in_place"]
     if rows:
         lines += ["", "Learning in place, from scratch in the corner room (at most "
