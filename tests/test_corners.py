@@ -72,10 +72,11 @@ def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
     path = run_corners(out, configs=["ga_rl"], seeds=1, first_seed=7, angles="60,90", in_place_seeds=1,
                        in_place_angles="60", minutes=0.5, profile="ideal", proof_seeds=1, workers=1,
                        overrides=["convergence.max_steps=150", "logging.checkpoint_every=100000"],
-                       clone_readings=600, proof_minutes=0.5, suites=[held], worlds=["corridor"])
+                       clone_readings=600, proof_minutes=0.5, suites=[held], worlds=["corridor"],
+                       in_place_suite=held)
     text = path.read_text()
     assert "| the proof's controller |" in text and "| the clone over default |" in text
-    assert "| ga_rl, trained |" in text and "| 60° | ga_rl | 0/1 |" in text
+    assert "| ga_rl, trained |" in text and "| 60° | ga_rl | 0/1 |" in text and "| held/corner-075 | ga_rl | 0/1 |" in text
     result = json.loads((out / "corners.json").read_text())
     assert set(result["policies"]) == {"the proof's controller", "the clone over default", "ga_rl, trained"}
     assert len(result["runs"]) == 1 and set(result["runs"][0]["per_angle"]) == {"60.0", "90.0"}
@@ -88,7 +89,8 @@ def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
     again = run_corners(out, configs=["ga_rl"], seeds=1, first_seed=7, angles="60,90", in_place_seeds=1,
                         in_place_angles="60", minutes=0.5, profile="ideal", proof_seeds=1, workers=1,
                         overrides=["convergence.max_steps=150", "logging.checkpoint_every=100000"],
-                        clone_readings=600, proof_minutes=0.5, suites=[held], worlds=["corridor"])
+                        clone_readings=600, proof_minutes=0.5, suites=[held], worlds=["corridor"],
+                       in_place_suite=held)
     assert again.read_text().split("Wall")[0] == text.split("Wall")[0]
     with pytest.raises(ConfigError, match="holds corner rooms"):
         run_corners(out, configs=["ga_rl"], seeds=1, angles="55,90", profile="ideal", proof_seeds=1)

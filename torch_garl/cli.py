@@ -699,7 +699,8 @@ def cmd_corners(args) -> int:
     path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
                        in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
                        profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
-                       workers=args.workers, progress=_report_run, suites=[_folder("--suites", d) for d in args.suites])
+                       workers=args.workers, progress=_report_run, suites=[_folder("--suites", d) for d in args.suites],
+                       in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite))
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -964,6 +965,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--in-place-seeds", type=_nonnegative_int, default=0,
                    help="corners: seeds of each config learning from scratch in each corner room (default 0)")
     p.add_argument("--in-place-angles", help="corners: the rooms to learn in (default: every angle)")
+    p.add_argument("--in-place-suite", metavar="DIR",
+                   help="corners: a folder of rooms (e.g. from `worlds generate`) each config also learns in from "
+                        "scratch, --in-place-seeds seeds a room")
     p.add_argument("--suites", nargs="+", default=[], metavar="DIR",
                    help="corners: held-out folders of rooms (e.g. from `worlds generate`) to test every trained run in "
                         "too, beside the testing world")

@@ -114,7 +114,7 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
                 in_place_angles: str | None = None, minutes: float = 5.0, profile: str = "noisy",
                 proof_seeds: int = 3, overrides: list[str] = (), workers: int | None = None,
                 progress=None, clone: bool = True, clone_readings: int = 20000, proof_minutes: float = 10.0,
-                suites=(), worlds=("testing",)) -> Path:
+                suites=(), worlds=("testing",), in_place_suite: str | Path | None = None) -> Path:
     """Run (or reuse) every part of the corner diagnosis and write ``OUT/corners.md``, ``.json`` and
     ``.png``; returns the report's path. ``configs``: config names or paths, each trained over
     ``seeds`` seeds from ``first_seed`` and tested ``minutes`` per start pose in every corner room;
@@ -122,7 +122,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     angle); ``overrides`` apply to every run; ``clone``: the capacity row (the first config's mapper, cloned
     from ``clone_readings`` readings in the training world); ``proof_minutes``: per start pose of each proof;
     ``suites`` (folders of rooms, e.g. held-out ``worlds generate`` suites) and ``worlds`` (world names):
-    every trained run is also tested there, ``minutes`` per start pose (the held-out table)."""
+    every trained run is also tested there, ``minutes`` per start pose (the held-out table); ``in_place_suite``:
+    a folder of rooms each config also learns in from scratch (``in_place_seeds`` seeds a room)."""
     wanted = parse_angles(angles)
     in_place = parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):
@@ -138,10 +139,15 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     common = [f"env.profile={profile}", *overrides]
     jobs = [(c, s, str(out / "runs" / "trained" / f"{lab}-{s}"), common)
             for c, lab in zip(configs, labels) for s in range(first_seed, first_seed + seeds)]
-    place_jobs = [(c, s, str(out / "runs" / "in-place" / files[a].stem / f"{lab}-{s}"),
-                   [f"env.profile={profile}", f"env.world={files[a]}", f"test.world={files[a]}",
+    # the rooms to learn in: (label, file, folder under runs/in-place, corner angle or None)
+    places = [(f"{a:g}°", files[a], files[a].stem, a) for a in in_place]
+    if in_place_suite is not None:
+        places += [(f"{Path(in_place_suite).name}/{f.stem}", f, f"{Path(in_place_suite).name}/{f.stem}", None)
+                   for f in world_files(in_place_suite)]
+    place_jobs = [(c, s, str(out / "runs" / "in-place" / where / f"{lab}-{s}"),
+                   [f"env.profile={profile}", f"env.world={f}", f"test.world={f}",
                     f"convergence.max_steps={IN_PLACE_STEPS}", *overrides])  # the caller's overrides win
-                  for a in in_place for c, lab in zip(configs, labels)
+                  for _, f, where, _ in places for c, lab in zip(configs, labels)
                   for s in range(first_seed, first_seed + in_place_seeds)]
     check_jobs(jobs + place_jobs)
     trained = run_jobs(jobs, evaluate=False, workers=workers, progress=progress)
@@ -152,7 +158,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     info = {"profile": profile, "minutes_per_start": minutes, "arm_m": ARM, "angles": wanted,
             "proof_seeds": proof_seeds, "seeds": list(range(first_seed, first_seed + seeds)), "configs": list(configs),
             "overrides": list(overrides), "corner_radius_m": CORNER_RADIUS,
-            "held_out": [Path(f).name for f in suites] + list(worlds)}
+            "held_out": [Path(f).name for f in suites] + list(worlds),
+            "in_place_minutes": None}
     if clone:
         cfg = load_config(RunConfig, configs[0], list(overrides))
         report = capacity(load_som(cfg.som), list(files.values()), profile=profile, minutes=minutes,
@@ -182,10 +189,12 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
     for c, s, path, _ in place_jobs:
         summary = by_run[path]
         probs = _problems(path)
-        near = [p for p in probs if (float(p["x"]) ** 2 + float(p["y"]) ** 2) ** 0.5 <= CORNER_RADIUS]
-        angle = next(a for a, f in files.items() if f.stem == Path(path).parent.name)
+        room, _, _, angle = next(p for p in places if str(out / "runs" / "in-place" / p[2]) == str(Path(path).parent))
+        near = [p for p in probs if (float(p["x"]) ** 2 + float(p["y"]) ** 2) ** 0.5 <= CORNER_RADIUS] \
+            if angle is not None else []
         in_place_rows.append({
-            "angle_deg": angle, "config": _label(c), "seed": s, "run": path, "converged": summary["converged"],
+            "room": room, "angle_deg": angle, "config": _label(c), "seed": s, "run": path,
+            "converged": summary["converged"],
             "learning_time_min": summary.get("learning_time_min"), "minutes": summary["minutes"],
             "local_problems": len(probs), "at_corner": len(near),
             "given_up": sum(p["outcome"] == "given_up" for p in probs),
@@ -193,6 +202,9 @@ def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_gen
             "generations_at_corner": _mean(float(p["generations"]) for p in near),
             "outcomes_at_corner": {o: sum(p["outcome"] == o for p in near) for o in {p["outcome"] for p in near}},
         })
+    if place_jobs:
+        info["in_place_minutes"] = RunDir(place_jobs[0][2]).read_config().convergence.max_steps * \
+            RunDir(place_jobs[0][2]).read_config().env.control_period / 60.0
     info["wall_s"] = time.perf_counter() - t0
     result = {**info, "rooms": rooms, "policies": {k: {str(a): v for a, v in p.items()} for k, p in policies.items()},
               "runs": per_run, "in_place": in_place_rows}
@@ -248,23 +260,27 @@ def corner_table(result: dict) -> str:
                          + " | ".join(cells + extra) + " |")
     rows = result["in_place"]
     if rows:
-        lines += ["", "Learning in place, from scratch in the corner room (at most "
-                  f"{IN_PLACE_STEPS * 0.3 / 60:g} simulated min):", "",
-                  "| angle | config | converged | learning time (min) | local problems | at the corner | given up "
+        lines += ["", "Learning in place, from scratch in the room (corner rooms by angle; at most "
+                  f"{result['in_place_minutes']:g} simulated min; \"at the corner\": local problems within "
+                  f"{result['corner_radius_m']:g} m of a corner room's vertex):", "",
+                  "| room | config | converged | learning time (min) | local problems | at the corner | given up "
                   "(at the corner) | generations per corner problem | outcomes at the corner |",
                   "|---|---|---|---|---|---|---|---|---|"]
-        for a in dict.fromkeys(r["angle_deg"] for r in rows):
+        for a in dict.fromkeys(r["room"] for r in rows):
             for lab in dict.fromkeys(r["config"] for r in rows):
-                rs = [r for r in rows if r["angle_deg"] == a and r["config"] == lab]
+                rs = [r for r in rows if r["room"] == a and r["config"] == lab]
+                corner = rs[0]["angle_deg"] is not None
                 conv = [r for r in rs if r["converged"]]
                 outcomes: dict[str, int] = {}
                 for r in rs:
                     for k, v in r["outcomes_at_corner"].items():
                         outcomes[k] = outcomes.get(k, 0) + v
                 lines.append(
-                    f"| {a:g}° | {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
-                    f"{_f(_mean(r['local_problems'] for r in rs))} | {_f(_mean(r['at_corner'] for r in rs))} | "
-                    f"{_f(_mean(r['given_up'] for r in rs))} ({_f(_mean(r['given_up_at_corner'] for r in rs))}) | "
+                    f"| {a} | {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
+                    f"{_f(_mean(r['local_problems'] for r in rs))} | "
+                    f"{_f(_mean(r['at_corner'] for r in rs)) if corner else '–'} | "
+                    f"{_f(_mean(r['given_up'] for r in rs))} "
+                    f"({_f(_mean(r['given_up_at_corner'] for r in rs)) if corner else '–'}) | "
                     f"{_f(_mean(r['generations_at_corner'] for r in rs))} | "
                     + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())) + " |")
     lines += ["", "Per run: `corners.json`; each trained run's per-room table: `runs/trained/LABEL-SEED/eval_worlds_corners.md`."]
