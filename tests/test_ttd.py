@@ -434,3 +434,89 @@ def test_soft_states_refuse_a_batch_with_recorded_u_and_bad_weights():
         loss.update(td)
     with pytest.raises(ValueError, match="weights in"):
         TTDLoss(2, 1, neighbours=torch.tensor([[1.0, 2.0], [0.0, 1.0]]))
+
+
+# ------------------------------------------------------------------ a window carried between calls (issue 32 item 11)
+
+def java_chunks(recorded):
+    """Cichosz's Java example in two calls of one step each (β = 1, λ = 1, γ = 0.95, m = 2, Q = 0,
+    end_value zero): s 0 → 1, r = −1, not done (the window stays open); then s 1 → 0, r = −1, a failure.
+    Java: z1 = −1 + γ·0 = −1, z0 = −1 + γ·z1 = −1.95."""
+    u = [0.0] if recorded else None
+    return (one_robot_td([0], [1], [-1.0], [False], [False], u), one_robot_td([1], [0], [-1.0], [True], [True], u))
+
+
+CARRY_PATHS = {
+    "single steps": lambda loss, td: loss(td[0]),
+    "batch": lambda loss, td: loss(td[None]),
+    "batch, recorded u": lambda loss, td: loss(td.clone().set("next_state_value", torch.zeros(len(td), dtype=torch.float64))[None]),
+}
+
+
+@pytest.mark.parametrize("second", list(CARRY_PATHS))
+@pytest.mark.parametrize("first", list(CARRY_PATHS))
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_a_window_carried_from_an_earlier_call_is_flushed_with_the_next_chunk(first, second, dtype):
+    """Whichever path each call takes, the step left open by the first call is updated with the
+    second's failure: Q = [−1.95, −1] as in Cichosz's Java, and nothing waits afterwards."""
+    one, two = java_chunks(recorded=False)
+    loss = TTDLoss(2, 1, beta=1, lmbda=1, gamma=0.95, m=2, end_value="zero")
+    loss.q.data = torch.zeros(2, 1, dtype=dtype)
+    CARRY_PATHS[first](loss, one)
+    assert loss.window == 1 and loss.q.detach()[:, 0].tolist() == [0.0, 0.0]
+    CARRY_PATHS[second](loss, two)
+    assert loss.q.dtype == dtype
+    assert loss.q.detach()[:, 0].tolist() == pytest.approx([-1.95, -1.0], abs=1e-6)
+    assert loss.window == 0
+
+
+def test_the_java_example_in_float64_is_exact_with_recorded_u():
+    loss = TTDLoss(2, 1, beta=1, lmbda=1, gamma=0.95, m=2, end_value="zero")
+    loss.q.data = torch.zeros(2, 1, dtype=torch.float64)
+    for td in java_chunks(recorded=True):
+        loss(td[None])
+    assert loss.q.dtype == torch.float64
+    assert loss.q.detach()[:, 0].tolist() == [-1.0 + 0.95 * -1.0, -1.0]
+    assert loss.window == 0
+
+
+def stream_td(T, seed, S=7, A=3, u=True):
+    """A random stream [T] of one robot with failures and truncations inside, u recorded if asked."""
+    g = torch.Generator().manual_seed(seed)
+    s = torch.randint(S, (T + 1,), generator=g)
+    term = torch.rand(T, generator=g) < 0.08
+    done = term | (torch.rand(T, generator=g) < 0.05)
+    td = one_robot_td(s[:-1].tolist(), s[1:].tolist(), (-(torch.rand(T, generator=g) < 0.3).double()).tolist(),
+                      term.tolist(), done.tolist(), (-torch.rand(T, generator=g).double()).tolist() if u else None)
+    td.set("action", torch.randint(A, (T,), generator=g))
+    return td
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("cut", [3, 11, 17, 29])
+def test_a_stream_cut_into_chunks_moves_q_as_the_whole_stream_on_every_path(cut, closed):
+    """A stream of 40 steps (m = 5) given in two calls, cut at any step (inside an episode or not):
+    Q and the window end as when it is given whole, with u recorded (the returns depend only on r
+    and u) and without (each u taken from Q as it stands, as the single-step path does); the
+    stream's last step ends its episode (``closed``) or leaves it open."""
+    td = stream_td(40, seed=cut)
+    td.get(("next", "done"))[-1] = closed
+    whole = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(0))
+    whole(td[None])
+    split = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(0))
+    split(td[:cut][None])
+    split(td[cut:][None])
+    assert torch.allclose(whole.q, split.q, atol=1e-6) and whole.window == split.window
+    bare = td.exclude("next_state_value")
+    steps = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(0))
+    for t in range(40):
+        steps(bare[t])
+    for mixed in (False, True):  # both chunks as batches; the first one step at a time, the second a batch
+        loss = TTDLoss(7, 3, m=5, generator=torch.Generator().manual_seed(0))
+        if mixed:
+            for t in range(cut):
+                loss(bare[t])
+        else:
+            loss(bare[:cut][None])
+        loss(bare[cut:][None])
+        assert torch.equal(loss.q, steps.q) and loss.window == steps.window, mixed

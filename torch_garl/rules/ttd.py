@@ -360,8 +360,9 @@ class TTDLoss(LossModule):
         as it stands when the successor is met, after the updates of the steps before it (Table 1
         exactly). With ``next_state_value`` (u recorded at collection) the returns are computed at
         once by :func:`truncated_returns`, each window cut at the episode ends inside the trajectory,
-        and applied by :func:`sequential_update`, except the last trajectory when ``carry`` is true:
-        it goes through the online window. Either way the given u is replaced by 0 where Table 1 puts
+        and applied by :func:`sequential_update`, except the last trajectory when ``carry`` is true
+        (it goes through the online window) and the steps that continue a window left open by an
+        earlier call, up to their episode's end (they join it, and it is flushed there). Either way the given u is replaced by 0 where Table 1 puts
         0: at a failure, and with ``end_value: zero`` at every other episode end."""
         s, a, r, term, done, mask, u_given, s_next = self._batch_inputs(td)
         T = s.shape[-1]
@@ -393,12 +394,20 @@ class TTDLoss(LossModule):
                         self.flush()
                 continue
             cuts = [0, *(torch.nonzero(ends).flatten() + 1).tolist()]  # one window stream per episode
+            if self._s:  # a window carried from an earlier call: its episode goes on to the first end here
+                for t in range(cuts[1]):
+                    self._push(int(s[i, t]), int(a[i, t]), float(r[i, t]), float(u[t]))
+                self.flush()
+                cuts.pop(0)
+            b0 = cuts[0]
+            if b0 == n:
+                continue
             z = torch.cat([truncated_returns(r[i, b:e], u[b:e], self.gamma, self.lmbda, self.m)
                            for b, e in zip(cuts, cuts[1:])])
-            delta = z - self.q.data[s[i, :n], a[i, :n]].double()  # against Q before this trajectory
+            delta = z - self.q.data[s[i, b0:n], a[i, b0:n]].double()  # against Q before these episodes
             self._stats[0] += float((delta * delta).sum())
-            self._stats[1] += n
-            sequential_update(self.q.data, s[i, :n], a[i, :n], z, self.beta)
+            self._stats[1] += n - b0
+            sequential_update(self.q.data, s[i, b0:n], a[i, b0:n], z, self.beta)
         return int(sum(lengths))
 
     @torch.no_grad()
