@@ -337,3 +337,91 @@ def test_the_readme_loader_refuses_a_dqn_file_in_words(tmp_path):
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert res.returncode != 0 and "AssertionError: a torch_garl.dqn_policy file (DQN?)" in res.stderr
     assert "KeyError" not in res.stderr
+
+
+# ------------------------------------------------------------------ every shipped mapper (issue 32 item 1)
+
+MAPPERS = {  # a shipped SOM by name, or a mapper config of configs/mappers/ (trained here on the drive's readings)
+    "default": "default",  # the paper's layout: the fixed tensors
+    "general": "general",  # one map over the derived features (configs/ga_rl_general.yaml)
+    "one layer, raw sonar": "raw1",
+    "three maps": "paper_features",
+    "memory of the turn": "general_turn",
+    "memory of the action": "general_action",
+    "two layers with memory": "paper_turn",
+}
+CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "mappers"
+ACTIONS = torch.deg2rad(torch.arange(-40.0, 41.0, 10.0))
+
+
+def mapper_policy(name, sonar, path):
+    """A policy file over mapper ``name`` with a random Q (every state's greedy action drawn)."""
+    from torch_garl.config import load_config
+    from torch_garl.perception.som import SomConfig, TwoLayerSOM
+
+    if name in ("default", "general"):
+        som = load_som(name)
+    else:
+        cfg = load_config(SomConfig, str(CONFIGS / f"{name}.yaml"), ["epochs=1"])
+        som = TwoLayerSOM(cfg).fit(sonar)
+    q = -torch.rand(som.n_states, 9, generator=torch.Generator().manual_seed(1))
+    return som, save_policy(path, som=som, q=q, action_values=ACTIONS)
+
+
+def policy_inputs(som, sonar):
+    """The policy's inputs for readings [N, 16]: (sonar,), or (sonar, omega [N, 1]) for a mapper with memory."""
+    if som.memory_slots == 1:
+        return (sonar,)
+    return sonar, ACTIONS[torch.randint(9, (len(sonar),), generator=torch.Generator().manual_seed(2))][:, None]
+
+
+def run_readme_loader(path, sonar):
+    """The README's plain-torch loader on ``path``: omega [N], or the AssertionError it refuses with."""
+    scope = {}
+    try:
+        exec(readme_loader().replace('"policy.pt"', repr(str(path))), scope)
+    except AssertionError as exc:
+        return exc
+    return scope["angular_velocity"](sonar)
+
+
+@pytest.mark.parametrize("name", list(MAPPERS.values()), ids=list(MAPPERS))
+def test_every_shipped_mapper_exports_loads_and_runs_as_a_torch_export_program(name, recorded_sonar, tmp_path):
+    """A policy over each shipped mapper: written in both formats, loaded, and torch.export-ed with a
+    dynamic batch; the exported program (saved and loaded back) gives load_policy's outputs on random
+    readings and on readings of a drive in the training world. The README's loader reads the paper's
+    layout and refuses any other in words."""
+    random = 0.15 + 3.0 * torch.rand(1500, 16, generator=torch.Generator().manual_seed(0))
+    som, path = mapper_policy(name, torch.cat([recorded_sonar, random]), tmp_path / "p.pt")
+    tensors, meta = read_policy_file(path)
+    copies = [write_policy_file(tmp_path / "e.pt", tensors, meta)]
+    if HAS_SAFETENSORS:
+        copies.append(write_policy_file(tmp_path / "e.safetensors", tensors, meta))
+    policy = load_policy(path)
+    batch = torch.export.Dim("batch")
+    args = policy_inputs(som, random[:8])
+    program = torch.export.export(policy, args, dynamic_shapes=tuple({0: batch} for _ in args))
+    torch.export.save(program, tmp_path / "p.pt2")
+    loaded = torch.export.load(tmp_path / "p.pt2").module()
+    for sonar in (random, recorded_sonar):
+        inputs = policy_inputs(som, sonar)
+        omega = policy(*inputs)
+        assert omega.shape == (len(sonar),) and torch.equal(omega, ACTIONS[policy.action(*inputs)])
+        assert torch.equal(omega, ACTIONS[load_policy(path).q.argmax(-1)[som(*inputs)]])  # the table drives
+        assert torch.equal(loaded(*inputs), omega)
+        for copy in copies:
+            assert torch.equal(load_policy(copy)(*inputs), omega)
+        plain = run_readme_loader(path, sonar)
+        if som.is_paper_layout:
+            assert torch.equal(plain, omega)
+        else:
+            assert isinstance(plain, AssertionError) and "som." in str(plain) and "torch.export" in str(plain), plain
+
+
+def test_the_readme_loader_refuses_a_policy_over_a_mapper_stored_whole_without_a_key_error(tmp_path):
+    """What a ga_rl_general run exports (tensors som.clip, som.layer2.*, ...): refused in words."""
+    _, path = mapper_policy("general", None, tmp_path / "policy.pt")
+    script = "import os\nos.chdir(%r)\n" % str(tmp_path) + readme_loader() + "angular_velocity(torch.rand(4, 16))\n"
+    res = subprocess.run([sys.executable, "-c", "import sys\nsys.modules['torch_garl'] = None\n" + script],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "AssertionError" in res.stderr and "KeyError" not in res.stderr, res.stderr

@@ -86,7 +86,8 @@ class ExportedMapperPolicy(ExportedPolicy):
     """sonar [*, 16] (m) -> angular velocity [*] (rad/s) of a policy whose state mapper is stored whole
     (features, one layer or three maps: ``som_config`` in the metadata): the mapper's state, the
     greedy action, its velocity (or its advice block's), as :class:`ExportedPolicy`. The mapper is a
-    :class:`~torch_garl.perception.som.TwoLayerSOM` with Python control flow: ``torch.jit.script`` does not take it."""
+    :class:`~torch_garl.perception.som.TwoLayerSOM` with Python control flow: ``torch.export`` takes it
+    (with a dynamic batch dimension; a mapper with memory as ``(sonar, omega)``), ``torch.jit.script`` does not."""
 
     def __init__(self, mapper: nn.Module, tensors: dict[str, torch.Tensor], advice: nn.ModuleList | None = None):
         nn.Module.__init__(self)  # not ExportedPolicy's: no fixed two-map tensors to fold
@@ -219,13 +220,14 @@ def load_policy(path: str | Path) -> ExportedPolicy | ExportedMapperPolicy | Exp
     """The policy in ``path`` as an ``nn.Module``: sonar [*, 16] (m) -> angular velocity [*] (rad/s).
 
     ``path`` is an exported file (``torch-garl export``, ``pt`` or safetensors, told apart by
-    content) or a run's ``policy.pt``: a SOM + table policy gives an :class:`ExportedPolicy`, a DQN
-    run's Q-network an :class:`ExportedDQNPolicy`. Both are tensor code only, advice actions
-    included (the fuzzy rules become tensors of the module), so ``torch.jit.script(policy)`` and
-    ``torch.export.export(policy, (sonar,))`` work for every policy; a scripted or exported copy
-    (``torch.jit.save`` / ``torch.export.save``) then runs with plain torch, without torch_garl.
-    The file itself needs torch_garl only for advice actions: their fuzzy controller is JSON
-    metadata, which the README's plain-torch loader does not interpret.
+    content) or a run's ``policy.pt``: a SOM + table policy gives an :class:`ExportedPolicy` (the
+    paper's mapper) or an :class:`ExportedMapperPolicy` (a mapper stored whole), a DQN run's
+    Q-network an :class:`ExportedDQNPolicy`. All are tensor code only, advice actions included (the
+    fuzzy rules become tensors of the module), so ``torch.export.export(policy, (sonar,))`` works for
+    every policy (``(sonar, omega)`` over a mapper with memory), and an exported copy
+    (``torch.export.save``) runs with plain torch, without torch_garl; ``torch.jit.script`` takes
+    the first and the last, not a mapper stored whole. The README's plain-torch loader reads a file
+    over the paper's mapper without advice actions and refuses the others in words.
     Faults in the file are :class:`ExportError`.
     """
     path = Path(path)

@@ -292,7 +292,9 @@ def memory_slot(omega: torch.Tensor, memory: str) -> torch.Tensor:
 
 
 def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> torch.Tensor:
-    """The derived inputs ``names`` (see :data:`FEATURES`) of sonar [..., 16] (m), each in [0, 1]: [..., len(names)]."""
+    """The derived inputs ``names`` (see :data:`FEATURES`) of sonar [..., 16] (m), each in [0, 1]: [..., len(names)].
+    ``clip`` is (low, high) in m, as floats or 0-d tensors (a mapper passes its ``clip`` buffer's, so that
+    ``torch.export`` traces them as tensors rather than reading their values)."""
     lo, hi = clip
     direction, rho = nearest_echo(sonar.float())
     values = {
@@ -392,7 +394,7 @@ class TwoLayerSOM(nn.Module):
             elif name == "right":
                 out.append(x[..., self.right_index])
             else:
-                out.append(derived_features(sonar, self.config.features, (float(lo), float(hi))))
+                out.append(derived_features(sonar, self.config.features, (lo, hi)))  # tensors: torch.export traces them
         return out
 
     def layer1(self, sonar: torch.Tensor) -> list[torch.Tensor]:
@@ -417,15 +419,15 @@ class TwoLayerSOM(nn.Module):
         grids = torch.meshgrid(*[torch.arange(m.units) for m in self.layer1_maps], indexing="ij")
         self.table.copy_(self.layer2(self.layer2_input(*[u.reshape(-1) for u in grids])))
 
-    @torch.no_grad()
     def unit(self, sonar: torch.Tensor) -> torch.Tensor:
         """The state map's winner [...] for sonar [..., 16] (the state, without memory)."""
         if self.tabulated:
             return self.table[self._table_index(self.layer1(sonar))]
         return self.state_direct(sonar)
 
-    @torch.no_grad()
     def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+        # no torch.no_grad here: the weights take no gradient and the states are integers, and a grad
+        # mode switch inside would stop torch.export.save of a policy over this mapper
         unit = self.unit(sonar)
         if self.memory_slots == 1:
             return unit
