@@ -122,3 +122,57 @@ def test_render_a_batched_trajectory_file(tmp_path):
     png = tmp_path / "b.png"
     assert main(["render", "--trajectory", str(tmp_path / "b.npz"), "--out", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+# ------------------------------------------------------------------ no silent overrides (issue 32 item 3)
+
+class Stop(Exception):
+    """Raised by a stand-in to stop a command once it has shown what it would run."""
+
+
+def test_experiment_paper_applies_its_overrides_after_the_quick_budgets(tmp_path, monkeypatch, capsys):
+    import torch_garl.experiments.paper as paper
+    from torch_garl.config import RunConfig, load_config
+
+    asked = {}
+
+    def compare(configs, seeds, out, overrides=(), **kw):
+        asked.update(overrides)
+        raise Stop
+
+    monkeypatch.setattr(paper, "compare", compare)
+    with pytest.raises(Stop):
+        main(["experiment", "paper", "--quick", "--out", str(tmp_path / "p"), "convergence.max_steps=100"])
+    assert set(asked) == {"ttd", "ga_rl", "ga_rl_advice1", "ga_rl_advice2", "dqn"}
+    for name, overrides in asked.items():
+        assert overrides[-1] == "convergence.max_steps=100", name
+        assert load_config(RunConfig, name, overrides).convergence.max_steps == 100, name
+    assert "overrides: convergence.max_steps=100" in capsys.readouterr().out
+
+
+def test_experiment_mappers_refuses_overrides_it_would_ignore(capsys):
+    assert main(["experiment", "mappers", "convergence.max_steps=100"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "takes no key=value overrides" in err and "convergence.max_steps=100" in err
+
+
+@pytest.mark.parametrize("argv, fault", [
+    (["compare", "--configs", "ttd", "--out", "x", "--seeds", "-1"], "expected an integer >= 1, found -1"),
+    (["compare", "--configs", "ttd", "--out", "x", "--seeds", "0"], "expected an integer >= 1, found 0"),
+    (["compare", "--configs", "ttd", "--out", "x", "--seed-list", "2", "-3"], "expected an integer >= 0"),
+    (["compare", "--configs", "ttd", "--out", "x", "--workers", "0"], "expected an integer >= 1, found 0"),
+    (["experiment", "paper", "--workers", "0"], "expected an integer >= 1, found 0"),
+    (["experiment", "paper", "--ttd-seeds", "-2"], "expected an integer >= 0, found -2"),
+])
+def test_compare_and_experiment_refuse_counts_they_cannot_run(argv, fault, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # were one accepted, its reports would land here
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and fault in capsys.readouterr().err
+
+
+def test_export_of_a_missing_run_says_it_is_not_a_run_directory(tmp_path, capsys):
+    for run in (tmp_path / "nonexistent", tmp_path):  # missing, and a folder with no config.yaml
+        assert main(["export", "--run", str(run), "--out", str(tmp_path / "p.pt")]) == 2
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1 and f"{run}: not a run directory" in err and "finished" not in err, err

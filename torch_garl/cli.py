@@ -582,10 +582,11 @@ def cmd_experiment(args) -> int:
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
                                "ga_rl_advice2": args.advice_seeds, "dqn": args.dqn_seeds}.items() if v is not None}
     plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
-    print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else ""), flush=True)
+    print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else "")
+          + (f", overrides: {' '.join(args.overrides)}" if args.overrides else ""), flush=True)
 
     path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
-                     address=args.address, progress=_report_run)
+                     address=args.address, progress=_report_run, overrides=args.overrides)
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -620,6 +621,9 @@ def _learners(text: str, known: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def cmd_mappers(args) -> int:
+    if args.overrides:  # the capacity study trains SOMs, not runs: a run's key=value has nothing to set
+        raise ConfigError(f"experiment mappers takes no key=value overrides (it trains no learner), found "
+                          f"{' '.join(args.overrides)}")
     import torch
 
     from .experiments.mappers import CANDIDATES, run_mapper_study
@@ -826,13 +830,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="run learners over seeds in parallel; a table and a box plot")
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
-    p.add_argument("--seeds", type=int, default=6, help="seeds 0 .. N-1 (default: 6)")
-    p.add_argument("--seed-list", type=int, nargs="+", help="explicit seeds instead of --seeds")
+    p.add_argument("--seeds", type=_positive_int, default=6, help="seeds 0 .. N-1 (default: 6)")
+    p.add_argument("--seed-list", type=_nonnegative_int, nargs="+", help="explicit seeds instead of --seeds")
     p.add_argument("--out", required=True,
                    help="report directory, e.g. reports/NAME; runs go to OUT/runs/NAME-SEED, and a finished run "
                         "there is reused if it was made with the same settings (a run made with other overrides is "
                         "refused, naming the keys that differ: use another --out or delete it)")
-    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
     p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
@@ -854,10 +858,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "earlier --quick) is refused, naming the keys that differ: use separate --out directories "
                         "for --quick and full runs, or delete the old runs")
     p.add_argument("--quick", action="store_true", help="2 seeds each and smaller budgets (a few minutes)")
-    p.add_argument("--ttd-seeds", type=int, help="TTD seeds (default 6)")
-    p.add_argument("--garl-seeds", type=int, help="GA + RL seeds (default 19)")
-    p.add_argument("--advice-seeds", type=int, help="seeds of each advice variant (default 10)")
-    p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
+    p.add_argument("--ttd-seeds", type=_nonnegative_int, help="TTD seeds (default 6)")
+    p.add_argument("--garl-seeds", type=_nonnegative_int, help="GA + RL seeds (default 19)")
+    p.add_argument("--advice-seeds", type=_nonnegative_int, help="seeds of each advice variant (default 10)")
+    p.add_argument("--dqn-seeds", type=_nonnegative_int, help="DQN baseline seeds (default 3)")
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
                                      "see torch_garl.experiments.factors.FACTORS)")
     p.add_argument("--seeds", type=_positive_int,
@@ -883,9 +887,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "shipped names of configs/mappers/ (general, ...) and/or SOM config YAML files "
                                      "(default: paper); mappers: the candidates NAME@DATA, DATA training or set "
                                      "(default: torch_garl.experiments.mappers.CANDIDATES)")
-    p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "
-                                               "smaller convergence.max_steps)")
-    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("overrides", nargs="*", help="paper, factors, generality, adaptation: key=value overrides for "
+                                               "every run (e.g. a smaller convergence.max_steps; after --quick's, so "
+                                               "they win); mappers takes none")
+    p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)

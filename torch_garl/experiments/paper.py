@@ -36,8 +36,11 @@ def _fmt(x, digits=1) -> str:
 
 def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = None, quick: bool = False,
               workers: int | None = None, backend: str = "process", address: str | None = None,
-              progress=None) -> Path:
+              progress=None, overrides=()) -> Path:
     """Run (or reuse) every learner's seeds, test every final policy, write ``report.md``.
+
+    ``overrides`` (key=value) apply to every learner's config, after the ``quick`` budgets (so
+    ``convergence.max_steps=100`` wins over ``--quick``'s); the report lists them.
 
     Runs go to ``out/runs/NAME-SEED``; a finished run there is reused only if it was made with the
     settings asked for now (``quick`` included). One made with others, e.g. by an earlier ``--quick``
@@ -48,15 +51,16 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
     out = Path(out)
     seeds = dict(DEFAULT_SEEDS if not quick else {k: 2 for k in DEFAULT_SEEDS}, **(seeds or {}))
     configs = [c for c in PAPER if seeds.get(c, 0) > 0]
-    overrides = {c: (list(QUICK_OVERRIDES) if quick else []) for c in configs}
-    if "dqn" in overrides and quick:
-        overrides["dqn"] = list(QUICK_DQN_OVERRIDES)
+    extra = list(overrides)
+    per_config = {c: (list(QUICK_OVERRIDES) if quick else []) + extra for c in configs}
+    if "dqn" in per_config and quick:
+        per_config["dqn"] = list(QUICK_DQN_OVERRIDES) + extra
     t0 = time.perf_counter()
-    results = compare(configs, {c: seeds[c] for c in configs}, out, workers=workers, overrides=overrides,
+    results = compare(configs, {c: seeds[c] for c in configs}, out, workers=workers, overrides=per_config,
                       evaluate=True, backend=backend, address=address, progress=progress)
     wall = time.perf_counter() - t0
     figures = _figures(results, out)
-    report = _report(results, out, figures, wall, quick)
+    report = _report(results, out, figures, wall, quick, extra)
     path = out / "report.md"
     path.write_text(report)
     return path
@@ -125,7 +129,7 @@ def _made_reused(results: list[dict]) -> str:
             "settings by an earlier invocation (their learning is not in this wall time)")
 
 
-def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool) -> str:
+def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool, overrides=()) -> str:
     rows = {Path(r["config"]).stem: r for r in stats_table(results)}
     ttd_mean = rows.get("ttd", {}).get("mean", math.nan)
     lines = ["# torch_garl: the paper's experiment", ""]
@@ -145,7 +149,8 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
               "(runs that did not converge within the budget are counted in the `converged` column and listed below). "
               f"Wall time of this invocation: {wall / 60:.1f} min; {_made_reused(results)}; the runs' own wall time "
               f"(as each was made) adds up to {sum(r['wall_s'] for r in results) / 60:.1f} min of one core"
-              f"{' (--quick: 2 seeds each, smaller budgets)' if quick else ''}.", ""]
+              f"{' (--quick: 2 seeds each, smaller budgets)' if quick else ''}"
+              f"{'; overrides of every run: ' + ' '.join(f'`{o}`' for o in overrides) if overrides else ''}.", ""]
     nc = [r for r in results if not r["converged"]]
     if nc:
         lines += ["Not converged: " + ", ".join(f"{Path(r['config']).stem} seed {r['seed']} ({r['minutes']:.0f} min used)"

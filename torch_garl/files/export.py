@@ -166,9 +166,9 @@ def export_run(run: str | Path, out: str | Path, fmt: str | None = None) -> tupl
                           f"name the file {' or '.join('*' + x for x in SUFFIX_FORMATS)}")
     rd = RunDir(run)
     fmt = policy_file_format(out, fmt)  # a mismatch is refused before anything is read
+    cfg = rd.read_config()  # not a run directory (no config.yaml): a RunDirError that says so
     if not rd.policy_file.exists():
         raise RunDirError(f"{rd.path}: no final policy (policy.pt); has the run finished?")
-    cfg = rd.read_config()
     if cfg.learner == "dqn":
         _, tensors, meta = read_payload(rd.policy_file, {DQN_POLICY_FORMAT: DQN_POLICY_VERSION}, "DQN policy")
         if (cfg.advice.alphas or cfg.advice.blocks) and isinstance(tensors, dict) and "advice_alpha" not in tensors:
