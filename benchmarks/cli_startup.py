@@ -3,9 +3,11 @@
     python benchmarks/cli_startup.py [--repeats N] [--reference]
 
 Each command runs N times (default 5) as a user runs it: a fresh process of the installed
-``torch-garl`` script (``python -m torch_garl.cli`` where there is none). Rows: ``--version``,
-``--help``, ``config show ga_rl``, an argument error, and the bare interpreter's start for scale;
-``--reference`` adds ``import torch, torchrl`` (what every command paid before).
+``torch-garl`` script (``python -m torch_garl.cli`` where there is none), in a temporary folder that
+holds one run (``run``). Rows: ``--version``, ``--help``, ``config show ga_rl``, an argument error,
+the refusals of bad inputs (a typo in a config key, an unknown config, a folder that holds no run or a
+run already; issue 32 item 2), and the bare interpreter's start for scale; ``--reference`` adds
+``import torch, torchrl`` (what every command paid before).
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 TARGET_S = 1.0
 
@@ -24,6 +28,16 @@ COMMANDS = [
     ("torch-garl --help", ["--help"]),
     ("torch-garl config show ga_rl", ["config", "show", "ga_rl"]),
     ("torch-garl train --no-such-option (argument error)", ["train", "--no-such-option"]),
+    ("train: a typo in a config key (ttd.mm=5)", ["train", "--out", "new", "ttd.mm=5"]),
+    ("train --config no_such_config", ["train", "--config", "no_such_config", "--out", "new"]),
+    ("train --out run (holds a run already)", ["train", "--out", "run"]),
+    ("train --resume no/such/run", ["train", "--resume", "no/such/run"]),
+    ("train --from no/such/run", ["train", "--from", "no/such/run", "--out", "new"]),
+    ("export --run no/such/run", ["export", "--run", "no/such/run", "--out", "p.pt"]),
+    ("evaluate --run no/such/run", ["evaluate", "--run", "no/such/run"]),
+    ("render --run no/such/run", ["render", "--run", "no/such/run", "--out", "r.png"]),
+    ("compare: a typo in a config key", ["compare", "--configs", "ttd", "--out", "c", "ttd.mm=5"]),
+    ("experiment paper: a typo in a config key", ["experiment", "paper", "--quick", "--out", "e", "ttd.mm=5"]),
 ]
 
 
@@ -32,20 +46,33 @@ def _cli() -> list[str]:
     return [script] if os.path.exists(script) else [sys.executable, "-m", "torch_garl.cli"]
 
 
-def _wall(argv: list[str], repeats: int) -> list[float]:
+def _wall(argv: list[str], repeats: int, cwd: str | None = None) -> list[float]:
     out = []
     for _ in range(repeats):
         t = time.perf_counter()
-        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False, cwd=cwd)
         out.append(time.perf_counter() - t)
     return out
+
+
+def _folder_with_a_run() -> str:
+    """A temporary folder holding one run's config (``run/config.yaml``), for the refusals."""
+    import yaml
+
+    from torch_garl.config import RunConfig, to_dict
+
+    folder = tempfile.mkdtemp(prefix="cli_startup_")
+    (Path(folder) / "run").mkdir()
+    (Path(folder) / "run" / "config.yaml").write_text(yaml.safe_dump(to_dict(RunConfig()), sort_keys=False))
+    return folder
 
 
 def measure(repeats: int = 5, reference: bool = False) -> list[dict]:
     """One row per command: ``name``, ``median_s``, ``best_s``, ``target_s`` (None: not a target)."""
     rows = []
+    folder = _folder_with_a_run()
     for name, args in COMMANDS:
-        times = _wall([*_cli(), *args], repeats)
+        times = _wall([*_cli(), *args], repeats, cwd=folder)
         rows.append({"name": name, "median_s": statistics.median(times), "best_s": min(times), "target_s": TARGET_S})
     extra = [("python -c pass (the interpreter alone)", [sys.executable, "-c", "pass"])]
     if reference:

@@ -1,6 +1,7 @@
 """The command line answers at once (issue 24, item 1): ``--version``, every ``--help``, ``config show``
-of a run config and argument errors import neither torch nor TorchRL, and the simulator imports no
-TorchRL. Each check runs in a fresh interpreter, where nothing was imported before it. Their speed
+of a run config, argument errors and the refusals of bad inputs (a config key that does not exist, a
+folder that holds no run or one that holds a run already; issue 32 item 2) import neither torch nor
+TorchRL, and the simulator imports no TorchRL. Each check runs in a fresh interpreter, where nothing was imported before it. Their speed
 is a benchmark (benchmarks/cli_startup.py), not a test."""
 
 import argparse
@@ -30,8 +31,9 @@ print(json.dumps({"codes": codes, "output": out.getvalue(), "loaded": [m for m i
 """ % (HEAVY,)
 
 
-def _run(argvs: list[list[str]]) -> dict:
-    res = subprocess.run([sys.executable, "-c", RUN, json.dumps(argvs)], capture_output=True, text=True, timeout=120)
+def _run(argvs: list[list[str]], cwd=None) -> dict:
+    res = subprocess.run([sys.executable, "-c", RUN, json.dumps(argvs)], capture_output=True, text=True, timeout=120,
+                         cwd=cwd)
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -58,6 +60,34 @@ def test_quick_commands_import_no_torch(argvs, codes, shows):
     assert got["loaded"] == [], f"{argvs[0]} imported {got['loaded']}"
 
 
+REFUSALS = {  # argv (paths relative to a fresh folder that holds one run, "run"), what the one line says
+    "train: a typo in a config key": (["train", "--out", "new", "ttd.mm=5"], "ttd.mm"),
+    "train: an unknown config": (["train", "--config", "no_such_config", "--out", "new"], "no_such_config"),
+    "train: a run there already": (["train", "--out", "run"], "already holds a run"),
+    "train --resume: no run": (["train", "--resume", "no/such/run"], "not a run directory"),
+    "train --from: no run": (["train", "--from", "no/such/run", "--out", "new"], "not a run directory"),
+    "export: no run": (["export", "--run", "no/such/run", "--out", "p.pt"], "not a run directory"),
+    "evaluate: no run": (["evaluate", "--run", "no/such/run"], "not a run directory"),
+    "render: no run": (["render", "--run", "no/such/run", "--out", "r.png"], "not a run directory"),
+    "compare: a typo in a config key": (["compare", "--configs", "ttd", "--out", "c", "ttd.mm=5"], "ttd.mm"),
+    "experiment: a typo in a config key": (["experiment", "paper", "--quick", "--out", "e", "ttd.mm=5"], "ttd.mm"),
+}
+
+
+@pytest.mark.parametrize("name", list(REFUSALS))
+def test_refusals_of_bad_inputs_import_no_torch(name, tmp_path):
+    from torch_garl.config import RunConfig
+    from torch_garl.files.runs import RunDir
+
+    RunDir(tmp_path / "run").write_config(RunConfig())
+    argv, says = REFUSALS[name]
+    got = _run([argv], cwd=tmp_path)
+    assert got["codes"] == [2] and says in got["output"], got
+    assert len(got["output"].strip().splitlines()) == 1, got["output"]
+    assert got["loaded"] == [], f"{name} imported {got['loaded']}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # nothing written
+
+
 def test_every_help_imports_no_torch():
     argvs = [["--help"]] + [[*path, "--help"] for path in _subcommands(build_parser())]
     assert ["worlds", "list", "--help"] in argvs and ["som", "capacity", "--help"] in argvs
@@ -73,6 +103,7 @@ def test_every_help_imports_no_torch():
     ("torch_garl.version", HEAVY),
     ("torch_garl.sim.nomad", HEAVY),
     ("torch_garl.config", HEAVY),
+    ("torch_garl.files.layout", HEAVY),
     ("torch_garl.cli", HEAVY),
     ("torch_garl.sim", ("torchrl", "tensordict")),  # the simulator: torch, never TorchRL
     ("torch_garl.sim.simulator", ("torchrl", "tensordict")),

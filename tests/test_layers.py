@@ -23,7 +23,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
                         "rules"]),
     ("the env", ["rules.env", "rules.ga_collector"]),
     ("perception", ["perception.som", "perception.datasets", "perception.build", "perception"]),
-    ("files", ["files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
+    ("files", ["files.layout", "files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn", "learners",
                   "learners.train"]),
     ("reports", ["reports.scoring", "reports.render", "reports.evaluate", "reports.capacity", "reports"]),

@@ -151,6 +151,10 @@ def cmd_drive(args) -> int:
 
 
 def cmd_render(args) -> int:
+    from .files.layout import read_run_config
+
+    if args.run:
+        read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
     from .files.trajectory import load_trajectory
     from .reports.render import render_png
     from .sim.simulator import SimConfig
@@ -387,18 +391,19 @@ def _finished_run(run: str, summary: dict) -> int:
 
 
 def cmd_train(args) -> int:
+    # the inputs are checked before torch is loaded (files.layout and config import no torch), so that a
+    # refusal answers at once; the learners come after
     from .config import RunConfig, apply_overrides, load_config
-    from .learners.train import resume, train
+    from .files.layout import already_a_run, holds_run, read_run_config
 
     if args.resume:
-        from .files.runs import RunDir
-        from .learners.train import resume_status
-
         if args.overwrite:
             raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
         if args.from_run:
             raise TorchGarlError("train: --from starts a new run (--out); it cannot go with --resume")
-        cfg = RunDir(args.resume).read_config()
+        cfg = read_run_config(args.resume)
+        from .learners.train import resume, resume_status
+
         finished = resume_status(args.resume)
         if finished is not None:
             return _finished_run(args.resume, finished)
@@ -412,14 +417,19 @@ def cmd_train(args) -> int:
     else:
         if not args.out:
             raise TorchGarlError("train: give --out runs/NAME (or --resume runs/NAME)")
+        source = read_run_config(args.from_run) if args.from_run else None  # no run there: refused at once
         if args.config:
             cfg = load_config(RunConfig, args.config, args.overrides)
-        elif args.from_run:
-            from .learners.train import source_config
-
-            cfg = source_config(args.from_run, args.overrides)
+        elif source is not None:
+            apply_overrides(source, args.overrides)  # checked here; the config itself is source_config's, below
         else:
             cfg = apply_overrides(RunConfig(), args.overrides)
+        if holds_run(args.out) and not args.overwrite:
+            raise already_a_run(args.out)
+        from .learners.train import source_config, train
+
+        if args.from_run and not args.config:
+            cfg = source_config(args.from_run, args.overrides)
         bar = _Bar(cfg) if not args.no_progress else None
         try:
             summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)
@@ -433,6 +443,10 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
+    from .files.layout import read_run_config
+
+    if args.run:
+        read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
     from .reports.evaluate import evaluate_fuzzy, evaluate_run, verdict
 
     if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
@@ -558,6 +572,10 @@ def _report_moved_run(r: dict) -> None:
 
 
 def cmd_compare(args) -> int:
+    from .config import RunConfig, load_config
+
+    for name in args.configs:  # every config and override checked before torch is loaded
+        load_config(RunConfig, name, args.overrides)
     from .experiments.compare import compare, markdown_table, stats_table
 
     seeds = args.seeds if args.seed_list is None else args.seed_list
@@ -569,6 +587,10 @@ def cmd_compare(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    if args.name != "mappers":  # key=value overrides checked on the schema before torch is loaded
+        from .config import RunConfig, apply_overrides
+
+        apply_overrides(RunConfig(), args.overrides)
     if args.name == "factors":
         return cmd_factors(args)
     if args.name == "generality":
@@ -701,6 +723,9 @@ def cmd_adaptation(args) -> int:
 
 
 def cmd_export(args) -> int:
+    from .files.layout import read_run_config
+
+    read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
     from .files.export import export_run, policy_file_format
 
     fmt = policy_file_format(args.out, args.format)  # by the suffix unless --format; a mismatch is refused

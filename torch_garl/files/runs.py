@@ -31,10 +31,10 @@ import torch
 import yaml
 from torchrl.record.loggers.csv import CSVLogger
 
-from ..config import RunConfig, from_dict, to_dict
-from ..errors import ConfigError, RunDirError
-from ..yamlio import read_yaml
+from ..config import RunConfig, to_dict
+from ..errors import RunDirError
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
+from .layout import CHECKPOINT_FILE, CONFIG_FILE, LOCK_FILE, POLICY_FILE, SUMMARY_FILE, holds_run, read_run_config
 
 __all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
 
@@ -119,26 +119,26 @@ class RunDir:
     # ------------------------------------------------------------------ files
     @property
     def config_file(self) -> Path:
-        return self.path / "config.yaml"
+        return self.path / CONFIG_FILE
 
     @property
     def checkpoint_file(self) -> Path:
-        return self.path / "checkpoint.pt"
+        return self.path / CHECKPOINT_FILE
 
     @property
     def summary_file(self) -> Path:
-        return self.path / "summary.json"
+        return self.path / SUMMARY_FILE
 
     @property
     def policy_file(self) -> Path:
-        return self.path / "policy.pt"
+        return self.path / POLICY_FILE
 
     @property
     def lock_file(self) -> Path:
-        return self.path / "run.lock"
+        return self.path / LOCK_FILE
 
     def exists(self) -> bool:
-        return self.config_file.exists()
+        return holds_run(self.path)
 
     @property
     def _guard_file(self) -> Path:
@@ -275,10 +275,7 @@ class RunDir:
         atomic_write_text(self.config_file, yaml.safe_dump(to_dict(cfg), sort_keys=False))
 
     def read_config(self) -> RunConfig:
-        if not self.config_file.exists():
-            raise RunDirError(f"{self.path}: not a run directory (no config.yaml)")
-        doc = read_yaml(self.config_file, ConfigError)
-        return from_dict(RunConfig, doc.data, doc)
+        return read_run_config(self.path)
 
     def write_summary(self, summary: dict) -> None:
         atomic_write_text(self.summary_file, json.dumps(summary, indent=2, sort_keys=True))

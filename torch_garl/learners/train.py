@@ -10,6 +10,7 @@ import torch
 
 from ..config import RunConfig, apply_overrides
 from ..errors import CheckpointError, ConfigError, RunDirError
+from ..files.layout import already_a_run
 from ..files.runs import RunDir, atomic_write_text
 from ..perception.build import make_advice_blocks
 from ..perception.som import load_som, save_som
@@ -38,11 +39,6 @@ def _check_inputs(cfg: RunConfig) -> None:
 
 def _save_run_som(cfg: RunConfig, rd: RunDir) -> None:
     save_som(load_som(cfg.som), rd.path / "som.pt", meta={"source": cfg.som})
-
-
-def _already_a_run(rd: RunDir) -> RunDirError:
-    return RunDirError(f"{rd.path}: already holds a run; resume it with --resume {rd.path}, replace it with "
-                       f"--overwrite, or choose another --out")
 
 
 def source_config(source: str | Path, overrides: list[str] = ()) -> RunConfig:
@@ -115,7 +111,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
     (train it again) or one that :func:`resume` can continue."""
     rd = RunDir(out)
     if rd.exists() and not overwrite:
-        raise _already_a_run(rd)
+        raise already_a_run(rd.path)
     _check_inputs(cfg)
     learned = origin = None
     if start_from is not None:
@@ -126,7 +122,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
     with rd:
         if rd.exists():  # (another process may have made it a run while this one waited for the lock)
             if not overwrite:
-                raise _already_a_run(rd)
+                raise already_a_run(rd.path)
             rd.clear()
         _save_run_som(cfg, rd)
         if origin is not None:
