@@ -27,14 +27,18 @@ def test_a_checkpoint_from_before_chromosome_failures_were_counted_still_resumes
     from torch_garl.learners import GARLLearner
 
     cfg = cfg_for("ga_rl", 900)
+    full = train(cfg, tmp_path / "full")
     part = stopped_run(GARLLearner, cfg, tmp_path / "old", 400)
     assert part["stopped"]
     rd = RunDir(tmp_path / "old")
     state = rd.load_checkpoint()
-    del state["events"]["ga_failures"]  # as an older torch_garl wrote it
+    before = state["events"].pop("ga_failures")  # as an older torch_garl wrote it
     rd.save_checkpoint(state)
     summary = resume(tmp_path / "old")
-    assert summary["steps"] == 900 and summary["ga_failures"] >= 0
+    # the run goes on as the uninterrupted one; the count starts at 0 and holds the failures after the checkpoint
+    same = lambda s: {k: v for k, v in s.items() if k not in ("wall_s", "steps_per_s", "ga_failures")}  # noqa: E731
+    assert same(summary) == same(full) and summary["steps"] == 900
+    assert full["ga_failures"] > before and summary["ga_failures"] == full["ga_failures"] - before
 
 
 @pytest.mark.slow

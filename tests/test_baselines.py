@@ -2,6 +2,7 @@
 policy file, resume."""
 
 import json
+import math
 
 import pytest
 import torch
@@ -56,7 +57,8 @@ def test_a_short_run_completes_and_writes_its_outputs(full_run):
     assert summary["failures"] > 0 and summary["greedy_trials"] >= 1
     loss = rd.metric("dqn/loss")
     assert [s for s, _ in loss] == list(range(400, STEPS + 1, 200))  # logged once training has started
-    assert all(v >= 0 and v == v for _, v in loss)
+    values = [v for _, v in loss]  # the mean squared TD error of each period's gradient steps: measured, not a placeholder
+    assert all(math.isfinite(v) and v > 0 for v in values) and len(set(values)) == len(values)
     eps = [v for _, v in rd.metric("dqn/epsilon")]
     assert eps[0] == 1.0 and all(a >= b for a, b in zip(eps, eps[1:])) and eps[-1] < 1.0
     assert rd.metric("train/steps")[-1] == (STEPS, float(STEPS))

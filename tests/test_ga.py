@@ -1,6 +1,7 @@
 """The GA operators of paper §4 / protocol §5 on crafted Q-tables, the population's composition, and
 batched chromosome evaluation."""
 
+import math
 
 import pytest
 import torch
@@ -54,13 +55,33 @@ def test_crossover_swaps_where_q_values_agree():
 
 
 def test_mutation_rate_follows_q():
-    q = torch.tensor([[-0.1, -1.0, -2.0, -3.0]]).expand(200, 4)
+    """A gene changes with P_mut · (1 − Ps(own action)): the best action (P_mut = 1/4; Ps(0) = 0.46 by Eq. 3
+    from Q(s, π(s)) / Q = 1, 0.1, 0.05, 0.033) at 0.25 · 0.54 = 0.135; the worst (P_mut = 1; Ps(3) ≈ 0)
+    at 1.0. A uniform redraw would change them at 0.25 · 3/4 = 0.1875 and 0.75."""
+    n = 20000
+    q = torch.tensor([[-0.1, -1.0, -2.0, -3.0]]).expand(n, 4)
     g = torch.Generator().manual_seed(1)
-    best = torch.zeros(1, 200, dtype=torch.long)
-    worst = torch.full((1, 200), 3, dtype=torch.long)
-    changed_best = (ga.mutate(q, best, g) != best).float().mean()
-    changed_worst = (ga.mutate(q, worst, g) != worst).float().mean()
-    assert changed_worst > 0.6 and changed_best < 0.25  # P_mut 1 vs 1/4 (and Ps may redraw the same action)
+    best = torch.zeros(1, n, dtype=torch.long)
+    worst = torch.full((1, n), 3, dtype=torch.long)
+    keep_best = math.exp(1.0) / sum(math.exp(-0.1 / x) for x in (-0.1, -1.0, -2.0, -3.0))
+    keep_worst = math.exp(1.0) / sum(math.exp(-3.0 / x) for x in (-0.1, -1.0, -2.0, -3.0))
+    changed_best = float((ga.mutate(q, best, g) != best).float().mean())
+    changed_worst = float((ga.mutate(q, worst, g) != worst).float().mean())
+    assert changed_best == pytest.approx(0.25 * (1 - keep_best), abs=0.012)  # 4 sigma of 20,000 draws
+    assert changed_worst == pytest.approx(1 - keep_worst, abs=0.005)
+
+
+def test_a_mutated_gene_takes_its_new_action_by_ps_not_uniformly():
+    """Every gene holds the worst action (P_mut = 1), so each is redrawn from Ps (Eq. 3): Q = (−1, −1.5,
+    −2, −3) gives Q(s, π(s)) / Q = 3, 2, 1.5, 1 and Ps = softmax of those ≈ (0.58, 0.21, 0.13, 0.08).
+    The counts of 4,000 seeded draws pass a chi-square test against Ps (3 degrees of freedom, 16.27 at
+    p = 0.001); a uniform draw gives about 1,000 each, a statistic in the thousands."""
+    n = 4000
+    q = torch.tensor([[-1.0, -1.5, -2.0, -3.0]]).expand(n, 4)
+    ps = torch.softmax(torch.tensor([3.0, 2.0, 1.5, 1.0], dtype=torch.float64), 0)
+    counts = torch.bincount(ga.mutate(q, torch.full((n,), 3), torch.Generator().manual_seed(0)), minlength=4)
+    chi2 = float(((counts.double() - n * ps) ** 2 / (n * ps)).sum())
+    assert chi2 < 16.27, (counts.tolist(), (n * ps).tolist())
 
 
 def test_new_population_has_the_configured_composition():

@@ -276,7 +276,25 @@ def test_valid_worlds_load(rel):
 
 @pytest.mark.parametrize("rel", ["configs/ttd.yaml", "configs/ga_rl.yaml"])
 def test_valid_run_configs_load(rel):
-    assert isinstance(load_config(RunConfig, ROOT / rel), RunConfig)
+    """Every value the file sets is the loaded config's; every other key keeps the schema's default."""
+    cfg, doc, default = load_config(RunConfig, ROOT / rel), yaml.safe_load((ROOT / rel).read_text()), to_dict(RunConfig())
+
+    def leaves(tree, path=()):
+        for k, v in tree.items():
+            yield from leaves(v, (*path, k)) if isinstance(v, dict) else [((*path, k), v)]
+
+    loaded = to_dict(cfg)
+    for path, value in leaves(loaded):
+        given = doc
+        for k in path:
+            given = given.get(k, {}) if isinstance(given, dict) else {}
+        expected = default
+        for k in path:
+            expected = expected[k]
+        if given != {}:
+            expected = given
+        assert value == expected or (isinstance(value, float) and value == pytest.approx(expected)), ".".join(path)
+    assert cfg.learner == doc["learner"]
 
 
 def test_valid_som_config_ring_and_fuzzy_load():

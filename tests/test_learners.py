@@ -400,6 +400,24 @@ def test_damaged_test_results_are_a_run_dir_error(tmp_path):
     assert rd.read_eval("testing") == {"world": "testing"}
 
 
+def test_a_generation_counts_robot_time_and_feeds_ttd_only_up_to_the_solver():
+    """Three chromosomes, all the greedy one, in the corridor with ideal sonar and solve_steps 5: the
+    first solves, so one robot would have run it alone: 5 steps of robot time, 5 steps into TTD and
+    the visit count, none of the two after it (which would have solved too)."""
+    cfg = cfg_for("ga_rl", 30000, "env.world=corridor", "env.profile=ideal", "ga.population=3", "ga.n_random=1",
+                  "ga.solve_steps=5")
+    learner = GARLLearner(cfg)
+    learner._start_problem()  # a local problem at the start pose
+    learner.population = learner.loss.q.detach().argmax(-1)[None].repeat(3, 1)
+    fed = []
+    learner.loss.register_forward_pre_hook(lambda module, args: fed.append(int(args[0].get("mask").sum())))
+    steps, visits = learner.steps, int(learner.visits.sum())
+    learner.step()  # one generation
+    assert learner.events["solved"] == 1 and learner.problems[-1][7] == OUTCOMES.index("greedy")
+    assert learner.steps - steps == 5 and learner.events["ga_steps"] == 5 and learner.events["ga_failures"] == 0
+    assert fed == [5] and int(learner.visits.sum()) - visits == 5
+
+
 def _to_first_generation(cfg):
     learner = GARLLearner(cfg)
     while learner.phase != "ga":

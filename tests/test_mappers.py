@@ -31,12 +31,22 @@ def test_the_state_neighbourhood_is_the_kohonen_neighbourhood_of_the_state_map()
 
 @pytest.mark.parametrize("name", ["ttd", "ga_rl"])
 def test_soft_states_are_off_by_default_and_change_the_run_when_on(tmp_path, name):
-    hard = train(cfg_for(name, 400), tmp_path / "hard")
+    """Hard states (the default) move Q only in the states the robot learned in; soft states also move
+    the Q of states it never met, the Kohonen neighbours of those it did."""
+    from torch_garl.learners import learner_class
+    from torch_garl.learners.tabular import read_visits
+
+    cfg = cfg_for(name, 400)
+    q0 = learner_class(cfg)(cfg).loss.q.detach().clone()  # the seeded initial Q of both runs
+    hard = train(cfg, tmp_path / "hard")
     soft = train(cfg_for(name, 400, "ttd.soft_sigma=1.0"), tmp_path / "soft")
-    q_hard, q_soft = (torch.load(tmp_path / d / "policy.pt", weights_only=True)["tensors"]["q"] for d in ("hard", "soft"))
-    assert not torch.equal(q_hard, q_soft)
     assert RunDir(tmp_path / "hard").read_config().ttd.soft_sigma == 0.0  # the paper's hard states
     assert hard["steps"] == soft["steps"] == 400
+    for run, spreads in (("hard", False), ("soft", True)):
+        q = torch.load(tmp_path / run / "policy.pt", weights_only=True)["tensors"]["q"]
+        unmet = read_visits(tmp_path / run)["visits"] == 0
+        assert unmet.any() and not torch.equal(q[~unmet], q0[~unmet]), run  # learning moved the states met
+        assert torch.equal(q[unmet], q0[unmet]) != spreads, run  # ... and, with soft states, unmet ones
 
 
 def test_a_run_over_a_general_mapper_saves_a_policy_that_drives_as_its_table(tmp_path):
