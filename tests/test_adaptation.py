@@ -60,7 +60,7 @@ def test_adaptation_end_to_end_on_a_tiny_case(tmp_path):
     for r in moved:
         summary = json.loads((RunDir(r["source"]).path / "summary.json").read_text())
         assert summary["steps"] == 600  # the source, untouched
-        run = next((out / "adaptation").glob(f"moved/*/{r['learner']}-200"))
+        run = next((out / "rooms").glob(f"moved/*/{r['learner']}-200"))
         assert json.loads((run / "summary.json").read_text())["from"]["run"] == r["source"]
         assert r["training_failures_per_10min"] >= 0 and 0 <= r["q_changed"] <= 1
     again = run_adaptation(out, seeds=1, learners=("ttd", "ga_rl"), test_rooms=1, test_seed=31, workers=1,
@@ -68,3 +68,27 @@ def test_adaptation_end_to_end_on_a_tiny_case(tmp_path):
                            adapt_overrides=["convergence.max_steps=300"])
     assert json.loads((out / "adaptation.json").read_text())["runs"] == report["runs"]  # every run reused
     assert again == path
+    assert not (out / "adaptation").exists()  # the runs in the rooms: OUT/rooms/..., never OUT/adaptation/...
+
+
+def _room_run(learner, variant, converged, minutes, room="room-000"):
+    return dict(mapper="paper", learner=learner, seed=200, variant=variant, room=room, converged=converged,
+                learning_time_min=minutes if converged else None, minutes=minutes, failures=3, local_problems=None,
+                generations=None, room_failures_per_10min=1.0, training_failures_per_10min=0.5,
+                source_training_failures_per_10min=0.5, q_changed=0.1)
+
+
+INFO = dict(rooms=["room-000"], test_seed=7, proof_seeds=1, seeds=[200], profile="noisy", window=2000, period=0.3,
+            adapt_steps=1500, reheat=0.5, wall_s=60.0, test_minutes=1.0)
+
+
+def test_the_adaptation_claim_says_none_converged_when_no_moved_run_did():
+    """The quick study: GA + RL moved and TTD moved, 0 of 1 converged each (7.5 robot min used): no
+    'adapts in 7.5 against 7.5', which would read as a measured tie."""
+    from torch_garl.experiments.adaptation import adaptation_table
+
+    text = adaptation_table([_room_run("ga_rl", "moved", False, 7.5), _room_run("ttd", "moved", False, 7.5)], INFO)
+    assert "adapts in" not in text
+    assert "none converged (GA + RL moved 0/1, TTD moved 0/1 runs, each within its budget of 7.5 robot min)" in text
+    text = adaptation_table([_room_run("ga_rl", "moved", True, 2.0), _room_run("ttd", "moved", False, 7.5)], INFO)
+    assert "GA + RL moved adapts in 2.0 robot min (1/1 converged) against TTD moved 7.5 (0/1;" in text

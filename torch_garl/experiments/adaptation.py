@@ -15,7 +15,7 @@ moved runs, back in the training world (does it forget?), beside the source's ow
 figure shows the cumulative failures over robot time after the move, variant by variant.
 
 Layout under ``OUT``: the sources as ``experiment generality`` keeps them (``runs/[MAPPER/]training-world/
-LEARNER-SEED``), the moved and scratch runs as ``adaptation/[MAPPER/]VARIANT/ROOM/LEARNER-SEED``, and
+LEARNER-SEED``), the moved and scratch runs as ``rooms/[MAPPER/]VARIANT/ROOM/LEARNER-SEED``, and
 ``adaptation.md``, ``adaptation.json``, ``adaptation.png``.
 """
 
@@ -39,7 +39,7 @@ from ..sim.world import load_world, world_files
 from .compare import check_jobs, run_jobs
 from .generality import FIRST_SEED, PAPER, TEST_SEED, generated_suite, mapper_spec, regime_folder, som_for_rooms
 
-__all__ = ["VARIANTS", "LEARNERS", "ADAPT_STEPS", "REHEAT", "run_adaptation", "adaptation_table"]
+__all__ = ["VARIANTS", "LEARNERS", "ADAPT_STEPS", "REHEAT", "ROOMS_FOLDER", "run_adaptation", "adaptation_table"]
 
 LEARNERS = ("ttd", "ga_rl", "dqn")
 VARIANTS = ("moved", "moved-reheat", "scratch")
@@ -49,6 +49,7 @@ ADAPT_STEPS = 24000  # steps (120 simulated min) a run in a room may use before 
 REHEAT = 0.5  # moved-reheat's boltzmann.reheat (half the initial temperature)
 _NAMES = {"ttd": "TTD", "ga_rl": "GA + RL", "dqn": "DQN"}
 RAW = "raw sonar"  # DQN's "mapper"
+ROOMS_FOLDER = "rooms"  # OUT/rooms/...: the runs in the rooms (not OUT/adaptation/..., which doubled reports/adaptation)
 
 
 def _test(run: str | Path, world: str | Path) -> dict:
@@ -132,7 +133,7 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
                 if variant == "moved-reheat" and learner != "ttd":
                     continue
                 extra = [f"boltzmann.reheat={REHEAT}"] if variant == "moved-reheat" else []
-                folder = out / "adaptation" / (name if name not in (PAPER, RAW) else "") / variant / Path(room).stem
+                folder = out / ROOMS_FOLDER / (name if name not in (PAPER, RAW) else "") / variant / Path(room).stem
                 path = str(folder / f"{learner}-{seed}")
                 ov = [f"env.world={room}", f"test.world={room}", *adapt, *extra]
                 config = str(Path(src) / "config.yaml")
@@ -249,13 +250,20 @@ def _claim(groups: dict) -> str:
         scratch, _ = time_of((mapper, "ga_rl", "scratch"))
         if garl is None or ttd is None:
             continue
+        prefix = "" if mapper == PAPER else mapper + ": "
+        g_conv, t_conv = (sum(1 for r in rows if r["converged"]) for rows in (g_rows, t_rows))
+        if not g_conv and not t_conv:  # no time to adapt was measured: the budgets alone would compare equal
+            parts.append(f"{prefix}none converged (GA + RL moved 0/{len(g_rows)}, TTD moved 0/{len(t_rows)} runs, "
+                         f"each within its budget of {_mean(r['minutes'] for r in g_rows + t_rows):.1f} robot min): "
+                         f"no adaptation time to compare.")
+            continue
         rooms = list(dict.fromkeys(r["room"] for r in g_rows))
         in_room = lambda rows, room: [r for r in rows if r["room"] == room]  # noqa: E731
         faster_rooms = sum(1 for room in rooms
                            if 3 * (_budget_time(in_room(g_rows, room)) or 0) <= (_budget_time(in_room(t_rows, room)) or 0))
-        parts.append(f"{'' if mapper == PAPER else mapper + ': '}GA + RL moved adapts in {garl:.1f} robot min against "
-                     f"TTD moved {ttd:.1f} (TTD / GA + RL {ttd / garl:.2f}; a run that did not converge counts its whole "
-                     f"budget), at least 3x faster in {faster_rooms} of {len(rooms)} rooms"
+        parts.append(f"{prefix}GA + RL moved adapts in {garl:.1f} robot min ({g_conv}/{len(g_rows)} converged) against "
+                     f"TTD moved {ttd:.1f} ({t_conv}/{len(t_rows)}; TTD / GA + RL {ttd / garl:.2f}; a run that did not "
+                     f"converge counts its whole budget), at least 3x faster in {faster_rooms} of {len(rooms)} rooms"
                      + (f"; GA + RL from scratch there {scratch:.1f}." if scratch is not None else "."))
     claim = ("The paper (§5.2): once Boltzmann TTD has cooled it acts almost greedily and is trapped where its "
              "policy fails; GA + RL's random chromosomes start the search again. Measured: ")
