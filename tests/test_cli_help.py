@@ -97,3 +97,56 @@ def test_every_field_of_the_schema_has_a_comment(schema):
     missing = [key for key, value, default, comment in describe_config(schema()) if not comment]
     assert not missing, f"{schema.__name__}: no comment on {', '.join(missing)}"
     assert field_comments(RunConfig)["seed"].startswith("seeds everything")
+
+
+# ------------------------------------------------------------------ help that matches the code (issue 32 item 7)
+
+def _option_help(path: tuple[str, ...], dest: str) -> str:
+    parsers = dict(_parsers(build_parser()))
+    return next(a.help for a in parsers[("torch-garl", *path)]._actions if a.dest == dest)
+
+
+def _command_help(name: str) -> str:
+    top = build_parser()
+    action = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
+    return next(c.help for c in action._choices_actions if c.dest == name)
+
+
+def test_the_help_names_every_shipped_config_and_som_and_every_study():
+    from torch_garl.assets import SHIPPED_SOMS
+
+    assert "ga_rl_general" in run_configs()
+    assert all(name in _option_help(("config", "show"), "name") for name in available_configs())
+    for command in ("eval", "plot", "capacity"):
+        text = _option_help(("som", command), "som")
+        assert all(name in text for name in SHIPPED_SOMS) and "file" in text, command
+    for study in ("paper", "factor", "generality", "mappers", "adaptation"):
+        assert study in _command_help("experiment"), study
+    quick = _option_help(("experiment",), "quick")
+    assert "paper: 2 seeds" in quick and "generality, adaptation: 1 seed" in quick
+    for dest in ("seeds", "first_seed", "learners", "profile", "test_rooms", "test_seed", "proof_seeds", "mappers"):
+        assert "adaptation" in _option_help(("experiment",), dest), dest  # cmd_adaptation reads each of them
+
+
+def test_som_capacity_takes_only_a_sonar_profile(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["som", "capacity", "--som", "default", "--worlds", "training", "--profile", "noisey"])
+    assert exc.value.code == 2 and "invalid choice: 'noisey'" in capsys.readouterr().err
+
+
+def test_som_build_default_without_out_says_it_replaces_the_shipped_som(monkeypatch, capsys):
+    import torch_garl.perception.build as build
+    from torch_garl.perception.som import default_som_path
+
+    written = []
+
+    class Built:
+        n_states = 220
+
+    monkeypatch.setattr(build, "build_default_som", lambda out, **kw: written.append(out) or Built())
+    assert main(["som", "build-default"]) == 0
+    out = capsys.readouterr().out
+    assert written == [default_som_path("default")]
+    assert "replaced the shipped 'default' SOM inside the installed torch_garl package" in out
+    assert main(["som", "build-default", "--out", "x.pt"]) == 0 and written[-1] == "x.pt"
+    assert "installed" not in capsys.readouterr().out

@@ -295,6 +295,9 @@ def cmd_som_build_default(args) -> int:
     out = args.out or default_som_path(args.name)
     som = build_default_som(out, steps=args.steps, seed=args.seed, config=config)
     print(f"{args.name} SOM ({som.n_states} states) -> {out}")
+    if not args.out:  # no --out: the file `som: NAME` loads, inside the installed package
+        print(f"(no --out: this replaced the shipped {args.name!r} SOM inside the installed torch_garl package; every "
+              f"run with som: {args.name} now uses it. Reinstall torch_garl to get the shipped one back.)")
     return 0
 
 
@@ -757,7 +760,12 @@ _nonnegative_int = _int_at_least(0)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .assets import SHIPPED_SOMS
+    from .config import available_configs
     from .version import __version__
+
+    som_help = (f"a SOM file (.pt: `som train`, `som build-default --out`) or the name of a shipped one: "
+                f"{', '.join(SHIPPED_SOMS)}")
 
     parser = argparse.ArgumentParser(
         prog="torch-garl", description="Fast robot learning by GA + RL (Rodriguez et al. 2007) on PyTorch and "
@@ -868,7 +876,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
+    p = sub.add_parser("experiment", help="run a study with a report: the paper's table (paper), the factor study, "
+                       "generality, the mappers' capacity, adaptation after a move")
     p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
@@ -882,7 +891,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "
                         "earlier --quick) is refused, naming the keys that differ: use separate --out directories "
                         "for --quick and full runs, or delete the old runs")
-    p.add_argument("--quick", action="store_true", help="2 seeds each and smaller budgets (a few minutes)")
+    p.add_argument("--quick", action="store_true",
+                   help="a smoke run of a few minutes: paper: 2 seeds of each learner and smaller budgets; generality, "
+                        "adaptation: 1 seed, 2 rooms and smaller budgets")
     p.add_argument("--ttd-seeds", type=_nonnegative_int, help="TTD seeds (default 6)")
     p.add_argument("--garl-seeds", type=_nonnegative_int, help="GA + RL seeds (default 19)")
     p.add_argument("--advice-seeds", type=_nonnegative_int, help="seeds of each advice variant (default 10)")
@@ -890,25 +901,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
                                      "see torch_garl.experiments.factors.FACTORS)")
     p.add_argument("--seeds", type=_positive_int,
-                   help="factors, generality: how many seeds each row runs (default 10 and 3)")
+                   help="factors, generality, adaptation: how many seeds each row runs (default 10, 3 and 5)")
     p.add_argument("--first-seed", type=_nonnegative_int,
-                   help="factors, generality: the first seed (default 100 and 200: off the paper experiment's 0-18)")
-    p.add_argument("--learners", help="factors, generality: which learners (default ttd,ga_rl and ttd,ga_rl,dqn)")
+                   help="factors, generality, adaptation: the first seed (default 100, 200 and 200: off the paper "
+                        "experiment's 0-18)")
+    p.add_argument("--learners", help="factors, generality, adaptation: which learners (default ttd,ga_rl; "
+                                      "ttd,ga_rl,dqn; ttd,ga_rl,dqn)")
     p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy",
-                   help="generality: the sonar of every run and test (default noisy)")
+                   help="generality, adaptation: the sonar of every run and test (default noisy)")
     p.add_argument("--train-rooms", type=_positive_int, default=6, help="generality: rooms in the training set (default 6)")
-    p.add_argument("--test-rooms", type=_positive_int, default=6, help="generality: rooms in the held-out suite (default 6)")
+    p.add_argument("--test-rooms", type=_positive_int, default=6,
+                   help="generality, adaptation: rooms in the held-out suite (default 6)")
     p.add_argument("--train-seed", type=_nonnegative_int, help="generality: seed of the generated training set (default 1001)")
     p.add_argument("--test-seed", type=_nonnegative_int,
-                   help="generality, mappers: seed of the held-out suite (default 7; mappers: 4242)")
+                   help="generality, adaptation, mappers: seed of the held-out suite (default 7; mappers: 4242)")
     p.add_argument("--proof-seeds", type=_positive_int,
-                   help="generality, mappers: noise seeds each generated room is proved with (default 1; mappers: 3)")
+                   help="generality, adaptation, mappers: noise seeds each generated room is proved with (default 1; "
+                        "mappers: 3)")
     p.add_argument("--minutes", type=float, default=10.0,
                    help="mappers: simulated minutes per start pose of each capacity test (default 10)")
     p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
     p.add_argument("--rooms", help="adaptation: comma-separated indices of the held-out suite's rooms to move the "
                                    "learners to (default: all --test-rooms)")
-    p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
+    p.add_argument("--mappers", help="generality, adaptation: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
                                      "shipped names of configs/mappers/ (general, ...) and/or SOM config YAML files "
                                      "(default: paper); mappers: the candidates NAME@DATA, DATA training or set "
                                      "(default: torch_garl.experiments.mappers.CANDIDATES)")
@@ -965,7 +980,7 @@ def build_parser() -> argparse.ArgumentParser:
                                           "a YAML path) as YAML: its value there, its comment from the typed schema "
                                           "(torch_garl/config.py), and the built-in default where the file differs. "
                                           "Any key can be overridden on the command line: key=value.")
-    p.add_argument("name", help="config name (ttd, ga_rl, ga_rl_advice1, ga_rl_advice2, dqn, som) or YAML path")
+    p.add_argument("name", help=f"config name ({', '.join(available_configs())}) or YAML path")
     p.set_defaults(func=cmd_config_show)
 
     som = sub.add_parser("som", help="train, evaluate and plot the two-layer Kohonen state mapper")
@@ -984,12 +999,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_som_train)
 
     p = som_sub.add_parser("eval", help="quality figures of a SOM on a dataset")
-    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--som", required=True, help=som_help)
     data_args(p)
     p.set_defaults(func=cmd_som_eval)
 
     p = som_sub.add_parser("plot", help="draw each layer's U-matrix and hit map")
-    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--som", required=True, help=som_help)
     data_args(p, required=False)
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_som_plot)
@@ -1000,11 +1015,11 @@ def build_parser() -> argparse.ArgumentParser:
                            "states from readings in --data-worlds (majority action per state; states without readings "
                            "take the controller's most common action), then run protocol 7's test of that table and "
                            "of the controller in every world of --worlds (same sonar, same noise seed).")
-    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--som", required=True, help=som_help)
     p.add_argument("--worlds", nargs="+", required=True, help="worlds to test in: names, files or folders of world files")
     p.add_argument("--data-worlds", nargs="+", default=["training"],
                    help="worlds whose readings build the clone (names, files or folders; default: training)")
-    p.add_argument("--profile", default=DEFAULT_PROFILE, help=f"sonar profile (default: {DEFAULT_PROFILE})")
+    p.add_argument("--profile", choices=SONAR_PROFILES, default=DEFAULT_PROFILE, help=f"sonar profile (default: {DEFAULT_PROFILE})")
     p.add_argument("--steps", type=_positive_int, default=20000, help="readings per data world (default: 20000)")
     p.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per start pose (default: 10)")
     p.add_argument("--seed", type=int, default=0, help="seeds the data and the test's sonar noise (default: 0)")
@@ -1016,10 +1031,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sonar readings collected in the training world to train it on (default: 20000, as shipped)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the data collection and the SOM training (default: 0, as shipped)")
-    p.add_argument("--name", choices=["default", "general"], default="default",
+    p.add_argument("--name", choices=list(SHIPPED_SOMS), default="default",
                    help="which shipped SOM: default (the paper's two layers, 220 states) or general "
                         "(configs/mappers/general.yaml, one map over the nearest echo on the right and the distance ahead)")
-    p.add_argument("--out", help="output (default: the package's assets/default_som.pt, or general_som.pt)")
+    p.add_argument("--out", help="output .pt file (default: the installed package's assets/default_som.pt or "
+                                  "general_som.pt, which replaces the shipped SOM that som: default / general loads; "
+                                  "it says so)")
     p.set_defaults(func=cmd_som_build_default)
     return parser
 

@@ -18,6 +18,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
+from ..assets import SHIPPED_SOMS
 from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
 from ..rules.controllers import nearest_echo
@@ -526,14 +527,6 @@ def save_som(som: TwoLayerSOM, path: str | Path, meta: dict | None = None) -> Pa
     torch.save(payload, tmp)
     tmp.replace(path)
     return path
-
-
-SHIPPED_SOMS = {"default": "default_som.pt", "general": "general_som.pt"}
-"""The state mappers shipped with torch_garl, by name (``som: NAME`` in a config): ``default``, the
-paper's 220 states (protocol §2); ``general``, ``configs/mappers/general.yaml`` (the nearest echo on
-the right and the distance ahead, one map of 220 states; protocol §2, "A mapper that can express wall
-following anywhere"). Both are trained on the same 20,000 readings of the training world and rebuilt
-exactly by ``torch-garl som build-default [--config configs/mappers/general.yaml --out ...]``."""
 
 
 def som_from_state(config, state) -> TwoLayerSOM:
