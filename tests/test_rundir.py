@@ -75,3 +75,24 @@ def test_the_guard_is_removed_and_retaken_safely(tmp_path):
         rd.release()
         assert not rd.lock_file.exists() and not rd._guard_file.exists()
     assert os.listdir(rd.path) == []
+
+
+def test_metric_files_have_a_header_row_that_truncation_keeps(tmp_path):
+    """Each metric CSV starts with ``step,value`` (issue 32 item 5); a resume's truncation keeps it, the
+    readers skip it, and a file of an older run (no header) is read and truncated as before."""
+    from torch_garl.config import RunConfig, load_config
+    from torch_garl.files.runs import METRIC_HEADER
+    from torch_garl.learners.train import train
+
+    train(load_config(RunConfig, "ttd", ["convergence.max_steps=400", "logging.log_every=100"]), tmp_path / "r")
+    rd = RunDir(tmp_path / "r")
+    files = sorted((rd.path / "metrics" / "scalars").rglob("*.csv"))
+    assert files and all(f.read_text().split("\n", 1)[0] == METRIC_HEADER for f in files)
+    steps = rd.path / "metrics" / "scalars" / "train" / "steps.csv"
+    assert steps.read_text().splitlines()[:3] == [METRIC_HEADER, "100,100.0", "200,200.0"]
+    assert rd.metric("train/steps")[:2] == [(100, 100.0), (200, 200.0)]
+    rd.truncate_metrics(100)
+    assert steps.read_text() == f"{METRIC_HEADER}\n100,100.0\n"
+    steps.write_text("100,100.0\n200,200.0\n")  # as an older run wrote it
+    rd.truncate_metrics(100)
+    assert steps.read_text() == "100,100.0\n" and rd.metric("train/steps") == [(100, 100.0)]

@@ -3,7 +3,8 @@
 Layout of ``runs/NAME``::
 
     config.yaml        the resolved config the run used
-    metrics/scalars/   TorchRL CSVLogger output: one CSV (step, value) per metric, e.g. train/minutes.csv
+    metrics/scalars/   TorchRL CSVLogger output: one CSV per metric, e.g. train/minutes.csv, a header row
+                       ``step,value`` then one row per log (files of older runs have no header)
     tensorboard/       TensorboardLogger output (logging.logger: tensorboard | both)
     checkpoint.pt      tensors and numbers only (torch.load(weights_only=True)), written atomically
     policy.pt          the final greedy policy (see torch_garl.files.export)
@@ -29,14 +30,18 @@ from pathlib import Path
 
 import torch
 import yaml
-from torchrl.record.loggers.csv import CSVLogger
+from torchrl.record.loggers.csv import CSVExperiment, CSVLogger
 
 from ..config import RunConfig, to_dict
 from ..errors import RunDirError
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
 from .layout import CHECKPOINT_FILE, CONFIG_FILE, LOCK_FILE, POLICY_FILE, SUMMARY_FILE, holds_run, read_run_config
 
-__all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["RunDir", "MetricsLogger", "METRIC_HEADER", "atomic_write", "atomic_torch_save", "atomic_write_text",
+           "load_checkpoint", "CHECKPOINT_FORMAT"]
+
+METRIC_HEADER = "step,value"
+"""The first row of every metric CSV a run writes (``metrics/scalars/NAME.csv``)."""
 
 def atomic_write(path: Path, write) -> Path:
     """``write(fh)`` into a temporary file beside ``path`` (binary mode), fsync, then ``os.replace`` it
@@ -107,6 +112,27 @@ def _parse_lock(text: str) -> tuple[str, int] | None:
     if not isinstance(host, str) or type(pid) is not int or not 0 < pid < 2**31:
         return None
     return host, pid
+
+
+class _MetricsExperiment(CSVExperiment):
+    """TorchRL's CSV experiment, each metric file started with the header row :data:`METRIC_HEADER`
+    (a file that already holds rows, e.g. of a resumed run, is appended to as it is)."""
+
+    def add_scalar(self, name: str, value: float, global_step: int | None = None):
+        path = os.path.join(self.log_dir, "scalars", f"{name}.csv")
+        if path not in self.files and (not os.path.isfile(path) or os.path.getsize(path) == 0):
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "a") as fh:
+                fh.write(METRIC_HEADER + "\n")
+        super().add_scalar(name, value, global_step)
+
+
+class MetricsLogger(CSVLogger):
+    """TorchRL's ``CSVLogger`` whose metric files have a header row (``step,value``)."""
+
+    def _create_experiment(self) -> CSVExperiment:
+        return _MetricsExperiment(os.path.join(self.log_dir, self.exp_name), video_format=self.video_format,
+                                  video_fps=self.video_fps)
 
 
 class RunDir:
@@ -329,16 +355,18 @@ class RunDir:
 
     # ------------------------------------------------------------------ loggers
     def loggers(self, kind: str) -> list:
-        """TorchRL loggers for this run: always a CSVLogger (metrics/: curves, reports and resumes read
-        it), and a TensorboardLogger beside it for ``kind`` tensorboard or both, when installed."""
-        out = [CSVLogger(exp_name="metrics", log_dir=str(self.path))]
+        """TorchRL loggers for this run: always a CSV logger (:class:`MetricsLogger`; metrics/: curves,
+        reports and resumes read it), and a TensorboardLogger beside it for ``kind`` tensorboard or both,
+        when installed (``pip install 'torch_garl[tensorboard]'``)."""
+        out = [MetricsLogger(exp_name="metrics", log_dir=str(self.path))]
         if kind in ("tensorboard", "both"):
             try:
                 from torchrl.record.loggers.tensorboard import TensorboardLogger
 
                 out.append(TensorboardLogger(exp_name="tensorboard", log_dir=str(self.path)))
             except (ImportError, ModuleNotFoundError):
-                logging.getLogger(__name__).warning("tensorboard is not installed: logging to CSV only")
+                logging.getLogger(__name__).warning("tensorboard is not installed (pip install 'torch_garl[tensorboard]'): "
+                                                    "logging to CSV only")
         return out
 
     def truncate_metrics(self, step: int) -> None:
@@ -355,6 +383,9 @@ class RunDir:
             if lines[-1]:  # a last row without its newline was cut short by a kill: drop it
                 dropped = True
             for line in lines[:-1]:
+                if line == METRIC_HEADER:  # the header row stays
+                    keep.append(line)
+                    continue
                 try:
                     if int(float(line.split(",", 1)[0])) <= step:
                         keep.append(line)
@@ -366,7 +397,7 @@ class RunDir:
                 atomic_write_text(f, "".join(x + "\n" for x in keep))
 
     def metric(self, name: str) -> list[tuple[int, float]]:
-        """Rows (step, value) of one CSV metric, e.g. ``metric("train/minutes")``."""
+        """Rows (step, value) of one CSV metric, e.g. ``metric("train/minutes")`` (the header row skipped)."""
         f = self.path / "metrics" / "scalars" / f"{name}.csv"
         if not f.exists():
             return []
