@@ -92,10 +92,15 @@ def test_capacity_command_on_a_tiny_case_writes_its_table_and_report(tmp_path, c
 
 @pytest.mark.parametrize("argv, message", [
     (["--worlds", "nowhere-world"], "nowhere-world"),
-    (["--worlds", "corridor", "--profile", "loud"], "--profile"),
     (["--worlds", "corridor", "--minutes", "0"], "--minutes"),
 ])
 def test_capacity_command_refuses_bad_input_in_one_line(argv, message, capsys):
     assert main(["som", "capacity", "--som", "default", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_capacity_command_takes_only_a_sonar_profile(capsys):
+    with pytest.raises(SystemExit) as exc:  # the parser's choices (issue 32 item 7), as every --profile
+        main(["som", "capacity", "--som", "default", "--worlds", "corridor", "--profile", "loud"])
+    assert exc.value.code == 2 and "argument --profile: invalid choice: 'loud'" in capsys.readouterr().err
