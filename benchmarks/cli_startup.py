@@ -5,8 +5,8 @@
 Each command runs N times (default 5) as a user runs it: a fresh process of the installed
 ``torch-garl`` script (``python -m torch_garl.cli`` where there is none), in a temporary folder that
 holds one run (``run``). Rows: ``--version``, ``--help``, ``config show ga_rl``, an argument error,
-the refusals of bad inputs (a typo in a config key, an unknown config, a folder that holds no run or a
-run already; issue 32 item 2), and the bare interpreter's start for scale; ``--reference`` adds
+the refusals of bad inputs (a typo in a config key, an unknown config or world, a folder that holds no
+run or a run already; issue 32 item 2), and the bare interpreter's start for scale; ``--reference`` adds
 ``import torch, torchrl`` (what every command paid before).
 """
 
@@ -38,6 +38,9 @@ COMMANDS = [
     ("render --run no/such/run", ["render", "--run", "no/such/run", "--out", "r.png"]),
     ("compare: a typo in a config key", ["compare", "--configs", "ttd", "--out", "c", "ttd.mm=5"]),
     ("experiment paper: a typo in a config key", ["experiment", "paper", "--quick", "--out", "e", "ttd.mm=5"]),
+    ("train: an unknown world (env.world=atlantis)", ["train", "--out", "new", "env.world=atlantis"]),
+    ("drive --world atlantis", ["drive", "--world", "atlantis", "--out", "d.npz"]),
+    ("evaluate --run run --world no/such/world.yaml", ["evaluate", "--run", "run", "--world", "no/such/world.yaml"]),
 ]
 
 

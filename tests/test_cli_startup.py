@@ -1,8 +1,9 @@
 """The command line answers at once (issue 24, item 1): ``--version``, every ``--help``, ``config show``
 of a run config, argument errors and the refusals of bad inputs (a config key that does not exist, a
-folder that holds no run or one that holds a run already; issue 32 item 2) import neither torch nor
-TorchRL, and the simulator imports no TorchRL. Each check runs in a fresh interpreter, where nothing was imported before it. Their speed
-is a benchmark (benchmarks/cli_startup.py), not a test."""
+world that names no file, a folder that holds no run or one that holds a run already; issue 32 item 2)
+import neither torch nor TorchRL, and the simulator imports no TorchRL. Each check runs in a fresh
+interpreter, where nothing was imported before it. Their speed is a benchmark
+(benchmarks/cli_startup.py), not a test."""
 
 import argparse
 import json
@@ -70,6 +71,13 @@ REFUSALS = {  # argv (paths relative to a fresh folder that holds one run, "run"
     "evaluate: no run": (["evaluate", "--run", "no/such/run"], "not a run directory"),
     "render: no run": (["render", "--run", "no/such/run", "--out", "r.png"], "not a run directory"),
     "compare: a typo in a config key": (["compare", "--configs", "ttd", "--out", "c", "ttd.mm=5"], "ttd.mm"),
+    "train: an unknown world": (["train", "--out", "new", "env.world=atlantis"], "unknown world 'atlantis'"),
+    "train: an unknown test world": (["train", "--out", "new", "test.world=atlantis"], "unknown world 'atlantis'"),
+    "compare: an unknown world": (["compare", "--configs", "ttd", "--out", "c", "env.world=[training, atlantis]"],
+                                  "unknown world 'atlantis'"),
+    "drive: an unknown world": (["drive", "--world", "atlantis", "--out", "d.npz"], "unknown world 'atlantis'"),
+    "evaluate: an unknown world": (["evaluate", "--run", "run", "--world", "no/such/world.yaml"],
+                                   "no/such/world.yaml: file not found"),
     "experiment: a typo in a config key": (["experiment", "paper", "--quick", "--out", "e", "ttd.mm=5"], "ttd.mm"),
 }
 
@@ -104,6 +112,7 @@ def test_every_help_imports_no_torch():
     ("torch_garl.sim.nomad", HEAVY),
     ("torch_garl.config", HEAVY),
     ("torch_garl.files.layout", HEAVY),
+    ("torch_garl.sim.worldfiles", HEAVY),
     ("torch_garl.cli", HEAVY),
     ("torch_garl.sim", ("torchrl", "tensordict")),  # the simulator: torch, never TorchRL
     ("torch_garl.sim.simulator", ("torchrl", "tensordict")),

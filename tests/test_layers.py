@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torch_garl"
 
 LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch_garl
     ("foundations", ["errors", "yamlio", "version", "assets"]),
-    ("simulator", ["sim.nomad", "sim.sonar", "sim.world", "sim.robot", "sim.simulator", "sim"]),
+    ("simulator", ["sim.nomad", "sim.worldfiles", "sim.sonar", "sim.world", "sim.robot", "sim.simulator", "sim"]),
     ("the schema", ["config"]),
     ("learning rules", ["rules.task", "rules.ga", "rules.ttd", "rules.controllers", "rules.policy", "rules.advice",
                         "rules"]),

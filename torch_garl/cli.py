@@ -119,6 +119,9 @@ def cmd_worlds_generate(args) -> int:
 
 
 def cmd_drive(args) -> int:
+    from .sim.worldfiles import check_world_spec
+
+    check_world_spec(args.world)  # an unknown world is refused before torch is loaded
     from .config import check_seed
     from .files.trajectory import check_trajectory_path, record, save_trajectory
     from .perception.build import make_env
@@ -393,9 +396,14 @@ def _finished_run(run: str, summary: dict) -> int:
     return 0
 
 
+def _worlds_of(cfg) -> list:
+    """The worlds a run of ``cfg`` reads: the training world (or set) and the test world."""
+    return [cfg.env.world, cfg.test.world]
+
+
 def cmd_train(args) -> int:
-    # the inputs are checked before torch is loaded (files.layout and config import no torch), so that a
-    # refusal answers at once; the learners come after
+    # the inputs are checked before torch is loaded (config, files.layout and sim.worldfiles import no
+    # torch), so that a refusal answers at once; the learners come after
     from .config import RunConfig, apply_overrides, load_config
     from .files.layout import already_a_run, holds_run, read_run_config
 
@@ -424,14 +432,18 @@ def cmd_train(args) -> int:
         if args.config:
             cfg = load_config(RunConfig, args.config, args.overrides)
         elif source is not None:
-            apply_overrides(source, args.overrides)  # checked here; the config itself is source_config's, below
+            cfg = apply_overrides(source, args.overrides)  # checked here; the run's config is source_config's, below
         else:
             cfg = apply_overrides(RunConfig(), args.overrides)
         if holds_run(args.out) and not args.overwrite:
             raise already_a_run(args.out)
+        from .sim.worldfiles import check_world_spec
+
+        for world in _worlds_of(cfg):
+            check_world_spec(world)  # an unknown world is refused before torch is loaded
         from .learners.train import source_config, train
 
-        if args.from_run and not args.config:
+        if source is not None and not args.config:
             cfg = source_config(args.from_run, args.overrides)
         bar = _Bar(cfg) if not args.no_progress else None
         try:
@@ -447,9 +459,12 @@ def cmd_train(args) -> int:
 
 def cmd_evaluate(args) -> int:
     from .files.layout import read_run_config
+    from .sim.worldfiles import check_world_spec
 
     if args.run:
         read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
+    if args.world:
+        check_world_spec(args.world)
     from .reports.evaluate import evaluate_fuzzy, evaluate_run, verdict
 
     if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
@@ -577,8 +592,11 @@ def _report_moved_run(r: dict) -> None:
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
-    for name in args.configs:  # every config and override checked before torch is loaded
-        load_config(RunConfig, name, args.overrides)
+    from .sim.worldfiles import check_world_spec
+
+    for name in args.configs:  # every config, override and world checked before torch is loaded
+        for world in _worlds_of(load_config(RunConfig, name, args.overrides)):
+            check_world_spec(world)
     from .experiments.compare import compare, markdown_table, stats_table
 
     seeds = args.seeds if args.seed_list is None else args.seed_list

@@ -36,6 +36,7 @@ from ..errors import WorldError
 from ..yamlio import YamlDoc, read_yaml
 from .nomad import ROBOT_RADIUS
 from .sonar import RayCaster
+from .worldfiles import available_worlds, world_files, world_path  # where worlds are found (no torch there)
 
 __all__ = [
     "Wall",
@@ -376,48 +377,7 @@ def parse_world(doc: YamlDoc, robot_radius: float = ROBOT_RADIUS) -> World:
 # ----------------------------------------------------------------------------------------- lookup
 
 
-def _world_dirs() -> list[Path]:
-    here = Path(__file__).resolve().parents[1]
-    # installed: torch_garl/envs (the wheel maps envs/ there); source checkout: <repo>/envs
-    return [d for d in (here / "envs", here.parent / "envs") if d.is_dir()]
-
-
-def available_worlds() -> list[str]:
-    """Names of the worlds shipped with torch_garl."""
-    names = set()
-    for d in _world_dirs():
-        names.update(p.stem for p in d.glob("*.yaml"))
-    return sorted(names)
-
-
-def world_path(name_or_path: str | Path) -> Path:
-    """Resolve a world name (``"training"``) or a path to a YAML file."""
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.exists():
-            raise WorldError(f"{p}: file not found")
-        return p
-    for d in _world_dirs():
-        cand = d / f"{name_or_path}.yaml"
-        if cand.exists():
-            return cand
-    raise WorldError(f"unknown world {str(name_or_path)!r}; shipped worlds: {', '.join(available_worlds())}")
-
-
 _CACHE: dict[tuple, World] = {}
-
-
-def world_files(folder: str | Path, what: str = "world folder") -> list[Path]:
-    """The world files (``*.yaml``, ``*.yml``, not hidden) of ``folder``, sorted by name; a
-    :class:`WorldError` naming ``what`` if it is not a folder or holds none."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise WorldError(f"{what} {folder}: not a folder")
-    files = sorted(p for p in folder.iterdir()
-                   if p.suffix in (".yaml", ".yml") and p.is_file() and not p.name.startswith("."))
-    if not files:
-        raise WorldError(f"{what} {folder}: no world files (*.yaml) in it")
-    return files
 
 
 def world_label(spec) -> str:
