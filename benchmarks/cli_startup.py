@@ -5,7 +5,7 @@
 Each command runs N times (default 5) as a user runs it: a fresh process of the installed
 ``torch-garl`` script (``python -m torch_garl.cli`` where there is none), in a temporary folder that
 holds one run (``run``). Rows: ``--version``, ``--help``, ``config show ga_rl``, an argument error,
-the refusals of bad inputs (a typo in a config key, an unknown config or world, a folder that holds no
+the refusals of bad inputs (a typo in a config key, an unknown config, world or SOM file, a folder that holds no
 run or a run already; issue 32 item 2), and the bare interpreter's start for scale; ``--reference`` adds
 ``import torch, torchrl`` (what every command paid before).
 """
@@ -41,6 +41,8 @@ COMMANDS = [
     ("train: an unknown world (env.world=atlantis)", ["train", "--out", "new", "env.world=atlantis"]),
     ("drive --world atlantis", ["drive", "--world", "atlantis", "--out", "d.npz"]),
     ("evaluate --run run --world no/such/world.yaml", ["evaluate", "--run", "run", "--world", "no/such/world.yaml"]),
+    ("train: a SOM file that is not there (som=no/such/som.pt)", ["train", "--out", "new", "som=no/such/som.pt"]),
+    ("som eval --som no/such/som.pt", ["som", "eval", "--som", "no/such/som.pt", "--data", "d.npz"]),
 ]
 
 

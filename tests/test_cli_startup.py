@@ -1,8 +1,8 @@
 """The command line answers at once (issue 24, item 1): ``--version``, every ``--help``, ``config show``
 of a run config, argument errors and the refusals of bad inputs (a config key that does not exist, a
-world that names no file, a folder that holds no run or one that holds a run already; issue 32 item 2)
-import neither torch nor TorchRL, and the simulator imports no TorchRL. Each check runs in a fresh
-interpreter, where nothing was imported before it. Their speed is a benchmark
+world or SOM that names no file, a folder that holds no run or one that holds a run already; issue 32
+item 2) import neither torch nor TorchRL, and the simulator imports no TorchRL. Each check runs in a
+fresh interpreter, where nothing was imported before it. Their speed is a benchmark
 (benchmarks/cli_startup.py), not a test."""
 
 import argparse
@@ -76,6 +76,12 @@ REFUSALS = {  # argv (paths relative to a fresh folder that holds one run, "run"
     "compare: an unknown world": (["compare", "--configs", "ttd", "--out", "c", "env.world=[training, atlantis]"],
                                   "unknown world 'atlantis'"),
     "drive: an unknown world": (["drive", "--world", "atlantis", "--out", "d.npz"], "unknown world 'atlantis'"),
+    "train: a SOM file that is not there": (["train", "--out", "new", "som=no/such/som.pt"],
+                                            "no/such/som.pt: SOM file not found"),
+    "som eval: a SOM file that is not there": (["som", "eval", "--som", "no/such/som.pt", "--data", "d.npz"],
+                                               "no/such/som.pt: SOM file not found"),
+    "som capacity: a SOM file that is not there": (["som", "capacity", "--som", "no/such/som.pt", "--worlds", "training"],
+                                                   "no/such/som.pt: SOM file not found"),
     "evaluate: an unknown world": (["evaluate", "--run", "run", "--world", "no/such/world.yaml"],
                                    "no/such/world.yaml: file not found"),
     "experiment: a typo in a config key": (["experiment", "paper", "--quick", "--out", "e", "ttd.mm=5"], "ttd.mm"),
@@ -108,6 +114,7 @@ def test_every_help_imports_no_torch():
 @pytest.mark.parametrize("module, free_of", [
     ("torch_garl", HEAVY),
     ("torch_garl.errors", HEAVY),
+    ("torch_garl.assets", HEAVY),
     ("torch_garl.version", HEAVY),
     ("torch_garl.sim.nomad", HEAVY),
     ("torch_garl.config", HEAVY),

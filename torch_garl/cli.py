@@ -264,6 +264,9 @@ def _print_eval(figures: dict) -> None:
 
 
 def cmd_som_eval(args) -> int:
+    from .assets import som_path
+
+    som_path(args.som)  # a SOM file that is not there is refused before torch is loaded
     from .perception.som import load_som
 
     som = load_som(args.som)
@@ -273,6 +276,9 @@ def cmd_som_eval(args) -> int:
 
 
 def cmd_som_plot(args) -> int:
+    from .assets import som_path
+
+    som_path(args.som)  # a SOM file that is not there is refused before torch is loaded
     from .perception.som import load_som
     from .reports.render import plot_som
 
@@ -305,6 +311,9 @@ def cmd_som_build_default(args) -> int:
 
 
 def cmd_som_capacity(args) -> int:
+    from .assets import som_path
+
+    som_path(args.som)  # a SOM file that is not there is refused before torch is loaded
     from tqdm import tqdm
 
     from .config import check_seed
@@ -313,8 +322,6 @@ def cmd_som_capacity(args) -> int:
 
     check_seed(args.seed, "--seed")
     _check_minutes("--minutes", args.minutes)
-    if args.profile not in SONAR_PROFILES:
-        raise ConfigError(f"--profile: expected one of {', '.join(SONAR_PROFILES)}, found {args.profile!r}")
     import torch
 
     torch.set_num_threads(1)  # small matrix products, one robot batch: more threads only wait on each other
@@ -396,9 +403,16 @@ def _finished_run(run: str, summary: dict) -> int:
     return 0
 
 
-def _worlds_of(cfg) -> list:
-    """The worlds a run of ``cfg`` reads: the training world (or set) and the test world."""
-    return [cfg.env.world, cfg.test.world]
+def _check_run_inputs(cfg, som: bool = True) -> None:
+    """Refuse, before torch is loaded, a run config whose worlds (training, test) or SOM (``som``) name
+    no file: the checks of :mod:`torch_garl.sim.worldfiles` and :func:`torch_garl.assets.som_path`."""
+    from .assets import som_path
+    from .sim.worldfiles import check_world_spec
+
+    for world in (cfg.env.world, cfg.test.world):
+        check_world_spec(world)
+    if som:
+        som_path(cfg.som)
 
 
 def cmd_train(args) -> int:
@@ -437,10 +451,7 @@ def cmd_train(args) -> int:
             cfg = apply_overrides(RunConfig(), args.overrides)
         if holds_run(args.out) and not args.overwrite:
             raise already_a_run(args.out)
-        from .sim.worldfiles import check_world_spec
-
-        for world in _worlds_of(cfg):
-            check_world_spec(world)  # an unknown world is refused before torch is loaded
+        _check_run_inputs(cfg, som=source is None or bool(args.config))  # --from alone: the source's som.pt
         from .learners.train import source_config, train
 
         if source is not None and not args.config:
@@ -592,11 +603,8 @@ def _report_moved_run(r: dict) -> None:
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
-    from .sim.worldfiles import check_world_spec
-
-    for name in args.configs:  # every config, override and world checked before torch is loaded
-        for world in _worlds_of(load_config(RunConfig, name, args.overrides)):
-            check_world_spec(world)
+    for name in args.configs:  # every config, override, world and SOM checked before torch is loaded
+        _check_run_inputs(load_config(RunConfig, name, args.overrides))
     from .experiments.compare import compare, markdown_table, stats_table
 
     seeds = args.seeds if args.seed_list is None else args.seed_list

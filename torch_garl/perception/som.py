@@ -18,7 +18,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
-from ..assets import SHIPPED_SOMS
+from ..assets import SHIPPED_SOMS, shipped_som_path, som_path
 from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
 from ..rules.controllers import nearest_echo
@@ -557,10 +557,10 @@ def load_som(source) -> TwoLayerSOM:
     ``"general"``) or a module (returned)."""
     if isinstance(source, TwoLayerSOM):
         return source
-    path = default_som_path(str(source)) if str(source) in SHIPPED_SOMS else Path(source)
+    path = som_path(source)  # none there: "SOM file not found"
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
+    except FileNotFoundError:  # removed since
         raise CheckpointError(f"{path}: SOM file not found") from None
     except Exception as exc:  # torch.load fails in many ways on a damaged file; all mean the same to a user
         raise CheckpointError(f"{path}: not a readable SOM file ({load_fault(exc)})") from None
@@ -580,7 +580,7 @@ def load_som(source) -> TwoLayerSOM:
 def default_som_path(name: str = "default") -> Path:
     """The file of a SOM shipped with torch_garl (:data:`SHIPPED_SOMS`), trained on the training world
     (``torch-garl som build-default``)."""
-    return Path(__file__).resolve().parents[1] / "assets" / SHIPPED_SOMS[name]  # torch_garl/assets
+    return shipped_som_path(name)
 
 
 # ----------------------------------------------------------------------------------------- TorchRL
