@@ -416,8 +416,8 @@ def _check_run_inputs(cfg, som: bool = True) -> None:
 
 
 def cmd_train(args) -> int:
-    # the inputs are checked before torch is loaded (config, files.layout and sim.worldfiles import no
-    # torch), so that a refusal answers at once; the learners come after
+    # the inputs are checked before torch is loaded (config, assets, files.layout and sim.worldfiles
+    # import no torch), so that a refusal answers at once; the learners come after
     from .config import RunConfig, apply_overrides, load_config
     from .files.layout import already_a_run, holds_run, read_run_config
 
