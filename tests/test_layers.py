@@ -17,13 +17,13 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torch_garl"
 
 LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch_garl
     ("foundations", ["errors", "yamlio", "version", "assets"]),
-    ("simulator", ["sim.nomad", "sim.sonar", "sim.world", "sim.robot", "sim.simulator", "sim"]),
+    ("simulator", ["sim.nomad", "sim.worldfiles", "sim.sonar", "sim.world", "sim.robot", "sim.simulator", "sim"]),
     ("the schema", ["config"]),
     ("learning rules", ["rules.task", "rules.ga", "rules.ttd", "rules.controllers", "rules.policy", "rules.advice",
                         "rules"]),
     ("the env", ["rules.env", "rules.ga_collector"]),
     ("perception", ["perception.som", "perception.datasets", "perception.build", "perception"]),
-    ("files", ["files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
+    ("files", ["files.layout", "files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn", "learners",
                   "learners.train"]),
     ("reports", ["reports.scoring", "reports.render", "reports.evaluate", "reports.capacity", "reports"]),

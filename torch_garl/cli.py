@@ -147,6 +147,9 @@ def cmd_worlds_corners(args) -> int:
 
 
 def cmd_drive(args) -> int:
+    from .sim.worldfiles import check_world_spec
+
+    check_world_spec(args.world)  # an unknown world is refused before torch is loaded
     from .config import check_seed
     from .files.trajectory import check_trajectory_path, record, save_trajectory
     from .perception.build import make_env
@@ -179,6 +182,10 @@ def cmd_drive(args) -> int:
 
 
 def cmd_render(args) -> int:
+    from .files.layout import read_run_config
+
+    if args.run:
+        read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
     from .files.trajectory import load_trajectory
     from .reports.render import render_png
     from .sim.simulator import SimConfig
@@ -285,6 +292,9 @@ def _print_eval(figures: dict) -> None:
 
 
 def cmd_som_eval(args) -> int:
+    from .assets import som_path
+
+    som_path(args.som)  # a SOM file that is not there is refused before torch is loaded
     from .perception.som import load_som
 
     som = load_som(args.som)
@@ -294,6 +304,9 @@ def cmd_som_eval(args) -> int:
 
 
 def cmd_som_plot(args) -> int:
+    from .assets import som_path
+
+    som_path(args.som)  # a SOM file that is not there is refused before torch is loaded
     from .perception.som import load_som
     from .reports.render import plot_som
 
@@ -319,10 +332,16 @@ def cmd_som_build_default(args) -> int:
     out = args.out or default_som_path(args.name)
     som = build_default_som(out, steps=args.steps, seed=args.seed, config=config)
     print(f"{args.name} SOM ({som.n_states} states) -> {out}")
+    if not args.out:  # no --out: the file `som: NAME` loads, inside the installed package
+        print(f"(no --out: this replaced the shipped {args.name!r} SOM inside the installed torch_garl package; every "
+              f"run with som: {args.name} now uses it. Reinstall torch_garl to get the shipped one back.)")
     return 0
 
 
 def cmd_som_capacity(args) -> int:
+    from .assets import som_path
+
+    som_path(args.som)  # a SOM file that is not there is refused before torch is loaded
     from tqdm import tqdm
 
     from .config import check_seed
@@ -331,8 +350,6 @@ def cmd_som_capacity(args) -> int:
 
     check_seed(args.seed, "--seed")
     _check_minutes("--minutes", args.minutes)
-    if args.profile not in SONAR_PROFILES:
-        raise ConfigError(f"--profile: expected one of {', '.join(SONAR_PROFILES)}, found {args.profile!r}")
     import torch
 
     torch.set_num_threads(1)  # small matrix products, one robot batch: more threads only wait on each other
@@ -414,19 +431,32 @@ def _finished_run(run: str, summary: dict) -> int:
     return 0
 
 
+def _check_run_inputs(cfg, som: bool = True) -> None:
+    """Refuse, before torch is loaded, a run config whose worlds (training, test) or SOM (``som``) name
+    no file: the checks of :mod:`torch_garl.sim.worldfiles` and :func:`torch_garl.assets.som_path`."""
+    from .assets import som_path
+    from .sim.worldfiles import check_world_spec
+
+    for world in (cfg.env.world, cfg.test.world):
+        check_world_spec(world)
+    if som:
+        som_path(cfg.som)
+
+
 def cmd_train(args) -> int:
+    # the inputs are checked before torch is loaded (config, assets, files.layout and sim.worldfiles
+    # import no torch), so that a refusal answers at once; the learners come after
     from .config import RunConfig, apply_overrides, load_config
-    from .learners.train import resume, train
+    from .files.layout import already_a_run, holds_run, read_run_config
 
     if args.resume:
-        from .files.runs import RunDir
-        from .learners.train import resume_status
-
         if args.overwrite:
             raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
         if args.from_run:
             raise TorchGarlError("train: --from starts a new run (--out); it cannot go with --resume")
-        cfg = RunDir(args.resume).read_config()
+        cfg = read_run_config(args.resume)
+        from .learners.train import resume, resume_status
+
         finished = resume_status(args.resume)
         if finished is not None:
             return _finished_run(args.resume, finished)
@@ -440,14 +470,20 @@ def cmd_train(args) -> int:
     else:
         if not args.out:
             raise TorchGarlError("train: give --out runs/NAME (or --resume runs/NAME)")
+        source = read_run_config(args.from_run) if args.from_run else None  # no run there: refused at once
         if args.config:
             cfg = load_config(RunConfig, args.config, args.overrides)
-        elif args.from_run:
-            from .learners.train import source_config
-
-            cfg = source_config(args.from_run, args.overrides)
+        elif source is not None:
+            cfg = apply_overrides(source, args.overrides)  # checked here; the run's config is source_config's, below
         else:
             cfg = apply_overrides(RunConfig(), args.overrides)
+        if holds_run(args.out) and not args.overwrite:
+            raise already_a_run(args.out)
+        _check_run_inputs(cfg, som=source is None or bool(args.config))  # --from alone: the source's som.pt
+        from .learners.train import source_config, train
+
+        if source is not None and not args.config:
+            cfg = source_config(args.from_run, args.overrides)
         bar = _Bar(cfg) if not args.no_progress else None
         try:
             summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)
@@ -461,6 +497,13 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
+    from .files.layout import read_run_config
+    from .sim.worldfiles import check_world_spec
+
+    if args.run:
+        read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
+    if args.world:
+        check_world_spec(args.world)
     from .reports.evaluate import evaluate_fuzzy, evaluate_run, verdict
 
     if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
@@ -586,6 +629,10 @@ def _report_moved_run(r: dict) -> None:
 
 
 def cmd_compare(args) -> int:
+    from .config import RunConfig, load_config
+
+    for name in args.configs:  # every config, override, world and SOM checked before torch is loaded
+        _check_run_inputs(load_config(RunConfig, name, args.overrides))
     from .experiments.compare import compare, markdown_table, stats_table
 
     seeds = args.seeds if args.seed_list is None else args.seed_list
@@ -597,6 +644,10 @@ def cmd_compare(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    if args.name != "mappers":  # key=value overrides checked on the schema before torch is loaded
+        from .config import RunConfig, apply_overrides
+
+        apply_overrides(RunConfig(), args.overrides)
     if args.name == "factors":
         return cmd_factors(args)
     if args.name == "generality":
@@ -612,10 +663,11 @@ def cmd_experiment(args) -> int:
     seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
                                "ga_rl_advice2": args.advice_seeds, "dqn": args.dqn_seeds}.items() if v is not None}
     plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
-    print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else ""), flush=True)
+    print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else "")
+          + (f", overrides: {' '.join(args.overrides)}" if args.overrides else ""), flush=True)
 
     path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
-                     address=args.address, progress=_report_run)
+                     address=args.address, progress=_report_run, overrides=args.overrides)
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -650,6 +702,9 @@ def _learners(text: str, known: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def cmd_mappers(args) -> int:
+    if args.overrides:  # the capacity study trains SOMs, not runs: a run's key=value has nothing to set
+        raise ConfigError(f"experiment mappers takes no key=value overrides (it trains no learner), found "
+                          f"{' '.join(args.overrides)}")
     import torch
 
     from .experiments.mappers import CANDIDATES, run_mapper_study
@@ -760,6 +815,9 @@ def cmd_adaptation(args) -> int:
 
 
 def cmd_export(args) -> int:
+    from .files.layout import read_run_config
+
+    read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
     from .files.export import export_run, policy_file_format
 
     fmt = policy_file_format(args.out, args.format)  # by the suffix unless --format; a mismatch is refused
@@ -791,7 +849,12 @@ _nonnegative_int = _int_at_least(0)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .assets import SHIPPED_SOMS
+    from .config import available_configs
     from .version import __version__
+
+    som_help = (f"a SOM file (.pt: `som train`, `som build-default --out`) or the name of a shipped one: "
+                f"{', '.join(SHIPPED_SOMS)}")
 
     parser = argparse.ArgumentParser(
         prog="torch-garl", description="Fast robot learning by GA + RL (Rodriguez et al. 2007) on PyTorch and "
@@ -908,20 +971,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="run learners over seeds in parallel; a table and a box plot")
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
-    p.add_argument("--seeds", type=int, default=6, help="seeds 0 .. N-1 (default: 6)")
-    p.add_argument("--seed-list", type=int, nargs="+", help="explicit seeds instead of --seeds")
+    p.add_argument("--seeds", type=_positive_int, default=6, help="seeds 0 .. N-1 (default: 6)")
+    p.add_argument("--seed-list", type=_nonnegative_int, nargs="+", help="explicit seeds instead of --seeds")
     p.add_argument("--out", required=True,
                    help="report directory, e.g. reports/NAME; runs go to OUT/runs/NAME-SEED, and a finished run "
                         "there is reused if it was made with the same settings (a run made with other overrides is "
                         "refused, naming the keys that differ: use another --out or delete it)")
-    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
     p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("experiment", help="reproduce the paper's table: every learner, tested, with a report")
+    p = sub.add_parser("experiment", help="run a study with a report: the paper's table (paper), the factor study, "
+                       "generality, the mappers' capacity, adaptation after a move, failures by corner angle")
     p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation", "corners"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
@@ -937,27 +1001,33 @@ def build_parser() -> argparse.ArgumentParser:
                         "run there is reused if it was made with the same settings; one made with others (e.g. by an "
                         "earlier --quick) is refused, naming the keys that differ: use separate --out directories "
                         "for --quick and full runs, or delete the old runs")
-    p.add_argument("--quick", action="store_true", help="2 seeds each and smaller budgets (a few minutes)")
-    p.add_argument("--ttd-seeds", type=int, help="TTD seeds (default 6)")
-    p.add_argument("--garl-seeds", type=int, help="GA + RL seeds (default 19)")
-    p.add_argument("--advice-seeds", type=int, help="seeds of each advice variant (default 10)")
-    p.add_argument("--dqn-seeds", type=int, help="DQN baseline seeds (default 3)")
+    p.add_argument("--quick", action="store_true",
+                   help="a smoke run of a few minutes: paper: 2 seeds of each learner and smaller budgets; generality, "
+                        "adaptation: 1 seed, 2 rooms and smaller budgets")
+    p.add_argument("--ttd-seeds", type=_nonnegative_int, help="TTD seeds (default 6)")
+    p.add_argument("--garl-seeds", type=_nonnegative_int, help="GA + RL seeds (default 19)")
+    p.add_argument("--advice-seeds", type=_nonnegative_int, help="seeds of each advice variant (default 10)")
+    p.add_argument("--dqn-seeds", type=_nonnegative_int, help="DQN baseline seeds (default 3)")
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
                                      "see torch_garl.experiments.factors.FACTORS)")
     p.add_argument("--seeds", type=_positive_int,
-                   help="factors, generality: how many seeds each row runs (default 10 and 3)")
+                   help="factors, generality, adaptation: how many seeds each row runs (default 10, 3 and 5)")
     p.add_argument("--first-seed", type=_nonnegative_int,
-                   help="factors, generality: the first seed (default 100 and 200: off the paper experiment's 0-18)")
-    p.add_argument("--learners", help="factors, generality: which learners (default ttd,ga_rl and ttd,ga_rl,dqn)")
+                   help="factors, generality, adaptation: the first seed (default 100, 200 and 200: off the paper "
+                        "experiment's 0-18)")
+    p.add_argument("--learners", help="factors, generality, adaptation: which learners (default ttd,ga_rl; "
+                                      "ttd,ga_rl,dqn; ttd,ga_rl,dqn)")
     p.add_argument("--profile", choices=["ideal", "noisy"], default="noisy",
-                   help="generality: the sonar of every run and test (default noisy)")
+                   help="generality, adaptation: the sonar of every run and test (default noisy)")
     p.add_argument("--train-rooms", type=_positive_int, default=6, help="generality: rooms in the training set (default 6)")
-    p.add_argument("--test-rooms", type=_positive_int, default=6, help="generality: rooms in the held-out suite (default 6)")
+    p.add_argument("--test-rooms", type=_positive_int, default=6,
+                   help="generality, adaptation: rooms in the held-out suite (default 6)")
     p.add_argument("--train-seed", type=_nonnegative_int, help="generality: seed of the generated training set (default 1001)")
     p.add_argument("--test-seed", type=_nonnegative_int,
-                   help="generality, mappers: seed of the held-out suite (default 7; mappers: 4242)")
+                   help="generality, adaptation, mappers: seed of the held-out suite (default 7; mappers: 4242)")
     p.add_argument("--proof-seeds", type=_positive_int,
-                   help="generality, mappers: noise seeds each generated room is proved with (default 1; mappers: 3)")
+                   help="generality, adaptation, mappers: noise seeds each generated room is proved with (default 1; "
+                        "mappers: 3)")
     p.add_argument("--minutes", type=float,
                    help="mappers, corners: simulated minutes per start pose of each test (default 10 and 5)")
     p.add_argument("--configs", nargs="+", help="corners: config names or paths (default: configs/ga_rl_general.yaml)")
@@ -974,13 +1044,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--regimes", help="generality: comma-separated, 'training world' and/or 'generated set' (default both)")
     p.add_argument("--rooms", help="adaptation: comma-separated indices of the held-out suite's rooms to move the "
                                    "learners to (default: all --test-rooms)")
-    p.add_argument("--mappers", help="generality: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
+    p.add_argument("--mappers", help="generality, adaptation: comma-separated state mappers, 'paper' (the shipped SOM's recipe), "
                                      "shipped names of configs/mappers/ (general, ...) and/or SOM config YAML files "
                                      "(default: paper); mappers: the candidates NAME@DATA, DATA training or set "
                                      "(default: torch_garl.experiments.mappers.CANDIDATES)")
-    p.add_argument("overrides", nargs="*", help="factors, generality: key=value overrides for every run (e.g. a "
-                                               "smaller convergence.max_steps)")
-    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("overrides", nargs="*", help="paper, factors, generality, adaptation: key=value overrides for "
+                                               "every run (e.g. a smaller convergence.max_steps; after --quick's, so "
+                                               "they win); mappers takes none")
+    p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)
@@ -1030,7 +1101,7 @@ def build_parser() -> argparse.ArgumentParser:
                                           "a YAML path) as YAML: its value there, its comment from the typed schema "
                                           "(torch_garl/config.py), and the built-in default where the file differs. "
                                           "Any key can be overridden on the command line: key=value.")
-    p.add_argument("name", help="config name (ttd, ga_rl, ga_rl_advice1, ga_rl_advice2, dqn, som) or YAML path")
+    p.add_argument("name", help=f"config name ({', '.join(available_configs())}) or YAML path")
     p.set_defaults(func=cmd_config_show)
 
     som = sub.add_parser("som", help="train, evaluate and plot the two-layer Kohonen state mapper")
@@ -1049,12 +1120,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_som_train)
 
     p = som_sub.add_parser("eval", help="quality figures of a SOM on a dataset")
-    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--som", required=True, help=som_help)
     data_args(p)
     p.set_defaults(func=cmd_som_eval)
 
     p = som_sub.add_parser("plot", help="draw each layer's U-matrix and hit map")
-    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--som", required=True, help=som_help)
     data_args(p, required=False)
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_som_plot)
@@ -1068,11 +1139,11 @@ def build_parser() -> argparse.ArgumentParser:
                            "`general` mapper's inputs are the proof's controller's own perception (the nearest echo on "
                            "the right, its direction, the distance ahead), so its clone is near the controller by "
                            "construction; the paper's `default` maps the raw readings.")
-    p.add_argument("--som", required=True, help="a .pt file written by `som train`, or 'default'")
+    p.add_argument("--som", required=True, help=som_help)
     p.add_argument("--worlds", nargs="+", required=True, help="worlds to test in: names, files or folders of world files")
     p.add_argument("--data-worlds", nargs="+", default=["training"],
                    help="worlds whose readings build the clone (names, files or folders; default: training)")
-    p.add_argument("--profile", default=DEFAULT_PROFILE, help=f"sonar profile (default: {DEFAULT_PROFILE})")
+    p.add_argument("--profile", choices=SONAR_PROFILES, default=DEFAULT_PROFILE, help=f"sonar profile (default: {DEFAULT_PROFILE})")
     p.add_argument("--steps", type=_positive_int, default=20000, help="readings per data world (default: 20000)")
     p.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per start pose (default: 10)")
     p.add_argument("--seed", type=int, default=0, help="seeds the data and the test's sonar noise (default: 0)")
@@ -1084,10 +1155,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sonar readings collected in the training world to train it on (default: 20000, as shipped)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the data collection and the SOM training (default: 0, as shipped)")
-    p.add_argument("--name", choices=["default", "general"], default="default",
+    p.add_argument("--name", choices=list(SHIPPED_SOMS), default="default",
                    help="which shipped SOM: default (the paper's two layers, 220 states) or general "
                         "(configs/mappers/general.yaml, one map over the nearest echo on the right and the distance ahead)")
-    p.add_argument("--out", help="output (default: the package's assets/default_som.pt, or general_som.pt)")
+    p.add_argument("--out", help="output .pt file (default: the installed package's assets/default_som.pt or "
+                                  "general_som.pt, which replaces the shipped SOM that som: default / general loads; "
+                                  "it says so)")
     p.set_defaults(func=cmd_som_build_default)
     return parser
 

@@ -3,7 +3,8 @@
 Layout of ``runs/NAME``::
 
     config.yaml        the resolved config the run used
-    metrics/scalars/   TorchRL CSVLogger output: one CSV (step, value) per metric, e.g. train/minutes.csv
+    metrics/scalars/   TorchRL CSVLogger output: one CSV per metric, e.g. train/minutes.csv, a header row
+                       ``step,value`` then one row per log (files of older runs have no header)
     tensorboard/       TensorboardLogger output (logging.logger: tensorboard | both)
     checkpoint.pt      tensors and numbers only (torch.load(weights_only=True)), written atomically
     policy.pt          the final greedy policy (see torch_garl.files.export)
@@ -29,14 +30,18 @@ from pathlib import Path
 
 import torch
 import yaml
-from torchrl.record.loggers.csv import CSVLogger
+from torchrl.record.loggers.csv import CSVExperiment, CSVLogger
 
-from ..config import RunConfig, from_dict, to_dict
-from ..errors import ConfigError, RunDirError
-from ..yamlio import read_yaml
+from ..config import RunConfig, to_dict
+from ..errors import RunDirError
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
+from .layout import CHECKPOINT_FILE, CONFIG_FILE, LOCK_FILE, POLICY_FILE, SUMMARY_FILE, holds_run, read_run_config
 
-__all__ = ["RunDir", "atomic_write", "atomic_torch_save", "atomic_write_text", "load_checkpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["RunDir", "MetricsLogger", "METRIC_HEADER", "atomic_write", "atomic_torch_save", "atomic_write_text",
+           "load_checkpoint", "CHECKPOINT_FORMAT"]
+
+METRIC_HEADER = "step,value"
+"""The first row of every metric CSV a run writes (``metrics/scalars/NAME.csv``)."""
 
 def atomic_write(path: Path, write) -> Path:
     """``write(fh)`` into a temporary file beside ``path`` (binary mode), fsync, then ``os.replace`` it
@@ -109,6 +114,27 @@ def _parse_lock(text: str) -> tuple[str, int] | None:
     return host, pid
 
 
+class _MetricsExperiment(CSVExperiment):
+    """TorchRL's CSV experiment, each metric file started with the header row :data:`METRIC_HEADER`
+    (a file that already holds rows, e.g. of a resumed run, is appended to as it is)."""
+
+    def add_scalar(self, name: str, value: float, global_step: int | None = None):
+        path = os.path.join(self.log_dir, "scalars", f"{name}.csv")
+        if path not in self.files and (not os.path.isfile(path) or os.path.getsize(path) == 0):
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "a") as fh:
+                fh.write(METRIC_HEADER + "\n")
+        super().add_scalar(name, value, global_step)
+
+
+class MetricsLogger(CSVLogger):
+    """TorchRL's ``CSVLogger`` whose metric files have a header row (``step,value``)."""
+
+    def _create_experiment(self) -> CSVExperiment:
+        return _MetricsExperiment(os.path.join(self.log_dir, self.exp_name), video_format=self.video_format,
+                                  video_fps=self.video_fps)
+
+
 class RunDir:
     """One run's directory. ``RunDir(path).open(config)`` starts a run there (refusing a directory
     that already holds a run unless ``resume``); use as a context manager to hold the lock."""
@@ -119,26 +145,26 @@ class RunDir:
     # ------------------------------------------------------------------ files
     @property
     def config_file(self) -> Path:
-        return self.path / "config.yaml"
+        return self.path / CONFIG_FILE
 
     @property
     def checkpoint_file(self) -> Path:
-        return self.path / "checkpoint.pt"
+        return self.path / CHECKPOINT_FILE
 
     @property
     def summary_file(self) -> Path:
-        return self.path / "summary.json"
+        return self.path / SUMMARY_FILE
 
     @property
     def policy_file(self) -> Path:
-        return self.path / "policy.pt"
+        return self.path / POLICY_FILE
 
     @property
     def lock_file(self) -> Path:
-        return self.path / "run.lock"
+        return self.path / LOCK_FILE
 
     def exists(self) -> bool:
-        return self.config_file.exists()
+        return holds_run(self.path)
 
     @property
     def _guard_file(self) -> Path:
@@ -275,10 +301,7 @@ class RunDir:
         atomic_write_text(self.config_file, yaml.safe_dump(to_dict(cfg), sort_keys=False))
 
     def read_config(self) -> RunConfig:
-        if not self.config_file.exists():
-            raise RunDirError(f"{self.path}: not a run directory (no config.yaml)")
-        doc = read_yaml(self.config_file, ConfigError)
-        return from_dict(RunConfig, doc.data, doc)
+        return read_run_config(self.path)
 
     def write_summary(self, summary: dict) -> None:
         atomic_write_text(self.summary_file, json.dumps(summary, indent=2, sort_keys=True))
@@ -332,16 +355,18 @@ class RunDir:
 
     # ------------------------------------------------------------------ loggers
     def loggers(self, kind: str) -> list:
-        """TorchRL loggers for this run: always a CSVLogger (metrics/: curves, reports and resumes read
-        it), and a TensorboardLogger beside it for ``kind`` tensorboard or both, when installed."""
-        out = [CSVLogger(exp_name="metrics", log_dir=str(self.path))]
+        """TorchRL loggers for this run: always a CSV logger (:class:`MetricsLogger`; metrics/: curves,
+        reports and resumes read it), and a TensorboardLogger beside it for ``kind`` tensorboard or both,
+        when installed (``pip install 'torch_garl[tensorboard]'``)."""
+        out = [MetricsLogger(exp_name="metrics", log_dir=str(self.path))]
         if kind in ("tensorboard", "both"):
             try:
                 from torchrl.record.loggers.tensorboard import TensorboardLogger
 
                 out.append(TensorboardLogger(exp_name="tensorboard", log_dir=str(self.path)))
             except (ImportError, ModuleNotFoundError):
-                logging.getLogger(__name__).warning("tensorboard is not installed: logging to CSV only")
+                logging.getLogger(__name__).warning("tensorboard is not installed (pip install 'torch_garl[tensorboard]'): "
+                                                    "logging to CSV only")
         return out
 
     def truncate_metrics(self, step: int) -> None:
@@ -358,6 +383,9 @@ class RunDir:
             if lines[-1]:  # a last row without its newline was cut short by a kill: drop it
                 dropped = True
             for line in lines[:-1]:
+                if line == METRIC_HEADER:  # the header row stays
+                    keep.append(line)
+                    continue
                 try:
                     if int(float(line.split(",", 1)[0])) <= step:
                         keep.append(line)
@@ -369,7 +397,7 @@ class RunDir:
                 atomic_write_text(f, "".join(x + "\n" for x in keep))
 
     def metric(self, name: str) -> list[tuple[int, float]]:
-        """Rows (step, value) of one CSV metric, e.g. ``metric("train/minutes")``."""
+        """Rows (step, value) of one CSV metric, e.g. ``metric("train/minutes")`` (the header row skipped)."""
         f = self.path / "metrics" / "scalars" / f"{name}.csv"
         if not f.exists():
             return []

@@ -18,6 +18,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
+from ..assets import SHIPPED_SOMS, shipped_som_path, som_path
 from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
 from ..rules.controllers import nearest_echo
@@ -292,7 +293,9 @@ def memory_slot(omega: torch.Tensor, memory: str) -> torch.Tensor:
 
 
 def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> torch.Tensor:
-    """The derived inputs ``names`` (see :data:`FEATURES`) of sonar [..., 16] (m), each in [0, 1]: [..., len(names)]."""
+    """The derived inputs ``names`` (see :data:`FEATURES`) of sonar [..., 16] (m), each in [0, 1]: [..., len(names)].
+    ``clip`` is (low, high) in m, as floats or 0-d tensors (a mapper passes its ``clip`` buffer's, so that
+    ``torch.export`` traces them as tensors rather than reading their values)."""
     lo, hi = clip
     direction, rho = nearest_echo(sonar.float())
     values = {
@@ -392,7 +395,7 @@ class TwoLayerSOM(nn.Module):
             elif name == "right":
                 out.append(x[..., self.right_index])
             else:
-                out.append(derived_features(sonar, self.config.features, (float(lo), float(hi))))
+                out.append(derived_features(sonar, self.config.features, (lo, hi)))  # tensors: torch.export traces them
         return out
 
     def layer1(self, sonar: torch.Tensor) -> list[torch.Tensor]:
@@ -417,15 +420,15 @@ class TwoLayerSOM(nn.Module):
         grids = torch.meshgrid(*[torch.arange(m.units) for m in self.layer1_maps], indexing="ij")
         self.table.copy_(self.layer2(self.layer2_input(*[u.reshape(-1) for u in grids])))
 
-    @torch.no_grad()
     def unit(self, sonar: torch.Tensor) -> torch.Tensor:
         """The state map's winner [...] for sonar [..., 16] (the state, without memory)."""
         if self.tabulated:
             return self.table[self._table_index(self.layer1(sonar))]
         return self.state_direct(sonar)
 
-    @torch.no_grad()
     def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
+        # no torch.no_grad here: the weights take no gradient and the states are integers, and a grad
+        # mode switch inside would stop torch.export.save of a policy over this mapper
         unit = self.unit(sonar)
         if self.memory_slots == 1:
             return unit
@@ -526,14 +529,6 @@ def save_som(som: TwoLayerSOM, path: str | Path, meta: dict | None = None) -> Pa
     return path
 
 
-SHIPPED_SOMS = {"default": "default_som.pt", "general": "general_som.pt"}
-"""The state mappers shipped with torch_garl, by name (``som: NAME`` in a config): ``default``, the
-paper's 220 states (protocol §2); ``general``, ``configs/mappers/general.yaml`` (the nearest echo on
-the right and the distance ahead, one map of 220 states; protocol §2, "A mapper that can express wall
-following anywhere"). Both are trained on the same 20,000 readings of the training world and rebuilt
-exactly by ``torch-garl som build-default [--config configs/mappers/general.yaml --out ...]``."""
-
-
 def som_from_state(config, state) -> TwoLayerSOM:
     """A :class:`TwoLayerSOM` rebuilt from its config (a mapping, as :func:`save_som` writes it) and
     its ``state_dict``, checked: map sizes in range, dense tensors, finite weights, a state table
@@ -562,10 +557,10 @@ def load_som(source) -> TwoLayerSOM:
     ``"general"``) or a module (returned)."""
     if isinstance(source, TwoLayerSOM):
         return source
-    path = default_som_path(str(source)) if str(source) in SHIPPED_SOMS else Path(source)
+    path = som_path(source)  # none there: "SOM file not found"
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
+    except FileNotFoundError:  # removed since
         raise CheckpointError(f"{path}: SOM file not found") from None
     except Exception as exc:  # torch.load fails in many ways on a damaged file; all mean the same to a user
         raise CheckpointError(f"{path}: not a readable SOM file ({load_fault(exc)})") from None
@@ -585,7 +580,7 @@ def load_som(source) -> TwoLayerSOM:
 def default_som_path(name: str = "default") -> Path:
     """The file of a SOM shipped with torch_garl (:data:`SHIPPED_SOMS`), trained on the training world
     (``torch-garl som build-default``)."""
-    return Path(__file__).resolve().parents[1] / "assets" / SHIPPED_SOMS[name]  # torch_garl/assets
+    return shipped_som_path(name)
 
 
 # ----------------------------------------------------------------------------------------- TorchRL
