@@ -1,16 +1,17 @@
-# GA + RL over the general mapper (protocol §2, issue 22): the paper's GA + RL in the training world, its
-# states from the shipped `general` SOM (one map over the nearest echo on the right and the distance
-# ahead, 220 states), whose cloned table drives about as well as the proof's controller in rooms it never
-# saw; with soft states, the shaped reward and a 40-minute convergence window (ours, protocol §2, §3 and
-# §7), which together made it fail less in held-out rooms than GA + RL over the same mapper without
-# them. The config for a controller meant for your own rooms: train it here, test it there
-# (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "A shaped reward" and
-# "A longer convergence window".
+# GA + RL over the general mapper (protocol §2, issue 22), trained in the acute-cornered training world
+# (issue 30): the paper's GA + RL, its states from the shipped `general` SOM (one map over the nearest
+# echo on the right and the distance ahead, 220 states: the proof's controller's own perception, prior
+# knowledge put into the features), with soft states, the shaped reward and a 40-minute convergence
+# window (ours, protocol §2, §3 and §7), trained in `training-acute` (the training world with a 61 and a
+# 67 degree concave corner: policies learnt where every concave corner is 90 degrees fail at sharper
+# ones) and backing off a given-up local problem (`ga.back_off`, ours). The config for a controller meant
+# for your own rooms: train it here, test it there (`torch-garl evaluate --run RUN --worlds DIR`).
+# Measured: docs/evidence.md, "A shaped reward", "A longer convergence window" and "Corners: the levers".
 learner: ga_rl
 seed: 0
 som: general                 # the general mapper (protocol §2); the paper's is `default`
 env:
-  world: training
+  world: training-acute     # ours (issue 30): the training world with a 61 and a 67 degree concave corner
   profile: noisy
   reward_shaping: 0.2       # ours: inside the band the reward is -0.2 |d_right - 0.5 m| / 0.65 m, not 0 (tests keep the paper's r)
 ttd:
@@ -32,6 +33,8 @@ ga:
   open_steps: 40            # learnt states: only the states of the greedy run's last K moves stay open to the GA (ICINCO; 0 = all open; measured: docs/evidence.md)
   rank_bred: false          # the bred chromosomes run fittest parents first (ours; measured, off: docs/evidence.md)
   confirm: false            # a second greedy try from the restart pose before a GA starts (ours)
+  back_off: 20              # ours: a problem the GA gives up is searched again from 20 steps further back on the path ...
+  back_offs: 3              # ... up to 3 times (a turn that must begin before the restart pose; measured: docs/evidence.md)
 convergence:
   window: 8000              # ours: 40 clean greedy minutes, not the paper's 10 (Q keeps learning the shaped reward on them; measured: docs/evidence.md)
   max_steps: 100000

@@ -746,7 +746,7 @@ def cmd_corners(args) -> int:
     if args.in_place_angles:
         parse_angles(args.in_place_angles)
     out = args.out or "reports/corners"
-    configs = args.configs or ["configs/ga_rl_general.yaml"]
+    configs = args.configs or ["ga_rl_general"]
     seeds = args.seeds or (1 if args.quick else 5)
     first = FIRST_SEED if args.first_seed is None else args.first_seed
     print(f"corners: {', '.join(configs)} x {seeds} seeds ({first}-{first + seeds - 1}), {args.in_place_seeds} "
@@ -1030,7 +1030,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "mappers: 3)")
     p.add_argument("--minutes", type=float,
                    help="mappers, corners: simulated minutes per start pose of each test (default 10 and 5)")
-    p.add_argument("--configs", nargs="+", help="corners: config names or paths (default: configs/ga_rl_general.yaml)")
+    p.add_argument("--configs", nargs="+", help="corners: config names or paths (default: ga_rl_general)")
     p.add_argument("--angles", help="corners: corner angles, FIRST:LAST:STEP or a list, degrees (default 45:90:5)")
     p.add_argument("--in-place-seeds", type=_nonnegative_int, default=0,
                    help="corners: seeds of each config learning from scratch in each corner room (default 0)")

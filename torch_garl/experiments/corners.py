@@ -109,7 +109,7 @@ def _mean(xs) -> float | None:
     return statistics.fmean(xs) if xs else None
 
 
-def run_corners(out: str | Path = "reports/corners", configs=("configs/ga_rl_general.yaml",), seeds: int = 5,
+def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",), seeds: int = 5,
                 first_seed: int = FIRST_SEED, angles: str = DEFAULT_ANGLES, in_place_seeds: int = 0,
                 in_place_angles: str | None = None, minutes: float = 5.0, profile: str = "noisy",
                 proof_seeds: int = 3, overrides: list[str] = (), workers: int | None = None,
