@@ -61,6 +61,7 @@ def test_worlds_corners_refuses_bad_input_in_one_line(tmp_path, capsys):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
     """Every row of the diagnosis on two angles and tiny budgets: the proof's controller, the clone,
     the trained config and learning in place, with the table, the JSON and the figure."""
