@@ -284,3 +284,34 @@ def test_a_policy_over_a_memory_mapper_exports_and_takes_the_last_turn(tmp_path)
     s, omega = fake_sonar(200, seed=5), values[torch.arange(200) % 9][:, None]
     assert torch.equal(policy(s, omega), values[q.argmax(-1)[som(s, omega)]])
     assert torch.equal(policy.action(s, omega), q.argmax(-1)[som(s, omega)])
+
+
+# ------------------------------------------------------------------ a config value the mapper would misread (issue 32)
+
+
+@pytest.mark.parametrize("som_options, override, key", [
+    (dict(memory="action"), dict(actions_deg=[-20.0, 0.0, 20.0]), "env.actions_deg"),
+    (dict(memory="turn"), dict(actions_deg=[-40.0, -4.0, 0.0, 4.0, 40.0]), "env.actions_deg"),
+    (dict(features=["right_distance"]), dict(sonar_mount_radius=0.25), "env.sonar_mount_radius"),
+    (dict(features=["right_direction"]), dict(sonar_mount_radius=0.25), "env.sonar_mount_radius"),
+])
+def test_an_env_config_the_mapper_would_misread_is_refused_with_its_key(som_options, override, key):
+    from torch_garl.config import ConfigError, RunConfig
+    from torch_garl.perception.build import make_learner_env
+
+    som = TwoLayerSOM(SomConfig(layer2_rows=3, layer2_cols=3, **som_options))
+    with pytest.raises(ConfigError, match=key):
+        make_env(som=som, **override)
+    cfg = RunConfig()
+    for name, value in override.items():
+        setattr(cfg.env, name, value)
+    with pytest.raises(ConfigError, match=key):
+        make_learner_env(cfg, som, [])
+
+
+def test_an_env_config_the_mapper_reads_alike_is_accepted():
+    ok = [(dict(memory="turn"), dict(actions_deg=[-20.0, 0.0, 20.0])),  # signs alone: any action set above 5 deg/s
+          (dict(features=["front_distance"]), dict(sonar_mount_radius=0.25)),  # raw readings: no ring geometry
+          (dict(memory="none"), dict(actions_deg=[-20.0, 0.0, 20.0], sonar_mount_radius=0.25))]
+    for som_options, override in ok:
+        make_env(som=TwoLayerSOM(SomConfig(layer2_rows=3, layer2_cols=3, **som_options)), **override)

@@ -18,7 +18,7 @@ from ..config import EnvConfig, RunConfig
 from ..rules.advice import load_advice_block, load_fuzzy_config, make_advice
 from ..rules.env import AdviceFn, Nomad200Env, ShapedReward, env_config
 from .datasets import collect_sonar
-from .som import SomConfig, SonarToState, TwoLayerSOM, load_som, save_som
+from .som import SomConfig, SonarToState, TwoLayerSOM, check_env_match, load_som, save_som
 
 __all__ = ["make_env", "make_learner_env", "make_advice_blocks", "build_default_som"]
 
@@ -38,10 +38,18 @@ def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: 
     ``TwoLayerSOM``; ``som=None`` returns the bare :class:`Nomad200Env`.
     """
     cfg = env_config(world, profile, config, **overrides)
+    mapper = None if som is None else load_som(som)
+    _check_mapper(mapper, cfg)
     env = Nomad200Env(cfg, batch_size=batch_size, seed=seed, advice=advice)
-    if som is None:
+    if mapper is None:
         return env
-    return TransformedEnv(env, SonarToState(load_som(som)))
+    return TransformedEnv(env, SonarToState(mapper))
+
+
+def _check_mapper(mapper, env_cfg: EnvConfig) -> None:
+    """Refuse an env config that ``mapper`` (a :class:`TwoLayerSOM`, another mapper or None) would misread."""
+    if isinstance(getattr(mapper, "config", None), SomConfig):
+        check_env_match(mapper.config, env_cfg)
 
 
 def make_advice_blocks(cfg: RunConfig) -> list:
@@ -57,6 +65,7 @@ def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offs
     ``env.reward_shaping`` and ``shaped``, :class:`~torch_garl.rules.env.ShapedReward` after it; a test
     env passes ``shaped=False``: tests score the paper's r)."""
     env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
+    _check_mapper(som, env_cfg)
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
     if shaped and env_cfg.reward_shaping > 0:  # ours: the learners' reward graded in the band
         graded = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max)

@@ -32,6 +32,7 @@ __all__ = [
     "memory_slot",
     "mapper_states",
     "derived_features",
+    "check_env_match",
     "state_neighbourhood",
     "KohonenMap",
     "TwoLayerSOM",
@@ -304,6 +305,29 @@ def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> t
         "front_distance": (sonar[..., list(FRONT_SONARS)].float().amin(-1).clamp(lo, hi) - lo) / (hi - lo),
     }
     return torch.stack([values[n] for n in names], -1)
+
+
+_RING_FEATURES = ("right_distance", "right_direction")  # computed from echo points: they assume SONAR_MOUNT_RADIUS
+
+
+def check_env_match(config: SomConfig, env) -> None:
+    """Refuse an env config ``env`` (an :class:`~torch_garl.config.EnvConfig`) that a mapper of ``config``
+    would misread: the derived features ``right_distance`` and ``right_direction`` place the echoes on the
+    default sonar ring (:data:`~torch_garl.sim.nomad.SONAR_MOUNT_RADIUS`), and ``memory: action`` keeps the
+    slots of the default actions (:data:`~torch_garl.sim.nomad.ACTIONS_DEG`), ``memory: turn`` tells
+    straight on from a turn by half the smallest of them. Raises :class:`~torch_garl.errors.ConfigError`."""
+    ring = [f for f in config.features if f in _RING_FEATURES]
+    if ring and env.sonar_mount_radius != SONAR_MOUNT_RADIUS:
+        raise ConfigError(f"env.sonar_mount_radius: the mapper's features ({', '.join(ring)}, som.features) expect "
+                          f"the default sonar ring, {SONAR_MOUNT_RADIUS} m; found {env.sonar_mount_radius}")
+    actions = tuple(float(a) for a in env.actions_deg)
+    if config.memory == "action" and actions != ACTIONS_DEG:
+        raise ConfigError(f"env.actions_deg: a mapper with som.memory: action keeps one slot per default action, "
+                          f"expected {list(ACTIONS_DEG)}; found {list(env.actions_deg)}")
+    if config.memory == "turn" and any(0 < abs(math.radians(a)) <= _TURN_EPS for a in actions):
+        raise ConfigError(f"env.actions_deg: a mapper with som.memory: turn counts |omega| <= "
+                          f"{math.degrees(_TURN_EPS):g} deg/s as straight on, expected no smaller non-zero action; "
+                          f"found {list(env.actions_deg)}")
 
 
 class TwoLayerSOM(nn.Module):
