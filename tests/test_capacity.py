@@ -104,3 +104,12 @@ def test_capacity_command_takes_only_a_sonar_profile(capsys):
     with pytest.raises(SystemExit) as exc:  # the parser's choices (issue 32 item 7), as every --profile
         main(["som", "capacity", "--som", "default", "--worlds", "corridor", "--profile", "loud"])
     assert exc.value.code == 2 and "argument --profile: invalid choice: 'loud'" in capsys.readouterr().err
+
+
+def test_the_clone_takes_the_actions_of_the_env_config_it_is_given():
+    from torch_garl.config import EnvConfig
+
+    actions = [-40.0, -20.0, 0.0, 20.0, 40.0]
+    clone = clone_controller(load_som("default"), ["corridor"], steps=320, robots=4, seed=0,
+                             env=EnvConfig(actions_deg=actions))
+    assert clone.counts.shape == (220, len(actions)) and int(clone.table.max()) < len(actions)

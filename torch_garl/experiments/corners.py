@@ -163,7 +163,7 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     if clone:
         cfg = load_config(RunConfig, configs[0], list(overrides))
         report = capacity(load_som(cfg.som), list(files.values()), profile=profile, minutes=minutes,
-                          steps=clone_readings)
+                          steps=clone_readings, env=cfg.env)
         atomic_write_text(out / "capacity.json", json.dumps(report, indent=2))
         policies[f"the clone over {cfg.som}"] = {
             a: (row["failures_per_10min"], None) for a, row in zip(files, report["per_world"])}

@@ -35,7 +35,7 @@ from torchrl.envs import TransformedEnv
 
 from ..config import EnvConfig
 from ..files.runs import atomic_write_text
-from ..perception.som import SonarToState, mapper_states
+from ..perception.som import SomConfig, SonarToState, check_env_match, mapper_states
 from ..rules.controllers import NearestWallFollower, nearest_action
 from ..rules.env import Nomad200Env, env_config
 from ..rules.policy import ActionTablePolicy, ControllerPolicy
@@ -48,7 +48,6 @@ __all__ = ["Clone", "controller_readings", "clone_readings", "clone_controller",
 
 LABEL_KEY = "controller_action"
 """Where the data's driving policy writes the controller's own action (the clone's label)."""
-N_ACTIONS = len(EnvConfig().actions_deg)  # the clone's actions: the env's default A (the controller snaps to it)
 TEST_SEED_OFFSET = 7919  # the test's sonar noise is not the data's (as evaluate's test is not the run's)
 
 
@@ -99,19 +98,21 @@ def _controller(env) -> nn.Module:
 @torch.no_grad()
 def controller_readings(data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000, robots: int = 16,
                         perturb: float = 0.05, burst: tuple[int, int] = (3, 8), profile: str = DEFAULT_PROFILE,
-                        seed: int = 0, progress: Callable[[str], None] | None = None
+                        seed: int = 0, progress: Callable[[str], None] | None = None, env: EnvConfig | None = None
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(sonar [N, 16] m, label [N], omega [N, 1] rad/s): ``steps`` readings in each world of
     ``data_worlds`` (``robots`` robots side by side per world, driven by the proof's controller with
     bursts of random actions: ``perturb``, ``burst`` as :func:`~torch_garl.perception.datasets.collect_sonar`), each
     labelled with the action the controller chose on it (during a burst too), with the angular velocity
-    commanded before it (what a mapper with memory reads, ``SomConfig.memory``)."""
+    commanded before it (what a mapper with memory reads, ``SomConfig.memory``). ``env``: the env config the
+    robots run under (a run's ``cfg.env``: its actions A, its sonar ring), world and profile replaced; by
+    default :class:`~torch_garl.config.EnvConfig`'s."""
     sonars, labels, omegas = [], [], []
     for i, world in enumerate(data_worlds):
-        env = Nomad200Env(env_config(str(world), profile), batch_size=(robots,), seed=seed + i)
-        policy = ControllerPolicy(_controller(env), env.action_values, perturb=perturb, burst=burst, seed=seed + i,
+        data_env = Nomad200Env(env_config(str(world), profile, env), batch_size=(robots,), seed=seed + i)
+        policy = ControllerPolicy(_controller(data_env), data_env.action_values, perturb=perturb, burst=burst, seed=seed + i,
                                   label_key=LABEL_KEY)
-        td = env.rollout(-(-steps // robots), policy, break_when_any_done=False)
+        td = data_env.rollout(-(-steps // robots), policy, break_when_any_done=False)
         sonars.append(td.get("sonar").reshape(-1, td.get("sonar").shape[-1])[:steps])
         labels.append(td.get(LABEL_KEY).reshape(-1)[:steps])
         omegas.append(td.get("omega").reshape(-1, 1)[:steps])
@@ -137,19 +138,25 @@ def clone_readings(mapper: nn.Module, sonar: torch.Tensor, label: torch.Tensor, 
 def clone_controller(mapper: nn.Module, data_worlds: Sequence[str | Path] = ("training",), steps: int = 20000,
                      robots: int = 16, perturb: float = 0.05, burst: tuple[int, int] = (3, 8),
                      profile: str = DEFAULT_PROFILE, seed: int = 0,
-                     progress: Callable[[str], None] | None = None) -> Clone:
+                     progress: Callable[[str], None] | None = None, env: EnvConfig | None = None) -> Clone:
     """Clone the proof's controller onto ``mapper``'s states (sonar [N, 16] -> state [N], with
-    ``n_states``): :func:`controller_readings` in ``data_worlds``, then :func:`clone_readings`."""
-    sonar, label, omega = controller_readings(data_worlds, steps, robots, perturb, burst, profile, seed, progress)
-    return clone_readings(mapper, sonar, label, N_ACTIONS, omega)
+    ``n_states``): :func:`controller_readings` in ``data_worlds`` (under ``env``), then :func:`clone_readings`
+    over the env's actions."""
+    sonar, label, omega = controller_readings(data_worlds, steps, robots, perturb, burst, profile, seed, progress, env)
+    return clone_readings(mapper, sonar, label, _n_actions(env), omega)
 
 
-def _test_env(worlds: list, mapper: nn.Module, profile: str, seed: int) -> TransformedEnv:
+def _n_actions(env: EnvConfig | None) -> int:
+    """The clone's actions: those of the env the data ran under (the controller snaps to them)."""
+    return len((env if env is not None else EnvConfig()).actions_deg)
+
+
+def _test_env(worlds: list, mapper: nn.Module, profile: str, seed: int, config: EnvConfig | None) -> TransformedEnv:
     """One robot per start pose of every world, side by side in one env (a world set: the rooms 10 m
     apart, beyond the sonar's reach, so each robot meets only its own room), with the mapper's state."""
     spec = [str(w) for w in worlds] if len(worlds) > 1 else str(worlds[0])
     k = len(load_world(spec).start_poses)
-    env = Nomad200Env(env_config(spec, profile), batch_size=(k,), seed=seed)
+    env = Nomad200Env(env_config(spec, profile, config), batch_size=(k,), seed=seed)
     return TransformedEnv(env, SonarToState(mapper))
 
 
@@ -181,26 +188,30 @@ def _room_rows(worlds: list, suite, traj: dict, ctrl: dict, visits: torch.Tensor
 def capacity(mapper: nn.Module, worlds: Sequence[str | Path], data_worlds: Sequence[str | Path] = ("training",),
              profile: str = DEFAULT_PROFILE, minutes: float = 10.0, steps: int = 20000, seed: int = 0,
              progress: Callable[[str], None] | None = None,
-             readings: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> dict:
+             readings: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+             env: EnvConfig | None = None) -> dict:
     """The capacity test of ``mapper``: :func:`clone_controller` from ``data_worlds``, then protocol §7's
     test of the clone and of the controller from every start pose of every world of ``worlds``
     (folders expanded; all side by side in one env, the same env seed for both). Returns the report:
     ``clone`` (readings, states used, majority share, the table), ``per_world`` rows and ``overall``
     (failures per 10 min over all start poses of all worlds). ``readings`` (from
     :func:`controller_readings` in ``data_worlds``) spares collecting them again, when several mappers
-    are measured on the same data."""
+    are measured on the same data (and under the same ``env``). ``env``: the env config of the data and the
+    tests (a run's ``cfg.env``), world and profile replaced; by default :class:`~torch_garl.config.EnvConfig`'s."""
     started = time.perf_counter()
+    if env is not None and isinstance(getattr(mapper, "config", None), SomConfig):
+        check_env_match(mapper.config, env)
     data_worlds, worlds = expand_worlds(data_worlds, "--data-worlds"), expand_worlds(worlds, "--worlds")
     if readings is None:
-        readings = controller_readings(data_worlds, steps, profile=profile, seed=seed, progress=progress)
+        readings = controller_readings(data_worlds, steps, profile=profile, seed=seed, progress=progress, env=env)
     sonar, label, omega = readings
-    clone = clone_readings(mapper, sonar, label, N_ACTIONS, omega)
+    clone = clone_readings(mapper, sonar, label, _n_actions(env), omega)
     test_seed = seed + TEST_SEED_OFFSET
-    clone_env = _test_env(worlds, mapper, profile, test_seed)
+    clone_env = _test_env(worlds, mapper, profile, test_seed, env)
     _, traj = test_policy(clone_env, ActionTablePolicy(clone.table), minutes=minutes, score=False)
     if progress is not None:
         progress(f"clone tested from {clone_env.batch_size[0]} start poses")
-    ctrl_env = _test_env(worlds, mapper, profile, test_seed)
+    ctrl_env = _test_env(worlds, mapper, profile, test_seed, env)
     base = ctrl_env.base_env
     _, ctrl = test_policy(ctrl_env, ControllerPolicy(_controller(base), base.action_values), minutes=minutes,
                           score=False)
