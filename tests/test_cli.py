@@ -176,3 +176,16 @@ def test_export_of_a_missing_run_says_it_is_not_a_run_directory(tmp_path, capsys
         assert main(["export", "--run", str(run), "--out", str(tmp_path / "p.pt")]) == 2
         err = capsys.readouterr().err
         assert len(err.splitlines()) == 1 and f"{run}: not a run directory" in err and "finished" not in err, err
+
+
+def test_compare_draws_one_bar_of_runs_on_stderr_and_keeps_a_line_per_run(tmp_path, capsys):
+    argv = ["compare", "--configs", "ttd", "--seeds", "2", "--out", str(tmp_path / "c"), "--workers", "1",
+            "convergence.max_steps=300", "logging.checkpoint_every=100000"]
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    assert "ttd seed 0: " in out and "ttd seed 1: " in out  # the per-run lines, on stdout as before
+    assert "runs:" in err and "2/2" in err and "robot-min" in err  # the bar: runs done of all, robot-minutes, on stderr
+    assert "ttd seed" not in err
+    assert main(argv) == 0  # reused runs tick the bar too
+    out, err = capsys.readouterr()
+    assert "reused" in out and "2/2" in err

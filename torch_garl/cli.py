@@ -628,6 +628,47 @@ def _report_moved_run(r: dict) -> None:
     _report_run(r, r["run"])
 
 
+class _RunsBar:
+    """One tqdm bar on stderr over a command's runs (``compare``, ``experiment``): runs done of all, the
+    robot-minutes they drove and an ETA, with ``report``'s line of each finished run printed above it. It is
+    the ``progress`` of :func:`~torch_garl.experiments.compare.run_jobs`, which calls :meth:`start` with its
+    number of jobs (each call adds its jobs to the total) and the bar with each run's summary."""
+
+    def __init__(self, report=_report_run):
+        self.report = report
+        self.bar = None
+        self.minutes = 0.0
+
+    def start(self, jobs: int) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=jobs, unit="run", desc="runs", dynamic_ncols=True, file=sys.stderr)
+        else:
+            self.bar.total += jobs
+            self.bar.refresh()
+
+    def __call__(self, r: dict) -> None:
+        if self.bar is None:
+            self.start(0)
+        with self.bar.external_write_mode(file=sys.stdout):
+            self.report(r)
+        self.minutes += float(r.get("minutes") or 0.0)
+        self.bar.set_postfix_str(f"{self.minutes:.1f} robot-min", refresh=False)
+        self.bar.update()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
@@ -636,8 +677,9 @@ def cmd_compare(args) -> int:
     from .experiments.compare import compare, markdown_table, stats_table
 
     seeds = args.seeds if args.seed_list is None else args.seed_list
-    results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
-                      evaluate=args.evaluate, backend=args.backend, address=args.address, progress=_report_run)
+    with _RunsBar() as bar:
+        results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
+                          evaluate=args.evaluate, backend=args.backend, address=args.address, progress=bar)
     print(markdown_table(stats_table(results)))
     print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
     return 0
@@ -666,8 +708,9 @@ def cmd_experiment(args) -> int:
     print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else "")
           + (f", overrides: {' '.join(args.overrides)}" if args.overrides else ""), flush=True)
 
-    path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers, backend=args.backend,
-                     address=args.address, progress=_report_run, overrides=args.overrides)
+    with _RunsBar() as bar:
+        path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers,
+                         backend=args.backend, address=args.address, progress=bar, overrides=args.overrides)
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -685,9 +728,10 @@ def cmd_factors(args) -> int:
     n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * seeds
     first = 100 if args.first_seed is None else args.first_seed
     print(f"factor study: {len(rows)} rows, {n} runs (seeds {first}-{first + seeds - 1}) -> {out}", flush=True)
-    path = run_factors(out, factors=factors, seeds=seeds, learners=learners, overrides=args.overrides,
-                       first_seed=first,
-                       workers=args.workers, backend=args.backend, address=args.address, progress=_report_run)
+    with _RunsBar() as bar:
+        path = run_factors(out, factors=factors, seeds=seeds, learners=learners, overrides=args.overrides,
+                           first_seed=first,
+                           workers=args.workers, backend=args.backend, address=args.address, progress=bar)
     print(path.read_text().split("\n\n![factors]")[0])
     print(f"-> {path}")
     return 0
@@ -751,11 +795,12 @@ def cmd_corners(args) -> int:
     first = FIRST_SEED if args.first_seed is None else args.first_seed
     print(f"corners: {', '.join(configs)} x {seeds} seeds ({first}-{first + seeds - 1}), {args.in_place_seeds} "
           f"in place per room -> {out}", flush=True)
-    path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
-                       in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
-                       profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
-                       workers=args.workers, progress=_report_run, suites=[_folder("--suites", d) for d in args.suites],
-                       in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite))
+    with _RunsBar() as bar:
+        path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
+                           in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
+                           profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
+                           workers=args.workers, progress=bar, suites=[_folder("--suites", d) for d in args.suites],
+                           in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite))
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -777,9 +822,10 @@ def cmd_generality(args) -> int:
     print(f"generality: {len(mappers)} mapper(s) x {len(regimes)} regime(s) x {len(learners)} learners x {seeds} "
           f"seeds (seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
     kw = {k: v for k, v in (("train_seed", args.train_seed), ("test_seed", args.test_seed)) if v is not None}
-    path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
-                          profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
-                          progress=_report_run, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes, **kw)
+    with _RunsBar() as bar:
+        path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
+                              profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
+                              progress=bar, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes, **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -806,9 +852,10 @@ def cmd_adaptation(args) -> int:
             raise ConfigError(f"--rooms: expected comma-separated room indices, e.g. 0,1, found {args.rooms!r}") from None
     print(f"adaptation: {len(mappers)} mapper(s) x {len(learners)} learners x {seeds} seeds (seeds {first}-"
           f"{first + seeds - 1}) x {len(kw.get('rooms', range(rooms)))} rooms, {args.profile} sonar -> {out}", flush=True)
-    path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms, profile=args.profile,
-                          overrides=overrides, adapt_overrides=adapt, first_seed=first, workers=args.workers,
-                          progress=_report_moved_run, proof_seeds=args.proof_seeds or 1, **kw)
+    with _RunsBar(_report_moved_run) as bar:
+        path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms,
+                              profile=args.profile, overrides=overrides, adapt_overrides=adapt, first_seed=first,
+                              workers=args.workers, progress=bar, proof_seeds=args.proof_seeds or 1, **kw)
     print(path.read_text())
     print(f"-> {path}, {path.with_suffix('.png')}, {path.with_suffix('.json')}")
     return 0

@@ -229,7 +229,11 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
              backend: str = "process", address: str | None = None, progress=None) -> list[dict]:
     """Run (or reuse) each job ``(config name, seed, run directory, overrides[, start from])`` with :func:`run_one`,
     in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
-    the order they finished."""
+    the order they finished. ``progress(summary)`` is called as each run finishes; a ``progress`` with a
+    ``start`` method is first told how many jobs there are (``progress.start(len(jobs))``), so that it can
+    draw a bar of runs done of all."""
+    if progress is not None and hasattr(progress, "start"):
+        progress.start(len(jobs))
     if backend == "ray":
         return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
     results = []
