@@ -9,7 +9,7 @@ the robot before its first failure.
     python examples/dqn_sonar.py                                      # configs/dqn.yaml
     python examples/dqn_sonar.py convergence.max_steps=300 dqn.warmup=100 --out /tmp/dqn   # tiny
 
-Prints one JSON line on stdout (TorchRL's log lines go to stderr); with ``--out`` writes ``qnet.pt``
+Prints one JSON line on stdout (TorchRL's log lines and a progress bar go to stderr); with ``--out`` writes ``qnet.pt``
 (the actor's state dict) there.
 """
 
@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import torch
+import tqdm
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
@@ -76,12 +77,15 @@ def main(argv=None):
     frames = failures = updates = 0
     last_loss = float("nan")
     start = time.perf_counter()
+    pbar = tqdm.tqdm(total=total, unit="frame", file=sys.stderr)  # progress on stderr: stdout is the JSON line
     for data in collector:
         data = data.reshape(-1)
         buffer.extend(data)
         frames += data.numel()
         failures += int(data.get(("next", "terminated")).sum())
         egreedy.step(data.numel())
+        pbar.set_postfix(failures=failures, updates=updates, loss=f"{last_loss:.4g}", refresh=False)
+        pbar.update(data.numel())
         if frames <= d.warmup or len(buffer) < d.batch_size:
             continue
         for _ in range(max(1, data.numel() // d.train_every)):
@@ -92,6 +96,7 @@ def main(argv=None):
             target.step()
             updates, last_loss = updates + 1, float(value.detach())
         collector.update_policy_weights_()
+    pbar.close()
     collector.shutdown(close_env=False)
     train_s = time.perf_counter() - start
 

@@ -14,17 +14,19 @@ generation it ends inside is cut after the last step that fits, as one robot wou
     python examples/ga_rl.py                                          # configs/ga_rl.yaml
     python examples/ga_rl.py convergence.max_steps=300 --out /tmp/garl   # a tiny budget
 
-Prints one JSON line; with ``--out`` writes ``q_table.pt`` ([S, |A*|]) there.
+Prints one JSON line on stdout, a progress bar on stderr; with ``--out`` writes ``q_table.pt`` ([S, |A*|]).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import torch
+import tqdm
 
 from torch_garl import GACollector, GreedyPolicy, RunConfig, TTDLoss, ga, load_config, make_env
 
@@ -56,12 +58,14 @@ def main(argv=None):
 
     steps = run = problems = solved = generations = 0
     start = time.perf_counter()
+    pbar = tqdm.tqdm(total=cfg.convergence.max_steps, unit="step", file=sys.stderr)  # stdout: the JSON line
     td = env.reset()
     while steps < cfg.convergence.max_steps and run < cfg.convergence.window:
         # (a) greedy, one step at a time with the online TTD update
         td, next_td = env.step_and_maybe_reset(greedy(td))
         loss(td)  # one step of Table 1
         steps, run = steps + 1, run + 1
+        pbar.update(1)
         if not bool(td.get(("next", "terminated"))):
             td = next_td
             continue
@@ -85,6 +89,7 @@ def main(argv=None):
             traj.set("mask", traj.get("mask") & (torch.arange(traj.shape[1]) < kept[:, None]))
             loss(traj)  # in order; the solver's window stays open (its last step is not done)
             steps += int(kept.sum())
+            pbar.update(int(kept.sum()))
             fitness = gen["fitness"]
             if len(hit) and int(kept[-1]) == int(executed[-1]):  # the solver ran in full
                 winner = {k: v[ran - 1:ran] for k, v in ga_env.base_env.snapshot().items()}
@@ -98,6 +103,8 @@ def main(argv=None):
             env.base_env.rewind(cfg.env.restart_back)
             td = env.reset(snapshot=env.base_env.snapshot())
         run = 0
+        pbar.set_postfix(local_problems=problems, solved=solved, generations=generations, refresh=False)
+    pbar.close()
 
     summary = {"script": "ga_rl", "steps": steps, "converged": run >= cfg.convergence.window,
                "local_problems": problems, "solved": solved, "generations": generations,

@@ -10,17 +10,20 @@ controls the robot before its first failure (no learning).
     python examples/ttd_boltzmann.py                                  # configs/ttd.yaml: 100k steps
     python examples/ttd_boltzmann.py convergence.max_steps=300 --out /tmp/ttd   # a tiny budget
 
-Prints one JSON line (the figures below); with ``--out`` writes ``q_table.pt`` ([S, |A*|]) there.
+Prints one JSON line (the figures below), a progress bar (frames, failures) on stderr; with ``--out``
+writes ``q_table.pt`` ([S, |A*|]) there.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import torch
+import tqdm
 from torchrl.collectors import Collector
 
 from torch_garl import BoltzmannPolicy, GreedyPolicy, RunConfig, TTDLoss, load_config, make_env
@@ -56,10 +59,14 @@ def main(argv=None):
     # the main loop: each batch of frames through TTD, in order
     frames = failures = 0
     start = time.perf_counter()
+    pbar = tqdm.tqdm(total=total, unit="frame", file=sys.stderr)  # progress on stderr: stdout is the JSON line
     for data in collector:
         loss(data)  # Table 1 on [T], time last; a failure flushes the window, a batch end that is not done does not
         frames += data.numel()
         failures += int(data.get(("next", "terminated")).sum())
+        pbar.set_postfix(failures=failures, refresh=False)
+        pbar.update(data.numel())
+    pbar.close()
     collector.shutdown(close_env=False)
     train_s = time.perf_counter() - start
 
