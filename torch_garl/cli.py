@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from .errors import ConfigError, TorchGarlError
-from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
+from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES, steps_to_minutes
 
 __all__ = ["main", "build_parser"]
 
@@ -170,7 +170,7 @@ def cmd_drive(args) -> int:
     out = save_trajectory(args.out, traj, meta)
     n_fail = int(traj["failure"].sum())
     ok = float((traj["reward"] == 0).mean())
-    print(f"drove {args.steps} steps ({args.steps * env.config.control_period / 60:.1f} simulated min) in "
+    print(f"drove {args.steps} steps ({steps_to_minutes(args.steps, env.config.control_period):.1f} simulated min) in "
           f"{args.world} with policy {args.policy}: {n_fail} failures, r = 0 on {ok:.1%} of steps -> {out}")
     if args.png:
         from .reports.render import render_png
@@ -376,7 +376,6 @@ class _Bar:
 
     def __init__(self, cfg):
         self.cfg = cfg
-        self.per_min = 60.0 / cfg.env.control_period
         self.bar = None
         self.last = 0
 
@@ -384,7 +383,8 @@ class _Bar:
         from tqdm import tqdm
 
         cfg = self.cfg
-        self.bar = tqdm(total=round(cfg.convergence.max_steps / self.per_min, 1), unit="robot-min", dynamic_ncols=True,
+        total = round(steps_to_minutes(cfg.convergence.max_steps, cfg.env.control_period), 1)
+        self.bar = tqdm(total=total, unit="robot-min", dynamic_ncols=True,
                         desc=f"{cfg.learner} seed {cfg.seed}", bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} {unit} "
                         "[{elapsed}<{remaining}{postfix}]")
 
@@ -392,7 +392,7 @@ class _Bar:
         if self.bar is None:
             self._open()
         if steps - self.last >= 100 or not figures:
-            self.bar.n = round(steps / self.per_min, 1)
+            self.bar.n = round(steps_to_minutes(steps, self.cfg.env.control_period), 1)
             self.bar.set_postfix(figures, refresh=False)
             self.bar.refresh()
             self.last = steps

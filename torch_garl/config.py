@@ -24,7 +24,8 @@ import yaml
 
 from .errors import ConfigError
 from .sim.nomad import (ACTIONS_DEG, CONTROL_PERIOD, DEFAULT_PROFILE, INCH, LINEAR_VELOCITY, ROBOT_RADIUS,
-                        SONAR_CONE_DEG, SONAR_MAX_RANGE, SONAR_MIN_RANGE, SONAR_MOUNT_RADIUS, SONAR_PROFILES, SONAR_RAYS)
+                        SONAR_CONE_DEG, SONAR_MAX_RANGE, SONAR_MIN_RANGE, SONAR_MOUNT_RADIUS, SONAR_PROFILES, SONAR_RAYS,
+                        TARGET_DISTANCE)
 from .yamlio import YamlDoc, format_key, read_yaml, short_repr
 
 __all__ = [
@@ -79,7 +80,7 @@ class EnvConfig:
     d_front_min: float = 0.30  # r = -1 when d_front is below this (m)
     failure_k: int = 3  # consecutive negative reinforcements that make a failure
     reward_shaping: float = 0.0  # ours (issue 22): the learners' reward inside the band is -reward_shaping * |d_right - shaping_target| / (d_right_max - d_right_min) instead of 0; failures and tests keep the paper's r (0: the paper's)
-    shaping_target: float = 0.5  # m, the distance to the right wall that the shaped reward prefers (D* of the proof's controller)
+    shaping_target: float = TARGET_DISTANCE  # m, the distance to the right wall that the shaped reward prefers (D* of the proof's controller)
     restart_back: int = 10  # restart this many steps before the failing sequence began
     restart_history: int = 300  # poses kept per robot: how far back repeated restarts can reach
     restart_on_failure: bool = True  # a reset after a failure returns the robot to its restart pose

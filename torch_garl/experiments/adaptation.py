@@ -34,7 +34,7 @@ from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..reports.evaluate import evaluate_run
 from ..reports.render import pyplot, save_figure
-from ..sim.nomad import DEFAULT_PROFILE
+from ..sim.nomad import DEFAULT_PROFILE, steps_to_minutes
 from ..sim.world import load_world, world_files
 from .compare import check_jobs, run_jobs
 from .generality import FIRST_SEED, PAPER, TEST_SEED, generated_suite, mapper_spec, regime_folder, som_for_rooms
@@ -80,7 +80,7 @@ def _failures(summary: dict) -> int | None:
 def _failure_curve(run: str | Path, period: float) -> list[tuple[float, float]]:
     """(robot minutes, cumulative failures) of the run's ``train/failures`` log (GA + RL: greedy and
     chromosome failures, logged at each generation)."""
-    return [(0.0, 0.0)] + [(step * period / 60.0, value) for step, value in RunDir(run).metric("train/failures")]
+    return [(0.0, 0.0)] + [(steps_to_minutes(step, period), value) for step, value in RunDir(run).metric("train/failures")]
 
 
 def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learners=LEARNERS, mappers=(PAPER,),
@@ -199,8 +199,8 @@ def adaptation_table(results: list[dict], info: dict) -> str:
              f"{len(results)} runs in {n_rooms} rooms of the held-out suite of seed {info['test_seed']} (proved with "
              f"{info['proof_seeds']} noise seed(s)); sources trained in the training world, seeds "
              f"{info['seeds'][0]}-{info['seeds'][-1]}; {info['profile']} sonar; each run in a room converges after "
-             f"{info['window'] * info['period'] / 60:g} simulated minutes clean there or stops at "
-             f"{info['adapt_steps'] * info['period'] / 60:g} min ({info['adapt_steps']} steps); reheating: "
+             f"{steps_to_minutes(info['window'], info['period']):g} simulated minutes clean there or stops at "
+             f"{steps_to_minutes(info['adapt_steps'], info['period']):g} min ({info['adapt_steps']} steps); reheating: "
              f"boltzmann.reheat={info['reheat']:g}; wall {info['wall_s'] / 60:.1f} min. Learning time: robot minutes in "
              f"the room, mean over converged runs; failures: on the way (GA + RL: its greedy failures and its chromosomes'); tests: protocol "
              f"§7, {info['test_minutes']:g} min from every start pose.\n",

@@ -35,6 +35,7 @@ from ..perception.som import load_som
 from ..reports import render
 from ..reports.capacity import capacity
 from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_worlds
+from ..sim.nomad import steps_to_minutes
 from ..sim.world import world_files
 from ..worlds.corners import ARM, corner_suite, parse_angles
 from .compare import check_jobs, run_jobs
@@ -203,8 +204,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
             "outcomes_at_corner": {o: sum(p["outcome"] == o for p in near) for o in {p["outcome"] for p in near}},
         })
     if place_jobs:
-        info["in_place_minutes"] = RunDir(place_jobs[0][2]).read_config().convergence.max_steps * \
-            RunDir(place_jobs[0][2]).read_config().env.control_period / 60.0
+        placed_cfg = RunDir(place_jobs[0][2]).read_config()
+        info["in_place_minutes"] = steps_to_minutes(placed_cfg.convergence.max_steps, placed_cfg.env.control_period)
     info["wall_s"] = time.perf_counter() - t0
     result = {**info, "rooms": rooms, "policies": {k: {str(a): v for a, v in p.items()} for k, p in policies.items()},
               "runs": per_run, "in_place": in_place_rows}

@@ -26,6 +26,7 @@ from ..files.runs import RunDir
 from ..learners.garl import OUTCOMES, PROBLEMS_FILE
 from ..perception.build import build_default_som
 from ..reports.render import pyplot, save_figure
+from ..sim.nomad import steps_to_minutes
 from ..sim.world import load_world
 from .compare import check_jobs, run_jobs
 
@@ -270,7 +271,7 @@ def problems_figure(run: str | Path, out: str | Path) -> Path | None:
     for o, c in colours.items():
         ps = [p for p in probs if p["outcome"] == o]
         if ps:
-            ax.bar([p["step"] * env.control_period / 60 for p in ps], [p["ga_steps"] for p in ps], width=0.6, color=c,
+            ax.bar([steps_to_minutes(p["step"], env.control_period) for p in ps], [p["ga_steps"] for p in ps], width=0.6, color=c,
                    label=f"solved by {o}" if o in ("greedy", "bred", "random") else o.replace("_", " "))
             bx.scatter([p["x"] for p in ps], [p["y"] for p in ps], color=c, s=18, zorder=3)
     ax.set_xlabel("robot time at the local problem (simulated minutes)")

@@ -13,6 +13,7 @@ import numpy as np
 from ..files.runs import RunDir
 from ..reports.evaluate import render_run
 from ..reports.render import pyplot, save_figure
+from ..sim.nomad import steps_to_minutes
 from .compare import box_plot, compare, stats_table
 
 __all__ = ["PAPER", "DEFAULT_SEEDS", "run_paper"]
@@ -85,7 +86,7 @@ def _learning_curves(results: list[dict], path: Path) -> str:
             rows = run.metric("train/greedy_run")
             if not rows:
                 continue
-            t = np.array([s for s, _ in rows]) * run.read_config().env.control_period / 60.0
+            t = steps_to_minutes(np.array([s for s, _ in rows]), run.read_config().env.control_period)
             best = np.maximum.accumulate(np.array([v for _, v in rows]))
             curves.append(np.interp(grid, t, best, left=0.0, right=best[-1]))
         if not curves:

@@ -19,6 +19,7 @@ from ..files.checkpoint import check_finite, check_like, is_count, is_finite, sh
 from ..files.runs import RunDir
 from ..perception.build import make_advice_blocks, make_learner_env
 from ..perception.som import load_som
+from ..sim.nomad import steps_to_minutes
 
 __all__ = ["Learner", "GreedyTrials", "seed_everything"]
 
@@ -88,7 +89,7 @@ class Learner:
 
     @property
     def minutes(self) -> float:
-        return self.steps * self.cfg.env.control_period / 60.0
+        return steps_to_minutes(self.steps, self.cfg.env.control_period)
 
     @property
     def done(self) -> bool:

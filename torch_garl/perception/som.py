@@ -22,8 +22,7 @@ from ..assets import SHIPPED_SOMS, shipped_som_path, som_path
 from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
 from ..rules.controllers import nearest_echo
-from ..rules.task import FRONT_SONARS
-from ..sim.nomad import ACTIONS_DEG, SONAR_MOUNT_RADIUS, SONARS
+from ..sim.nomad import ACTIONS_DEG, FRONT_SONARS, SONAR_MOUNT_RADIUS, SONARS
 
 __all__ = [
     "SomConfig",

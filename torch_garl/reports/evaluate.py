@@ -22,7 +22,7 @@ from ..perception.build import make_advice_blocks, make_env, make_learner_env
 from ..perception.som import load_som
 from ..rules.advice import load_fuzzy_config, make_advice
 from ..rules.policy import ActionTablePolicy, ConstantPolicy
-from ..sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES
+from ..sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES, TARGET_DISTANCE, minutes_to_steps, steps_to_minutes
 from ..sim.simulator import SimConfig
 from ..sim.world import World, load_world, world_files, world_label
 from . import render, scoring
@@ -41,7 +41,7 @@ _DIAGNOSTICS = ("distinct_failure_sites", "longest_clean_run_steps", "longest_cl
 
 
 @torch.no_grad()
-def test_policy(env, policy, minutes: float = 10.0, target: float = 0.5,
+def test_policy(env, policy, minutes: float = 10.0, target: float = TARGET_DISTANCE,
                 visits: torch.Tensor | None = None, score: bool = True) -> tuple[dict, dict]:
     """Run ``policy`` in ``env`` (batched, one robot per start pose of its world: robot k starts at
     start pose k) for ``minutes``, without learning; a failure restarts the robot by the env's own rule
@@ -77,7 +77,7 @@ def rollout_test(env, policy, minutes: float) -> dict:
     ``sonar``, ``action``, ``reward``, ``failure``, ``bumper``, ``d_right`` and, with a mapper, ``state``)."""
     base = env.base_env if hasattr(env, "base_env") else env
     starts = torch.as_tensor(base.world.start_poses, dtype=torch.float32)
-    steps = int(round(minutes * 60.0 / base.config.control_period))
+    steps = minutes_to_steps(minutes, base.config.control_period)
     td0 = env.reset(pose=starts)
     # auto_reset=False: rollout(auto_reset=True) would reset again, to random start poses (TorchRL note)
     traj = env.rollout(steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
@@ -93,7 +93,7 @@ def rollout_test(env, policy, minutes: float) -> dict:
     return out
 
 
-def score_test(world: World, cfg, trajectories: dict, minutes: float, target: float = 0.5,
+def score_test(world: World, cfg, trajectories: dict, minutes: float, target: float = TARGET_DISTANCE,
                visits: torch.Tensor | None = None, starts=None) -> dict:
     """The metrics of :func:`test_policy` from its trajectories [K, T, ...] in ``world`` (robot k from
     ``starts[k]``, default the world's start poses); ``cfg`` the env's config (control period, speed,
@@ -110,7 +110,7 @@ def score_test(world: World, cfg, trajectories: dict, minutes: float, target: fl
     laps = scoring.laps(pose, next_pose, centre)
     clean = scoring.longest_clean_run(failure)
     in_band = reward == 0
-    to_min = cfg.control_period / 60.0
+    to_min = steps_to_minutes(1, cfg.control_period)  # minutes per step
     per_pose = []
     for k in range(len(starts)):
         sites, site_counts = scoring.failure_sites(next_pose[k][failure[k]][:, :2])

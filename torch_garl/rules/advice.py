@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from ..errors import ConfigError
-from ..sim.nomad import DRIVE_LIMIT, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS
+from ..sim.nomad import DRIVE_LIMIT, FRONT_SONARS, RIGHT_SONARS, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS, TARGET_DISTANCE
 from ..yamlio import YamlDoc, read_yaml
 from .controllers import sonar_hit_points
 
@@ -51,8 +51,10 @@ __all__ = [
 INPUTS = ("incr_threshold", "angle", "dist_front")
 """The input linguistic variables, in the order :func:`estimate_inputs` returns them."""
 
-_RIGHT_BACK, _RIGHT, _RIGHT_FRONT = 11, 12, 13  # sonars at -112.5, -90, -67.5 deg
-_FRONT = (15, 0, 1)
+# TorchScript reads no global ints and no list index after `...`: the scripted functions below write the sonar
+# groups out as numbers and slices (right 11, 12, 13 as 11:14; front 15, 0, 1 as 15:16 and 0:2), checked here
+if RIGHT_SONARS != tuple(range(11, 14)) or FRONT_SONARS != (15, *range(0, 2)):
+    raise ImportError(f"rules/advice.py: its slices read sonars 11:14 and 15, 0:2, not {RIGHT_SONARS}, {FRONT_SONARS}")
 
 
 # ----------------------------------------------------------------------------------- geometry
@@ -85,8 +87,7 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = SONAR_CONE_DEG, no_echo
         ``d_lat = min(sonar 11, 12, 13) + mount_radius`` (the nearest right-hand echo, as if the
         wall were parallel) and ``angle = 0``.
     """
-    # sonars 11, 12, 13 (_RIGHT_BACK, _RIGHT, _RIGHT_FRONT) written out as numbers and slices:
-    # TorchScript reads no global ints and no list index after `...`
+    # sonars 11, 12, 13 (RIGHT_SONARS) written out as numbers and slices, for TorchScript (see above)
     sonar = torch.as_tensor(sonar)
     count = sonar.shape[-1]
     angles = torch.tensor([2 * math.pi * 11 / count, 2 * math.pi * 13 / count],
@@ -110,8 +111,8 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = SONAR_CONE_DEG, no_echo
     return torch.where(seen, d_lat, nearest), torch.where(seen, angle, torch.zeros_like(angle))
 
 
-def estimate_inputs(sonar: torch.Tensor, target: float = 0.5, cone_deg: float = SONAR_CONE_DEG, no_echo: float = 2.5,
-                    mount_radius: float = SONAR_MOUNT_RADIUS,
+def estimate_inputs(sonar: torch.Tensor, target: float = TARGET_DISTANCE, cone_deg: float = SONAR_CONE_DEG,
+                    no_echo: float = 2.5, mount_radius: float = SONAR_MOUNT_RADIUS,
                     offset: float | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The fuzzy controller's inputs from sonar [..., 16] (m): ``(incr_threshold, angle, dist_front)``, each [...].
 
@@ -128,7 +129,7 @@ def estimate_inputs(sonar: torch.Tensor, target: float = 0.5, cone_deg: float = 
     sonar = torch.as_tensor(sonar)
     d_lat, angle = wall_estimate(sonar, cone_deg=cone_deg, no_echo=no_echo, mount_radius=mount_radius)
     shift = mount_radius if offset is None else offset
-    dist_front = torch.cat([sonar[..., 15:16], sonar[..., 0:2]], -1).amin(-1)  # _FRONT: sonars 15, 0, 1
+    dist_front = torch.cat([sonar[..., 15:16], sonar[..., 0:2]], -1).amin(-1)  # FRONT_SONARS (see above)
     return d_lat - shift - target, angle, dist_front
 
 
@@ -180,7 +181,7 @@ class FuzzyConfig:
     inputs: dict[str, dict[str, tuple[float, float, float, float]]]
     outputs: dict[str, float]
     rules: tuple[FuzzyRule, ...]
-    target: float = 0.5
+    target: float = TARGET_DISTANCE
     no_echo: float = 2.5
     cone_deg: float = SONAR_CONE_DEG
     source: str = "<memory>"

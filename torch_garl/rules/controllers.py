@@ -11,7 +11,7 @@ import math
 import torch
 from torch import nn
 
-from ..sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS, SONARS
+from ..sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS, SONARS, TARGET_DISTANCE
 
 __all__ = ["WallFollower", "NearestWallFollower", "nearest_action", "sonar_hit_points", "nearest_echo"]
 
@@ -39,7 +39,7 @@ class WallFollower(nn.Module):
     omega = k_dist (D* - d_lat) + k_angle angle + k_front max(0, front_zone - d_front), clamped.
     """
 
-    def __init__(self, target: float = 0.5, k_dist: float = 1.6, k_angle: float = 1.2, k_front: float = 1.5,
+    def __init__(self, target: float = TARGET_DISTANCE, k_dist: float = 1.6, k_angle: float = 1.2, k_front: float = 1.5,
                  front_zone: float = 1.0, corner_rate: float = math.radians(22), limit: float = DRIVE_LIMIT):
         super().__init__()
         self.target, self.k_dist, self.k_angle = target, k_dist, k_angle
@@ -104,7 +104,7 @@ class NearestWallFollower(nn.Module):
     follower), it is not used to collect data; it is the controller of the worlds' proof.
     """
 
-    def __init__(self, target: float = 0.5, k_heading: float = 1.5, k_dist: float = 2.0, lookahead: float = 0.3,
+    def __init__(self, target: float = TARGET_DISTANCE, k_heading: float = 1.5, k_dist: float = 2.0, lookahead: float = 0.3,
                  reach: float = 2.0, search: float = math.radians(20), mount_radius: float = SONAR_MOUNT_RADIUS,
                  limit: float = DRIVE_LIMIT):
         super().__init__()

@@ -19,11 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import EnvConfig
+from ..sim.nomad import FRONT_SONARS, RIGHT_SONARS
 
-__all__ = ["TaskConfig", "RIGHT_SONARS", "FRONT_SONARS", "wall_distances", "reinforcement", "FailureMonitor"]
-
-RIGHT_SONARS = (11, 12, 13)
-FRONT_SONARS = (15, 0, 1)
+__all__ = ["TaskConfig", "wall_distances", "reinforcement", "FailureMonitor"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +38,8 @@ class TaskConfig:
 
 
 def wall_distances(sonar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``d_right`` = min(sonar 11, 12, 13) and ``d_front`` = min(sonar 15, 0, 1), each [...]."""
+    """``d_right`` = min(sonar 11, 12, 13) (:data:`~torch_garl.sim.nomad.RIGHT_SONARS`) and ``d_front`` =
+    min(sonar 15, 0, 1) (:data:`~torch_garl.sim.nomad.FRONT_SONARS`), each [...]."""
     return sonar[..., RIGHT_SONARS].min(-1), sonar[..., FRONT_SONARS].min(-1)
 
 

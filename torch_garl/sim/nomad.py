@@ -8,7 +8,8 @@ import math
 
 __all__ = ["ROBOT_RADIUS", "LINEAR_VELOCITY", "CONTROL_PERIOD", "DRIVE_LIMIT_DEG", "DRIVE_LIMIT", "ACTIONS_DEG",
            "SONARS", "SONAR_MOUNT_RADIUS", "SONAR_CONE_DEG", "SONAR_RAYS", "SONAR_MIN_RANGE", "SONAR_MAX_RANGE", "INCH",
-           "SONAR_PROFILES", "DEFAULT_PROFILE"]
+           "SONAR_PROFILES", "DEFAULT_PROFILE", "RIGHT_SONARS", "FRONT_SONARS", "TARGET_DISTANCE", "steps_to_minutes",
+           "minutes_to_steps"]
 
 INCH = 0.0254
 """m: one inch (the noisy sonar's reading step; ``in`` of a ring description)."""
@@ -24,6 +25,12 @@ CONTROL_PERIOD = 0.3
 
 SONARS = 16
 """The transducers of the sonar ring, every 22.5°, sonar 0 straight ahead, numbered counter-clockwise."""
+
+RIGHT_SONARS = (11, 12, 13)
+"""The sonars on the right (-112.5, -90, -67.5°): ``d_right`` is the least of their readings (protocol §3)."""
+
+FRONT_SONARS = (15, 0, 1)
+"""The sonars ahead (-22.5, 0, +22.5°): ``d_front`` is the least of their readings (protocol §3)."""
 
 SONAR_MOUNT_RADIUS = 0.2305
 """m: the sonar transducers from the robot's centre."""
@@ -54,3 +61,17 @@ SONAR_PROFILES = ("ideal", "noisy")
 
 DEFAULT_PROFILE = "noisy"
 """The sonar profile of every default: the configs, :func:`~torch_garl.perception.build.make_env`, the commands."""
+
+TARGET_DISTANCE = 0.5
+"""m: D*, the reading of the right-hand wall that wall following keeps: the target of the proof's
+controllers, of the fuzzy advice and of the shaped reward, and the test's mean |d_right − D*|."""
+
+
+def steps_to_minutes(steps, control_period: float):
+    """Simulated minutes of ``steps`` control periods of ``control_period`` s (an int, a float or an array)."""
+    return steps * control_period / 60.0
+
+
+def minutes_to_steps(minutes: float, control_period: float) -> int:
+    """The control periods of ``control_period`` s in ``minutes`` simulated minutes, rounded to the nearest."""
+    return int(round(minutes * 60.0 / control_period))

@@ -25,6 +25,7 @@ from ..perception.build import make_env
 from ..rules.advice import load_fuzzy_config, make_advice
 from ..rules.controllers import NearestWallFollower, WallFollower
 from ..rules.policy import ConstantPolicy, ControllerPolicy
+from ..sim.nomad import minutes_to_steps
 from ..sim.world import World, load_world
 
 __all__ = ["CONTROLLERS", "PROOF_MINUTES", "Proof", "make_controller_env", "prove_world"]
@@ -87,7 +88,7 @@ def prove_world(world: str | Path | World, controller: str = "nearest", minutes:
     w = load_world(world)
     source = w.source if isinstance(world, World) else world  # the env loads its world by name or path
     env, policy = make_controller_env(source, controller, alpha=alpha, profile=profile, seed=seed, fuzzy=fuzzy)
-    steps = int(round(minutes * 60.0 / env.config.control_period))
+    steps = minutes_to_steps(minutes, env.config.control_period)
     starts = torch.as_tensor(w.start_poses, dtype=torch.float32)
     td0 = env.reset(pose=starts)
     traj = env.rollout(steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
