@@ -315,3 +315,14 @@ def test_an_env_config_the_mapper_reads_alike_is_accepted():
           (dict(memory="none"), dict(actions_deg=[-20.0, 0.0, 20.0], sonar_mount_radius=0.25))]
     for som_options, override in ok:
         make_env(som=TwoLayerSOM(SomConfig(layer2_rows=3, layer2_cols=3, **som_options)), **override)
+
+
+def test_train_refuses_a_misread_env_config_before_it_makes_the_run_directory(tmp_path):
+    from torch_garl.config import ConfigError, RunConfig, apply_overrides
+    from torch_garl.learners.train import train
+
+    path = save_som(TwoLayerSOM(SomConfig(layer2_rows=3, layer2_cols=3, memory="action")), tmp_path / "m.pt")
+    cfg = apply_overrides(RunConfig(), [f"som={path}", "env.actions_deg=[-20, 0, 20]"])
+    with pytest.raises(ConfigError, match="env.actions_deg"):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()

@@ -13,7 +13,7 @@ from ..errors import CheckpointError, ConfigError, RunDirError
 from ..files.layout import already_a_run
 from ..files.runs import RunDir, atomic_write_text
 from ..perception.build import make_advice_blocks
-from ..perception.som import load_som, save_som
+from ..perception.som import SomConfig, check_env_match, load_som, save_som
 from ..sim.world import load_world
 from . import learner_class
 
@@ -30,8 +30,11 @@ def _with_run_som(cfg: RunConfig, rd: RunDir) -> RunConfig:
 
 def _check_inputs(cfg: RunConfig) -> None:
     """Read every file the run will read (its SOM, both worlds, the advice blocks) before its directory
-    is made, so that a bad one is an error that leaves nothing behind to block the retry."""
-    load_som(cfg.som)
+    is made, so that a bad one is an error that leaves nothing behind to block the retry; so is an env config
+    the SOM would misread."""
+    som = load_som(cfg.som)
+    if isinstance(getattr(som, "config", None), SomConfig):
+        check_env_match(som.config, cfg.env)
     for world in (cfg.env.world, cfg.test.world):
         load_world(world, robot_radius=cfg.env.robot_radius)
     make_advice_blocks(cfg)
