@@ -63,3 +63,11 @@ def test_batched_robots_do_not_see_or_touch_each_other():
     assert np.allclose(sonar[0], sonar[1])
     out = sim.step(np.zeros(2))
     assert np.allclose(out.poses[0], out.poses[1]) and not out.bumper.any()
+
+
+def test_steps_and_simulated_minutes_convert_at_the_control_period():
+    from torch_garl.sim.nomad import minutes_to_steps, steps_to_minutes
+
+    assert steps_to_minutes(200, 0.3) == 200 * 0.3 / 60 and steps_to_minutes(200, 0.3) == pytest.approx(1.0)
+    assert minutes_to_steps(10.0, 0.3) == 2000 and minutes_to_steps(1.0, 0.5) == 120
+    assert steps_to_minutes(np.array([0, 2000]), 0.3).tolist() == pytest.approx([0.0, 10.0])
