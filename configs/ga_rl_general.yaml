@@ -1,17 +1,18 @@
-# GA + RL over the general mapper (protocol §2, issue 22), trained in the acute-cornered training world
-# (issue 30): the paper's GA + RL, its states from the shipped `general` SOM (one map over the nearest
-# echo on the right and the distance ahead, 220 states: the proof's controller's own perception, prior
-# knowledge put into the features), with soft states, the shaped reward and a 40-minute convergence
-# window (ours, protocol §2, §3 and §7), trained in `training-acute` (the training world with a 61 and a
-# 67 degree concave corner: policies learnt where every concave corner is 90 degrees fail at sharper
-# ones) and backing off a given-up local problem (`ga.back_off`, ours). The config for a controller meant
-# for your own rooms: train it here, test it there (`torch-garl evaluate --run RUN --worlds DIR`).
-# Measured: docs/evidence.md, "A shaped reward", "A longer convergence window" and "Corners: the levers".
+# GA + RL over the general mapper (protocol §2, issue 22): the paper's GA + RL in the training world, its
+# states from the shipped `general` SOM (one map over the nearest echo on the right and the distance
+# ahead, 220 states: the proof's controller's own perception, prior knowledge put into the features),
+# with soft states, the shaped reward and a 40-minute convergence window (ours, protocol §2, §3 and §7),
+# which together made it fail less in held-out rooms than GA + RL over the same mapper without them, and
+# backing off a local problem the GA would give up (`ga.back_off`, ours, issue 30). The config for a
+# controller meant for your own rooms: train it here, test it there (`torch-garl evaluate --run RUN
+# --worlds DIR`). Measured: docs/evidence.md, "A shaped reward", "A longer convergence window" and
+# "Corners: the levers" (where training in `training-acute` is measured too: better at acute corners,
+# worse in the held-out suites, so not used here).
 learner: ga_rl
 seed: 0
 som: general                 # the general mapper (protocol §2); the paper's is `default`
 env:
-  world: training-acute     # ours (issue 30): the training world with a 61 and a 67 degree concave corner
+  world: training
   profile: noisy
   reward_shaping: 0.2       # ours: inside the band the reward is -0.2 |d_right - 0.5 m| / 0.65 m, not 0 (tests keep the paper's r)
 ttd:

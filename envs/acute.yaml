@@ -5,7 +5,8 @@ description: >
   55, 120, 150 and 150 degrees (the robot follows the wall on its right, counter-clockwise, so it
   meets the 55-degree corner at (10, 0) coming along the bottom wall and the 65-degree one at (0, 0)
   coming down the short left wall). The training world has only 90-degree concave corners; the
-  shipped general config trains in both rooms as a world set (configs/ga_rl_general.yaml).
+  world set [training, acute] was measured as a training set for GA + RL (docs/evidence.md, "Corners:
+  the levers").
 walls:
   - name: outer boundary
     closed: true
