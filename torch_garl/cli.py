@@ -87,6 +87,14 @@ def cmd_worlds_check(args) -> int:
     return 0 if feasible else 1
 
 
+def _output_folder(path: str) -> Path:
+    """``--out`` as a folder to write rooms into: refused when a file stands there."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    return out
+
+
 def cmd_worlds_generate(args) -> int:
     from .config import check_seed
     from .worlds.worldgen import generate_suite
@@ -97,9 +105,7 @@ def cmd_worlds_generate(args) -> int:
     _check_minutes("--proof-minutes", args.proof_minutes)
     if not (math.isfinite(args.chamfer) and 0 <= args.chamfer <= 0.5):
         raise ConfigError(f"--chamfer: expected metres in [0, 0.5], found {args.chamfer}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
+    out = _output_folder(args.out)
     if out.is_dir() and any(out.iterdir()):
         if not args.overwrite:
             raise ConfigError(f"--out {out}: folder is not empty (give --overwrite to replace its rooms)")
@@ -127,9 +133,7 @@ def cmd_worlds_corners(args) -> int:
     _check_minutes("--proof-minutes", args.proof_minutes)
     if not (math.isfinite(args.arm) and 3.0 <= args.arm <= 20.0):
         raise ConfigError(f"--arm: expected metres in [3, 20], found {args.arm}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
+    out = _output_folder(args.out)
     if out.is_dir() and any(out.glob("corner-*.yaml")) and not args.overwrite:
         raise ConfigError(f"--out {out}: holds corner rooms already (give --overwrite to replace them)")
 
