@@ -244,10 +244,10 @@ class GARLLearner(TabularLearner):
             else:  # back to the common start: the greedy policy meets the solved problem again at once
                 self._move_robot(self.start)
             self._end_problem()
-        elif (self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience)) \
-                and g.back_off and self.backed_off < g.back_offs:
-            self._back_off()
         elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
+            if g.back_off and self.backed_off < g.back_offs:  # the same problem, from further back
+                self._back_off()
+                return
             self.events["given_up"] += 1
             problem[7] = OUTCOMES.index("given_up")
             base = self.env.base_env
