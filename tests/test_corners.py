@@ -9,6 +9,7 @@ import pytest
 from torch_garl import ConfigError
 from torch_garl.cli import main
 from torch_garl.sim.world import load_world
+from torch_garl.reports.sites import KINDS
 from torch_garl.worlds.corners import corner_name, corner_room, corner_suite, parse_angles
 
 
@@ -82,6 +83,10 @@ def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
     assert set(result["policies"]) == {"the proof's controller", "the clone over default", "ga_rl, trained"}
     assert len(result["runs"]) == 1 and set(result["runs"][0]["per_angle"]) == {"60.0", "90.0"}
     assert set(result["runs"][0]["held_out"]) == {"held", "corridor"} and "| held | corridor |" in text
+    sites = result["runs"][0]["held_out_sites"]["held"]  # the suite's failures by the wall feature they sit at
+    assert list(sites) == list(KINDS) and "Where the held-out suites' failures sit" in text
+    held_test = json.loads((out / "runs" / "trained" / "ga_rl-7" / "eval_worlds_held.json").read_text())
+    assert sum(sites.values()) == sum(s["failures"] for r in held_test["per_world"] for s in r["failure_sites"])
     assert (out / "runs" / "trained" / "ga_rl-7" / "eval_corridor_0.5min.json").exists()
     assert result["in_place"][0]["angle_deg"] == 60.0 and result["in_place"][0]["minutes"] == pytest.approx(0.75)
     assert (out / "corners.png").stat().st_size > 10_000

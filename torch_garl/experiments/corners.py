@@ -35,8 +35,9 @@ from ..perception.som import load_som
 from ..reports import render
 from ..reports.capacity import capacity
 from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_worlds
+from ..reports.sites import KINDS, failures_by_kind
 from ..sim.nomad import steps_to_minutes
-from ..sim.world import world_files
+from ..sim.world import load_world, world_files
 from ..worlds.corners import ARM, corner_suite, parse_angles
 from .compare import check_jobs, run_jobs
 
@@ -79,6 +80,15 @@ def _suite_test(run: str, folder: Path, minutes: float) -> dict:
                 and all("failure_sites" in r for r in report["per_world"]):
             return report
     return evaluate_worlds(run, folder, minutes=minutes)[0]
+
+
+def _sites_by_kind(report: dict, folder: Path) -> dict[str, int]:
+    """A suite test's failures per kind of wall feature (:mod:`torch_garl.reports.sites`), over its rooms."""
+    counts = dict.fromkeys(KINDS, 0)
+    for row in report["per_world"]:
+        for kind, n in failures_by_kind(load_world(folder / row["file"]), row["failure_sites"]).items():
+            counts[kind] += n
+    return counts
 
 
 def _world_test(run: str, world: str, minutes: float) -> dict:
@@ -172,11 +182,13 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     for (c, s, path, _), lab in zip(jobs, [lab for lab in labels for _ in range(seeds)]):
         test = _suite_test(path, folder, minutes)
         summary = by_run[path]
-        held_out = {Path(f).name: _suite_test(path, Path(f), minutes)["overall"]["failures_per_10min"] for f in suites}
+        suite_tests = {Path(f).name: (_suite_test(path, Path(f), minutes), Path(f)) for f in suites}
+        held_out = {name: t["overall"]["failures_per_10min"] for name, (t, _) in suite_tests.items()}
+        sites = {name: _sites_by_kind(t, f) for name, (t, f) in suite_tests.items()}
         held_out.update({w: _world_test(path, w, minutes)["failures_per_10min"] for w in worlds})
         per_run.append({"config": lab, "seed": s, "run": path, "converged": summary["converged"],
                         "learning_time_min": summary.get("learning_time_min"), "minutes": summary.get("minutes"),
-                        "held_out": held_out,
+                        "held_out": held_out, "held_out_sites": sites,
                         **{k: summary.get(k) for k in ("local_problems", "recurrent", "given_up", "backed_off")},
                         "per_angle": {a: {"failures_per_10min": w["failures_per_10min"],
                                           "at_corner_per_10min": _at_corner(w["failure_sites"]) * 10.0 / minutes
@@ -259,6 +271,18 @@ def corner_table(result: dict) -> str:
             extra = [_f(_mean(r.get(k) for r in rs)) for k in ("local_problems", "recurrent", "given_up", "backed_off")]
             lines.append(f"| {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
                          + " | ".join(cells + extra) + " |")
+    if any(r.get("held_out_sites") for r in runs):
+        lines += ["", "Where the held-out suites' failures sit (`torch_garl.reports.sites`: an acute corner is a "
+                  "concave corner under 75°, a site within 2.5 m of one is at it): failures over every seed and "
+                  "suite, their share, and the seeds that fail there:", "",
+                  "| config | " + " | ".join(KINDS) + " |", "|---|" + "---|" * len(KINDS)]
+        for lab in dict.fromkeys(r["config"] for r in runs):
+            rs = [r for r in runs if r["config"] == lab and r.get("held_out_sites")]
+            per = {k: [sum(c[k] for c in r["held_out_sites"].values()) for r in rs] for k in KINDS}
+            total = sum(map(sum, per.values()))
+            cells = [f"{sum(v)} ({sum(v) / total:.0%}; {sum(x > 0 for x in v)} seeds)" if total else "0"
+                     for v in per.values()]
+            lines.append(f"| {lab} | " + " | ".join(cells) + " |")
     rows = result["in_place"]
     if rows:
         lines += ["", "Learning in place, from scratch in the room (corner rooms by angle; at most "

@@ -1,0 +1,139 @@
+"""Where a test's failures sit: each failure site named by the wall feature of its world it lies at.
+
+A test (:func:`~torch_garl.reports.evaluate.evaluate_worlds`) reports failure sites, points with a
+count of failures; a room's walls say what is there. :func:`wall_features` reads the features from a
+:class:`~torch_garl.sim.world.World`'s walls:
+
+| kind | what |
+|---|---|
+| ``acute corner`` | a concave corner of the free space sharper than ``ACUTE_DEG`` (issue 30's hard case) |
+| ``concave corner`` | any other concave corner (a room's corner, the inner end of an alcove) |
+| ``convex corner`` | a corner that juts into the free space (a notch, a doorway jamb, an alcove's mouth) |
+| ``pillar`` | a solid wall standing in the room |
+| ``curved wall`` | a run of short segments (a generated arc) |
+
+A chamfered corner (two vertices joined by an edge shorter than ``MERGE_EDGE``) is one corner whose
+angle is the sum of its turns. :func:`site_kind` names a point: ``acute corner`` within
+``CORNER_RADIUS`` of one (the radius of :mod:`torch_garl.experiments.corners`: a robot turns up to 1.9 m
+from the vertex of a 45° corner), else the nearest feature within ``NEAR`` of it, else ``wall``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..sim.world import World, point_segment_distance
+
+__all__ = ["ACUTE_DEG", "CORNER_RADIUS", "KINDS", "MERGE_EDGE", "NEAR", "Feature", "failures_by_kind",
+           "site_kind", "wall_features"]
+
+ACUTE_DEG = 75.0
+"""deg: a concave corner sharper than this is acute (the proof's controller takes them from about 52°;
+the training world's are all 90°)."""
+CORNER_RADIUS = 2.5  # m: a site this near an acute corner's vertex is at that corner
+NEAR = 1.5  # m: a site this near another feature is at it
+MERGE_EDGE = 0.45  # m: vertices joined by an edge this short are one corner (a chamfer) or one arc
+MIN_TURN_DEG = 20.0  # deg: a vertex that turns less is a bend in a wall, not a corner
+KINDS = ("acute corner", "concave corner", "convex corner", "pillar", "curved wall", "wall")
+"""Every kind :func:`site_kind` returns, in the order reports list them."""
+
+
+@dataclass(frozen=True)
+class Feature:
+    """One wall feature: its ``kind`` (of :data:`KINDS`), a point of it, and the corner's angle on the
+    free side in degrees (``None`` for a pillar or a curved wall)."""
+
+    kind: str
+    x: float
+    y: float
+    angle_deg: float | None = None
+    segments: np.ndarray | None = None  # [K, 4] a pillar's or an arc's own segments (distance to it)
+
+
+def _turns(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed turn (deg, left positive) at each vertex of a closed polygon [N, 2], and the length of the
+    edge that ends at each vertex [N]."""
+    before = points - np.roll(points, 1, axis=0)
+    after = np.roll(points, -1, axis=0) - points
+    a = np.arctan2(before[:, 1], before[:, 0])
+    b = np.arctan2(after[:, 1], after[:, 0])
+    turn = np.degrees((b - a + math.pi) % (2 * math.pi) - math.pi)
+    return turn, np.linalg.norm(before, axis=1)
+
+
+def _groups(edge_in: np.ndarray) -> list[list[int]]:
+    """Runs of consecutive vertices joined by short edges (a vertex whose incoming edge is short joins
+    the run before it), wrapping round the polygon."""
+    n = len(edge_in)
+    starts = [i for i in range(n) if edge_in[i] >= MERGE_EDGE]
+    if not starts:
+        return [list(range(n))]
+    runs = []
+    for k, s in enumerate(starts):
+        end = starts[(k + 1) % len(starts)]
+        runs.append([(s + j) % n for j in range((end - s) % n or n)])
+    return runs
+
+
+def _segments(points: np.ndarray, idx: list[int]) -> np.ndarray:
+    pts = points[idx]
+    return np.concatenate([pts[:-1], pts[1:]], axis=1) if len(pts) > 1 else np.concatenate([pts, pts], axis=1)
+
+
+def wall_features(world: World) -> list[Feature]:
+    """The corners, pillars and arcs of ``world``'s closed walls (an open wall's vertices are left out:
+    the free space lies on both sides of it)."""
+    features: list[Feature] = []
+    for wall in world.walls:
+        if not wall.closed:
+            continue
+        points = np.asarray(wall.points, dtype=float)
+        if wall.solid:
+            c = points.mean(axis=0)
+            features.append(Feature("pillar", float(c[0]), float(c[1]), None, wall.segments))
+            continue
+        x, y = points[:, 0], points[:, 1]
+        ccw = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) > 0
+        turn, edge_in = _turns(points)
+        for idx in _groups(edge_in):
+            total = float(turn[idx].sum())
+            at = points[idx].mean(axis=0)
+            if len(idx) > 3:  # many short segments: a generated arc, not a corner
+                if abs(total) >= MIN_TURN_DEG:
+                    features.append(Feature("curved wall", float(at[0]), float(at[1]), None, _segments(points, idx)))
+                continue
+            if abs(total) < MIN_TURN_DEG:
+                continue
+            interior = 180.0 - total if ccw else 180.0 + total  # the free space's angle (the robot is inside)
+            kind = "convex corner" if interior > 180.0 else "acute corner" if interior < ACUTE_DEG else "concave corner"
+            features.append(Feature(kind, float(at[0]), float(at[1]), interior))
+    return features
+
+
+def _distance(f: Feature, xy: np.ndarray) -> float:
+    if f.segments is not None:
+        return float(point_segment_distance(xy[None, :], f.segments).min())
+    return float(np.hypot(*(xy - (f.x, f.y))))
+
+
+def site_kind(features: list[Feature], x: float, y: float) -> str:
+    """The kind of wall feature the point (``x``, ``y``) lies at (one of :data:`KINDS`)."""
+    xy = np.array([x, y], dtype=float)
+    acute = [_distance(f, xy) for f in features if f.kind == "acute corner"]
+    if acute and min(acute) <= CORNER_RADIUS:
+        return "acute corner"
+    near = [(d, f.kind) for f in features if f.kind != "acute corner" and (d := _distance(f, xy)) <= NEAR]
+    return min(near)[1] if near else "wall"
+
+
+def failures_by_kind(world: World, failure_sites: list[dict]) -> dict[str, int]:
+    """Failures per kind of wall feature ({kind: count} over :data:`KINDS`) of one world's
+    ``failure_sites`` (dicts with ``x``, ``y``, ``failures``, as a test reports them)."""
+    features = wall_features(world)
+    counts = dict.fromkeys(KINDS, 0)
+    for s in failure_sites:
+        counts[site_kind(features, s["x"], s["y"])] += int(s["failures"])
+    return counts
