@@ -26,7 +26,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("files", ["files.layout", "files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.garl", "learners.dqn", "learners",
                   "learners.train"]),
-    ("reports", ["reports.scoring", "reports.render", "reports.evaluate", "reports.capacity", "reports"]),
+    ("reports", ["reports.scoring", "reports.sites", "reports.render", "reports.evaluate", "reports.capacity", "reports"]),
     ("worlds", ["worlds.feasibility", "worlds.worldgen", "worlds.corners", "worlds"]),
     ("experiments", ["experiments.compare", "experiments.factors", "experiments.paper", "experiments.generality",
                      "experiments.mappers", "experiments.adaptation", "experiments.corners", "experiments"]),
