@@ -100,3 +100,12 @@ def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
     assert again.read_text().split("Wall")[0] == text.split("Wall")[0]
     with pytest.raises(ConfigError, match="holds corner rooms"):
         run_corners(out, configs=["ga_rl"], seeds=1, angles="55,90", profile="ideal", proof_seeds=1)
+
+
+def test_an_override_caught_by_suites_is_refused_with_where_it_goes(tmp_path, capsys):
+    """``--suites DIR ... key=value``: argparse gives the override to --suites; the refusal says so."""
+    assert main(["experiment", "corners", "--out", str(tmp_path / "c"), "--suites", str(tmp_path),
+                 "ga.passes=2"]) == 2
+    err = capsys.readouterr().err
+    assert "--suites ga.passes=2: not a folder" in err and "overrides go before" in err
+    assert not (tmp_path / "c").exists()

@@ -780,7 +780,9 @@ def cmd_mappers(args) -> int:
 def _folder(option: str, path: str) -> Path:
     folder = Path(path)
     if not folder.is_dir():
-        raise ConfigError(f"{option} {path}: not a folder")
+        hint = (": it reads as an override, and overrides go before the options that take several values "
+                "(e.g. before --suites)") if "=" in path and not folder.exists() else ""
+        raise ConfigError(f"{option} {path}: not a folder{hint}")
     return folder
 
 
