@@ -513,6 +513,46 @@ def test_dqn_has_no_q_table_and_its_checkpoint_none():
     assert not {"ttd", "q", "window", "visits"} & set(learner.state_dict())
 
 
+def test_dqn_steps_a_torchrl_collector_whose_random_frames_are_the_warm_up():
+    """DQN as TorchRL's DQN scripts: a Collector with init_random_frames (the warm-up; failures in it
+    are counted and start no trial), frames into the replay buffer, one gradient step a frame after
+    it, the greedy trial's frames deterministic; the learner leaves the thread count alone."""
+    from torchrl.collectors import Collector
+    from torchrl.envs.utils import ExplorationType
+
+    from torch_garl.learners import DQNLearner
+
+    cfg = cfg_for("ttd", 400, "learner=dqn", "dqn.warmup=100", "dqn.batch_size=16", "dqn.test_every=1")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        learner = DQNLearner(cfg)
+        assert torch.get_num_threads() == 3  # the caller's, not the learner's
+    finally:
+        torch.set_num_threads(threads)
+    half = DQNLearner(cfg)
+    while learner.steps < 100:
+        learner.step()
+        if learner.steps == 40:
+            half.load_state_dict(learner.state_dict())  # as a resume in the warm-up
+    assert isinstance(learner.collector, Collector) and learner.collector.init_random_frames == 100
+    assert len(learner.rb) == 100 and learner.events["updates"] == 0 and learner.explore_steps == 0
+    assert learner.events["failures"] > 0 and learner.events["greedy_trials"] == 0 and not learner.in_trial
+    half.step()
+    assert half.collector.init_random_frames == 60  # what was left of the warm-up
+    while not learner.in_trial:  # test_every=1: the first failure after the warm-up starts a trial
+        learner.step()
+    assert learner.events["updates"] == learner.steps - 100 and learner.explore_steps == learner.steps - 100
+    learner.step()
+    assert learner.collector.exploration_type == ExplorationType.DETERMINISTIC and learner.trial_steps == 1
+    last = learner.rb[len(learner.rb) - 1]
+    assert int(last["action"]) == int(learner.net(last["sonar"]).argmax())  # greedy, not epsilon-greedy
+    moved = DQNLearner(cfg)
+    moved.adopt(learner.learned_state())  # train --from: no warm-up
+    moved.step()
+    assert moved.collector.init_random_frames == 0 and moved.events["updates"] == 0  # 1 frame < batch_size
+
+
 def test_a_version_1_checkpoint_is_refused_in_words(tmp_path):
     from torch_garl.errors import CheckpointError
     from torch_garl.files.runs import atomic_torch_save, load_checkpoint

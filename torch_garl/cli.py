@@ -447,6 +447,15 @@ def _check_run_inputs(cfg, som: bool = True) -> None:
         som_path(cfg.som)
 
 
+def _one_thread() -> None:
+    """One torch thread for a run, as ``compare`` runs each: a learner's tensors are small (one robot, a
+    GA population, DQN's 64-wide network), so more threads only wait on each other (DQN steps about ten
+    times slower on two busy cores)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def cmd_train(args) -> int:
     # the inputs are checked before torch is loaded (config, assets, files.layout and sim.worldfiles
     # import no torch), so that a refusal answers at once; the learners come after
@@ -464,6 +473,7 @@ def cmd_train(args) -> int:
         finished = resume_status(args.resume)
         if finished is not None:
             return _finished_run(args.resume, finished)
+        _one_thread()
         bar = _Bar(cfg) if not args.no_progress else None
         try:
             summary = resume(args.resume, progress=bar)
@@ -488,6 +498,7 @@ def cmd_train(args) -> int:
 
         if source is not None and not args.config:
             cfg = source_config(args.from_run, args.overrides)
+        _one_thread()
         bar = _Bar(cfg) if not args.no_progress else None
         try:
             summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)

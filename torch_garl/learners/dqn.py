@@ -8,16 +8,24 @@ failures and restarts, protocol §3), with the same convergence test and learnin
   (``dqn.hidden``, ReLU) to one Q-value per action of A*; it reads only ``sonar`` — the SOM's
   ``state`` that the env also carries is ignored;
 * the actor is a ``torchrl.modules.QValueActor``; exploration an ``EGreedyModule`` whose ε decays
-  linearly from ``dqn.eps_start`` to ``dqn.eps_end`` over ``dqn.eps_steps`` exploration steps, after
-  ``dqn.warmup`` steps of uniformly random actions;
-* transitions go to a ``torchrl.data.ReplayBuffer`` over a ``LazyTensorStorage`` of
-  ``dqn.buffer_size``; after the warm-up, every ``dqn.train_every``-th step is one Adam step on
-  ``torchrl.objectives.DQNLoss`` (one-step TD target, γ = ``dqn.gamma``, L2 loss, a delayed target
-  network) over ``dqn.batch_size`` transitions, followed by a ``SoftUpdate`` (τ = ``dqn.target_update``)
-  of the target network;
+  linearly from ``dqn.eps_start`` to ``dqn.eps_end`` over ``dqn.eps_steps`` exploration steps;
+* the robot is driven by a ``torchrl.collectors.Collector`` of one frame per batch, as TorchRL's DQN
+  scripts drive theirs: ``init_random_frames`` = ``dqn.warmup`` steps of uniformly random actions
+  first, then the ε-greedy actor (``ExplorationType.RANDOM``), or the greedy actor during a greedy
+  trial (``ExplorationType.DETERMINISTIC``: the ε-greedy module passes the argmax through); one frame
+  a batch, so that every action is taken by the network as the gradient step before left it;
+* every frame goes to a ``torchrl.data.ReplayBuffer`` over a ``LazyTensorStorage`` of
+  ``dqn.buffer_size`` (``replay_buffer.extend``); after the warm-up, every ``dqn.train_every``-th step
+  is one Adam step on ``torchrl.objectives.DQNLoss`` (one-step TD target, γ = ``dqn.gamma``, L2 loss,
+  a delayed target network) over ``dqn.batch_size`` transitions, followed by a ``SoftUpdate``
+  (τ = ``dqn.target_update``) of the target network;
 * after every ``dqn.test_every``-th failure during exploration a greedy trial runs (the network keeps
-  learning); a trial of ``convergence.window`` steps without a failure is convergence. Every env step
-  (warm-up, exploration, greedy trials, the final window) is a learning step.
+  learning); a trial of ``convergence.window`` steps without a failure is convergence. Failures in the
+  warm-up are counted but start no trial (the collector's random frames take no policy). Every env
+  step (warm-up, exploration, greedy trials, the final window) is a learning step.
+
+The learner sets no thread count; on a CPU, one thread (``torch.set_num_threads(1)``, as ``torch-garl
+train`` and ``compare`` set it) is the fastest for its small network.
 
 It has no Q-table: :class:`~torch_garl.learners.base.Learner` holds none, and a DQN checkpoint none.
 
@@ -33,11 +41,12 @@ import json
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
+from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs.utils import ExplorationType
 from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
@@ -49,7 +58,10 @@ from ..version import __version__
 from .base import GreedyTrials, Learner
 
 __all__ = ["DQNLearner", "SonarQNet", "DQNGreedyPolicy", "load_dqn_policy", "read_dqn_policy_file",
-           "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION"]
+           "DQN_POLICY_FORMAT", "DQN_POLICY_VERSION", "REPLAY_KEYS"]
+
+REPLAY_KEYS = ("sonar", "action", ("next", "sonar"), ("next", "reward"), ("next", "done"), ("next", "terminated"))
+"""What the replay buffer keeps of each collected frame: what ``DQNLoss`` reads."""
 
 class SonarQNet(nn.Module):
     """sonar [*, n_sonars] (m) -> Q [*, n_actions]: clip to ``clip`` = [low, high] m, scale to [0, 1],
@@ -95,7 +107,6 @@ class DQNLearner(GreedyTrials, Learner):
     LEARNED = (("extra", "loss_module"), ("extra", "eps"), ("extra", "explore_steps"))  # the networks, ε where it stood
 
     def __init__(self, cfg, run_dir=None, progress=None):
-        torch.set_num_threads(1)
         super().__init__(cfg, run_dir, progress)  # seeds Python, NumPy and torch from cfg.seed
         d = cfg.dqn
         base = self.env.base_env
@@ -112,6 +123,8 @@ class DQNLearner(GreedyTrials, Learner):
         self.target_updater = SoftUpdate(self.dqn_loss, tau=d.target_update)
         self.optim = torch.optim.Adam(self.dqn_loss.parameters(), lr=d.lr, fused=True)  # fused: ~3x faster step on CPU
         self.rb = ReplayBuffer(storage=LazyTensorStorage(d.buffer_size), batch_size=d.batch_size)
+        self.collector: Collector | None = None  # made at the first step (:meth:`_start_collector`)
+        self._frames = None
         self.in_trial = False
         self.trial_steps = 0
         self.explore_steps = 0  # steps with ε-greedy actions (the position of the ε schedule)
@@ -127,29 +140,53 @@ class DQNLearner(GreedyTrials, Learner):
     def epsilon(self) -> float:
         return float(self.egreedy.eps)
 
-    def _random_policy(self, td: TensorDictBase) -> TensorDictBase:
-        td.set("action", self.action_spec.rand())
-        return td
+    @property
+    def in_warmup(self) -> bool:
+        """Whether the next step is a warm-up step (a random action, no gradient step): the first
+        ``dqn.warmup`` steps of a run, none in a run started from another (``train --from``: ε where it
+        stood)."""
+        return self.steps < self.cfg.dqn.warmup and self.explore_steps == 0
 
-    def step_dqn(self, policy) -> bool:
-        """One env step of ``policy``; the transition goes to the replay buffer (no tabular update).
-        Returns whether the step failed (the env has then restarted the robot)."""
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            td = policy(self.td)
-        td, self.td = self.env.step_and_maybe_reset(td)
-        self.steps += 1
-        nxt = td.get("next")
-        self.rb.add(TensorDict({
-            "sonar": td.get("sonar"),
-            "action": td.get("action"),
-            "next": TensorDict({"sonar": nxt.get("sonar"), "reward": nxt.get("reward"),
-                                "done": nxt.get("done"), "terminated": nxt.get("terminated")}, []),
-        }, []))
+    def _start_collector(self) -> None:
+        """The collector over the learner's env, made at the first step, once a resume or ``train --from``
+        has loaded its state: its random frames are what is left of the warm-up, and it starts where the
+        robot stands. What its construction draws (a reset, a probe of the policy) is put back, so that
+        the run's random streams are the learner's alone and a resumed run goes on exactly."""
+        base = self.env.base_env
+        snapshot, env_rng, torch_rng = base.snapshot(), base.rng_state(), torch.get_rng_state()
+        warmup = self.cfg.dqn.warmup - self.steps if self.in_warmup else 0
+        self.collector = Collector(self.env, self.explore, frames_per_batch=1, total_frames=-1,
+                                   init_random_frames=warmup, exploration_type=ExplorationType.RANDOM,
+                                   track_traj_ids=False, return_same_td=True,  # the frame is copied into the buffer at once
+                                   auto_register_policy_transforms=False)
+        base.set_rng_state(env_rng)
+        torch.set_rng_state(torch_rng)
+        self.collector.reset(snapshot=snapshot)
+        self._frames = iter(self.collector)
+
+    def step(self) -> None:
+        """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): one frame of the
+        collector, random in the warm-up, epsilon-greedy after it, greedy in a trial; the frame goes to
+        the replay buffer, and every ``dqn.train_every``-th step after the warm-up is a gradient step."""
+        if self.collector is None:
+            self._start_collector()
         d = self.cfg.dqn
-        learning = self.steps > d.warmup or self.explore_steps > 0  # a run started from another: no warm-up
-        if learning and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0:
+        warmup, trial = self.in_warmup, self.in_trial
+        self.collector.exploration_type = ExplorationType.DETERMINISTIC if trial else ExplorationType.RANDOM
+        frames = next(self._frames)  # [1]
+        self.steps += frames.numel()
+        self.rb.extend(frames.select(*REPLAY_KEYS))
+        if not warmup and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0:
             self.train_step()
-        return bool(nxt.get("terminated"))
+        failed = bool(frames.get(("next", "terminated")).any())  # the env has restarted the robot
+        if trial:
+            self.trial_step(failed, "dqn")
+        elif warmup:
+            self.events["failures"] += int(failed)
+        else:
+            self.egreedy.step()
+            self.explore_steps += 1
+            self.explored(failed, d.test_every)
 
     def train_step(self) -> float:
         """One gradient step of DQNLoss on a batch from the replay buffer, then the soft target update."""
@@ -166,21 +203,6 @@ class DQNLearner(GreedyTrials, Learner):
         self._n_loss += 1
         self._last_batch_sonar = batch.get("sonar")
         return self.last_loss
-
-    def step(self) -> None:
-        """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): one env step, random
-        in the warm-up, epsilon-greedy after it, greedy in a trial; the replay buffer and the gradient
-        steps follow it."""
-        if self.in_trial:
-            self.trial_step(self.step_dqn(self.actor), "dqn")
-            return
-        if self.steps < self.cfg.dqn.warmup and self.explore_steps == 0:  # (``train --from``: ε where it stood)
-            failed = self.step_dqn(self._random_policy)
-        else:
-            failed = self.step_dqn(self.explore)
-            self.egreedy.step()
-            self.explore_steps += 1
-        self.explored(failed, self.cfg.dqn.test_every)
 
     # ------------------------------------------------------------------ figures
 
