@@ -505,6 +505,29 @@ def test_passes_make_a_solution_get_through_twice_and_chromosomes_never_run_have
     assert learner.steps - before >= 60 and learner.problems[-1][7] != garl.OUTCOMES.index("open")
 
 
+@pytest.mark.parametrize("name, steps", [("ttd", 300), ("ga_rl", 700)])
+def test_the_reward_of_every_step_of_robot_time_is_summed(name, steps):
+    """``reward_sum`` (logged as train/reward_sum) adds the reward of the steps the TTD loss takes in:
+    every step of robot time goes through it once (greedy steps, and a GA generation's up to the
+    solver), and nothing else does."""
+    learner = (TTDLearner if name == "ttd" else GARLLearner)(cfg_for(name, steps))
+    taken, rewards = [], []
+
+    def count(loss, args, out):
+        td = args[0]
+        mask = td.get("mask", None)
+        taken.append(td.numel() if mask is None else int(mask.sum()))
+        r = td.get(("next", "reward"))
+        rewards.append(float(r.sum() if mask is None else r.reshape(mask.shape)[mask].sum()))
+
+    learner.loss.register_forward_hook(count)
+    learner.run()
+    assert sum(taken) == learner.steps == steps
+    assert learner.reward_sum == sum(rewards) and -steps <= learner.reward_sum < 0
+    if name == "ga_rl":
+        assert learner.events["generations"] > 0 and learner.events["ga_steps"] > 0
+
+
 def test_dqn_has_no_q_table_and_its_checkpoint_none():
     from torch_garl.learners import DQNLearner
 

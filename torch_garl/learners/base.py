@@ -47,7 +47,11 @@ class Learner:
     their part of the summary; :class:`~torch_garl.learners.tabular.TabularLearner` adds the Q-table.
 
     :meth:`run` learns to the end; :meth:`step` takes one step of it by hand (a test, a notebook), and
-    :meth:`stop` asks a running :meth:`run` to stop at the next step, as Ctrl-C does."""
+    :meth:`stop` asks a running :meth:`run` to stop at the next step, as Ctrl-C does.
+
+    :attr:`reward_sum` is the reward of every learning step so far (robot time: the learner's env's
+    reward, shaped where ``env.reward_shaping`` is on), logged as ``train/reward_sum`` with the periodic
+    figures; subclasses add each step's reward to it."""
 
     name = "learner"
     LEARNED: tuple[tuple[str, ...], ...] = ()
@@ -65,6 +69,7 @@ class Learner:
         self.n_actions = self.env.base_env.n_actions
         self.rooms = self.env.base_env.world.n_parts  # W: 1, or the rooms of a world set
         self.clean_room_steps = np.zeros(self.rooms, dtype=np.int64)  # the clean greedy run's steps per room
+        self.reward_sum = 0.0  # the reward summed over every learning step (robot time)
         if cfg.convergence.every_world and self.rooms > 1 and not (cfg.env.room_steps or cfg.env.max_episode_steps):
             raise ConfigError("convergence.every_world needs env.room_steps (or env.max_episode_steps) > 0 with a "
                               "world set: a robot changes rooms only when its episode ends (a failure restarts it in "
@@ -106,8 +111,9 @@ class Learner:
         if self.steps - self._last_log >= cfg.log_every:
             self._last_log = self.steps
             wall = self.wall_s + time.perf_counter() - t0
-            self.log({"train/steps": self.steps, "train/minutes": self.minutes, "time/wall_s": wall,
-                      "time/steps_per_s": self.steps / max(wall, 1e-9), **self._periodic_figures()})
+            self.log({"train/steps": self.steps, "train/minutes": self.minutes, "train/reward_sum": self.reward_sum,
+                      "time/wall_s": wall, "time/steps_per_s": self.steps / max(wall, 1e-9),
+                      **self._periodic_figures()})
         if self.run_dir is not None and self.steps - self._last_ckpt >= cfg.checkpoint_every:
             self.checkpoint(t0)
         if self.progress is not None:
@@ -178,8 +184,8 @@ class Learner:
         if self.run_dir is not None:
             self.checkpoint(None)
             if not stopped:
-                self.log({"train/steps": self.steps, "train/minutes": self.minutes, "time/wall_s": self.wall_s,
-                          "time/steps_per_s": self.steps / max(self.wall_s, 1e-9)})
+                self.log({"train/steps": self.steps, "train/minutes": self.minutes, "train/reward_sum": self.reward_sum,
+                          "time/wall_s": self.wall_s, "time/steps_per_s": self.steps / max(self.wall_s, 1e-9)})
                 self.save_policy()
             self._write_outputs()
             self.run_dir.write_summary(summary)
@@ -216,6 +222,7 @@ class Learner:
             "last_log": self._last_log,
             "torch_rng": torch.get_rng_state(),
             "clean_room_steps": torch.from_numpy(self.clean_room_steps.copy()),
+            "reward_sum": self.reward_sum,
             "extra": self._extra_state(),
         }
 
@@ -255,6 +262,7 @@ class Learner:
             self.clean_room_steps[:] = state["clean_room_steps"].numpy()
         else:  # older checkpoints (one world) lack it
             self.clean_room_steps[:] = 0
+        self.reward_sum = float(state.get("reward_sum", 0.0))  # older checkpoints: summed from here on
         self._load_extra_state(state["extra"])
 
     # ------------------------------------------------------------------ learning on from another run
@@ -323,6 +331,8 @@ class Learner:
             check_like("clean_room_steps", rooms, ref["clean_room_steps"], fail)
             if bool((rooms < 0).any()):
                 fail("clean_room_steps", "holds negative counts")
+        if "reward_sum" in state and not is_finite(state["reward_sum"]):
+            fail("reward_sum", f"must be a finite number, found {show(state['reward_sum'])}")
         for key in ("steps", "last_log"):
             if not is_count(state[key]):
                 fail(key, f"must be a whole number in [0, 2**53), found {show(state[key])}")
@@ -345,7 +355,7 @@ class Learner:
 
     def _optional_keys(self, state: dict) -> set:
         """Keys of :meth:`state_dict` that a checkpoint may lack (older ones, from before they were kept)."""
-        return {"clean_room_steps"}
+        return {"clean_room_steps", "reward_sum"}
 
     def _check_model_state(self, state: dict, ref: dict, fail) -> None:
         """Checks of what the learner learns (a tabular learner's Q-table and TTD window), run before the

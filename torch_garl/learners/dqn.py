@@ -175,6 +175,7 @@ class DQNLearner(GreedyTrials, Learner):
         self.collector.exploration_type = ExplorationType.DETERMINISTIC if trial else ExplorationType.RANDOM
         frames = next(self._frames)  # [1]
         self.steps += frames.numel()
+        self.reward_sum += float(frames.get(("next", "reward")).sum())
         self.rb.extend(frames.select(*REPLAY_KEYS))
         if not warmup and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0:
             self.train_step()

@@ -45,7 +45,9 @@ class TabularLearner(Learner):
     """A :class:`Learner` whose policy is a Q-table over the SOM states, learnt by TTD(λ, m):
     ``self.loss`` (:class:`~torch_garl.rules.ttd.TTDLoss`) holds Q [S, |A*|] and the online window, and a
     checkpoint holds ``self.loss.state_dict()`` as ``ttd``; ``visits`` [S] counts the learning steps
-    taken in each state."""
+    taken in each state. Every step the robot runs goes through the loss once (an online step, a GA
+    generation's robot-time steps in its ``mask``), so a forward hook of the loss sums their reward
+    into :attr:`reward_sum`."""
 
     LEARNED = (("ttd", "q"),)  # the Q-table [S, |A*|]
 
@@ -56,6 +58,18 @@ class TabularLearner(Learner):
                             neighbours=state_neighbourhood(self.som, t.soft_sigma) if t.soft_sigma > 0 else None)
         self.visits = torch.zeros(self.som.n_states, dtype=torch.long)  # [S] learning steps per state
         self.visits_from = 0  # the step visit counting began (a resumed checkpoint without counts: later)
+        self.loss.register_forward_hook(self._sum_reward, with_kwargs=True)
+
+    def _sum_reward(self, loss: TTDLoss, args: tuple, kwargs: dict, out) -> None:
+        """Forward hook of the TTD loss: add the reward of the steps it took in (those in ``mask``) to
+        :attr:`reward_sum`."""
+        td = args[0] if args else kwargs["tensordict"]
+        keys = loss.tensor_keys
+        reward = td.get(keys.reward)
+        mask = td.get(keys.mask, None)
+        if mask is not None:
+            reward = reward.reshape(mask.shape)[mask.bool()]
+        self.reward_sum += float(reward.sum())
 
     def step_online(self, policy) -> bool:
         """One step of ``policy`` in the single-robot env, with the online TTD update. Returns whether
