@@ -910,21 +910,8 @@ _positive_int = _int_at_least(1)
 _nonnegative_int = _int_at_least(0)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .assets import SHIPPED_SOMS
-    from .config import available_configs
-    from .version import __version__
-
-    som_help = (f"a SOM file (.pt: `som train`, `som build-default --out`) or the name of a shipped one: "
-                f"{', '.join(SHIPPED_SOMS)}")
-
-    parser = argparse.ArgumentParser(
-        prog="torch-garl", description="Fast robot learning by GA + RL (Rodriguez et al. 2007) on PyTorch and "
-        "TorchRL: a simulated Nomad 200 learns to follow the wall on its right. Each subcommand has its own --help.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_worlds(sub) -> None:
+    """``worlds`` (and ``worlds list``), with ``check``, ``generate`` and ``corners``."""
     p = sub.add_parser("worlds", help="list the shipped worlds (envs/*.yaml): segments, start poses, description",
                        description="List the worlds shipped with torch_garl: name, wall segments, start poses and "
                                    "description. Any command's --world takes one of these names or a world YAML path.")
@@ -934,6 +921,13 @@ def build_parser() -> argparse.ArgumentParser:
                         description="List the worlds shipped with torch_garl: name, wall segments, start poses and "
                                     "description (the same as `torch-garl worlds`).")
     q.set_defaults(func=cmd_worlds)
+    _add_worlds_check(wsub)
+    _add_worlds_generate(wsub)
+    _add_worlds_corners(wsub)
+
+
+def _add_worlds_check(wsub) -> None:
+    """``worlds check``: the proof that worlds can be done."""
     q = wsub.add_parser("check", help="prove worlds feasible: a shipped controller drives each from every start pose",
                         description="The proof that a world can be done (protocol §1): a controller shipped with "
                                     "torch_garl drives it from every start pose for 10 simulated minutes (2,000 steps) "
@@ -949,6 +943,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--profile", choices=["ideal", "noisy"], default="ideal",
                    help="sonar profile (default: ideal, as the proof asks)")
     q.set_defaults(func=cmd_worlds)
+
+
+def _add_worlds_generate(wsub) -> None:
+    """``worlds generate``: a held-out suite of procedural rooms."""
     q = wsub.add_parser("generate", help="write a held-out suite of procedural rooms, each valid and proved feasible",
                         description="Procedural rooms built from the shapes the task meets (straight walls, convex "
                                     "and concave corners, corners of 45-135 deg, doorways into alcoves, notches, "
@@ -972,6 +970,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: 1; a room one noise draw lets through can still trap the controller under another)")
     q.add_argument("--overwrite", action="store_true", help="replace the rooms and suite.json already in OUT")
     q.set_defaults(func=cmd_worlds)
+
+
+def _add_worlds_corners(wsub) -> None:
+    """``worlds corners``: rooms of one concave corner each."""
     q = wsub.add_parser("corners", help="write rooms whose only hard feature is one concave corner of a given angle",
                         description="One kite room per angle: a concave corner of that angle at (0, 0) between two "
                                     "walls --arm m long, right angles at their far ends, an obtuse corner closing "
@@ -992,6 +994,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--overwrite", action="store_true", help="replace the corner rooms already in OUT")
     q.set_defaults(func=cmd_worlds)
 
+
+def _add_drive(sub) -> None:
+    """``drive``: a rollout of a simple policy."""
     p = sub.add_parser("drive", help="record a rollout of a simple policy to an .npz file")
     p.add_argument("--world", default="training", help="world name or YAML path (default: training)")
     p.add_argument("--steps", type=_positive_int, default=1000, help="control steps of 0.3 s (default: 1000)")
@@ -1008,6 +1013,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="also render the drive to this PNG")
     p.set_defaults(func=cmd_drive)
 
+
+def _add_render(sub) -> None:
+    """``render``: a world with a trajectory, or a run's test trajectories."""
     p = sub.add_parser("render", help="draw a world with a recorded trajectory or a run's test trajectories")
     p.add_argument("--world", help="world name or YAML path (default: the trajectory's / run's test world)")
     p.add_argument("--trajectory", help="a trajectory written by `torch-garl drive`")
@@ -1015,6 +1023,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_render)
 
+
+def _add_train(sub) -> None:
+    """``train``: a run from a config (or ``--resume``, ``--from``)."""
     p = sub.add_parser("train", help="run a learner (TTD, GA + RL, ...) from a config into a run directory")
     p.add_argument("--config", help="YAML config (e.g. configs/ttd.yaml or just ttd); default: built-in defaults")
     p.add_argument("--out", help="new run directory, e.g. runs/ttd-0")
@@ -1031,6 +1042,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
     p.set_defaults(func=cmd_train)
 
+
+def _add_compare(sub) -> None:
+    """``compare``: configs over seeds."""
     p = sub.add_parser("compare", help="run learners over seeds in parallel; a table and a box plot")
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
     p.add_argument("--seeds", type=_positive_int, default=6, help="seeds 0 .. N-1 (default: 6)")
@@ -1046,6 +1060,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
     p.set_defaults(func=cmd_compare)
 
+
+def _add_experiment(sub) -> None:
+    """``experiment NAME``: the studies with a report."""
     p = sub.add_parser("experiment", help="run a study with a report: the paper's table (paper), the factor study, "
                        "generality, the mappers' capacity, adaptation after a move, failures by corner angle")
     p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation", "corners"],
@@ -1118,6 +1135,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)
 
+
+def _add_evaluate(sub) -> None:
+    """``evaluate``: the test of protocol §7."""
     p = sub.add_parser("evaluate", help="test a run's final policy (protocol §7), or the fuzzy controller alone")
     p.add_argument("--run", help="run directory")
     p.add_argument("--policy", choices=["fuzzy"], help="instead of a run: the fuzzy controller alone")
@@ -1133,6 +1153,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sonar profile of the test (default: the run's env.profile; for --policy fuzzy: noisy)")
     p.set_defaults(func=cmd_evaluate)
 
+
+def _add_export(sub) -> None:
+    """``export``: a run's final policy as tensors only."""
     p = sub.add_parser("export", help="write a run's final policy as tensors only (.pt or safetensors)")
     p.add_argument("--run", required=True, help="run directory")
     p.add_argument("--out", required=True, help="output file, e.g. policy.pt or policy.safetensors")
@@ -1141,6 +1164,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "a format the suffix contradicts is refused")
     p.set_defaults(func=cmd_export)
 
+
+def _add_collect_sonar(sub) -> None:
+    """``collect-sonar``: a sonar dataset from the simulator."""
     p = sub.add_parser("collect-sonar", help="record sonar readings near walls (scripted follower + perturbations)")
     p.add_argument("--world", nargs="+", default=["training"],
                    help="world name or YAML path (default: training); several, or a folder of world files, make a "
@@ -1156,6 +1182,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="dataset file: .npz, or .csv with a header")
     p.set_defaults(func=cmd_collect_sonar)
 
+
+def _add_config(sub) -> None:
+    """``config show``: a config's keys, values, defaults and comments."""
+    from .config import available_configs
+
     config = sub.add_parser("config", help="show a config's keys, values, defaults and comments")
     config_sub = config.add_subparsers(dest="config_command", required=True)
     p = config_sub.add_parser("show", help="print a config's keys with their values, defaults and comments",
@@ -1166,32 +1197,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help=f"config name ({', '.join(available_configs())}) or YAML path")
     p.set_defaults(func=cmd_config_show)
 
+
+def _add_som(sub) -> None:
+    """``som``: train, evaluate, plot, test and rebuild a state mapper."""
     som = sub.add_parser("som", help="train, evaluate and plot the two-layer Kohonen state mapper")
     som_sub = som.add_subparsers(dest="som_command", required=True)
+    for add in (_add_som_train, _add_som_eval, _add_som_plot, _add_som_capacity, _add_som_build_default):
+        add(som_sub)
 
-    def data_args(p, required=True):
-        p.add_argument("--data", required=required, help="sonar dataset: CSV (with or without header), .npz or .pt")
-        p.add_argument("--ring", help="ring description YAML (default: the Nomad's 16 sonars, metres)")
-        p.add_argument("--skip-bad", action="store_true", help="skip malformed rows and report how many")
 
+def _data_args(p, required: bool = True) -> None:
+    """The options of a sonar dataset (``som train``, ``eval``, ``plot``)."""
+    p.add_argument("--data", required=required, help="sonar dataset: CSV (with or without header), .npz or .pt")
+    p.add_argument("--ring", help="ring description YAML (default: the Nomad's 16 sonars, metres)")
+    p.add_argument("--skip-bad", action="store_true", help="skip malformed rows and report how many")
+
+
+def _som_help() -> str:
+    """The help of a ``--som`` option: a file, or the name of a shipped SOM."""
+    from .assets import SHIPPED_SOMS
+
+    return (f"a SOM file (.pt: `som train`, `som build-default --out`) or the name of a shipped one: "
+            f"{', '.join(SHIPPED_SOMS)}")
+
+
+def _add_som_train(som_sub) -> None:
+    """``som train``."""
     p = som_sub.add_parser("train", help="train a SOM on a sonar dataset")
-    data_args(p)
+    _data_args(p)
     p.add_argument("--config", help="SOM config YAML (default: built-in defaults, as configs/som.yaml)")
     p.add_argument("--out", required=True, help="output .pt file")
     p.add_argument("overrides", nargs="*", help="key=value overrides of the SOM config, e.g. epochs=5")
     p.set_defaults(func=cmd_som_train)
 
+
+def _add_som_eval(som_sub) -> None:
+    """``som eval``."""
     p = som_sub.add_parser("eval", help="quality figures of a SOM on a dataset")
-    p.add_argument("--som", required=True, help=som_help)
-    data_args(p)
+    p.add_argument("--som", required=True, help=_som_help())
+    _data_args(p)
     p.set_defaults(func=cmd_som_eval)
 
+
+def _add_som_plot(som_sub) -> None:
+    """``som plot``."""
     p = som_sub.add_parser("plot", help="draw each layer's U-matrix and hit map")
-    p.add_argument("--som", required=True, help=som_help)
-    data_args(p, required=False)
+    p.add_argument("--som", required=True, help=_som_help())
+    _data_args(p, required=False)
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_som_plot)
 
+
+def _add_som_capacity(som_sub) -> None:
+    """``som capacity``: the mapper's ceiling without a learner."""
     p = som_sub.add_parser("capacity", help="the mapper's ceiling without a learner: the proof's controller cloned "
                            "onto its states, tested beside the controller",
                            description="Clone the proof's controller (nearest-echo wall follower) onto the SOM's "
@@ -1201,7 +1259,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "`general` mapper's inputs are the proof's controller's own perception (the nearest echo on "
                            "the right, its direction, the distance ahead), so its clone is near the controller by "
                            "construction; the paper's `default` maps the raw readings.")
-    p.add_argument("--som", required=True, help=som_help)
+    p.add_argument("--som", required=True, help=_som_help())
     p.add_argument("--worlds", nargs="+", required=True, help="worlds to test in: names, files or folders of world files")
     p.add_argument("--data-worlds", nargs="+", default=["training"],
                    help="worlds whose readings build the clone (names, files or folders; default: training)")
@@ -1211,6 +1269,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seeds the data and the test's sonar noise (default: 0)")
     p.add_argument("--out", help="folder for capacity.md and capacity.json")
     p.set_defaults(func=cmd_som_capacity)
+
+
+def _add_som_build_default(som_sub) -> None:
+    """``som build-default``: rebuild a shipped SOM."""
+    from .assets import SHIPPED_SOMS
 
     p = som_sub.add_parser("build-default", help="rebuild the shipped default SOM from simulator data")
     p.add_argument("--steps", type=_positive_int, default=20000,
@@ -1224,6 +1287,23 @@ def build_parser() -> argparse.ArgumentParser:
                                   "general_som.pt, which replaces the shipped SOM that som: default / general loads; "
                                   "it says so)")
     p.set_defaults(func=cmd_som_build_default)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of the command line: the top-level options, then one ``_add_NAME`` per subcommand, in
+    the order ``--help`` lists them. Each command loads what it needs when it runs (see the module
+    docstring)."""
+    from .version import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="torch-garl", description="Fast robot learning by GA + RL (Rodriguez et al. 2007) on PyTorch and "
+        "TorchRL: a simulated Nomad 200 learns to follow the wall on its right. Each subcommand has its own --help.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_worlds, _add_drive, _add_render, _add_train, _add_compare, _add_experiment,
+                _add_evaluate, _add_export, _add_collect_sonar, _add_config, _add_som):
+        add(sub)
     return parser
 
 
