@@ -36,6 +36,7 @@ COMMANDS = [
     ("export --run no/such/run", ["export", "--run", "no/such/run", "--out", "p.pt"]),
     ("evaluate --run no/such/run", ["evaluate", "--run", "no/such/run"]),
     ("render --run no/such/run", ["render", "--run", "no/such/run", "--out", "r.png"]),
+    ("plot --run no/such/run", ["plot", "--run", "no/such/run"]),
     ("compare: a typo in a config key", ["compare", "--configs", "ttd", "--out", "c", "ttd.mm=5"]),
     ("experiment paper: a typo in a config key", ["experiment", "paper", "--quick", "--out", "e", "ttd.mm=5"]),
     ("train: an unknown world (env.world=atlantis)", ["train", "--out", "new", "env.world=atlantis"]),

@@ -70,6 +70,8 @@ REFUSALS = {  # argv (paths relative to a fresh folder that holds one run, "run"
     "export: no run": (["export", "--run", "no/such/run", "--out", "p.pt"], "not a run directory"),
     "evaluate: no run": (["evaluate", "--run", "no/such/run"], "not a run directory"),
     "render: no run": (["render", "--run", "no/such/run", "--out", "r.png"], "not a run directory"),
+    "plot: no run": (["plot", "--run", "no/such/run"], "not a run directory"),
+    "plot: not an image file": (["plot", "--run", "run", "--out", "curve.txt"], "expected an image file"),
     "compare: a typo in a config key": (["compare", "--configs", "ttd", "--out", "c", "ttd.mm=5"], "ttd.mm"),
     "train: an unknown world": (["train", "--out", "new", "env.world=atlantis"], "unknown world 'atlantis'"),
     "train: an unknown test world": (["train", "--out", "new", "test.world=atlantis"], "unknown world 'atlantis'"),

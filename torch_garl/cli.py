@@ -876,6 +876,27 @@ def cmd_adaptation(args) -> int:
     return 0
 
 
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def cmd_plot(args) -> int:
+    from .files.layout import CURVES_FILE, read_run_config
+
+    read_run_config(args.run)  # a folder that holds no run is refused before torch is loaded
+    if args.out is not None:
+        out = Path(args.out)
+        if out.is_dir():
+            raise ConfigError(f"--out {out}: is a folder; give an image file, e.g. {out / CURVES_FILE}")
+        if out.suffix.lower() not in PLOT_SUFFIXES:
+            raise ConfigError(f"--out {out}: expected an image file ({', '.join(PLOT_SUFFIXES)}), found "
+                              f"{out.suffix or 'no suffix'}")
+    from .reports.curves import plot_run
+
+    path = plot_run(args.run, args.out)
+    print(f"plotted the learning curve of {args.run} -> {path}")
+    return 0
+
+
 def cmd_export(args) -> int:
     from .files.layout import read_run_config
 
@@ -1022,6 +1043,23 @@ def _add_render(sub) -> None:
     p.add_argument("--run", help="a run directory: draw its final policy's test trajectories (runs the test if needed)")
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_render)
+
+
+def _add_plot(sub) -> None:
+    """``plot``: one run's learning curve."""
+    from .files.layout import CURVES_FILE
+
+    p = sub.add_parser("plot", help="draw a run's learning curve: failures, reward and greedy runs against robot time",
+                       description="Draw one run's learning curve from its metrics (RUN/metrics/scalars/): failures "
+                                   "so far (train/failures), the mean reward per step over each log period "
+                                   "(train/reward_sum; runs made before it was logged have none) and the length of "
+                                   "each greedy run as it ended (train/greedy_run), against robot time in simulated "
+                                   "minutes; GA + RL's local problems (RUN/problems.csv) are marked by outcome, and a "
+                                   "converged run's learning time. A run still learning is drawn as far as it has "
+                                   "logged.")
+    p.add_argument("--run", required=True, help="run directory")
+    p.add_argument("--out", help=f"image file, .png, .pdf or .svg (default: RUN/{CURVES_FILE})")
+    p.set_defaults(func=cmd_plot)
 
 
 def _add_train(sub) -> None:
@@ -1301,7 +1339,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_worlds, _add_drive, _add_render, _add_train, _add_compare, _add_experiment,
+    for add in (_add_worlds, _add_drive, _add_render, _add_plot, _add_train, _add_compare, _add_experiment,
                 _add_evaluate, _add_export, _add_collect_sonar, _add_config, _add_som):
         add(sub)
     return parser

@@ -13,14 +13,15 @@ from ..config import RunConfig, from_dict
 from ..errors import ConfigError, RunDirError
 from ..yamlio import read_yaml
 
-__all__ = ["CONFIG_FILE", "CHECKPOINT_FILE", "SUMMARY_FILE", "POLICY_FILE", "LOCK_FILE", "holds_run",
-           "read_run_config", "already_a_run"]
+__all__ = ["CONFIG_FILE", "CHECKPOINT_FILE", "SUMMARY_FILE", "POLICY_FILE", "LOCK_FILE", "CURVES_FILE",
+           "holds_run", "read_run_config", "already_a_run"]
 
 CONFIG_FILE = "config.yaml"  # the resolved config; a folder holds a run once it exists
 CHECKPOINT_FILE = "checkpoint.pt"
 SUMMARY_FILE = "summary.json"
 POLICY_FILE = "policy.pt"
 LOCK_FILE = "run.lock"
+CURVES_FILE = "learning_curve.png"  # where `torch-garl plot --run RUN` draws by default
 
 
 def holds_run(path: str | Path) -> bool:

@@ -9,6 +9,7 @@ Layout of ``runs/NAME``::
     checkpoint.pt      tensors and numbers only (torch.load(weights_only=True)), written atomically
     policy.pt          the final greedy policy (see torch_garl.files.export)
     summary.json       converged, learning time (simulated minutes), steps, wall seconds, ...
+    learning_curve.png the learning curve, once `torch-garl plot --run RUN` has drawn it
     run.lock           host and process id of the run writing here (a second run is refused)
 
 While a process takes or releases run.lock it holds the flock of an empty ``.run.lock.guard`` beside
