@@ -217,18 +217,40 @@ class _Clamped(nn.Module):
 
 
 def load_policy(path: str | Path) -> ExportedPolicy | ExportedMapperPolicy | ExportedDQNPolicy:
-    """The policy in ``path`` as an ``nn.Module``: sonar [*, 16] (m) -> angular velocity [*] (rad/s).
+    """The policy in a file, as an ``nn.Module``: sonar [*, 16] (m) -> angular velocity [*] (rad/s).
 
-    ``path`` is an exported file (``torch-garl export``, ``pt`` or safetensors, told apart by
-    content) or a run's ``policy.pt``: a SOM + table policy gives an :class:`ExportedPolicy` (the
-    paper's mapper) or an :class:`ExportedMapperPolicy` (a mapper stored whole), a DQN run's
-    Q-network an :class:`ExportedDQNPolicy`. All are tensor code only, advice actions included (the
-    fuzzy rules become tensors of the module), so ``torch.export.export(policy, (sonar,))`` works for
-    every policy (``(sonar, omega)`` over a mapper with memory), and an exported copy
+    A SOM + table policy gives an :class:`ExportedPolicy` (the paper's mapper) or an
+    :class:`ExportedMapperPolicy` (a mapper stored whole), a DQN run's Q-network an
+    :class:`ExportedDQNPolicy`. All are tensor code only, advice actions included (the fuzzy rules
+    become tensors of the module), so ``torch.export.export(policy, (sonar,))`` works for every
+    policy (``(sonar, omega)`` over a mapper with memory), and an exported copy
     (``torch.export.save``) runs with plain torch, without torch_garl; ``torch.jit.script`` takes
     the first and the last, not a mapper stored whole. The README's plain-torch loader reads a file
-    over the paper's mapper without advice actions and refuses the others in words.
-    Faults in the file are :class:`ExportError`.
+    over the paper's mapper without advice actions and refuses the others in words. The file's
+    metadata (learner, config, source run, ...) is ``policy.metadata``.
+
+    Args:
+        path (str or Path): an exported file (``torch-garl export``, ``pt`` or safetensors, told apart
+            by content) or a run's ``policy.pt``.
+
+    Raises:
+        ExportError: a file that is not a policy file, or whose tensors or metadata do not fit.
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> import torch
+        >>> from torch_garl.files.export import load_policy
+        >>> from torch_garl.files.policy_file import save_policy
+        >>> from torch_garl.perception.som import load_som
+        >>> som = load_som("default")
+        >>> q = torch.zeros(som.n_states, 9)
+        >>> q[:, 4] = 1.0  # every state's best action: 0 deg/s
+        >>> path = Path(tempfile.mkdtemp()) / "policy.pt"
+        >>> _ = save_policy(path, som=som, q=q, action_values=torch.deg2rad(torch.arange(-40.0, 41.0, 10.0)))
+        >>> policy = load_policy(path)
+        >>> type(policy).__name__, policy(torch.full((2, 16), 1.0))
+        ('ExportedPolicy', tensor([0., 0.]))
     """
     path = Path(path)
     fmt, tensors, meta = read_payload(path, {POLICY_FORMAT: POLICY_VERSION, DQN_POLICY_FORMAT: DQN_POLICY_VERSION})

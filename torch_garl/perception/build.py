@@ -25,17 +25,40 @@ __all__ = ["make_env", "make_learner_env", "make_advice_blocks", "build_default_
 
 def make_env(world: str | None = None, batch_size: Sequence[int] = (), profile: str | None = None, seed: int = 0,
              som="default", advice: Sequence[AdviceFn] = (), config: EnvConfig | None = None, **overrides):
-    """One-line constructor: ``make_env("training", batch_size=(20,), profile="noisy", seed=1)``.
+    """The env in one line: a :class:`~torch_garl.rules.env.Nomad200Env` with the SOM's ``state`` on it.
 
-    ``world`` (a world name or a path) defaults to ``"training"`` and ``profile`` (``"ideal"`` or
-    ``"noisy"``) to :data:`~torch_garl.sim.nomad.DEFAULT_PROFILE` (``"noisy"``, as in the configs and
-    the commands): ``make_env()`` is ``make_env("training", batch_size=(), profile="noisy", seed=0)``.
-    With a ``config`` (an :class:`EnvConfig`), its world and profile are kept unless ``world`` /
-    ``profile`` are given, which replace them. ``overrides`` are further :class:`EnvConfig` fields
-    (e.g. ``failure_k=5``), each replacing the config's. The env is wrapped in
-    ``TransformedEnv(env, SonarToState(som))`` and gains the observation ``state`` (the RL state,
-    0..219): ``som`` is ``"default"`` (the SOM shipped with torch_garl), a path to a SOM file or a
-    ``TwoLayerSOM``; ``som=None`` returns the bare :class:`Nomad200Env`.
+    The env is wrapped in ``TransformedEnv(env, SonarToState(som))`` and gains the observation
+    ``state`` (the RL state, 0 .. n_states - 1); with ``som=None`` it is the bare ``Nomad200Env``.
+    ``make_env()`` is ``make_env("training", batch_size=(), profile="noisy", seed=0)``.
+
+    Args:
+        world (str or Path, optional): a world name (``torch-garl worlds``), a world YAML file, or a list
+            or folder of them (a world set). Defaults to ``config``'s world, else ``"training"``.
+        batch_size (sequence of int, optional): ``()`` for one robot or ``(B,)``. Defaults to ``()``.
+        profile (str, optional): the sonar, ``"ideal"`` or ``"noisy"``. Defaults to ``config``'s, else
+            :data:`~torch_garl.sim.nomad.DEFAULT_PROFILE` (``"noisy"``, as in the configs and commands).
+        seed (int, optional): seeds the env's private generator. Defaults to ``0``.
+        som (str, Path, TwoLayerSOM or None, optional): ``"default"`` (the SOM shipped with
+            torch_garl), another shipped name (``"general"``), a SOM file, a ``TwoLayerSOM``, or
+            ``None`` for the bare env. Defaults to ``"default"``.
+        advice (sequence of AdviceFn, optional): advice blocks; each adds one action to A*. Defaults
+            to none.
+        config (EnvConfig, optional): the env's config; ``world`` and ``profile``, when given, replace
+            its own. Defaults to ``EnvConfig()``.
+
+    Keyword Args:
+        **overrides: further :class:`~torch_garl.config.EnvConfig` fields (e.g. ``failure_k=5``), each
+            replacing the config's.
+
+    Examples:
+        >>> from torch_garl import make_env
+        >>> env = make_env("training", batch_size=(3,), seed=1)
+        >>> td = env.reset()
+        >>> td["state"].shape, td["sonar"].shape
+        (torch.Size([3]), torch.Size([3, 16]))
+        >>> bare = make_env(som=None, failure_k=5)  # the bare Nomad200Env: no state
+        >>> type(bare).__name__, "state" in bare.reset().keys(), bare.config.failure_k
+        ('Nomad200Env', False, 5)
     """
     cfg = env_config(world, profile, config, **overrides)
     mapper = None if som is None else load_som(som)

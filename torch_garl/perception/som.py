@@ -330,8 +330,8 @@ def check_env_match(config: SomConfig, env) -> None:
 
 
 class TwoLayerSOM(nn.Module):
-    """Input groups → one layer-1 map each → a layer-2 map whose winner is the state (the paper's
-    mapper with the default config: front and right sonar groups, 220 states).
+    """The state mapper: input groups → one layer-1 Kohonen map each → a layer-2 map whose winner is
+    the RL state (the paper's mapper with the default config: front and right sonar groups, 220 states).
 
     ``forward(sonar [..., 16] metres) -> state [...] (long, 0 .. n_states - 1)``. Layer 2 sees the
     concatenated normalised grid coordinates of the layer-1 winners (protocol §2). The groups are the
@@ -341,9 +341,25 @@ class TwoLayerSOM(nn.Module):
     layer-1 winners (derived from the weights, rebuilt by :meth:`refresh`) makes the mapping small
     nearest-unit searches and a gather, while the combinations number at most :data:`TABLE_LIMIT`.
 
-    With ``memory`` (:data:`MEMORY`; ours) the state also holds the last commanded turn:
+    With ``memory`` (:data:`MEMORY`) the state also holds the last commanded turn:
     ``forward(sonar, omega)`` with the env's ``omega`` [..., 1] gives ``slot * units + unit`` of
-    ``n_states = units * slots`` states; :meth:`unit` is the state map's winner alone.
+    ``n_states = units * slots`` states; :meth:`unit` is the state map's winner alone. :meth:`fit`
+    trains the maps on readings [N, 16]; :func:`save_som` and :func:`load_som` write and read it.
+
+    Args:
+        config (SomConfig, optional): the groups, map sizes, clip range, memory and training schedule;
+            its ``seed`` draws the initial weights. Defaults to ``SomConfig()`` (the paper's mapper).
+
+    Examples:
+        >>> import torch
+        >>> from torch_garl.perception.som import SomConfig, TwoLayerSOM
+        >>> sonar = 0.15 + 2.0 * torch.rand(500, 16, generator=torch.Generator().manual_seed(0))  # metres
+        >>> som = TwoLayerSOM(SomConfig(epochs=1, seed=0)).fit(sonar)
+        >>> states = som(sonar[:4])
+        >>> states.shape, states.dtype, som.n_states
+        (torch.Size([4]), torch.int64, 220)
+        >>> bool(((states >= 0) & (states < som.n_states)).all())
+        True
     """
 
     def __init__(self, config: SomConfig | None = None):

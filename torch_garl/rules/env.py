@@ -103,13 +103,29 @@ class Nomad200Env(EnvBase):
     | ``done`` | either |
 
     Args:
-        config: an :class:`EnvConfig` (world, profile, robot, task constants).
-        batch_size: ``()`` for one robot or ``(B,)``.
-        seed: seeds the private generator (start poses and sonar noise).
-        advice: advice blocks; each adds one action to A*.
+        config (EnvConfig, optional): the world, sonar profile, robot and task constants. Defaults to
+            ``EnvConfig()`` (the training world, noisy sonar).
+
+    Keyword Args:
+        batch_size (torch.Size or sequence of int, optional): ``()`` for one robot or ``(B,)`` for B
+            robots side by side. Defaults to ``()``.
+        seed (int, optional): seeds the env's private generator (start poses and sonar noise).
+            Defaults to ``0``.
+        advice (sequence of AdviceFn, optional): advice blocks (sonar [B, 16] -> rad/s [B]); each adds
+            one action to A*. Defaults to none.
+
+    Examples:
+        >>> from torch_garl.rules.env import Nomad200Env
+        >>> env = Nomad200Env(batch_size=(2,), seed=0)
+        >>> td = env.reset()
+        >>> td["sonar"].shape, env.n_actions
+        (torch.Size([2, 16]), 9)
+        >>> td = env.rand_step(td)
+        >>> td["next", "reward"].shape, td["next", "terminated"].dtype
+        (torch.Size([2, 1]), torch.bool)
     """
 
-    def __init__(self, config: EnvConfig | None = None, batch_size: Sequence[int] | torch.Size = (),
+    def __init__(self, config: EnvConfig | None = None, *, batch_size: Sequence[int] | torch.Size = (),
                  seed: int = 0, advice: Sequence[AdviceFn] = ()):
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:

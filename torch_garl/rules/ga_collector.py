@@ -64,11 +64,11 @@ def generation_fitness(terminated: torch.Tensor, solve_steps: int):
 
 
 class GACollector(BaseCollector):
-    """Yields one GA generation per batch: chromosome i of the population [P, S] drives robot i of
-    the batched ``env`` (batch [P], one copy of the world each), all from the common start state,
-    each until it fails or reaches ``solve_steps``.
+    """A TorchRL collector that yields one GA generation per batch.
 
-    A batch is a TensorDict of batch [P] with
+    Chromosome i of the population [P, S] drives robot i of the batched ``env`` (batch [P], one copy
+    of the world each), all from the common start state, each until it fails or reaches
+    ``solve_steps``. A batch is a TensorDict of batch [P] with
 
     | key | shape | meaning |
     |---|---|---|
@@ -78,18 +78,39 @@ class GACollector(BaseCollector):
     | ``solved`` | [P] bool | ran ``solve_steps`` steps without a failure |
 
     The GA sets the next population with :meth:`set_population` between batches (the population is
-    the policy's "weights"), and the start state with :meth:`set_start` (a snapshot of the robot
-    meeting a local problem, from ``Nomad200Env.snapshot``; None: ``env.reset()``'s start poses)::
+    the policy's "weights"), and the start state with :meth:`set_start`. Robots stop counting at their
+    first failure; the env keeps simulating them (masked out) until all have failed or
+    ``solve_steps`` are reached, exactly as ``env.rollout(..., break_when_all_done=True)``.
 
-        collector = GACollector(ga_env, population, start=snapshot, solve_steps=100, max_generations=30)
-        for gen in collector:
-            loss(gen["trajectory"])
-            if gen["solved"].any():
-                break
-            collector.set_population(ga.new_population(q, collector.population, gen["fitness"], cfg, rng))
+    Args:
+        env (EnvBase): a batched env [P] whose observations carry the RL ``state`` (e.g.
+            ``make_env(batch_size=(P,))``).
+        population (torch.Tensor, optional): [P, S] long, one action of A* per state for each
+            chromosome. Defaults to ``None``: set one with :meth:`set_population` before collecting.
 
-    Robots stop counting at their first failure; the env keeps simulating them (masked out) until all
-    have failed or ``solve_steps`` are reached, exactly as ``env.rollout(..., break_when_all_done=True)``.
+    Keyword Args:
+        solve_steps (int): the steps a chromosome must run without a failure to solve the problem.
+        start (dict, optional): the common start state, a ``Nomad200Env.snapshot`` (one row fills every
+            robot). Defaults to ``None``: ``env.reset()``'s start poses.
+        max_generations (int, optional): the batches the iterator yields; ``-1`` for no end.
+            Defaults to ``-1``.
+        pre_collect_hook (callable, optional): called before each batch. Defaults to ``None``.
+        post_collect_hook (callable, optional): called with each batch. Defaults to ``None``.
+
+    Examples:
+        >>> import torch
+        >>> from torch_garl import make_env
+        >>> from torch_garl.rules.ga_collector import GACollector
+        >>> env = make_env("training", batch_size=(4,), seed=0)
+        >>> straight = torch.full((4, 220), 4)  # action 4 of A: 0 deg/s in every state
+        >>> collector = GACollector(env, straight, solve_steps=20, max_generations=2)
+        >>> for gen in collector:
+        ...     print(gen["trajectory"].shape, gen["executed"].tolist(), bool(gen["solved"].all()))
+        ...     collector.set_population(torch.randint(9, (4, 220), generator=torch.Generator().manual_seed(0)))
+        torch.Size([4, 20]) [20, 20, 20, 20] True
+        ...
+        >>> collector.generations
+        2
     """
 
     def __init__(self, env: EnvBase, population: torch.Tensor | None = None, *, solve_steps: int,

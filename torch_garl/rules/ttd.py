@@ -111,9 +111,9 @@ def _spread(neighbours: torch.Tensor, n_states: int) -> list[tuple[np.ndarray, n
 
 
 class TTDLoss(LossModule):
-    """TTD(λ, m) over a tabular Q [S, |A*|] (a parameter, initialised uniformly in [q_low, q_high)).
+    """TTD(λ, m) over a tabular Q [S, |A*|]: the paper's Table 1 as a TorchRL loss module.
 
-    Two ways in, both Table 1:
+    Q (``loss.q``, a parameter) is initialised uniformly in [q_low, q_high). Two ways in, both Table 1:
 
     * online, one step at a time: :meth:`observe` keeps the last m (s, a, r, u) with u taken when
       the successor was observed, updates the oldest entry once the window holds m, and flushes the
@@ -123,11 +123,6 @@ class TTDLoss(LossModule):
       successor is met), or, with u recorded in ``next_state_value``, each trajectory's returns at
       once by :func:`truncated_returns` and the updates by :func:`sequential_update`.
 
-    ``end_value`` decides u at the last step of an episode that ends without a failure (a truncated
-    episode, a GA chromosome that reached ``solve_steps``, the robot moved to another start):
-    ``"bootstrap"`` (ours, the default) keeps u = max_a Q(s′, a), as if the episode went on;
-    ``"zero"`` puts u = 0 there, as Cichosz's own TTD code does at every episode end.
-
     ``forward`` (``loss(tensordict)``) is the path the learners take: it applies Table 1 in place
     (a step through :meth:`observe`, trajectories through :meth:`update`) and returns the figures of
     the updates it made, ``loss_ttd`` = ½ mean δ² (δ = z − Q(s, a) as Q stood at each update) and
@@ -135,17 +130,57 @@ class TTDLoss(LossModule):
     as it stands when the successor is met, after the updates before it), which no gradient step on
     a batch reproduces, so ``loss_ttd`` is a figure to log, not a tensor to back-propagate.
 
-    **Soft states** (ours, off by default): with ``neighbours`` [S, S] (weights h(s, v) in [0, 1], e.g.
-    the Kohonen neighbourhood of the state map, :func:`~torch_garl.perception.som.state_neighbourhood`), each
-    update of Q(s, a) towards its return z also moves Q(v, a) of every neighbour v of s towards the same
-    z, by β h(s, v) (z − Q(v, a)): a solution found in one state reaches the states noise sends the robot
-    through at the same place. Q is read at the winner alone, as without them. Without ``neighbours``
-    the updates are bit for bit those of hard states. They take the online path only (a batch with
-    ``next_state_value`` is refused).
+    With ``neighbours`` (soft states), each update of Q(s, a) towards its return z also moves Q(v, a)
+    of every neighbour v of s towards the same z, by β h(s, v) (z − Q(v, a)): a solution found in one
+    state reaches the states noise sends the robot through at the same place. Q is read at the winner
+    alone, as without them; without ``neighbours`` the updates are bit for bit those of hard states.
+    Soft states take the online path only (a batch with ``next_state_value`` is refused).
 
     State: ``state_dict()`` holds ``q`` and the online window (``_extra_state``: s, a [n] int64,
     r, u [n] float64, oldest first, n < m; see :meth:`get_extra_state`), so a checkpoint of the
-    loss is its ``state_dict`` and ``load_state_dict`` continues the stream exactly.
+    loss is its ``state_dict`` and ``load_state_dict`` continues the stream exactly. The tensordict
+    keys it reads are in ``loss.tensor_keys`` (rename them with ``set_keys``).
+
+    Args:
+        n_states (int): S, the RL states (those of the state mapper).
+        n_actions (int): |A*|, the actions (A, then one per advice block).
+
+    Keyword Args:
+        beta (float, optional): the learning rate β, in (0, 1]. Defaults to ``0.35``.
+        lmbda (float, optional): λ, in [0, 1]. Defaults to ``0.8``.
+        gamma (float, optional): the discount γ, in (0, 1]. Defaults to ``0.95``.
+        m (int, optional): the window, the steps each return looks ahead (≥ 1). Defaults to ``30``.
+        q_low (float, optional): the low end of Q's initial range. Defaults to ``-1.0``.
+        q_high (float, optional): the high end of Q's initial range. Defaults to ``0.0``.
+        end_value (str, optional): u at the last step of an episode that ends without a failure (a
+            truncated episode, a chromosome that reached ``solve_steps``, the robot moved elsewhere):
+            ``"bootstrap"`` keeps u = max_a Q(s′, a), as if the episode went on; ``"zero"`` puts
+            u = 0 there. Defaults to ``"bootstrap"``.
+        generator (torch.Generator, optional): draws Q's initial values. Defaults to torch's global
+            generator.
+        neighbours (torch.Tensor, optional): [S, S] weights h(s, v) in [0, 1] of the soft states (e.g.
+            the state map's Kohonen neighbourhood, :func:`~torch_garl.perception.som.state_neighbourhood`).
+            Defaults to ``None``: hard states.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torch_garl.rules.ttd import TTDLoss
+        >>> loss = TTDLoss(3, 2, beta=1.0, lmbda=1.0, gamma=0.95, m=2, q_low=0.0, q_high=0.0)
+        >>> def step(s, a, r, s_next, failed):
+        ...     flag = torch.tensor([failed])
+        ...     return TensorDict({"state": torch.tensor(s), "action": torch.tensor(a),
+        ...                        "next": {"state": torch.tensor(s_next), "reward": torch.tensor([r]),
+        ...                                 "terminated": flag, "done": flag}}, [])
+        >>> loss(step(0, 1, 0.0, 1, False))["updates"].item(), loss.window  # waits in the window
+        (0, 1)
+        >>> out = loss(step(1, 0, -1.0, 2, True))  # a failure: the window is flushed, u = 0 after it
+        >>> out["updates"].item(), loss.window
+        (2, 0)
+        >>> loss.q.data  # Q(1, 0) = -1; Q(0, 1) = 0 + 0.95 * (-1)
+        tensor([[ 0.0000, -0.9500],
+                [-1.0000,  0.0000],
+                [ 0.0000,  0.0000]])
     """
 
     @dataclass
