@@ -1140,6 +1140,9 @@ GA_CHECKPOINT_REGRESSIONS = {
     "fitness 0-d": lambda p: p["extra"].__setitem__("fitness", torch.tensor(1.0)),
     "GA phase without a start": lambda p: p["extra"].__setitem__("start", None),
     "problem rows [N, 3]": lambda p: p["extra"].__setitem__("problems", torch.zeros(2, 3, dtype=torch.float64)),
+    "an outcome beyond OUTCOMES": lambda p: p["extra"]["problems"].__setitem__((0, 7), 9.0),
+    "a solution of a problem never met": lambda p: p["extra"]["solutions"].__setitem__("99", torch.tensor([1])),
+    "a solution of float states": lambda p: p["extra"]["solutions"].__setitem__("0", torch.tensor([1.5])),
 }
 
 

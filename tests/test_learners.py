@@ -9,7 +9,7 @@ from torch_garl import ConfigError, RunDirError
 from torch_garl.config import RunConfig, apply_overrides, load_config
 from torch_garl.files.runs import RunDir
 from torch_garl.learners import GARLLearner, TTDLearner
-from torch_garl.learners.garl import OUTCOMES, evaluate_population
+from torch_garl.learners.garl import evaluate_population
 from torch_garl.learners.tabular import read_visits
 from torch_garl.learners.train import resume, train
 from torch_garl.rules.policy import BoltzmannPolicy
@@ -413,7 +413,7 @@ def test_a_generation_counts_robot_time_and_feeds_ttd_only_up_to_the_solver():
     learner.loss.register_forward_pre_hook(lambda module, args: fed.append(int(args[0].get("mask").sum())))
     steps, visits = learner.steps, int(learner.visits.sum())
     learner.step()  # one generation
-    assert learner.events["solved"] == 1 and learner.problems[-1][7] == OUTCOMES.index("greedy")
+    assert learner.events["solved"] == 1 and learner.problems[-1].outcome == "greedy"
     assert learner.steps - steps == 5 and learner.events["ga_steps"] == 5 and learner.events["ga_failures"] == 0
     assert fed == [5] and int(learner.visits.sum()) - visits == 5
 
@@ -456,8 +456,8 @@ def test_the_solvers_ttd_window_stays_open_only_when_the_robot_carries_on_from_i
     while learner.events["solved"] == 0:
         assert learner.events["given_up"] == 0, "this seed's first local problem is solved in the GA"
         learner.step()
-    solver = learner.problems[-1][7]  # whichever chromosome solved it, its steps went through TTD last
-    assert solver in (OUTCOMES.index("greedy"), OUTCOMES.index("bred"), OUTCOMES.index("random"))
+    solver = learner.problems[-1].outcome  # whichever chromosome solved it, its steps went through TTD last
+    assert solver in ("greedy", "bred", "random")
     # carried on: the last m - 1 steps of the solution wait for the greedy steps that follow them;
     # back to the start: the robot was moved, so the window was flushed at the solution's end
     assert learner.loss.window == (learner.loss.m - 1 if resume_from == "solution" else 0)
@@ -469,7 +469,7 @@ def test_open_steps_hold_the_greedy_action_at_the_learnt_states_of_every_chromos
     assert learner.learnt.any()  # the greedy run before the first local problem was longer than 10 steps
     greedy = learner.loss.q.detach().argmax(-1)
     assert (learner.population[:, learner.learnt] == greedy[learner.learnt]).all()
-    assert learner.problems[-1][-1] == int(learner.learnt.sum())
+    assert learner.problems[-1].learnt == int(learner.learnt.sum())
 
 
 @pytest.mark.slow
@@ -502,7 +502,7 @@ def test_passes_make_a_solution_get_through_twice_and_chromosomes_never_run_have
     assert len(solvers) == 1
     first = int(solvers[0])
     assert (learner.fitness[:first] < 60).all() and (learner.fitness[first + 1:] == 0).all()  # the rest never ran
-    assert learner.steps - before >= 60 and learner.problems[-1][7] != garl.OUTCOMES.index("open")
+    assert learner.steps - before >= 60 and learner.problems[-1].outcome != "open"
 
 
 @pytest.mark.parametrize("name, steps", [("ttd", 300), ("ga_rl", 700)])
@@ -626,7 +626,7 @@ def test_back_off_tries_a_given_up_problem_again_from_further_back_on_the_path()
         assert learner.events["solved"] == 0, "no chromosome of this seed drives 300 steps from the problem"
         assert learner.phase == "ga" and learner.events["backed_off"] == backed and learner.events["given_up"] == 0
         assert learner.start["body.xy"][0] == pytest.approx(path[backed], abs=1e-9)
-        assert learner.generation == 0 and learner.problems[-1][5] == backed  # generations of the one problem
+        assert learner.generation == 0 and learner.problems[-1].generations == backed  # generations of the one problem
     learner.step()
     assert learner.events["given_up"] == 1 and learner.phase == "greedy" and learner.backed_off == 0
     assert learner.events["local_problems"] == 1

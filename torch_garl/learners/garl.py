@@ -6,7 +6,9 @@ from __future__ import annotations
 import dataclasses
 
 import torch
+from tensordict import TensorDictBase
 
+from ..config import GAConfig
 from ..files.checkpoint import check_finite, check_like, is_count, is_finite, show
 from ..files.runs import atomic_write_text
 from ..perception.build import make_learner_env
@@ -15,7 +17,8 @@ from ..rules.ga_collector import GACollector
 from ..rules.policy import GreedyPolicy
 from .tabular import TabularLearner
 
-__all__ = ["GARLLearner", "evaluate_population", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE"]
+__all__ = ["GARLLearner", "LocalProblem", "Pass", "evaluate_population", "first_solver", "robot_runs",
+           "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
 
 
 def end_episode(traj, row: int, n: int) -> None:
@@ -37,12 +40,109 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
     return gen["trajectory"], gen["fitness"], gen["executed"], gen["solved"]
 
 
+@dataclasses.dataclass
+class Pass:
+    """One run of the whole population from the common start (a generation makes ``ga.passes`` of them)."""
+
+    traj: TensorDictBase  # [P, T] the chromosomes' trajectories; ``mask``: the steps one robot ran (mark_robot_steps)
+    executed: torch.Tensor  # [P] steps each chromosome ran (after mark_robot_steps: those one robot ran)
+
+
+def first_solver(solved: torch.Tensor) -> int | None:
+    """The first chromosome, in population order, that solved the problem (``solved`` [P] bool), or None."""
+    return int(solved.nonzero()[0]) if solved.any() else None
+
+
+def robot_runs(executed: list[torch.Tensor], ran: int, budget: int) -> tuple[list[tuple[int, int]], list[int], bool]:
+    """The chromosome runs one robot makes in a generation, in order: chromosomes 0 .. ``ran`` - 1, each
+    one's passes one after another; a run is ``(pass, chromosome)``, of ``executed[pass][chromosome]``
+    steps (runs of no steps left out). When the runs take more than ``budget`` steps the robot stops
+    inside them: the runs that fit are kept, the last one cut short.
+
+    Returns (runs, their lengths, whether the budget cut them)."""
+    runs = [(p, i) for i in range(ran) for p in range(len(executed)) if int(executed[p][i])]
+    lengths = [int(executed[p][i]) for p, i in runs]
+    if sum(lengths) <= budget:
+        return runs, lengths, False
+    kept, left = [], budget
+    for run, n in zip(runs, lengths):
+        if left > 0:
+            kept.append((run, min(n, left)))
+        left -= n
+    return [run for run, _ in kept], [n for _, n in kept], True
+
+
+def mark_robot_steps(passes: list[Pass], runs: list[tuple[int, int]], lengths: list[int]) -> None:
+    """Set each pass's ``mask`` [P, T] and ``executed`` [P] (in place) to the steps of ``runs`` (of
+    :func:`robot_runs`): what one robot ran, and what feeds TTD and counts as robot time."""
+    for p, ps in enumerate(passes):
+        steps = torch.zeros_like(ps.executed)
+        for (q, i), n in zip(runs, lengths):
+            if q == p:
+                steps[i] = n
+        ps.traj.set("mask", torch.arange(ps.traj.shape[1])[None, :] < steps[:, None])
+        ps.executed.copy_(steps)
+
+
+def solver_outcome(index: int, cfg: GAConfig) -> str:
+    """Which kind of chromosome solved a problem (an :data:`OUTCOMES` name), from its place ``index`` in
+    the population (:func:`~torch_garl.rules.ga.new_population`): greedy first, then elite, bred, random."""
+    if index < cfg.n_greedy:
+        return "greedy"
+    if index < cfg.n_greedy + cfg.elite:
+        return "elite"
+    if index >= cfg.population - cfg.n_random:
+        return "random"
+    return "bred"
+
+
 # Columns of the per-problem record (one row per local problem, in the order met): where the robot
-# time of a run goes. ``outcome``: see OUTCOMES.
+# time of a run goes. ``outcome``: see OUTCOMES. A checkpoint holds the rows as floats in this order.
 PROBLEM_FIELDS = ("step", "x", "y", "heading", "greedy_run", "generations", "ga_steps", "outcome", "recurrent",
                   "learnt")
 OUTCOMES = ("open", "greedy", "bred", "random", "given_up", "elite")
 PROBLEMS_FILE = "problems.csv"  # in the run directory, written when the run ends
+RECURRENT_RADIUS = 0.5
+"""m: a local problem whose restart pose lies this near an earlier one's is *recurrent* (the robot met
+the same problem again)."""
+
+
+@dataclasses.dataclass
+class LocalProblem:
+    """One local problem of a GA + RL run, a row of ``problems.csv`` (:data:`PROBLEM_FIELDS`).
+
+    The pose is the restart pose where the robot stood when the problem was met (the GA's first
+    common start; ``ga.back_off`` moves the start, not this record)."""
+
+    step: int  # robot steps of the run before it
+    x: float  # m: the restart pose
+    y: float  # m
+    heading: float  # rad
+    greedy_run: int  # greedy steps since the local problem before (or the run's start)
+    recurrent: bool  # within RECURRENT_RADIUS of an earlier local problem
+    learnt: int  # learnt states (``ga.open_steps``) that keep their greedy action in every chromosome
+    generations: int = 0  # GA generations spent on it (back-offs included)
+    ga_steps: int = 0  # robot steps those generations took
+    outcome: str = "open"  # one of OUTCOMES: which chromosome solved it, or given up; open while searched
+    solution: list[int] | None = None  # the states its solver went through (None: not solved)
+
+    def near(self, x: float, y: float, radius: float = RECURRENT_RADIUS) -> bool:
+        """Whether the point (``x``, ``y``) lies within ``radius`` of this problem's pose."""
+        return (x - self.x) ** 2 + (y - self.y) ** 2 < radius ** 2
+
+    def row(self) -> list[float]:
+        """The record as the checkpoint holds it: floats in :data:`PROBLEM_FIELDS` order, the outcome
+        by its index in :data:`OUTCOMES`."""
+        return [float(OUTCOMES.index(self.outcome) if k == "outcome" else getattr(self, k)) for k in PROBLEM_FIELDS]
+
+    @classmethod
+    def from_row(cls, row, solution: list[int] | None = None) -> "LocalProblem":
+        """The record of a checkpoint's row (see :meth:`row`)."""
+        v = dict(zip(PROBLEM_FIELDS, row))
+        return cls(step=int(v["step"]), x=float(v["x"]), y=float(v["y"]), heading=float(v["heading"]),
+                   greedy_run=int(v["greedy_run"]), recurrent=bool(v["recurrent"]), learnt=int(v["learnt"]),
+                   generations=int(v["generations"]), ga_steps=int(v["ga_steps"]),
+                   outcome=OUTCOMES[int(v["outcome"])], solution=solution)
 
 
 class GARLLearner(TabularLearner):
@@ -94,8 +194,7 @@ class GARLLearner(TabularLearner):
                            adopted_states=0, solution_states=0, solved_by_greedy=0, recurrent_states=0,
                            recurrent_known_states=0, dismissed=0, replay_updates=0, learnt_states=0,
                            ga_failures=0, backed_off=0)
-        self.problems: list[list[float]] = []  # PROBLEM_FIELDS per local problem
-        self.solutions: dict[int, list[int]] = {}  # problem index -> the states its solver went through
+        self.problems: list[LocalProblem] = []  # the local problems met, in order
         self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
 
     def _new_population(self) -> torch.Tensor:
@@ -137,125 +236,143 @@ class GARLLearner(TabularLearner):
         self.events["local_problems"] += 1
         self.start = self.env.base_env.snapshot()
         (x, y), heading = self.start["body.xy"][0].tolist(), float(self.start["body.heading"][0])
-        near = [j for j, row in enumerate(self.problems) if (x - row[1]) ** 2 + (y - row[2]) ** 2 < 0.25]
+        near = [p for p in self.problems if p.near(x, y)]
         recent = set(self.run_states[-self.cfg.env.restart_back - self.cfg.env.failure_k:])
-        if near:  # within 0.5 m of an earlier local problem: did the robot meet it in the states solved there?
+        if near:  # near an earlier local problem: did the robot meet it in the states solved there?
             self.events["recurrent"] += 1
-            known = {s for j in near for s in self.solutions.get(j, ())}
+            known = {s for p in near for s in p.solution or ()}
             self.events["recurrent_states"] += len(recent)
             self.events["recurrent_known_states"] += len(recent & known)
         self.learnt = ga.learnt_states(self.run_states, g.open_steps, self.som.n_states)
         n_learnt = int(self.learnt.sum())
         self.events["learnt_states"] += n_learnt
-        self.problems.append([float(self.steps), x, y, heading, float(len(self.run_states)), 0.0, 0.0, 0.0,
-                              float(bool(near)), float(n_learnt)])
+        self.problems.append(LocalProblem(step=self.steps, x=x, y=y, heading=heading, greedy_run=len(self.run_states),
+                                          recurrent=bool(near), learnt=n_learnt))
         self.run_states = []
         self.population = self._new_population()  # (c) of the problem before, with the Q-values of now
         self.phase, self.generation, self.greedy_steps, self.pending = "ga", 0, 0, False
 
     def _generation(self) -> None:
-        """One generation: every chromosome from the common start (``ga.passes`` times for those that
-        keep getting through), robot time and TTD for those one robot would have run, in order."""
+        """One generation, as one robot would run it: evaluate the population, find the solver (the first
+        chromosome that gets through), feed TTD the chromosome runs up to it, record the generation, then
+        move on: solved, given up (or backed off), or a new population for the next generation."""
+        g = self.gcfg
+        passes, fitness, solved = self._evaluate()
+        first = first_solver(solved)
+        ran = g.population if first is None else first + 1  # one robot stops at the first solution
+        runs, lengths, cut = robot_runs([ps.executed for ps in passes], ran, self.cfg.convergence.max_steps - self.steps)
+        if cut:  # the budget ends inside this generation: what fits is kept, and it solves nothing
+            first = None
+        mark_robot_steps(passes, runs, lengths)
+        fitness = torch.where(torch.arange(g.population) < ran, fitness, torch.zeros_like(fitness))  # unrun: unknown
+        self._feed_ttd(passes, runs, lengths, carry=first is not None and g.resume_from == "solution")
+        self._replay(passes, fitness)
+        self._record(passes, fitness, ran, failed_runs=len(runs) - (first is not None))
+        if first is not None:
+            self._solved(first, passes)
+        elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
+            self._give_up()
+        else:
+            self.population = self._new_population()
+
+    def _evaluate(self) -> tuple[list[Pass], torch.Tensor, torch.Tensor]:
+        """Every chromosome from the common start, and again (``ga.passes`` in all) for those that keep
+        getting through; the others run only as far as they fail. Returns the passes, fitness [P] (summed
+        over the passes a chromosome got through) and solved [P] bool (it got through every pass)."""
         g = self.gcfg
         traj, fitness, executed, solved = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
-        passes = [(traj, executed)]
-        for _ in range(1, g.passes):  # a solution gets through every pass; the others run only as far as they fail
+        passes = [Pass(traj, executed)]
+        for _ in range(1, g.passes):
             if not solved.any():
                 break
             t, f, e, ok = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
-            e = torch.where(solved, e, torch.zeros_like(e))
+            passes.append(Pass(t, torch.where(solved, e, torch.zeros_like(e))))
             fitness = fitness + torch.where(solved, f, torch.zeros_like(f))
-            passes.append((t, e))
             solved = solved & ok
-        first = int(solved.nonzero()[0]) if solved.any() else None
-        ran = g.population if first is None else first + 1
-        # one robot: chromosome i's passes one after another, chromosomes in order, stopping at the first solution
-        segments = [(p, i) for i in range(ran) for p in range(len(passes)) if int(passes[p][1][i])]
-        budget = self.cfg.convergence.max_steps - self.steps
-        lengths = [int(passes[p][1][i]) for p, i in segments]
-        if sum(lengths) > budget:  # the budget ends inside this generation: keep what fits, in order
-            kept, left = [], budget
-            for seg, n in zip(segments, lengths):
-                if left > 0:
-                    kept.append((seg, min(n, left)))
-                left -= n
-            segments, lengths = [seg for seg, _ in kept], [n for _, n in kept]
-            first = None
-        for p, (t, e) in enumerate(passes):  # the masks of the steps one robot ran
-            run = torch.zeros_like(e)
-            for (q, i), n in zip(segments, lengths):
-                if q == p:
-                    run[i] = n
-            t.set("mask", torch.arange(t.shape[1])[None, :] < run[:, None])
-            e.copy_(run)
-        carry = first is not None and g.resume_from == "solution"
-        # through TTD in order, as on one robot: each segment's episode ends where the robot is moved on,
-        # the solver's stays open when the robot carries on from it
-        for k, ((p, i), n) in enumerate(zip(segments, lengths)):
-            if not (carry and k == len(segments) - 1):
-                end_episode(passes[p][0], i, n)
+        return passes, fitness, solved
+
+    def _feed_ttd(self, passes: list[Pass], runs: list[tuple[int, int]], lengths: list[int], carry: bool) -> None:
+        """The chromosome runs one robot made (:func:`robot_runs`), through TTD in order. Each run's episode
+        ends where the robot is moved on; the solver's stays open when the robot carries on from it (``carry``)."""
+        for k, ((p, i), n) in enumerate(zip(runs, lengths)):
+            if not (carry and k == len(runs) - 1):
+                end_episode(passes[p].traj, i, n)
         if len(passes) == 1:
-            self.loss(traj)
+            self.loss(passes[0].traj)  # [P, T], masked to the steps one robot ran
         else:
-            for p, i in segments:
-                self.loss(passes[p][0][i:i + 1])
-        executed = sum(e for _, e in passes)
-        fitness = torch.where(torch.arange(g.population) < ran, fitness, torch.zeros_like(fitness))  # unrun: unknown
-        if g.replay:  # off-line: the generation's best chromosome through TTD again (no robot time)
-            best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
-            for t, e in passes:
-                if int(e[best]):
-                    self.events["replay_updates"] += self.loss.replay(t[best:best + 1], g.replay)
-        for t, _ in passes:
-            self.count_visits(t.get("state")[t.get("mask")])
-        n = int(executed.sum())
+            for p, i in runs:
+                self.loss(passes[p].traj[i:i + 1])
+
+    def _replay(self, passes: list[Pass], fitness: torch.Tensor) -> None:
+        """``ga.replay``: the generation's best chromosome through TTD again, off-line (no robot time)."""
+        if not self.gcfg.replay:
+            return
+        executed = sum(ps.executed for ps in passes)
+        best = int(torch.where(executed > 0, fitness, torch.full_like(fitness, -1.0)).argmax())
+        for ps in passes:
+            if int(ps.executed[best]):
+                self.events["replay_updates"] += self.loss.replay(ps.traj[best:best + 1], self.gcfg.replay)
+
+    def _record(self, passes: list[Pass], fitness: torch.Tensor, ran: int, failed_runs: int) -> None:
+        """A generation's robot time (``ran`` chromosomes, ``failed_runs`` of their runs failed), its visits,
+        counters and log, and the local problem's record; the best fitness so far for ``ga.patience``."""
+        for ps in passes:
+            self.count_visits(ps.traj.get("state")[ps.traj.get("mask")])
+        n = int(sum(ps.executed for ps in passes).sum())
         self.steps += n
         self.env.base_env.add_room_time(n)  # a world set: this room's robot time, GA included
         self.events["ga_steps"] += n
-        self.events["ga_failures"] += len(segments) - (first is not None)  # chromosome runs that failed (robot time)
+        self.events["ga_failures"] += failed_runs  # chromosome runs that failed (robot time)
         self.events["generations"] += 1
         self.generation += 1
         self.fitness = fitness
         problem = self.problems[-1]
-        problem[5] += 1
-        problem[6] += n
+        problem.generations += 1
+        problem.ga_steps += n
         best = float(fitness[:ran].max())
         self.stalled = 0 if best > self.best else self.stalled + 1
         self.best = max(self.best, best)
-        self.log({"ga/generation": self.generation, "ga/best_fitness": float(fitness[:ran].max()),
+        self.log({"ga/generation": self.generation, "ga/best_fitness": best,
                   "ga/mean_fitness": float(fitness[:ran].mean()),
                   "train/failures": self.events["local_problems"] + self.events["ga_failures"]})  # robot failures so far
-        if first is not None:
-            self.events["solved"] += 1
-            by = ("greedy" if first < g.n_greedy else "elite" if first < g.n_greedy + g.elite
-                  else "random" if first >= g.population - g.n_random else "bred")
-            problem[7] = OUTCOMES.index(by)
-            self.events["solved_by_greedy"] += int(by == "greedy")  # the greedy policy itself got through
-            # how much of the solution the greedy policy took over: the states the solver went through
-            # where argmax Q now picks the solver's action
-            states = torch.cat([t.get("state")[first][t.get("mask")[first]] for t, _ in passes]).unique()
-            greedy = self.loss.q.detach()[states].argmax(-1)
-            self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
-            self.events["solution_states"] += int(len(states))
-            self.solutions[len(self.problems) - 1] = states.tolist()
-            if g.resume_from == "solution":
-                winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
-                self._move_robot(winner)
-            else:  # back to the common start: the greedy policy meets the solved problem again at once
-                self._move_robot(self.start)
-            self._end_problem()
-        elif self.generation >= g.max_generations or (g.patience and self.stalled >= g.patience):
-            if g.back_off and self.backed_off < g.back_offs:  # the same problem, from further back
-                self._back_off()
-                return
-            self.events["given_up"] += 1
-            problem[7] = OUTCOMES.index("given_up")
-            base = self.env.base_env
-            base.rewind(self.cfg.env.restart_back)
-            self.td = self.env.reset(snapshot=base.snapshot())
-            self._end_problem()
-        else:
-            self.population = self._new_population()
+
+    def _solved(self, first: int, passes: list[Pass]) -> None:
+        """Chromosome ``first`` solved the local problem: record by whom and the states it went through
+        (how many of them the greedy policy took over), then the robot carries on from the solver's end
+        (``ga.resume_from: solution``) or from the common start."""
+        g = self.gcfg
+        problem = self.problems[-1]
+        self.events["solved"] += 1
+        problem.outcome = solver_outcome(first, g)
+        self.events["solved_by_greedy"] += int(problem.outcome == "greedy")  # the greedy policy itself got through
+        # how much of the solution the greedy policy took over: the states the solver went through
+        # where argmax Q now picks the solver's action
+        states = torch.cat([ps.traj.get("state")[first][ps.traj.get("mask")[first]] for ps in passes]).unique()
+        greedy = self.loss.q.detach()[states].argmax(-1)
+        self.events["adopted_states"] += int((greedy == self.population[first][states]).sum())
+        self.events["solution_states"] += int(len(states))
+        problem.solution = states.tolist()
+        if g.resume_from == "solution":
+            winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
+            self._move_robot(winner)
+        else:  # back to the common start: the greedy policy meets the solved problem again at once
+            self._move_robot(self.start)
+        self._end_problem()
+
+    def _give_up(self) -> None:
+        """The GA found no solution in time: ``ga.back_off`` tries the problem again from further back
+        while it may; else the problem is given up and the greedy policy takes over, ``env.restart_back``
+        steps back on the robot's path."""
+        g = self.gcfg
+        if g.back_off and self.backed_off < g.back_offs:  # the same problem, from further back
+            self._back_off()
+            return
+        self.events["given_up"] += 1
+        self.problems[-1].outcome = "given_up"
+        base = self.env.base_env
+        base.rewind(self.cfg.env.restart_back)
+        self.td = self.env.reset(snapshot=base.snapshot())
+        self._end_problem()
 
     def _back_off(self) -> None:
         """``ga.back_off``: the same local problem, its common start ``back_off`` steps further back on the
@@ -287,11 +404,9 @@ class GARLLearner(TabularLearner):
         self.learnt = torch.zeros_like(self.learnt)
 
     def problem_table(self) -> list[dict]:
-        """The local problems met so far, one dict of :data:`PROBLEM_FIELDS` each (outcome by name)."""
-        rows = [dict(zip(PROBLEM_FIELDS, row)) for row in self.problems]
-        for r in rows:
-            r["outcome"] = OUTCOMES[int(r["outcome"])]
-        return rows
+        """The local problems met so far, one dict of :data:`PROBLEM_FIELDS` each (numbers as floats,
+        outcome by name)."""
+        return [{**dict(zip(PROBLEM_FIELDS, p.row())), "outcome": p.outcome} for p in self.problems]
 
     def _write_outputs(self) -> None:
         """``problems.csv``: one row per local problem (:data:`PROBLEM_FIELDS`, outcome by name)."""
@@ -323,8 +438,9 @@ class GARLLearner(TabularLearner):
             "ga_rng": self.generator.get_state(),
             "ga_env_rng": ga_base.rng_state(),
             "start": None if self.start is None else {k: torch.as_tensor(v) for k, v in self.start.items()},
-            "problems": torch.tensor(self.problems, dtype=torch.float64).reshape(-1, len(PROBLEM_FIELDS)),
-            "solutions": {str(j): torch.tensor(v, dtype=torch.long) for j, v in self.solutions.items()},
+            "problems": torch.tensor([p.row() for p in self.problems], dtype=torch.float64).reshape(-1, len(PROBLEM_FIELDS)),
+            "solutions": {str(j): torch.tensor(p.solution, dtype=torch.long) for j, p in enumerate(self.problems)
+                          if p.solution is not None},
             "run_states": torch.tensor(self.run_states, dtype=torch.long),
         }
 
@@ -356,6 +472,17 @@ class GARLLearner(TabularLearner):
         if not isinstance(rows, torch.Tensor) or rows.layout != torch.strided or rows.dtype != torch.float64 \
                 or rows.dim() != 2 or rows.shape[1] != F or not bool(torch.isfinite(rows).all()):
             fail("extra.problems", f"must be finite float64 [N, {F}] ({', '.join(PROBLEM_FIELDS)}), found {show(rows)}")
+        outcome = rows[:, PROBLEM_FIELDS.index("outcome")]
+        if not bool(((outcome >= 0) & (outcome < len(OUTCOMES)) & (outcome == outcome.round())).all()):
+            fail("extra.problems", f"holds an outcome that is not an index of {', '.join(OUTCOMES)}")
+        solutions = extra["solutions"]
+        for j, states in solutions.items():
+            if not (isinstance(j, str) and j.isdigit() and int(j) < len(rows)):
+                fail("extra.solutions", f"must map local problems' indices (0 .. {len(rows) - 1}) to states, "
+                                        f"found the key {show(j)}")
+            if not isinstance(states, torch.Tensor) or states.layout != torch.strided or states.dtype != torch.int64 \
+                    or states.dim() != 1 or (states.numel() and not (0 <= int(states.min()) and int(states.max()) < S)):
+                fail(f"extra.solutions.{j}", f"must be int64 [N] states in [0, {S}), found {show(states)}")
         if type(extra["pending"]) is not bool:
             fail("extra.pending", f"must be true or false, found {show(extra['pending'])}")
         if extra["phase"] == "ga" and (pop is None or start is None):
@@ -382,6 +509,6 @@ class GARLLearner(TabularLearner):
         self.generator.set_state(state["ga_rng"])
         self.ga_env.base_env.set_rng_state(state["ga_env_rng"])
         self.start = None if state["start"] is None else {k: v.numpy() for k, v in state["start"].items()}
-        self.problems = state["problems"].tolist()
-        self.solutions = {int(j): v.tolist() for j, v in state["solutions"].items()}
+        solutions = {int(j): v.tolist() for j, v in state["solutions"].items()}
+        self.problems = [LocalProblem.from_row(row, solutions.get(j)) for j, row in enumerate(state["problems"].tolist())]
         self.run_states = state["run_states"].tolist()
