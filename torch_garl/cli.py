@@ -733,11 +733,11 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_factors(args) -> int:
-    from .experiments.factors import levels, run_factors
+    from .experiments.factors import LEARNERS, levels, run_factors
 
     out = args.out or "reports/factors"
     factors = [f.strip() for f in args.factors.split(",")] if args.factors else None
-    learners = _learners(args.learners or "ttd,ga_rl", ("ttd", "ga_rl"))
+    learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
     rows = levels(factors)
     seeds = args.seeds or 10
     n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * seeds

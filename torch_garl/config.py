@@ -39,6 +39,10 @@ __all__ = [
     "LoggingConfig",
     "TestConfig",
     "RunConfig",
+    "LearnerInfo",
+    "LEARNERS",
+    "learner_names",
+    "learner_info",
     "from_dict",
     "to_dict",
     "load_config",
@@ -532,11 +536,54 @@ def load_config(cls, path: str | Path, overrides: list[str] = ()):
     return apply_overrides(cfg, list(overrides)) if overrides else cfg
 
 
+# ----------------------------------------------------------------------------------------- learners
+
+
+@dataclass(frozen=True)
+class LearnerInfo:
+    """What the schema knows of a learner (no torch): its name in a config's ``learner:`` key, the name
+    tables give it, the config sections it never reads, and whether it sees the world through the state
+    mapper. Its loop (a class) registers in :mod:`torch_garl.learners` under the same name, and its
+    shipped config is ``configs/NAME.yaml``."""
+
+    name: str  # the config's ``learner:`` value, a run's ``learner`` in its summary
+    display: str  # what reports and tables call it
+    unread: tuple[str, ...] = ()  # sections of RunConfig it never reads: a run is the same whatever they hold
+    mapper: bool = True  # it learns over the state mapper's states (False: raw sonar, no mapper)
+
+
+LEARNERS: dict[str, LearnerInfo] = {info.name: info for info in (
+    LearnerInfo("ttd", "TTD", unread=("ga", "dqn")),
+    LearnerInfo("ga_rl", "GA + RL", unread=("boltzmann", "dqn")),
+    LearnerInfo("dqn", "DQN", unread=("ga", "boltzmann"), mapper=False),
+)}
+"""The registered learners by name, in the order reports list them. A new learner is a row here and
+its class in :data:`torch_garl.learners.LEARNER_CLASSES`."""
+
+
+def learner_names() -> tuple[str, ...]:
+    """The names of the registered learners (:data:`LEARNERS`), in order: ``('ttd', 'ga_rl', 'dqn')``."""
+    return tuple(LEARNERS)
+
+
+def learner_info(name: str) -> LearnerInfo:
+    """The registered learner ``name``; a :class:`ConfigError` naming the registered ones if there is none."""
+    try:
+        return LEARNERS[name]
+    except (KeyError, TypeError):
+        raise ConfigError(_unknown_learner(name)) from None
+
+
+def _unknown_learner(name) -> str:
+    return (f"learner: expected one of {', '.join(repr(n) for n in LEARNERS)} (the registered learners), "
+            f"found {short_repr(name)}")
+
+
 @dataclass
 class RunConfig:
     """Everything a learning run needs; ``configs/ttd.yaml`` and ``configs/ga_rl.yaml`` hold values."""
 
-    learner: Literal["ttd", "ga_rl", "dqn"] = "ttd"  # which learning loop
+    learner: str = "ttd"  # which learning loop
     seed: int = 0  # seeds everything: torch, numpy, the env, the policy, the GA
     som: str = "default"  # state mapper: a shipped SOM ("default": the paper's; "general") or a path to a SOM file
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -550,6 +597,8 @@ class RunConfig:
     test: TestConfig = field(default_factory=TestConfig)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.learner, str) or self.learner not in LEARNERS:
+            raise ConfigError(_unknown_learner(self.learner))
         check_seed(self.seed)
 
 # ----------------------------------------------------------------------------------------- description

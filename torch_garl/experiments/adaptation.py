@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import RunConfig
+from ..config import RunConfig, learner_info, learner_names
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..reports.evaluate import evaluate_run
@@ -41,14 +41,13 @@ from .generality import FIRST_SEED, PAPER, TEST_SEED, generated_suite, mapper_sp
 
 __all__ = ["VARIANTS", "LEARNERS", "ADAPT_STEPS", "REHEAT", "ROOMS_FOLDER", "run_adaptation", "adaptation_table"]
 
-LEARNERS = ("ttd", "ga_rl", "dqn")
+LEARNERS = learner_names()  # every registered learner
 VARIANTS = ("moved", "moved-reheat", "scratch")
 """How a run in a room starts: ``moved`` from the source's learned state; ``moved-reheat`` the same
 with ``boltzmann.reheat`` (TTD only); ``scratch`` from nothing."""
 ADAPT_STEPS = 24000  # steps (120 simulated min) a run in a room may use before it counts as not converged
 REHEAT = 0.5  # moved-reheat's boltzmann.reheat (half the initial temperature)
-_NAMES = {"ttd": "TTD", "ga_rl": "GA + RL", "dqn": "DQN"}
-RAW = "raw sonar"  # DQN's "mapper"
+RAW = "raw sonar"  # the "mapper" of a learner without one (DQN)
 ROOMS_FOLDER = "rooms"  # OUT/rooms/...: the runs in the rooms (not OUT/adaptation/..., which doubled reports/adaptation)
 
 
@@ -112,14 +111,14 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
         som = [] if config is None else [f"som={som_for_rooms('training', out / 'soms' / f'training-{profile}-{name}.pt', profile, config)}"]
         runs = out / "runs" if config is None else out / "runs" / name
         for seed in seed_range:  # seed by seed, so that a study cut short has every learner on its first seeds
-            for learner in (x for x in learners if x != "dqn"):
+            for learner in (x for x in learners if learner_info(x).mapper):
                 path = str(runs / regime_folder("training world") / f"{learner}-{seed}")
                 sources.append((learner, seed, path, [*base, *som]))
                 where[path] = name
-    if "dqn" in learners:  # raw sonar, no mapper: one DQN per seed, where experiment generality keeps it
-        for seed in seed_range:
-            path = str(out / "runs" / regime_folder("training world") / f"dqn-{seed}")
-            sources.append(("dqn", seed, path, base))
+    for learner in (x for x in learners if not learner_info(x).mapper):  # raw sonar: one run per seed, where
+        for seed in seed_range:                                            # experiment generality keeps it
+            path = str(out / "runs" / regime_folder("training world") / f"{learner}-{seed}")
+            sources.append((learner, seed, path, base))
             where[path] = RAW
     check_jobs(sources)
     run_jobs(sources, evaluate=False, workers=workers)
@@ -130,7 +129,7 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
         for room in room_files:
             label = load_world(room).name
             for variant in variants:
-                if variant == "moved-reheat" and learner != "ttd":
+                if variant == "moved-reheat" and "boltzmann" in learner_info(learner).unread:
                     continue
                 extra = [f"boltzmann.reheat={REHEAT}"] if variant == "moved-reheat" else []
                 folder = out / ROOMS_FOLDER / (name if name not in (PAPER, RAW) else "") / variant / Path(room).stem
@@ -189,7 +188,7 @@ def _tag(mapper: str) -> str:
 
 def _label(mapper: str, learner: str, variant: str) -> str:
     what = {"moved": "moved", "moved-reheat": "moved, reheating", "scratch": "from scratch"}[variant]
-    return f"{_NAMES[learner]} {what}" + ("" if mapper in (PAPER, RAW) else f" ({mapper})")
+    return f"{learner_info(learner).display} {what}" + ("" if mapper in (PAPER, RAW) else f" ({mapper})")
 
 
 def adaptation_table(results: list[dict], info: dict) -> str:
@@ -213,7 +212,7 @@ def adaptation_table(results: list[dict], info: dict) -> str:
         moved = variant.startswith("moved")
         after = _f(_mean(r.get("training_failures_per_10min") for r in rows)) + \
             f" ({_f(_mean(r.get('source_training_failures_per_10min') for r in rows))})" if moved else "–"
-        lines.append(f"| {_NAMES[learner]}{_tag(mapper)} | {variant} | {len(conv)}/{len(rows)} "
+        lines.append(f"| {learner_info(learner).display}{_tag(mapper)} | {variant} | {len(conv)}/{len(rows)} "
                      f"| {_f(_mean(r['learning_time_min'] for r in conv))} | {_f(_mean(r['minutes'] for r in rows))} "
                      f"| {_f(_mean(r['failures'] for r in rows))} | {_f(_mean(r['generations'] for r in rows))} "
                      f"| {_f(_mean(r.get('q_changed') for r in rows), '{:.1%}')} "
@@ -226,7 +225,7 @@ def adaptation_table(results: list[dict], info: dict) -> str:
             here = [r for r in rows if r["room"] == room]
             conv = [r["learning_time_min"] for r in here if r["converged"]]
             cells.append(f"{_f(_mean(conv))} ({len(conv)}/{len(here)})")
-        lines.append(f"| {_NAMES[learner]}{_tag(mapper)} | {variant} | " + " | ".join(cells) + " |")
+        lines.append(f"| {learner_info(learner).display}{_tag(mapper)} | {variant} | " + " | ".join(cells) + " |")
     lines += ["", _claim(groups)]
     return "\n".join(lines) + "\n"
 

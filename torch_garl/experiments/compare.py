@@ -40,7 +40,7 @@ from pathlib import Path
 
 import torch
 
-from ..config import RunConfig, load_config, to_dict
+from ..config import RunConfig, learner_info, load_config, to_dict
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.train import resume, train
@@ -48,16 +48,12 @@ from ..reports.evaluate import TEST_VERSION, evaluate_run
 from ..reports.render import pyplot, save_figure
 from ..yamlio import short_repr
 
-__all__ = ["IGNORED_KEYS", "UNREAD_SECTIONS", "check_reusable", "compare", "check_jobs", "run_jobs",
+__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs",
            "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
 IGNORED_KEYS = frozenset({"logging.log_every", "logging.checkpoint_every"})
-
-# Sections of the config a learner never reads (its run is the same whatever they hold): a TTD run is
-# reused after a GA default changed, a GA + RL run after a Boltzmann one.
-UNREAD_SECTIONS = {"ttd": ("ga", "dqn"), "ga_rl": ("boltzmann", "dqn"), "dqn": ("ga", "boltzmann")}
 
 
 def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
@@ -77,10 +73,11 @@ def _flat(data: dict, prefix: str = "") -> dict:
 
 def config_differences(stored: RunConfig, wanted: RunConfig) -> list[tuple[str, object, object]]:
     """``(key, stored value, wanted value)`` for every dotted key whose values differ, less :data:`IGNORED_KEYS`
-    and the sections the wanted learner never reads (:data:`UNREAD_SECTIONS`)."""
+    and the sections the wanted learner never reads (:attr:`~torch_garl.config.LearnerInfo.unread`: a TTD
+    run is reused after a GA default changed, a GA + RL run after a Boltzmann one)."""
     a, b = _flat(to_dict(stored)), _flat(to_dict(wanted))
     keys = list(dict.fromkeys([*b, *a]))
-    unread = tuple(f"{name}." for name in UNREAD_SECTIONS.get(wanted.learner, ()))
+    unread = tuple(f"{name}." for name in learner_info(wanted.learner).unread)
     return [(k, a.get(k), b.get(k)) for k in keys
             if k not in IGNORED_KEYS and not k.startswith(unread) and a.get(k) != b.get(k)]
 

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import torch
 
-from ..config import load_config, mapper_config_path
+from ..config import learner_info, learner_names, load_config, mapper_config_path
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..perception.datasets import collect_sonar
@@ -53,7 +53,7 @@ from .compare import check_jobs, run_jobs
 __all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES", "generated_suite", "mapper_spec", "regime_folder",
            "som_for_rooms"]
 
-LEARNERS = ("ttd", "ga_rl", "dqn")
+LEARNERS = learner_names()  # every registered learner
 REGIMES = ("training world", "generated set")
 SET_OVERRIDES = ["env.room_steps=500", "convergence.every_world=300"]
 """The generated-set regime's own settings (beside its world and SOM): a robot moves to a room drawn
@@ -168,7 +168,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
             regime_overrides["generated set"] = [f"env.world={train_set}", f"som={som}", *SET_OVERRIDES]
         for regime in (r for r in REGIMES if r in regimes):
             for learner in learners:
-                if learner == "dqn" and config is not None:  # raw sonar: no mapper
+                if not learner_info(learner).mapper and config is not None:  # raw sonar: no mapper
                     continue
                 for seed in range(first_seed, first_seed + seeds):
                     runs = out / "runs" if config is None else out / "runs" / name
@@ -222,16 +222,15 @@ def table_rows(results: list[dict]) -> list[dict]:
     return rows
 
 
-_NAMES = {"ttd": "TTD", "ga_rl": "GA + RL", "dqn": "DQN"}
-
 
 def markdown(rows: list[dict], reference: dict) -> str:
     lines = ["| mapper | trained on | learner | converged | learning time (min) | minutes used | held-out suite: failures "
              "/ 10 min | suite rooms without a failure | suite wall followed | testing world: failures / 10 min |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        mapper = "– (raw sonar)" if r["learner"] == "dqn" else r.get("mapper", PAPER)
-        lines.append(f"| {mapper} | {r['regime']} | {_NAMES[r['learner']]} | {r['converged']}/{r['runs']} | "
+        info = learner_info(r["learner"])
+        mapper = r.get("mapper", PAPER) if info.mapper else "– (raw sonar)"
+        lines.append(f"| {mapper} | {r['regime']} | {info.display} | {r['converged']}/{r['runs']} | "
                      f"{_f(r['learning_time_min'])} | {_f(r['minutes_used'])} | {_f(r['suite_failures_per_10min'])} | "
                      f"{_f(r['suite_worlds_without_failure'])} | {_f(r['suite_wall_followed'], '{:.0%}')} | "
                      f"{_f(r['testing_failures_per_10min'])} |")
