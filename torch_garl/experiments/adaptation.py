@@ -22,7 +22,6 @@ LEARNER-SEED``), the moved and scratch runs as ``rooms/[MAPPER/]VARIANT/ROOM/LEA
 from __future__ import annotations
 
 import json
-import statistics
 import time
 from pathlib import Path
 
@@ -36,7 +35,7 @@ from ..reports.evaluate import evaluate_run
 from ..reports.render import pyplot, save_figure
 from ..sim.nomad import DEFAULT_PROFILE, steps_to_minutes
 from ..sim.world import load_world, world_files
-from .compare import check_jobs, run_jobs
+from .compare import cell, check_jobs, mean_or_none, run_jobs
 from .generality import FIRST_SEED, PAPER, TEST_SEED, generated_suite, mapper_spec, regime_folder, som_for_rooms
 
 __all__ = ["VARIANTS", "LEARNERS", "ADAPT_STEPS", "REHEAT", "ROOMS_FOLDER", "run_adaptation", "adaptation_table"]
@@ -166,13 +165,6 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
                                             adapt_overrides=list(adapt_overrides), wall_s=wall))
 
 
-def _mean(xs) -> float | None:
-    xs = [x for x in xs if x is not None]
-    return statistics.fmean(xs) if xs else None
-
-
-def _f(x, fmt="{:.1f}") -> str:
-    return "–" if x is None else fmt.format(x)
 
 
 def _groups(results: list[dict]) -> dict[tuple, list[dict]]:
@@ -210,13 +202,13 @@ def adaptation_table(results: list[dict], info: dict) -> str:
     for (mapper, learner, variant), rows in groups.items():
         conv = [r for r in rows if r["converged"]]
         moved = variant.startswith("moved")
-        after = _f(_mean(r.get("training_failures_per_10min") for r in rows)) + \
-            f" ({_f(_mean(r.get('source_training_failures_per_10min') for r in rows))})" if moved else "–"
+        after = cell(mean_or_none(r.get("training_failures_per_10min") for r in rows)) + \
+            f" ({cell(mean_or_none(r.get('source_training_failures_per_10min') for r in rows))})" if moved else "–"
         lines.append(f"| {learner_info(learner).display}{_tag(mapper)} | {variant} | {len(conv)}/{len(rows)} "
-                     f"| {_f(_mean(r['learning_time_min'] for r in conv))} | {_f(_mean(r['minutes'] for r in rows))} "
-                     f"| {_f(_mean(r['failures'] for r in rows))} | {_f(_mean(r['generations'] for r in rows))} "
-                     f"| {_f(_mean(r.get('q_changed') for r in rows), '{:.1%}')} "
-                     f"| {_f(_mean(r['room_failures_per_10min'] for r in rows))} | {after} |")
+                     f"| {cell(mean_or_none(r['learning_time_min'] for r in conv))} | {cell(mean_or_none(r['minutes'] for r in rows))} "
+                     f"| {cell(mean_or_none(r['failures'] for r in rows))} | {cell(mean_or_none(r['generations'] for r in rows))} "
+                     f"| {cell(mean_or_none(r.get('q_changed') for r in rows), '{:.1%}')} "
+                     f"| {cell(mean_or_none(r['room_failures_per_10min'] for r in rows))} | {after} |")
     lines += ["", "Robot minutes to converge, room by room (converged runs / runs in brackets):", "",
               "| learner | start | " + " | ".join(info["rooms"]) + " |", "|---|---|" + "---|" * n_rooms]
     for (mapper, learner, variant), rows in groups.items():
@@ -224,7 +216,7 @@ def adaptation_table(results: list[dict], info: dict) -> str:
         for room in info["rooms"]:
             here = [r for r in rows if r["room"] == room]
             conv = [r["learning_time_min"] for r in here if r["converged"]]
-            cells.append(f"{_f(_mean(conv))} ({len(conv)}/{len(here)})")
+            cells.append(f"{cell(mean_or_none(conv))} ({len(conv)}/{len(here)})")
         lines.append(f"| {learner_info(learner).display}{_tag(mapper)} | {variant} | " + " | ".join(cells) + " |")
     lines += ["", _claim(groups)]
     return "\n".join(lines) + "\n"
@@ -233,7 +225,7 @@ def adaptation_table(results: list[dict], info: dict) -> str:
 def _budget_time(rows: list[dict]) -> float | None:
     """Mean robot minutes of ``rows``, a run that did not converge counting its whole budget (a lower
     bound of its time, so that a trapped learner counts)."""
-    return _mean(r["learning_time_min"] if r["converged"] else r["minutes"] for r in rows)
+    return mean_or_none(r["learning_time_min"] if r["converged"] else r["minutes"] for r in rows)
 
 
 def _claim(groups: dict) -> str:
@@ -253,7 +245,7 @@ def _claim(groups: dict) -> str:
         g_conv, t_conv = (sum(1 for r in rows if r["converged"]) for rows in (g_rows, t_rows))
         if not g_conv and not t_conv:  # no time to adapt was measured: the budgets alone would compare equal
             parts.append(f"{prefix}none converged (GA + RL moved 0/{len(g_rows)}, TTD moved 0/{len(t_rows)} runs, "
-                         f"each within its budget of {_mean(r['minutes'] for r in g_rows + t_rows):.1f} robot min): "
+                         f"each within its budget of {mean_or_none(r['minutes'] for r in g_rows + t_rows):.1f} robot min): "
                          f"no adaptation time to compare.")
             continue
         rooms = list(dict.fromkeys(r["room"] for r in g_rows))

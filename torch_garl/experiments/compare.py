@@ -49,7 +49,7 @@ from ..reports.render import pyplot, save_figure
 from ..yamlio import short_repr
 
 __all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs",
-           "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table"]
+           "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table", "mean_or_none", "cell"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
@@ -159,6 +159,17 @@ def _seeds(seeds, config: str) -> list[int]:
 
 def _overrides(overrides, config: str) -> list[str]:
     return list(overrides.get(config, ())) if isinstance(overrides, dict) else list(overrides)
+
+
+def mean_or_none(xs) -> float | None:
+    """The mean of the values of ``xs`` that are not None (None when there are none): a study's table cell."""
+    xs = [x for x in xs if x is not None]
+    return statistics.fmean(xs) if xs else None
+
+
+def cell(x, fmt: str = "{:.1f}") -> str:
+    """A table cell: ``x`` formatted, or a dash for a value that is missing (None)."""
+    return "–" if x is None else fmt.format(x)
 
 
 def check_jobs(jobs: list[tuple]) -> None:

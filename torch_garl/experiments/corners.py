@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import csv
 import json
-import statistics
 import time
 from pathlib import Path
 
@@ -39,7 +38,7 @@ from ..reports.sites import KINDS, failures_by_kind
 from ..sim.nomad import steps_to_minutes
 from ..sim.world import load_world, world_files
 from ..worlds.corners import ARM, corner_suite, parse_angles
-from .compare import check_jobs, run_jobs
+from .compare import cell, check_jobs, mean_or_none, run_jobs
 
 __all__ = ["run_corners", "CORNER_RADIUS", "IN_PLACE_STEPS", "corner_table"]
 
@@ -114,10 +113,6 @@ def _problems(run: str) -> list[dict]:
 def _label(config: str) -> str:
     return Path(config).stem
 
-
-def _mean(xs) -> float | None:
-    xs = [x for x in xs if x is not None]
-    return statistics.fmean(xs) if xs else None
 
 
 def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",), seeds: int = 5,
@@ -196,7 +191,7 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
                                       for a, w in zip(files, test["per_world"])}})
     for lab in labels:
         rs = [r for r in per_run if r["config"] == lab]
-        policies[f"{lab}, trained"] = {a: (_mean(r["per_angle"][a]["failures_per_10min"] for r in rs),
+        policies[f"{lab}, trained"] = {a: (mean_or_none(r["per_angle"][a]["failures_per_10min"] for r in rs),
                                            max(r["per_angle"][a]["failures_per_10min"] for r in rs)) for a in wanted}
     in_place_rows = []
     for c, s, path, _ in place_jobs:
@@ -212,7 +207,7 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
             "local_problems": len(probs), "at_corner": len(near),
             "given_up": sum(p["outcome"] == "given_up" for p in probs),
             "given_up_at_corner": sum(p["outcome"] == "given_up" for p in near),
-            "generations_at_corner": _mean(float(p["generations"]) for p in near),
+            "generations_at_corner": mean_or_none(float(p["generations"]) for p in near),
             "outcomes_at_corner": {o: sum(p["outcome"] == o for p in near) for o in {p["outcome"] for p in near}},
         })
     if place_jobs:
@@ -228,9 +223,6 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     return path
 
 
-def _f(x, fmt="{:.1f}") -> str:
-    return "–" if x is None else fmt.format(x)
-
 
 def corner_table(result: dict) -> str:
     """The Markdown report of :func:`run_corners`."""
@@ -243,7 +235,7 @@ def corner_table(result: dict) -> str:
              f"Wall {result['wall_s'] / 60:.1f} min.\n",
              "| policy | " + " | ".join(f"{a:g}°" for a in angles) + " |", "|---|" + "---|" * len(angles)]
     for name, per in result["policies"].items():
-        cells = [f"{_f(v[0])}" + ("" if v[1] is None else f" ({v[1]:.1f})") for v in (per[str(a)] for a in angles)]
+        cells = [f"{cell(v[0])}" + ("" if v[1] is None else f" ({v[1]:.1f})") for v in (per[str(a)] for a in angles)]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     runs = result["runs"]
     if runs:
@@ -267,9 +259,9 @@ def corner_table(result: dict) -> str:
         for lab in dict.fromkeys(r["config"] for r in runs):
             rs = [r for r in runs if r["config"] == lab]
             conv = [r for r in rs if r["converged"]]
-            cells = [f"{_mean(r['held_out'][w] for r in rs):.1f} ({max(r['held_out'][w] for r in rs):.1f})" for w in places]
-            extra = [_f(_mean(r.get(k) for r in rs)) for k in ("local_problems", "recurrent", "given_up", "backed_off")]
-            lines.append(f"| {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
+            cells = [f"{mean_or_none(r['held_out'][w] for r in rs):.1f} ({max(r['held_out'][w] for r in rs):.1f})" for w in places]
+            extra = [cell(mean_or_none(r.get(k) for r in rs)) for k in ("local_problems", "recurrent", "given_up", "backed_off")]
+            lines.append(f"| {lab} | {len(conv)}/{len(rs)} | {cell(mean_or_none(r['learning_time_min'] for r in conv))} | "
                          + " | ".join(cells + extra) + " |")
     if any(r.get("held_out_sites") for r in runs):
         lines += ["", "Where the held-out suites' failures sit (`torch_garl.reports.sites`: an acute corner is a "
@@ -301,12 +293,12 @@ def corner_table(result: dict) -> str:
                     for k, v in r["outcomes_at_corner"].items():
                         outcomes[k] = outcomes.get(k, 0) + v
                 lines.append(
-                    f"| {a} | {lab} | {len(conv)}/{len(rs)} | {_f(_mean(r['learning_time_min'] for r in conv))} | "
-                    f"{_f(_mean(r['local_problems'] for r in rs))} | "
-                    f"{_f(_mean(r['at_corner'] for r in rs)) if corner else '–'} | "
-                    f"{_f(_mean(r['given_up'] for r in rs))} "
-                    f"({_f(_mean(r['given_up_at_corner'] for r in rs)) if corner else '–'}) | "
-                    f"{_f(_mean(r['generations_at_corner'] for r in rs))} | "
+                    f"| {a} | {lab} | {len(conv)}/{len(rs)} | {cell(mean_or_none(r['learning_time_min'] for r in conv))} | "
+                    f"{cell(mean_or_none(r['local_problems'] for r in rs))} | "
+                    f"{cell(mean_or_none(r['at_corner'] for r in rs)) if corner else '–'} | "
+                    f"{cell(mean_or_none(r['given_up'] for r in rs))} "
+                    f"({cell(mean_or_none(r['given_up_at_corner'] for r in rs)) if corner else '–'}) | "
+                    f"{cell(mean_or_none(r['generations_at_corner'] for r in rs))} | "
                     + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())) + " |")
     lines += ["", "Per run: `corners.json`; each trained run's per-room table: `runs/trained/LABEL-SEED/eval_worlds_corners.md`."]
     return "\n".join(lines) + "\n"

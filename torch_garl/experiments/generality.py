@@ -32,7 +32,6 @@ Everything lives under ``OUT``: ``worlds/train-SEED`` and ``worlds/test-SEED`` (
 from __future__ import annotations
 
 import json
-import statistics
 import time
 from pathlib import Path
 
@@ -48,7 +47,7 @@ from ..sim.nomad import DEFAULT_PROFILE
 from ..sim.world import world_files
 from ..worlds.feasibility import prove_world
 from ..worlds.worldgen import generate_suite
-from .compare import check_jobs, run_jobs
+from .compare import cell, check_jobs, mean_or_none, run_jobs
 
 __all__ = ["REGIMES", "LEARNERS", "run_generality", "SET_OVERRIDES", "generated_suite", "mapper_spec", "regime_folder",
            "som_for_rooms"]
@@ -191,13 +190,6 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
                                                        seeds=list(range(first_seed, first_seed + seeds)), wall_s=wall))
 
 
-def _mean(xs) -> float | None:
-    xs = [x for x in xs if x is not None]
-    return statistics.fmean(xs) if xs else None
-
-
-def _f(x, fmt="{:.1f}") -> str:
-    return "–" if x is None else fmt.format(x)
 
 
 def table_rows(results: list[dict]) -> list[dict]:
@@ -212,12 +204,12 @@ def table_rows(results: list[dict]) -> list[dict]:
         conv = [r for r in rs if r["converged"]]
         rows.append({
             "mapper": mapper, "regime": regime, "learner": learner, "runs": len(rs), "converged": len(conv),
-            "learning_time_min": _mean(r["learning_time_min"] for r in conv),
-            "minutes_used": _mean(r["minutes"] for r in rs),
-            "suite_failures_per_10min": _mean(r["suite"]["failures_per_10min"] for r in rs),
-            "suite_worlds_without_failure": _mean(r["suite"]["worlds_without_failure"] for r in rs),
-            "suite_wall_followed": _mean(r["suite"]["wall_followed"] for r in rs),
-            "testing_failures_per_10min": _mean(r["test"]["failures_per_10min"] for r in rs),
+            "learning_time_min": mean_or_none(r["learning_time_min"] for r in conv),
+            "minutes_used": mean_or_none(r["minutes"] for r in rs),
+            "suite_failures_per_10min": mean_or_none(r["suite"]["failures_per_10min"] for r in rs),
+            "suite_worlds_without_failure": mean_or_none(r["suite"]["worlds_without_failure"] for r in rs),
+            "suite_wall_followed": mean_or_none(r["suite"]["wall_followed"] for r in rs),
+            "testing_failures_per_10min": mean_or_none(r["test"]["failures_per_10min"] for r in rs),
         })
     return rows
 
@@ -231,9 +223,9 @@ def markdown(rows: list[dict], reference: dict) -> str:
         info = learner_info(r["learner"])
         mapper = r.get("mapper", PAPER) if info.mapper else "– (raw sonar)"
         lines.append(f"| {mapper} | {r['regime']} | {info.display} | {r['converged']}/{r['runs']} | "
-                     f"{_f(r['learning_time_min'])} | {_f(r['minutes_used'])} | {_f(r['suite_failures_per_10min'])} | "
-                     f"{_f(r['suite_worlds_without_failure'])} | {_f(r['suite_wall_followed'], '{:.0%}')} | "
-                     f"{_f(r['testing_failures_per_10min'])} |")
+                     f"{cell(r['learning_time_min'])} | {cell(r['minutes_used'])} | {cell(r['suite_failures_per_10min'])} | "
+                     f"{cell(r['suite_worlds_without_failure'])} | {cell(r['suite_wall_followed'], '{:.0%}')} | "
+                     f"{cell(r['testing_failures_per_10min'])} |")
     lines.append(f"| – | – | the proof's controller (nearest echo, no learning) | – | – | – | "
                  f"{reference['suite_failures_per_10min']:.1f} | {reference['suite_worlds_without_failure']} "
                  f"| – | {reference['testing_failures_per_10min']:.1f} |")
