@@ -385,7 +385,11 @@ def run_readme_loader(path, sonar):
     return scope["angular_velocity"](sonar)
 
 
-@pytest.mark.parametrize("name", list(MAPPERS.values()), ids=list(MAPPERS))
+SLOW_EXPORTS = {"three maps", "memory of the action", "two layers with memory"}  # the same paths as the fast ones, longer
+
+
+@pytest.mark.parametrize("name", [pytest.param(v, id=k, marks=[pytest.mark.slow] if k in SLOW_EXPORTS else [])
+                                  for k, v in MAPPERS.items()])
 def test_every_shipped_mapper_exports_loads_and_runs_as_a_torch_export_program(name, recorded_sonar, tmp_path):
     """A policy over each shipped mapper: written in both formats, loaded, and torch.export-ed with a
     dynamic batch; the exported program (saved and loaded back) gives load_policy's outputs on random
