@@ -79,8 +79,9 @@ def _groups(edge_in: np.ndarray) -> list[list[int]]:
 
 
 def _segments(points: np.ndarray, idx: list[int]) -> np.ndarray:
+    """The segments [K - 1, 4] joining the vertices ``idx`` (K > 1) of a polygon, in order."""
     pts = points[idx]
-    return np.concatenate([pts[:-1], pts[1:]], axis=1) if len(pts) > 1 else np.concatenate([pts, pts], axis=1)
+    return np.concatenate([pts[:-1], pts[1:]], axis=1)
 
 
 def wall_features(world: World) -> list[Feature]:
