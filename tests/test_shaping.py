@@ -78,3 +78,35 @@ def test_a_shaped_run_is_tested_with_the_papers_reward(tmp_path):
     metrics, out = evaluate_run(run, minutes=0.5)
     reward = np.load(out.with_suffix(".npz"))["reward"]
     assert set(np.unique(reward).tolist()) <= {0.0, -1.0} and (reward == 0).any()
+
+
+def test_front_shaping_costs_a_wall_ahead_nearer_than_the_clearance_and_nothing_beyond_it():
+    som = load_som("default")
+    plain = _rollout(make_learner_env(_cfg(0.2), som, []))
+    cfg = RunConfig()
+    front = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, reward_shaping=0.2, front_shaping=0.5,
+                                                              front_clearance=1.2))
+    shaped = _rollout(make_learner_env(front, som, []))
+    for key in ("pose", "failure", "d_front", "state"):  # the same robot, step for step
+        assert torch.equal(plain["next", key], shaped["next", key]), key
+    r, s, d = plain["next", "reward"], shaped["next", "reward"], plain["next", "d_front"]
+    inside = r > -1
+    near, far = inside & (d < 1.2), inside & (d >= 1.2)
+    assert near.any() and far.any()
+    assert torch.equal(s[far], r[far]) and torch.equal(s[r == -1], r[r == -1])
+    expected = r - 0.5 * (1.2 - d) / (1.2 - EnvConfig().d_front_min)
+    assert torch.allclose(s[near], expected[near])
+
+
+def test_front_shaping_alone_puts_the_transform_on_the_learners_env():
+    cfg = RunConfig()
+    env = make_learner_env(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, front_shaping=0.3)),
+                           load_som("default"), [])
+    assert any(isinstance(t, ShapedReward) for t in env.transform.transforms)
+
+
+@pytest.mark.parametrize("bad, key", [({"front_shaping": -0.1}, "env.front_shaping"),
+                                      ({"front_clearance": 0.2}, "env.front_clearance")])
+def test_bad_front_shaping_is_refused_with_its_key(bad, key):
+    with pytest.raises(ConfigError, match=key):
+        EnvConfig(**bad)

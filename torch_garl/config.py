@@ -85,6 +85,8 @@ class EnvConfig:
     failure_k: int = 3  # consecutive negative reinforcements that make a failure
     reward_shaping: float = 0.0  # ours (issue 22): the learners' reward inside the band is -reward_shaping * |d_right - shaping_target| / (d_right_max - d_right_min) instead of 0; failures and tests keep the paper's r (0: the paper's)
     shaping_target: float = TARGET_DISTANCE  # m, the distance to the right wall that the shaped reward prefers (D* of the proof's controller)
+    front_shaping: float = 0.0  # ours (issue 30): where r = 0, the learners' reward also falls by front_shaping * (front_clearance - d_front) / (front_clearance - d_front_min) while d_front < front_clearance: a wall ahead costs before it fails (0: off)
+    front_clearance: float = 1.0  # m, the distance ahead below which front_shaping grades the reward
     restart_back: int = 10  # restart this many steps before the failing sequence began
     restart_history: int = 300  # poses kept per robot: how far back repeated restarts can reach
     restart_on_failure: bool = True  # a reset after a failure returns the robot to its restart pose
@@ -107,6 +109,11 @@ class EnvConfig:
             raise ConfigError("env.d_right_min must be below env.d_right_max")
         if self.reward_shaping < 0:
             raise ConfigError(f"env.reward_shaping: expected 0 (off) or a positive scale, found {self.reward_shaping}")
+        if self.front_shaping < 0:
+            raise ConfigError(f"env.front_shaping: expected 0 (off) or a positive scale, found {self.front_shaping}")
+        if self.front_clearance <= self.d_front_min:
+            raise ConfigError(f"env.front_clearance: expected a distance above env.d_front_min "
+                              f"({self.d_front_min} m), found {self.front_clearance}")
         if not 0 <= self.outlier_prob <= 1:
             raise ConfigError(f"env.outlier_prob: expected a probability in [0, 1], found {self.outlier_prob}")
         for name in ("restart_back", "restart_history", "max_episode_steps", "room_steps", "noise_sigma", "quantum",

@@ -444,20 +444,29 @@ def env_config(world: str | None = None, profile: str | None = None, config: Env
 
 
 class ShapedReward(Transform):
-    """Ours (``env.reward_shaping``, issue 22): the learners' reward graded inside the band. Where the
-    paper's r is 0, the reward becomes -scale · |d_right - target| / (d_max - d_min), so that of the many
-    tables that keep the robot in the band, the one that keeps it near ``target`` learns the highest
-    values. Out of the band r stays -1. Only the learners' env carries it
+    """Ours (``env.reward_shaping``, issue 22; ``env.front_shaping``, issue 30): the learners' reward
+    graded inside the band. Where the paper's r is 0, the reward becomes
+
+        -scale · |d_right - target| / (d_max - d_min) - front · max(0, clearance - d_front) / (clearance - d_front_min),
+
+    so that of the many tables that keep the robot in the band, the one that keeps it near ``target``
+    and turns away from a wall ahead before it is near (``clearance``) learns the highest values. Out
+    of the band r stays -1. Only the learners' env carries it
     (:func:`~torch_garl.perception.build.make_learner_env`): failures come from the env's own r, and
     tests are scored with the paper's r."""
 
-    def __init__(self, scale: float, target: float, d_min: float, d_max: float):
-        super().__init__(in_keys=["reward", "d_right"], out_keys=["reward"])
+    def __init__(self, scale: float, target: float, d_min: float, d_max: float, front: float = 0.0,
+                 clearance: float = 1.0, d_front_min: float = 0.30):
+        super().__init__(in_keys=["reward", "d_right", "d_front"], out_keys=["reward"])
         self.scale, self.target, self.width = float(scale), float(target), float(d_max - d_min)
+        self.front, self.clearance, self.front_width = float(front), float(clearance), float(clearance - d_front_min)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         r, d = next_tensordict.get("reward"), next_tensordict.get("d_right")
         graded = -self.scale * (d - self.target).abs() / self.width
+        if self.front > 0:  # a wall ahead nearer than the clearance
+            near = (self.clearance - next_tensordict.get("d_front")).clamp(min=0)
+            graded = graded - self.front * near / self.front_width
         next_tensordict.set("reward", torch.where(r == 0, graded.to(r.dtype), r))
         return next_tensordict
 
