@@ -23,6 +23,7 @@ from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
 from ..rules.controllers import nearest_echo
 from ..sim.nomad import ACTIONS_DEG, FRONT_SONARS, SONAR_MOUNT_RADIUS, SONARS
+from .nearest import NearestUnits
 
 __all__ = [
     "SomConfig",
@@ -382,7 +383,12 @@ class TwoLayerSOM(nn.Module):
         combos = math.prod(m.units for m in self.layer1_maps) if cfg.layers == 2 else 0
         self.tabulated = 0 < combos <= TABLE_LIMIT
         self.register_buffer("table", torch.zeros(combos if self.tabulated else 0, dtype=torch.long))
+        self._nearest: NearestUnits | None = None  # the per-step path (fast_unit), made on first use
         self.refresh()
+
+    def _load_from_state_dict(self, *args, **kwargs) -> None:
+        super()._load_from_state_dict(*args, **kwargs)
+        self._nearest = None  # new weights: the per-step path is made again from them
 
     @property
     def units(self) -> int:
@@ -453,7 +459,8 @@ class TwoLayerSOM(nn.Module):
 
     @torch.no_grad()
     def refresh(self) -> None:
-        """Rebuild the layer-2 lookup table from the current weights."""
+        """Rebuild the layer-2 lookup table (and the per-step path, :meth:`fast_unit`) from the current weights."""
+        self._nearest = None
         if not self.tabulated:
             return
         grids = torch.meshgrid(*[torch.arange(m.units) for m in self.layer1_maps], indexing="ij")
@@ -465,10 +472,26 @@ class TwoLayerSOM(nn.Module):
             return self.table[self._table_index(self.layer1(sonar))]
         return self.state_direct(sonar)
 
+    def fast_unit(self, sonar: torch.Tensor) -> torch.Tensor:
+        """:meth:`unit`, the same winners, through float64 NumPy searches
+        (:class:`~torch_garl.perception.nearest.NearestUnits`; a mapper with derived features goes
+        through :meth:`unit`): the transform's per-step path. It
+        follows the weights as of the last :meth:`refresh` (which :meth:`fit` and ``load_state_dict``
+        call): after changing a map's weights by hand, call :meth:`refresh`."""
+        if not NearestUnits.applies(self):
+            return self.unit(sonar)
+        if self._nearest is None:
+            self._nearest = NearestUnits(self)
+        return self._nearest(sonar)
+
     def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
         # no torch.no_grad here: the weights take no gradient and the states are integers, and a grad
         # mode switch inside would stop torch.export.save of a policy over this mapper
-        unit = self.unit(sonar)
+        return self.with_memory(self.unit(sonar), omega)
+
+    def with_memory(self, unit: torch.Tensor, omega: torch.Tensor | None) -> torch.Tensor:
+        """The state of the state map's winner ``unit`` [...] and the last commanded angular velocity
+        ``omega`` [..., 1]: ``unit`` itself without memory, else ``slot * units + unit``."""
         if self.memory_slots == 1:
             return unit
         if omega is None:
@@ -644,7 +667,12 @@ class SonarToState(Transform):
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         omega = next_tensordict.get(self.in_keys[1]) if len(self.in_keys) > 1 else None
-        next_tensordict.set(self.out_keys[0], mapper_states(self.som, next_tensordict.get(self.in_keys[0]), omega))
+        sonar = next_tensordict.get(self.in_keys[0])
+        if isinstance(self.som, TwoLayerSOM):  # the same states, through the float64 NumPy search
+            state = self.som.with_memory(self.som.fast_unit(sonar), omega)
+        else:
+            state = mapper_states(self.som, sonar, omega)
+        next_tensordict.set(self.out_keys[0], state)
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

@@ -1,0 +1,115 @@
+"""Short reference runs, to check that a change to the step leaves every run as it was (issue 31, item 3).
+
+    python benchmarks/same_runs.py --out DIR [--configs ttd ga_rl ...] [--seeds 0 1 2] [--steps 3000]
+    python benchmarks/same_runs.py --compare REF NEW
+
+The first form trains each config on each seed for ``--steps`` steps (``convergence.max_steps``) into
+``DIR/CONFIG-SEED``. Run it once with the code before a change (``PYTHONPATH=<a copy of the old tree>``)
+and once after, then ``--compare`` the two folders file by file: every tensor of every ``.pt`` file
+``torch.equal`` (same dtype and shape), ``summary.json`` equal apart from ``wall_s`` and ``steps_per_s``,
+every other file equal byte for byte, except the metrics of wall-clock time (``time/…``). Prints one
+line per run; exits 1 if any differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+from torch_garl.config import RunConfig, load_config  # noqa: E402
+from torch_garl.learners.train import train  # noqa: E402
+
+CONFIGS = ("ttd", "ga_rl", "ga_rl_advice1", "ga_rl_advice2", "ga_rl_general")
+WALL_CLOCK = {"wall_s", "steps_per_s"}  # the summary's figures of wall time
+
+
+def make_runs(out: Path, configs, seeds, steps: int) -> None:
+    torch.set_num_threads(1)
+    for name in configs:
+        for seed in seeds:
+            t = time.perf_counter()
+            cfg = load_config(RunConfig, name, [f"seed={seed}", f"convergence.max_steps={steps}"])
+            summary = train(cfg, out / f"{name}-{seed}", overwrite=True)
+            print(f"{name}-{seed}: {summary['steps']} steps, converged {summary['converged']}, "
+                  f"{time.perf_counter() - t:.1f} s", flush=True)
+
+
+def _same(a, b, where: str, faults: list[str]) -> None:
+    """Append to ``faults`` every place where the loaded objects ``a`` and ``b`` differ."""
+    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
+        if not (isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor) and a.dtype == b.dtype
+                and a.shape == b.shape and torch.equal(a, b)):
+            faults.append(where)
+    elif isinstance(a, dict) and isinstance(b, dict):
+        if a.keys() != b.keys():
+            faults.append(f"{where} (keys {sorted(set(a) ^ set(b))})")
+        for k in a.keys() & b.keys():
+            _same(a[k], b[k], f"{where}.{k}", faults)
+    elif isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        if len(a) != len(b):
+            faults.append(f"{where} (length)")
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{where}[{i}]", faults)
+    elif a != b:
+        faults.append(where)
+
+
+def compare_run(ref: Path, new: Path) -> list[str]:
+    """Where run directory ``new`` differs from ``ref`` (empty: the same run)."""
+    names = {p.relative_to(ref) for p in ref.rglob("*") if p.is_file()}
+    other = {p.relative_to(new) for p in new.rglob("*") if p.is_file()}
+    faults = [f"{p}: only in one" for p in sorted(names ^ other) if not p.name.endswith(".lock")]
+    for rel in sorted(names & other):
+        a, b = ref / rel, new / rel
+        if rel.suffix == ".pt":
+            _same(torch.load(a, weights_only=True), torch.load(b, weights_only=True), str(rel), faults)
+        elif rel.name == "summary.json":
+            sa, sb = (json.loads(p.read_text()) for p in (a, b))
+            _same({k: v for k, v in sa.items() if k not in WALL_CLOCK},
+                  {k: v for k, v in sb.items() if k not in WALL_CLOCK}, str(rel), faults)
+        elif "time" in rel.parts or rel.name.startswith("time"):
+            continue  # wall-clock metrics
+        elif a.read_bytes() != b.read_bytes():
+            faults.append(str(rel))
+    return faults
+
+
+def compare(ref: Path, new: Path) -> bool:
+    runs = sorted(p.name for p in ref.iterdir() if p.is_dir())
+    same = True
+    for run in runs:
+        if not (new / run).is_dir():
+            print(f"{run}: missing from {new}")
+            same = False
+            continue
+        faults = compare_run(ref / run, new / run)
+        print(f"{run}: {'identical' if not faults else 'DIFFERS: ' + ', '.join(faults[:8])}")
+        same &= not faults
+    return same
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--configs", nargs="+", default=list(CONFIGS))
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--compare", nargs=2, type=Path, metavar=("REF", "NEW"))
+    args = ap.parse_args(argv)
+    if args.compare:
+        sys.exit(0 if compare(*args.compare) else 1)
+    if args.out is None:
+        ap.error("give --out DIR (to make runs) or --compare REF NEW")
+    make_runs(args.out, args.configs, args.seeds, args.steps)
+
+
+if __name__ == "__main__":
+    main()
