@@ -7,7 +7,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
 
@@ -16,6 +16,7 @@ from ..errors import ConfigError, PoseError
 from ..sim.simulator import SimConfig, Simulator
 from ..sim.sonar import SonarModel
 from ..sim.world import WORLD_GAP
+from .observation import ObservationBlocks
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
 __all__ = ["Nomad200Env", "ShapedReward", "env_config", "AdviceFn", "OBSERVATION_KEYS"]
@@ -154,8 +155,8 @@ class Nomad200Env(EnvBase):
         self._room_steps = np.zeros(self.n_robots, dtype=np.int64)  # steps since put in this room (world sets)
         if self.world.n_parts > 1:
             self._check_world_set()
-        self._flag_shape = (*batch_size, 1)  # [*B, 1]: flags, reward
-        self._block_shape = (*batch_size, -1)  # [*B, 25]: the float observations
+        self._blocks = ObservationBlocks(batch_size, self.sim_config.sonar.count, self.device)
+        self._no_flags = np.zeros(self.n_robots, dtype=bool)
         self._make_specs()
         self.set_seed(seed)
 
@@ -225,24 +226,6 @@ class Nomad200Env(EnvBase):
                 omega = np.where(rows, np.clip(advised, -self.omega_limit, self.omega_limit), omega)
         return omega
 
-    def _observation(self, sonar: np.ndarray, poses: np.ndarray, bumper: np.ndarray, failure: np.ndarray,
-                     restart: np.ndarray, d_right: np.ndarray, d_front: np.ndarray) -> dict[str, torch.Tensor]:
-        """The observation tensors; the float ones are views into one float32 block [B, 25]."""
-        block = torch.from_numpy(np.concatenate(
-            [sonar, poses, d_right[:, None], d_front[:, None], restart, self._last_omega[:, None]], axis=1,
-            dtype=np.float32)).reshape(self._block_shape)
-        n = sonar.shape[-1]
-        return {
-            "sonar": block[..., :n],
-            "pose": block[..., n:n + 3],
-            "d_right": block[..., n + 3:n + 4],
-            "d_front": block[..., n + 4:n + 5],
-            "restart_pose": block[..., n + 5:n + 8],
-            "omega": block[..., n + 8:n + 9],
-            "bumper": torch.from_numpy(bumper.copy()).reshape(self._flag_shape),
-            "failure": torch.from_numpy(failure.copy()).reshape(self._flag_shape),
-        }
-
     # ------------------------------------------------------------------------------------ state
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -293,13 +276,9 @@ class Nomad200Env(EnvBase):
         self._rng.set_state(state)
 
     def _current_observation(self) -> TensorDictBase:
-        poses = self.sim.poses()
-        zeros = np.zeros(self.n_robots, dtype=bool)
-        obs = self._observation(self.sim.sonar, poses, zeros, zeros, self._restart_pose,
-                                *wall_distances(self.sim.sonar))
-        done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
-        return TensorDict({**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()},
-                          batch_size=self.batch_size, device=self.device)
+        no = self._no_flags
+        return self._blocks.write(self.sim.sonar, self.sim.poses(), *wall_distances(self.sim.sonar),
+                                  self._restart_pose, self._last_omega, no, no)
 
     def _reset(self, tensordict: TensorDictBase | None = None, pose: torch.Tensor | None = None,
                snapshot: dict | None = None, **kwargs):
@@ -410,14 +389,9 @@ class Nomad200Env(EnvBase):
             np.add(self._room_steps, 1, out=self._room_steps)
             if self.config.room_steps > 0:
                 truncated |= (self._room_steps >= self.config.room_steps) & ~failure
-        obs = self._observation(out.sonar, out.poses, out.bumper, failure, restart, d_right, d_front)
-        B = self._flag_shape
-        terminated = obs["failure"].clone()
-        trunc = torch.from_numpy(truncated).reshape(B)
-        obs.update(reward=torch.from_numpy(r.astype(np.float32)).reshape(B), done=terminated | trunc,
-                   terminated=terminated, truncated=trunc)
         # on the env's device: a TensorDict without one is copied by TorchRL (``.to``) when set as "next"
-        return TensorDict(obs, batch_size=self.batch_size, device=self.device)
+        return self._blocks.write(out.sonar, out.poses, d_right, d_front, restart, self._last_omega, out.bumper,
+                                  failure, reward=r, truncated=truncated)
 
 
 def env_config(world: str | None = None, profile: str | None = None, config: EnvConfig | None = None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -11,7 +12,7 @@ from ..errors import ConfigError
 from .controllers import nearest_action
 
 __all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "ActionTablePolicy", "GreedyPolicy", "BoltzmannPolicy",
-           "PopulationPolicy", "boltzmann_probabilities"]
+           "PopulationPolicy", "boltzmann_probabilities", "boltzmann_draw", "CDF_BOUND"]
 
 
 class RandomPolicy(TensorDictModuleBase):
@@ -128,12 +129,31 @@ def boltzmann_probabilities(q_row: torch.Tensor, temperature: torch.Tensor) -> t
     return torch.softmax(q_row / temperature[..., None], dim=-1)
 
 
+CDF_BOUND = 1e-5
+"""How far torch's float32 cumulative Boltzmann probabilities may lie from the exact ones, at most:
+Q/T is the same float32 quotient in both, and softmax and cumsum over A ≤ 30 actions round by a few
+dozen float32 units (2⁻²⁴ ≈ 6·10⁻⁸) each; this leaves a margin of several times that."""
+
+
+def boltzmann_draw(q_rows: np.ndarray, temperature: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse-CDF draw of :func:`boltzmann_probabilities` in float64 NumPy: actions [N] for Q rows
+    [N, A] and temperatures [N] (float32, as the tensors hold them) and uniform draws u [N]; and [N]
+    bool, whether each is sure to be torch's: u lies farther than :data:`CDF_BOUND` from every
+    cumulative probability, so float32 rounding cannot put it on the other side of one."""
+    z = q_rows / temperature[:, None]  # float32, the quotient torch takes
+    e = np.exp(z.astype(np.float64) - z.max(1, keepdims=True))
+    cdf = np.cumsum(e, 1) / e.sum(1, keepdims=True)
+    action = np.minimum((cdf < u[:, None]).sum(1), q_rows.shape[1] - 1)
+    return action, (np.abs(cdf - u[:, None]) > CDF_BOUND).all(1)
+
+
 class BoltzmannPolicy(TensorDictModuleBase):
     """Boltzmann exploration with a temperature per state (paper Eq. 4, protocol §5).
 
     Each call samples an action from :func:`boltzmann_probabilities` and then cools every visited
     state: T(s) ← max(decay · T(s), floor). Temperatures [S] are a buffer (saved in checkpoints);
-    sampling uses a private generator.
+    sampling uses a private generator. The draw is taken in float64 NumPy (:func:`boltzmann_draw`),
+    and again through torch's softmax wherever the two could differ, so the actions are torch's.
     """
 
     in_keys = ["state"]
@@ -148,11 +168,16 @@ class BoltzmannPolicy(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         s = td.get("state")
-        t = self.temperature[s]
-        p = boltzmann_probabilities(self.q.detach()[s], t)
         u = torch.rand((*s.shape, 1), generator=self.generator)  # inverse-CDF sampling
-        action = (p.cumsum(-1) < u).sum(-1).clamp(max=p.shape[-1] - 1)
-        self.temperature[s] = torch.clamp(t * self.decay, min=self.floor)
+        rows, temperature = s.numpy().reshape(-1), self.temperature.numpy()
+        t = temperature[rows]  # [N] float32, a copy
+        action, sure = boltzmann_draw(self.q.detach().numpy()[rows], t, u.numpy().reshape(-1))
+        if sure.all():
+            action = torch.from_numpy(action).reshape(s.shape)
+        else:  # u at a float32 rounding's distance from a cumulative probability: torch's softmax decides
+            p = boltzmann_probabilities(self.q.detach()[s], self.temperature[s])
+            action = (p.cumsum(-1) < u).sum(-1).clamp(max=p.shape[-1] - 1)
+        temperature[rows] = np.maximum(t * np.float32(self.decay), np.float32(self.floor))  # as torch.clamp(t * decay, min=floor)
         td.set("action", action)
         return td
 
