@@ -7,7 +7,8 @@ The first form trains each config on each seed for ``--steps`` steps (``converge
 ``DIR/CONFIG-SEED``. Run it once with the code before a change (``PYTHONPATH=<a copy of the old tree>``)
 and once after, then ``--compare`` the two folders file by file: every tensor of every ``.pt`` file
 ``torch.equal`` (same dtype and shape), ``summary.json`` equal apart from ``wall_s`` and ``steps_per_s``,
-every other file equal byte for byte, except the metrics of wall-clock time (``time/…``). Prints one
+every other file equal byte for byte, except the metrics of wall-clock time (``time/…``), the
+checkpoint's ``wall_s`` and the run's own directory in the policy file (``source_run``). Prints one
 line per run; exits 1 if any differs.
 """
 
@@ -42,6 +43,19 @@ def make_runs(out: Path, configs, seeds, steps: int) -> None:
                   f"{time.perf_counter() - t:.1f} s", flush=True)
 
 
+def _comparable(obj):
+    """``obj`` without what differs between two runs of the same steps: wall-clock figures (``wall_s``,
+    ``steps_per_s``) and the run's own directory (``source_run`` in a policy file's metadata)."""
+    if isinstance(obj, dict):
+        return {k: _comparable(v) for k, v in obj.items() if k not in WALL_CLOCK | {"source_run"}}
+    if isinstance(obj, str) and obj.startswith("{"):
+        try:
+            return _comparable(json.loads(obj))
+        except ValueError:
+            return obj
+    return obj
+
+
 def _same(a, b, where: str, faults: list[str]) -> None:
     """Append to ``faults`` every place where the loaded objects ``a`` and ``b`` differ."""
     if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
@@ -70,11 +84,9 @@ def compare_run(ref: Path, new: Path) -> list[str]:
     for rel in sorted(names & other):
         a, b = ref / rel, new / rel
         if rel.suffix == ".pt":
-            _same(torch.load(a, weights_only=True), torch.load(b, weights_only=True), str(rel), faults)
+            _same(*(_comparable(torch.load(p, weights_only=True)) for p in (a, b)), str(rel), faults)
         elif rel.name == "summary.json":
-            sa, sb = (json.loads(p.read_text()) for p in (a, b))
-            _same({k: v for k, v in sa.items() if k not in WALL_CLOCK},
-                  {k: v for k, v in sb.items() if k not in WALL_CLOCK}, str(rel), faults)
+            _same(*(_comparable(json.loads(p.read_text())) for p in (a, b)), str(rel), faults)
         elif "time" in rel.parts or rel.name.startswith("time"):
             continue  # wall-clock metrics
         elif a.read_bytes() != b.read_bytes():
