@@ -116,3 +116,27 @@ def test_step_costs_benchmark_prints_every_layer():
     rows = bench["measure"](steps=20, repeats=1)
     assert [name for name, _ in rows][0].startswith("null env") and len(rows) == 7
     assert all(s > 0 for _, s in rows)
+
+
+def test_the_step_tensordict_entries_are_separate_views_with_the_specs_dtypes():
+    """The env's observation blocks (``rules/observation.py``): each entry its own columns, with the
+    spec's dtype and shape; ``terminated`` is ``failure``, ``done`` either flag; the SOM transform's
+    states are torch's own (``TwoLayerSOM.forward``)."""
+    from torch_garl import make_env
+    from torch_garl.rules.policy import RandomPolicy
+
+    for batch in ((), (3,)):
+        env = make_env("training", batch_size=batch, seed=4)
+        td = env.rollout(150, RandomPolicy(env.action_spec.n, seed=1), break_when_any_done=False)
+        nxt = td["next"]
+        assert bool(nxt["failure"].any())  # the run holds failures and restarts
+        for key, spec in env.observation_spec.items():
+            assert nxt[key].dtype == spec.dtype and nxt[key].shape == (*batch, 150, *spec.shape[len(batch):]), key
+        assert torch.equal(nxt["terminated"], nxt["failure"])
+        assert torch.equal(nxt["done"], nxt["terminated"] | nxt["truncated"])
+        assert torch.equal(nxt["state"], env.transform.som(nxt["sonar"]))
+        step = env.rand_step(env.reset())["next"]
+        before = {k: v.clone() for k, v in step.items()}
+        step["d_right"].fill_(-1.0)
+        step["done"].fill_(True)
+        assert all(torch.equal(step[k], before[k]) for k in before if k not in ("d_right", "done"))
