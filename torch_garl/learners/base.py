@@ -106,7 +106,9 @@ class Learner:
             for k, v in values.items():
                 logger.log_scalar(k, float(v), step=step)
 
-    def _periodic(self, t0: float) -> None:
+    def periodic(self, t0: float) -> None:
+        """After each step of :meth:`run` (begun at ``time.perf_counter()`` ``t0``): the periodic figures,
+        checkpoint and progress, each when it is due."""
         cfg = self.cfg.logging
         if self.steps - self._last_log >= cfg.log_every:
             self._last_log = self.steps
@@ -174,11 +176,17 @@ class Learner:
         try:
             while not self.done and not self._stop:
                 self.step()
-                self._periodic(t0)
+                self.periodic(t0)
         finally:
             for sig, h in handlers.items():
                 signal.signal(sig, h)
         self.wall_s += time.perf_counter() - t0
+        return self.finish()
+
+    def finish(self) -> dict:
+        """End the run where it stands (:meth:`run` does when it is done or stopped; :attr:`wall_s`
+        already counts its time): the last checkpoint and, unless stopped, the final figures and the
+        policy; then the outputs and the summary, which it returns."""
         stopped = self._stop and not self.done
         summary = self.summary(stopped=stopped)
         if self.run_dir is not None:

@@ -81,6 +81,16 @@ class TabularLearner(Learner):
         self.steps += 1
         return bool(td.get(("next", "terminated")))
 
+    def learn_step(self, state: int, action: int, reward: float, next_state: int, terminated: bool,
+                   done: bool) -> None:
+        """What :meth:`step_online` learns from a step, for a step this learner's robot took in another
+        env (a batch of runs, :mod:`~torch_garl.learners.batch`): the visit, the online TTD update, the
+        reward and the step count, as the step's own tensordict would give them."""
+        self.visits[state] += 1
+        self.loss.observe(state, action, reward, next_state, terminated, done)
+        self.reward_sum += reward
+        self.steps += 1
+
     def count_visits(self, states: torch.Tensor) -> None:
         """Count learning steps taken in ``states`` [N] (SOM states; e.g. the executed chromosome steps)."""
         self.visits += torch.bincount(states.reshape(-1).long(), minlength=len(self.visits))

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from pathlib import Path
+from typing import Sequence
 
 import torch
 
@@ -16,8 +18,9 @@ from ..perception.build import make_advice_blocks
 from ..perception.som import SomConfig, check_env_match, load_som, save_som
 from ..sim.world import load_world
 from . import learner_class
+from .batch import BatchMember, TTDBatch, check_batchable
 
-__all__ = ["train", "resume", "resume_status", "learned_from", "source_config"]
+__all__ = ["train", "train_batch", "resume", "resume_status", "learned_from", "source_config"]
 
 ORIGIN_FILE = "from.json"
 """In a run started from another (``train --from``): which run, at which step, what was copied."""
@@ -87,8 +90,8 @@ def learned_from(source: str | Path, cfg: RunConfig) -> tuple[dict, dict]:
     return learned, origin
 
 
-def _start(cfg: RunConfig, rd: RunDir, progress, learned: dict | None, origin: dict | None):
-    learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
+def _start(cfg: RunConfig, rd: RunDir, progress, learned: dict | None, origin: dict | None, cls=None):
+    learner = (cls or learner_class(cfg))(_with_run_som(cfg, rd), rd, progress)
     if learned is not None:
         learner.adopt(learned, f"--from {origin['run']}")
         learner.origin = origin
@@ -132,6 +135,33 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
             atomic_write_text(rd.path / ORIGIN_FILE, json.dumps(origin, indent=2))
         rd.write_config(cfg)
         return _start(cfg, rd, progress, learned, origin).run()
+
+
+def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False) -> list[dict]:
+    """Run the TTD configs ``configs`` [P] (differing in their seeds only) as one batch
+    (:class:`~torch_garl.learners.batch.TTDBatch`), config i into the new run directory ``outs[i]``;
+    returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
+    the same run (its Q-table, summary, metrics and checkpoint), so :func:`resume` continues a stopped one
+    alone. Every directory is checked (and its inputs read) before any is written, as :func:`train` does."""
+    check_batchable(configs)
+    dirs = [RunDir(out) for out in outs]
+    if len({d.path.resolve() for d in dirs}) != len(dirs):
+        raise RunDirError("train_batch: two runs of a batch cannot share a run directory")
+    for rd in dirs:
+        if rd.exists() and not overwrite:
+            raise already_a_run(rd.path)
+    _check_inputs(configs[0])
+    with contextlib.ExitStack() as locks:
+        for cfg, rd in zip(configs, dirs):
+            locks.enter_context(rd)
+            if rd.exists():
+                if not overwrite:
+                    raise already_a_run(rd.path)
+                rd.clear()
+            _save_run_som(cfg, rd)
+            rd.write_config(cfg)
+        members = [_start(cfg, rd, None, None, None, cls=BatchMember) for cfg, rd in zip(configs, dirs)]
+        return TTDBatch(members).run()
 
 
 def resume_status(out: str | Path) -> dict | None:

@@ -37,16 +37,23 @@ class TTDLearner(GreedyTrials, TabularLearner):
         """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): one env step, Boltzmann-explored
         or, in a greedy trial, greedy; TTD updates Q online. With ``boltzmann.reheat`` a failure heats the
         states of the failing stretch again (:meth:`reheat`)."""
+        self.before_step(int(self.td.get("state")))
+        self.after_step(self.step_online(self.greedy if self.in_trial else self.explore))
+
+    def before_step(self, state: int) -> None:
+        """Before a step taken in ``state``: with ``boltzmann.reheat``, remember the state."""
         b = self.cfg.boltzmann
         if b.reheat > 0:
-            self.recent = (self.recent + [int(self.td.get("state"))])[-b.reheat_steps:]
+            self.recent = (self.recent + [state])[-b.reheat_steps:]
+
+    def after_step(self, failed: bool) -> None:
+        """After a step (``failed``: it failed): the greedy trial's or the exploration's count, and a
+        reheat after a failure."""
         if self.in_trial:
-            failed = self.step_online(self.greedy)
             self.trial_step(failed, "ttd")
         else:
-            failed = self.step_online(self.explore)
             self.explored(failed, self.cfg.convergence.test_every)
-        if failed and b.reheat > 0:
+        if failed and self.cfg.boltzmann.reheat > 0:
             self.reheat()
 
     def reheat(self) -> None:

@@ -83,18 +83,23 @@ def make_advice_blocks(cfg: RunConfig) -> list:
 
 
 def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offset: int = 0,
-                     world: str | list[str] | None = None, shaped: bool = True) -> TransformedEnv:
+                     world: str | list[str] | None = None, shaped: bool = True,
+                     seeds: Sequence[int] | None = None) -> TransformedEnv:
     """The run's env: ``Nomad200Env`` (+ advice actions) with the SOM transform adding ``state`` (and, with
     ``env.reward_shaping`` or ``env.front_shaping`` and ``shaped``, :class:`~torch_garl.rules.env.ShapedReward` after it; a test
-    env passes ``shaped=False``: tests score the paper's r)."""
+    env passes ``shaped=False``: tests score the paper's r). With ``seeds`` (one a robot of ``batch_size``),
+    each robot is the robot of a one-robot env of its seed: its own generator, the float64 sonar cast and
+    its state mapped as alone (the seeds of a study in one batch)."""
     env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
     _check_mapper(som, env_cfg)
-    env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice)
+    env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice,
+                      seeds=None if seeds is None else [s + seed_offset for s in seeds])
+    state = SonarToState(som, alone=seeds is not None)
     if shaped and (env_cfg.reward_shaping > 0 or env_cfg.front_shaping > 0):  # ours: the learners' reward graded in the band
         graded = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max,
                               env_cfg.front_shaping, env_cfg.front_clearance, env_cfg.d_front_min)
-        return TransformedEnv(env, Compose(SonarToState(som), graded))
-    return TransformedEnv(env, SonarToState(som))
+        return TransformedEnv(env, Compose(state, graded))
+    return TransformedEnv(env, state)
 
 
 def build_default_som(out: str | Path | None = None, steps: int = 20000, seed: int = 0,

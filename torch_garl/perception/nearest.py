@@ -17,7 +17,7 @@ import torch
 
 from ..sim.nomad import SONARS
 
-__all__ = ["UNIT_ROUNDOFF", "INPUT_ERROR", "rounding_bound", "nearest_units", "NearestUnits"]
+__all__ = ["UNIT_ROUNDOFF", "INPUT_ERROR", "rounding_bound", "nearest_units", "NearestUnits", "FeatureUnits"]
 
 UNIT_ROUNDOFF = 2.0 ** -24
 """u of float32: a rounded operation's relative error is at most this."""
@@ -107,8 +107,10 @@ class NearestUnits:
         s = sonar.numpy().reshape(-1, sonar.shape[-1]).astype(np.float64)
         return (np.clip(s, self.lo, self.hi) - self.lo) / (self.hi - self.lo)
 
-    def __call__(self, sonar: torch.Tensor) -> torch.Tensor:
-        """The state map's winners [...] (long) of sonar [..., 16] (metres, float32)."""
+    def __call__(self, sonar: torch.Tensor, alone: bool = False) -> torch.Tensor:
+        """The state map's winners [...] (long) of sonar [..., 16] (metres, float32). With ``alone``,
+        the rows torch decides go through ``som.unit`` one at a time, as each would alone (a batch of
+        rows is one float32 product, whose rounding may depend on the rows beside)."""
         x = self.inputs(sonar)
         if self.layer1 is None:
             unit, sure = self.layer2(x)
@@ -121,8 +123,42 @@ class NearestUnits:
                 z = np.concatenate([c[u] for c, u in zip(self.coords, winners.T)], 1)
                 unit, sure2 = self.layer2(z)
                 unit, sure = unit[:, 0], sure & sure2
-        out = torch.from_numpy(unit)
-        if not sure.all():  # a near tie: torch's own search decides
+        return _decide(self.som, sonar, torch.from_numpy(unit), sure, alone)
+
+
+def _decide(som, sonar: torch.Tensor, out: torch.Tensor, sure: np.ndarray, alone: bool) -> torch.Tensor:
+    """``out`` [N] with the rows that are not ``sure`` [N] mapped by torch's own search (``som.unit``):
+    all in one call, or, ``alone``, one row at a time; reshaped as ``sonar`` [..., 16] less its last axis."""
+    if not sure.all():  # a near tie: torch's own search decides
+        flat = sonar.reshape(-1, sonar.shape[-1])
+        if alone:
+            for r in np.flatnonzero(~sure):
+                out[r] = som.unit(flat[r:r + 1])[0]
+        else:
             rows = torch.from_numpy(np.flatnonzero(~sure))
-            out[rows] = self.som.unit(sonar.reshape(-1, sonar.shape[-1])[rows])
-        return out.reshape(sonar.shape[:-1])
+            out[rows] = som.unit(flat[rows])
+    return out.reshape(sonar.shape[:-1])
+
+
+class FeatureUnits:
+    """``som.unit(sonar)`` of a one-layer :class:`~torch_garl.perception.som.TwoLayerSOM` over derived
+    features (:attr:`applies`), row by row as each row would map alone: torch computes the features of
+    every row at once (element-wise and per-row operations: the rows of a batch are those of one row
+    alone, ``tests/test_batch.py``), the state map is searched in float64 NumPy on torch's own float32
+    inputs, and a near tie goes through ``som.unit`` alone."""
+
+    def __init__(self, som):
+        self.som = som
+        dim = som.layer2.weight.shape[1]
+        self.search = _Search([som.layer2.weight], [np.arange(dim)], dim, 0.0)
+
+    @staticmethod
+    def applies(som) -> bool:
+        """Whether ``som`` is one layer over its inputs (features among them), searched without a table."""
+        return som.config.layers == 1 and not som.tabulated
+
+    def __call__(self, sonar: torch.Tensor) -> torch.Tensor:
+        """The state map's winners [...] (long) of sonar [..., 16] (metres, float32), each as alone."""
+        x = self.som.state_input(sonar.reshape(-1, sonar.shape[-1])).double().numpy()
+        unit, sure = self.search(x)
+        return _decide(self.som, sonar, torch.from_numpy(unit[:, 0]), sure, alone=True)

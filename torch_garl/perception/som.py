@@ -23,7 +23,7 @@ from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
 from ..rules.controllers import nearest_echo
 from ..sim.nomad import ACTIONS_DEG, FRONT_SONARS, SONAR_MOUNT_RADIUS, SONARS
-from .nearest import NearestUnits
+from .nearest import FeatureUnits, NearestUnits
 
 __all__ = [
     "SomConfig",
@@ -383,7 +383,7 @@ class TwoLayerSOM(nn.Module):
         combos = math.prod(m.units for m in self.layer1_maps) if cfg.layers == 2 else 0
         self.tabulated = 0 < combos <= TABLE_LIMIT
         self.register_buffer("table", torch.zeros(combos if self.tabulated else 0, dtype=torch.long))
-        self._nearest: NearestUnits | None = None  # the per-step path (fast_unit), made on first use
+        self._nearest: NearestUnits | FeatureUnits | None = None  # the per-step path (fast_unit), made on first use
         self.refresh()
 
     def _load_from_state_dict(self, *args, **kwargs) -> None:
@@ -472,17 +472,29 @@ class TwoLayerSOM(nn.Module):
             return self.table[self._table_index(self.layer1(sonar))]
         return self.state_direct(sonar)
 
-    def fast_unit(self, sonar: torch.Tensor) -> torch.Tensor:
+    def fast_unit(self, sonar: torch.Tensor, alone: bool = False) -> torch.Tensor:
         """:meth:`unit`, the same winners, through float64 NumPy searches
         (:class:`~torch_garl.perception.nearest.NearestUnits`; a mapper with derived features goes
         through :meth:`unit`): the transform's per-step path. It
         follows the weights as of the last :meth:`refresh` (which :meth:`fit` and ``load_state_dict``
-        call): after changing a map's weights by hand, call :meth:`refresh`."""
+        call): after changing a map's weights by hand, call :meth:`refresh`.
+
+        With ``alone``, each row [16] gets the winner that :meth:`unit` gives it alone, whatever rows
+        are beside it (robots of different runs in one batch): a near tie is searched row by row, and
+        a one-layer mapper over derived features is searched as :class:`~torch_garl.perception.nearest.FeatureUnits`
+        (any other mapper with features goes through :meth:`unit` a row at a time)."""
         if not NearestUnits.applies(self):
-            return self.unit(sonar)
+            if not alone:
+                return self.unit(sonar)
+            if FeatureUnits.applies(self):
+                if not isinstance(self._nearest, FeatureUnits):
+                    self._nearest = FeatureUnits(self)
+                return self._nearest(sonar)
+            flat = sonar.reshape(-1, sonar.shape[-1])
+            return torch.cat([self.unit(flat[r:r + 1]) for r in range(len(flat))]).reshape(sonar.shape[:-1])
         if self._nearest is None:
             self._nearest = NearestUnits(self)
-        return self._nearest(sonar)
+        return self._nearest(sonar, alone)
 
     def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
         # no torch.no_grad here: the weights take no gradient and the states are integers, and a grad
@@ -660,16 +672,18 @@ class SonarToState(Transform):
     """Adds ``state`` (``Categorical(n_states)``): the SOM winner of each observation's ``sonar`` (and,
     for a mapper with memory, of the last commanded turn ``omega``)."""
 
-    def __init__(self, som: TwoLayerSOM, in_key: str = "sonar", out_key: str = "state", omega_key: str = "omega"):
+    def __init__(self, som: TwoLayerSOM, in_key: str = "sonar", out_key: str = "state", omega_key: str = "omega",
+                 alone: bool = False):
         memory = getattr(som, "memory_slots", 1) > 1
         super().__init__(in_keys=[in_key, omega_key] if memory else [in_key], out_keys=[out_key])
         self.som = som
+        self.alone = alone  # each robot's state as it would be alone (TwoLayerSOM.fast_unit's ``alone``)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         omega = next_tensordict.get(self.in_keys[1]) if len(self.in_keys) > 1 else None
         sonar = next_tensordict.get(self.in_keys[0])
         if isinstance(self.som, TwoLayerSOM):  # the same states, through the float64 NumPy search
-            state = self.som.with_memory(self.som.fast_unit(sonar), omega)
+            state = self.som.with_memory(self.som.fast_unit(sonar, self.alone), omega)
         else:
             state = mapper_states(self.som, sonar, omega)
         next_tensordict.set(self.out_keys[0], state)

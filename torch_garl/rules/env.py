@@ -114,6 +114,11 @@ class Nomad200Env(EnvBase):
             Defaults to ``0``.
         advice (sequence of AdviceFn, optional): advice blocks (sonar [B, 16] -> rad/s [B]); each adds
             one action to A*. Defaults to none.
+        seeds (sequence of int, optional): B seeds, one private generator per robot: robot i's start
+            poses and sonar noise are then drawn from its own generator as a one-robot env seeded
+            ``seeds[i]`` draws them, and the sonar is cast in float64 at every batch size, so that each
+            robot reads what it would read alone (the seeds of a study as one batch). Defaults to
+            none: one generator, seeded ``seed``, for the batch.
 
     Examples:
         >>> from torch_garl.rules.env import Nomad200Env
@@ -127,7 +132,7 @@ class Nomad200Env(EnvBase):
     """
 
     def __init__(self, config: EnvConfig | None = None, *, batch_size: Sequence[int] | torch.Size = (),
-                 seed: int = 0, advice: Sequence[AdviceFn] = ()):
+                 seed: int = 0, advice: Sequence[AdviceFn] = (), seeds: Sequence[int] | None = None):
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:
             raise ConfigError(f"batch_size: expected () or (B,), found {tuple(batch_size)}")
@@ -140,7 +145,11 @@ class Nomad200Env(EnvBase):
                                       d_front_min=cfg.d_front_min, k=cfg.failure_k, back=cfg.restart_back,
                                       history=cfg.restart_history)
         self._rng = torch.Generator()
-        self.sim = Simulator(cfg.world, self.n_robots, self.sim_config, self._rng)
+        if seeds is not None and len(seeds) != self.n_robots:
+            raise ConfigError(f"seeds: expected one seed per robot ({self.n_robots}), found {len(seeds)}")
+        self._robot_rngs = None if seeds is None else [torch.Generator() for _ in seeds]
+        self.sim = Simulator(cfg.world, self.n_robots, self.sim_config,
+                             self._rng if self._robot_rngs is None else self._robot_rngs)
         self.world = self.sim.world
         self.monitor = FailureMonitor(self.n_robots, self.task_config)
         self.advice = list(advice)
@@ -159,6 +168,8 @@ class Nomad200Env(EnvBase):
         self._no_flags = np.zeros(self.n_robots, dtype=bool)
         self._make_specs()
         self.set_seed(seed)
+        for g, robot_seed in zip(self._robot_rngs or (), seeds or ()):  # seeded after the first placement, as ``seed`` is
+            g.manual_seed(int(robot_seed))
 
     def _check_world_set(self) -> None:
         """A world set's rooms must stand farther apart than the sonar reaches."""
@@ -222,9 +233,17 @@ class Nomad200Env(EnvBase):
         for j, block in enumerate(self.advice):
             rows = action == n + j
             if rows.any():
-                advised = block(torch.as_tensor(sonar, dtype=torch.float32)).detach().reshape(-1).double().numpy()
+                advised = self._advise(block, sonar)
                 omega = np.where(rows, np.clip(advised, -self.omega_limit, self.omega_limit), omega)
         return omega
+
+    def _advise(self, block: AdviceFn, sonar: np.ndarray) -> np.ndarray:
+        """Advice [B] rad/s of ``block`` on sonar [B, 16]: in one call, or, in an env made with ``seeds``,
+        one row at a time (each robot advised as it would be alone)."""
+        if self._robot_rngs is None:
+            return block(torch.as_tensor(sonar, dtype=torch.float32)).detach().reshape(-1).double().numpy()
+        return np.concatenate([block(torch.as_tensor(sonar[r:r + 1], dtype=torch.float32)).detach().reshape(-1).double().numpy()
+                               for r in range(len(sonar))])
 
     # ------------------------------------------------------------------------------------ state
 
@@ -268,12 +287,20 @@ class Nomad200Env(EnvBase):
         self._pending_restart[index] = False
         self._last_omega[index] = 0.0
 
-    def rng_state(self) -> torch.Tensor:
-        """State of the private generator (start poses, sonar noise)."""
-        return self._rng.get_state()
+    def rng_state(self, robot: int | None = None) -> torch.Tensor:
+        """State of the private generator (start poses, sonar noise); with ``robot``, of that robot's own
+        (an env made with ``seeds``)."""
+        return self._generator(robot).get_state()
 
-    def set_rng_state(self, state: torch.Tensor) -> None:
-        self._rng.set_state(state)
+    def set_rng_state(self, state: torch.Tensor, robot: int | None = None) -> None:
+        self._generator(robot).set_state(state)
+
+    def _generator(self, robot: int | None) -> torch.Generator:
+        if robot is None:
+            return self._rng
+        if self._robot_rngs is None:
+            raise ValueError("rng_state(robot=...): this env has one generator for the batch (made without seeds)")
+        return self._robot_rngs[robot]
 
     def _current_observation(self) -> TensorDictBase:
         no = self._no_flags
@@ -294,8 +321,11 @@ class Nomad200Env(EnvBase):
             return self._current_observation()
         if pose is not None:
             targets = self._check_poses(pose)[index]
-        else:
-            targets = self.world.start_poses[self._draw_starts(len(index))]
+        elif self._robot_rngs is None:
+            targets = self.world.start_poses[self._draw_starts(len(index), self._rng)]
+        else:  # each robot's from its own generator, as alone
+            starts = [self._draw_starts(1, self._robot_rngs[i]) for i in index]
+            targets = self.world.start_poses[np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)]
         resume = self._pending_restart[index] & (pose is None) & self.config.restart_on_failure
         targets = np.where(resume[:, None], self._restart_pose[index], targets)
         self.sim.place(index, targets)
@@ -308,16 +338,16 @@ class Nomad200Env(EnvBase):
         self._restart_pose[index] = targets
         return self._current_observation()
 
-    def _draw_starts(self, n: int) -> np.ndarray:
-        """Indices [n] of start poses drawn with the private generator: uniform over the world's start
-        poses, or, in a world set, a room drawn uniformly first and then one of its start poses."""
+    def _draw_starts(self, n: int, rng: torch.Generator) -> np.ndarray:
+        """Indices [n] of start poses drawn with ``rng``: uniform over the world's start poses, or, in a
+        world set, a room drawn uniformly first and then one of its start poses."""
         world = self.world
         if world.n_parts == 1:
-            return torch.randint(len(world.start_poses), (n,), generator=self._rng).numpy()
-        rooms = torch.randint(world.n_parts, (n,), generator=self._rng).numpy()
+            return torch.randint(len(world.start_poses), (n,), generator=rng).numpy()
+        rooms = torch.randint(world.n_parts, (n,), generator=rng).numpy()
         counts = np.bincount(world.start_parts, minlength=world.n_parts)
         first = np.concatenate([[0], np.cumsum(counts)[:-1]])  # start poses are grouped by room, in room order
-        pick = (torch.rand(n, generator=self._rng, dtype=torch.float64).numpy() * counts[rooms]).astype(np.int64)
+        pick = (torch.rand(n, generator=rng, dtype=torch.float64).numpy() * counts[rooms]).astype(np.int64)
         return first[rooms] + np.minimum(pick, counts[rooms] - 1)
 
     def room(self) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -42,16 +43,22 @@ class Simulator:
         world: a :class:`World` or a world name / path.
         batch: number of robots B.
         config: robot, physics and sonar constants.
-        generator: the torch generator sonar noise is drawn from (pass the env's private one).
+        generator: the torch generator sonar noise is drawn from (pass the env's private one), or a
+            sequence of B, one per robot: then robot i's noise comes from ``generator[i]`` as a one-robot
+            simulator's would, and the sonar is cast in float64 at every batch size (the float32 cast
+            of large batches rounds otherwise), so each robot reads what it would read alone.
     """
 
     def __init__(self, world: World | str, batch: int = 1, config: SimConfig = SimConfig(),
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | Sequence[torch.Generator] | None = None):
         self.world = load_world(world, robot_radius=config.robot_radius)
         self.batch = batch
         self.config = config
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
-        self.caster = config.sonar.caster(self.world.segments)
+        self.per_robot = not isinstance(self.generator, torch.Generator)
+        if self.per_robot and len(self.generator) != batch:
+            raise ValueError(f"Simulator: {len(self.generator)} generators for {batch} robots")
+        self.caster = config.sonar.caster(self.world.segments, dtype=np.float64 if self.per_robot else np.float32)
         self.bodies = RobotBodies(self.world, batch, config.robot_radius)
         self.sonar = np.full((batch, config.sonar.count), config.sonar.max_range)
         self.place(np.arange(batch), np.repeat(self.world.start_poses[:1], batch, axis=0))
@@ -65,8 +72,9 @@ class Simulator:
         index = np.asarray(index, dtype=np.int64)
         self.bodies.place(index, poses, self.config.linear_velocity)
         if len(index):
+            generator = [self.generator[i] for i in index] if self.per_robot else self.generator
             self.sonar[index] = self.config.sonar.read(np.asarray(poses, np.float64).reshape(-1, 3),
-                                                       self.caster, self.generator)
+                                                       self.caster, generator)
         return self.sonar[index]
 
     def step(self, omega: np.ndarray) -> SimStep:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -57,32 +58,47 @@ class SonarModel:
         angles = axis[..., None] + self.ray_offsets[None, None, :]
         return origins, angles
 
-    def caster(self, segments: np.ndarray) -> "RayCaster":
-        """A :class:`RayCaster` for this ring among ``segments`` [S, 4]."""
+    def caster(self, segments: np.ndarray, dtype=np.float32) -> "RayCaster":
+        """A :class:`RayCaster` for this ring among ``segments`` [S, 4] (``dtype``: see :class:`RayCaster`)."""
         axis = self.sensor_angles
         origins = self.mount_radius * np.stack([np.cos(axis), np.sin(axis)], -1)
-        return RayCaster(origins, axis[:, None] + self.ray_offsets[None, :], segments)
+        return RayCaster(origins, axis[:, None] + self.ray_offsets[None, :], segments, dtype=dtype)
 
-    def read(self, poses: np.ndarray, caster: "RayCaster", generator: torch.Generator | None = None) -> np.ndarray:
+    def read(self, poses: np.ndarray, caster: "RayCaster",
+             generator: torch.Generator | Sequence[torch.Generator] | None = None) -> np.ndarray:
         """Readings [B, count] in metres for poses [B, 3], casting with ``caster`` (see :meth:`caster`).
 
         A reading is the nearest valid ray hit of the cone, clamped to [min_range, max_range];
         no valid hit reads max_range. With realism on, a ray meeting its first surface at more than
         ``specular_deg`` from the normal is lost, then Gaussian noise (sigma = noise_sigma x range),
-        quantisation to ``quantum`` and outliers at max range are applied, drawing from ``generator``.
+        quantisation to ``quantum`` and outliers at max range are applied, drawing from ``generator``:
+        one generator for every row, or a sequence of one per row (row i draws from ``generator[i]``
+        what a one-row read would draw from it).
         """
         cos_min = math.cos(math.radians(self.specular_deg)) if self.specular_deg > 0 else None
         reading = caster.cast(poses, cos_min).min(axis=-1).astype(np.float64)  # inf: no echo
         if self.noise_sigma > 0:
-            noise = torch.randn(reading.shape, generator=generator, dtype=torch.float64).numpy()
+            noise = _draw(torch.randn, reading.shape, generator)
             reading *= 1.0 + self.noise_sigma * noise
         if self.quantum > 0:
             reading = np.rint(reading * (1.0 / self.quantum)) * self.quantum
         reading = np.minimum(np.maximum(reading, self.min_range), self.max_range)
         if self.outlier_prob > 0:
-            lost = torch.rand(reading.shape, generator=generator, dtype=torch.float64).numpy() < self.outlier_prob
+            lost = _draw(torch.rand, reading.shape, generator) < self.outlier_prob
             np.putmask(reading, lost, self.max_range)
         return reading
+
+
+def _draw(sample, shape: tuple[int, int], generator) -> np.ndarray:
+    """[B, K] float64 draws of ``sample`` (``torch.randn``, ``torch.rand``) from one generator, or row i
+    from ``generator[i]`` of a sequence (each row then as a one-row draw from its own)."""
+    if generator is None or isinstance(generator, torch.Generator):
+        return sample(shape, generator=generator, dtype=torch.float64).numpy()
+    if len(generator) != shape[0]:
+        raise ValueError(f"sonar noise: {len(generator)} generators for {shape[0]} rows")
+    if not len(generator):
+        return np.empty(shape)
+    return torch.cat([sample((1, shape[1]), generator=g, dtype=torch.float64) for g in generator]).numpy()
 
 
 class RayCaster:

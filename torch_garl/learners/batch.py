@@ -1,0 +1,181 @@
+"""The seeds of one TTD config as one batch: P runs, robot i of one batched env the robot of run i,
+each run landing in its own run directory as the run it is alone (issue 31, items 1-2)."""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import threading
+import time
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from ..config import RunConfig, to_dict
+from ..errors import ConfigError
+from ..perception.build import make_learner_env
+from ..rules.policy import boltzmann_draw, boltzmann_probabilities
+from .ttd import TTDLearner
+
+__all__ = ["BatchMember", "TTDBatch", "check_batchable"]
+
+
+def check_batchable(configs: Sequence[RunConfig]) -> None:
+    """Refuse (a :class:`ConfigError`) configs that cannot run as one batch: not all TTD, or differing in
+    anything but their seeds (one env, one SOM and one set of rules serve the batch)."""
+    if not configs:
+        raise ConfigError("a batch of runs needs at least one config")
+    learners = sorted({c.learner for c in configs})
+    if learners != ["ttd"]:
+        raise ConfigError(f"learner: only ttd runs go as a batch for now, found {', '.join(learners)} "
+                          f"(GA + RL and DQN run one seed after another)")
+    first = to_dict(dataclasses.replace(configs[0], seed=0))
+    for cfg in configs[1:]:
+        if to_dict(dataclasses.replace(cfg, seed=0)) != first:
+            raise ConfigError(f"seed {cfg.seed}: a batch's configs must differ in their seeds only")
+    seeds = [c.seed for c in configs]
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds: a batch's runs need distinct seeds, found {seeds}")
+
+
+class BatchMember(TTDLearner):
+    """A TTD run whose robot is robot :attr:`index` of a :class:`TTDBatch`'s env: the batch steps it, and
+    the run learns from each step as :meth:`~torch_garl.learners.ttd.TTDLearner.step` would
+    (:meth:`~torch_garl.learners.tabular.TabularLearner.learn_step`, ``before_step``, ``after_step``).
+    Its checkpoint holds its robot's row of the batch's env and that robot's generator, so that a solo
+    ``train --resume`` goes on from it; its own one-robot env is never stepped."""
+
+    def __init__(self, cfg, run_dir=None, progress=None):
+        super().__init__(cfg, run_dir, progress)
+        self.torch_rng = torch.get_rng_state()  # torch's global generator, which a TTD run never draws from
+        self.batch_env = None
+        self.index = 0
+
+    def attach(self, env, index: int) -> None:
+        """Take robot ``index`` of the batched env ``env`` (a TransformedEnv over a ``Nomad200Env`` made with ``seeds``)."""
+        self.batch_env, self.index = env, index
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        if self.batch_env is not None:
+            base, i = self.batch_env.base_env, self.index
+            state["env"] = {k: torch.as_tensor(v[i:i + 1].copy()) for k, v in base.snapshot().items()}
+            state["env_rng"] = base.rng_state(robot=i)
+            state["torch_rng"] = self.torch_rng
+        return state
+
+    def clean_step(self) -> None:
+        if self.cfg.convergence.every_world:
+            self.clean_room_steps[self.batch_env.base_env.step_room[self.index]] += 1
+
+
+class TTDBatch:
+    """P TTD runs (:class:`BatchMember`, configs that differ in their seeds only) as one batched env of
+    P robots. Q [P, S, A] and the temperatures [P, S] are one tensor each, the members' own tables views
+    of their rows; each robot has its own TTD window, Boltzmann generator and env generator (start
+    poses, sonar noise), and its own step budget. A run that converges or spends its budget ends there
+    (its files written, as alone) and its robot idles in the batch, changing nothing of the others.
+
+    Args:
+        members: the runs, in robot order (``BatchMember`` instances, not yet stepped).
+    """
+
+    def __init__(self, members: Sequence[BatchMember]):
+        check_batchable([m.cfg for m in members])
+        self.members = list(members)
+        first = self.members[0]
+        P = len(self.members)
+        self.env = make_learner_env(first.cfg, first.som, first.advice, batch_size=(P,),
+                                    seeds=[m.cfg.seed for m in self.members])
+        self.q = torch.stack([m.loss.q.detach() for m in self.members])  # [P, S, A]
+        self.temperature = torch.stack([m.explore.temperature for m in self.members])  # [P, S]
+        for i, m in enumerate(self.members):
+            m.loss.q.data = self.q[i]
+            m.explore.temperature = self.temperature[i]
+            m.attach(self.env, i)
+        self.td = self.env.reset()
+        self.running = np.array([not m.done for m in self.members])
+        self.summaries: list[dict | None] = [None] * P
+        self._stop = False
+
+    def stop(self) -> None:
+        """Stop every running run after this step (Ctrl-C, SIGTERM): each saves a checkpoint and says ``stopped``."""
+        self._stop = True
+
+    def _on_signal(self, signum, frame) -> None:
+        self.stop()
+
+    def run(self) -> list[dict]:
+        """Step the batch until every run has ended (or :meth:`stop`); returns the summaries in robot order."""
+        handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handlers[sig] = signal.signal(sig, self._on_signal)
+        t0 = time.perf_counter()
+        try:
+            while self.running.any() and not self._stop:
+                self.step(t0)
+        finally:
+            for sig, h in handlers.items():
+                signal.signal(sig, h)
+        for i in np.flatnonzero(self.running):  # stopped
+            self.members[i].stop()
+            self._end(i, t0)
+        return self.summaries
+
+    def _end(self, i: int, t0: float) -> None:
+        m = self.members[i]
+        m.wall_s += time.perf_counter() - t0
+        m.loss.q.data = m.loss.q.data.clone()  # its own table again: the batch's row is left to the idle robot
+        m.explore.temperature = m.explore.temperature.clone()
+        self.summaries[i] = m.finish()
+        self.running[i] = False
+
+    def actions(self, states: np.ndarray) -> np.ndarray:
+        """Actions [P] for states [P]: greedy for a run in a greedy trial (and an idle robot), else its
+        Boltzmann draw, each as its policy draws it alone (its own generator; torch's softmax for a row
+        the float64 draw could get otherwise)."""
+        P = len(states)
+        rows = np.arange(P)
+        q, temperature = self.q.numpy(), self.temperature.numpy()
+        action = torch.from_numpy(q[rows, states]).argmax(-1).numpy()  # as GreedyPolicy: torch's argmax
+        explore = np.array([self.running[i] and not m.in_trial for i, m in enumerate(self.members)])
+        e = np.flatnonzero(explore)
+        if len(e):
+            policies = [self.members[i].explore for i in e]
+            u = torch.cat([torch.rand(1, generator=p.generator) for p in policies]).numpy()
+            s = states[e]
+            t = temperature[e, s]
+            drawn, sure = boltzmann_draw(q[e, s], t, u)
+            for j in np.flatnonzero(~sure):
+                i, st = e[j], torch.tensor(s[j])
+                p = boltzmann_probabilities(self.q[i][st], self.temperature[i][st])
+                drawn[j] = int((p.cumsum(-1) < torch.from_numpy(u[j:j + 1])).sum(-1).clamp(max=p.shape[-1] - 1))
+            b = self.members[0].explore
+            temperature[e, s] = np.maximum(t * np.float32(b.decay), np.float32(b.floor))
+            action[e] = drawn
+        return action
+
+    def step(self, t0: float) -> None:
+        """One step of every robot; each running run learns from its own (and ends if it is done)."""
+        td = self.td
+        states = td.get("state").numpy().copy()
+        for i in np.flatnonzero(self.running):
+            self.members[i].before_step(int(states[i]))
+        action = self.actions(states)
+        td.set("action", torch.from_numpy(action))
+        td, self.td = self.env.step_and_maybe_reset(td)
+        nxt = td.get("next")
+        reward = nxt.get("reward").numpy().reshape(-1)
+        terminated = nxt.get("terminated").numpy().reshape(-1)
+        done = nxt.get("done").numpy().reshape(-1)
+        next_state = nxt.get("state").numpy().reshape(-1)
+        for i in np.flatnonzero(self.running):
+            m = self.members[i]
+            failed = bool(terminated[i])
+            m.learn_step(int(states[i]), int(action[i]), float(reward[i]), int(next_state[i]), failed, bool(done[i]))
+            m.after_step(failed)
+            m.periodic(t0)
+            if m.done:
+                self._end(i, t0)
