@@ -13,6 +13,7 @@ import os
 import sys
 from pathlib import Path
 
+from .config import COMPARE_BATCH
 from .errors import ConfigError, TorchGarlError
 from .sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES, steps_to_minutes
 
@@ -694,7 +695,8 @@ def cmd_compare(args) -> int:
     seeds = args.seeds if args.seed_list is None else args.seed_list
     with _RunsBar() as bar:
         results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
-                          evaluate=args.evaluate, backend=args.backend, address=args.address, progress=bar)
+                          evaluate=args.evaluate, backend=args.backend, address=args.address, progress=bar,
+                          batch=None if args.sequential else args.batch)
     print(markdown_table(stats_table(results)))
     print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
     return 0
@@ -1085,7 +1087,8 @@ def _add_train(sub) -> None:
 
 def _add_compare(sub) -> None:
     """``compare``: configs over seeds."""
-    p = sub.add_parser("compare", help="run learners over seeds in parallel; a table and a box plot")
+    p = sub.add_parser("compare", help="run learners over seeds (a TTD config's seeds as one batched env, the others "
+                                       "in parallel processes); a table and a box plot")
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
     p.add_argument("--seeds", type=_positive_int, default=6, help="seeds 0 .. N-1 (default: 6)")
     p.add_argument("--seed-list", type=_nonnegative_int, nargs="+", help="explicit seeds instead of --seeds")
@@ -1094,8 +1097,14 @@ def _add_compare(sub) -> None:
                         "there is reused if it was made with the same settings (a run made with other overrides is "
                         "refused, naming the keys that differ: use another --out or delete it)")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
+    p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
+                   help=f"the new runs of a TTD config go as batched envs of at most this many robots, each run the "
+                        f"run it is alone (default: {COMPARE_BATCH}); GA + RL and DQN run one seed after another for now")
+    p.add_argument("--sequential", action="store_true",
+                   help="run every seed alone, one after another (the path before batches; the same runs)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
-    p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
+    p.add_argument("--backend", choices=["process", "ray"], default="process",
+                   help=BACKEND_HELP + " (Ray runs every seed alone)")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("overrides", nargs="*", help="key=value overrides applied to every config")
     p.set_defaults(func=cmd_compare)

@@ -9,6 +9,13 @@ checkpoints are written). A run made with other settings (say by ``experiment pa
 naming each such run directory and the keys that differ, before anything runs: use another ``--out``,
 or delete those run directories to make them again with the new settings.
 
+The seeds of a TTD config go as one batch: the new runs of each TTD config (and its overrides) are
+stepped as one batched env of at most ``batch`` robots (:func:`run_batch`), each robot with its own
+seed's generators, and each run lands in its own directory as the run it is alone (the same Q-table,
+summary, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested
+as any other. ``batch=None`` (``--sequential``) runs one seed after another; GA + RL and DQN always do
+for now, and so do the Ray backend, a run to resume and a run started from another.
+
 Seeds beyond one machine: ``compare(..., backend="ray", address=ADDR)`` runs the same jobs as Ray
 tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existing cluster
 (``ray://host:10001`` or ``auto``) or, with no address, starting a local one. Each task runs
@@ -40,20 +47,21 @@ from pathlib import Path
 
 import torch
 
-from ..config import RunConfig, learner_info, load_config, to_dict
+from ..config import COMPARE_BATCH, RunConfig, learner_info, load_config, to_dict
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
-from ..learners.train import resume, train
+from ..learners.train import resume, train, train_batch
 from ..reports.evaluate import TEST_VERSION, evaluate_run
 from ..reports.render import pyplot, save_figure
 from ..yamlio import short_repr
 
-__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs",
+__all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "run_batch", "batch_jobs",
            "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table", "mean_or_none", "cell"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
 IGNORED_KEYS = frozenset({"logging.log_every", "logging.checkpoint_every"})
+
 
 
 def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
@@ -124,6 +132,13 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     reused = summary is not None and not summary.get("stopped")
     if not reused:
         summary = resume(out) if rd.exists() else train(cfg, out, start_from=start_from)
+    return _result(config_name, out, cfg, summary, reused, evaluate)
+
+
+def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: bool, evaluate: bool) -> dict:
+    """A run's result: its summary, tested first if asked (and not tested by this version of the test
+    already), with its config's name, its directory and whether it was reused."""
+    rd = RunDir(out)
     if evaluate and not _current_test(rd, cfg):
         evaluate_run(out)
     if evaluate:
@@ -133,6 +148,40 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
     summary["run"] = str(out)
     summary["reused"] = reused
     return summary
+
+
+def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False) -> list[dict]:
+    """Run new runs ``(config name, seed, run directory, overrides)`` of one TTD config, differing in
+    their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched env, each
+    run the run it is alone); returns their results as :func:`run_one` gives them, in job order."""
+    torch.set_num_threads(1)
+    os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+    cfgs = [_config(c, s, list(ov)) for c, s, _, ov in jobs]
+    summaries = train_batch(cfgs, [path for _, _, path, _ in jobs])
+    return [_result(c, path, cfg, summary, False, evaluate) for (c, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)]
+
+
+def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[tuple]]:
+    """(batches, the other jobs): the jobs of new TTD runs (no run in their directory yet, not started
+    from another run) grouped by config and overrides, in batches of at most ``batch`` runs
+    (:func:`run_batch`); every other job (GA + RL, DQN, a run to reuse or resume, a batch of one) runs alone."""
+    groups: dict[tuple, list[tuple]] = {}
+    alone = []
+    for job in jobs:
+        c, s, path, ov, *start = job
+        if not start and not RunDir(path).exists() and _config(c, s, list(ov)).learner == "ttd":
+            groups.setdefault((c, tuple(ov)), []).append(job)
+        else:
+            alone.append(job)
+    batches = []
+    for group in groups.values():
+        for k in range(0, len(group), batch):
+            chunk = group[k:k + batch]
+            if len(chunk) > 1:
+                batches.append(chunk)
+            else:
+                alone += chunk
+    return batches, alone
 
 
 def _current_test(rd: RunDir, cfg) -> bool:
@@ -223,46 +272,57 @@ def _die_with_parent(parent: int) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _run_in_worker(parent: int, *job) -> dict:
-    """:func:`run_one` in a pool worker; a worker whose parent has died ends once the run has stopped
-    (its checkpoint saved), instead of waiting for work that will never come."""
+def _run_in_worker(parent: int, task, *args) -> dict | list[dict]:
+    """``task`` (:func:`run_one` or :func:`run_batch`) in a pool worker; a worker whose parent has died
+    ends once the run has stopped (its checkpoint saved), instead of waiting for work that will never come."""
     try:
-        return run_one(*job)
+        return task(*args)
     finally:
         if os.getppid() != parent:
             os._exit(128 + signal.SIGTERM)
 
 
 def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
-             backend: str = "process", address: str | None = None, progress=None) -> list[dict]:
+             backend: str = "process", address: str | None = None, progress=None,
+             batch: int | None = None) -> list[dict]:
     """Run (or reuse) each job ``(config name, seed, run directory, overrides[, start from])`` with :func:`run_one`,
     in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
     the order they finished. ``progress(summary)`` is called as each run finishes; a ``progress`` with a
     ``start`` method is first told how many jobs there are (``progress.start(len(jobs))``), so that it can
-    draw a bar of runs done of all."""
+    draw a bar of runs done of all.
+
+    ``batch``: the new runs of a TTD config go as batches of at most that many robots, each batch one
+    task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone); None runs every
+    job alone, one seed after another. The Ray backend runs every job alone."""
     if progress is not None and hasattr(progress, "start"):
         progress.start(len(jobs))
     if backend == "ray":
         return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
+    batches, alone = batch_jobs(jobs, batch) if batch and batch > 1 else ([], list(jobs))
+    tasks = [(run_batch, (group, evaluate)) for group in batches]
+    tasks += [(run_one, (c, s, path, ov, evaluate, *start)) for c, s, path, ov, *start in alone]
     results = []
-    workers = workers or max(1, min(len(jobs), os.cpu_count() or 1))
-    if workers == 1:
-        for c, s, path, ov, *start in jobs:
-            results.append(run_one(c, s, path, ov, evaluate, *start))
+
+    def finished(out) -> None:
+        for summary in out if isinstance(out, list) else [out]:
+            results.append(summary)
             if progress:
-                progress(results[-1])
-            _stop_if_stopped(results[-1])
+                progress(summary)
+        for summary in out if isinstance(out, list) else [out]:
+            _stop_if_stopped(summary)
+
+    workers = workers or max(1, min(len(tasks), os.cpu_count() or 1))
+    if workers == 1:
+        for task, args in tasks:
+            finished(task(*args))
         return results
     me = os.getpid()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
                                initargs=(me,))
     try:
-        futures = [pool.submit(_run_in_worker, me, c, s, path, ov, evaluate, *start) for c, s, path, ov, *start in jobs]
+        futures = [pool.submit(_run_in_worker, me, task, *args) for task, args in tasks]
         for f in as_completed(futures):
-            results.append(f.result())
-            if progress:
-                progress(results[-1])
-            _stop_if_stopped(results[-1])
+            finished(f.result())
     except BaseException:  # Ctrl-C, SIGTERM or a failed run: no job that has not started yet starts
         workers_now = list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
@@ -284,7 +344,7 @@ def _stop_if_stopped(summary: dict) -> None:
 
 def compare(configs: list[str], seeds, out: str | Path, workers: int | None = None, overrides=(),
             evaluate: bool = False, backend: str = "process", address: str | None = None,
-            progress=None) -> list[dict]:
+            progress=None, batch: int | None = COMPARE_BATCH) -> list[dict]:
     """Run every config for its seeds into ``out/runs/NAME-SEED`` (reusing finished runs made with
     the same settings) and write ``results.json``, ``results.csv``, ``table.md`` and
     ``learning_times.png`` under ``out``. Each result has ``reused``: whether its run had finished before.
@@ -294,12 +354,17 @@ def compare(configs: list[str], seeds, out: str | Path, workers: int | None = No
     of processes on this machine) or ``ray`` (a Ray cluster at ``address``, or a local one).
     A run directory holding a run made with another resolved config is a :class:`RunDirError`
     (naming it and the differing keys), raised before anything runs.
+
+    ``batch``: the new runs of each TTD config go as batched envs of at most that many robots (each run
+    the run it is alone: :func:`run_batch`); None (``--sequential``) runs one seed after another, as
+    GA + RL and DQN always do for now, and as the Ray backend does.
     """
     out = Path(out)
     jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))
             for c in configs for s in _seeds(seeds, c)]
     check_jobs(jobs)
-    results = run_jobs(jobs, evaluate=evaluate, workers=workers, backend=backend, address=address, progress=progress)
+    results = run_jobs(jobs, evaluate=evaluate, workers=workers, backend=backend, address=address, progress=progress,
+                       batch=batch)
     order = {(c, s): i for i, (c, s, _, _) in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["config"], r["seed"])])
     write_report(results, out)

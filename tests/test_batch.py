@@ -1,0 +1,145 @@
+"""The seeds of a TTD config as one batch (issue 31, items 1-2): each run of a batch is the run it is
+alone -- torch.equal Q-tables, the same summary (but wall time), metrics and checkpoints -- and a run
+stopped in a batch resumes alone to the same end."""
+
+from __future__ import annotations
+
+import json
+import runpy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torch_garl.config import RunConfig, load_config
+from torch_garl.errors import ConfigError
+from torch_garl.experiments.compare import batch_jobs, compare
+from torch_garl.learners import batch as batch_module
+from torch_garl.learners.train import resume, train, train_batch
+from torch_garl.perception.datasets import collect_sonar
+from torch_garl.perception.som import load_som
+from torch_garl.rules.env import Nomad200Env
+
+compare_run = runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "same_runs.py"))["compare_run"]
+
+# seeds 5, 6, 7 of this TTD: 7 converges first (about 490 steps), 6 later, 5 spends its budget
+TTD = ["convergence.window=60", "convergence.test_every=3", "convergence.max_steps=800",
+       "logging.log_every=100", "logging.checkpoint_every=300"]
+GENERAL = ["learner=ttd", "convergence.max_steps=200", "logging.log_every=50", "logging.checkpoint_every=100"]
+
+
+def _configs(name: str, seeds, overrides) -> list[RunConfig]:
+    return [load_config(RunConfig, name, [f"seed={s}", *overrides]) for s in seeds]
+
+
+def _q(run: Path) -> torch.Tensor:
+    return torch.load(run / "checkpoint.pt", weights_only=True)["ttd"]["q"]
+
+
+def _summary(run: Path) -> dict:
+    return {k: v for k, v in json.loads((run / "summary.json").read_text()).items() if k not in ("wall_s", "steps_per_s")}
+
+
+@pytest.fixture(scope="module")
+def ttd_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ttd_batch")
+    cfgs = _configs("ttd", (5, 6, 7), TTD)
+    for cfg in cfgs:
+        train(cfg, out / f"alone-{cfg.seed}")
+    train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
+    return out, cfgs
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_a_ttd_run_in_a_batch_is_the_run_alone(ttd_runs, seed):
+    out, _ = ttd_runs
+    alone, batched = out / f"alone-{seed}", out / f"batch-{seed}"
+    assert torch.equal(_q(alone), _q(batched))
+    assert _summary(alone) == _summary(batched)
+    assert compare_run(alone, batched) == []  # every file: checkpoint, policy, visits, metrics
+
+
+def test_the_batch_holds_runs_that_end_at_different_steps(ttd_runs):
+    out, _ = ttd_runs
+    summaries = {s: _summary(out / f"batch-{s}") for s in (5, 6, 7)}
+    assert [summaries[s]["converged"] for s in (5, 6, 7)] == [False, True, True]
+    assert summaries[7]["steps"] < summaries[6]["steps"] < summaries[5]["steps"] == 800
+
+
+def test_ttd_over_the_general_settings_in_a_batch_is_the_run_alone(tmp_path):
+    """Soft states, the shaped reward and the general mapper (derived features, searched as alone)."""
+    cfgs = _configs("ga_rl_general", (0, 1, 2), GENERAL)
+    for cfg in cfgs:
+        train(cfg, tmp_path / f"alone-{cfg.seed}")
+    train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs])
+    for cfg in cfgs:
+        alone, batched = tmp_path / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}"
+        assert torch.equal(_q(alone), _q(batched))
+        assert _summary(alone) == _summary(batched)
+        assert compare_run(alone, batched) == []
+
+
+def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ttd_runs, tmp_path, monkeypatch):
+    out, cfgs = ttd_runs
+
+    class StoppingBatch(batch_module.TTDBatch):
+        def step(self, t0):
+            super().step(t0)
+            if self.members[0].steps == 250:
+                self.stop()
+
+    monkeypatch.setattr("torch_garl.learners.train.TTDBatch", StoppingBatch)
+    summaries = train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]])
+    assert all(s["stopped"] and s["steps"] == 250 for s in summaries)
+    for cfg in cfgs[:2]:
+        resume(tmp_path / f"batch-{cfg.seed}")
+        assert torch.equal(_q(out / f"alone-{cfg.seed}"), _q(tmp_path / f"batch-{cfg.seed}"))
+        assert _summary(out / f"alone-{cfg.seed}") == _summary(tmp_path / f"batch-{cfg.seed}")
+
+
+def test_robots_with_their_own_seeds_read_what_they_would_alone():
+    """17 robots (past the batch size where the shared generator's env casts in float32), random actions."""
+    seeds = list(range(40, 57))
+    batch = Nomad200Env(batch_size=(len(seeds),), seeds=seeds)
+    alone = [Nomad200Env(seed=s) for s in seeds]
+    td = batch.reset()
+    tds = [env.reset() for env in alone]
+    g = torch.Generator().manual_seed(0)
+    for _ in range(30):
+        action = torch.randint(batch.n_actions, (len(seeds),), generator=g)
+        td = batch.step_and_maybe_reset(td.set("action", action))[1]
+        tds = [env.step_and_maybe_reset(t.set("action", action[i]))[1] for i, (env, t) in enumerate(zip(alone, tds))]
+        for i, t in enumerate(tds):
+            assert torch.equal(td["sonar"][i], t["sonar"]) and torch.equal(td["pose"][i], t["pose"])
+    assert torch.equal(batch.rng_state(robot=3), alone[3].rng_state())
+
+
+@pytest.mark.parametrize("som_name", ["default", "general"])
+def test_states_as_alone_are_each_row_alone(som_name):
+    som = load_som(som_name)
+    sonar = torch.as_tensor(collect_sonar("training", 200, robots=4, profile="noisy", seed=9)[0],
+                            dtype=torch.float32).reshape(-1, 16)
+    rows = torch.stack([som.unit(sonar[i:i + 1])[0] for i in range(len(sonar))])
+    assert torch.equal(som.fast_unit(sonar, alone=True), rows)
+
+
+def test_only_ttd_configs_that_differ_in_seed_go_as_a_batch(tmp_path):
+    with pytest.raises(ConfigError, match="only ttd"):
+        train_batch(_configs("ga_rl", (0, 1), []), [tmp_path / "a", tmp_path / "b"])
+    mixed = _configs("ttd", (0,), []) + _configs("ttd", (1,), ["ttd.lmbda=0.5"])
+    with pytest.raises(ConfigError, match="seeds only"):
+        train_batch(mixed, [tmp_path / "a", tmp_path / "b"])
+    assert not (tmp_path / "a").exists()
+
+
+def test_compare_batches_new_ttd_runs_only(tmp_path):
+    jobs = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(5)] + [("ga_rl", 0, str(tmp_path / "ga"), [])]
+    batches, alone = batch_jobs(jobs, 2)
+    assert [[j[1] for j in b] for b in batches] == [[0, 1], [2, 3]]
+    assert [(j[0], j[1]) for j in alone] == [("ga_rl", 0), ("ttd", 4)]
+    results = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
+    assert [r["steps"] for r in results] == [100, 100] and not any(r["reused"] for r in results)
+    again = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
+    assert all(r["reused"] for r in again)
+    assert np.isfinite([r["wall_s"] for r in again]).all()
