@@ -86,7 +86,7 @@ class TabularLearner(Learner):
         """What :meth:`step_online` learns from a step, for a step this learner's robot took in another
         env (a batch of runs, :mod:`~torch_garl.learners.batch`): the visit, the online TTD update, the
         reward and the step count, as the step's own tensordict would give them."""
-        self.visits[state] += 1
+        self.visits.numpy()[state] += 1  # (the NumPy view: a tensor's own indexing costs several times more)
         self.loss.observe(state, action, reward, next_state, terminated, done)
         self.reward_sum += reward
         self.steps += 1
