@@ -122,6 +122,9 @@ def test_states_as_alone_are_each_row_alone(som_name):
                             dtype=torch.float32).reshape(-1, 16)
     rows = torch.stack([som.unit(sonar[i:i + 1])[0] for i in range(len(sonar))])
     assert torch.equal(som.fast_unit(sonar, alone=True), rows)
+    if som_name == "general":  # its features in one torch call: each row as computed alone (FeatureUnits)
+        alone = torch.cat([som.state_input(sonar[i:i + 1]) for i in range(len(sonar))])
+        assert torch.equal(som.state_input(sonar), alone)
 
 
 def test_only_ttd_configs_that_differ_in_seed_go_as_a_batch(tmp_path):

@@ -216,8 +216,19 @@ def test_a_run_stopped_by_a_signal_stops_the_set_of_runs(monkeypatch, tmp_path, 
         compare_module.run_jobs(jobs, workers=1)
     assert started == [0]
     started.clear()
-    assert main(["compare", "--configs", "ttd", "--seeds", "3", "--out", str(tmp_path / "c"), "--workers", "1"]) == 130
+    assert main(["compare", "--configs", "ttd", "--seeds", "3", "--out", str(tmp_path / "c"), "--workers", "1",
+                 "--sequential"]) == 130
     assert started == [0] and "interrupted" in capsys.readouterr().err
+
+    def fake_run_batch(jobs, evaluate=False):  # a batch stopped: every run in it saved its checkpoint
+        started.append([seed for _, seed, _, _ in jobs])
+        return [{"config": c, "seed": s, "run": out, "stopped": True, "steps": 123, "converged": False,
+                 "learning_time_min": None, "minutes": 0.6, "wall_s": 1.0, "reused": False} for c, s, out, _ in jobs]
+
+    monkeypatch.setattr(compare_module, "run_batch", fake_run_batch)
+    started.clear()
+    assert main(["compare", "--configs", "ttd", "--seeds", "3", "--out", str(tmp_path / "d"), "--workers", "1"]) == 130
+    assert started == [[0, 1, 2]] and "interrupted" in capsys.readouterr().err
 
 
 def _children(pid: int) -> list[int]:

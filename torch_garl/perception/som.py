@@ -684,8 +684,13 @@ class SonarToState(Transform):
         sonar = next_tensordict.get(self.in_keys[0])
         if isinstance(self.som, TwoLayerSOM):  # the same states, through the float64 NumPy search
             state = self.som.with_memory(self.som.fast_unit(sonar, self.alone), omega)
-        else:
+        elif not self.alone:
             state = mapper_states(self.som, sonar, omega)
+        else:  # another mapper, a row at a time
+            flat, lead = sonar.reshape(-1, sonar.shape[-1]), sonar.shape[:-1]
+            om = None if omega is None else omega.reshape(-1, omega.shape[-1])
+            state = torch.cat([mapper_states(self.som, flat[r:r + 1], None if om is None else om[r:r + 1]).reshape(1)
+                               for r in range(len(flat))]).reshape(lead)
         next_tensordict.set(self.out_keys[0], state)
         return next_tensordict
 
