@@ -326,6 +326,7 @@ def test_valid_override_strings_apply():
 
 test_world_mutated_data, test_world_mutated_text, test_world_random = _yaml_tests(
     "world", WORLD_TEXTS, load_world, WorldError)
+test_world_mutated_data = pytest.mark.slow(test_world_mutated_data)  # the longest world run; its text twin stays fast
 
 
 # ------------------------------------------------------------------------------------ 2. configs
@@ -378,6 +379,7 @@ def test_random_overrides(items):
 
 test_ring_mutated_data, test_ring_mutated_text, test_ring_random = _yaml_tests(
     "ring", [RING_TEXT], load_ring, DatasetError)
+test_ring_random = pytest.mark.slow(test_ring_random)  # the longest ring run; the mutated ones stay fast
 
 
 # ------------------------------------------------------------------------------------ 4. sonar datasets

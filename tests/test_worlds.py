@@ -81,6 +81,7 @@ def test_every_shipped_world_is_proved_feasible(world):
 SHARP = [w for w in available_worlds() if w.endswith("-sharp")]  # kept for ideal-sonar tests
 
 
+@pytest.mark.slow  # also proved in the slow suite's every-shipped-world test; kept for its named message
 def test_the_testing_world_passes_the_noisy_proof():
     """Issue 22 item 5: the world where learned controllers are judged is one the proof's controller drives
     with the sonar it is tested with (noisy, sonar seed 0, 10 minutes per start pose; a few seconds)."""
