@@ -3,11 +3,13 @@
 # ahead, 220 states: the proof's controller's own perception, prior knowledge put into the features),
 # with soft states, the shaped reward and a 40-minute convergence window (ours, protocol §2, §3 and §7),
 # which together made it fail less in held-out rooms than GA + RL over the same mapper without them, and
-# backing off a local problem the GA would give up (`ga.back_off`, ours, issue 30). The config for a
-# controller meant for your own rooms: train it here, test it there (`torch-garl evaluate --run RUN
-# --worlds DIR`). Measured: docs/evidence.md, "A shaped reward", "A longer convergence window" and
-# "Corners: the levers" (where training in `training-acute` is measured too: better at acute corners,
-# worse in the held-out suites, so not used here).
+# backing off a local problem the GA would give up (`ga.back_off`, ours, issue 30), a wall ahead in the
+# shaped reward (`env.front_shaping`, ours, issue 30) and the paper's support module with advice2
+# (`advice.alphas: [1.7]`, paper §5.3). The config for a controller meant for your own rooms: train it
+# here, test it there (`torch-garl evaluate --run RUN --worlds DIR`). Measured: docs/evidence.md, "A
+# shaped reward", "A longer convergence window", "Corners: the levers" and "A wall ahead and advice"
+# (where training in `training-acute` is measured too: better at acute corners, worse in the held-out
+# suites, so not used here).
 learner: ga_rl
 seed: 0
 som: general                 # the general mapper (protocol §2); the paper's is `default`
@@ -15,6 +17,8 @@ env:
   world: training
   profile: noisy
   reward_shaping: 0.2       # ours: inside the band the reward is -0.2 |d_right - 0.5 m| / 0.65 m, not 0 (tests keep the paper's r)
+  front_shaping: 0.2        # ours (issue 30): ... and falls by up to 0.2 more as a wall ahead comes nearer than front_clearance
+  front_clearance: 1.0      # m: twice D*, so a turn at a concave corner begins early (measured: docs/evidence.md)
 ttd:
   beta: 0.35
   lmbda: 0.8
@@ -36,6 +40,8 @@ ga:
   confirm: false            # a second greedy try from the restart pose before a GA starts (ours)
   back_off: 20              # ours: a problem the GA gives up is searched again from 20 steps further back on the path ...
   back_offs: 3              # ... up to 3 times (a turn that must begin before the restart pose; measured: docs/evidence.md)
+advice:
+  alphas: [1.7]             # advice2, the paper's support module (§5.3): one advice action, 1.7 x the fuzzy controller's turn
 convergence:
   window: 8000              # ours: 40 clean greedy minutes, not the paper's 10 (Q keeps learning the shaped reward on them; measured: docs/evidence.md)
   max_steps: 100000
