@@ -8,6 +8,7 @@ import random
 import signal
 import threading
 import time
+from contextlib import contextmanager
 from typing import Callable
 
 import numpy as np
@@ -39,6 +40,21 @@ def seed_everything(seed: int) -> None:
 LATER_EVENTS = frozenset({"ga_failures", "backed_off"})
 """Event counters added after checkpoints were first written: one missing from a checkpoint counts from 0."""
 
+
+
+@contextmanager
+def stop_signals(handler):
+    """Ctrl-C and SIGTERM call ``handler`` (a learner's or a batch's ``_on_signal``) while the block
+    runs, in the main thread (elsewhere signals cannot be caught); the old handlers come back after."""
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handlers[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
 
 class Learner:
     """Base of every learner: the run loop, logging, Ctrl-C / SIGTERM, the summary and the checkpoint's
@@ -168,18 +184,11 @@ class Learner:
     def run(self) -> dict:
         """Learn until converged, out of budget, or stopped by Ctrl-C / SIGTERM (then a checkpoint
         is saved and the summary says ``stopped``). Returns the summary."""
-        handlers = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                handlers[sig] = signal.signal(sig, self._on_signal)
         t0 = time.perf_counter()
-        try:
+        with stop_signals(self._on_signal):
             while not self.done and not self._stop:
                 self.step()
                 self.periodic(t0)
-        finally:
-            for sig, h in handlers.items():
-                signal.signal(sig, h)
         self.wall_s += time.perf_counter() - t0
         return self.finish()
 

@@ -4,8 +4,6 @@ each run landing in its own run directory as the run it is alone (issue 31, item
 from __future__ import annotations
 
 import dataclasses
-import signal
-import threading
 import time
 from typing import Sequence
 
@@ -16,6 +14,7 @@ from ..config import RunConfig, to_dict
 from ..errors import ConfigError
 from ..perception.build import make_learner_env
 from ..rules.policy import boltzmann_draw, boltzmann_probabilities
+from .base import stop_signals
 from .ttd import TTDLearner
 
 __all__ = ["BatchMember", "TTDBatch", "check_batchable"]
@@ -108,17 +107,10 @@ class TTDBatch:
 
     def run(self) -> list[dict]:
         """Step the batch until every run has ended (or :meth:`stop`); returns the summaries in robot order."""
-        handlers = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                handlers[sig] = signal.signal(sig, self._on_signal)
         t0 = time.perf_counter()
-        try:
+        with stop_signals(self._on_signal):
             while self.running.any() and not self._stop:
                 self.step(t0)
-        finally:
-            for sig, h in handlers.items():
-                signal.signal(sig, h)
         for i in np.flatnonzero(self.running):  # stopped
             self.members[i].stop()
             self._end(i, t0)
