@@ -13,7 +13,7 @@ import torch
 from ..config import RunConfig, to_dict
 from ..errors import ConfigError
 from ..perception.build import make_learner_env
-from ..rules.policy import boltzmann_draw, boltzmann_probabilities
+from ..rules.policy import boltzmann_draw, boltzmann_inverse_cdf, boltzmann_probabilities
 from .base import stop_signals
 from .ttd import TTDLearner
 
@@ -143,7 +143,7 @@ class TTDBatch:
             for j in np.flatnonzero(~sure):
                 i, st = e[j], torch.tensor(s[j])
                 p = boltzmann_probabilities(self.q[i][st], self.temperature[i][st])
-                drawn[j] = int((p.cumsum(-1) < torch.from_numpy(u[j:j + 1])).sum(-1).clamp(max=p.shape[-1] - 1))
+                drawn[j] = int(boltzmann_inverse_cdf(p, torch.from_numpy(u[j:j + 1])))
             b = self.members[0].explore
             temperature[e, s] = np.maximum(t * np.float32(b.decay), np.float32(b.floor))
             action[e] = drawn

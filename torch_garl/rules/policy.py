@@ -12,7 +12,7 @@ from ..errors import ConfigError
 from .controllers import nearest_action
 
 __all__ = ["RandomPolicy", "ConstantPolicy", "ControllerPolicy", "ActionTablePolicy", "GreedyPolicy", "BoltzmannPolicy",
-           "PopulationPolicy", "boltzmann_probabilities", "boltzmann_draw", "CDF_BOUND"]
+           "PopulationPolicy", "boltzmann_probabilities", "boltzmann_draw", "boltzmann_inverse_cdf", "CDF_BOUND"]
 
 
 class RandomPolicy(TensorDictModuleBase):
@@ -129,6 +129,12 @@ def boltzmann_probabilities(q_row: torch.Tensor, temperature: torch.Tensor) -> t
     return torch.softmax(q_row / temperature[..., None], dim=-1)
 
 
+def boltzmann_inverse_cdf(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """Actions [...] drawn from probabilities ``p`` [..., A] by uniform draws ``u`` [..., 1]: the first
+    action whose cumulative probability reaches u (torch's float32 path, the reference)."""
+    return (p.cumsum(-1) < u).sum(-1).clamp(max=p.shape[-1] - 1)
+
+
 CDF_BOUND = 1e-5
 """How far torch's float32 cumulative Boltzmann probabilities may lie from the exact ones, at most:
 Q/T is the same float32 quotient in both, and softmax and cumsum over A ≤ 30 actions round by a few
@@ -175,8 +181,7 @@ class BoltzmannPolicy(TensorDictModuleBase):
         if sure.all():
             action = torch.from_numpy(action).reshape(s.shape)
         else:  # u at a float32 rounding's distance from a cumulative probability: torch's softmax decides
-            p = boltzmann_probabilities(self.q.detach()[s], self.temperature[s])
-            action = (p.cumsum(-1) < u).sum(-1).clamp(max=p.shape[-1] - 1)
+            action = boltzmann_inverse_cdf(boltzmann_probabilities(self.q.detach()[s], self.temperature[s]), u)
         temperature[rows] = np.maximum(t * np.float32(self.decay), np.float32(self.floor))  # as torch.clamp(t * decay, min=floor)
         td.set("action", action)
         return td
