@@ -52,3 +52,23 @@ def test_sites_are_named_by_the_nearest_feature_and_an_acute_corner_reaches_furt
     counts = failures_by_kind(_world(room.boundary, [pillar]), sites)
     assert list(counts) == list(KINDS) and counts["acute corner"] == 3 and counts["pillar"] == 2
     assert sum(counts.values()) == 5
+
+
+def test_a_doorways_hooked_jamb_is_a_convex_corner_and_an_arc_is_a_curved_wall():
+    # the bottom wall of a 9 x 6 room: a doorway into an alcove whose jambs are the chamfered ends of a
+    # 0.28 m thick wall (as `worlds generate --chamfer 0.21` draws them), and an arc of 8 segments
+    # bulging out of the top wall (a generated arc: its ends turn back as far as its middle turns)
+    jambs = [(0, 0), (3.777, 0), (3.905, -0.128), (3.905, -0.156), (3.777, -0.284), (3.546, -0.284),
+             (3.546, -2.152), (6.032, -2.152), (6.032, -0.284), (5.670, -0.284), (5.542, -0.156),
+             (5.542, -0.128), (5.670, 0), (9, 0), (9, 6)]
+    arc = [(6.0 - 1.5 + 1.5 * np.cos(a), 6 + 1.5 * np.sin(a)) for a in np.linspace(0, np.pi, 9)]
+    features = wall_features(_world(jambs + arc + [(0, 6)]))
+    kinds = [f.kind for f in features]
+    assert kinds.count("curved wall") == 1
+    curved = next(f for f in features if f.kind == "curved wall")
+    assert curved.x == pytest.approx(4.5, abs=0.01) and curved.y > 6.5
+    for x in (3.84, 5.61):  # each jamb's end: the wall turns 180° round it
+        jamb = min(features, key=lambda f: np.hypot(f.x - x, f.y + 0.14))
+        assert jamb.kind == "convex corner" and jamb.angle_deg == pytest.approx(360.0)
+    assert site_kind(features, 4.77, 0.26) == "convex corner"  # in the doorway: at a jamb, not on a curve
+    assert site_kind(features, 4.5, 6.9) == "curved wall"
