@@ -17,9 +17,12 @@ angle is the sum of its turns. An arc is found first: at least ``ARC_VERTICES`` 
 that each turn the same way by less than ``ARC_TURN_DEG``, over edges shorter than ``ARC_EDGE``. The
 other vertices joined by short edges make one corner per stretch of turns of one sign: the hooked,
 chamfered end of a thin wall at a doorway (four 45° turns one way, then 90° back into the alcove) is
-a convex corner with a concave one beside it, not an arc. (Before 2026-12-24 every run of more than
-three short edges was taken for an arc: the doorways' jambs and chamfered notches were counted as
-curved walls and the generated arcs, whose ends turn back as far as their middle turns, not at all.) :func:`site_kind` names a point: ``acute corner`` within
+a convex corner with a concave one beside it, not an arc. (Until the second session of 2026-12-23
+every run of more than three short edges was taken for an arc: the doorways' jambs and chamfered
+notches were counted as curved walls, and the generated arcs, whose ends turn back as far as their
+middle turns, not at all.)
+
+:func:`site_kind` names a point: ``acute corner`` within
 ``CORNER_RADIUS`` of one (the radius of :mod:`torch_garl.experiments.corners`: a robot turns up to 1.9 m
 from the vertex of a 45° corner), else the nearest feature within ``NEAR`` of it, else ``wall``.
 """
