@@ -128,19 +128,21 @@ def test_states_as_alone_are_each_row_alone(som_name):
 
 
 def test_only_ttd_configs_that_differ_in_seed_go_as_a_batch(tmp_path):
-    with pytest.raises(ConfigError, match="only ttd"):
-        train_batch(_configs("ga_rl", (0, 1), []), [tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(ConfigError, match="DQN runs one process per seed"):
+        train_batch(_configs("dqn", (0, 1), []), [tmp_path / "a", tmp_path / "b"])
     mixed = _configs("ttd", (0,), []) + _configs("ttd", (1,), ["ttd.lmbda=0.5"])
-    with pytest.raises(ConfigError, match="seeds only"):
+    with pytest.raises(ConfigError, match="seeds only, found ttd.lmbda"):
         train_batch(mixed, [tmp_path / "a", tmp_path / "b"])
     assert not (tmp_path / "a").exists()
 
 
-def test_compare_batches_new_ttd_runs_only(tmp_path):
-    jobs = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(5)] + [("ga_rl", 0, str(tmp_path / "ga"), [])]
+def test_compare_batches_new_ttd_and_ga_rl_runs(tmp_path):
+    jobs = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(5)] + \
+        [("ga_rl", s, str(tmp_path / f"ga-{s}"), []) for s in range(3)] + [("dqn", 0, str(tmp_path / "dqn"), [])]
     batches, alone = batch_jobs(jobs, 2)
-    assert [[j[1] for j in b] for b in batches] == [[0, 1], [2, 3]]
-    assert [(j[0], j[1]) for j in alone] == [("ga_rl", 0), ("ttd", 4)]
+    assert [[(j[0], j[1]) for j in b] for b in batches] == [[("ttd", 0), ("ttd", 1)], [("ttd", 2), ("ttd", 3)],
+                                                            [("ga_rl", 0), ("ga_rl", 1)]]
+    assert [(j[0], j[1]) for j in alone] == [("dqn", 0), ("ttd", 4), ("ga_rl", 2)]
     results = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
     assert [r["steps"] for r in results] == [100, 100] and not any(r["reused"] for r in results)
     again = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])

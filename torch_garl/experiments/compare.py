@@ -50,6 +50,7 @@ import torch
 from ..config import COMPARE_BATCH, RunConfig, learner_info, load_config, to_dict
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
+from ..learners.batch import BATCHED_LEARNERS
 from ..learners.train import resume, train, train_batch
 from ..reports.evaluate import TEST_VERSION, evaluate_run
 from ..reports.render import pyplot, save_figure
@@ -169,7 +170,7 @@ def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[t
     alone = []
     for job in jobs:
         c, s, path, ov, *start = job
-        if not start and not RunDir(path).exists() and _config(c, s, list(ov)).learner == "ttd":
+        if not start and not RunDir(path).exists() and _config(c, s, list(ov)).learner in BATCHED_LEARNERS:
             groups.setdefault((c, tuple(ov)), []).append(job)
         else:
             alone.append(job)

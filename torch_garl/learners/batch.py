@@ -1,5 +1,7 @@
-"""The seeds of one TTD config as one batch: P runs, robot i of one batched env the robot of run i,
-each run landing in its own run directory as the run it is alone (issue 31, items 1-2)."""
+"""The seeds of one config as one batch: P runs, robot i of one batched env the robot of run i,
+each run landing in its own run directory as the run it is alone (issue 31, items 1-2). This file
+holds what every batch shares (:class:`BatchRobot`, :class:`RunBatch`) and the TTD batch; GA + RL's
+is :mod:`~torch_garl.learners.garl_batch`."""
 
 from __future__ import annotations
 
@@ -17,37 +19,58 @@ from ..rules.policy import boltzmann_draw, boltzmann_inverse_cdf, boltzmann_prob
 from .base import stop_signals
 from .ttd import TTDLearner
 
-__all__ = ["BatchMember", "TTDBatch", "check_batchable"]
+__all__ = ["BATCHED_LEARNERS", "BatchRobot", "BatchMember", "RunBatch", "TTDBatch", "check_batchable"]
+
+BATCHED_LEARNERS = ("ttd", "ga_rl")
+"""The learners whose seeds go as one batch; DQN runs one process per seed (its networks' updates
+would batch, but not as each seed's run alone)."""
 
 
 def check_batchable(configs: Sequence[RunConfig]) -> None:
-    """Refuse (a :class:`ConfigError`) configs that cannot run as one batch: not all TTD, or differing in
-    anything but their seeds (one env, one SOM and one set of rules serve the batch)."""
+    """Refuse (a :class:`ConfigError`) configs that cannot run as one batch: of more than one learner, of
+    a learner that does not batch (DQN), or differing in anything but their seeds (one env, one SOM and
+    one set of rules serve the batch)."""
     if not configs:
         raise ConfigError("a batch of runs needs at least one config")
     learners = sorted({c.learner for c in configs})
-    if learners != ["ttd"]:
-        raise ConfigError(f"learner: only ttd runs go as a batch for now, found {', '.join(learners)} "
-                          f"(GA + RL and DQN run one seed after another)")
+    if len(learners) > 1:
+        raise ConfigError(f"learner: a batch's runs must share one learner, found {', '.join(learners)} "
+                          f"(batch each learner's seeds apart)")
+    if learners[0] not in BATCHED_LEARNERS:
+        raise ConfigError(f"learner: only {' and '.join(BATCHED_LEARNERS)} runs go as a batch, found {learners[0]} "
+                          f"(DQN runs one process per seed)")
     first = to_dict(dataclasses.replace(configs[0], seed=0))
     for cfg in configs[1:]:
         if to_dict(dataclasses.replace(cfg, seed=0)) != first:
-            raise ConfigError(f"seed {cfg.seed}: a batch's configs must differ in their seeds only")
+            differ = sorted(k for k, v in _flat(to_dict(dataclasses.replace(cfg, seed=0))).items()
+                            if _flat(first).get(k) != v)
+            raise ConfigError(f"seed {cfg.seed}: a batch's configs must differ in their seeds only, found "
+                              f"{', '.join(differ) or 'other keys'} differing from seed {configs[0].seed}'s")
     seeds = [c.seed for c in configs]
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds: a batch's runs need distinct seeds, found {seeds}")
 
 
-class BatchMember(TTDLearner):
-    """A TTD run whose robot is robot :attr:`index` of a :class:`TTDBatch`'s env: the batch steps it, and
-    the run learns from each step as :meth:`~torch_garl.learners.ttd.TTDLearner.step` would
-    (:meth:`~torch_garl.learners.tabular.TabularLearner.learn_step`, ``before_step``, ``after_step``).
-    Its checkpoint holds its robot's row of the batch's env and that robot's generator, so that a solo
-    ``train --resume`` goes on from it; its own one-robot env is never stepped."""
+def _flat(d: dict, prefix: str = "") -> dict:
+    """A nested config dict as {"a.b": value}."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+class BatchRobot:
+    """What makes a learner a run of a batch (mixed in before the learner's class): its robot is robot
+    :attr:`index` of the batch's env, and its checkpoint holds that robot's row of the env and its
+    generator (while :attr:`in_batch_env`), and torch's generator as the run alone would hold it, so
+    that a solo ``train --resume`` goes on from it."""
 
     def __init__(self, cfg, run_dir=None, progress=None):
         super().__init__(cfg, run_dir, progress)
-        self.torch_rng = torch.get_rng_state()  # torch's global generator, which a TTD run never draws from
+        self.torch_rng = torch.get_rng_state()  # torch's global generator, as the run alone holds it
         self.batch_env = None
         self.index = 0
 
@@ -55,13 +78,19 @@ class BatchMember(TTDLearner):
         """Take robot ``index`` of the batched env ``env`` (a TransformedEnv over a ``Nomad200Env`` made with ``seeds``)."""
         self.batch_env, self.index = env, index
 
+    @property
+    def in_batch_env(self) -> bool:
+        """Whether the run's robot is now the batch env's (else its own one-robot env's)."""
+        return self.batch_env is not None
+
     def state_dict(self) -> dict:
         state = super().state_dict()
         if self.batch_env is not None:
+            state["torch_rng"] = self.torch_rng
+        if self.in_batch_env:
             base, i = self.batch_env.base_env, self.index
             state["env"] = {k: torch.as_tensor(v[i:i + 1].copy()) for k, v in base.snapshot().items()}
             state["env_rng"] = base.rng_state(robot=i)
-            state["torch_rng"] = self.torch_rng
         return state
 
     def clean_step(self) -> None:
@@ -69,18 +98,24 @@ class BatchMember(TTDLearner):
             self.clean_room_steps[self.batch_env.base_env.step_room[self.index]] += 1
 
 
-class TTDBatch:
-    """P TTD runs (:class:`BatchMember`, configs that differ in their seeds only) as one batched env of
-    P robots. Q [P, S, A] and the temperatures [P, S] are one tensor each, the members' own tables views
-    of their rows; each robot has its own TTD window, Boltzmann generator and env generator (start
-    poses, sonar noise), and its own step budget. A run that converges or spends its budget ends there
-    (its files written, as alone) and its robot idles in the batch, changing nothing of the others.
+class BatchMember(BatchRobot, TTDLearner):
+    """A TTD run whose robot is robot :attr:`index` of a :class:`TTDBatch`'s env: the batch steps it, and
+    the run learns from each step as :meth:`~torch_garl.learners.ttd.TTDLearner.step` would
+    (:meth:`~torch_garl.learners.tabular.TabularLearner.learn_step`, ``before_step``, ``after_step``).
+    Its own one-robot env is never stepped."""
+
+
+class RunBatch:
+    """What every batch shares: P runs (configs that differ in their seeds only) as one batched env of P
+    robots, Q [P, S, A] one tensor with the members' own tables views of its rows, the run loop, and
+    Ctrl-C / SIGTERM. Subclasses step it (:meth:`step`). A run that converges or spends its budget ends
+    there (its files written, as alone) and its robot idles in the batch, changing nothing of the others.
 
     Args:
-        members: the runs, in robot order (``BatchMember`` instances, not yet stepped).
+        members: the runs, in robot order (:class:`BatchRobot` learners, not yet stepped).
     """
 
-    def __init__(self, members: Sequence[BatchMember]):
+    def __init__(self, members: Sequence[BatchRobot]):
         check_batchable([m.cfg for m in members])
         self.members = list(members)
         first = self.members[0]
@@ -88,10 +123,8 @@ class TTDBatch:
         self.env = make_learner_env(first.cfg, first.som, first.advice, batch_size=(P,),
                                     seeds=[m.cfg.seed for m in self.members])
         self.q = torch.stack([m.loss.q.detach() for m in self.members])  # [P, S, A]
-        self.temperature = torch.stack([m.explore.temperature for m in self.members])  # [P, S]
         for i, m in enumerate(self.members):
             m.loss.q.data = self.q[i]
-            m.explore.temperature = self.temperature[i]
             m.attach(self.env, i)
         self.td = self.env.reset()
         self.running = np.array([not m.done for m in self.members])
@@ -120,9 +153,37 @@ class TTDBatch:
         m = self.members[i]
         m.wall_s += time.perf_counter() - t0
         m.loss.q.data = m.loss.q.data.clone()  # its own table again: the batch's row is left to the idle robot
-        m.explore.temperature = m.explore.temperature.clone()
+        self._own_tensors(m)
         self.summaries[i] = m.finish()
         self.running[i] = False
+
+    def _own_tensors(self, m) -> None:
+        """Give an ended run its own copies of what else it shares with the batch."""
+
+    def step(self, t0: float) -> None:  # pragma: no cover - abstract
+        """One tick of the batch: every running run takes its next step (and ends if it is done)."""
+        raise NotImplementedError
+
+
+class TTDBatch(RunBatch):
+    """P TTD runs (:class:`BatchMember`, configs that differ in their seeds only) as one batched env of
+    P robots. Q [P, S, A] and the temperatures [P, S] are one tensor each, the members' own tables views
+    of their rows; each robot has its own TTD window, Boltzmann generator and env generator (start
+    poses, sonar noise), and its own step budget. A run that converges or spends its budget ends there
+    (its files written, as alone) and its robot idles in the batch, changing nothing of the others.
+
+    Args:
+        members: the runs, in robot order (``BatchMember`` instances, not yet stepped).
+    """
+
+    def __init__(self, members: Sequence[BatchMember]):
+        super().__init__(members)
+        self.temperature = torch.stack([m.explore.temperature for m in self.members])  # [P, S]
+        for i, m in enumerate(self.members):
+            m.explore.temperature = self.temperature[i]
+
+    def _own_tensors(self, m) -> None:
+        m.explore.temperature = m.explore.temperature.clone()
 
     def actions(self, states: np.ndarray) -> np.ndarray:
         """Actions [P] for states [P]: greedy for a run in a greedy trial (and an idle robot), else its

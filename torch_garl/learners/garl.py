@@ -84,27 +84,31 @@ class GARLLearner(TabularLearner):
         step (a failure may open a local problem); in the GA phase one whole generation (:meth:`_generation`)."""
         if self.phase == "greedy":
             self.run_states.append(int(self.td.get("state")))
-            failed = self.step_online(self.greedy)
-            self.greedy_steps += 1
-            if not failed:
-                self.clean_step()
-                if self.pending and self.greedy_steps >= self.gcfg.solve_steps:
-                    self.pending = False  # the second try got through: the failure was noise
-                self.converged = self.greedy_steps >= self.cfg.convergence.window and self.clean_everywhere()
-                if self.converged:
-                    self.log({"train/greedy_run": self.greedy_steps})
-                return
-            self.log({"train/greedy_steps": self.greedy_steps, "train/greedy_run": self.greedy_steps})
-            self.clean_run_ended()
-            if self.gcfg.confirm and not self.pending:  # one more greedy try from the restart pose first
-                self.pending, self.greedy_steps = True, 0
-                self.events["dismissed"] += 1  # taken back below if the second try fails
-                return
-            if self.pending:
-                self.events["dismissed"] -= 1
-            self._start_problem()
+            self.after_greedy_step(self.step_online(self.greedy))
             return
         self._generation()
+
+    def after_greedy_step(self, failed: bool) -> None:
+        """After a greedy step (``failed``: it failed): the greedy run's count and the convergence test;
+        at a failure, a local problem (or, with ``ga.confirm``, first a second greedy try)."""
+        self.greedy_steps += 1
+        if not failed:
+            self.clean_step()
+            if self.pending and self.greedy_steps >= self.gcfg.solve_steps:
+                self.pending = False  # the second try got through: the failure was noise
+            self.converged = self.greedy_steps >= self.cfg.convergence.window and self.clean_everywhere()
+            if self.converged:
+                self.log({"train/greedy_run": self.greedy_steps})
+            return
+        self.log({"train/greedy_steps": self.greedy_steps, "train/greedy_run": self.greedy_steps})
+        self.clean_run_ended()
+        if self.gcfg.confirm and not self.pending:  # one more greedy try from the restart pose first
+            self.pending, self.greedy_steps = True, 0
+            self.events["dismissed"] += 1  # taken back below if the second try fails
+            return
+        if self.pending:
+            self.events["dismissed"] -= 1
+        self._start_problem()
 
     def _start_problem(self) -> None:
         """A local problem: the robot is at its restart pose, the common start of the GA."""

@@ -19,6 +19,7 @@ from ..perception.som import SomConfig, check_env_match, load_som, save_som
 from ..sim.world import load_world
 from . import learner_class
 from .batch import BatchMember, TTDBatch, check_batchable
+from .garl_batch import GARLBatch, GARLBatchMember
 
 __all__ = ["train", "train_batch", "resume", "resume_status", "learned_from", "source_config"]
 
@@ -138,9 +139,9 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
 
 
 def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False) -> list[dict]:
-    """Run the TTD configs ``configs`` [P] (differing in their seeds only) as one batch
-    (:class:`~torch_garl.learners.batch.TTDBatch`), config i into the new run directory ``outs[i]``;
-    returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
+    """Run the TTD or GA + RL configs ``configs`` [P] (differing in their seeds only) as one batch
+    (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`),
+    config i into the new run directory ``outs[i]``; returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
     the same run (its Q-table, summary, metrics and checkpoint), so :func:`resume` continues a stopped one
     alone. Every directory is checked (and its inputs read) before any is written, as :func:`train` does."""
     check_batchable(configs)
@@ -160,8 +161,9 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
                 rd.clear()
             _save_run_som(cfg, rd)
             rd.write_config(cfg)
-        members = [_start(cfg, rd, None, None, None, cls=BatchMember) for cfg, rd in zip(configs, dirs)]
-        return TTDBatch(members).run()
+        member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
+        members = [_start(cfg, rd, None, None, None, cls=member) for cfg, rd in zip(configs, dirs)]
+        return batch(members).run()
 
 
 def resume_status(out: str | Path) -> dict | None:

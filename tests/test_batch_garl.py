@@ -1,0 +1,147 @@
+"""The seeds of a GA + RL config as one batch (issue 31, items 1-2): each run of a batch is the run it is
+alone -- torch.equal Q-tables and populations, the same summary (but wall time), problems.csv, metrics
+and checkpoints -- for the paper's GA + RL, both support-module configs and the general config (soft
+states, the shaped reward with a wall ahead, back-offs, advice); a run stopped in a batch resumes
+alone to the same end, and a run that spends its budget first leaves the others as they are alone."""
+
+from __future__ import annotations
+
+import json
+import runpy
+from pathlib import Path
+
+import pytest
+import torch
+
+from torch_garl.config import RunConfig, load_config
+from torch_garl.errors import ConfigError
+from torch_garl.learners import garl_batch
+from torch_garl.learners.train import resume, train, train_batch
+
+compare_run = runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "same_runs.py"))["compare_run"]
+
+SEEDS = (0, 1, 2)
+# short budgets whose local problems end inside them (a chromosome solves at 30 steps, a problem is
+# given up or backed off after 2 stalled generations): every run meets several, and goes back to its
+# greedy run after them
+SHORT = ["ga.solve_steps=30", "ga.patience=2", "logging.log_every=100", "logging.checkpoint_every=250"]
+BUDGETS = {"ga_rl": 700, "ga_rl_advice1": 600, "ga_rl_advice2": 600, "ga_rl_general": 800}  # (general: a back-off in it)
+
+
+def _configs(name: str, seeds=SEEDS, overrides=SHORT) -> list[RunConfig]:
+    budget = [f"convergence.max_steps={BUDGETS[name]}"] if name in BUDGETS else []
+    return [load_config(RunConfig, name, [f"seed={s}", *budget, *overrides]) for s in seeds]
+
+
+def _checkpoint(run: Path) -> dict:
+    return torch.load(run / "checkpoint.pt", weights_only=True)
+
+
+def _summary(run: Path) -> dict:
+    return {k: v for k, v in json.loads((run / "summary.json").read_text()).items() if k not in ("wall_s", "steps_per_s")}
+
+
+def _same_run(alone: Path, batched: Path) -> None:
+    a, b = _checkpoint(alone), _checkpoint(batched)
+    assert torch.equal(a["ttd"]["q"], b["ttd"]["q"])
+    assert torch.equal(a["extra"]["population"], b["extra"]["population"])
+    assert _summary(alone) == _summary(batched)
+    assert (alone / "problems.csv").read_text() == (batched / "problems.csv").read_text()
+
+
+class EndTicks(garl_batch.GARLBatch):
+    """A GARLBatch that records the tick at which each run ends."""
+
+    def __init__(self, members):
+        super().__init__(members)
+        self.tick, self.ended = 0, {}
+
+    def step(self, t0):
+        super().step(t0)
+        self.tick += 1
+        for i, m in enumerate(self.members):
+            if not self.running[i]:
+                self.ended.setdefault(m.cfg.seed, self.tick)
+
+
+@pytest.fixture(scope="module")
+def ga_rl_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("garl_batch")
+    cfgs = _configs("ga_rl")
+    for cfg in cfgs:
+        train(cfg, out / f"alone-{cfg.seed}")
+    batches = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("torch_garl.learners.train.GARLBatch", lambda members: batches.append(EndTicks(members)) or batches[-1])
+        train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
+    return out, cfgs, batches[0]
+
+
+@pytest.mark.parametrize("name", BUDGETS)
+def test_a_ga_rl_run_in_a_batch_is_the_run_alone(name, ga_rl_runs, tmp_path):
+    if name == "ga_rl":
+        out = ga_rl_runs[0]
+    else:
+        out = tmp_path
+        cfgs = _configs(name)
+        for cfg in cfgs:
+            train(cfg, out / f"alone-{cfg.seed}")
+        train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
+    for seed in SEEDS:
+        alone, batched = out / f"alone-{seed}", out / f"batch-{seed}"
+        summary = _summary(alone)
+        # the short budget covers GA phases that end: the robot went back to the batch's env after them
+        assert summary["local_problems"] >= 2 and summary["solved"] + summary["given_up"] >= 1
+        _same_run(alone, batched)
+        assert compare_run(alone, batched) == []  # every file: checkpoint, policy, visits, metrics
+    if name == "ga_rl_general":  # its back-off (a problem searched again from further back) is covered too
+        assert sum(_summary(out / f"alone-{s}")["backed_off"] for s in SEEDS) >= 1
+
+
+def test_a_run_that_spends_its_budget_first_leaves_the_others_as_alone(ga_rl_runs):
+    """Every run spends its budget (the same number of robot steps), but the runs that spend more of it
+    in GA phases end ticks before the others, which go on (greedy steps and generations) to the same
+    end as alone."""
+    out, _, batch = ga_rl_runs
+    first, last = sorted(batch.ended.values())[0], sorted(batch.ended.values())[-1]
+    assert last > first + 10
+    for seed in SEEDS:
+        assert _summary(out / f"batch-{seed}")["steps"] == BUDGETS["ga_rl"]
+        assert compare_run(out / f"alone-{seed}", out / f"batch-{seed}") == []
+
+
+def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ga_rl_runs, tmp_path, monkeypatch):
+    """Stopped while one run searches a local problem (its robot in its own env) and another runs greedy
+    (its robot in the batch's env): both checkpoints resume alone."""
+    out, cfgs, _ = ga_rl_runs
+    phases = []
+
+    class StoppingBatch(garl_batch.GARLBatch):
+        ticks = 0
+
+        def step(self, t0):
+            super().step(t0)
+            self.ticks += 1
+            now = {m.phase for m in self.members}
+            if self.ticks >= 5 and now == {"greedy", "ga"}:
+                phases.extend(m.phase for m in self.members)
+                self.stop()
+
+    monkeypatch.setattr("torch_garl.learners.train.GARLBatch", StoppingBatch)
+    summaries = train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs])
+    assert all(s["stopped"] for s in summaries) and set(phases) == {"greedy", "ga"}
+    for cfg in cfgs:
+        resume(tmp_path / f"batch-{cfg.seed}")
+        _same_run(out / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}")
+
+
+def test_ga_rl_configs_that_differ_in_seed_go_as_a_batch_and_no_others(tmp_path):
+    mixed = _configs("ga_rl", (0,)) + _configs("ttd", (1,), [])
+    with pytest.raises(ConfigError, match="one learner.*ga_rl, ttd"):
+        train_batch(mixed, [tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(ConfigError, match="DQN runs one process per seed"):
+        train_batch(_configs("dqn", (0, 1), []), [tmp_path / "a", tmp_path / "b"])
+    other = _configs("ga_rl", (0,)) + _configs("ga_rl", (1,), [*SHORT, "ga.population=10"])
+    with pytest.raises(ConfigError, match="ga.population"):
+        train_batch(other, [tmp_path / "a", tmp_path / "b"])
+    assert not (tmp_path / "a").exists()
