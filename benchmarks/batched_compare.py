@@ -1,17 +1,21 @@
-"""A TTD config's seeds as one batch against one seed after another (issue 31, items 1-2), side by side.
+"""A config's seeds as one batch against one seed after another (issue 31, items 1-2), side by side:
+TTD and GA + RL.
 
-    python benchmarks/batched_compare.py [--config ttd] [--seeds 8] [--steps 4000] [--out DIR] [override ...]
+    python benchmarks/batched_compare.py [--configs ttd ga_rl] [--seeds 8] [--steps 4000] [--out DIR] [override ...]
 
-Runs ``torch-garl compare --configs CONFIG --seeds N --workers 1 convergence.max_steps=STEPS`` twice in
-this process, ``--sequential`` first and then batched (``--batch`` N), each into its own folder under
-``--out`` (a temporary one by default), and prints the wall time of each and their ratio, then checks
-every seed's two runs file by file with ``same_runs.py`` (tensors ``torch.equal``, summaries equal but
-for wall time). Exits 1 if any run differs.
+For each config, runs ``torch-garl compare --configs CONFIG --seeds N --workers 1 convergence.max_steps=STEPS``
+twice in this process, ``--sequential`` first and then batched (``--batch`` N), each into its own folder
+under ``--out`` (a temporary one by default), then checks every seed's two runs file by file with
+``same_runs.py`` (tensors ``torch.equal``, summaries equal but for wall time). Prints a table: the wall
+time of each, their ratio, how many runs are identical, and (GA + RL) the share of the runs' steps
+taken greedy, the steps a batch steps together (the rest are generations, run as alone). Exits 1 if
+any run differs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import runpy
 import sys
@@ -26,9 +30,18 @@ from torch_garl.experiments.compare import compare  # noqa: E402
 compare_run = runpy.run_path(str(Path(__file__).with_name("same_runs.py")))["compare_run"]
 
 
+def greedy_share(runs: list[Path]) -> float | None:
+    """The share of the runs' steps taken greedy (GA + RL: steps less GA steps), None for another learner."""
+    summaries = [json.loads((run / "summary.json").read_text()) for run in runs]
+    if any("ga_steps" not in s for s in summaries):
+        return None
+    steps = sum(s["steps"] for s in summaries)
+    return sum(s["steps"] - s["ga_steps"] for s in summaries) / max(steps, 1)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default="ttd")
+    ap.add_argument("--configs", "--config", nargs="+", default=["ttd"])
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--out", type=Path)
@@ -36,20 +49,27 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="batched_compare-"))
     overrides = [f"convergence.max_steps={args.steps}", *args.overrides]
-    wall = {}
-    for name, batch in (("sequential", None), ("batched", args.seeds)):
-        t = time.perf_counter()
-        compare([args.config], args.seeds, out / name, workers=1, overrides=overrides, batch=batch)
-        wall[name] = time.perf_counter() - t
-        print(f"{name}: {wall[name]:.1f} s", flush=True)
-    print(f"\n| {args.config}, {args.seeds} seeds, {args.steps} steps | sequential | batched | ratio |\n|---|---|---|---|\n"
-          f"| wall s | {wall['sequential']:.1f} | {wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} |")
-    same = True
-    for seed in range(args.seeds):
-        run = f"runs/{Path(args.config).stem}-{seed}"
-        faults = compare_run(out / "sequential" / run, out / "batched" / run)
-        print(f"seed {seed}: {'identical' if not faults else 'DIFFERS: ' + ', '.join(faults[:8])}")
-        same &= not faults
+    rows, same = [], True
+    for config in args.configs:
+        wall = {}
+        for name, batch in (("sequential", None), ("batched", args.seeds)):
+            t = time.perf_counter()
+            compare([config], args.seeds, out / config / name, workers=1, overrides=overrides, batch=batch)
+            wall[name] = time.perf_counter() - t
+            print(f"{config}, {name}: {wall[name]:.1f} s", flush=True)
+        identical = 0
+        runs = [f"runs/{Path(config).stem}-{seed}" for seed in range(args.seeds)]
+        for seed, run in enumerate(runs):
+            faults = compare_run(out / config / "sequential" / run, out / config / "batched" / run)
+            print(f"{config} seed {seed}: {'identical' if not faults else 'DIFFERS: ' + ', '.join(faults[:8])}")
+            identical += not faults
+        same &= identical == args.seeds
+        share = greedy_share([out / config / "batched" / run for run in runs])
+        rows.append(f"| `{config}`, {args.seeds} seeds, {args.steps:,} steps each | {wall['sequential']:.1f} | "
+                    f"{wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} | "
+                    f"{'-' if share is None else f'{100 * share:.0f} %'} | {identical} of {args.seeds} |")
+    print("\n| runs | sequential: wall s | batched: wall s | sequential ÷ batched | steps greedy | runs identical |\n"
+          "|---|---|---|---|---|---|\n" + "\n".join(rows))
     sys.exit(0 if same else 1)
 
 

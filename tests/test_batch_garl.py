@@ -145,3 +145,17 @@ def test_ga_rl_configs_that_differ_in_seed_go_as_a_batch_and_no_others(tmp_path)
     with pytest.raises(ConfigError, match="ga.population"):
         train_batch(other, [tmp_path / "a", tmp_path / "b"])
     assert not (tmp_path / "a").exists()
+
+
+def test_compare_runs_a_ga_rl_configs_new_seeds_as_one_batch(tmp_path, monkeypatch):
+    from torch_garl.experiments import compare as compare_module
+
+    batches = []
+    real = compare_module.train_batch
+    monkeypatch.setattr(compare_module, "train_batch", lambda cfgs, outs: batches.append([c.seed for c in cfgs]) or real(cfgs, outs))
+    overrides = ["convergence.max_steps=200", *SHORT]
+    results = compare_module.compare(["ga_rl"], 3, tmp_path / "cmp", workers=1, overrides=overrides, batch=2)
+    assert batches == [[0, 1]]  # seed 2, a batch of one, runs alone
+    assert [r["steps"] for r in results] == [200, 200, 200] and not any(r["reused"] for r in results)
+    again = compare_module.compare(["ga_rl"], 3, tmp_path / "cmp", workers=1, overrides=overrides, batch=2)
+    assert all(r["reused"] for r in again) and batches == [[0, 1]]

@@ -1087,7 +1087,7 @@ def _add_train(sub) -> None:
 
 def _add_compare(sub) -> None:
     """``compare``: configs over seeds."""
-    p = sub.add_parser("compare", help="run learners over seeds (a TTD config's seeds as one batched env, the others "
+    p = sub.add_parser("compare", help="run learners over seeds (a TTD or GA + RL config's seeds as one batched env, DQN's "
                                        "in parallel processes); a table and a box plot")
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
     p.add_argument("--seeds", type=_positive_int, default=6, help="seeds 0 .. N-1 (default: 6)")
@@ -1098,8 +1098,8 @@ def _add_compare(sub) -> None:
                         "refused, naming the keys that differ: use another --out or delete it)")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"the new runs of a TTD config go as batched envs of at most this many robots, each run the "
-                        f"run it is alone (default: {COMPARE_BATCH}); GA + RL and DQN run one seed after another for now")
+                   help=f"the new runs of a TTD or GA + RL config go as batched envs of at most this many robots, each "
+                        f"run the run it is alone (default: {COMPARE_BATCH}); DQN runs one process per seed")
     p.add_argument("--sequential", action="store_true",
                    help="run every seed alone, one after another (the path before batches; the same runs)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")

@@ -314,7 +314,7 @@ class TestConfig:
 
 
 COMPARE_BATCH = 32
-"""``compare``'s default (``--batch``): the most runs of one TTD config stepped as one batched env."""
+"""``compare``'s default (``--batch``): the most runs of one TTD or GA + RL config stepped as one batched env."""
 SEED_MAX = 2**32 - 1  # NumPy's global generator takes seeds 0 .. 2**32 - 1
 
 

@@ -9,12 +9,13 @@ checkpoints are written). A run made with other settings (say by ``experiment pa
 naming each such run directory and the keys that differ, before anything runs: use another ``--out``,
 or delete those run directories to make them again with the new settings.
 
-The seeds of a TTD config go as one batch: the new runs of each TTD config (and its overrides) are
-stepped as one batched env of at most ``batch`` robots (:func:`run_batch`), each robot with its own
-seed's generators, and each run lands in its own directory as the run it is alone (the same Q-table,
-summary, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested
-as any other. ``batch=None`` (``--sequential``) runs one seed after another; GA + RL and DQN always do
-for now, and so do the Ray backend, a run to resume and a run started from another.
+The seeds of a TTD or GA + RL config go as one batch: the new runs of each such config (and its
+overrides) are stepped as one batched env of at most ``batch`` robots (:func:`run_batch`; GA + RL's
+greedy steps batched, its generations run as alone), each robot with its own seed's generators, and
+each run lands in its own directory as the run it is alone (the same Q-table, population, summary,
+problems, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested as
+any other. ``batch=None`` (``--sequential``) runs one seed after another; DQN always does (one process
+per seed), and so do the Ray backend, a run to resume and a run started from another.
 
 Seeds beyond one machine: ``compare(..., backend="ray", address=ADDR)`` runs the same jobs as Ray
 tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existing cluster
@@ -152,7 +153,7 @@ def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: b
 
 
 def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False) -> list[dict]:
-    """Run new runs ``(config name, seed, run directory, overrides)`` of one TTD config, differing in
+    """Run new runs ``(config name, seed, run directory, overrides)`` of one TTD or GA + RL config, differing in
     their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched env, each
     run the run it is alone); returns their results as :func:`run_one` gives them, in job order."""
     torch.set_num_threads(1)
@@ -163,9 +164,9 @@ def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = Fals
 
 
 def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[tuple]]:
-    """(batches, the other jobs): the jobs of new TTD runs (no run in their directory yet, not started
-    from another run) grouped by config and overrides, in batches of at most ``batch`` runs
-    (:func:`run_batch`); every other job (GA + RL, DQN, a run to reuse or resume, a batch of one) runs alone."""
+    """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet, not
+    started from another run) grouped by config and overrides, in batches of at most ``batch`` runs
+    (:func:`run_batch`); every other job (DQN, a run to reuse or resume, a batch of one) runs alone."""
     groups: dict[tuple, list[tuple]] = {}
     alone = []
     for job in jobs:
@@ -292,7 +293,7 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     ``start`` method is first told how many jobs there are (``progress.start(len(jobs))``), so that it can
     draw a bar of runs done of all.
 
-    ``batch``: the new runs of a TTD config go as batches of at most that many robots, each batch one
+    ``batch``: the new runs of a TTD or GA + RL config go as batches of at most that many robots, each batch one
     task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone); None runs every
     job alone, one seed after another. The Ray backend runs every job alone."""
     if progress is not None and hasattr(progress, "start"):
@@ -356,9 +357,9 @@ def compare(configs: list[str], seeds, out: str | Path, workers: int | None = No
     A run directory holding a run made with another resolved config is a :class:`RunDirError`
     (naming it and the differing keys), raised before anything runs.
 
-    ``batch``: the new runs of each TTD config go as batched envs of at most that many robots (each run
-    the run it is alone: :func:`run_batch`); None (``--sequential``) runs one seed after another, as
-    GA + RL and DQN always do for now, and as the Ray backend does.
+    ``batch``: the new runs of each TTD or GA + RL config go as batched envs of at most that many robots
+    (each run the run it is alone: :func:`run_batch`); None (``--sequential``) runs one seed after
+    another, as DQN always does, and as the Ray backend does.
     """
     out = Path(out)
     jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))
