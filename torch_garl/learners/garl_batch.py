@@ -4,8 +4,6 @@ the run it is alone."""
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 import torch
 
@@ -55,9 +53,6 @@ class GARLBatch(RunBatch):
     Args:
         members: the runs, in robot order (``GARLBatchMember`` instances, not yet stepped).
     """
-
-    def __init__(self, members: Sequence[GARLBatchMember]):
-        super().__init__(members)
 
     def give_back(self, i: int) -> None:
         """Put run ``i``'s robot, from its own env (state, generator, observation), into row ``i`` of the
