@@ -685,6 +685,11 @@ class _RunsBar:
         self.close()
 
 
+def _batch(args) -> int | None:
+    """The ``batch`` of :func:`~torch_garl.experiments.compare.run_jobs` asked for by ``--batch`` / ``--sequential``."""
+    return None if args.sequential else args.batch
+
+
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
@@ -696,7 +701,7 @@ def cmd_compare(args) -> int:
     with _RunsBar() as bar:
         results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
                           evaluate=args.evaluate, backend=args.backend, address=args.address, progress=bar,
-                          batch=None if args.sequential else args.batch)
+                          batch=_batch(args))
     print(markdown_table(stats_table(results)))
     print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
     return 0
@@ -727,7 +732,8 @@ def cmd_experiment(args) -> int:
 
     with _RunsBar() as bar:
         path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers,
-                         backend=args.backend, address=args.address, progress=bar, overrides=args.overrides)
+                         backend=args.backend, address=args.address, progress=bar, overrides=args.overrides,
+                         batch=_batch(args))
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -748,7 +754,8 @@ def cmd_factors(args) -> int:
     with _RunsBar() as bar:
         path = run_factors(out, factors=factors, seeds=seeds, learners=learners, overrides=args.overrides,
                            first_seed=first,
-                           workers=args.workers, backend=args.backend, address=args.address, progress=bar)
+                           workers=args.workers, backend=args.backend, address=args.address, progress=bar,
+                           batch=_batch(args))
     print(path.read_text().split("\n\n![factors]")[0])
     print(f"-> {path}")
     return 0
@@ -819,7 +826,8 @@ def cmd_corners(args) -> int:
                            in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
                            profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
                            workers=args.workers, progress=bar, suites=[_folder("--suites", d) for d in args.suites],
-                           in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite))
+                           in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite),
+                           batch=_batch(args))
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -844,7 +852,8 @@ def cmd_generality(args) -> int:
     with _RunsBar() as bar:
         path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                               profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
-                              progress=bar, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes, **kw)
+                              progress=bar, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes,
+                              batch=_batch(args), **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -874,7 +883,8 @@ def cmd_adaptation(args) -> int:
     with _RunsBar(_report_moved_run) as bar:
         path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms,
                               profile=args.profile, overrides=overrides, adapt_overrides=adapt, first_seed=first,
-                              workers=args.workers, progress=bar, proof_seeds=args.proof_seeds or 1, **kw)
+                              workers=args.workers, progress=bar, proof_seeds=args.proof_seeds or 1,
+                              batch=_batch(args), **kw)
     print(path.read_text())
     print(f"-> {path}, {path.with_suffix('.png')}, {path.with_suffix('.json')}")
     return 0
@@ -1180,7 +1190,14 @@ def _add_experiment(sub) -> None:
                                                "every run (e.g. a smaller convergence.max_steps; after --quick's, so "
                                                "they win); mappers takes none")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
-    p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
+    p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
+                   help=f"the new runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
+                        f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}); DQN runs, "
+                        f"adaptation's moved runs (train --from) and runs to resume run alone; mappers trains no runs")
+    p.add_argument("--sequential", action="store_true",
+                   help="run every seed alone, one after another (the path before batches; the same runs and report)")
+    p.add_argument("--backend", choices=["process", "ray"], default="process",
+                   help=BACKEND_HELP + " (Ray runs every seed alone)")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)
 

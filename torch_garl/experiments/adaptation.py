@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import RunConfig, learner_info, learner_names
+from ..config import COMPARE_BATCH, RunConfig, learner_info, learner_names
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..reports.evaluate import evaluate_run
@@ -85,12 +85,19 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
                    test_rooms: int = 6, test_seed: int = TEST_SEED, profile: str = DEFAULT_PROFILE,
                    overrides: list[str] = (), adapt_overrides: list[str] = (), first_seed: int = FIRST_SEED,
                    workers: int | None = None, progress=None, proof_seeds: int = 1, rooms: list[int] | None = None,
-                   variants=VARIANTS) -> Path:
+                   variants=VARIANTS, batch: int | None = COMPARE_BATCH) -> Path:
     """Train (or reuse) the sources, move each to each room of the held-out suite of ``test_seed`` (and
     learn there from scratch), test everything, and write ``OUT/adaptation.md`` / ``.json`` / ``.png``;
     returns the report's path. ``overrides`` apply to every run (sources too, as in ``experiment
     generality``); ``adapt_overrides`` to the runs in the rooms only (after ``convergence.max_steps=``
-    :data:`ADAPT_STEPS`); ``rooms``: indices of the suite's rooms to use (default all)."""
+    :data:`ADAPT_STEPS`); ``rooms``: indices of the suite's rooms to use (default all).
+
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
+    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
+    always run alone. The sources'
+    seeds of one learner go together, and so do a room's scratch runs of one learner; the moved runs
+    (``train --from`` their source) run alone."""
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise ConfigError(f"experiment adaptation: variants must be among {', '.join(VARIANTS)}, found {list(variants)}")
@@ -120,7 +127,7 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
             sources.append((learner, seed, path, base))
             where[path] = RAW
     check_jobs(sources)
-    run_jobs(sources, evaluate=False, workers=workers)
+    run_jobs(sources, evaluate=False, workers=workers, batch=batch)
     jobs, meta = [], {}
     adapt = [f"convergence.max_steps={ADAPT_STEPS}", *adapt_overrides]
     for learner, seed, src, _ in sources:
@@ -139,7 +146,7 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
                 meta[path] = dict(mapper=name, learner=learner, seed=seed, variant=variant, room=label,
                                   room_file=str(room), source=src)
     check_jobs(jobs)
-    done = run_jobs(jobs, evaluate=False, workers=workers, progress=progress)
+    done = run_jobs(jobs, evaluate=False, workers=workers, progress=progress, batch=batch)
     by_run = {r["run"]: r for r in done}
     results = []
     for path, m in meta.items():

@@ -163,16 +163,25 @@ def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = Fals
     return [_result(c, path, cfg, summary, False, evaluate) for (c, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)]
 
 
+def _batch_key(cfg: RunConfig) -> str:
+    """What runs of one batch share: the resolved config but its seed."""
+    return json.dumps(to_dict(replace(cfg, seed=0)), sort_keys=True, default=str)
+
+
 def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[tuple]]:
     """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet, not
-    started from another run) grouped by config and overrides, in batches of at most ``batch`` runs
-    (:func:`run_batch`); every other job (DQN, a run to reuse or resume, a batch of one) runs alone."""
-    groups: dict[tuple, list[tuple]] = {}
+    started from another run) grouped by resolved config (config, overrides) but seed, in batches of at
+    most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a run to reuse or resume,
+    one started ``--from`` another run, a batch of one) runs alone. Jobs of two config files that resolve
+    to the same settings (an ``experiment adaptation`` room's scratch runs, each from its source's
+    ``config.yaml``) go together."""
+    groups: dict[str, list[tuple]] = {}
     alone = []
     for job in jobs:
         c, s, path, ov, *start = job
-        if not start and not RunDir(path).exists() and _config(c, s, list(ov)).learner in BATCHED_LEARNERS:
-            groups.setdefault((c, tuple(ov)), []).append(job)
+        cfg = None if start or RunDir(path).exists() else _config(c, s, list(ov))
+        if cfg is not None and cfg.learner in BATCHED_LEARNERS:
+            groups.setdefault(_batch_key(cfg), []).append(job)
         else:
             alone.append(job)
     batches = []

@@ -27,7 +27,7 @@ import json
 import time
 from pathlib import Path
 
-from ..config import RunConfig, load_config
+from ..config import COMPARE_BATCH, RunConfig, load_config
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..perception.som import load_som
@@ -120,7 +120,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
                 in_place_angles: str | None = None, minutes: float = 5.0, profile: str = "noisy",
                 proof_seeds: int = 3, overrides: list[str] = (), workers: int | None = None,
                 progress=None, clone: bool = True, clone_readings: int = 20000, proof_minutes: float = 10.0,
-                suites=(), worlds=("testing",), in_place_suite: str | Path | None = None) -> Path:
+                suites=(), worlds=("testing",), in_place_suite: str | Path | None = None,
+                batch: int | None = COMPARE_BATCH) -> Path:
     """Run (or reuse) every part of the corner diagnosis and write ``OUT/corners.md``, ``.json`` and
     ``.png``; returns the report's path. ``configs``: config names or paths, each trained over
     ``seeds`` seeds from ``first_seed`` and tested ``minutes`` per start pose in every corner room;
@@ -129,7 +130,13 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     from ``clone_readings`` readings in the training world); ``proof_minutes``: per start pose of each proof;
     ``suites`` (folders of rooms, e.g. held-out ``worlds generate`` suites) and ``worlds`` (world names):
     every trained run is also tested there, ``minutes`` per start pose (the held-out table); ``in_place_suite``:
-    a folder of rooms each config also learns in from scratch (``in_place_seeds`` seeds a room)."""
+    a folder of rooms each config also learns in from scratch (``in_place_seeds`` seeds a room).
+
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
+    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
+    always run alone. A config's
+    trained seeds go together, and so do its in-place seeds of one room."""
     wanted = parse_angles(angles)
     in_place = parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):
@@ -156,8 +163,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
                   for _, f, where, _ in places for c, lab in zip(configs, labels)
                   for s in range(first_seed, first_seed + in_place_seeds)]
     check_jobs(jobs + place_jobs)
-    trained = run_jobs(jobs, evaluate=False, workers=workers, progress=progress)
-    placed = run_jobs(place_jobs, evaluate=False, workers=workers, progress=progress) if place_jobs else []
+    trained = run_jobs(jobs, evaluate=False, workers=workers, progress=progress, batch=batch)
+    placed = run_jobs(place_jobs, evaluate=False, workers=workers, progress=progress, batch=batch) if place_jobs else []
     by_run = {r["run"]: r for r in trained + placed}
 
     policies = {"the proof's controller": {r["angle_deg"]: (r["proof"]["failures_per_10min"], None) for r in rooms}}

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..config import COMPARE_BATCH
 from ..errors import ConfigError
 from ..files.runs import RunDir
 from ..learners.garl import OUTCOMES, PROBLEMS_FILE
@@ -120,11 +121,17 @@ FIRST_SEED = 100  # the study's seeds are disjoint from the paper experiment's (
 def run_factors(out: str | Path = "reports/factors", factors: list[str] | None = None, seeds: int = 10,
                 learners: tuple[str, ...] = LEARNERS, overrides: list[str] = (), workers: int | None = None,
                 backend: str = "process", address: str | None = None, progress=None,
-                first_seed: int = FIRST_SEED) -> Path:
+                first_seed: int = FIRST_SEED, batch: int | None = COMPARE_BATCH) -> Path:
     """Run (or reuse) every level's learners over seeds ``first_seed`` .. ``first_seed + seeds`` − 1
     and write the report; returns the path of ``factors.md``. ``overrides`` apply to every run (e.g. a
     smaller budget). The default first seed, 100, keeps the study off the paper experiment's seeds
-    0-18, so that a default chosen by the study is judged there on seeds it was not chosen on."""
+    0-18, so that a default chosen by the study is judged there on seeds it was not chosen on.
+
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
+    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
+    always run alone. A level's
+    seeds of one learner go together."""
     out = Path(out)
     rows = [lv for lv in levels(factors) if set(lv.learners) & set(learners)]
     jobs, where = [], {}
@@ -139,7 +146,7 @@ def run_factors(out: str | Path = "reports/factors", factors: list[str] | None =
                 where[path] = lv
     check_jobs(jobs)
     t0 = time.perf_counter()
-    results = run_jobs(jobs, workers=workers, backend=backend, address=address, progress=progress)
+    results = run_jobs(jobs, workers=workers, backend=backend, address=address, progress=progress, batch=batch)
     wall = time.perf_counter() - t0
     for r in results:
         lv = where[r["run"]]

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import torch
 
-from ..config import learner_info, learner_names, load_config, mapper_config_path
+from ..config import COMPARE_BATCH, learner_info, learner_names, load_config, mapper_config_path
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..perception.datasets import collect_sonar
@@ -135,13 +135,19 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
                    test_rooms: int = 6, train_seed: int = TRAIN_SEED, test_seed: int = TEST_SEED,
                    profile: str = DEFAULT_PROFILE, overrides: list[str] = (), first_seed: int = FIRST_SEED,
                    workers: int | None = None, progress=None, mappers: list[str] = (PAPER,),
-                   proof_seeds: int = 1, regimes=REGIMES) -> Path:
+                   proof_seeds: int = 1, regimes=REGIMES, batch: int | None = COMPARE_BATCH) -> Path:
     """Run (or reuse) every mapper x regime x learner x seed, test each final policy in the held-out suite
     and the testing world, and write ``OUT/generality.md`` and ``.json``; returns the path of the report.
     ``profile`` is the sonar of every run, SOM dataset and test; ``overrides`` apply to every run;
     ``mappers``: ``paper`` and/or SOM config YAML paths (see the module docstring); ``proof_seeds``: the
     noise seeds each generated room is proved with (:func:`~torch_garl.worlds.worldgen.generate_suite`);
-    ``regimes``: a subset of :data:`REGIMES` (default both)."""
+    ``regimes``: a subset of :data:`REGIMES` (default both).
+
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
+    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
+    always run alone. A mapper's
+    regime's seeds of one learner go together."""
     unknown = [r for r in regimes if r not in REGIMES]
     if unknown or not regimes:
         raise ConfigError(f"experiment generality: regimes must be among {', '.join(REGIMES)}, found {list(regimes)}")
@@ -175,7 +181,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
                     jobs.append((learner, seed, path, [f"env.profile={profile}", *overrides, *regime_overrides[regime]]))
                     where[path] = (name, regime)
     check_jobs(jobs)
-    results = run_jobs(jobs, evaluate=True, workers=workers, progress=progress)
+    results = run_jobs(jobs, evaluate=True, workers=workers, progress=progress, batch=batch)
     order = {j[2]: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[r["run"]])
     for r in results:

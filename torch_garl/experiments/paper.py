@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import COMPARE_BATCH
 from ..files.runs import RunDir
 from ..reports.evaluate import render_run
 from ..reports.render import pyplot, save_figure
@@ -37,7 +38,7 @@ def _fmt(x, digits=1) -> str:
 
 def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = None, quick: bool = False,
               workers: int | None = None, backend: str = "process", address: str | None = None,
-              progress=None, overrides=()) -> Path:
+              progress=None, overrides=(), batch: int | None = COMPARE_BATCH) -> Path:
     """Run (or reuse) every learner's seeds, test every final policy, write ``report.md``.
 
     ``overrides`` (key=value) apply to every learner's config, after the ``quick`` budgets (so
@@ -48,6 +49,11 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
     into the same ``out``, is refused with a :class:`~torch_garl.errors.RunDirError` naming it and the
     differing keys (see :mod:`torch_garl.experiments.compare`): use another ``out`` or delete those runs.
     The report says how many runs this invocation made and how many it reused.
+
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
+    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
+    always run alone.
     """
     out = Path(out)
     seeds = dict(DEFAULT_SEEDS if not quick else {k: 2 for k in DEFAULT_SEEDS}, **(seeds or {}))
@@ -58,7 +64,8 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
         per_config["dqn"] = list(QUICK_DQN_OVERRIDES) + extra
     t0 = time.perf_counter()
     results = compare(configs, {c: seeds[c] for c in configs}, out, workers=workers, overrides=per_config,
-                      evaluate=True, backend=backend, address=address, progress=progress)
+                      evaluate=True, backend=backend, address=address, progress=progress,
+                      batch=batch)
     wall = time.perf_counter() - t0
     figures = _figures(results, out)
     report = _report(results, out, figures, wall, quick, extra)

@@ -1,0 +1,216 @@
+"""Every ``experiment`` batches its seeds by default (issue 31, item 1) and ``--sequential`` keeps the
+path of one seed after another: both give the same runs (summary.json but wall time, Q-tables
+``torch.equal``, every other file) and the same report; DQN, runs started from another run and runs
+to reuse go alone."""
+
+from __future__ import annotations
+
+import json
+import runpy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torch_garl.cli import build_parser, main
+from torch_garl.config import COMPARE_BATCH, RunConfig
+from torch_garl.experiments.compare import batch_jobs
+from torch_garl.files.runs import RunDir
+
+compare_run = runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "same_runs.py"))["compare_run"]
+
+TINY = ["convergence.max_steps=150", "test.minutes=0.05", "logging.checkpoint_every=100000"]
+EXPERIMENTS = ("paper", "factors", "generality", "mappers", "adaptation", "corners")
+WALL = ("wall_s", "steps_per_s", "reused")
+
+
+def _summary(run: Path) -> dict:
+    return {k: v for k, v in json.loads((run / "summary.json").read_text()).items() if k not in WALL}
+
+
+def _q(run: Path) -> torch.Tensor:
+    return torch.load(RunDir(run).policy_file, weights_only=True)["tensors"]["q"]
+
+
+def _runs(out: Path) -> list[Path]:
+    return sorted(p.parent.relative_to(out) for p in out.rglob("summary.json"))
+
+
+def _same_tests(a: Path, b: Path) -> None:
+    """The runs' tests (eval_*.json, eval_*.npz) are the same, but for wall time and where they ran."""
+    names = sorted(p.name for p in a.glob("eval_*"))
+    assert names == sorted(p.name for p in b.glob("eval_*"))
+    for name in names:
+        if name.endswith(".json"):
+            assert keep(json.loads((a / name).read_text())) == keep(json.loads((b / name).read_text())), name
+        else:
+            x, y = np.load(a / name), np.load(b / name)
+            assert all(np.array_equal(x[k], y[k]) for k in x.files if k != "meta"), name
+
+
+def _same_runs(a: Path, b: Path) -> None:
+    """The run directories under ``a`` and ``b`` are the same runs, file by file."""
+    runs = _runs(a)
+    assert runs and runs == _runs(b)
+    for rel in runs:
+        assert _summary(a / rel) == _summary(b / rel), rel
+        _same_tests(a / rel, b / rel)
+        faults = [f for f in compare_run(a / rel, b / rel) if not f.startswith("eval_")]
+        if RunDir(a / rel).read_config().learner == "dqn":  # no Q-table; its replay buffer's unfilled slots
+            faults = [f for f in faults if ".replay_buffer." not in f]  # hold whatever the memory held
+        else:
+            assert torch.equal(_q(a / rel), _q(b / rel)), rel
+        assert faults == [], rel
+
+
+def keep(obj) -> str:
+    """``obj`` (a result, a test, a table row) but its wall times and the run directory it names, as JSON
+    (so that NaN equals NaN)."""
+    def drop(x):
+        if isinstance(x, dict):
+            return {k: drop(v) for k, v in x.items() if k not in ("run", *WALL) and "wall" not in k}
+        return [drop(v) for v in x] if isinstance(x, list) else x
+    return json.dumps(drop(obj), sort_keys=True)
+
+
+def _without_wall(text: str) -> list[str]:
+    """A Markdown report's lines but those that give wall time, and its tables but their wall-time columns."""
+    lines, drop = [], []
+    for line in text.splitlines():
+        cells = line.split("|")
+        if not line.startswith("|"):
+            drop = []
+            if "wall" not in line.lower():
+                lines.append(line)
+            continue
+        if not drop:
+            drop = [i for i, c in enumerate(cells) if "wall" in c.lower()] or [-1]
+        lines.append("|".join(c for i, c in enumerate(cells) if i not in drop))
+    return lines
+
+
+@pytest.fixture(scope="module")
+def papers(tmp_path_factory):
+    """``experiment paper --quick`` on two TTD and two GA + RL seeds and one DQN seed, tiny budgets:
+    batched (the default), then ``--sequential``."""
+    from torch_garl.experiments.paper import run_paper
+
+    root = tmp_path_factory.mktemp("paper")
+    seeds = {"ttd": 2, "ga_rl": 2, "ga_rl_advice1": 0, "ga_rl_advice2": 0, "dqn": 1}
+    for name, batch in (("batched", COMPARE_BATCH), ("sequential", None)):
+        run_paper(root / name, seeds=seeds, quick=True, workers=1, overrides=[*TINY, "dqn.warmup=50"], batch=batch)
+    return root / "batched", root / "sequential"
+
+
+def test_experiment_paper_batched_is_the_paper_sequential(papers):
+    batched, sequential = papers
+    _same_runs(batched / "runs", sequential / "runs")
+    results = [json.loads((out / "results.json").read_text()) for out in papers]
+    assert [keep(r) for r in results[0]] == [keep(r) for r in results[1]]
+    assert [(r["config"], r["seed"]) for r in results[0]] == [("ttd", 0), ("ttd", 1), ("ga_rl", 0), ("ga_rl", 1),
+                                                              ("dqn", 0)]
+    reports = [_without_wall((out / "report.md").read_text()) for out in papers]
+    assert reports[0] == reports[1]
+
+
+def test_experiment_factors_batched_is_factors_sequential(tmp_path):
+    from torch_garl.experiments.factors import run_factors
+
+    outs = {name: tmp_path / name for name in ("batched", "sequential")}
+    for name, batch in (("batched", 3), ("sequential", None)):  # 3: a level's 2 seeds, and the rows apart
+        run_factors(outs[name], factors=["boltzmann.t0"], seeds=2, learners=("ttd",), overrides=TINY, workers=1,
+                    batch=batch)
+    _same_runs(outs["batched"] / "runs", outs["sequential"] / "runs")
+    assert len(_runs(outs["batched"] / "runs")) == 6  # default, t0=0.3, t0=3.0 x 2 seeds
+    data = [json.loads((out / "factors.json").read_text()) for out in outs.values()]
+    assert [keep(r) for r in data[0]["runs"]] == [keep(r) for r in data[1]["runs"]]
+    assert [keep(r) for r in data[0]["rows"]] == [keep(r) for r in data[1]["rows"]]
+    reports = [_without_wall((out / "factors.md").read_text()) for out in outs.values()]
+    assert reports[0] == reports[1]
+
+
+def _job(tmp_path, config, seed, name, overrides=(), start=None):
+    job = (config, seed, str(tmp_path / name), list(overrides))
+    return (*job, start) if start else job
+
+
+def test_batches_group_the_experiments_jobs_by_their_settings_but_seed(tmp_path):
+    """Corners' in-place jobs and generality's regimes batch per room / regime; adaptation's scratch runs
+    (each from its source's config.yaml) batch per room; moved runs (--from), DQN and runs already in
+    their directory go alone."""
+    rooms = [f"env.world={w}" for w in ("training", "corridor")]
+    jobs = [_job(tmp_path, "ga_rl", s, f"trained-{s}") for s in (0, 1)]
+    jobs += [_job(tmp_path, "ga_rl", s, f"{w}-{s}", [w, "convergence.max_steps=9"]) for w in rooms for s in (0, 1)]
+    jobs += [_job(tmp_path, "dqn", s, f"dqn-{s}") for s in (0, 1)]
+    batches, alone = batch_jobs(jobs, COMPARE_BATCH)
+    assert [[Path(j[2]).name for j in b] for b in batches] == [["trained-0", "trained-1"],
+                                                               ["env.world=training-0", "env.world=training-1"],
+                                                               ["env.world=corridor-0", "env.world=corridor-1"]]
+    assert [Path(j[2]).name for j in alone] == ["dqn-0", "dqn-1"]
+
+    sources = []  # adaptation: a room's jobs name the sources' config.yaml
+    for s in (0, 1):
+        rd = RunDir(tmp_path / "src" / f"ttd-{s}")
+        rd.path.mkdir(parents=True)
+        rd.write_config(RunConfig(learner="ttd", seed=s))
+        sources.append(str(rd.path))
+    room = ["env.world=corridor", "test.world=corridor"]
+    scratch = [_job(tmp_path, f"{src}/config.yaml", s, f"scratch-{s}", room) for s, src in enumerate(sources)]
+    moved = [_job(tmp_path, f"{src}/config.yaml", s, f"moved-{s}", room, start=src) for s, src in enumerate(sources)]
+    RunDir(tmp_path / "scratch-2").path.mkdir()
+    RunDir(tmp_path / "scratch-2").write_config(RunConfig(learner="ttd", seed=2))  # a run to reuse or resume
+    done = _job(tmp_path, f"{sources[0]}/config.yaml", 2, "scratch-2", room)
+    batches, alone = batch_jobs([*moved, *scratch, done], COMPARE_BATCH)
+    assert [[Path(j[2]).name for j in b] for b in batches] == [["scratch-0", "scratch-1"]]
+    assert [Path(j[2]).name for j in alone] == ["moved-0", "moved-1", "scratch-2"]
+    assert batch_jobs(scratch, 1) == ([], scratch)  # batches of one: alone
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_experiment_takes_batch_and_sequential(name):
+    parser = build_parser()
+    assert parser.parse_args(["experiment", name]).batch == COMPARE_BATCH
+    args = parser.parse_args(["experiment", name, "--batch", "4"])
+    assert (args.batch, args.sequential) == (4, False)
+    assert parser.parse_args(["experiment", name, "--sequential"]).sequential
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+@pytest.mark.parametrize("value", ["0", "-3", "x"])
+def test_a_batch_below_one_is_refused_in_one_line(name, value, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", name, "--quick", "--out", str(tmp_path / "p"), "--batch", value])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2
+    assert err[-1] == f"torch-garl experiment: error: argument --batch: expected an integer >= 1, found " \
+                      f"{value if value != 'x' else repr(value)}"
+    assert not (tmp_path / "p").exists()
+
+
+def test_the_experiments_pass_batch_and_sequential_on(monkeypatch, tmp_path):
+    """Each experiment's function gets ``batch``: the --batch given, COMPARE_BATCH by default, None with
+    --sequential (the function's own default batches too)."""
+    import inspect
+
+    from torch_garl.experiments import adaptation, corners, factors, generality, paper
+
+    functions = {"paper": (paper, "run_paper"), "factors": (factors, "run_factors"),
+                 "generality": (generality, "run_generality"), "adaptation": (adaptation, "run_adaptation"),
+                 "corners": (corners, "run_corners")}
+    seen = {}
+    for name, (module, attr) in functions.items():
+        assert inspect.signature(getattr(module, attr)).parameters["batch"].default == COMPARE_BATCH
+
+        def fake(*args, _name=name, **kw):
+            seen[_name] = kw["batch"]
+            report = tmp_path / f"{_name}.md"
+            report.write_text("# report\n")
+            return report
+
+        monkeypatch.setattr(module, attr, fake)
+    for flags, want in (([], COMPARE_BATCH), (["--batch", "5"], 5), (["--sequential"], None)):
+        for name in functions:
+            seen.clear()
+            assert main(["experiment", name, "--out", str(tmp_path / name), *flags]) == 0
+            assert seen == {name: want}, (name, flags)
