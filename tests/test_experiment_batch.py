@@ -214,3 +214,17 @@ def test_the_experiments_pass_batch_and_sequential_on(monkeypatch, tmp_path):
             seen.clear()
             assert main(["experiment", name, "--out", str(tmp_path / name), *flags]) == 0
             assert seen == {name: want}, (name, flags)
+
+
+def test_runs_over_a_world_set_batch_as_they_run_alone(tmp_path):
+    """Generality's generated-set regime (and adaptation's sources in it): robots moved between the rooms
+    of a world set, converging in every room, batched, are the runs made one seed after another."""
+    from torch_garl.experiments.compare import run_jobs
+
+    world_set = ["env.world=[training,corridor]", "env.room_steps=60", "convergence.every_world=20",
+                 "convergence.max_steps=200", "logging.checkpoint_every=100000"]
+    for name, batch in (("batched", COMPARE_BATCH), ("sequential", None)):
+        jobs = [(c, s, str(tmp_path / name / f"{c}-{s}"), world_set) for c in ("ttd", "ga_rl") for s in (0, 1)]
+        assert len(batch_jobs(jobs, batch or 1)[0]) == (2 if batch else 0)
+        run_jobs(jobs, workers=1, batch=batch)
+    _same_runs(tmp_path / "batched", tmp_path / "sequential")
