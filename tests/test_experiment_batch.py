@@ -228,3 +228,29 @@ def test_runs_over_a_world_set_batch_as_they_run_alone(tmp_path):
         assert len(batch_jobs(jobs, batch or 1)[0]) == (2 if batch else 0)
         run_jobs(jobs, workers=1, batch=batch)
     _same_runs(tmp_path / "batched", tmp_path / "sequential")
+
+
+def test_train_seeds_runs_a_batch_of_the_runs_train_makes_alone(tmp_path, capsys):
+    tiny = ["convergence.max_steps=150", "logging.checkpoint_every=100000"]
+    assert main(["train", "--config", "ttd", "--seeds", "3:5", "--out", str(tmp_path / "batch"), *tiny]) == 0
+    assert "run directories: " in capsys.readouterr().out
+    for s in (3, 4):
+        assert main(["train", "--config", "ttd", "--out", str(tmp_path / "alone" / f"ttd-{s}"), "--no-progress",
+                     f"seed={s}", *tiny]) == 0
+    _same_runs(tmp_path / "batch", tmp_path / "alone")
+    again = ["train", "--config", "ttd", "--seeds", "3,4", "--out", str(tmp_path / "batch"), "--workers", "1", *tiny]
+    assert main(again) == 0
+    assert capsys.readouterr().out.count("(reused)") == 2
+    for argv, fault in ((["--seeds", "5:2"], "expected FIRST:END"), (["--seeds", "1,1"], "distinct seeds"),
+                        (["--seeds", "0:2", "seed=3"], "drop the seed= override"),
+                        (["--seeds", "0:2", "--resume", "x"], "cannot go with --resume"),
+                        (["--seeds", "0:2", "--batch", "0"], None)):
+        if fault is None:
+            with pytest.raises(SystemExit):
+                main(["train", "--config", "ttd", "--out", str(tmp_path / "bad"), *argv])
+            fault = "argument --batch: expected an integer >= 1, found 0"
+        else:
+            assert main(["train", "--config", "ttd", "--out", str(tmp_path / "bad"), *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert fault in err[-1] and (len(err) == 1 or argv[-1] == "0"), err
+    assert not (tmp_path / "bad").exists()

@@ -463,6 +463,8 @@ def cmd_train(args) -> int:
     from .config import RunConfig, apply_overrides, load_config
     from .files.layout import already_a_run, holds_run, read_run_config
 
+    if args.seeds is not None:
+        return _train_seeds(args)
     if args.resume:
         if args.overwrite:
             raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
@@ -510,6 +512,52 @@ def cmd_train(args) -> int:
     _print_summary(summary, out)
     print(f"run directory: {out}")
     return 0 if not summary.get("stopped") else 130
+
+
+def _seed_range(text: str) -> list[int]:
+    """``train --seeds``: ``FIRST:END`` (END excluded, as Python's range: ``0:8`` is seeds 0-7) or ``A,B,...``."""
+    try:
+        if ":" in text:
+            first, end = (int(x) for x in text.split(":"))
+            seeds = list(range(first, end))
+        else:
+            seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise TorchGarlError(f"train --seeds: expected FIRST:END (END excluded, e.g. 0:8 for seeds 0-7) or a "
+                             f"comma-separated list of distinct seeds >= 0, found {text!r}")
+    return seeds
+
+
+def _train_seeds(args) -> int:
+    """``train --config X --seeds 0:8 --out DIR``: the config's seeds into DIR/NAME-SEED, as ``compare`` runs
+    them (a TTD or GA + RL config's seeds as batches of ``--batch`` robots; a finished run there with the
+    same settings reused, a stopped one resumed)."""
+    from .config import RunConfig, load_config
+
+    for option, given in (("--resume", args.resume), ("--from", args.from_run), ("--overwrite", args.overwrite)):
+        if given:
+            raise TorchGarlError(f"train: --seeds runs new runs into --out DIR/NAME-SEED (reusing finished ones, "
+                                 f"resuming stopped ones there); it cannot go with {option}")
+    if not args.config or not args.out:
+        raise TorchGarlError("train --seeds: give --config NAME and --out DIR (the runs go to DIR/NAME-SEED)")
+    if any(o.split("=", 1)[0] == "seed" for o in args.overrides):
+        raise TorchGarlError("train --seeds: each run's seed comes from --seeds; drop the seed= override")
+    seeds = _seed_range(args.seeds)
+    _check_run_inputs(load_config(RunConfig, args.config, args.overrides))
+    from .experiments.compare import check_jobs, markdown_table, run_jobs, stats_table
+
+    name = Path(args.config).stem
+    jobs = [(args.config, s, str(Path(args.out) / f"{name}-{s}"), list(args.overrides)) for s in seeds]
+    check_jobs(jobs)  # a run there made with other settings: refused before anything runs
+    with _RunsBar() as bar:
+        results = run_jobs(jobs, workers=args.workers, progress=_report_run if args.no_progress else bar,
+                           batch=_batch(args))
+    results.sort(key=lambda r: seeds.index(r["seed"]))
+    print(markdown_table(stats_table(results)), end="")
+    print(f"run directories: {args.out}/{name}-SEED (seeds {', '.join(map(str, seeds))})")
+    return 0
 
 
 def cmd_evaluate(args) -> int:
@@ -1080,7 +1128,7 @@ def _add_train(sub) -> None:
     """``train``: a run from a config (or ``--resume``, ``--from``)."""
     p = sub.add_parser("train", help="run a learner (TTD, GA + RL, ...) from a config into a run directory")
     p.add_argument("--config", help="YAML config (e.g. configs/ttd.yaml or just ttd); default: built-in defaults")
-    p.add_argument("--out", help="new run directory, e.g. runs/ttd-0")
+    p.add_argument("--out", help="new run directory, e.g. runs/ttd-0 (with --seeds: the folder of the runs NAME-SEED)")
     p.add_argument("--overwrite", action="store_true",
                    help="if --out already holds a run, delete it and train again (a run still writing there is "
                         "refused); without it such a directory is refused")
@@ -1091,6 +1139,16 @@ def _add_train(sub) -> None:
                         "override (e.g. env.world=testing seed=5); without --config it takes RUN's config and SOM. "
                         "RUN is only read; one of another learner, SOM or action set is refused")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--seeds", metavar="FIRST:END",
+                   help="run the config's seeds FIRST .. END-1 (or a list A,B,...) into OUT/NAME-SEED, as compare "
+                        "does: a TTD or GA + RL config's seeds as one batched env (each run the run it is alone), "
+                        "DQN's one after another; a finished run there made with the same settings is reused, a "
+                        "stopped one resumed")
+    p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
+                   help=f"with --seeds: at most this many robots a batch (default: {COMPARE_BATCH})")
+    p.add_argument("--sequential", action="store_true", help="with --seeds: every seed alone, one after another")
+    p.add_argument("--workers", type=_positive_int, help="with --seeds: processes (default: one per batch, up to "
+                                                           "one per core)")
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
     p.set_defaults(func=cmd_train)
 
