@@ -1181,7 +1181,8 @@ def _add_compare(sub) -> None:
 def _add_experiment(sub) -> None:
     """``experiment NAME``: the studies with a report."""
     p = sub.add_parser("experiment", help="run a study with a report: the paper's table (paper), the factor study, "
-                       "generality, the mappers' capacity, adaptation after a move, failures by corner angle")
+                       "generality, the mappers' capacity, adaptation after a move, failures by corner angle (a TTD or "
+                       "GA + RL config's seeds as one batched env, --sequential one after another)")
     p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation", "corners"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "

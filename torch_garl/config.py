@@ -314,7 +314,8 @@ class TestConfig:
 
 
 COMPARE_BATCH = 32
-"""``compare``'s default (``--batch``): the most runs of one TTD or GA + RL config stepped as one batched env."""
+"""The default ``--batch`` of ``compare``, every ``experiment`` and ``train --seeds``: the most runs of one TTD or
+GA + RL config stepped as one batched env."""
 SEED_MAX = 2**32 - 1  # NumPy's global generator takes seeds 0 .. 2**32 - 1
 
 

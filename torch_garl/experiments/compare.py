@@ -15,7 +15,9 @@ greedy steps batched, its generations run as alone), each robot with its own see
 each run lands in its own directory as the run it is alone (the same Q-table, population, summary,
 problems, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested as
 any other. ``batch=None`` (``--sequential``) runs one seed after another; DQN always does (one process
-per seed), and so do the Ray backend, a run to resume and a run started from another.
+per seed), and so do the Ray backend, a run to resume and a run started from another. Every ``experiment``
+(:mod:`~torch_garl.experiments.paper`, ``factors``, ``generality``, ``adaptation``, ``corners``) runs its
+jobs through :func:`run_jobs` with the same ``batch`` (default :data:`~torch_garl.config.COMPARE_BATCH`).
 
 Seeds beyond one machine: ``compare(..., backend="ray", address=ADDR)`` runs the same jobs as Ray
 tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existing cluster
