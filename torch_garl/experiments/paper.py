@@ -1,5 +1,8 @@
 """``torch-garl experiment paper``: every learner of the paper's table (and today's DQN baseline)
-over seeds, every final policy tested, and a report with tables and figures made from the runs."""
+over seeds, every final policy tested, and a report with tables and figures made from the runs.
+
+A TTD or GA + RL learner's seeds run as one batched env (``--batch``; ``--sequential``: one after
+another), DQN's one after another; either way the same runs and the same report but for wall times."""
 
 from __future__ import annotations
 
