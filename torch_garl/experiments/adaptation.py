@@ -92,12 +92,11 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     generality``); ``adapt_overrides`` to the runs in the rooms only (after ``convergence.max_steps=``
     :data:`ADAPT_STEPS`); ``rooms``: indices of the suite's rooms to use (default all).
 
-    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
-    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
-    always run alone. The sources'
-    seeds of one learner go together, and so do a room's scratch runs of one learner; the moved runs
-    (``train --from`` their source) run alone."""
+    always run alone. The sources' seeds of one learner go together, and so do a room's scratch runs of one
+    learner; the moved runs (``train --from`` their source) run alone."""
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise ConfigError(f"experiment adaptation: variants must be among {', '.join(VARIANTS)}, found {list(variants)}")

@@ -132,11 +132,10 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     every trained run is also tested there, ``minutes`` per start pose (the held-out table); ``in_place_suite``:
     a folder of rooms each config also learns in from scratch (``in_place_seeds`` seeds a room).
 
-    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
-    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
-    always run alone. A config's
-    trained seeds go together, and so do its in-place seeds of one room."""
+    always run alone. A config's trained seeds go together, and so do its in-place seeds of one room."""
     wanted = parse_angles(angles)
     in_place = parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):

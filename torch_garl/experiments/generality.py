@@ -143,11 +143,10 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     noise seeds each generated room is proved with (:func:`~torch_garl.worlds.worldgen.generate_suite`);
     ``regimes``: a subset of :data:`REGIMES` (default both).
 
-    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that
-    many robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
+    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
-    always run alone. A mapper's
-    regime's seeds of one learner go together."""
+    always run alone. A mapper's regime's seeds of one learner go together."""
     unknown = [r for r in regimes if r not in REGIMES]
     if unknown or not regimes:
         raise ConfigError(f"experiment generality: regimes must be among {', '.join(REGIMES)}, found {list(regimes)}")
