@@ -163,7 +163,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
                   for s in range(first_seed, first_seed + in_place_seeds)]
     check_jobs(jobs + place_jobs)
     trained = run_jobs(jobs, evaluate=False, workers=workers, progress=progress, batch=batch)
-    placed = run_jobs(place_jobs, evaluate=False, workers=workers, progress=progress, batch=batch) if place_jobs else []
+    placed = (run_jobs(place_jobs, evaluate=False, workers=workers, progress=progress, batch=batch)
+              if place_jobs else [])
     by_run = {r["run"]: r for r in trained + placed}
 
     policies = {"the proof's controller": {r["angle_deg"]: (r["proof"]["failures_per_10min"], None) for r in rooms}}
