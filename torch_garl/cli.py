@@ -463,6 +463,8 @@ def cmd_train(args) -> int:
     from .config import RunConfig, apply_overrides, load_config
     from .files.layout import already_a_run, holds_run, read_run_config
 
+    if args.seeds is not None:
+        return _train_seeds(args)
     if args.resume:
         if args.overwrite:
             raise TorchGarlError("train: --overwrite starts a run again from zero; it cannot go with --resume")
@@ -510,6 +512,52 @@ def cmd_train(args) -> int:
     _print_summary(summary, out)
     print(f"run directory: {out}")
     return 0 if not summary.get("stopped") else 130
+
+
+def _seed_range(text: str) -> list[int]:
+    """``train --seeds``: ``FIRST:END`` (END excluded, as Python's range: ``0:8`` is seeds 0-7) or ``A,B,...``."""
+    try:
+        if ":" in text:
+            first, end = (int(x) for x in text.split(":"))
+            seeds = list(range(first, end))
+        else:
+            seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise TorchGarlError(f"train --seeds: expected FIRST:END (END excluded, e.g. 0:8 for seeds 0-7) or a "
+                             f"comma-separated list of distinct seeds >= 0, found {text!r}")
+    return seeds
+
+
+def _train_seeds(args) -> int:
+    """``train --config X --seeds 0:8 --out DIR``: the config's seeds into DIR/NAME-SEED, as ``compare`` runs
+    them (a TTD or GA + RL config's seeds as batches of ``--batch`` robots; a finished run there with the
+    same settings reused, a stopped one resumed)."""
+    from .config import RunConfig, load_config
+
+    for option, given in (("--resume", args.resume), ("--from", args.from_run), ("--overwrite", args.overwrite)):
+        if given:
+            raise TorchGarlError(f"train: --seeds runs new runs into --out DIR/NAME-SEED (reusing finished ones, "
+                                 f"resuming stopped ones there); it cannot go with {option}")
+    if not args.config or not args.out:
+        raise TorchGarlError("train --seeds: give --config NAME and --out DIR (the runs go to DIR/NAME-SEED)")
+    if any(o.split("=", 1)[0] == "seed" for o in args.overrides):
+        raise TorchGarlError("train --seeds: each run's seed comes from --seeds; drop the seed= override")
+    seeds = _seed_range(args.seeds)
+    _check_run_inputs(load_config(RunConfig, args.config, args.overrides))
+    from .experiments.compare import check_jobs, markdown_table, run_jobs, stats_table
+
+    name = Path(args.config).stem
+    jobs = [(args.config, s, str(Path(args.out) / f"{name}-{s}"), list(args.overrides)) for s in seeds]
+    check_jobs(jobs)  # a run there made with other settings: refused before anything runs
+    with _RunsBar() as bar:
+        results = run_jobs(jobs, workers=args.workers, progress=_report_run if args.no_progress else bar,
+                           batch=_batch(args))
+    results.sort(key=lambda r: seeds.index(r["seed"]))
+    print(markdown_table(stats_table(results)), end="")
+    print(f"run directories: {args.out}/{name}-SEED (seeds {', '.join(map(str, seeds))})")
+    return 0
 
 
 def cmd_evaluate(args) -> int:
@@ -685,6 +733,11 @@ class _RunsBar:
         self.close()
 
 
+def _batch(args) -> int | None:
+    """The ``batch`` of :func:`~torch_garl.experiments.compare.run_jobs` asked for by ``--batch`` / ``--sequential``."""
+    return None if args.sequential else args.batch
+
+
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
@@ -696,7 +749,7 @@ def cmd_compare(args) -> int:
     with _RunsBar() as bar:
         results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
                           evaluate=args.evaluate, backend=args.backend, address=args.address, progress=bar,
-                          batch=None if args.sequential else args.batch)
+                          batch=_batch(args))
     print(markdown_table(stats_table(results)))
     print(f"-> {args.out}/table.md, results.json, results.csv, learning_times.png")
     return 0
@@ -727,7 +780,8 @@ def cmd_experiment(args) -> int:
 
     with _RunsBar() as bar:
         path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers,
-                         backend=args.backend, address=args.address, progress=bar, overrides=args.overrides)
+                         backend=args.backend, address=args.address, progress=bar, overrides=args.overrides,
+                         batch=_batch(args))
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -748,7 +802,8 @@ def cmd_factors(args) -> int:
     with _RunsBar() as bar:
         path = run_factors(out, factors=factors, seeds=seeds, learners=learners, overrides=args.overrides,
                            first_seed=first,
-                           workers=args.workers, backend=args.backend, address=args.address, progress=bar)
+                           workers=args.workers, backend=args.backend, address=args.address, progress=bar,
+                           batch=_batch(args))
     print(path.read_text().split("\n\n![factors]")[0])
     print(f"-> {path}")
     return 0
@@ -819,7 +874,8 @@ def cmd_corners(args) -> int:
                            in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
                            profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
                            workers=args.workers, progress=bar, suites=[_folder("--suites", d) for d in args.suites],
-                           in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite))
+                           in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite),
+                           batch=_batch(args))
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -844,7 +900,8 @@ def cmd_generality(args) -> int:
     with _RunsBar() as bar:
         path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                               profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
-                              progress=bar, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes, **kw)
+                              progress=bar, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes,
+                              batch=_batch(args), **kw)
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
     return 0
@@ -874,7 +931,8 @@ def cmd_adaptation(args) -> int:
     with _RunsBar(_report_moved_run) as bar:
         path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms,
                               profile=args.profile, overrides=overrides, adapt_overrides=adapt, first_seed=first,
-                              workers=args.workers, progress=bar, proof_seeds=args.proof_seeds or 1, **kw)
+                              workers=args.workers, progress=bar, proof_seeds=args.proof_seeds or 1,
+                              batch=_batch(args), **kw)
     print(path.read_text())
     print(f"-> {path}, {path.with_suffix('.png')}, {path.with_suffix('.json')}")
     return 0
@@ -1070,7 +1128,7 @@ def _add_train(sub) -> None:
     """``train``: a run from a config (or ``--resume``, ``--from``)."""
     p = sub.add_parser("train", help="run a learner (TTD, GA + RL, ...) from a config into a run directory")
     p.add_argument("--config", help="YAML config (e.g. configs/ttd.yaml or just ttd); default: built-in defaults")
-    p.add_argument("--out", help="new run directory, e.g. runs/ttd-0")
+    p.add_argument("--out", help="new run directory, e.g. runs/ttd-0 (with --seeds: the folder of the runs NAME-SEED)")
     p.add_argument("--overwrite", action="store_true",
                    help="if --out already holds a run, delete it and train again (a run still writing there is "
                         "refused); without it such a directory is refused")
@@ -1081,6 +1139,16 @@ def _add_train(sub) -> None:
                         "override (e.g. env.world=testing seed=5); without --config it takes RUN's config and SOM. "
                         "RUN is only read; one of another learner, SOM or action set is refused")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--seeds", metavar="FIRST:END",
+                   help="run the config's seeds FIRST .. END-1 (or a list A,B,...) into OUT/NAME-SEED, as compare "
+                        "does: a TTD or GA + RL config's seeds as one batched env (each run the run it is alone), "
+                        "DQN's one after another; a finished run there made with the same settings is reused, a "
+                        "stopped one resumed")
+    p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
+                   help=f"with --seeds: at most this many robots a batch (default: {COMPARE_BATCH})")
+    p.add_argument("--sequential", action="store_true", help="with --seeds: every seed alone, one after another")
+    p.add_argument("--workers", type=_positive_int, help="with --seeds: processes (default: one per batch, up to "
+                                                           "one per core)")
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
     p.set_defaults(func=cmd_train)
 
@@ -1113,7 +1181,8 @@ def _add_compare(sub) -> None:
 def _add_experiment(sub) -> None:
     """``experiment NAME``: the studies with a report."""
     p = sub.add_parser("experiment", help="run a study with a report: the paper's table (paper), the factor study, "
-                       "generality, the mappers' capacity, adaptation after a move, failures by corner angle")
+                       "generality, the mappers' capacity, adaptation after a move, failures by corner angle (a TTD or "
+                       "GA + RL config's seeds as one batched env, --sequential one after another)")
     p.add_argument("name", choices=["paper", "factors", "generality", "mappers", "adaptation", "corners"],
                    help="the experiment: paper (Table of §5 and the DQN baseline), factors (one factor at a time "
                         "from the defaults, TTD and GA + RL, with a table, a plot and where GA + RL's robot time goes) "
@@ -1180,7 +1249,14 @@ def _add_experiment(sub) -> None:
                                                "every run (e.g. a smaller convergence.max_steps; after --quick's, so "
                                                "they win); mappers takes none")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
-    p.add_argument("--backend", choices=["process", "ray"], default="process", help=BACKEND_HELP)
+    p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
+                   help=f"the new runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
+                        f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}); DQN runs, "
+                        f"adaptation's moved runs (train --from) and runs to resume run alone; mappers trains no runs")
+    p.add_argument("--sequential", action="store_true",
+                   help="run every seed alone, one after another (the path before batches; the same runs and report)")
+    p.add_argument("--backend", choices=["process", "ray"], default="process",
+                   help=BACKEND_HELP + " (Ray runs every seed alone)")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.set_defaults(func=cmd_experiment)
 
