@@ -11,7 +11,7 @@ import torch
 from tensordict import TensorDictBase
 
 from ..config import GAConfig
-from ..rules.ga_collector import GACollector
+from ..rules.ga_collector import GACollector, generations_together
 
 __all__ = ["LocalProblem", "Pass", "end_episode", "evaluate_population", "first_solver", "robot_runs",
            "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
@@ -34,6 +34,14 @@ def evaluate_population(env, population: torch.Tensor, start_snapshot: dict, sol
     batch of :class:`~torch_garl.rules.ga_collector.GACollector`."""
     gen = GACollector(env, population, start=start_snapshot, solve_steps=solve_steps).rollout()
     return gen["trajectory"], gen["fitness"], gen["executed"], gen["solved"]
+
+
+def evaluate_populations(env, populations: list[torch.Tensor], starts: list[dict], solve_steps: int) -> list[tuple]:
+    """:func:`evaluate_population` of several runs' populations (each [N, S], one start state each) at
+    once, in the batched ``env`` [G·N] made with G ``seeds`` (group g the robots of population g, its
+    generator the state of run g's own GA env): the G results, each what that run's GA env alone gives."""
+    gens = generations_together(env, populations, starts, solve_steps)
+    return [(gen["trajectory"], gen["fitness"], gen["executed"], gen["solved"]) for gen in gens]
 
 
 @dataclasses.dataclass

@@ -89,12 +89,15 @@ def make_learner_env(cfg: RunConfig, som, advice: list, batch_size=(), seed_offs
     ``env.reward_shaping`` or ``env.front_shaping`` and ``shaped``, :class:`~torch_garl.rules.env.ShapedReward` after it; a test
     env passes ``shaped=False``: tests score the paper's r). With ``seeds`` (one a robot of ``batch_size``),
     each robot is the robot of a one-robot env of its seed: its own generator, the float64 sonar cast and
-    its state mapped as alone (the seeds of a study in one batch)."""
+    its state mapped as alone (the seeds of a study in one batch); with G ``seeds`` for B robots (G
+    dividing B), each group of B/G robots is the batch of a B/G-robot env of its seed, its states mapped
+    as that env maps them (the GA generations of several runs in one batch)."""
     env_cfg = cfg.env if world is None else dataclasses.replace(cfg.env, world=world)
     _check_mapper(som, env_cfg)
     env = Nomad200Env(env_cfg, batch_size=batch_size, seed=cfg.seed + seed_offset, advice=advice,
                       seeds=None if seeds is None else [s + seed_offset for s in seeds])
-    state = SonarToState(som, alone=seeds is not None)
+    group = None if seeds is None else env.group_size
+    state = SonarToState(som, alone=group == 1, group=group if group != 1 else None)
     if shaped and (env_cfg.reward_shaping > 0 or env_cfg.front_shaping > 0):  # ours: the learners' reward graded in the band
         graded = ShapedReward(env_cfg.reward_shaping, env_cfg.shaping_target, env_cfg.d_right_min, env_cfg.d_right_max,
                               env_cfg.front_shaping, env_cfg.front_clearance, env_cfg.d_front_min)

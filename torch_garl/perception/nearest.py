@@ -107,10 +107,11 @@ class NearestUnits:
         s = sonar.numpy().reshape(-1, sonar.shape[-1]).astype(np.float64)
         return (np.clip(s, self.lo, self.hi) - self.lo) / (self.hi - self.lo)
 
-    def __call__(self, sonar: torch.Tensor, alone: bool = False) -> torch.Tensor:
+    def __call__(self, sonar: torch.Tensor, alone: bool = False, group: int | None = None) -> torch.Tensor:
         """The state map's winners [...] (long) of sonar [..., 16] (metres, float32). With ``alone``,
         the rows torch decides go through ``som.unit`` one at a time, as each would alone (a batch of
-        rows is one float32 product, whose rounding may depend on the rows beside)."""
+        rows is one float32 product, whose rounding may depend on the rows beside); with ``group``,
+        those of each block of ``group`` rows together, as that block alone sends them."""
         x = self.inputs(sonar)
         if self.layer1 is None:
             unit, sure = self.layer2(x)
@@ -123,20 +124,25 @@ class NearestUnits:
                 z = np.concatenate([c[u] for c, u in zip(self.coords, winners.T)], 1)
                 unit, sure2 = self.layer2(z)
                 unit, sure = unit[:, 0], sure & sure2
-        return _decide(self.som, sonar, torch.from_numpy(unit), sure, alone)
+        return _decide(self.som, sonar, torch.from_numpy(unit), sure, alone, group)
 
 
-def _decide(som, sonar: torch.Tensor, out: torch.Tensor, sure: np.ndarray, alone: bool) -> torch.Tensor:
+def _decide(som, sonar: torch.Tensor, out: torch.Tensor, sure: np.ndarray, alone: bool,
+            group: int | None = None) -> torch.Tensor:
     """``out`` [N] with the rows that are not ``sure`` [N] mapped by torch's own search (``som.unit``):
-    all in one call, or, ``alone``, one row at a time; reshaped as ``sonar`` [..., 16] less its last axis."""
+    all in one call, or, ``alone``, one row at a time, or, with ``group``, one call a block of ``group``
+    rows; reshaped as ``sonar`` [..., 16] less its last axis."""
     if not sure.all():  # a near tie: torch's own search decides
         flat = sonar.reshape(-1, sonar.shape[-1])
+        unsure = np.flatnonzero(~sure)
         if alone:
-            for r in np.flatnonzero(~sure):
+            for r in unsure:
                 out[r] = som.unit(flat[r:r + 1])[0]
         else:
-            rows = torch.from_numpy(np.flatnonzero(~sure))
-            out[rows] = som.unit(flat[rows])
+            blocks = [unsure] if group is None else np.split(unsure, np.flatnonzero(np.diff(unsure // group)) + 1)
+            for block in blocks:
+                rows = torch.from_numpy(block)
+                out[rows] = som.unit(flat[rows])
     return out.reshape(sonar.shape[:-1])
 
 

@@ -472,7 +472,7 @@ class TwoLayerSOM(nn.Module):
             return self.table[self._table_index(self.layer1(sonar))]
         return self.state_direct(sonar)
 
-    def fast_unit(self, sonar: torch.Tensor, alone: bool = False) -> torch.Tensor:
+    def fast_unit(self, sonar: torch.Tensor, alone: bool = False, group: int | None = None) -> torch.Tensor:
         """:meth:`unit`, the same winners, through float64 NumPy searches
         (:class:`~torch_garl.perception.nearest.NearestUnits`; a mapper with derived features goes
         through :meth:`unit`): the transform's per-step path. It
@@ -482,10 +482,12 @@ class TwoLayerSOM(nn.Module):
         With ``alone``, each row [16] gets the winner that :meth:`unit` gives it alone, whatever rows
         are beside it (robots of different runs in one batch): a near tie is searched row by row, and
         a one-layer mapper over derived features is searched as :class:`~torch_garl.perception.nearest.FeatureUnits`
-        (any other mapper with features goes through :meth:`unit` a row at a time)."""
+        (any other mapper with features goes through :meth:`unit` a row at a time). With ``group``, each
+        block of ``group`` rows [group, 16] gets the winners that :meth:`fast_unit` gives that block alone
+        (the robot groups of several runs in one batch)."""
         if not NearestUnits.applies(self):
             if not alone:
-                return self.unit(sonar)
+                return by_group(self.unit, sonar, group)
             if FeatureUnits.applies(self):
                 if not isinstance(self._nearest, FeatureUnits):
                     self._nearest = FeatureUnits(self)
@@ -494,7 +496,7 @@ class TwoLayerSOM(nn.Module):
             return torch.cat([self.unit(flat[r:r + 1]) for r in range(len(flat))]).reshape(sonar.shape[:-1])
         if self._nearest is None:
             self._nearest = NearestUnits(self)
-        return self._nearest(sonar, alone)
+        return self._nearest(sonar, alone, group)
 
     def forward(self, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
         # no torch.no_grad here: the weights take no gradient and the states are integers, and a grad
@@ -660,6 +662,14 @@ def default_som_path(name: str = "default") -> Path:
 # ----------------------------------------------------------------------------------------- TorchRL
 
 
+def by_group(states: Callable[[torch.Tensor], torch.Tensor], sonar: torch.Tensor, group: int | None) -> torch.Tensor:
+    """``states(sonar)`` for sonar [B, 16], or, with ``group``, one call a block of ``group`` rows
+    (each block's states as that block alone gets them)."""
+    if group is None or len(sonar) <= group:
+        return states(sonar)
+    return torch.cat([states(sonar[r:r + group]) for r in range(0, len(sonar), group)])
+
+
 def mapper_states(mapper: nn.Module, sonar: torch.Tensor, omega: torch.Tensor | None = None) -> torch.Tensor:
     """``mapper``'s states of readings: ``mapper(sonar, omega)`` for a mapper with memory
     (``memory_slots`` > 1; ``omega`` the last commanded angular velocity), else ``mapper(sonar)``."""
@@ -670,27 +680,30 @@ def mapper_states(mapper: nn.Module, sonar: torch.Tensor, omega: torch.Tensor | 
 
 class SonarToState(Transform):
     """Adds ``state`` (``Categorical(n_states)``): the SOM winner of each observation's ``sonar`` (and,
-    for a mapper with memory, of the last commanded turn ``omega``)."""
+    for a mapper with memory, of the last commanded turn ``omega``). ``alone``: each robot's state as
+    it would be alone; ``group``: each block of ``group`` robots' states as that block alone gets them."""
 
     def __init__(self, som: TwoLayerSOM, in_key: str = "sonar", out_key: str = "state", omega_key: str = "omega",
-                 alone: bool = False):
+                 alone: bool = False, group: int | None = None):
         memory = getattr(som, "memory_slots", 1) > 1
         super().__init__(in_keys=[in_key, omega_key] if memory else [in_key], out_keys=[out_key])
         self.som = som
         self.alone = alone  # each robot's state as it would be alone (TwoLayerSOM.fast_unit's ``alone``)
+        self.group = group  # ... each block of ``group`` robots' as that block alone (fast_unit's ``group``)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         omega = next_tensordict.get(self.in_keys[1]) if len(self.in_keys) > 1 else None
         sonar = next_tensordict.get(self.in_keys[0])
         if isinstance(self.som, TwoLayerSOM):  # the same states, through the float64 NumPy search
-            state = self.som.with_memory(self.som.fast_unit(sonar, self.alone), omega)
-        elif not self.alone:
+            state = self.som.with_memory(self.som.fast_unit(sonar, self.alone, self.group), omega)
+        elif not (self.alone or self.group):
             state = mapper_states(self.som, sonar, omega)
-        else:  # another mapper, a row at a time
+        else:  # another mapper, a row (a block of rows) at a time
+            n = 1 if self.alone else self.group
             flat, lead = sonar.reshape(-1, sonar.shape[-1]), sonar.shape[:-1]
             om = None if omega is None else omega.reshape(-1, omega.shape[-1])
-            state = torch.cat([mapper_states(self.som, flat[r:r + 1], None if om is None else om[r:r + 1]).reshape(1)
-                               for r in range(len(flat))]).reshape(lead)
+            state = torch.cat([mapper_states(self.som, flat[r:r + n], None if om is None else om[r:r + n]).reshape(-1)
+                               for r in range(0, len(flat), n)]).reshape(lead)
         next_tensordict.set(self.out_keys[0], state)
         return next_tensordict
 

@@ -117,8 +117,11 @@ class Nomad200Env(EnvBase):
         seeds (sequence of int, optional): B seeds, one private generator per robot: robot i's start
             poses and sonar noise are then drawn from its own generator as a one-robot env seeded
             ``seeds[i]`` draws them, and the sonar is cast in float64 at every batch size, so that each
-            robot reads what it would read alone (the seeds of a study as one batch). Defaults to
-            none: one generator, seeded ``seed``, for the batch.
+            robot reads what it would read alone (the seeds of a study as one batch). Or G seeds, G
+            dividing B, one generator per group of B/G robots (robots g·B/G .. (g + 1)·B/G - 1): each
+            group is then the batch of a B/G-robot env seeded ``seeds[g]``, its draws, its sonar cast
+            and its advice that env's (the GA generations of several runs as one batch; a group can
+            idle, :meth:`set_idle`). Defaults to none: one generator, seeded ``seed``, for the batch.
 
     Examples:
         >>> from torch_garl.rules.env import Nomad200Env
@@ -145,8 +148,9 @@ class Nomad200Env(EnvBase):
                                       d_front_min=cfg.d_front_min, k=cfg.failure_k, back=cfg.restart_back,
                                       history=cfg.restart_history)
         self._rng = torch.Generator()
-        if seeds is not None and len(seeds) != self.n_robots:
-            raise ConfigError(f"seeds: expected one seed per robot ({self.n_robots}), found {len(seeds)}")
+        if seeds is not None and (not len(seeds) or self.n_robots % len(seeds)):
+            raise ConfigError(f"seeds: expected one seed per robot ({self.n_robots}) or per equal group of robots, "
+                              f"found {len(seeds)}")
         self._robot_rngs = None if seeds is None else [torch.Generator() for _ in seeds]
         self.sim = Simulator(cfg.world, self.n_robots, self.sim_config,
                              self._rng if self._robot_rngs is None else self._robot_rngs)
@@ -239,11 +243,10 @@ class Nomad200Env(EnvBase):
 
     def _advise(self, block: AdviceFn, sonar: np.ndarray) -> np.ndarray:
         """Advice [B] rad/s of ``block`` on sonar [B, 16]: in one call, or, in an env made with ``seeds``,
-        one row at a time (each robot advised as it would be alone)."""
-        if self._robot_rngs is None:
-            return block(torch.as_tensor(sonar, dtype=torch.float32)).detach().reshape(-1).double().numpy()
-        return np.concatenate([block(torch.as_tensor(sonar[r:r + 1], dtype=torch.float32)).detach().reshape(-1).double().numpy()
-                               for r in range(len(sonar))])
+        one call a group of robots (one a robot: each advised as it would be alone)."""
+        n = self.sim.group
+        return np.concatenate([block(torch.as_tensor(sonar[r:r + n], dtype=torch.float32)).detach().reshape(-1).double().numpy()
+                               for r in range(0, len(sonar), n)])
 
     # ------------------------------------------------------------------------------------ state
 
@@ -289,7 +292,7 @@ class Nomad200Env(EnvBase):
 
     def rng_state(self, robot: int | None = None) -> torch.Tensor:
         """State of the private generator (start poses, sonar noise); with ``robot``, of that robot's own
-        (an env made with ``seeds``)."""
+        (an env made with ``seeds``: its group's)."""
         return self._generator(robot).get_state()
 
     def set_rng_state(self, state: torch.Tensor, robot: int | None = None) -> None:
@@ -300,7 +303,22 @@ class Nomad200Env(EnvBase):
             return self._rng
         if self._robot_rngs is None:
             raise ValueError("rng_state(robot=...): this env has one generator for the batch (made without seeds)")
-        return self._robot_rngs[robot]
+        return self._robot_rngs[robot // self.sim.group]
+
+    @property
+    def group_size(self) -> int:
+        """Robots a private generator serves: B, or B / len(seeds) in an env made with ``seeds``."""
+        return self.sim.group
+
+    def set_idle(self, idle) -> None:
+        """Groups of an env made with ``seeds`` that idle (``idle`` [G] bool): their robots still move
+        but draw nothing from their generators (their sonar reads noiseless), so that a group stopped
+        here draws what its env alone would draw once it goes on; reset them (``snapshot``) before
+        reading them again."""
+        idle = np.asarray(idle, dtype=bool).reshape(-1)
+        if self._robot_rngs is None or len(idle) != len(self._robot_rngs):
+            raise ValueError(f"set_idle: expected [G] flags, one a generator of an env made with seeds, found {len(idle)}")
+        self.sim.idle[:] = idle
 
     def _current_observation(self) -> TensorDictBase:
         no = self._no_flags
@@ -323,8 +341,9 @@ class Nomad200Env(EnvBase):
             targets = self._check_poses(pose)[index]
         elif self._robot_rngs is None:
             targets = self.world.start_poses[self._draw_starts(len(index), self._rng)]
-        else:  # each robot's from its own generator, as alone
-            starts = [self._draw_starts(1, self._robot_rngs[i]) for i in index]
+        else:  # each group's (robot's) from its own generator, as alone
+            groups = index // self.sim.group
+            starts = [self._draw_starts(int((groups == g).sum()), self._robot_rngs[g]) for g in np.unique(groups)]
             targets = self.world.start_poses[np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)]
         resume = self._pending_restart[index] & (pose is None) & self.config.restart_on_failure
         targets = np.where(resume[:, None], self._restart_pose[index], targets)

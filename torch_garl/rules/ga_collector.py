@@ -7,6 +7,7 @@ import warnings
 from collections import OrderedDict
 from typing import Callable, Iterator
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
@@ -17,7 +18,8 @@ with warnings.catch_warnings():  # torchrl 0.15 warns about its own WeightUpdate
 
 from .policy import PopulationPolicy
 
-__all__ = ["rollout_until_all_done", "GACollector", "generation_fitness"]
+__all__ = ["rollout_until_all_done", "rollout_groups_until_all_done", "GACollector", "generation_fitness",
+           "generations_together"]
 
 
 @torch.no_grad()
@@ -48,6 +50,53 @@ def rollout_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_steps: 
     return traj.refine_names(..., "time")
 
 
+@torch.no_grad()
+def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_steps: int,
+                                  group: int) -> list[TensorDictBase]:
+    """For a batched env [G·N] made with G ``seeds`` (its robots in G groups of N = ``group``, each the
+    batch of an N-robot env): what :func:`rollout_until_all_done` returns for each group's env alone,
+    G trajectories [N, T_g]. Each group steps until all its robots are done (or ``max_steps``), as its
+    env alone steps, and then idles (``set_idle``: it draws nothing more) while the others go on."""
+    td = env.maybe_reset(td)
+    base = env.base_env
+    B = int(env.batch_size[0])
+    G = B // group
+    steps, running = [], torch.ones(B, dtype=torch.bool)
+    last = torch.full((B,), max_steps - 1)  # the step each row is padded from: its first done step
+    length = torch.full((G,), max_steps)  # the steps each group runs
+    going = torch.ones(G, dtype=torch.bool)
+    try:
+        for t in range(max_steps):
+            td = env.step(policy(td))
+            steps.append(td)
+            done = td.get(("next", "done")).reshape(B)
+            last = torch.where(running & done, t, last)
+            running &= ~done
+            ended = going & ~running.reshape(G, group).any(1)
+            if t == max_steps - 1:
+                break
+            if ended.any():
+                length[ended] = t + 1
+                going &= ~ended
+                if not going.any():
+                    break
+                base.set_idle((~going).numpy())
+            td = env.step_mdp(td)
+    finally:
+        base.set_idle(np.zeros(G, dtype=bool))
+    traj = torch.stack(steps, 1)  # [G·N, T]
+    out = []
+    for g in range(G):
+        rows, T = slice(g * group, (g + 1) * group), int(length[g])
+        part = traj[rows, :T].apply(lambda x: x.contiguous(), batch_size=[group, T])  # as the group's own stack
+        pick = torch.minimum(torch.arange(T)[None, :], last[rows, None])  # [N, T]
+        if bool((pick < torch.arange(T)).any()):
+            index = torch.arange(group)[:, None]
+            part = part.apply(lambda x: x[index, pick], batch_size=[group, T])
+        out.append(part.refine_names(..., "time"))
+    return out
+
+
 def generation_fitness(terminated: torch.Tensor, solve_steps: int):
     """The outcome of a generation from its failure flags ``terminated`` [P, T] (T ≤ ``solve_steps``).
 
@@ -61,6 +110,30 @@ def generation_fitness(terminated: torch.Tensor, solve_steps: int):
     solved = ~failed & (executed >= solve_steps)
     fitness = torch.where(failed, first, executed).float()
     return fitness, executed, solved
+
+
+@torch.no_grad()
+def generations_together(env: EnvBase, populations: list[torch.Tensor], starts: list[dict],
+                         solve_steps: int) -> list[TensorDict]:
+    """What :meth:`GACollector.rollout` returns for each of G populations [N, S] (one start state each,
+    a ``Nomad200Env.snapshot``) in its own N-robot env, all evaluated in one batched ``env`` [G·N] made
+    with G ``seeds``: group g runs population g from ``starts[g]``, drawing from its generator (set it
+    to the state of that population's own env) what that env would draw. One generation TensorDict each."""
+    G, N = len(populations), int(populations[0].shape[0])
+    if int(env.batch_size[0]) != G * N or env.base_env.group_size != N or any(p.shape[0] != N for p in populations):
+        raise ValueError(f"generations_together: {G} populations of {N} need an env of {G} groups of {N} robots, "
+                         f"found {tuple(env.batch_size)} in groups of {env.base_env.group_size}")
+    snapshot = {k: np.concatenate([np.repeat(np.asarray(s[k]), N, axis=0) if len(s[k]) == 1 else np.asarray(s[k])
+                                   for s in starts]) for k in starts[0]}
+    td0 = env.reset(snapshot=snapshot)
+    policy = PopulationPolicy(torch.cat(populations))
+    out = []
+    for traj in rollout_groups_until_all_done(env, policy, td0, solve_steps, N):
+        fitness, executed, solved = generation_fitness(traj.get(("next", "terminated")).squeeze(-1), solve_steps)
+        traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
+        out.append(TensorDict({"trajectory": traj, "fitness": fitness, "executed": executed, "solved": solved},
+                              batch_size=traj.shape[:1], device=traj.device))
+    return out
 
 
 class GACollector(BaseCollector):

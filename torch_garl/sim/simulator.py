@@ -10,7 +10,7 @@ import torch
 
 from .nomad import CONTROL_PERIOD, LINEAR_VELOCITY, ROBOT_RADIUS
 from .robot import RobotBodies
-from .sonar import SonarModel
+from .sonar import RayCaster, SonarModel
 from .world import World, load_world
 
 __all__ = ["SimConfig", "SimStep", "Simulator"]
@@ -44,9 +44,10 @@ class Simulator:
         batch: number of robots B.
         config: robot, physics and sonar constants.
         generator: the torch generator sonar noise is drawn from (pass the env's private one), or a
-            sequence of B, one per robot: then robot i's noise comes from ``generator[i]`` as a one-robot
-            simulator's would, and the sonar is cast in float64 at every batch size (the float32 cast
-            of large batches rounds otherwise), so each robot reads what it would read alone.
+            sequence of G (G dividing B), one per group of B/G robots: then group g's noise comes from
+            ``generator[g]`` as a B/G-robot simulator's would, and the sonar is cast as that simulator
+            casts it (float64 below 16 robots a group: one generator per robot casts in float64), so
+            each group reads what it would read alone. A group set idle (:attr:`idle`) draws nothing.
     """
 
     def __init__(self, world: World | str, batch: int = 1, config: SimConfig = SimConfig(),
@@ -55,10 +56,13 @@ class Simulator:
         self.batch = batch
         self.config = config
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
-        self.per_robot = not isinstance(self.generator, torch.Generator)
-        if self.per_robot and len(self.generator) != batch:
+        self.per_robot = not isinstance(self.generator, torch.Generator)  # a generator per group of robots
+        if self.per_robot and (not len(self.generator) or batch % len(self.generator)):
             raise ValueError(f"Simulator: {len(self.generator)} generators for {batch} robots")
-        self.caster = config.sonar.caster(self.world.segments, dtype=np.float64 if self.per_robot else np.float32)
+        self.group = batch // len(self.generator) if self.per_robot else batch  # robots a generator serves
+        self.idle = np.zeros(len(self.generator) if self.per_robot else 1, dtype=bool)  # [G] groups that draw nothing
+        small = self.per_robot and self.group < RayCaster.LARGE_BATCH  # a group of that size alone casts in float64
+        self.caster = config.sonar.caster(self.world.segments, dtype=np.float64 if small else np.float32)
         self.bodies = RobotBodies(self.world, batch, config.robot_radius)
         self.sonar = np.full((batch, config.sonar.count), config.sonar.max_range)
         self.place(np.arange(batch), np.repeat(self.world.start_poses[:1], batch, axis=0))
@@ -71,10 +75,18 @@ class Simulator:
         """Put robots ``index`` [n] at ``poses`` [n, 3]; returns their fresh sonar [n, 16]."""
         index = np.asarray(index, dtype=np.int64)
         self.bodies.place(index, poses, self.config.linear_velocity)
-        if len(index):
-            generator = [self.generator[i] for i in index] if self.per_robot else self.generator
-            self.sonar[index] = self.config.sonar.read(np.asarray(poses, np.float64).reshape(-1, 3),
-                                                       self.caster, generator)
+        poses = np.asarray(poses, np.float64).reshape(-1, 3)
+        if not len(index):
+            return self.sonar[index]
+        if not self.per_robot:
+            self.sonar[index] = self.config.sonar.read(poses, self.caster, self.generator)
+        elif self.group == 1:
+            self.sonar[index] = self.config.sonar.read(poses, self.caster, [self.generator[i] for i in index])
+        else:  # each group's robots as that group's simulator alone places them
+            groups = index // self.group
+            for g in np.unique(groups):
+                rows = groups == g
+                self.sonar[index[rows]] = self.config.sonar.read(poses[rows], self.caster, [self.generator[g]])
         return self.sonar[index]
 
     def step(self, omega: np.ndarray) -> SimStep:
@@ -83,5 +95,8 @@ class Simulator:
         omega = np.asarray(omega, dtype=np.float64).reshape(self.batch)
         bumper = self.bodies.drive(cfg.linear_velocity, omega, cfg.control_period, cfg.substeps)
         poses = self.bodies.poses()
-        self.sonar = cfg.sonar.read(poses, self.caster, self.generator)
+        generator = self.generator
+        if self.per_robot and self.idle.any():
+            generator = [None if idle else g for g, idle in zip(generator, self.idle.tolist())]
+        self.sonar = cfg.sonar.read(poses, self.caster, generator)
         return SimStep(poses=poses, sonar=self.sonar, bumper=bumper)

@@ -72,8 +72,8 @@ class SonarModel:
         no valid hit reads max_range. With realism on, a ray meeting its first surface at more than
         ``specular_deg`` from the normal is lost, then Gaussian noise (sigma = noise_sigma x range),
         quantisation to ``quantum`` and outliers at max range are applied, drawing from ``generator``:
-        one generator for every row, or a sequence of one per row (row i draws from ``generator[i]``
-        what a one-row read would draw from it).
+        one generator for every row, or a sequence of one per group of rows (one per row, or G for G equal
+        groups: group g draws from ``generator[g]`` what a read of its rows alone would draw from it).
         """
         cos_min = math.cos(math.radians(self.specular_deg)) if self.specular_deg > 0 else None
         reading = caster.cast(poses, cos_min).min(axis=-1).astype(np.float64)  # inf: no echo
@@ -90,15 +90,19 @@ class SonarModel:
 
 
 def _draw(sample, shape: tuple[int, int], generator) -> np.ndarray:
-    """[B, K] float64 draws of ``sample`` (``torch.randn``, ``torch.rand``) from one generator, or row i
-    from ``generator[i]`` of a sequence (each row then as a one-row draw from its own)."""
+    """[B, K] float64 draws of ``sample`` (``torch.randn``, ``torch.rand``) from one generator, or, from a
+    sequence of G generators (G dividing B), rows g·B/G .. (g + 1)·B/G - 1 from ``generator[g]`` as one
+    [B/G, K] draw (each group of rows as a B/G-row read draws from its own); a ``None`` in the sequence
+    draws nothing (its rows read 0: a group that idles)."""
     if generator is None or isinstance(generator, torch.Generator):
         return sample(shape, generator=generator, dtype=torch.float64).numpy()
-    if len(generator) != shape[0]:
+    if not len(generator) or shape[0] % len(generator):
+        if not len(generator) and not shape[0]:
+            return np.empty(shape)
         raise ValueError(f"sonar noise: {len(generator)} generators for {shape[0]} rows")
-    if not len(generator):
-        return np.empty(shape)
-    return torch.cat([sample((1, shape[1]), generator=g, dtype=torch.float64) for g in generator]).numpy()
+    rows = (shape[0] // len(generator), shape[1])
+    return torch.cat([torch.zeros(rows, dtype=torch.float64) if g is None else sample(rows, generator=g, dtype=torch.float64)
+                      for g in generator]).numpy()
 
 
 class RayCaster:
@@ -113,6 +117,7 @@ class RayCaster:
     """
 
     _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
+    LARGE_BATCH = 16  # a float32 caster computes in float32 from this batch size on, below in float64
 
     def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32):
         # float32 halves the memory traffic of large batches; float64 spares small ones the casts
@@ -133,7 +138,7 @@ class RayCaster:
             "length": np.linalg.norm(s, axis=1)[None, :, None],  # [1, S, 1]
         }
         self._rays = {dt: {k: np.ascontiguousarray(v, dtype=dt) for k, v in ray.items()} for dt in (np.float32, np.float64)}
-        self.large_batch = 16 if dtype == np.float32 else 1 << 62  # from this batch size on, compute in ``dtype``
+        self.large_batch = self.LARGE_BATCH if dtype == np.float32 else 1 << 62  # from this batch size on, compute in ``dtype``
         self.dtype = dtype
 
     def cast(self, poses: np.ndarray, cos_min: float | None = None) -> np.ndarray:
