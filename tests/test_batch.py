@@ -115,6 +115,41 @@ def test_robots_with_their_own_seeds_read_what_they_would_alone():
     assert torch.equal(batch.rng_state(robot=3), alone[3].rng_state())
 
 
+def test_groups_of_robots_with_their_own_seeds_read_what_their_env_would_alone():
+    """3 groups of 20 robots (each group cast in float32, as a 20-robot env casts): each group's start
+    poses, sonar and generator are a 20-robot env's; a group that idles draws nothing in its steps."""
+    seeds, N = [7, 8, 9], 20
+    batch = Nomad200Env(batch_size=(len(seeds) * N,), seeds=seeds)
+    alone = [Nomad200Env(batch_size=(N,), seed=s) for s in seeds]
+    assert batch.group_size == N
+    td, tds = batch.reset(), [env.reset() for env in alone]
+    g = torch.Generator().manual_seed(0)
+    for t in range(30):
+        idle = t >= 20  # group 2 stops at step 20; its env alone stops there too
+        batch.set_idle([False, False, idle])
+        action = torch.randint(batch.n_actions, (len(seeds) * N,), generator=g)
+        td = batch.step_mdp(batch.step(td.set("action", action)))  # (a GA rollout's steps: no resets)
+        for k, env in enumerate(alone):
+            if k == 2 and idle:
+                continue
+            tds[k] = env.step_mdp(env.step(tds[k].set("action", action[k * N:(k + 1) * N])))
+            assert torch.equal(td["sonar"][k * N:(k + 1) * N], tds[k]["sonar"])
+            assert torch.equal(td["pose"][k * N:(k + 1) * N], tds[k]["pose"])
+    for k, env in enumerate(alone):
+        assert torch.equal(batch.rng_state(robot=k * N + 5), env.rng_state())
+    with pytest.raises(ConfigError, match="one seed per robot"):
+        Nomad200Env(batch_size=(6,), seeds=[1, 2, 3, 4])
+
+
+@pytest.mark.parametrize("som_name", ["default", "general"])
+def test_states_by_group_are_each_group_alone(som_name):
+    som = load_som(som_name)
+    sonar = torch.as_tensor(collect_sonar("training", 200, robots=4, profile="noisy", seed=9)[0],
+                            dtype=torch.float32).reshape(-1, 16)[:180]
+    blocks = torch.cat([som.fast_unit(sonar[r:r + 20]) for r in range(0, len(sonar), 20)])
+    assert torch.equal(som.fast_unit(sonar, group=20), blocks)
+
+
 @pytest.mark.parametrize("som_name", ["default", "general"])
 def test_states_as_alone_are_each_row_alone(som_name):
     som = load_som(som_name)

@@ -98,6 +98,14 @@ def test_a_ga_rl_run_in_a_batch_is_the_run_alone(name, ga_rl_runs, tmp_path):
         assert sum(_summary(out / f"alone-{s}")["backed_off"] for s in SEEDS) >= 1
 
 
+def test_generations_of_runs_in_a_ga_phase_at_once_are_evaluated_together(ga_rl_runs):
+    """Ticks at which two or three runs were in a GA phase evaluated their generations in one env (the
+    runs above are nonetheless the runs alone)."""
+    batch = ga_rl_runs[2]
+    assert max(batch.together) >= 2 and sum(n >= 2 for n in batch.together) >= 3
+    assert set(batch.ga_envs) <= {2, 3}  # (one run alone evaluates in its own GA env)
+
+
 def test_a_run_that_spends_its_budget_first_leaves_the_others_as_alone(ga_rl_runs):
     """Every run spends its budget (the same number of robot steps), but the runs that spend more of it
     in GA phases end ticks before the others, which go on (greedy steps and generations) to the same

@@ -5,7 +5,10 @@ import torch
 
 from torch_garl import GACollector, PopulationPolicy, make_env
 from torch_garl.learners.garl import evaluate_population
-from torch_garl.rules.ga_collector import generation_fitness
+from torch_garl.rules.ga_collector import generation_fitness, generations_together
+from torch_garl.perception.som import SonarToState
+from torch_garl.rules.env import Nomad200Env
+from torchrl.envs import TransformedEnv
 
 P, SOLVE = 4, 25
 
@@ -96,3 +99,34 @@ def test_bad_inputs_are_refused_in_words(ga_env):
         GACollector(ga_env, solve_steps=0)
     with pytest.raises(RuntimeError, match="set_population"):
         GACollector(ga_env, solve_steps=SOLVE).rollout()
+
+
+def test_generations_together_are_each_population_in_its_own_env():
+    """Three populations, each from its own start, in one env of three groups: each group's generation is
+    its population's in its own env (trajectories of their own lengths, fitness, generator after it),
+    and torch's global generator is not drawn from."""
+    seeds, starts, pops = [3, 4, 5], [], []
+    envs = [make_env("training", batch_size=(P,), profile="noisy", seed=s) for s in seeds]
+    for k, env in enumerate(envs):
+        td = env.reset()
+        for _ in range(3 + 4 * k):  # somewhere along a path of its own
+            td = env.step_and_maybe_reset(td.set("action", torch.full((P,), 3)))[1]
+        starts.append({key: v[:1] for key, v in env.base_env.snapshot().items()})
+        pops.append(_population(10 + k))
+    som = envs[0].transform.som
+    together = TransformedEnv(Nomad200Env(envs[0].base_env.config, batch_size=(len(seeds) * P,), seeds=seeds),
+                              SonarToState(som, group=P))
+    for k, env in enumerate(envs):
+        together.base_env.set_rng_state(env.base_env.rng_state(), robot=k * P)
+    global_rng = torch.get_rng_state()
+    gens = generations_together(together, pops, starts, SOLVE)
+    assert torch.equal(torch.get_rng_state(), global_rng)
+    lengths = set()
+    for k, env in enumerate(envs):
+        alone = GACollector(env, pops[k], start=starts[k], solve_steps=SOLVE).rollout()
+        assert gens[k].shape == alone.shape and gens[k]["trajectory"].shape == alone["trajectory"].shape
+        for key in alone.keys(True, True):
+            assert torch.equal(gens[k].get(key), alone.get(key)), key
+        assert torch.equal(together.base_env.rng_state(robot=k * P), env.base_env.rng_state())
+        lengths.add(alone["trajectory"].shape[1])
+    assert len(lengths) > 1  # (groups that stopped before others idled meanwhile)

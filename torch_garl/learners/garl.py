@@ -12,13 +12,23 @@ from ..files.runs import atomic_write_text
 from ..perception.build import make_learner_env
 from ..rules import ga
 from ..rules.policy import GreedyPolicy
-from .local_problems import (OUTCOMES, PROBLEM_FIELDS, PROBLEMS_FILE, RECURRENT_RADIUS, LocalProblem, Pass,
-                             end_episode, evaluate_population, first_solver, mark_robot_steps, robot_runs,
+from .local_problems import (OUTCOMES, PROBLEM_FIELDS, PROBLEMS_FILE, RECURRENT_RADIUS, Evaluation, LocalProblem,
+                             Pass, end_episode, evaluate_population, first_solver, mark_robot_steps, robot_runs,
                              solver_outcome)
 from .tabular import TabularLearner
 
-__all__ = ["GARLLearner", "LocalProblem", "Pass", "evaluate_population", "first_solver", "robot_runs",
+__all__ = ["GARLLearner", "GA_SEED_OFFSET", "ga_run_config", "LocalProblem", "Pass", "evaluate_population", "first_solver", "robot_runs",
            "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
+
+
+GA_SEED_OFFSET = 1000
+"""The GA env's seed is the run's seed plus this."""
+
+
+def ga_run_config(cfg):
+    """The config of a run's GA env: chromosomes run from a common start until they fail or solve, so
+    their episodes are never truncated."""
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, max_episode_steps=0, room_steps=0))
 
 
 class GARLLearner(TabularLearner):
@@ -49,9 +59,8 @@ class GARLLearner(TabularLearner):
     def __init__(self, cfg, run_dir=None, progress=None):
         super().__init__(cfg, run_dir, progress)
         self.gcfg = cfg.ga
-        # chromosomes run from a common start until they fail or solve: their episodes are never truncated
-        ga_cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, max_episode_steps=0, room_steps=0))
-        self.ga_env = make_learner_env(ga_cfg, self.som, self.advice, batch_size=(cfg.ga.population,), seed_offset=1000)
+        self.ga_env = make_learner_env(ga_run_config(cfg), self.som, self.advice, batch_size=(cfg.ga.population,),
+                                       seed_offset=GA_SEED_OFFSET)
         self.greedy = GreedyPolicy(self.loss.q)
         self.generator = torch.Generator().manual_seed(cfg.seed + 1)
         self.n_base = self.env.base_env.n_base_actions
@@ -133,11 +142,16 @@ class GARLLearner(TabularLearner):
         self.phase, self.generation, self.greedy_steps, self.pending = "ga", 0, 0, False
 
     def _generation(self) -> None:
-        """One generation, as one robot would run it: evaluate the population, find the solver (the first
-        chromosome that gets through), feed TTD the chromosome runs up to it, record the generation, then
-        move on: solved, given up (or backed off), or a new population for the next generation."""
+        """One generation, as one robot would run it: evaluate the population (:meth:`_evaluate`), then
+        learn from it and move on (:meth:`_after_evaluation`)."""
+        self._after_evaluation(*self._evaluate())
+
+    def _after_evaluation(self, passes: list[Pass], fitness: torch.Tensor, solved: torch.Tensor) -> None:
+        """A generation evaluated (``passes``, fitness [P], solved [P], as :meth:`_evaluate` returns them):
+        find the solver (the first chromosome that gets through), feed TTD the chromosome runs up to it,
+        record the generation, then move on: solved, given up (or backed off), or a new population for
+        the next generation."""
         g = self.gcfg
-        passes, fitness, solved = self._evaluate()
         first = first_solver(solved)
         ran = g.population if first is None else first + 1  # one robot stops at the first solution
         runs, lengths, cut = robot_runs([ps.executed for ps in passes], ran, self.cfg.convergence.max_steps - self.steps)
@@ -160,16 +174,10 @@ class GARLLearner(TabularLearner):
         getting through; the others run only as far as they fail. Returns the passes, fitness [P] (summed
         over the passes a chromosome got through) and solved [P] bool (it got through every pass)."""
         g = self.gcfg
-        traj, fitness, executed, solved = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
-        passes = [Pass(traj, executed)]
-        for _ in range(1, g.passes):
-            if not solved.any():
-                break
-            t, f, e, ok = evaluate_population(self.ga_env, self.population, self.start, g.solve_steps)
-            passes.append(Pass(t, torch.where(solved, e, torch.zeros_like(e))))
-            fitness = fitness + torch.where(solved, f, torch.zeros_like(f))
-            solved = solved & ok
-        return passes, fitness, solved
+        evaluation = Evaluation(*evaluate_population(self.ga_env, self.population, self.start, g.solve_steps))
+        while evaluation.wants_pass(g.passes):
+            evaluation.add(*evaluate_population(self.ga_env, self.population, self.start, g.solve_steps))
+        return evaluation.passes, evaluation.fitness, evaluation.solved
 
     def _feed_ttd(self, passes: list[Pass], runs: list[tuple[int, int]], lengths: list[int], carry: bool) -> None:
         """The chromosome runs one robot made (:func:`robot_runs`), through TTD in order. Each run's episode
@@ -233,11 +241,14 @@ class GARLLearner(TabularLearner):
         self.events["solution_states"] += int(len(states))
         problem.solution = states.tolist()
         if g.resume_from == "solution":
-            winner = {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
-            self._move_robot(winner)
+            self._move_robot(self._solver_end(first))
         else:  # back to the common start: the greedy policy meets the solved problem again at once
             self._move_robot(self.start)
         self._end_problem()
+
+    def _solver_end(self, first: int) -> dict:
+        """Where chromosome ``first`` left the robot at the end of the generation's last pass (a one-row snapshot)."""
+        return {k: v[first:first + 1] for k, v in self.ga_env.base_env.snapshot().items()}
 
     def _give_up(self) -> None:
         """The GA found no solution in time: ``ga.back_off`` tries the problem again from further back

@@ -1,14 +1,19 @@
 """The seeds of one GA + RL config as one batch (issue 31, items 1-2): the greedy steps of P runs as one
-batched env of P robots, each run's GA phase as alone, each run landing in its own run directory as
-the run it is alone."""
+batched env of P robots, the generations of the runs in a GA phase as one batched env of their
+populations, each run landing in its own run directory as the run it is alone."""
 
 from __future__ import annotations
+
+from contextlib import contextmanager
+from typing import Sequence
 
 import numpy as np
 import torch
 
+from ..perception.build import make_learner_env
 from .batch import BatchRobot, RunBatch
-from .garl import GARLLearner
+from .garl import GA_SEED_OFFSET, GARLLearner, ga_run_config
+from .local_problems import Evaluation, evaluate_populations
 
 __all__ = ["GARLBatchMember", "GARLBatch"]
 
@@ -39,20 +44,53 @@ class GARLBatchMember(BatchRobot, GARLLearner):
             self.take_robot()  # the GA phase runs in the run's own env, as alone
         super()._start_problem()
 
+    solver_end: dict | None = None  # the run's generation evaluated in a batch: its robots' state after its last pass
+
+    def _solver_end(self, first: int) -> dict:
+        if self.solver_end is None:
+            return super()._solver_end(first)
+        return {k: v[first:first + 1] for k, v in self.solver_end.items()}
+
+    @contextmanager
+    def own_torch_rng(self):
+        """Torch's global generator the run's own (as alone) inside the block, the batch's again after it."""
+        batch_rng = torch.get_rng_state()
+        torch.set_rng_state(self.torch_rng)
+        try:
+            yield
+        finally:
+            self.torch_rng = torch.get_rng_state()
+            torch.set_rng_state(batch_rng)
+
 
 class GARLBatch(RunBatch):
     """P GA + RL runs (:class:`GARLBatchMember`, configs that differ in their seeds only) in one batched
     env of P robots. Each tick, every run in its greedy phase takes one greedy step (one batched env
-    step for them all; Q [P, S, A] one tensor, the members' tables views of its rows) and every run in
-    its GA phase runs one generation as alone (its own GA env, population and generators, torch's
-    generator its own), its robot idling in the batch's env meanwhile; when its local problem ends the
-    robot is put back in its row of the batch's env as the run alone has it (:meth:`give_back`). Each
-    run keeps its own seed's random streams and step budget; a run that converges or spends its budget
-    ends there (its files written, as alone) and its robot idles, changing nothing of the others.
+    step for them all; Q [P, S, A] one tensor, the members' tables views of its rows), then every run in
+    its GA phase runs one generation, their populations evaluated together (:meth:`_generations`) in one
+    env of G groups of ``ga.population`` robots, group g the GA env of the g-th of them (its generator's
+    state, its draws, its start state and its robots' stops), each pass of a run as its GA env alone
+    runs it; the runs learn from their own generations as alone (torch's generator their own). A run's
+    robot idles in the batch's env meanwhile; when its local problem ends the robot is put back in its
+    row of the batch's env as the run alone has it (:meth:`give_back`). Each run keeps its own seed's
+    random streams and step budget; a run that converges or spends its budget ends there (its files
+    written, as alone) and its robot idles, changing nothing of the others.
 
     Args:
         members: the runs, in robot order (``GARLBatchMember`` instances, not yet stepped).
     """
+
+    max_wait = 0
+    """Ticks a run in its GA phase may wait for others to enter theirs before its next generation runs
+    (a generation runs at once when no run is greedy): generations evaluated together cost less than
+    one after another, while a run that waits holds its greedy steps back. Which runs go together
+    changes no run: each is the run alone whatever the schedule."""
+
+    def __init__(self, members: Sequence[GARLBatchMember]):
+        super().__init__(members)
+        self.ga_envs: dict[int, object] = {}  # G -> the env of G runs' generations together, made when first needed
+        self.together: list[int] = []  # the runs whose generations each round evaluated together (their number)
+        self.waited = np.zeros(len(self.members), dtype=np.int64)  # ticks each run in a GA phase has waited
 
     def give_back(self, i: int) -> None:
         """Put run ``i``'s robot, from its own env (state, generator, observation), into row ``i`` of the
@@ -68,13 +106,17 @@ class GARLBatch(RunBatch):
                 self.td.get(key)[i] = m.td.get(key)
 
     def step(self, t0: float) -> None:
-        """One tick: a greedy step of every run in its greedy phase, then a generation of every run in its GA phase."""
+        """One tick: a greedy step of every run in its greedy phase, then a generation of every run in its
+        GA phase (a run that met a local problem in this tick's greedy step among them)."""
         greedy = [i for i in np.flatnonzero(self.running) if self.members[i].phase == "greedy"]
-        ga = [i for i in np.flatnonzero(self.running) if self.members[i].phase == "ga"]
         if greedy:
             self._greedy_step(greedy, t0)
-        for i in ga:
-            self._generation(i, t0)
+        ga = [i for i in np.flatnonzero(self.running) if self.members[i].phase == "ga"]
+        if ga and (len(ga) == int(self.running.sum()) or self.waited[ga].max() >= self.max_wait):
+            self.waited[ga] = 0
+            self._generations(ga, t0)
+        elif ga:
+            self.waited[ga] += 1
 
     def _greedy_step(self, rows: list[int], t0: float) -> None:
         """One step of the batch's env, greedy for every robot (an idle one's too); runs ``rows`` learn from theirs."""
@@ -99,19 +141,64 @@ class GARLBatch(RunBatch):
             if m.done:
                 self._end(i, t0)
 
-    def _generation(self, i: int, t0: float) -> None:
-        """One generation of run ``i``, as alone (torch's generator its own meanwhile); its robot comes
-        back to the batch's env when the local problem ends."""
-        m = self.members[i]
-        batch_rng = torch.get_rng_state()
-        torch.set_rng_state(m.torch_rng)
-        try:
-            m.step()
-        finally:
-            m.torch_rng = torch.get_rng_state()
-            torch.set_rng_state(batch_rng)
-        if m.phase == "greedy":
-            self.give_back(i)
-        m.periodic(t0)
-        if m.done:
-            self._end(i, t0)
+    def _generations(self, rows: list[int], t0: float) -> None:
+        """One generation of each run ``rows``: their passes evaluated together (:meth:`_evaluate`), then
+        each run learns from its own as alone (torch's generator its own); a robot comes back to the
+        batch's env when its local problem ends."""
+        self.together.append(len(rows))
+        members = [self.members[i] for i in rows]
+        if len(members) == 1:  # its own GA env, as alone
+            with members[0].own_torch_rng():
+                members[0].step()
+        else:
+            evaluations = self._evaluate(members)
+            for m, e in zip(members, evaluations):
+                with m.own_torch_rng():
+                    m._after_evaluation(e.passes, e.fitness, e.solved)
+                m.solver_end = None
+        for i, m in zip(rows, members):
+            if m.phase == "greedy":
+                self.give_back(i)
+            m.periodic(t0)
+            if m.done:
+                self._end(i, t0)
+
+    def _evaluate(self, members: list[GARLBatchMember]) -> list[Evaluation]:
+        """What :meth:`~torch_garl.learners.garl.GARLLearner._evaluate` gives each of ``members``, their
+        passes run together: a round evaluates the population of every run that wants another pass in
+        one env of that many groups, each group's generator the state of its run's GA env (and back)."""
+        evaluations: list[Evaluation | None] = [None] * len(members)
+        todo = list(range(len(members)))
+        while todo:
+            runs = [members[k] for k in todo]
+            env = self._ga_env(len(runs))
+            base = env.base_env
+            N = base.group_size
+            for j, m in enumerate(runs):
+                base.set_rng_state(m.ga_env.base_env.rng_state(), robot=j * N)
+            results = evaluate_populations(env, [m.population for m in runs], [m.start for m in runs],
+                                           runs[0].gcfg.solve_steps)
+            for j, m in enumerate(runs):
+                m.ga_env.base_env.set_rng_state(base.rng_state(robot=j * N))
+            ends = None
+            for j, (k, result) in enumerate(zip(todo, results)):
+                if evaluations[k] is None:
+                    evaluations[k] = Evaluation(*result)
+                else:
+                    evaluations[k].add(*result)
+                if evaluations[k].solved.any():  # a solver's robot may carry on from where this pass left it
+                    ends = base.snapshot() if ends is None else ends
+                    members[k].solver_end = {key: v[j * N:(j + 1) * N].copy() for key, v in ends.items()}
+            todo = [k for k in todo if evaluations[k].wants_pass(members[k].gcfg.passes)]
+        return evaluations
+
+    def _ga_env(self, G: int):
+        """The env of G runs' generations together: G groups of ``ga.population`` robots, each group the
+        batch of a run's GA env (made once for each G met)."""
+        if G not in self.ga_envs:
+            first = self.members[0]
+            seeds = [m.cfg.seed for m in self.members[:G]]  # (each round sets the groups' generators)
+            self.ga_envs[G] = make_learner_env(ga_run_config(first.cfg), first.som, first.advice,
+                                               batch_size=(G * first.gcfg.population,), seed_offset=GA_SEED_OFFSET,
+                                               seeds=seeds)
+        return self.ga_envs[G]

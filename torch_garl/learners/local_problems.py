@@ -13,8 +13,8 @@ from tensordict import TensorDictBase
 from ..config import GAConfig
 from ..rules.ga_collector import GACollector, generations_together
 
-__all__ = ["LocalProblem", "Pass", "end_episode", "evaluate_population", "first_solver", "robot_runs",
-           "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
+__all__ = ["LocalProblem", "Pass", "Evaluation", "end_episode", "evaluate_population", "evaluate_populations",
+           "first_solver", "robot_runs", "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
 
 
 def end_episode(traj, row: int, n: int) -> None:
@@ -50,6 +50,27 @@ class Pass:
 
     traj: TensorDictBase  # [P, T] the chromosomes' trajectories; ``mask``: the steps one robot ran (mark_robot_steps)
     executed: torch.Tensor  # [P] steps each chromosome ran (after mark_robot_steps: those one robot ran)
+
+
+class Evaluation:
+    """A generation's evaluation so far: its passes (``ga.passes`` runs of the population from the common
+    start; after the first, a chromosome counts only while it keeps getting through), fitness [P] summed
+    over the passes it got through, and solved [P] bool (it got through every pass so far)."""
+
+    def __init__(self, traj: TensorDictBase, fitness: torch.Tensor, executed: torch.Tensor, solved: torch.Tensor):
+        self.passes = [Pass(traj, executed)]
+        self.fitness = fitness
+        self.solved = solved
+
+    def wants_pass(self, passes: int) -> bool:
+        """Whether another pass runs: fewer than ``passes`` so far, and some chromosome got through them all."""
+        return len(self.passes) < passes and bool(self.solved.any())
+
+    def add(self, traj: TensorDictBase, fitness: torch.Tensor, executed: torch.Tensor, solved: torch.Tensor) -> None:
+        """Another pass (what :func:`evaluate_population` returns): it counts for the chromosomes still solving."""
+        self.passes.append(Pass(traj, torch.where(self.solved, executed, torch.zeros_like(executed))))
+        self.fitness = self.fitness + torch.where(self.solved, fitness, torch.zeros_like(fitness))
+        self.solved = self.solved & solved
 
 
 def first_solver(solved: torch.Tensor) -> int | None:

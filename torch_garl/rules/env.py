@@ -311,10 +311,10 @@ class Nomad200Env(EnvBase):
         return self.sim.group
 
     def set_idle(self, idle) -> None:
-        """Groups of an env made with ``seeds`` that idle (``idle`` [G] bool): their robots still move
-        but draw nothing from their generators (their sonar reads noiseless), so that a group stopped
-        here draws what its env alone would draw once it goes on; reset them (``snapshot``) before
-        reading them again."""
+        """Groups of an env made with ``seeds`` that idle (``idle`` [G] bool): in the steps that follow,
+        their robots still move but draw nothing from their generators (their sonar reads noiseless),
+        so that a group stopped here draws what its env alone would draw once it goes on; reset them
+        (``snapshot``) before reading them again."""
         idle = np.asarray(idle, dtype=bool).reshape(-1)
         if self._robot_rngs is None or len(idle) != len(self._robot_rngs):
             raise ValueError(f"set_idle: expected [G] flags, one a generator of an env made with seeds, found {len(idle)}")
