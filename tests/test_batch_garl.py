@@ -52,6 +52,8 @@ def _same_run(alone: Path, batched: Path) -> None:
 class EndTicks(garl_batch.GARLBatch):
     """A GARLBatch that records the tick at which each run ends."""
 
+    max_wait = 10**6  # a run in a GA phase waits until none is greedy: generations go together often
+
     def __init__(self, members):
         super().__init__(members)
         self.tick, self.ended = 0, {}
@@ -70,23 +72,29 @@ def ga_rl_runs(tmp_path_factory):
     cfgs = _configs("ga_rl")
     for cfg in cfgs:
         train(cfg, out / f"alone-{cfg.seed}")
+    return out, cfgs, _train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
+
+
+def _train_batch(cfgs, outs, batch=EndTicks):
+    """train_batch with ``batch`` for GARLBatch; returns the batch."""
     batches = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("torch_garl.learners.train.GARLBatch", lambda members: batches.append(EndTicks(members)) or batches[-1])
-        train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
-    return out, cfgs, batches[0]
+        mp.setattr("torch_garl.learners.train.GARLBatch", lambda members: batches.append(batch(members)) or batches[-1])
+        train_batch(cfgs, outs)
+    return batches[0]
 
 
 @pytest.mark.parametrize("name", BUDGETS)
 def test_a_ga_rl_run_in_a_batch_is_the_run_alone(name, ga_rl_runs, tmp_path):
     if name == "ga_rl":
-        out = ga_rl_runs[0]
+        out, batch = ga_rl_runs[0], ga_rl_runs[2]
     else:
         out = tmp_path
         cfgs = _configs(name)
         for cfg in cfgs:
             train(cfg, out / f"alone-{cfg.seed}")
-        train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
+        batch = _train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
+    assert max(batch.together) >= 2  # (generations evaluated together: each group its run's GA env alone)
     for seed in SEEDS:
         alone, batched = out / f"alone-{seed}", out / f"batch-{seed}"
         summary = _summary(alone)
@@ -102,8 +110,25 @@ def test_generations_of_runs_in_a_ga_phase_at_once_are_evaluated_together(ga_rl_
     """Ticks at which two or three runs were in a GA phase evaluated their generations in one env (the
     runs above are nonetheless the runs alone)."""
     batch = ga_rl_runs[2]
-    assert max(batch.together) >= 2 and sum(n >= 2 for n in batch.together) >= 3
+    assert sum(n >= 2 for n in batch.together) >= 3
     assert set(batch.ga_envs) <= {2, 3}  # (one run alone evaluates in its own GA env)
+
+
+@pytest.mark.parametrize("schedule", ["together", "at once"])
+def test_runs_of_two_passes_and_back_to_the_start_are_the_runs_alone(schedule, tmp_path):
+    """``ga.passes: 2`` (a second pass only of the runs whose first had a solver: rounds of fewer runs)
+    and ``ga.resume_from: start``; generations evaluated together, and (``max_wait`` 0) as they come."""
+    cfgs = _configs("ga_rl", overrides=[*SHORT, "ga.passes=2", "ga.resume_from=start", "convergence.max_steps=500"])
+    batch = type("Batch", (EndTicks,), {"max_wait": 10**6 if schedule == "together" else 0})
+    for cfg in cfgs:
+        train(cfg, tmp_path / f"alone-{cfg.seed}")
+    b = _train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs], batch)
+    if schedule == "together":
+        assert max(b.together) >= 2
+    assert sum(_summary(tmp_path / f"alone-{s}")["solved"] for s in SEEDS) >= 1
+    for seed in SEEDS:
+        _same_run(tmp_path / f"alone-{seed}", tmp_path / f"batch-{seed}")
+        assert compare_run(tmp_path / f"alone-{seed}", tmp_path / f"batch-{seed}") == []
 
 
 def test_a_run_that_spends_its_budget_first_leaves_the_others_as_alone(ga_rl_runs):

@@ -312,13 +312,13 @@ class Nomad200Env(EnvBase):
 
     def set_idle(self, idle) -> None:
         """Groups of an env made with ``seeds`` that idle (``idle`` [G] bool): in the steps that follow,
-        their robots still move but draw nothing from their generators (their sonar reads noiseless),
-        so that a group stopped here draws what its env alone would draw once it goes on; reset them
-        (``snapshot``) before reading them again."""
-        idle = np.asarray(idle, dtype=bool).reshape(-1)
-        if self._robot_rngs is None or len(idle) != len(self._robot_rngs):
-            raise ValueError(f"set_idle: expected [G] flags, one a generator of an env made with seeds, found {len(idle)}")
-        self.sim.idle[:] = idle
+        their robots stand still, cost no physics and no sonar, and draw nothing from their generators,
+        so that a group stopped here draws what its env alone would draw once it goes on, and the
+        other groups' steps cost what theirs do. Reset them (``snapshot``) before reading them again
+        (their observations meanwhile are their last ones, their steps' flags and rewards stale)."""
+        if self._robot_rngs is None:
+            raise ValueError("set_idle: this env has one generator for the batch (made without seeds)")
+        self.sim.set_idle(idle)
 
     def _current_observation(self) -> TensorDictBase:
         no = self._no_flags

@@ -71,6 +71,7 @@ class RobotBodies:
         self._contact = np.zeros(batch, dtype=bool)
         space.on_collision(_ROBOT_TYPE, _WALL_TYPE, begin=self._begin, separate=self._separate)
         self.heading = np.zeros(batch)
+        self.parked = np.zeros(batch, dtype=bool)  # robots taken out of the space (:meth:`park`)
         self._buffer = pb.Buffer()
         self._reindex()
 
@@ -139,6 +140,8 @@ class RobotBodies:
         rows = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
         out = np.empty((self.batch, 2))
         out[self._order] = rows[self._rows]
+        for i in np.flatnonzero(self.parked).tolist():  # (not in the space: where it was parked)
+            out[i] = tuple(getattr(self.bodies[i], attr))
         return out
 
     def positions(self) -> np.ndarray:
@@ -165,7 +168,9 @@ class RobotBodies:
         arbiters, the solver's bias velocity) may carry over, or a run would depend on where the robot
         was before (and a resumed run would not repeat an uninterrupted one)."""
         old_body, old_shape = self.bodies[i], self.shapes[i]
-        self.space.remove(old_body, old_shape)  # (pymunk calls separate for its open contacts)
+        if not self.parked[i]:
+            self.space.remove(old_body, old_shape)  # (pymunk calls separate for its open contacts)
+        self.parked[i] = False
         self._open_contacts[i] = 0
         body, shape = self._new_robot(i)
         body.position, body.velocity = old_body.position, old_body.velocity
@@ -173,6 +178,25 @@ class RobotBodies:
         del self._index[old_body.id]
         self._index[body.id] = i
         self._stale = True
+
+    def park(self, index: np.ndarray) -> None:
+        """Take robots ``index`` [n] out of the space: they stand still and cost nothing in a step until
+        :meth:`unpark` puts them back as they were (their contact history gone) or :meth:`place` /
+        :meth:`restore` gives them a new body."""
+        for i in np.asarray(index, dtype=np.int64).tolist():
+            if not self.parked[i]:
+                self.space.remove(self.bodies[i], self.shapes[i])
+                self._open_contacts[i] = 0
+                self.parked[i] = True
+                self._stale = True
+
+    def unpark(self, index: np.ndarray) -> None:
+        """Put parked robots ``index`` [n] back into the space (see :meth:`park`)."""
+        for i in np.asarray(index, dtype=np.int64).tolist():
+            if self.parked[i]:
+                self.space.add(self.bodies[i], self.shapes[i])
+                self.parked[i] = False
+                self._stale = True
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Everything that determines the next steps: positions [B, 2], unwrapped headings [B],
@@ -230,7 +254,8 @@ class RobotBodies:
             self._command[:] = zip(vx[j + 1], vy[j + 1])
             self.space.step(dt)
             self._contact |= self._open_contacts > 0
-        self.heading = self.heading + period * omega
+        turn = period * omega
+        self.heading = self.heading + (np.where(self.parked, 0.0, turn) if self.parked.any() else turn)
         return self._contact.copy()
 
 

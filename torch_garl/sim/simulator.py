@@ -47,7 +47,7 @@ class Simulator:
             sequence of G (G dividing B), one per group of B/G robots: then group g's noise comes from
             ``generator[g]`` as a B/G-robot simulator's would, and the sonar is cast as that simulator
             casts it (float64 below 16 robots a group: one generator per robot casts in float64), so
-            each group reads what it would read alone. A group set idle (:attr:`idle`) draws nothing.
+            each group reads what it would read alone. A group set idle (:meth:`set_idle`) draws nothing.
     """
 
     def __init__(self, world: World | str, batch: int = 1, config: SimConfig = SimConfig(),
@@ -66,6 +66,19 @@ class Simulator:
         self.bodies = RobotBodies(self.world, batch, config.robot_radius)
         self.sonar = np.full((batch, config.sonar.count), config.sonar.max_range)
         self.place(np.arange(batch), np.repeat(self.world.start_poses[:1], batch, axis=0))
+
+    def set_idle(self, idle: np.ndarray) -> None:
+        """Groups that idle (``idle`` [G] bool, a generator per group): their robots leave the space and
+        stand still (:meth:`RobotBodies.park`), read no sonar and draw nothing, until set going again
+        (back as they were, their contact history gone) or placed anew."""
+        idle = np.asarray(idle, dtype=bool).reshape(-1)
+        if not self.per_robot or len(idle) != len(self.generator):
+            raise ValueError(f"set_idle: expected [G] flags, one a generator of a simulator with a generator per group "
+                             f"of robots, found {len(idle)}")
+        rows = np.repeat(idle, self.group)
+        self.bodies.park(np.flatnonzero(rows & ~self.bodies.parked))
+        self.bodies.unpark(np.flatnonzero(~rows & self.bodies.parked))
+        self.idle[:] = idle
 
     def poses(self) -> np.ndarray:
         """[B, 3] current poses."""
@@ -95,8 +108,12 @@ class Simulator:
         omega = np.asarray(omega, dtype=np.float64).reshape(self.batch)
         bumper = self.bodies.drive(cfg.linear_velocity, omega, cfg.control_period, cfg.substeps)
         poses = self.bodies.poses()
-        generator = self.generator
-        if self.per_robot and self.idle.any():
-            generator = [None if idle else g for g, idle in zip(generator, self.idle.tolist())]
-        self.sonar = cfg.sonar.read(poses, self.caster, generator)
+        if self.per_robot and self.idle.any():  # only the going groups read, each from its own generator
+            going = ~np.repeat(self.idle, self.group)
+            sonar = self.sonar.copy()  # (an idle group's robots keep their last reading)
+            sonar[going] = cfg.sonar.read(poses[going], self.caster,
+                                          [g for g, idle in zip(self.generator, self.idle.tolist()) if not idle])
+            self.sonar = sonar
+        else:
+            self.sonar = cfg.sonar.read(poses, self.caster, self.generator)
         return SimStep(poses=poses, sonar=self.sonar, bumper=bumper)
