@@ -1,6 +1,6 @@
 """The seeds of one GA + RL config as one batch (issue 31, items 1-2): the greedy steps of P runs as one
-batched env of P robots, the generations of the runs in a GA phase as one batched env of their
-populations, each run landing in its own run directory as the run it is alone."""
+batched env of P robots, the generations of the runs in a GA phase together as one batched env of
+their populations, each run landing in its own run directory as the run it is alone."""
 
 from __future__ import annotations
 
@@ -25,8 +25,9 @@ class GARLBatchMember(BatchRobot, GARLLearner):
     (:meth:`~torch_garl.learners.tabular.TabularLearner.learn_step`,
     :meth:`~torch_garl.learners.garl.GARLLearner.after_greedy_step`). At a local problem the robot,
     with its generator, is taken into the run's own one-robot env (:meth:`take_robot`), where the GA
-    phase runs exactly as alone (its own GA env and generators); when the problem ends it goes back to
-    its row of the batch's env (:meth:`GARLBatch.give_back`) where the run alone would have it."""
+    phase runs exactly as alone (its own generators; its generations evaluated together with other
+    runs' by the batch, or in its own GA env); when the problem ends it goes back to its row of the
+    batch's env (:meth:`GARLBatch.give_back`) where the run alone would have it."""
 
     @property
     def in_batch_env(self) -> bool:
@@ -66,21 +67,23 @@ class GARLBatchMember(BatchRobot, GARLLearner):
 class GARLBatch(RunBatch):
     """P GA + RL runs (:class:`GARLBatchMember`, configs that differ in their seeds only) in one batched
     env of P robots. Each tick, every run in its greedy phase takes one greedy step (one batched env
-    step for them all; Q [P, S, A] one tensor, the members' tables views of its rows), then every run in
-    its GA phase runs one generation, their populations evaluated together (:meth:`_generations`) in one
-    env of G groups of ``ga.population`` robots, group g the GA env of the g-th of them (its generator's
-    state, its draws, its start state and its robots' stops), each pass of a run as its GA env alone
-    runs it; the runs learn from their own generations as alone (torch's generator their own). A run's
-    robot idles in the batch's env meanwhile; when its local problem ends the robot is put back in its
-    row of the batch's env as the run alone has it (:meth:`give_back`). Each run keeps its own seed's
-    random streams and step budget; a run that converges or spends its budget ends there (its files
-    written, as alone) and its robot idles, changing nothing of the others.
+    step for them all; Q [P, S, A] one tensor, the members' tables views of its rows), then, once no
+    run is greedy or one has waited :attr:`max_wait` ticks, every run in its GA phase runs one
+    generation, their populations evaluated together (:meth:`_generations`) in one env of G groups of
+    ``ga.population`` robots, group g the GA env of the g-th of them (its generator's state, its draws,
+    its start state, its robots' stops; a group whose robots have all stopped idles), each pass of a
+    run as its GA env alone runs it; the runs learn from their own generations as alone (torch's
+    generator their own). A run's robot idles in the batch's env meanwhile; when its local problem
+    ends the robot is put back in its row of the batch's env as the run alone has it
+    (:meth:`give_back`). Each run keeps its own seed's random streams and step budget; a run that
+    converges or spends its budget ends there (its files written, as alone) and its robot idles,
+    changing nothing of the others.
 
     Args:
         members: the runs, in robot order (``GARLBatchMember`` instances, not yet stepped).
     """
 
-    max_wait = 0
+    max_wait = 20
     """Ticks a run in its GA phase may wait for others to enter theirs before its next generation runs
     (a generation runs at once when no run is greedy): generations evaluated together cost less than
     one after another, while a run that waits holds its greedy steps back. Which runs go together

@@ -14,7 +14,8 @@ from ..config import GAConfig
 from ..rules.ga_collector import GACollector, generations_together
 
 __all__ = ["LocalProblem", "Pass", "Evaluation", "end_episode", "evaluate_population", "evaluate_populations",
-           "first_solver", "robot_runs", "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
+           "first_solver", "robot_runs", "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES",
+           "PROBLEMS_FILE", "RECURRENT_RADIUS"]
 
 
 def end_episode(traj, row: int, n: int) -> None:
