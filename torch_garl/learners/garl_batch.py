@@ -83,17 +83,20 @@ class GARLBatch(RunBatch):
         members: the runs, in robot order (``GARLBatchMember`` instances, not yet stepped).
     """
 
-    max_wait = 20
-    """Ticks a run in its GA phase may wait for others to enter theirs before its next generation runs
-    (a generation runs at once when no run is greedy): generations evaluated together cost less than
-    one after another, while a run that waits holds its greedy steps back. Which runs go together
-    changes no run: each is the run alone whatever the schedule."""
+    max_wait = 50
+    """Ticks a run in its GA phase may wait for others to enter theirs before its next generation runs:
+    generations evaluated together cost less than one after another, while a run that waits ends
+    later. A run waits only while it would still end before the run projected to end last (each
+    run's ticks so far per robot step, :meth:`_may_wait`), and never when no run is greedy. Which runs
+    go together changes no run: each is the run alone whatever the schedule."""
 
     def __init__(self, members: Sequence[GARLBatchMember]):
         super().__init__(members)
         self.ga_envs: dict[int, object] = {}  # G -> the env of G runs' generations together, made when first needed
         self.together: list[int] = []  # the runs whose generations each round evaluated together (their number)
         self.waited = np.zeros(len(self.members), dtype=np.int64)  # ticks each run in a GA phase has waited
+        self.worked = np.zeros(len(self.members), dtype=np.int64)  # ticks each run took a step or a generation in
+        self.tick = 0
 
     def give_back(self, i: int) -> None:
         """Put run ``i``'s robot, from its own env (state, generator, observation), into row ``i`` of the
@@ -111,15 +114,31 @@ class GARLBatch(RunBatch):
     def step(self, t0: float) -> None:
         """One tick: a greedy step of every run in its greedy phase, then a generation of every run in its
         GA phase (a run that met a local problem in this tick's greedy step among them)."""
+        self.tick += 1
         greedy = [i for i in np.flatnonzero(self.running) if self.members[i].phase == "greedy"]
+        self.worked[greedy] += 1
         if greedy:
             self._greedy_step(greedy, t0)
         ga = [i for i in np.flatnonzero(self.running) if self.members[i].phase == "ga"]
-        if ga and (len(ga) == int(self.running.sum()) or self.waited[ga].max() >= self.max_wait):
+        if ga and (len(ga) == int(self.running.sum()) or not self._may_wait(ga)):
             self.waited[ga] = 0
+            self.worked[ga] += 1
             self._generations(ga, t0)
         elif ga:
             self.waited[ga] += 1
+
+    def _may_wait(self, ga: list[int]) -> bool:
+        """Whether the runs ``ga`` (in a GA phase, none yet for :attr:`max_wait` ticks) may wait another
+        tick: each would still end before the run projected to end last, a run's end projected from
+        its ticks of work so far per robot step."""
+        if self.waited[ga].max() >= self.max_wait:
+            return False
+        running = np.flatnonzero(self.running)
+        steps = np.array([self.members[i].steps for i in running], dtype=np.float64)
+        left = np.array([self.members[i].cfg.convergence.max_steps for i in running]) - steps
+        end = dict(zip(running.tolist(), self.tick + left * self.worked[running] / np.maximum(steps, 1.0)))
+        last = max(end.values())
+        return all(end[i] + 1 < last for i in ga)
 
     def _greedy_step(self, rows: list[int], t0: float) -> None:
         """One step of the batch's env, greedy for every robot (an idle one's too); runs ``rows`` learn from theirs."""
