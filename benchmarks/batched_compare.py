@@ -7,9 +7,11 @@ For each config, runs ``torch-garl compare --configs CONFIG --seeds N --workers 
 twice in this process, ``--sequential`` first and then batched (``--batch`` N), each into its own folder
 under ``--out`` (a temporary one by default), then checks every seed's two runs file by file with
 ``same_runs.py`` (tensors ``torch.equal``, summaries equal but for wall time). Prints a table: the wall
-time of each, their ratio, how many runs are identical, and (GA + RL) the share of the runs' steps
-taken greedy, the steps a batch steps together (the rest are generations, run as alone). Exits 1 if
-any run differs.
+time of each and their ratio, the same in CPU seconds of this process (steadier than wall time on a
+loaded machine: both run in this process, one worker), how many runs are identical, and (GA + RL) the
+share of the runs' steps taken greedy, the steps a batch steps in its env of P robots (the rest are
+chromosome steps, of the generations that runs in a GA phase evaluate together or, with no other run
+to join, alone). Exits 1 if any run differs.
 """
 
 from __future__ import annotations
@@ -51,12 +53,12 @@ def main(argv=None) -> None:
     overrides = [f"convergence.max_steps={args.steps}", *args.overrides]
     rows, same = [], True
     for config in args.configs:
-        wall = {}
+        wall, cpu = {}, {}
         for name, batch in (("sequential", None), ("batched", args.seeds)):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             compare([config], args.seeds, out / config / name, workers=1, overrides=overrides, batch=batch)
-            wall[name] = time.perf_counter() - t
-            print(f"{config}, {name}: {wall[name]:.1f} s", flush=True)
+            wall[name], cpu[name] = time.perf_counter() - t, time.process_time() - c
+            print(f"{config}, {name}: {wall[name]:.1f} s wall, {cpu[name]:.1f} s CPU", flush=True)
         identical = 0
         runs = [f"runs/{Path(config).stem}-{seed}" for seed in range(args.seeds)]
         for seed, run in enumerate(runs):
@@ -66,10 +68,11 @@ def main(argv=None) -> None:
         same &= identical == args.seeds
         share = greedy_share([out / config / "batched" / run for run in runs])
         rows.append(f"| `{config}`, {args.seeds} seeds, {args.steps:,} steps each | {wall['sequential']:.1f} | "
-                    f"{wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} | "
+                    f"{wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} | {cpu['sequential']:.1f} | "
+                    f"{cpu['batched']:.1f} | {cpu['sequential'] / cpu['batched']:.2f} | "
                     f"{'-' if share is None else f'{100 * share:.0f} %'} | {identical} of {args.seeds} |")
-    print("\n| runs | sequential: wall s | batched: wall s | sequential ÷ batched | steps greedy | runs identical |\n"
-          "|---|---|---|---|---|---|\n" + "\n".join(rows))
+    print("\n| runs | sequential: wall s | batched: wall s | sequential ÷ batched | sequential: CPU s | batched: CPU s "
+          "| CPU ratio | steps greedy | runs identical |\n|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
     sys.exit(0 if same else 1)
 
 
