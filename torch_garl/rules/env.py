@@ -237,16 +237,20 @@ class Nomad200Env(EnvBase):
         for j, block in enumerate(self.advice):
             rows = action == n + j
             if rows.any():
-                advised = self._advise(block, sonar)
+                advised = self._advise(block, sonar, rows)
                 omega = np.where(rows, np.clip(advised, -self.omega_limit, self.omega_limit), omega)
         return omega
 
-    def _advise(self, block: AdviceFn, sonar: np.ndarray) -> np.ndarray:
-        """Advice [B] rad/s of ``block`` on sonar [B, 16]: in one call, or, in an env made with ``seeds``,
-        one call a group of robots (one a robot: each advised as it would be alone)."""
+    def _advise(self, block: AdviceFn, sonar: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Advice [B] rad/s of ``block`` on sonar [B, 16] for the robots ``rows`` [B] bool that take it: in
+        one call, or, in an env made with ``seeds``, one call a group of robots with such a robot (one a
+        robot: each advised as it would be alone); 0 for the groups without one."""
         n = self.sim.group
-        return np.concatenate([block(torch.as_tensor(sonar[r:r + n], dtype=torch.float32)).detach().reshape(-1).double().numpy()
-                               for r in range(0, len(sonar), n)])
+        advised = np.zeros(len(sonar))
+        for r in range(0, len(sonar), n):
+            if rows[r:r + n].any():
+                advised[r:r + n] = block(torch.as_tensor(sonar[r:r + n], dtype=torch.float32)).detach().reshape(-1).double().numpy()
+        return advised
 
     # ------------------------------------------------------------------------------------ state
 
