@@ -19,6 +19,7 @@ from torch_garl.learners import batch as batch_module
 from torch_garl.learners.train import resume, train, train_batch
 from torch_garl.perception.datasets import collect_sonar
 from torch_garl.perception.som import load_som
+from torch_garl.rules.advice import make_advice
 from torch_garl.rules.env import Nomad200Env
 
 compare_run = runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "same_runs.py"))["compare_run"]
@@ -139,6 +140,21 @@ def test_groups_of_robots_with_their_own_seeds_read_what_their_env_would_alone()
         assert torch.equal(batch.rng_state(robot=k * N + 5), env.rng_state())
     with pytest.raises(ConfigError, match="one seed per robot"):
         Nomad200Env(batch_size=(6,), seeds=[1, 2, 3, 4])
+
+
+def test_the_shipped_advice_blocks_advise_each_row_as_alone():
+    """The fuzzy advice blocks are ``rowwise``: a batch of robots (of several runs) is advised in one call,
+    each row as it is alone and as in a group of 20 (a GA env's population)."""
+    g = torch.Generator().manual_seed(0)
+    sonar = torch.cat([torch.as_tensor(collect_sonar("training", 200, robots=4, profile="noisy", seed=9)[0],
+                                       dtype=torch.float32).reshape(-1, 16),
+                       0.15 + 6.35 * torch.rand(2000, 16, generator=g), 0.15 + 1.5 * torch.rand(2000, 16, generator=g)])
+    sonar = sonar[:len(sonar) // 20 * 20]
+    for block in make_advice((1.0, 1.7)):
+        assert block.rowwise
+        together = block(sonar)
+        assert torch.equal(together, torch.cat([block(sonar[r:r + 20]) for r in range(0, len(sonar), 20)]))
+        assert torch.equal(together[:300], torch.cat([block(sonar[r:r + 1]) for r in range(300)]))
 
 
 @pytest.mark.parametrize("som_name", ["default", "general"])

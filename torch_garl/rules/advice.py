@@ -343,6 +343,10 @@ class FuzzyController(nn.Module):
         mount_radius: transducer mounting radius (m).
     """
 
+    rowwise = True
+    """Each row's output is what that row gives alone (element-wise and per-row operations only;
+    ``tests/test_batch.py``): an env of several runs' robots advises them all in one call."""
+
     # TorchScript: ``forward`` reads only tensors and floats (the rules are the buffers
     # ``rule_terms`` / ``rule_outputs``); ``config`` and ``rules`` stay Python-only.
     __jit_unused_properties__ = ("n_rules",)
@@ -419,6 +423,11 @@ class AdviceBlock(nn.Module):
         self.alpha = float(alpha)
         self.limit = float(limit)
         self.name = str(name)
+
+    @property
+    def rowwise(self) -> bool:
+        """Whether each row's advice is what that row gets alone (its controller's ``rowwise``)."""
+        return bool(getattr(self.controller, "rowwise", False))
 
     def forward(self, sonar: torch.Tensor) -> torch.Tensor:
         return (self.alpha * self.controller(sonar)).clamp(-self.limit, self.limit)

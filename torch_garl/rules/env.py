@@ -244,8 +244,9 @@ class Nomad200Env(EnvBase):
     def _advise(self, block: AdviceFn, sonar: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Advice [B] rad/s of ``block`` on sonar [B, 16] for the robots ``rows`` [B] bool that take it: in
         one call, or, in an env made with ``seeds``, one call a group of robots with such a robot (one a
-        robot: each advised as it would be alone); 0 for the groups without one."""
-        n = self.sim.group
+        robot: each advised as it would be alone; 0 for the groups without one), unless the block is
+        ``rowwise`` (each row's advice what that row gets alone: one call)."""
+        n = len(sonar) if getattr(block, "rowwise", False) else self.sim.group
         advised = np.zeros(len(sonar))
         for r in range(0, len(sonar), n):
             if rows[r:r + n].any():
