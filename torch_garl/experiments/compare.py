@@ -11,7 +11,8 @@ or delete those run directories to make them again with the new settings.
 
 The seeds of a TTD or GA + RL config go as one batch: the new runs of each such config (and its
 overrides) are stepped as one batched env of at most ``batch`` robots (:func:`run_batch`; GA + RL's
-greedy steps batched, its generations run as alone), each robot with its own seed's generators, and
+greedy steps batched, and the generations of the runs in a GA phase at once evaluated together, a
+group of robots each), each robot with its own seed's generators, and
 each run lands in its own directory as the run it is alone (the same Q-table, population, summary,
 problems, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested as
 any other. ``batch=None`` (``--sequential``) runs one seed after another; DQN always does (one process
