@@ -29,6 +29,7 @@ from .sim.nomad import (ACTIONS_DEG, CONTROL_PERIOD, DEFAULT_PROFILE, INCH, LINE
 from .yamlio import YamlDoc, format_key, read_yaml, short_repr
 
 __all__ = [
+    "flat_dict",
     "EnvConfig",
     "TTDConfig",
     "BoltzmannConfig",
@@ -439,6 +440,17 @@ def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
 def to_dict(cfg) -> dict:
     """Plain dict of a (nested) dataclass config, for YAML / JSON."""
     return dataclasses.asdict(cfg)
+
+
+def flat_dict(data: dict, prefix: str = "") -> dict:
+    """A nested config dict (:func:`to_dict`) as {"section.key": value}, the form overrides name keys in."""
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out.update(flat_dict(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def apply_overrides(cfg, overrides: list[str]):

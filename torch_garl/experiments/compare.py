@@ -51,7 +51,7 @@ from pathlib import Path
 
 import torch
 
-from ..config import COMPARE_BATCH, RunConfig, learner_info, load_config, to_dict
+from ..config import COMPARE_BATCH, RunConfig, flat_dict, learner_info, load_config, to_dict
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.batch import BATCHED_LEARNERS
@@ -74,21 +74,11 @@ def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
     return replace(cfg, seed=seed)
 
 
-def _flat(data: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in data.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def config_differences(stored: RunConfig, wanted: RunConfig) -> list[tuple[str, object, object]]:
     """``(key, stored value, wanted value)`` for every dotted key whose values differ, less :data:`IGNORED_KEYS`
     and the sections the wanted learner never reads (:attr:`~torch_garl.config.LearnerInfo.unread`: a TTD
     run is reused after a GA default changed, a GA + RL run after a Boltzmann one)."""
-    a, b = _flat(to_dict(stored)), _flat(to_dict(wanted))
+    a, b = flat_dict(to_dict(stored)), flat_dict(to_dict(wanted))
     keys = list(dict.fromkeys([*b, *a]))
     unread = tuple(f"{name}." for name in learner_info(wanted.learner).unread)
     return [(k, a.get(k), b.get(k)) for k in keys

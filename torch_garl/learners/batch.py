@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ..config import RunConfig, to_dict
+from ..config import RunConfig, flat_dict, to_dict
 from ..errors import ConfigError
 from ..perception.build import make_learner_env
 from ..rules.policy import boltzmann_draw, boltzmann_inverse_cdf, boltzmann_probabilities
@@ -42,24 +42,13 @@ def check_batchable(configs: Sequence[RunConfig]) -> None:
     first = to_dict(dataclasses.replace(configs[0], seed=0))
     for cfg in configs[1:]:
         if to_dict(dataclasses.replace(cfg, seed=0)) != first:
-            differ = sorted(k for k, v in _flat(to_dict(dataclasses.replace(cfg, seed=0))).items()
-                            if _flat(first).get(k) != v)
+            differ = sorted(k for k, v in flat_dict(to_dict(dataclasses.replace(cfg, seed=0))).items()
+                            if flat_dict(first).get(k) != v)
             raise ConfigError(f"seed {cfg.seed}: a batch's configs must differ in their seeds only, found "
                               f"{', '.join(differ) or 'other keys'} differing from seed {configs[0].seed}'s")
     seeds = [c.seed for c in configs]
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds: a batch's runs need distinct seeds, found {seeds}")
-
-
-def _flat(d: dict, prefix: str = "") -> dict:
-    """A nested config dict as {"a.b": value}."""
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 class BatchRobot:
