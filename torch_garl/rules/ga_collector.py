@@ -28,26 +28,7 @@ def rollout_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_steps: 
     returns for a batched env [P] -- every robot steps until all are done, a row that is done repeats
     its last step -- built by stacking the steps once and padding the done rows at the end instead of
     a ``td.where`` over every row at every step (the same keys, values and random draws)."""
-    td = env.maybe_reset(td)
-    P = int(env.batch_size[0])
-    steps, running = [], torch.ones(P, dtype=torch.bool)
-    last = torch.full((P,), max_steps - 1)  # the step each row is padded from: its first done step
-    for t in range(max_steps):
-        td = env.step(policy(td))
-        steps.append(td)
-        done = td.get(("next", "done")).reshape(P)
-        last = torch.where(running & done, t, last)
-        running &= ~done
-        if t == max_steps - 1 or not running.any():
-            break
-        td = env.step_mdp(td)
-    traj = torch.stack(steps, 1)  # [P, T]
-    T = traj.shape[1]
-    pick = torch.minimum(torch.arange(T)[None, :], last[:, None])  # [P, T]
-    if bool((pick < torch.arange(T)).any()):
-        rows = torch.arange(P)[:, None]
-        traj = traj.apply(lambda x: x[rows, pick], batch_size=[P, T])
-    return traj.refine_names(..., "time")
+    return rollout_groups_until_all_done(env, policy, td, max_steps, int(env.batch_size[0]))[0]  # one group
 
 
 @torch.no_grad()
@@ -56,11 +37,12 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
     """For a batched env [G·N] made with G ``seeds`` (its robots in G groups of N = ``group``, each the
     batch of an N-robot env): what :func:`rollout_until_all_done` returns for each group's env alone,
     G trajectories [N, T_g]. Each group steps until all its robots are done (or ``max_steps``), as its
-    env alone steps, and then idles (``set_idle``: it draws nothing more) while the others go on."""
+    env alone steps, and then idles (``set_idle``: it draws nothing more) while the others go on. One
+    group (``group`` the batch) is :func:`rollout_until_all_done`, any env."""
     td = env.maybe_reset(td)
-    base = env.base_env
     B = int(env.batch_size[0])
     G = B // group
+    base = env.base_env if G > 1 else None  # (one group: any env, no idling)
     steps, running = [], torch.ones(B, dtype=torch.bool)
     last = torch.full((B,), max_steps - 1)  # the step each row is padded from: its first done step
     length = torch.full((G,), max_steps)  # the steps each group runs
@@ -83,7 +65,8 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
                 base.set_idle((~going).numpy())
             td = env.step_mdp(td)
     finally:
-        base.set_idle(np.zeros(G, dtype=bool))
+        if G > 1:
+            base.set_idle(np.zeros(G, dtype=bool))
     traj = torch.stack(steps, 1)  # [G·N, T]
     out = []
     for g in range(G):
