@@ -103,6 +103,7 @@ def papers(tmp_path_factory):
     return root / "batched", root / "sequential"
 
 
+@pytest.mark.slow  # about 10 s; the factors pair below keeps an experiment batched-against-sequential in the fast suite
 def test_experiment_paper_batched_is_the_paper_sequential(papers):
     batched, sequential = papers
     _same_runs(batched / "runs", sequential / "runs")
