@@ -149,6 +149,15 @@ class RunBatch:
     def _own_tensors(self, m) -> None:
         """Give an ended run its own copies of what else it shares with the batch."""
 
+    def env_step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One step of the batch's env with ``action`` [P]; returns its reward, terminated, done and next
+        state, each [P] (the tensordict of the next step kept in :attr:`td`)."""
+        td = self.td
+        td.set("action", torch.from_numpy(np.asarray(action)))
+        td, self.td = self.env.step_and_maybe_reset(td)
+        nxt = td.get("next")
+        return tuple(nxt.get(k).numpy().reshape(-1) for k in ("reward", "terminated", "done", "state"))
+
     def step(self, t0: float) -> None:  # pragma: no cover - abstract
         """One tick of the batch: every running run takes its next step (and ends if it is done)."""
         raise NotImplementedError
@@ -206,13 +215,7 @@ class TTDBatch(RunBatch):
         for i in np.flatnonzero(self.running):
             self.members[i].before_step(int(states[i]))
         action = self.actions(states)
-        td.set("action", torch.from_numpy(action))
-        td, self.td = self.env.step_and_maybe_reset(td)
-        nxt = td.get("next")
-        reward = nxt.get("reward").numpy().reshape(-1)
-        terminated = nxt.get("terminated").numpy().reshape(-1)
-        done = nxt.get("done").numpy().reshape(-1)
-        next_state = nxt.get("state").numpy().reshape(-1)
+        reward, terminated, done, next_state = self.env_step(action)
         for i in np.flatnonzero(self.running):
             m = self.members[i]
             failed = bool(terminated[i])

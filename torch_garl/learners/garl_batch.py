@@ -142,17 +142,9 @@ class GARLBatch(RunBatch):
 
     def _greedy_step(self, rows: list[int], t0: float) -> None:
         """One step of the batch's env, greedy for every robot (an idle one's too); runs ``rows`` learn from theirs."""
-        td = self.td
-        states = td.get("state").numpy().copy()
-        action = torch.from_numpy(self.q.numpy()[np.arange(len(states)), states]).argmax(-1)  # as GreedyPolicy
-        td.set("action", action)
-        td, self.td = self.env.step_and_maybe_reset(td)
-        nxt = td.get("next")
-        action = action.numpy()
-        reward = nxt.get("reward").numpy().reshape(-1)
-        terminated = nxt.get("terminated").numpy().reshape(-1)
-        done = nxt.get("done").numpy().reshape(-1)
-        next_state = nxt.get("state").numpy().reshape(-1)
+        states = self.td.get("state").numpy().copy()
+        action = torch.from_numpy(self.q.numpy()[np.arange(len(states)), states]).argmax(-1).numpy()  # as GreedyPolicy
+        reward, terminated, done, next_state = self.env_step(action)
         for i in rows:
             m = self.members[i]
             failed = bool(terminated[i])

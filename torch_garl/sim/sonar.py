@@ -92,8 +92,7 @@ class SonarModel:
 def _draw(sample, shape: tuple[int, int], generator) -> np.ndarray:
     """[B, K] float64 draws of ``sample`` (``torch.randn``, ``torch.rand``) from one generator, or, from a
     sequence of G generators (G dividing B), rows g·B/G .. (g + 1)·B/G - 1 from ``generator[g]`` as one
-    [B/G, K] draw (each group of rows as a B/G-row read draws from its own); a ``None`` in the sequence
-    draws nothing (its rows read 0: a group that idles)."""
+    [B/G, K] draw (each group of rows as a B/G-row read draws from its own)."""
     if generator is None or isinstance(generator, torch.Generator):
         return sample(shape, generator=generator, dtype=torch.float64).numpy()
     if not len(generator) or shape[0] % len(generator):
@@ -101,8 +100,7 @@ def _draw(sample, shape: tuple[int, int], generator) -> np.ndarray:
             return np.empty(shape)
         raise ValueError(f"sonar noise: {len(generator)} generators for {shape[0]} rows")
     rows = (shape[0] // len(generator), shape[1])
-    return torch.cat([torch.zeros(rows, dtype=torch.float64) if g is None else sample(rows, generator=g, dtype=torch.float64)
-                      for g in generator]).numpy()
+    return torch.cat([sample(rows, generator=g, dtype=torch.float64) for g in generator]).numpy()
 
 
 class RayCaster:
