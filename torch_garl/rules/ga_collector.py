@@ -110,13 +110,16 @@ def generations_together(env: EnvBase, populations: list[torch.Tensor], starts: 
                                    for s in starts]) for k in starts[0]}
     td0 = env.reset(snapshot=snapshot)
     policy = PopulationPolicy(torch.cat(populations))
-    out = []
-    for traj in rollout_groups_until_all_done(env, policy, td0, solve_steps, N):
-        fitness, executed, solved = generation_fitness(traj.get(("next", "terminated")).squeeze(-1), solve_steps)
-        traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
-        out.append(TensorDict({"trajectory": traj, "fitness": fitness, "executed": executed, "solved": solved},
-                              batch_size=traj.shape[:1], device=traj.device))
-    return out
+    return [_generation(traj, solve_steps) for traj in rollout_groups_until_all_done(env, policy, td0, solve_steps, N)]
+
+
+def _generation(traj: TensorDictBase, solve_steps: int) -> TensorDict:
+    """The generation TensorDict of a population's trajectory [N, T] (see :class:`GACollector`): its
+    fitness, executed steps and solvers (:func:`generation_fitness`), the steps each ran as ``mask``."""
+    fitness, executed, solved = generation_fitness(traj.get(("next", "terminated")).squeeze(-1), solve_steps)
+    traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
+    return TensorDict({"trajectory": traj, "fitness": fitness, "executed": executed, "solved": solved},
+                      batch_size=traj.shape[:1], device=traj.device)
 
 
 class GACollector(BaseCollector):
@@ -216,12 +219,8 @@ class GACollector(BaseCollector):
             raise RuntimeError("GACollector: no population to evaluate; call set_population first")
         td0 = self.env.reset() if self.start is None else self.env.reset(snapshot=self.start)
         traj = rollout_until_all_done(self.env, self.policy, td0, self.solve_steps)
-        fitness, executed, solved = generation_fitness(traj.get(("next", "terminated")).squeeze(-1),
-                                                       self.solve_steps)
-        traj.set("mask", torch.arange(traj.shape[1])[None, :] < executed[:, None])
         self.generations += 1
-        return TensorDict({"trajectory": traj, "fitness": fitness, "executed": executed, "solved": solved},
-                          batch_size=traj.shape[:1], device=traj.device)
+        return _generation(traj, self.solve_steps)
 
     def iterator(self) -> Iterator[TensorDictBase]:
         while self.max_generations < 0 or self.generations < self.max_generations:
