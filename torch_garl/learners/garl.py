@@ -18,7 +18,8 @@ from .local_problems import (OUTCOMES, PROBLEM_FIELDS, PROBLEMS_FILE, RECURRENT_
 from .tabular import TabularLearner
 
 __all__ = ["GARLLearner", "GA_SEED_OFFSET", "ga_run_config", "LocalProblem", "Pass", "evaluate_population",
-           "first_solver", "robot_runs", "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES", "PROBLEMS_FILE", "RECURRENT_RADIUS"]
+           "first_solver", "robot_runs", "mark_robot_steps", "solver_outcome", "PROBLEM_FIELDS", "OUTCOMES",
+           "PROBLEMS_FILE", "RECURRENT_RADIUS"]
 
 
 GA_SEED_OFFSET = 1000
