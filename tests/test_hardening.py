@@ -36,6 +36,7 @@ from torch_garl.config import RunConfig, apply_overrides, load_config, to_dict
 from torch_garl.errors import CheckpointError, ConfigError, DatasetError, ExportError, TorchGarlError, WorldError
 from torch_garl.files.export import load_policy, read_policy_file, save_policy
 from torch_garl.files.runs import RunDir, load_checkpoint
+from torch_garl.learners.local_problems import PROBLEM_FIELDS
 from torch_garl.perception.datasets import load_ring, load_sonar_dataset
 from torch_garl.perception.som import SomConfig, load_som, save_som
 from torch_garl.rules.advice import load_fuzzy_config, make_advice
@@ -1145,6 +1146,9 @@ GA_CHECKPOINT_REGRESSIONS = {
     "an outcome beyond OUTCOMES": lambda p: p["extra"]["problems"].__setitem__((0, 7), 9.0),
     "a solution of a problem never met": lambda p: p["extra"]["solutions"].__setitem__("99", torch.tensor([1])),
     "a solution of float states": lambda p: p["extra"]["solutions"].__setitem__("0", torch.tensor([1.5])),
+    "GA phase without a local problem": lambda p: (p["extra"].__setitem__("problems", torch.zeros(0, len(PROBLEM_FIELDS),
+                                                                                                dtype=torch.float64)),
+                                                   p["extra"].__setitem__("solutions", {})),
 }
 
 

@@ -379,6 +379,8 @@ class GARLLearner(TabularLearner):
             fail("extra.pending", f"must be true or false, found {show(extra['pending'])}")
         if extra["phase"] == "ga" and (pop is None or start is None):
             fail("extra", "is in the GA phase without a population or a start state")
+        if extra["phase"] == "ga" and not len(rows):
+            fail("extra.problems", "is empty while the run is in the GA phase (its local problem is the last row)")
         for key in ("greedy_steps", "generation", "stalled", "backed_off"):
             if key == "backed_off" and key not in extra:  # an older checkpoint
                 continue
