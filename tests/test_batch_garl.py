@@ -1,8 +1,9 @@
 """The seeds of a GA + RL config as one batch (issue 31, items 1-2): each run of a batch is the run it is
 alone -- torch.equal Q-tables and populations, the same summary (but wall time), problems.csv, metrics
-and checkpoints -- for the paper's GA + RL, both support-module configs and the general config (soft
-states, the shaped reward with a wall ahead, back-offs, advice); a run stopped in a batch resumes
-alone to the same end, and a run that spends its budget first leaves the others as they are alone."""
+and checkpoints -- for the paper's GA + RL, both support-module configs, the general config (soft
+states, the shaped reward with a wall ahead, back-offs, advice) and the rooms config (a world set);
+a run stopped in a batch resumes alone to the same end, and a run that spends its budget first leaves
+the others as they are alone."""
 
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ SEEDS = (0, 1, 2)
 # given up or backed off after 2 stalled generations): every run meets several, and goes back to its
 # greedy run after them
 SHORT = ["ga.solve_steps=30", "ga.patience=2", "logging.log_every=100", "logging.checkpoint_every=250"]
-BUDGETS = {"ga_rl": 700, "ga_rl_advice1": 600, "ga_rl_advice2": 600, "ga_rl_general": 800}  # (general: a back-off in it)
+BUDGETS = {"ga_rl": 700, "ga_rl_advice1": 600, "ga_rl_advice2": 600, "ga_rl_general": 800,
+           "ga_rl_rooms": 900}  # (general: a back-off in it; rooms: a world set, robots moved between its rooms)
 
 
 def _configs(name: str, seeds=SEEDS, overrides=SHORT) -> list[RunConfig]:
@@ -84,7 +86,8 @@ def _train_batch(cfgs, outs, batch=EndTicks):
     return batches[0]
 
 
-@pytest.mark.parametrize("name", BUDGETS)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "ga_rl_rooms" else n
+                                  for n in BUDGETS])  # (the rooms config's world set: ~30 s, a slow test)
 def test_a_ga_rl_run_in_a_batch_is_the_run_alone(name, ga_rl_runs, tmp_path):
     if name == "ga_rl":
         out, batch = ga_rl_runs[0], ga_rl_runs[2]
@@ -143,11 +146,9 @@ def test_a_run_that_spends_its_budget_first_leaves_the_others_as_alone(ga_rl_run
         assert compare_run(out / f"alone-{seed}", out / f"batch-{seed}") == []
 
 
-def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ga_rl_runs, tmp_path, monkeypatch):
-    """Stopped while one run searches a local problem (its robot in its own env) and another runs greedy
-    (its robot in the batch's env): both checkpoints resume alone."""
-    out, cfgs, _ = ga_rl_runs
-    phases = []
+def _stopping_batch(when, phases: list):
+    """A GARLBatch that stops every run once ``when(ticks, {the runs' phases})`` holds, recording their
+    phases in ``phases``."""
 
     class StoppingBatch(garl_batch.GARLBatch):
         ticks = 0
@@ -156,11 +157,20 @@ def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ga_rl_runs, tmp_
             super().step(t0)
             self.ticks += 1
             now = {m.phase for m in self.members}
-            if self.ticks >= 5 and now == {"greedy", "ga"}:
+            if when(self.ticks, now):
                 phases.extend(m.phase for m in self.members)
                 self.stop()
 
-    monkeypatch.setattr("torch_garl.learners.train.GARLBatch", StoppingBatch)
+    return StoppingBatch
+
+
+def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ga_rl_runs, tmp_path, monkeypatch):
+    """Stopped while one run searches a local problem (its robot in its own env) and another runs greedy
+    (its robot in the batch's env): both checkpoints resume alone."""
+    out, cfgs, _ = ga_rl_runs
+    phases = []
+    monkeypatch.setattr("torch_garl.learners.train.GARLBatch",
+                        _stopping_batch(lambda ticks, now: ticks >= 5 and now == {"greedy", "ga"}, phases))
     summaries = train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs])
     assert all(s["stopped"] for s in summaries) and set(phases) == {"greedy", "ga"}
     for cfg in cfgs:
@@ -192,3 +202,47 @@ def test_compare_runs_a_ga_rl_configs_new_seeds_as_one_batch(tmp_path, monkeypat
     assert [r["steps"] for r in results] == [200, 200, 200] and not any(r["reused"] for r in results)
     again = compare_module.compare(["ga_rl"], 3, tmp_path / "cmp", workers=1, overrides=overrides, batch=2)
     assert all(r["reused"] for r in again) and batches == [[0, 1]]
+
+
+@pytest.mark.slow  # (~11 s)
+def test_runs_that_explore_between_greedy_trials_are_the_runs_alone(tmp_path):
+    """``ga.explore`` (Boltzmann steps between greedy trials, a trial's failure a local problem, exploring
+    again after it) on the general config: every phase (explore, greedy, GA) met, each run of the batch
+    the run alone; and its checkpoint, stopped while one run explores, resumes alone to the same end."""
+    overrides = [*SHORT, "ga.explore=true", "convergence.test_every=3"]
+    cfgs = _configs("ga_rl_general", overrides=overrides)
+    for cfg in cfgs:
+        train(cfg, tmp_path / f"alone-{cfg.seed}")
+    batch = _train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs])
+    assert max(batch.together) >= 2
+    for seed in SEEDS:
+        summary = _summary(tmp_path / f"alone-{seed}")
+        assert summary["explore_failures"] >= 6 and summary["greedy_trials"] >= 2
+        assert summary["local_problems"] >= 2 and summary["local_problems"] <= summary["greedy_trials"]
+        _same_run(tmp_path / f"alone-{seed}", tmp_path / f"batch-{seed}")
+        assert compare_run(tmp_path / f"alone-{seed}", tmp_path / f"batch-{seed}") == []
+
+    phases = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("torch_garl.learners.train.GARLBatch",
+                   _stopping_batch(lambda ticks, now: ticks >= 200 and "explore" in now, phases))
+        summaries = train_batch(cfgs, [tmp_path / f"stop-{cfg.seed}" for cfg in cfgs])
+    assert all(s["stopped"] for s in summaries) and "explore" in phases
+    for cfg in cfgs:
+        resume(tmp_path / f"stop-{cfg.seed}")
+        _same_run(tmp_path / f"alone-{cfg.seed}", tmp_path / f"stop-{cfg.seed}")
+
+
+def test_a_checkpoint_that_explores_without_ga_explore_is_refused(tmp_path):
+    from torch_garl.errors import CheckpointError
+    from torch_garl.learners.garl import GARLLearner
+
+
+    cfg = _configs("ga_rl_general", (0,), [*SHORT, "ga.explore=true", "convergence.max_steps=50"])[0]
+    train(cfg, tmp_path / "run")
+    state = _checkpoint(tmp_path / "run")
+    assert state["extra"]["phase"] == "explore" and state["extra"]["temperature"].shape == (220,)
+    plain = _configs("ga_rl_general", (0,), [*SHORT, "convergence.max_steps=50"])[0]
+    learner = GARLLearner(plain)
+    with pytest.raises(CheckpointError, match="extra.phase.*'greedy' or 'ga'.*ga.explore is off"):
+        learner.load_state_dict(state)

@@ -1,7 +1,7 @@
-"""Every ``experiment`` batches its seeds by default (issue 31, item 1) and ``--sequential`` keeps the
-path of one seed after another: both give the same runs (summary.json but wall time, Q-tables
-``torch.equal``, every other file) and the same report; DQN, runs started from another run and runs
-to reuse go alone."""
+"""Every ``experiment`` batches its seeds (and its runs' tests) by default (issue 31, item 1) and
+``--sequential`` keeps the path of one seed after another: both give the same runs (summary.json but
+wall time, Q-tables ``torch.equal``, every other file, the tests' files) and the same report; DQN, runs
+started from another run and runs to reuse go alone."""
 
 from __future__ import annotations
 
@@ -44,6 +44,10 @@ def _same_tests(a: Path, b: Path) -> None:
     for name in names:
         if name.endswith(".json"):
             assert keep(json.loads((a / name).read_text())) == keep(json.loads((b / name).read_text())), name
+        elif name.endswith(".md"):  # a suite's table: its first line names the run and the folder
+            assert (a / name).read_text().splitlines()[1:] == (b / name).read_text().splitlines()[1:], name
+        elif name.endswith(".png"):
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
         else:
             x, y = np.load(a / name), np.load(b / name)
             assert all(np.array_equal(x[k], y[k]) for k in x.files if k != "meta"), name
@@ -65,11 +69,11 @@ def _same_runs(a: Path, b: Path) -> None:
 
 
 def keep(obj) -> str:
-    """``obj`` (a result, a test, a table row) but its wall times and the run directory it names, as JSON
-    (so that NaN equals NaN)."""
+    """``obj`` (a result, a test, a table row) but its wall times and the run directory and world folder it
+    names, as JSON (so that NaN equals NaN)."""
     def drop(x):
         if isinstance(x, dict):
-            return {k: drop(v) for k, v in x.items() if k not in ("run", *WALL) and "wall" not in k}
+            return {k: drop(v) for k, v in x.items() if k not in ("run", "worlds_folder", *WALL) and "wall" not in k}
         return [drop(v) for v in x] if isinstance(x, list) else x
     return json.dumps(drop(obj), sort_keys=True)
 
@@ -115,6 +119,7 @@ def test_experiment_paper_batched_is_the_paper_sequential(papers):
     assert reports[0] == reports[1]
 
 
+@pytest.mark.slow  # (kept out of the README's test command's three minutes)
 def test_experiment_factors_batched_is_factors_sequential(tmp_path):
     from torch_garl.experiments.factors import run_factors
 
@@ -255,3 +260,155 @@ def test_train_seeds_runs_a_batch_of_the_runs_train_makes_alone(tmp_path, capsys
         err = capsys.readouterr().err.strip().splitlines()
         assert fault in err[-1] and (len(err) == 1 or argv[-1] == "0"), err
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.fixture
+def test_envs(monkeypatch):
+    """The groups (seeds) of every protocol §7 test env made: None for a test alone."""
+    from torch_garl.reports import evaluate
+
+    made = []
+    real = evaluate._test_env
+
+    def test_env(cfg, som, world, robots, seeds=None):
+        made.append(None if seeds is None else len(seeds))
+        return real(cfg, som, world, robots, seeds)
+
+    monkeypatch.setattr(evaluate, "_test_env", test_env)
+    return made
+
+
+@pytest.mark.slow  # (~16 s)
+def test_experiment_corners_tests_batched_are_its_tests_sequential(tmp_path, test_envs):
+    """Corners' trained runs tested together (the corner rooms, a held-out suite, the testing world) give
+    the tests, runs and report that testing them one after another gives; a second call reuses them all.
+    (Noisy sonar: with the ideal one a TTD batch's checkpoint may hold a last sonar reading one ulp off its
+    run's alone, a matter of the learners' batch, not of the tests.)"""
+    from torch_garl.experiments.corners import run_corners
+    from torch_garl.worlds.corners import corner_suite
+
+    held = tmp_path / "held"
+    corner_suite([75.0, 85.0], held, minutes=0.2, profile="noisy")
+    outs = {name: tmp_path / name for name in ("batched", "sequential")}
+    groups = {}
+    for name, batch in (("batched", COMPARE_BATCH), ("sequential", None)):
+        test_envs.clear()
+        run_corners(outs[name], configs=["ttd", "ga_rl"], seeds=3, first_seed=7, angles="60,90", minutes=0.2,
+                    profile="noisy", proof_seeds=1, workers=1, overrides=TINY, clone=False, proof_minutes=0.2,
+                    suites=[held], worlds=["testing"], batch=batch)
+        groups[name] = list(test_envs)
+    # batched: the six runs' tests in the corner rooms, the suite and the testing world, one env each
+    assert groups["batched"] == [6, 6, 6] and groups["sequential"] == [None] * 18
+    _same_runs(outs["batched"] / "runs", outs["sequential"] / "runs")
+    data = [json.loads((out / "corners.json").read_text()) for out in outs.values()]
+    assert keep(data[0]) == keep(data[1])
+    reports = [_without_wall((out / "corners.md").read_text()) for out in outs.values()]
+    assert reports[0] == reports[1]
+    test_envs.clear()
+    run_corners(outs["batched"], configs=["ttd", "ga_rl"], seeds=3, first_seed=7, angles="60,90", minutes=0.2,
+                profile="noisy", proof_seeds=1, workers=1, overrides=TINY, clone=False, proof_minutes=0.2,
+                suites=[held], worlds=["testing"])
+    assert test_envs == []  # every test reused
+
+
+@pytest.mark.slow  # about 30 s; the corners pair above keeps the batched tests of an experiment in the fast suite
+def test_experiment_generality_tests_batched_are_its_tests_sequential(tmp_path, test_envs):
+    """Generality's runs tested together (the testing world within each batch of runs, then the held-out
+    suite) give the tests and report of one after another; DQN's tests go alone."""
+    from torch_garl.experiments.generality import run_generality
+
+    outs = {name: tmp_path / name for name in ("batched", "sequential")}
+    groups = {}
+    for name, batch in (("batched", COMPARE_BATCH), ("sequential", None)):
+        test_envs.clear()
+        run_generality(outs[name], seeds=2, learners=("ttd", "ga_rl", "dqn"), test_rooms=1, regimes=("training world",),
+                       overrides=[*TINY, "dqn.warmup=50"], workers=1, batch=batch)
+        groups[name] = list(test_envs)
+    # batched: each learner's batch in the testing world and its training world (2 seeds each), DQN alone;
+    # then the suite: the four tabular runs in one env, DQN's two alone
+    assert sorted(groups["batched"], key=str) == sorted([2, 2, 2, 2, *[None] * 4, 4, None, None], key=str)
+    assert groups["sequential"] == [None] * 18
+    _same_runs(outs["batched"] / "runs", outs["sequential"] / "runs")
+    data = [json.loads((out / "generality.json").read_text()) for out in outs.values()]
+    assert keep(data[0]["runs"]) == keep(data[1]["runs"]) and keep(data[0]["rows"]) == keep(data[1]["rows"])
+    reports = [_without_wall((out / "generality.md").read_text()) for out in outs.values()]
+    assert reports[0] == reports[1]
+
+
+def test_a_stopped_run_is_not_tested(tmp_path):
+    """A run stopped by a signal has no final policy yet: its result says it stopped (so that the set of
+    runs stops, and the same command resumes it) instead of failing on its test."""
+    from torch_garl.experiments.compare import _result
+
+    rd = RunDir(tmp_path / "ttd-0")
+    rd.path.mkdir()
+    rd.write_config(RunConfig(learner="ttd"))
+    summary = _result("ttd", str(rd.path), RunConfig(learner="ttd"), {"stopped": True, "steps": 5}, False, True)
+    assert summary["stopped"] and "test" not in summary and not list(rd.path.glob("eval_*"))
+
+
+@pytest.mark.slow  # (kept out of the README's test command's three minutes)
+def test_finished_runs_to_reuse_are_tested_together(tmp_path, test_envs):
+    """Runs made without their tests (an earlier study's), reused by a study that tests them: batched, their
+    tests go together, the files of the tests one after another (``--sequential``)."""
+    import shutil
+
+    from torch_garl.experiments.compare import run_jobs
+
+    def jobs(root):
+        made = [("ttd", s, str(root / f"ttd-{s}"), TINY) for s in (0, 1, 2)]
+        return made + [("dqn", 0, str(root / "dqn-0"), [*TINY, "dqn.warmup=50"])]
+
+    run_jobs(jobs(tmp_path / "batched"), workers=1, batch=COMPARE_BATCH)
+    shutil.copytree(tmp_path / "batched", tmp_path / "sequential")
+    results = {}
+    for name, batch in (("batched", COMPARE_BATCH), ("sequential", None)):
+        test_envs.clear()
+        results[name] = run_jobs(jobs(tmp_path / name), evaluate=True, workers=1, batch=batch)
+        assert all(r["reused"] for r in results[name])
+        groups = sorted(test_envs, key=str)
+        assert groups == ([3, 3, None, None] if batch else [None] * 8)  # testing and training worlds; DQN alone
+    assert sorted(keep(r) for r in results["batched"]) == sorted(keep(r) for r in results["sequential"])
+    _same_runs(tmp_path / "batched", tmp_path / "sequential")
+
+
+def _eval_files(out: Path) -> dict:
+    """Every run's test files under ``out`` (bytes; a trajectory's arrays), then removed."""
+    files = {}
+    for path in sorted(out.rglob("eval_*")):
+        if path.suffix == ".npz":
+            with np.load(path) as data:
+                files[path] = {k: data[k] for k in data.files}
+        else:
+            files[path] = path.read_bytes()
+        path.unlink()
+    return files
+
+
+@pytest.mark.slow  # about 22 s
+def test_experiment_adaptation_tests_batched_are_its_tests_sequential(tmp_path, test_envs):
+    """Adaptation's runs tested together (each room's runs; the moved runs and their sources in the training
+    world) write the files, and give the report, of the same runs tested one after another (``--sequential``
+    on the same study, its runs reused)."""
+    from torch_garl.experiments.adaptation import run_adaptation
+
+    out, tests, reports = tmp_path / "adaptation", {}, {}
+    for name, batch in (("batched", COMPARE_BATCH), ("sequential", None)):
+        test_envs.clear()
+        run_adaptation(out, seeds=2, learners=("ttd",), test_rooms=1, test_seed=31, workers=1, overrides=TINY,
+                       adapt_overrides=["convergence.max_steps=150"], batch=batch)
+        reports[name] = (json.loads((out / "adaptation.json").read_text())["runs"],
+                         _without_wall((out / "adaptation.md").read_text()))
+        tests[name] = (sorted(test_envs, key=str), _eval_files(out))
+    # batched: the six runs in the room (moved, moved-reheat, scratch; 2 seeds) in one env, the four moved
+    # runs and the two sources in the training world in another
+    assert tests["batched"][0] == [6, 6] and tests["sequential"][0] == [None] * 12
+    a, b = tests["batched"][1], tests["sequential"][1]
+    assert len(a) == 24 and sorted(a) == sorted(b)  # 12 tests: .json and .npz
+    for path, x in a.items():
+        if isinstance(x, dict):
+            assert sorted(x) == sorted(b[path]) and all(np.array_equal(x[k], b[path][k]) for k in x), path
+        else:
+            assert x == b[path], path
+    assert keep(reports["batched"][0]) == keep(reports["sequential"][0])
+    assert reports["batched"][1] == reports["sequential"][1]

@@ -337,6 +337,9 @@ test_run_config_mutated_data, test_run_config_mutated_text, test_run_config_rand
 test_run_config_random = pytest.mark.slow(test_run_config_random)  # the longest of these property runs
 test_som_config_mutated_data, test_som_config_mutated_text, test_som_config_random = _yaml_tests(
     "som_config", [SOM_CONFIG_TEXT], lambda p: load_config(SomConfig, p), ConfigError)
+# the longest of the rest (2-4 s each on the 2-core VM): the slow command, keeping the fast one within three minutes
+test_som_config_random, test_som_config_mutated_data, test_run_config_mutated_data = (
+    pytest.mark.slow(t) for t in (test_som_config_random, test_som_config_mutated_data, test_run_config_mutated_data))
 
 
 def _dotted(d, prefix=""):
@@ -589,8 +592,8 @@ def test_pt_dataset_random_objects(tmp_path, obj, skip_bad):
 test_fuzzy_mutated_data, test_fuzzy_mutated_text, test_fuzzy_random = _yaml_tests(
     "fuzzy", [FUZZY_TEXT], load_fuzzy_config, ConfigError)
 # the longest property runs (fuzzy rules are parsed and built into a controller per example): slow command
-test_fuzzy_mutated_data, test_fuzzy_mutated_text = (pytest.mark.slow(t) for t in (test_fuzzy_mutated_data,
-                                                                                  test_fuzzy_mutated_text))
+test_fuzzy_mutated_data, test_fuzzy_mutated_text, test_fuzzy_random = (
+    pytest.mark.slow(t) for t in (test_fuzzy_mutated_data, test_fuzzy_mutated_text, test_fuzzy_random))
 
 
 # ------------------------------------------------------------------------------------ 6. SOM files

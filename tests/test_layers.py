@@ -28,7 +28,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
                   "learners.dqn", "learners.batch", "learners.garl_batch", "learners",
                   "learners.train"]),
     ("reports", ["reports.scoring", "reports.sites", "reports.render", "reports.evaluate", "reports.capacity",
-                 "reports.curves", "reports"]),
+                 "reports.committee", "reports.curves", "reports"]),
     ("worlds", ["worlds.feasibility", "worlds.worldgen", "worlds.corners", "worlds"]),
     ("experiments", ["experiments.compare", "experiments.factors", "experiments.paper", "experiments.generality",
                      "experiments.mappers", "experiments.adaptation", "experiments.corners", "experiments"]),

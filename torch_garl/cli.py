@@ -971,6 +971,20 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_committee(args) -> int:
+    import json
+
+    from .reports.committee import make_committee
+
+    out = make_committee(args.runs, args.out, overwrite=args.overwrite)
+    summary = json.loads((out / "summary.json").read_text())
+    agree = summary["agreement"]
+    print(f"a committee of {len(args.runs)} runs (seeds {', '.join(map(str, summary['seeds']))}) -> {out}; each member "
+          f"agrees with the vote in {min(agree):.0%}-{max(agree):.0%} of the states; test it with "
+          f"`torch-garl evaluate --run {out}`")
+    return 0
+
+
 PROFILE_HELP = ("sonar realism: noisy (default) = specular loss beyond 40 deg incidence, 1%% noise, 1-inch steps, "
                 "2%% max-range outliers; ideal = exact geometry")
 BACKEND_HELP = "run the jobs in local processes (default) or on Ray (pip install 'torch_garl[ray]')"
@@ -1169,7 +1183,7 @@ def _add_compare(sub) -> None:
                    help=f"the new runs of a TTD or GA + RL config go as batched envs of at most this many robots, each "
                         f"run the run it is alone (default: {COMPARE_BATCH}); DQN runs one process per seed")
     p.add_argument("--sequential", action="store_true",
-                   help="run every seed alone, one after another (the path before batches; the same runs)")
+                   help="run and test every seed alone, one after another (the path before batches; the same runs)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
     p.add_argument("--backend", choices=["process", "ray"], default="process",
                    help=BACKEND_HELP + " (Ray runs every seed alone)")
@@ -1251,10 +1265,12 @@ def _add_experiment(sub) -> None:
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
                    help=f"the new runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
-                        f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}); DQN runs, "
-                        f"adaptation's moved runs (train --from) and runs to resume run alone; mappers trains no runs")
+                        f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}), and the tabular "
+                        f"runs' tests go so too; DQN runs, adaptation's moved runs (train --from) and runs to resume "
+                        f"run alone; mappers trains no runs")
     p.add_argument("--sequential", action="store_true",
-                   help="run every seed alone, one after another (the path before batches; the same runs and report)")
+                   help="run and test every seed alone, one after another (the path before batches; the same runs "
+                        "and report)")
     p.add_argument("--backend", choices=["process", "ray"], default="process",
                    help=BACKEND_HELP + " (Ray runs every seed alone)")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
@@ -1288,6 +1304,17 @@ def _add_export(sub) -> None:
                    help="file format (default: by the suffix of --out: .safetensors or .pt; pt otherwise); "
                         "a format the suffix contradicts is refused")
     p.set_defaults(func=cmd_export)
+
+
+def _add_committee(sub) -> None:
+    """``committee``: the majority vote of several runs' greedy policies, as a run directory."""
+    p = sub.add_parser("committee", help="write the majority vote of finished tabular runs of one config (seeds) "
+                                         "as a run directory that evaluate, render and export take")
+    p.add_argument("--runs", nargs="+", required=True, metavar="RUN",
+                   help="run directories of one config that differ in their seeds only (at least 2)")
+    p.add_argument("--out", required=True, help="the committee's run directory")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it holds anything")
+    p.set_defaults(func=cmd_committee)
 
 
 def _add_collect_sonar(sub) -> None:
@@ -1427,7 +1454,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO messages")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_worlds, _add_drive, _add_render, _add_plot, _add_train, _add_compare, _add_experiment,
-                _add_evaluate, _add_export, _add_collect_sonar, _add_config, _add_som):
+                _add_evaluate, _add_export, _add_committee, _add_collect_sonar, _add_config, _add_som):
         add(sub)
     return parser
 

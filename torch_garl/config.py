@@ -197,6 +197,10 @@ class GAConfig:
     # further back along the robot's path (a turn that must begin before the restart pose), up to back_offs
     # times, before the greedy policy takes over (0: off, the problem is given up at once)
     back_offs: int = 2  # ... how many times the common start moves back for one local problem
+    explore: bool = False  # ours: between greedy trials the robot explores as TTD does (Boltzmann actions, the
+    # temperatures of `boltzmann`; a failure restarts it); every convergence.test_every-th exploration failure
+    # starts a greedy trial, the greedy phase, whose failure is a local problem for the GA; after the problem
+    # the robot explores again (off: the paper's GA + RL, greedy between local problems)
     confirm: bool = False  # a local problem starts a GA only if the greedy policy, restarted, fails again
     # within solve_steps steps (else the failure is taken for sonar noise and the greedy run goes on)
     q_ceiling: float = -1e-6  # Q is clamped below this in Ps (Eq. 3 needs Q < 0)
@@ -451,6 +455,15 @@ def flat_dict(data: dict, prefix: str = "") -> dict:
         else:
             out[f"{prefix}{k}"] = v
     return out
+
+
+def differing_keys(cfg, ref, ignore_seed: bool = True) -> list[str]:
+    """The dotted keys (:func:`flat_dict`) whose values differ between configs ``cfg`` and ``ref``,
+    sorted; their seeds aside unless ``ignore_seed`` is false (runs of one config, seeds apart)."""
+    if ignore_seed:
+        cfg, ref = dataclasses.replace(cfg, seed=0), dataclasses.replace(ref, seed=0)
+    a, b = flat_dict(to_dict(cfg)), flat_dict(to_dict(ref))
+    return sorted(k for k in {*a, *b} if a.get(k) != b.get(k))
 
 
 def apply_overrides(cfg, overrides: list[str]):

@@ -31,7 +31,7 @@ import torch
 from ..config import COMPARE_BATCH, RunConfig, learner_info, learner_names
 from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
-from ..reports.evaluate import evaluate_run
+from ..reports.evaluate import evaluate_run, evaluate_runs
 from ..reports.render import pyplot, save_figure
 from ..sim.nomad import DEFAULT_PROFILE, steps_to_minutes
 from ..sim.world import load_world, world_files
@@ -58,6 +58,18 @@ def _test(run: str | Path, world: str | Path) -> dict:
         return json.loads(path.read_text())
     metrics, _ = evaluate_run(run, world=str(world), compare_training=False)
     return metrics
+
+
+def _tests_together(pairs: list[tuple[str, str]], batch: int) -> None:
+    """The tests ``(run, world)`` not yet written, the runs of each world in batched envs
+    (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each test alone), for :func:`_test`
+    to reuse."""
+    todo: dict[str, list[str]] = {}
+    for run, world in pairs:
+        if not RunDir(run).eval_file(str(world)).exists():
+            todo.setdefault(str(world), []).append(str(run))
+    for world, runs in todo.items():
+        evaluate_runs(list(dict.fromkeys(runs)), world=world, compare_training=False, batch=batch)
 
 
 def _q(run: str | Path) -> torch.Tensor | None:
@@ -96,7 +108,8 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
     always run alone. The sources' seeds of one learner go together, and so do a room's scratch runs of one
-    learner; the moved runs (``train --from`` their source) run alone."""
+    learner; the moved runs (``train --from`` their source) run alone. The tests of the runs in one world
+    go together (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same files as one after another)."""
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise ConfigError(f"experiment adaptation: variants must be among {', '.join(VARIANTS)}, found {list(variants)}")
@@ -147,6 +160,10 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     check_jobs(jobs)
     done = run_jobs(jobs, evaluate=False, workers=workers, progress=progress, batch=batch)
     by_run = {r["run"]: r for r in done}
+    if batch is not None and batch > 1:  # --sequential: each run's tests one after another, below
+        _tests_together([(path, m["room_file"]) for path, m in meta.items()]
+                        + [pair for path, m in meta.items() if m["variant"].startswith("moved")
+                           for pair in ((path, "training"), (m["source"], "training"))], batch)
     results = []
     for path, m in meta.items():
         s = by_run[path]

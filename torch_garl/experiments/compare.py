@@ -15,8 +15,10 @@ greedy steps batched, and the generations of the runs in a GA phase at once eval
 group of robots each), each robot with its own seed's generators, and
 each run lands in its own directory as the run it is alone (the same Q-table, population, summary,
 problems, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested as
-any other. ``batch=None`` (``--sequential``) runs one seed after another; DQN always does (one process
-per seed), and so do the Ray backend, a run to resume and a run started from another. Every ``experiment``
+any other; with ``evaluate`` a batch's final policies are tested together as well, one group of robots a
+run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files). ``batch=None``
+(``--sequential``) runs and tests one seed after another; DQN always does (one process per seed), and
+so do the Ray backend, a run to resume and a run started from another. Every ``experiment``
 (:mod:`~torch_garl.experiments.paper`, ``factors``, ``generality``, ``adaptation``, ``corners``) runs its
 jobs through :func:`run_jobs` with the same ``batch`` (default :data:`~torch_garl.config.COMPARE_BATCH`).
 
@@ -56,12 +58,12 @@ from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.batch import BATCHED_LEARNERS
 from ..learners.train import resume, train, train_batch
-from ..reports.evaluate import TEST_VERSION, evaluate_run
+from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_runs
 from ..reports.render import pyplot, save_figure
 from ..yamlio import short_repr
 
 __all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "run_batch", "batch_jobs",
-           "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table", "mean_or_none", "cell"]
+           "evaluate_finished", "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table", "mean_or_none", "cell"]
 
 # Keys of the resolved config that decide only how often a run writes metrics and checkpoints, not what
 # it learns or how it is tested: a run made with other values of these is still reused.
@@ -132,8 +134,10 @@ def run_one(config_name: str, seed: int, out: str, overrides: list[str] = (), ev
 
 def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: bool, evaluate: bool) -> dict:
     """A run's result: its summary, tested first if asked (and not tested by this version of the test
-    already), with its config's name, its directory and whether it was reused."""
+    already; a stopped run, which has no final policy yet, is not), with its config's name, its directory
+    and whether it was reused."""
     rd = RunDir(out)
+    evaluate = evaluate and not summary.get("stopped")
     if evaluate and not _current_test(rd, cfg):
         evaluate_run(out)
     if evaluate:
@@ -148,11 +152,16 @@ def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: b
 def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False) -> list[dict]:
     """Run new runs ``(config name, seed, run directory, overrides)`` of one TTD or GA + RL config, differing in
     their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched env, each
-    run the run it is alone); returns their results as :func:`run_one` gives them, in job order."""
+    run the run it is alone), and with ``evaluate`` test them together
+    (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each run's test alone); returns their
+    results as :func:`run_one` gives them, in job order."""
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     cfgs = [_config(c, s, list(ov)) for c, s, _, ov in jobs]
     summaries = train_batch(cfgs, [path for _, _, path, _ in jobs])
+    if evaluate:  # the batch's tests together too (evaluate_runs: each run's files those of its test alone)
+        evaluate_runs([path for (_, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)
+                       if not summary.get("stopped") and not _current_test(RunDir(path), cfg)], batch=len(jobs))
     return [_result(c, path, cfg, summary, False, evaluate) for (c, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)]
 
 
@@ -186,6 +195,24 @@ def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[t
             else:
                 alone += chunk
     return batches, alone
+
+
+def evaluate_finished(jobs: list[tuple], batch: int) -> list[str]:
+    """Test together (:func:`~torch_garl.reports.evaluate.evaluate_runs`, at most ``batch`` runs an env) the
+    finished runs of ``jobs`` that a job will reuse but that this version of the test has not tested yet
+    (the runs of an earlier study, say, before a new test version): the same files as the test of each
+    in its job, which then reuses them. Returns the run directories tested."""
+    todo = []
+    for c, s, path, ov, *_ in jobs:
+        rd = RunDir(path)
+        summary = rd.read_summary() if rd.exists() else None
+        if summary is None or summary.get("stopped"):
+            continue
+        cfg = _config(c, s, list(ov))
+        if not _differences_at(path, cfg) and not _current_test(rd, cfg):  # (another run there: its job refuses it)
+            todo.append(path)
+    evaluate_runs(todo, batch=batch)
+    return todo
 
 
 def _current_test(rd: RunDir, cfg) -> bool:
@@ -296,13 +323,17 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     draw a bar of runs done of all.
 
     ``batch``: the new runs of a TTD or GA + RL config go as batches of at most that many robots, each batch one
-    task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone); None runs every
-    job alone, one seed after another. The Ray backend runs every job alone."""
+    task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone), and with ``evaluate``
+    the finished runs to reuse that lack this version's test are tested together first
+    (:func:`evaluate_finished`); None runs and tests every job alone, one seed after another. The Ray backend
+    runs every job alone."""
     if progress is not None and hasattr(progress, "start"):
         progress.start(len(jobs))
     if backend == "ray":
         return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
     batches, alone = batch_jobs(jobs, batch) if batch and batch > 1 else ([], list(jobs))
+    if evaluate and batch and batch > 1:
+        evaluate_finished(alone, batch)
     tasks = [(run_batch, (group, evaluate)) for group in batches]
     tasks += [(run_one, (c, s, path, ov, evaluate, *start)) for c, s, path, ov, *start in alone]
     results = []

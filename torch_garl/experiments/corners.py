@@ -33,7 +33,7 @@ from ..files.runs import RunDir, atomic_write_text
 from ..perception.som import load_som
 from ..reports import render
 from ..reports.capacity import capacity
-from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_worlds
+from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_runs, evaluate_worlds, evaluate_worlds_runs
 from ..reports.sites import KINDS, failures_by_kind
 from ..sim.nomad import steps_to_minutes
 from ..sim.world import load_world, world_files
@@ -70,15 +70,21 @@ def _at_corner(sites: list[dict]) -> int:
     return sum(s["failures"] for s in sites if (s["x"] ** 2 + s["y"] ** 2) ** 0.5 <= CORNER_RADIUS)
 
 
-def _suite_test(run: str, folder: Path, minutes: float) -> dict:
-    """The run's test in every corner room, reused when this test version wrote it for ``minutes``."""
+def _suite_done(run: str, folder: Path, minutes: float) -> dict | None:
+    """The run's test in every room of ``folder`` if this test version wrote it for ``minutes``, else None."""
     done = RunDir(run).path / f"eval_worlds_{folder.resolve().name}.json"
     if done.exists():
         report = json.loads(done.read_text())
         if report.get("test_version") == TEST_VERSION and report.get("minutes_per_start") == minutes \
                 and all("failure_sites" in r for r in report["per_world"]):
             return report
-    return evaluate_worlds(run, folder, minutes=minutes)[0]
+    return None
+
+
+def _suite_test(run: str, folder: Path, minutes: float) -> dict:
+    """The run's test in every room of ``folder`` (the corner rooms, a held-out suite), reused when this
+    test version wrote it for ``minutes``."""
+    return _suite_done(run, folder, minutes) or evaluate_worlds(run, folder, minutes=minutes)[0]
 
 
 def _sites_by_kind(report: dict, folder: Path) -> dict[str, int]:
@@ -90,8 +96,8 @@ def _sites_by_kind(report: dict, folder: Path) -> dict[str, int]:
     return counts
 
 
-def _world_test(run: str, world: str, minutes: float) -> dict:
-    """The run's test in ``world`` for ``minutes`` per start pose, reused when this test version wrote it."""
+def _world_done(run: str, world: str, minutes: float) -> dict | None:
+    """The run's test in ``world`` for ``minutes`` per start pose if this test version wrote it, else None."""
     rd = RunDir(run)
     cfg = rd.read_config()
     done = rd.eval_file(world, None if minutes == cfg.test.minutes else minutes)
@@ -99,7 +105,25 @@ def _world_test(run: str, world: str, minutes: float) -> dict:
         report = json.loads(done.read_text())
         if report.get("test_version") == TEST_VERSION:
             return report
-    return evaluate_run(run, world=world, minutes=minutes, compare_training=False)[0]
+    return None
+
+
+def _world_test(run: str, world: str, minutes: float) -> dict:
+    """The run's test in ``world`` for ``minutes`` per start pose, reused when this test version wrote it."""
+    return _world_done(run, world, minutes) or evaluate_run(run, world=world, minutes=minutes, compare_training=False)[0]
+
+
+def _tests_together(runs: list[str], folders: list[Path], worlds, minutes: float, batch: int) -> None:
+    """The trained runs' tests not yet written (every room of each of ``folders``, each of ``worlds``),
+    the runs of each in batched envs (:func:`~torch_garl.reports.evaluate.evaluate_worlds_runs`,
+    :func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each test alone), so that the report
+    then reuses them."""
+    for folder in folders:
+        evaluate_worlds_runs([r for r in runs if _suite_done(r, folder, minutes) is None], folder, minutes=minutes,
+                             batch=batch)
+    for world in worlds:
+        evaluate_runs([r for r in runs if _world_done(r, world, minutes) is None], world=world, minutes=minutes,
+                      compare_training=False, batch=batch)
 
 
 def _problems(run: str) -> list[dict]:
@@ -135,7 +159,9 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
-    always run alone. A config's trained seeds go together, and so do its in-place seeds of one room."""
+    always run alone. A config's trained seeds go together, and so do its in-place seeds of one room; the
+    trained runs' tests (the corner rooms, ``suites``, ``worlds``) go together too, at most ``batch`` runs
+    an env (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same files as one after another)."""
     wanted = parse_angles(angles)
     in_place = parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):
@@ -180,6 +206,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
         atomic_write_text(out / "capacity.json", json.dumps(report, indent=2))
         policies[f"the clone over {cfg.som}"] = {
             a: (row["failures_per_10min"], None) for a, row in zip(files, report["per_world"])}
+    if batch is not None and batch > 1:  # --sequential: each run's tests one after another, below
+        _tests_together([j[2] for j in jobs], [folder, *map(Path, suites)], worlds, minutes, batch)
     per_run = []
     for (c, s, path, _), lab in zip(jobs, [lab for lab in labels for _ in range(seeds)]):
         test = _suite_test(path, folder, minutes)

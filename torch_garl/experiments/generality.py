@@ -42,7 +42,7 @@ from ..errors import ConfigError
 from ..files.runs import RunDir, atomic_write_text
 from ..perception.datasets import collect_sonar
 from ..perception.som import SomConfig, TwoLayerSOM, save_som
-from ..reports.evaluate import TEST_VERSION, evaluate_worlds
+from ..reports.evaluate import TEST_VERSION, evaluate_worlds, evaluate_worlds_runs
 from ..sim.nomad import DEFAULT_PROFILE
 from ..sim.world import world_files
 from ..worlds.feasibility import prove_world
@@ -110,13 +110,21 @@ def mapper_spec(spec: str) -> tuple[str, SomConfig | None]:
     return path.stem, load_config(SomConfig, path)
 
 
-def _suite_test(run: str, suite: Path, profile: str) -> dict:
-    """The run's test over ``suite`` (``evaluate --worlds``), reused when this test version wrote it."""
+def _suite_done(run: str, suite: Path, profile: str) -> dict | None:
+    """The run's test over ``suite`` if this test version wrote it with ``profile`` sonar, else None."""
     done = RunDir(run).path / f"eval_worlds_{suite.resolve().name}.json"
     if done.exists():
         report = json.loads(done.read_text())
         if report.get("test_version") == TEST_VERSION and report.get("profile") == profile:
             return report
+    return None
+
+
+def _suite_test(run: str, suite: Path, profile: str) -> dict:
+    """The run's test over ``suite`` (``evaluate --worlds``), reused when this test version wrote it."""
+    done = _suite_done(run, suite, profile)
+    if done is not None:
+        return done
     report, _ = evaluate_worlds(run, suite)
     return report
 
@@ -146,7 +154,9 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
-    always run alone. A mapper's regime's seeds of one learner go together."""
+    always run alone. A mapper's regime's seeds of one learner go together; the tabular runs' tests (in the
+    testing world, and over the held-out suite) go together where their test envs differ only in the seed
+    (:func:`~torch_garl.reports.evaluate.evaluate_worlds_runs`: the same files as one after another)."""
     unknown = [r for r in regimes if r not in REGIMES]
     if unknown or not regimes:
         raise ConfigError(f"experiment generality: regimes must be among {', '.join(REGIMES)}, found {list(regimes)}")
@@ -183,6 +193,9 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     results = run_jobs(jobs, evaluate=True, workers=workers, progress=progress, batch=batch)
     order = {j[2]: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[r["run"]])
+    if batch is not None and batch > 1:  # the suite's tests not yet written, together where only seed and table differ
+        evaluate_worlds_runs([r["run"] for r in results if _suite_done(r["run"], suite, profile) is None], suite,
+                             batch=batch)
     for r in results:
         r["mapper"], r["regime"] = where[r["run"]]
         r["suite"] = _suite_test(r["run"], suite, profile)["overall"]

@@ -2,7 +2,9 @@
 over seeds, every final policy tested, and a report with tables and figures made from the runs.
 
 A TTD or GA + RL learner's seeds run as one batched env (``--batch``; ``--sequential``: one after
-another), DQN's one after another; either way the same runs and the same report but for wall times."""
+another), and a batch's final policies are tested together in the testing and training worlds
+(:func:`~torch_garl.reports.evaluate.evaluate_runs`); DQN's run and are tested one after another;
+either way the same runs, the same tests and the same report but for wall times."""
 
 from __future__ import annotations
 

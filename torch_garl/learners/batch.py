@@ -5,21 +5,21 @@ is :mod:`~torch_garl.learners.garl_batch`."""
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from typing import Sequence
 
 import numpy as np
 import torch
 
-from ..config import RunConfig, flat_dict, to_dict
+from ..config import RunConfig, differing_keys
 from ..errors import ConfigError
 from ..perception.build import make_learner_env
 from ..rules.policy import boltzmann_draw, boltzmann_inverse_cdf, boltzmann_probabilities
 from .base import stop_signals
 from .ttd import TTDLearner
 
-__all__ = ["BATCHED_LEARNERS", "BatchRobot", "BatchMember", "RunBatch", "TTDBatch", "check_batchable"]
+__all__ = ["BATCHED_LEARNERS", "BatchRobot", "BatchMember", "RunBatch", "TTDBatch", "boltzmann_actions",
+           "check_batchable"]
 
 BATCHED_LEARNERS = ("ttd", "ga_rl")
 """The learners whose seeds go as one batch; DQN runs one process per seed (its networks' updates
@@ -39,16 +39,32 @@ def check_batchable(configs: Sequence[RunConfig]) -> None:
     if learners[0] not in BATCHED_LEARNERS:
         raise ConfigError(f"learner: only {' and '.join(BATCHED_LEARNERS)} runs go as a batch, found {learners[0]} "
                           f"(DQN runs one process per seed)")
-    first = to_dict(dataclasses.replace(configs[0], seed=0))
     for cfg in configs[1:]:
-        if to_dict(dataclasses.replace(cfg, seed=0)) != first:
-            differ = sorted(k for k, v in flat_dict(to_dict(dataclasses.replace(cfg, seed=0))).items()
-                            if flat_dict(first).get(k) != v)
+        differ = differing_keys(cfg, configs[0])
+        if differ:
             raise ConfigError(f"seed {cfg.seed}: a batch's configs must differ in their seeds only, found "
-                              f"{', '.join(differ) or 'other keys'} differing from seed {configs[0].seed}'s")
+                              f"{', '.join(differ)} differing from seed {configs[0].seed}'s")
     seeds = [c.seed for c in configs]
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds: a batch's runs need distinct seeds, found {seeds}")
+
+
+def boltzmann_actions(policies: Sequence, states: np.ndarray) -> np.ndarray:
+    """Actions [N]: the draw of Boltzmann policy ``policies[j]`` (a
+    :class:`~torch_garl.rules.policy.BoltzmannPolicy`, one a robot) in state ``states[j]``, each as the
+    policy draws it alone (its own generator; torch's softmax for a row the float64 draw could get
+    otherwise), and that state's temperature cooled as there."""
+    u = torch.cat([torch.rand(1, generator=p.generator) for p in policies]).numpy()
+    q = np.stack([p.q.detach().numpy()[s] for p, s in zip(policies, states)])
+    t = np.array([p.temperature.numpy()[s] for p, s in zip(policies, states)], dtype=np.float32)
+    drawn, sure = boltzmann_draw(q, t, u)
+    for j in np.flatnonzero(~sure):
+        p, st = policies[j], torch.tensor(states[j])
+        probabilities = boltzmann_probabilities(p.q.detach()[st], p.temperature[st])
+        drawn[j] = int(boltzmann_inverse_cdf(probabilities, torch.from_numpy(u[j:j + 1])))
+    for p, s, tj in zip(policies, states, t):
+        p.temperature.numpy()[s] = np.maximum(tj * np.float32(p.decay), np.float32(p.floor))
+    return drawn
 
 
 class BatchRobot:
@@ -187,25 +203,10 @@ class TTDBatch(RunBatch):
         """Actions [P] for states [P]: greedy for a run in a greedy trial (and an idle robot), else its
         Boltzmann draw, each as its policy draws it alone (its own generator; torch's softmax for a row
         the float64 draw could get otherwise)."""
-        P = len(states)
-        rows = np.arange(P)
-        q, temperature = self.q.numpy(), self.temperature.numpy()
-        action = torch.from_numpy(q[rows, states]).argmax(-1).numpy()  # as GreedyPolicy: torch's argmax
-        explore = np.array([self.running[i] and not m.in_trial for i, m in enumerate(self.members)])
-        e = np.flatnonzero(explore)
+        action = torch.from_numpy(self.q.numpy()[np.arange(len(states)), states]).argmax(-1).numpy()  # as GreedyPolicy
+        e = np.flatnonzero([self.running[i] and not m.in_trial for i, m in enumerate(self.members)])
         if len(e):
-            policies = [self.members[i].explore for i in e]
-            u = torch.cat([torch.rand(1, generator=p.generator) for p in policies]).numpy()
-            s = states[e]
-            t = temperature[e, s]
-            drawn, sure = boltzmann_draw(q[e, s], t, u)
-            for j in np.flatnonzero(~sure):
-                i, st = e[j], torch.tensor(s[j])
-                p = boltzmann_probabilities(self.q[i][st], self.temperature[i][st])
-                drawn[j] = int(boltzmann_inverse_cdf(p, torch.from_numpy(u[j:j + 1])))
-            b = self.members[0].explore
-            temperature[e, s] = np.maximum(t * np.float32(b.decay), np.float32(b.floor))
-            action[e] = drawn
+            action[e] = boltzmann_actions([self.members[i].explore for i in e], states[e])
         return action
 
     def step(self, t0: float) -> None:

@@ -11,7 +11,7 @@ from ..files.checkpoint import check_finite, check_like, is_count, is_finite, sh
 from ..files.runs import atomic_write_text
 from ..perception.build import make_learner_env
 from ..rules import ga
-from ..rules.policy import GreedyPolicy
+from ..rules.policy import BoltzmannPolicy, GreedyPolicy
 from .local_problems import (OUTCOMES, PROBLEM_FIELDS, PROBLEMS_FILE, RECURRENT_RADIUS, Evaluation, LocalProblem,
                              Pass, end_episode, evaluate_population, first_solver, mark_robot_steps, robot_runs,
                              solver_outcome)
@@ -24,6 +24,9 @@ __all__ = ["GARLLearner", "GA_SEED_OFFSET", "ga_run_config", "LocalProblem", "Pa
 
 GA_SEED_OFFSET = 1000
 """The GA env's seed is the run's seed plus this."""
+
+EXPLORE_SEED_OFFSET = 2
+"""With ``ga.explore``, the exploring policy's generator's seed is the run's seed plus this (the GA's is plus 1)."""
 
 
 def ga_run_config(cfg):
@@ -52,6 +55,14 @@ class GARLLearner(TabularLearner):
     chromosome through TTD; ``ga.open_steps`` learnt states that keep their greedy action; and ours,
     ``ga.confirm``, a second greedy try before a GA starts, ``ga.passes``, ``ga.elite`` and
     ``ga.rank_bred`` (see :class:`~torch_garl.rules.ga.GAConfig`).
+
+    With ``ga.explore`` (ours, issue 30) the robot explores between greedy trials as the TTD learner
+    does: Boltzmann actions with a temperature per state (the ``boltzmann`` settings; its own generator,
+    the run's seed plus :data:`EXPLORE_SEED_OFFSET`), TTD updating Q online, a failure restarting the
+    robot. Every ``convergence.test_every``-th exploration failure starts a greedy trial, stage (a):
+    the greedy policy runs until a local problem, which the GA solves as above; after the problem
+    (solved or given up) the robot explores again. The run converges as without it, when a greedy run
+    lasts ``convergence.window`` steps without a failure.
     """
 
     name = "ga_rl"
@@ -67,7 +78,12 @@ class GARLLearner(TabularLearner):
         self.n_base = self.env.base_env.n_base_actions
         self.population: torch.Tensor | None = None  # the last population evaluated
         self.fitness: torch.Tensor | None = None  # ... and its fitness
-        self.phase = "greedy"
+        self.explore: BoltzmannPolicy | None = None  # ga.explore: the policy between greedy trials
+        if self.gcfg.explore:
+            b = cfg.boltzmann
+            self.explore = BoltzmannPolicy(self.loss.q, t0=b.t0, decay=b.decay, floor=b.floor,
+                                           seed=cfg.seed + EXPLORE_SEED_OFFSET)
+        self.phase = "explore" if self.explore is not None else "greedy"
         self.greedy_steps = 0  # greedy steps since the last failure
         self.generation = 0
         self.best = 0.0  # best fitness met on the current local problem
@@ -80,6 +96,8 @@ class GARLLearner(TabularLearner):
                            adopted_states=0, solution_states=0, solved_by_greedy=0, recurrent_states=0,
                            recurrent_known_states=0, dismissed=0, replay_updates=0, learnt_states=0,
                            ga_failures=0, backed_off=0)
+        if self.explore is not None:
+            self.events.update(explore_failures=0, greedy_trials=0)
         self.problems: list[LocalProblem] = []  # the local problems met, in order
         self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
 
@@ -91,12 +109,27 @@ class GARLLearner(TabularLearner):
 
     def step(self) -> None:
         """One step of learning (see :meth:`~torch_garl.learners.base.Learner.step`): in the greedy phase one greedy
-        step (a failure may open a local problem); in the GA phase one whole generation (:meth:`_generation`)."""
+        step (a failure may open a local problem); in the GA phase one whole generation (:meth:`_generation`);
+        with ``ga.explore``, between greedy trials one Boltzmann step (:meth:`after_explore_step`)."""
+        if self.phase == "explore":
+            self.after_explore_step(self.step_online(self.explore))
+            return
         if self.phase == "greedy":
             self.run_states.append(int(self.td.get("state")))
             self.after_greedy_step(self.step_online(self.greedy))
             return
         self._generation()
+
+    def after_explore_step(self, failed: bool) -> None:
+        """After an exploration step (``ga.explore``; ``failed``: it failed, and the env has restarted the
+        robot): every ``convergence.test_every``-th failure starts a greedy trial."""
+        if not failed:
+            return
+        self.events["explore_failures"] += 1
+        if self.events["explore_failures"] % self.cfg.convergence.test_every == 0:
+            self.events["greedy_trials"] += 1
+            self.phase, self.greedy_steps, self.run_states = "greedy", 0, []
+            self.clean_run_ended()
 
     def after_greedy_step(self, failed: bool) -> None:
         """After a greedy step (``failed``: it failed): the greedy run's count and the convergence test;
@@ -290,7 +323,8 @@ class GARLLearner(TabularLearner):
     def _end_problem(self) -> None:
         self.log({"ga/local_problems": self.events["local_problems"], "ga/solved": self.events["solved"],
                   "ga/given_up": self.events["given_up"], "ga/generations_used": self.generation})
-        self.phase, self.generation, self.greedy_steps = "greedy", 0, 0
+        self.phase = "explore" if self.explore is not None else "greedy"  # ga.explore: the greedy trial ended
+        self.generation, self.greedy_steps = 0, 0
         self.best, self.stalled, self.backed_off = 0.0, 0, 0
         self.start = None
         self.learnt = torch.zeros_like(self.learnt)
@@ -311,12 +345,17 @@ class GARLLearner(TabularLearner):
         return {f"ga/{k}": self.events[k] for k in ("local_problems", "solved", "given_up")}
 
     def _progress_figures(self) -> dict:
-        return {"min": f"{self.minutes:.1f}", "problems": self.events["local_problems"],
-                "gen": self.events["generations"], "greedy": self.greedy_steps}
+        figures = {"min": f"{self.minutes:.1f}", "problems": self.events["local_problems"],
+                   "gen": self.events["generations"], "greedy": self.greedy_steps}
+        if self.explore is not None:
+            figures["explore_fail"] = self.events["explore_failures"]
+        return figures
 
     def _extra_state(self) -> dict:
         ga_base = self.ga_env.base_env
-        return {
+        extra = {} if self.explore is None else {  # (only then: checkpoints of runs without it keep their layout)
+            "temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state()}
+        return extra | {
             "phase": self.phase,
             "greedy_steps": self.greedy_steps,
             "generation": self.generation,
@@ -341,8 +380,16 @@ class GARLLearner(TabularLearner):
         the start state, the local problems' sites and the counters."""
         S, A = self.loss.q.shape
         P = self.cfg.ga.population
-        if extra["phase"] not in ("greedy", "ga"):
-            fail("extra.phase", f"must be 'greedy' or 'ga', found {show(extra['phase'])}")
+        phases = ("explore", "greedy", "ga") if self.explore is not None else ("greedy", "ga")
+        if extra["phase"] not in phases:
+            fail("extra.phase", f"must be {' or '.join(map(repr, phases))}, found {show(extra['phase'])}"
+                 + ("" if self.explore is not None or extra["phase"] != "explore" else " (ga.explore is off)"))
+        if self.explore is not None:
+            t = extra.get("temperature")
+            if not isinstance(t, torch.Tensor) or t.layout != torch.strided or t.dtype != torch.float32 \
+                    or tuple(t.shape) != (S,) or not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
+                fail("extra.temperature", f"must be finite float32 [{S}] temperatures >= 0 (ga.explore is on), "
+                                          f"found {show(t)}")
         pop = extra["population"]
         if pop is not None:
             if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
@@ -406,3 +453,6 @@ class GARLLearner(TabularLearner):
         solutions = {int(j): v.tolist() for j, v in state["solutions"].items()}
         self.problems = [LocalProblem.from_row(row, solutions.get(j)) for j, row in enumerate(state["problems"].tolist())]
         self.run_states = state["run_states"].tolist()
+        if self.explore is not None:
+            self.explore.temperature.copy_(state["temperature"])
+            self.explore.generator.set_state(state["explore_rng"])

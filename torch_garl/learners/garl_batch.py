@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from ..perception.build import make_learner_env
-from .batch import BatchRobot, RunBatch
+from .batch import BatchRobot, RunBatch, boltzmann_actions
 from .garl import GA_SEED_OFFSET, GARLLearner, ga_run_config
 from .local_problems import Evaluation, evaluate_populations
 
@@ -31,7 +31,7 @@ class GARLBatchMember(BatchRobot, GARLLearner):
 
     @property
     def in_batch_env(self) -> bool:
-        return self.batch_env is not None and self.phase == "greedy"
+        return self.batch_env is not None and self.phase != "ga"
 
     def take_robot(self) -> None:
         """Put robot :attr:`index` of the batch's env (its state and its generator) into the run's own env."""
@@ -115,7 +115,7 @@ class GARLBatch(RunBatch):
         """One tick: a greedy step of every run in its greedy phase, then a generation of every run in its
         GA phase (a run that met a local problem in this tick's greedy step among them)."""
         self.tick += 1
-        greedy = [i for i in np.flatnonzero(self.running) if self.members[i].phase == "greedy"]
+        greedy = [i for i in np.flatnonzero(self.running) if self.members[i].phase != "ga"]  # (exploring ones too)
         self.worked[greedy] += 1
         if greedy:
             self._greedy_step(greedy, t0)
@@ -141,16 +141,24 @@ class GARLBatch(RunBatch):
         return all(end[i] + 1 < last for i in ga)
 
     def _greedy_step(self, rows: list[int], t0: float) -> None:
-        """One step of the batch's env, greedy for every robot (an idle one's too); runs ``rows`` learn from theirs."""
+        """One step of the batch's env, greedy for every robot (an idle one's too) but those of runs
+        ``rows`` exploring between greedy trials (``ga.explore``: each its own Boltzmann draw, as
+        alone); runs ``rows`` learn from theirs."""
         states = self.td.get("state").numpy().copy()
         action = torch.from_numpy(self.q.numpy()[np.arange(len(states)), states]).argmax(-1).numpy()  # as GreedyPolicy
+        exploring = [i for i in rows if self.members[i].phase == "explore"]
+        if exploring:
+            action[exploring] = boltzmann_actions([self.members[i].explore for i in exploring], states[exploring])
         reward, terminated, done, next_state = self.env_step(action)
         for i in rows:
             m = self.members[i]
             failed = bool(terminated[i])
-            m.run_states.append(int(states[i]))
             m.learn_step(int(states[i]), int(action[i]), float(reward[i]), int(next_state[i]), failed, bool(done[i]))
-            m.after_greedy_step(failed)  # (a local problem takes the robot into the run's own env)
+            if m.phase == "explore":
+                m.after_explore_step(failed)
+            else:
+                m.run_states.append(int(states[i]))
+                m.after_greedy_step(failed)  # (a local problem takes the robot into the run's own env)
             m.periodic(t0)
             if m.done:
                 self._end(i, t0)
@@ -171,7 +179,7 @@ class GARLBatch(RunBatch):
                     m._after_evaluation(e.passes, e.fitness, e.solved)
                 m.solver_end = None
         for i, m in zip(rows, members):
-            if m.phase == "greedy":
+            if m.phase != "ga":
                 self.give_back(i)
             m.periodic(t0)
             if m.done:

@@ -1,12 +1,19 @@
 """The test of protocol §7: a final greedy policy runs in the testing world for 10 simulated minutes
-from each of its start poses, without learning, and is scored."""
+from each of its start poses, without learning, and is scored.
+
+:func:`evaluate_run` and :func:`evaluate_worlds` test one run; :func:`evaluate_runs` and
+:func:`evaluate_worlds_runs` test several runs' tabular policies in one batched env of groups of
+robots, one group a run, each group the robots of that run's test alone (its seed's generator, its
+own table): the same files as the tests one after another."""
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import torch
@@ -21,20 +28,33 @@ from ..learners.tabular import read_visits
 from ..perception.build import make_advice_blocks, make_env, make_learner_env
 from ..perception.som import load_som
 from ..rules.advice import load_fuzzy_config, make_advice
-from ..rules.policy import ActionTablePolicy, ConstantPolicy
+from ..rules.policy import ActionTablePolicy, ConstantPolicy, PopulationPolicy
 from ..sim.nomad import DEFAULT_PROFILE, SONAR_PROFILES, TARGET_DISTANCE, minutes_to_steps, steps_to_minutes
 from ..sim.simulator import SimConfig
 from ..sim.world import World, load_world, world_files, world_label
 from . import render, scoring
 
-__all__ = ["test_policy", "evaluate_run", "evaluate_worlds", "evaluate_fuzzy", "render_run",
-           "verdict", "world_files", "TEST_VERSION"]
+__all__ = ["test_policy", "evaluate_run", "evaluate_worlds", "evaluate_runs", "evaluate_worlds_runs", "evaluate_fuzzy",
+           "render_run", "verdict", "world_files", "TEST_VERSION", "TEST_BATCH", "TEST_ROBOTS", "TEST_ROBOT_STEPS"]
 
 
 TEST_VERSION = 2
 """Version of the test that wrote an ``eval_<world>.json`` (its ``test_version``). 1 (no field): the
 robots did not start at the world's start poses (a reset to random start poses followed the one to
 the start poses), so its figures are not the protocol §7 test. 2: start poses honoured; diagnostics."""
+
+TEST_SEED_OFFSET = 7919
+"""A test env is seeded with the run's seed plus this (its own stream, off the learner's)."""
+TEST_BATCH = 32
+"""Runs whose tests :func:`evaluate_runs` and :func:`evaluate_worlds_runs` step in one env, at most."""
+TEST_ROBOTS = 64
+"""Robots of one batched test, at most (a run's test is never split: a run of more start poses is
+tested alone). Beyond a few dozen robots the sonar cast's temporaries (robots x wall segments x 144
+rays) leave the cache and a robot-step costs more batched than alone (benchmarks/README.md)."""
+TEST_ROBOT_STEPS = 500_000
+"""Robot-steps of one batched test, at most: its trajectories are held in memory (a peak of about
+0.8 kB a robot-step while TorchRL's rollout stacks them, measured: 400 MB at most), so long tests batch
+fewer runs (10 min per start pose: 2,000 steps, 64 robots, 128,000 robot-steps)."""
 
 _DIAGNOSTICS = ("distinct_failure_sites", "longest_clean_run_steps", "longest_clean_run_min", "wall_followed",
                 "laps_per_start", "unvisited_state_share")
@@ -71,12 +91,17 @@ def test_policy(env, policy, minutes: float = 10.0, target: float = TARGET_DISTA
 
 
 @torch.no_grad()
-def rollout_test(env, policy, minutes: float) -> dict:
+def rollout_test(env, policy, minutes: float, groups: int = 1) -> dict:
     """The rollout of :func:`test_policy`: robot k from start pose k of the env's world, ``minutes``
     without learning; returns the trajectories [K, T, ...] as NumPy arrays (``pose``, ``next_pose``,
-    ``sonar``, ``action``, ``reward``, ``failure``, ``bumper``, ``d_right`` and, with a mapper, ``state``)."""
+    ``sonar``, ``action``, ``reward``, ``failure``, ``bumper``, ``d_right`` and, with a mapper, ``state``).
+    With ``groups`` G, the env holds G groups of K robots (robot g·K + k from start pose k) and the
+    trajectories are [G·K, T, ...]."""
     base = env.base_env if hasattr(env, "base_env") else env
-    starts = torch.as_tensor(base.world.start_poses, dtype=torch.float32)
+    starts = torch.as_tensor(base.world.start_poses, dtype=torch.float32).repeat(groups, 1)
+    if groups != 1 and len(starts) != base.n_robots:
+        raise ValueError(f"rollout_test: {groups} group(s) of the world's {len(base.world.start_poses)} start poses "
+                         f"for an env of {base.n_robots} robots")
     steps = minutes_to_steps(minutes, base.config.control_period)
     td0 = env.reset(pose=starts)
     # auto_reset=False: rollout(auto_reset=True) would reset again, to random start poses (TorchRL note)
@@ -213,27 +238,29 @@ def _load_run(run: str | Path, profile: str | None):
     return rd, cfg, policy, som, record, visits
 
 
+def _test_world(world) -> tuple[str | list[str], int]:
+    """(``world`` as the test env takes it: a name or path, or a list of them for a world set; its start poses K)."""
+    return (world if isinstance(world, list) else str(world)), len(load_world(world).start_poses)
+
+
+def _test_env(cfg: RunConfig, som, world, robots: int, seeds: list[int] | None = None):
+    """The env of the protocol §7 test in ``world``: ``robots`` robots, the run's env settings with the
+    paper's reward (no ``env.reward_shaping``), seeded off the learner (:data:`TEST_SEED_OFFSET`); with
+    ``seeds``, one group of robots a seed, each the robots of that seed's test env alone."""
+    return make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(robots,), seed_offset=TEST_SEED_OFFSET,
+                            world=world, shaped=False, seeds=seeds)
+
+
 def _run_test(cfg: RunConfig, policy, som, visits, world, minutes: float) -> tuple[dict, dict]:
     """The protocol §7 test of ``policy`` in ``world`` (a world or a world set): one robot per start
     pose, the run's env settings with the paper's reward (no ``env.reward_shaping``)."""
-    k = len(load_world(world).start_poses)
-    world = world if isinstance(world, list) else str(world)
-    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919, world=world,
-                           shaped=False)
-    return test_policy(env, policy, minutes=minutes, visits=visits)
+    world, k = _test_world(world)
+    return test_policy(_test_env(cfg, som, world, k), policy, minutes=minutes, visits=visits)
 
 
-def _rooms_side_by_side(cfg: RunConfig, policy, som, files: list, minutes: float) -> list[dict]:
-    """The test in every world of ``files`` at once: the rooms side by side in one world set (10 m
-    apart, beyond the sonar's reach: each robot meets only its own room), one robot per start pose of
-    each; returns each room's trajectories [K_room, T, ...] in the room's own coordinates."""
-    if len(files) == 1:
-        return [_run_test(cfg, policy, som, None, files[0], minutes)[1]]
-    k = len(load_world([str(f) for f in files]).start_poses)
-    env = make_learner_env(cfg, som, make_advice_blocks(cfg), batch_size=(k,), seed_offset=7919,
-                           world=[str(f) for f in files], shaped=False)
-    suite = env.base_env.world
-    traj = rollout_test(env, policy, minutes)
+def _room_parts(suite: World, files: list, traj: dict) -> list[dict]:
+    """Trajectories [K, T, ...] of a test in the world set ``suite`` of the rooms ``files``, split into
+    each room's [K_room, T, ...], in the room's own coordinates."""
     out = []
     for r, f in enumerate(files):
         room = load_world(f)
@@ -243,6 +270,156 @@ def _rooms_side_by_side(cfg: RunConfig, policy, som, files: list, minutes: float
         part["pose"], part["next_pose"] = part["pose"] - shift, part["next_pose"] - shift
         out.append(part)
     return out
+
+
+def _rooms_side_by_side(cfg: RunConfig, policy, som, files: list, minutes: float) -> list[dict]:
+    """The test in every world of ``files`` at once: the rooms side by side in one world set (10 m
+    apart, beyond the sonar's reach: each robot meets only its own room), one robot per start pose of
+    each; returns each room's trajectories [K_room, T, ...] in the room's own coordinates."""
+    if len(files) == 1:
+        return [_run_test(cfg, policy, som, None, files[0], minutes)[1]]
+    world, k = _test_world([str(f) for f in files])
+    env = _test_env(cfg, som, world, k)
+    return _room_parts(env.base_env.world, files, rollout_test(env, policy, minutes))
+
+
+@dataclasses.dataclass
+class _Loaded:
+    """A run loaded for its test (:func:`_load_run`): its directory, config (with the test's profile),
+    greedy policy, mapper, visit record and visits [S] (or None)."""
+
+    rd: RunDir
+    cfg: RunConfig
+    policy: object
+    som: object
+    record: dict | None
+    visits: torch.Tensor | None
+
+
+@dataclasses.dataclass
+class _Test:
+    """One test to run: a loaded run's policy in ``world`` (a name or path, or a list: a world set) for
+    ``minutes`` per start pose. :func:`_run_tests` fills ``world_used`` (the world as the env loaded it),
+    ``env_config`` and ``trajectories`` [K, T, ...]."""
+
+    run: _Loaded
+    world: str | list[str]
+    minutes: float
+    world_used: World | None = None
+    env_config: object = None
+    trajectories: dict | None = None
+
+    @property
+    def starts(self) -> int:
+        """K: the start poses of the test's world (one robot each)."""
+        return len(load_world(self.world).start_poses)
+
+
+def _som_digest(som) -> str:
+    """A digest of a mapper's class, config and tensors: two runs whose digests agree map alike."""
+    h = hashlib.sha256(f"{type(som).__qualname__}|{getattr(som, 'config', None)!r}".encode())
+    for name, t in sorted(som.state_dict().items()):
+        h.update(f"|{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _shared_key(test: _Test, starts: int) -> str | None:
+    """What the tests of one batched env share: the env's settings in the test's world, the advice,
+    the mapper, the minutes and the table's shape (all but the seed and the table); None for a test that
+    runs alone (a policy that is not a table: DQN's; a world of a single start pose, ``starts``)."""
+    run = test.run
+    if not isinstance(run.policy, ActionTablePolicy) or starts < 2:
+        return None
+    env_cfg = dataclasses.replace(run.cfg.env, world=test.world)
+    return json.dumps([dataclasses.asdict(env_cfg), dataclasses.asdict(run.cfg.advice), _som_digest(run.som),
+                       test.minutes, list(run.policy.table.shape)], sort_keys=True, default=str)
+
+
+def _schedule(tests: list[_Test], batch: int) -> list[list[int]]:
+    """The tests' indices in the envs that run them: tests of one :func:`_shared_key` in chunks of at most
+    ``batch`` runs, :data:`TEST_ROBOTS` robots and :data:`TEST_ROBOT_STEPS` robot-steps, in order; every
+    other test alone (first)."""
+    chunks, shared = [], {}
+    for i, test in enumerate(tests):
+        k = test.starts
+        key = _shared_key(test, k)
+        if key is None:
+            chunks.append([i])
+        else:
+            shared.setdefault(key, (k, []))[1].append(i)
+    for k, members in shared.values():
+        first = tests[members[0]]
+        steps = minutes_to_steps(first.minutes, first.run.cfg.env.control_period)
+        size = max(1, min(batch, TEST_ROBOTS // k, TEST_ROBOT_STEPS // max(1, k * steps)))
+        chunks += [members[j:j + size] for j in range(0, len(members), size)]
+    return chunks
+
+
+@torch.no_grad()
+def _run_tests(tests: list[_Test], batch: int) -> Iterator[list[int]]:
+    """Run every test (:func:`_schedule`), filling its ``world_used``, ``env_config`` and ``trajectories``,
+    and yield the indices of the tests of each env once it has run: a test alone as :func:`_run_test`
+    runs it; tests together in one env of G groups of K robots, group g the K robots of test g's env
+    alone (its run's seed's generator) acting from its run's table."""
+    for chunk in _schedule(tests, batch):
+        group = [tests[i] for i in chunk]
+        first = group[0]
+        world, k = _test_world(first.world)
+        if len(group) == 1:
+            env = _test_env(first.run.cfg, first.run.som, world, k)
+            policy = first.run.policy
+        else:
+            env = _test_env(first.run.cfg, first.run.som, world, len(group) * k, seeds=[t.run.cfg.seed for t in group])
+            policy = PopulationPolicy(torch.stack([t.run.policy.table for t in group]).repeat_interleave(k, 0))
+        traj = rollout_test(env, policy, first.minutes, groups=len(group))
+        for g, test in enumerate(group):
+            test.world_used, test.env_config = env.base_env.world, env.base_env.config
+            test.trajectories = {key: v[g * k:(g + 1) * k] for key, v in traj.items()}
+        del env, traj
+        yield chunk
+
+
+def _test_minutes(cfg: RunConfig, minutes: float | None) -> float:
+    """The minutes per start pose of a run's test: ``minutes``, checked, or the config's ``test.minutes``."""
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
+    return cfg.test.minutes if minutes is None else minutes
+
+
+def _other_profile(rd: RunDir, profile: str | None) -> str | None:
+    """``profile`` when it is not the run's own sonar profile (a test beside the standard one), else None."""
+    return None if profile is None or profile == rd.read_config().env.profile else profile
+
+
+def _check_batch(batch: int | None, runs) -> list:
+    """The runs as a list, checked: distinct run directories, and ``batch`` None or a whole number >= 1."""
+    runs = list(runs)
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        raise ConfigError(f"batch: expected a whole number of runs >= 1 or None (one after another), found {batch!r}")
+    paths = [str(Path(r).resolve()) for r in runs]
+    twice = sorted({p for p in paths if paths.count(p) > 1})
+    if twice:
+        raise ConfigError(f"runs: each run directory once, found {', '.join(twice)} more than once")
+    return runs
+
+
+def _save_run_test(run: _Loaded, world, minutes: float, other_profile: str | None, metrics: dict, traj: dict,
+                   train_metrics: dict | None) -> tuple[dict, Path]:
+    """Write a run's test as :func:`evaluate_run` does (``eval_<world>.npz``, then ``.json``); returns
+    (metrics with ``run``, ``training`` and, given ``train_metrics``, ``training_world``; the json path)."""
+    rd, cfg = run.rd, run.cfg
+    other = None if minutes == cfg.test.minutes else minutes  # not the standard test: another file name
+    metrics["run"] = str(rd.path)
+    metrics["training"] = _training_result(rd, run.record)
+    if train_metrics is not None:
+        metrics["training_world"] = {k: train_metrics[k] for k in ("world", "failures_per_10min", *_DIAGNOSTICS)
+                                     if k in train_metrics}
+    # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
+    save_trajectory(rd.eval_file(world, other, ".npz", other_profile), traj,
+                    {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
+    out = atomic_write_text(rd.eval_file(world, other, profile=other_profile), json.dumps(metrics, indent=2))
+    return metrics, out
 
 
 def evaluate_run(run: str | Path, world: str | None = None, minutes: float | None = None,
@@ -258,51 +435,74 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
     the same test (same minutes, same profile) in the run's training world, so that the two can be
     read side by side. The share of test steps in states training never visited needs the run's
     visit record (``visits.pt``, written with the final policy since test version 2)."""
-    rd, cfg, policy, som, record, visits = _load_run(run, profile)
-    own_profile = rd.read_config().env.profile
-    other_profile = None if profile is None or profile == own_profile else profile  # not the standard test
+    loaded = _Loaded(*_load_run(run, profile))
+    cfg = loaded.cfg
     world = world or cfg.test.world
-    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
-        raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
-    minutes = cfg.test.minutes if minutes is None else minutes
-    other = None if minutes == cfg.test.minutes else minutes  # not the standard test: another file name
-
-    def run_test(world_name: str) -> tuple[dict, dict]:
-        return _run_test(cfg, policy, som, visits, world_name, minutes)
-
-    metrics, traj = run_test(world)
-    metrics["run"] = str(rd.path)
-    metrics["training"] = _training_result(rd, record)
+    minutes = _test_minutes(cfg, minutes)
+    metrics, traj = _run_test(cfg, loaded.policy, loaded.som, loaded.visits, world, minutes)
+    train_metrics = None
     if compare_training and world_label(world) != world_label(cfg.env.world):
-        train_metrics, _ = run_test(cfg.env.world)
-        metrics["training_world"] = {k: train_metrics[k] for k in ("world", "failures_per_10min", *_DIAGNOSTICS)
-                                     if k in train_metrics}
-    # the trajectories first: eval_<world>.json, written last and atomically, means the test is complete
-    save_trajectory(rd.eval_file(world, other, ".npz", other_profile), traj,
-                    {"world": world, "run": str(rd.path), "policy": "greedy", "profile": cfg.env.profile})
-    out = atomic_write_text(rd.eval_file(world, other, profile=other_profile), json.dumps(metrics, indent=2))
-    return metrics, out
+        train_metrics, _ = _run_test(cfg, loaded.policy, loaded.som, loaded.visits, cfg.env.world, minutes)
+    return _save_run_test(loaded, world, minutes, _other_profile(loaded.rd, profile), metrics, traj, train_metrics)
 
 
-def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None = None,
-                    profile: str | None = None) -> tuple[dict, dict[str, Path]]:
-    """The protocol §7 test of run ``run``'s final policy in every world of folder ``worlds`` (each world
-    loaded and validated first: a bad file is an error before any test runs). Writes, in the run
-    directory, ``eval_worlds_<folder>.json`` (per world: the metrics of :func:`test_policy` without the
-    per-pose rows; overall: failures per 10 min over all start poses of all worlds, and the
-    diagnostics summed or taken over the worlds), ``eval_worlds_<folder>.md`` (the table) and
-    ``eval_worlds_<folder>.png`` (every world's trajectories, a grid of small panels). Returns
-    (report, {"json": ..., "table": ..., "figure": ...}). The worlds are tested side by side in one
-    env (a world set, each robot in its own room; one rollout for the whole folder), each scored in
-    its own coordinates as :func:`test_policy` scores one world."""
-    files = world_files(worlds, "--worlds")
-    loaded = [load_world(f) for f in files]  # every file valid before any test
-    rd, cfg, policy, som, record, visits = _load_run(run, profile)
-    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
-        raise ConfigError(f"minutes: expected simulated minutes per start pose > 0, found {minutes}")
-    minutes = cfg.test.minutes if minutes is None else minutes
+def evaluate_runs(runs, world: str | None = None, minutes: float | None = None, profile: str | None = None,
+                  compare_training: bool = True, batch: int | None = TEST_BATCH) -> list[tuple[dict, Path]]:
+    """:func:`evaluate_run` of every run of ``runs`` (run directories), the tests of the tabular runs
+    together: returns, in ``runs``' order, what :func:`evaluate_run` returns for each, and writes the
+    same files (the same bytes of ``eval_<world>.json``, the same trajectories in ``.npz``).
+
+    Tests whose envs differ only in their seed (the same env settings in the same world, advice, mapper
+    and minutes) run as one batched env of groups of robots, one group a run: group g holds the K
+    robots (one a start pose) of run g's test alone, draws from the generator its env alone would
+    (seeded as :func:`evaluate_run` seeds it) and acts from run g's greedy table. At most ``batch`` runs,
+    :data:`TEST_ROBOTS` robots and :data:`TEST_ROBOT_STEPS` robot-steps go in one env; a DQN run's
+    test, and a world of one start pose, run alone. ``batch=None`` tests the runs one after another
+    (:func:`evaluate_run`). ``world`` None: each run's own ``test.world``. Batched, every run is loaded
+    (a missing policy refused) before any test runs; a run given twice, or a ``batch`` that is not a whole
+    number >= 1 or None, is a :class:`ConfigError`."""
+    runs = _check_batch(batch, runs)
+    if batch is None or batch == 1:
+        return [evaluate_run(r, world=world, minutes=minutes, profile=profile, compare_training=compare_training)
+                for r in runs]
+    loaded = [_Loaded(*_load_run(r, profile)) for r in runs]
+    tests, plans, owner = [], [], []
+    for j, run in enumerate(loaded):
+        own = world or run.cfg.test.world
+        m = _test_minutes(run.cfg, minutes)
+        tests.append(_Test(run, own, m))
+        train = compare_training and world_label(own) != world_label(run.cfg.env.world)
+        if train:
+            tests.append(_Test(run, run.cfg.env.world, m))
+        plans.append((run, own, m, len(tests) - 1 - train, len(tests) - 1 if train else None))
+        owner += [j] * (1 + train)
+    left = [1 + (p[4] is not None) for p in plans]
+    out: list = [None] * len(plans)
+    for done in _run_tests(tests, batch):
+        for i in done:
+            j = owner[i]
+            left[j] -= 1
+            if left[j]:
+                continue
+            run, own, m, at, train_at = plans[j]  # both of the run's tests have run: write it, keep no trajectory
+            mine = [None if x is None else tests[x] for x in (at, train_at)]
+            scored = [None if t is None else score_test(t.world_used, t.env_config, t.trajectories, m, visits=run.visits)
+                      for t in mine]
+            out[j] = _save_run_test(run, own, m, _other_profile(run.rd, profile), scored[0], mine[0].trajectories,
+                                    scored[1])
+            for t in mine:
+                if t is not None:
+                    t.trajectories = None
+    return out
+
+
+def _save_worlds_test(run: _Loaded, worlds, files: list, loaded: list[World], minutes: float,
+                      parts: list[dict]) -> tuple[dict, dict[str, Path]]:
+    """Score a run's test over the worlds ``files`` (``parts``: each world's trajectories [K_room, T, ...])
+    and write it as :func:`evaluate_worlds` does; returns (report, paths)."""
+    rd, cfg, visits = run.rd, run.cfg, run.visits
     rows, panels = [], []
-    for f, world, traj in zip(files, loaded, _rooms_side_by_side(cfg, policy, som, files, minutes)):
+    for f, world, traj in zip(files, loaded, parts):
         metrics = score_test(world, cfg.env, traj, minutes, visits=visits)
         row = {k: v for k, v in metrics.items() if k not in ("per_start_pose", "room_centre")}
         row["file"] = f.name
@@ -324,7 +524,7 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
     if all("unvisited_state_share" in r for r in rows):
         overall["unvisited_state_share"] = sum(r["unvisited_state_share"] * r["start_poses"] for r in rows) / poses
     report = {"test_version": TEST_VERSION, "run": str(rd.path), "worlds_folder": str(worlds), "profile": cfg.env.profile,
-              "minutes_per_start": minutes, "training": _training_result(rd, record), "overall": overall,
+              "minutes_per_start": minutes, "training": _training_result(rd, run.record), "overall": overall,
               "per_world": rows}
     stem = f"eval_worlds_{Path(worlds).resolve().name}"
     paths = {"table": rd.path / f"{stem}.md", "figure": rd.path / f"{stem}.png", "json": rd.path / f"{stem}.json"}
@@ -333,6 +533,51 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
                              f"policy, {minutes:g} min per start pose, {cfg.env.profile} sonar")
     atomic_write_text(paths["json"], json.dumps(report, indent=2))
     return report, paths
+
+
+def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None = None,
+                    profile: str | None = None) -> tuple[dict, dict[str, Path]]:
+    """The protocol §7 test of run ``run``'s final policy in every world of folder ``worlds`` (each world
+    loaded and validated first: a bad file is an error before any test runs). Writes, in the run
+    directory, ``eval_worlds_<folder>.json`` (per world: the metrics of :func:`test_policy` without the
+    per-pose rows; overall: failures per 10 min over all start poses of all worlds, and the
+    diagnostics summed or taken over the worlds), ``eval_worlds_<folder>.md`` (the table) and
+    ``eval_worlds_<folder>.png`` (every world's trajectories, a grid of small panels). Returns
+    (report, {"json": ..., "table": ..., "figure": ...}). The worlds are tested side by side in one
+    env (a world set, each robot in its own room; one rollout for the whole folder), each scored in
+    its own coordinates as :func:`test_policy` scores one world."""
+    files = world_files(worlds, "--worlds")
+    loaded = [load_world(f) for f in files]  # every file valid before any test
+    run = _Loaded(*_load_run(run, profile))
+    minutes = _test_minutes(run.cfg, minutes)
+    return _save_worlds_test(run, worlds, files, loaded, minutes,
+                             _rooms_side_by_side(run.cfg, run.policy, run.som, files, minutes))
+
+
+def evaluate_worlds_runs(runs, worlds: str | Path, minutes: float | None = None, profile: str | None = None,
+                         batch: int | None = TEST_BATCH) -> list[tuple[dict, dict[str, Path]]]:
+    """:func:`evaluate_worlds` of every run of ``runs`` over folder ``worlds``, the tabular runs' tests
+    together (as :func:`evaluate_runs` batches them: one group of robots a run, at most ``batch`` runs,
+    :data:`TEST_ROBOTS` robots and :data:`TEST_ROBOT_STEPS` robot-steps an env): returns, in ``runs``'
+    order, what :func:`evaluate_worlds` returns for each, and writes the same files
+    (``eval_worlds_<folder>.json``, ``.md``, ``.png``). ``batch=None`` tests the runs one after another
+    (:func:`evaluate_worlds`). Batched, every world and every run is loaded before any test runs."""
+    runs = _check_batch(batch, runs)
+    if batch is None or batch == 1:
+        return [evaluate_worlds(r, worlds, minutes=minutes, profile=profile) for r in runs]
+    files = world_files(worlds, "--worlds")
+    loaded = [load_world(f) for f in files]  # every file valid before any test
+    runs = [_Loaded(*_load_run(r, profile)) for r in runs]
+    world = str(files[0]) if len(files) == 1 else [str(f) for f in files]
+    tests = [_Test(run, world, _test_minutes(run.cfg, minutes)) for run in runs]
+    out: list = [None] * len(tests)
+    for done in _run_tests(tests, batch):
+        for i in done:  # each run's files as its env has run, keeping no trajectory
+            t = tests[i]
+            parts = [t.trajectories] if len(files) == 1 else _room_parts(t.world_used, files, t.trajectories)
+            out[i] = _save_worlds_test(t.run, worlds, files, loaded, t.minutes, parts)
+            t.trajectories = None
+    return out
 
 
 _WORLD_COLUMNS = (("failures per 10 min", "failures_per_10min", "{:.1f}"), ("start poses", "start_poses", "{}"),
