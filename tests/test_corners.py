@@ -91,6 +91,10 @@ def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
     assert result["in_place"][0]["angle_deg"] == 60.0 and result["in_place"][0]["minutes"] == pytest.approx(0.75)
     assert (out / "corners.png").stat().st_size > 10_000
     assert (out / "runs" / "in-place" / "corner-060" / "ga_rl-7" / "summary.json").exists()
+    # each in-place run is tested in the room it learnt in afterwards
+    in_room = json.loads((out / "runs" / "in-place" / "corner-060" / "ga_rl-7" / "eval_corner-060_0.5min.json").read_text())
+    assert result["in_place"][0]["in_room_per_10min"] == in_room["failures_per_10min"]
+    assert "in the room afterwards" in text
     # a second call reuses every run and test
     again = run_corners(out, configs=["ga_rl"], seeds=1, first_seed=7, angles="60,90", in_place_seeds=1,
                         in_place_angles="60", minutes=0.5, profile="ideal", proof_seeds=1, workers=1,

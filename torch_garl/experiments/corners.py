@@ -154,7 +154,9 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     from ``clone_readings`` readings in the training world); ``proof_minutes``: per start pose of each proof;
     ``suites`` (folders of rooms, e.g. held-out ``worlds generate`` suites) and ``worlds`` (world names):
     every trained run is also tested there, ``minutes`` per start pose (the held-out table); ``in_place_suite``:
-    a folder of rooms each config also learns in from scratch (``in_place_seeds`` seeds a room).
+    a folder of rooms each config also learns in from scratch (``in_place_seeds`` seeds a room). Every
+    in-place run is then tested in the room it learnt in, ``minutes`` per start pose (the table's last
+    column: what a user who lets the robot learn in its own room gets).
 
     ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
@@ -228,6 +230,12 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
         rs = [r for r in per_run if r["config"] == lab]
         policies[f"{lab}, trained"] = {a: (mean_or_none(r["per_angle"][a]["failures_per_10min"] for r in rs),
                                            max(r["per_angle"][a]["failures_per_10min"] for r in rs)) for a in wanted}
+    room_of = {path: f for (_, f, where, _) in places for c, s, path, _ in place_jobs
+               if Path(path).parent == out / "runs" / "in-place" / where}
+    if batch is not None and batch > 1:  # each room's in-place runs tested there together
+        for f in dict.fromkeys(room_of.values()):
+            evaluate_runs([p for p, g in room_of.items() if g == f and _world_done(p, str(f), minutes) is None],
+                          world=str(f), minutes=minutes, compare_training=False, batch=batch)
     in_place_rows = []
     for c, s, path, _ in place_jobs:
         summary = by_run[path]
@@ -244,6 +252,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
             "given_up_at_corner": sum(p["outcome"] == "given_up" for p in near),
             "generations_at_corner": mean_or_none(float(p["generations"]) for p in near),
             "outcomes_at_corner": {o: sum(p["outcome"] == o for p in near) for o in {p["outcome"] for p in near}},
+            # the room it learnt in, driven by its greedy policy afterwards (what a user learning in place gets)
+            "in_room_per_10min": _world_test(path, str(room_of[path]), minutes)["failures_per_10min"],
         })
     if place_jobs:
         placed_cfg = RunDir(place_jobs[0][2]).read_config()
@@ -316,8 +326,10 @@ def corner_table(result: dict) -> str:
                   f"{result['in_place_minutes']:g} simulated min; \"at the corner\": local problems within "
                   f"{result['corner_radius_m']:g} m of a corner room's vertex):", "",
                   "| room | config | converged | learning time (min) | local problems | at the corner | given up "
-                  "(at the corner) | generations per corner problem | outcomes at the corner |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "(at the corner) | generations per corner problem | outcomes at the corner | failures per 10 min "
+                  f"in the room afterwards ({result['minutes_per_start']:g} min per start pose; converged runs, "
+                  "worst in brackets) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for a in dict.fromkeys(r["room"] for r in rows):
             for lab in dict.fromkeys(r["config"] for r in rows):
                 rs = [r for r in rows if r["room"] == a and r["config"] == lab]
@@ -334,9 +346,17 @@ def corner_table(result: dict) -> str:
                     f"{cell(mean_or_none(r['given_up'] for r in rs))} "
                     f"({cell(mean_or_none(r['given_up_at_corner'] for r in rs)) if corner else '–'}) | "
                     f"{cell(mean_or_none(r['generations_at_corner'] for r in rs))} | "
-                    + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())) + " |")
+                    + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())) + " | "
+                    + _in_room(conv) + " |")
     lines += ["", "Per run: `corners.json`; each trained run's per-room table: `runs/trained/LABEL-SEED/eval_worlds_corners.md`."]
     return "\n".join(lines) + "\n"
+
+
+def _in_room(rows: list[dict]) -> str:
+    """The in-place runs' tests in their own room: the mean over ``rows`` and the worst (– if none, or
+    for a report written before these tests)."""
+    tests = [r["in_room_per_10min"] for r in rows if r.get("in_room_per_10min") is not None]
+    return f"{mean_or_none(tests):.1f} ({max(tests):.1f})" if tests else "–"
 
 
 def _figure(policies: dict, path: Path, minutes: float) -> Path:
