@@ -100,6 +100,8 @@ class GARLLearner(TabularLearner):
             self.events.update(explore_failures=0, greedy_trials=0)
         self.problems: list[LocalProblem] = []  # the local problems met, in order
         self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
+        self.held: torch.Tensor | None = None  # convergence.freeze: the table the current greedy run acts by ...
+        self.held_greedy: GreedyPolicy | None = None  # ... and its greedy policy
 
     def _new_population(self) -> torch.Tensor:
         q = self.loss.q.detach()
@@ -115,10 +117,27 @@ class GARLLearner(TabularLearner):
             self.after_explore_step(self.step_online(self.explore))
             return
         if self.phase == "greedy":
+            self.hold_greedy_table()
             self.run_states.append(int(self.td.get("state")))
-            self.after_greedy_step(self.step_online(self.greedy))
+            self.after_greedy_step(self.step_online(self.greedy if self.held is None else self.held_greedy))
             return
         self._generation()
+
+    def hold_greedy_table(self) -> None:
+        """Before a greedy step: with ``convergence.freeze``, a greedy run that begins (no greedy step yet)
+        takes the table as it is now, and acts by it until the run ends (:attr:`held`), while TTD goes
+        on updating Q from its steps."""
+        if self.cfg.convergence.freeze and self.greedy_steps == 0:
+            self._hold(self.loss.q.detach().clone())
+
+    def _hold(self, table: torch.Tensor | None) -> None:
+        self.held = table
+        self.held_greedy = None if table is None else GreedyPolicy(table)
+
+    def exported_q(self) -> torch.Tensor:
+        """The Q-table the run's policy file holds: with ``convergence.freeze`` a converged run's held
+        table (the one that ran the window clean), else Q as it is."""
+        return self.held if self.converged and self.held is not None else self.loss.q.detach()
 
     def after_explore_step(self, failed: bool) -> None:
         """After an exploration step (``ga.explore``; ``failed``: it failed, and the env has restarted the
@@ -355,6 +374,8 @@ class GARLLearner(TabularLearner):
         ga_base = self.ga_env.base_env
         extra = {} if self.explore is None else {  # (only then: checkpoints of runs without it keep their layout)
             "temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state()}
+        if self.cfg.convergence.freeze:  # (likewise)
+            extra["held"] = None if self.held is None else self.held.clone()
         return extra | {
             "phase": self.phase,
             "greedy_steps": self.greedy_steps,
@@ -390,6 +411,13 @@ class GARLLearner(TabularLearner):
                     or tuple(t.shape) != (S,) or not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
                 fail("extra.temperature", f"must be finite float32 [{S}] temperatures >= 0 (ga.explore is on), "
                                           f"found {show(t)}")
+        if self.cfg.convergence.freeze:
+            held = extra.get("held", "missing")
+            if held is not None and (not isinstance(held, torch.Tensor) or held.layout != torch.strided
+                                     or held.dtype != self.loss.q.dtype or tuple(held.shape) != (S, A)
+                                     or not bool(torch.isfinite(held).all())):
+                fail("extra.held", f"must be None or a finite {self.loss.q.dtype} [{S}, {A}] table "
+                                   f"(convergence.freeze is on), found {show(held)}")
         pop = extra["population"]
         if pop is not None:
             if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
@@ -456,3 +484,5 @@ class GARLLearner(TabularLearner):
         if self.explore is not None:
             self.explore.temperature.copy_(state["temperature"])
             self.explore.generator.set_state(state["explore_rng"])
+        if self.cfg.convergence.freeze:
+            self._hold(None if state["held"] is None else state["held"].clone())

@@ -145,7 +145,14 @@ class GARLBatch(RunBatch):
         ``rows`` exploring between greedy trials (``ga.explore``: each its own Boltzmann draw, as
         alone); runs ``rows`` learn from theirs."""
         states = self.td.get("state").numpy().copy()
-        action = torch.from_numpy(self.q.numpy()[np.arange(len(states)), states]).argmax(-1).numpy()  # as GreedyPolicy
+        rows_q = self.q.numpy()[np.arange(len(states)), states]  # [P, A]
+        for i in rows:  # convergence.freeze: a greedy run acts by the table it began with
+            m = self.members[i]
+            if m.phase == "greedy":
+                m.hold_greedy_table()
+                if m.cfg.convergence.freeze:
+                    rows_q[i] = m.held.numpy()[states[i]]
+        action = torch.from_numpy(rows_q).argmax(-1).numpy()  # as GreedyPolicy
         exploring = [i for i in rows if self.members[i].phase == "explore"]
         if exploring:
             action[exploring] = boltzmann_actions([self.members[i].explore for i in exploring], states[exploring])

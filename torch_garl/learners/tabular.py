@@ -140,8 +140,13 @@ class TabularLearner(Learner):
 
     # ------------------------------------------------------------------ outputs
 
+    def exported_q(self) -> torch.Tensor:
+        """The Q-table the policy file holds (its greedy policy the argmax): Q as it is (GA + RL's
+        ``convergence.freeze`` says otherwise)."""
+        return self.loss.q.detach()
+
     def save_policy(self) -> None:
-        save_policy(self.run_dir.policy_file, som=self.som, q=self.loss.q.detach(),
+        save_policy(self.run_dir.policy_file, som=self.som, q=self.exported_q(),
                     action_values=self.env.base_env.action_values, advice=self.advice, config=self.cfg,
                     source=str(self.run_dir.path))
         atomic_torch_save({"visits": self.visits.clone(), "steps": self.steps, "counted_from": self.visits_from},
