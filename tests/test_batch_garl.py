@@ -248,13 +248,14 @@ def test_a_checkpoint_that_explores_without_ga_explore_is_refused(tmp_path):
         learner.load_state_dict(state)
 
 
-FROZEN = [*SHORT, "convergence.freeze=true", "convergence.window=120", "convergence.max_steps=3000"]
+CONFIRM = [*SHORT, "convergence.confirm_steps=60", "convergence.window=60", "convergence.max_steps=3000"]
 
 
-def test_a_frozen_greedy_run_acts_by_the_table_it_exports(tmp_path, monkeypatch):
-    """``convergence.freeze``: a greedy run acts by the table it began with while Q learns on, so a
-    converged run's policy file holds exactly the table that ran the window clean (without it, the
-    exported table is Q after the window's updates, which the window never ran)."""
+def test_a_confirmed_run_exports_the_table_that_ran_its_confirming_steps(tmp_path, monkeypatch):
+    """``convergence.confirm_steps``: past its window a greedy run acts by the table as it was there while Q
+    learns on, and converges only when that table has run the confirming steps clean too: the policy
+    file holds exactly that table (without it, the exported table is Q after the window's updates, a
+    table the window never ran)."""
     from torch_garl.files.policy_file import read_policy_file
     from torch_garl.rules.policy import GreedyPolicy
 
@@ -267,22 +268,22 @@ def test_a_frozen_greedy_run_acts_by_the_table_it_exports(tmp_path, monkeypatch)
         return out
 
     monkeypatch.setattr(GreedyPolicy, "forward", recording)
-    cfg = _configs("ga_rl", (1,), FROZEN)[0]  # (seed 1 converges at step 2,229)
+    cfg = _configs("ga_rl", (1,), CONFIRM)[0]
     summary = train(cfg, tmp_path / "run")
     assert summary["converged"] and summary["local_problems"] >= 1
     tensors, _ = read_policy_file(tmp_path / "run" / "policy.pt")
-    window = acted[-cfg.convergence.window:]
-    assert all(int(tensors["greedy"][s]) == a for s, a in window)  # the exported table ran the window
+    confirming = acted[-cfg.convergence.confirm_steps:]
+    assert all(int(tensors["greedy"][s]) == a for s, a in confirming)  # the exported table ran them
     assert torch.equal(tensors["greedy"], tensors["q"].argmax(-1))
-    learnt = _checkpoint(tmp_path / "run")["ttd"]["q"]  # Q learnt on during the window ...
+    learnt = _checkpoint(tmp_path / "run")["ttd"]["q"]  # Q learnt on during them ...
     assert not torch.equal(learnt, tensors["q"])  # ... and is not what the policy file holds
 
 
 @pytest.mark.slow  # (~15 s)
-def test_frozen_runs_in_a_batch_are_the_runs_alone_and_resume_exactly(tmp_path):
-    """``convergence.freeze`` batched: each run of the batch the run alone (converged ones too, their
-    held tables exported), and a checkpoint stopped in a greedy run resumes alone to the same end."""
-    cfgs = _configs("ga_rl", overrides=FROZEN)
+def test_confirming_runs_in_a_batch_are_the_runs_alone_and_resume_exactly(tmp_path):
+    """``convergence.confirm_steps`` batched: each run of the batch the run alone (converged ones too,
+    their held tables exported), and a checkpoint stopped in a greedy run resumes alone to the same end."""
+    cfgs = _configs("ga_rl", overrides=CONFIRM)
     for cfg in cfgs:
         train(cfg, tmp_path / f"alone-{cfg.seed}")
     _train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs])
@@ -290,20 +291,29 @@ def test_frozen_runs_in_a_batch_are_the_runs_alone_and_resume_exactly(tmp_path):
     for seed in SEEDS:
         _same_run(tmp_path / f"alone-{seed}", tmp_path / f"batch-{seed}")
         assert compare_run(tmp_path / f"alone-{seed}", tmp_path / f"batch-{seed}") == []
-    phases = []
+    held = []
+
+    class StopWhileHeld(garl_batch.GARLBatch):  # stops every run once one acts by its held table
+        def step(self, t0):
+            super().step(t0)
+            if any(m.held is not None for m in self.members) and not held:
+                held.extend(m.cfg.seed for m in self.members if m.held is not None)
+                self.stop()
+
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("torch_garl.learners.train.GARLBatch",
-                   _stopping_batch(lambda ticks, now: ticks >= 150 and "greedy" in now, phases))
+        mp.setattr("torch_garl.learners.train.GARLBatch", StopWhileHeld)
         summaries = train_batch(cfgs, [tmp_path / f"stop-{cfg.seed}" for cfg in cfgs])
-    assert all(s["stopped"] for s in summaries if not s["converged"]) and "greedy" in phases
-    for cfg in cfgs:
-        if (tmp_path / f"stop-{cfg.seed}" / "policy.pt").exists() and not _summary(tmp_path / f"stop-{cfg.seed}")["stopped"]:
-            continue
-        resume(tmp_path / f"stop-{cfg.seed}")
+    assert held and all(s["stopped"] for s, cfg in zip(summaries, cfgs) if cfg.seed in held)
+    assert _checkpoint(tmp_path / f"stop-{held[0]}")["extra"]["held"].shape == (220, 9)
+    for cfg, s in zip(cfgs, summaries):
+        if s["stopped"]:
+            resume(tmp_path / f"stop-{cfg.seed}")
         _same_run(tmp_path / f"alone-{cfg.seed}", tmp_path / f"stop-{cfg.seed}")
         assert compare_run(tmp_path / f"alone-{cfg.seed}", tmp_path / f"stop-{cfg.seed}") == []
 
 
-def test_convergence_freeze_is_refused_for_a_learner_without_greedy_runs():
-    with pytest.raises(ConfigError, match="convergence.freeze: GA \\+ RL's greedy runs only.*ttd"):
-        load_config(RunConfig, "ttd", ["convergence.freeze=true"])
+def test_confirm_steps_are_refused_for_a_learner_without_greedy_runs():
+    with pytest.raises(ConfigError, match="convergence.confirm_steps: GA \\+ RL's greedy runs only.*ttd"):
+        load_config(RunConfig, "ttd", ["convergence.confirm_steps=100"])
+    with pytest.raises(ConfigError, match="convergence.confirm_steps: expected a number of steps >= 0, found -1"):
+        load_config(RunConfig, "ga_rl", ["convergence.confirm_steps=-1"])

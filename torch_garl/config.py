@@ -243,11 +243,14 @@ class ConvergenceConfig:
     max_steps: int = 100000  # budget; a run that has not converged by then is reported as not converged
     every_world: int = 0  # a world set: the converging greedy run must also run this many clean steps in each
     # room (needs env.room_steps or env.max_episode_steps > 0: robots change rooms only when an episode ends); 0: off
-    freeze: bool = False  # GA + RL (ours, issue 30): a greedy run acts by the table as it was when the run began (Q
-    # still learns), so the policy a converged run exports is the one that ran the window clean; false: the paper's
+    confirm_steps: int = 0  # GA + RL (ours, issue 30): after the window, the greedy run goes on this many steps
+    # acting by the table as it was at the window's end (Q still learns), and the run converges only if they are
+    # clean too: the exported policy is that table, one that ran them clean itself; 0: off (the paper's test)
 
     def __post_init__(self) -> None:
         check_positive(self, ["window", "test_every", "max_steps"], prefix="convergence")
+        if self.confirm_steps < 0:
+            raise ConfigError(f"convergence.confirm_steps: expected a number of steps >= 0, found {self.confirm_steps}")
         if self.every_world < 0:
             raise ConfigError(f"convergence.every_world: expected a number of steps >= 0, found {self.every_world}")
 
@@ -637,8 +640,9 @@ class RunConfig:
         if not isinstance(self.learner, str) or self.learner not in LEARNERS:
             raise ConfigError(_unknown_learner(self.learner))
         check_seed(self.seed)
-        if self.convergence.freeze and self.learner != "ga_rl":
-            raise ConfigError(f"convergence.freeze: GA + RL's greedy runs only (learner: ga_rl), found learner {self.learner}")
+        if self.convergence.confirm_steps and self.learner != "ga_rl":
+            raise ConfigError(f"convergence.confirm_steps: GA + RL's greedy runs only (learner: ga_rl), found learner "
+                              f"{self.learner}")
 
 # ----------------------------------------------------------------------------------------- description
 

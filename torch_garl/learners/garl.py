@@ -100,7 +100,7 @@ class GARLLearner(TabularLearner):
             self.events.update(explore_failures=0, greedy_trials=0)
         self.problems: list[LocalProblem] = []  # the local problems met, in order
         self.run_states: list[int] = []  # states of the current greedy run (since the last local problem)
-        self.held: torch.Tensor | None = None  # convergence.freeze: the table the current greedy run acts by ...
+        self.held: torch.Tensor | None = None  # convergence.confirm_steps: the table the greedy run acts by ...
         self.held_greedy: GreedyPolicy | None = None  # ... and its greedy policy
 
     def _new_population(self) -> torch.Tensor:
@@ -124,10 +124,15 @@ class GARLLearner(TabularLearner):
         self._generation()
 
     def hold_greedy_table(self) -> None:
-        """Before a greedy step: with ``convergence.freeze``, a greedy run that begins (no greedy step yet)
-        takes the table as it is now, and acts by it until the run ends (:attr:`held`), while TTD goes
-        on updating Q from its steps."""
-        if self.cfg.convergence.freeze and self.greedy_steps == 0:
+        """Before a greedy step: with ``convergence.confirm_steps``, a greedy run that has run the window
+        clean takes the table as it is now and acts by it until the run ends (:attr:`held`), while TTD
+        goes on updating Q from its steps; a run that ended lets it go."""
+        c = self.cfg.convergence
+        if not c.confirm_steps:
+            return
+        if self.greedy_steps == 0 and self.held is not None:
+            self._hold(None)
+        elif self.greedy_steps == c.window:
             self._hold(self.loss.q.detach().clone())
 
     def _hold(self, table: torch.Tensor | None) -> None:
@@ -135,8 +140,8 @@ class GARLLearner(TabularLearner):
         self.held_greedy = None if table is None else GreedyPolicy(table)
 
     def exported_q(self) -> torch.Tensor:
-        """The Q-table the run's policy file holds: with ``convergence.freeze`` a converged run's held
-        table (the one that ran the window clean), else Q as it is."""
+        """The Q-table the run's policy file holds: with ``convergence.confirm_steps`` a converged run's
+        held table (the one that ran the confirming steps clean), else Q as it is."""
         return self.held if self.converged and self.held is not None else self.loss.q.detach()
 
     def after_explore_step(self, failed: bool) -> None:
@@ -158,7 +163,8 @@ class GARLLearner(TabularLearner):
             self.clean_step()
             if self.pending and self.greedy_steps >= self.gcfg.solve_steps:
                 self.pending = False  # the second try got through: the failure was noise
-            self.converged = self.greedy_steps >= self.cfg.convergence.window and self.clean_everywhere()
+            c = self.cfg.convergence
+            self.converged = self.greedy_steps >= c.window + c.confirm_steps and self.clean_everywhere()
             if self.converged:
                 self.log({"train/greedy_run": self.greedy_steps})
             return
@@ -374,7 +380,7 @@ class GARLLearner(TabularLearner):
         ga_base = self.ga_env.base_env
         extra = {} if self.explore is None else {  # (only then: checkpoints of runs without it keep their layout)
             "temperature": self.explore.temperature.clone(), "explore_rng": self.explore.generator.get_state()}
-        if self.cfg.convergence.freeze:  # (likewise)
+        if self.cfg.convergence.confirm_steps:  # (likewise)
             extra["held"] = None if self.held is None else self.held.clone()
         return extra | {
             "phase": self.phase,
@@ -411,13 +417,13 @@ class GARLLearner(TabularLearner):
                     or tuple(t.shape) != (S,) or not bool(torch.isfinite(t).all()) or not bool((t >= 0).all()):
                 fail("extra.temperature", f"must be finite float32 [{S}] temperatures >= 0 (ga.explore is on), "
                                           f"found {show(t)}")
-        if self.cfg.convergence.freeze:
+        if self.cfg.convergence.confirm_steps:
             held = extra.get("held", "missing")
             if held is not None and (not isinstance(held, torch.Tensor) or held.layout != torch.strided
                                      or held.dtype != self.loss.q.dtype or tuple(held.shape) != (S, A)
                                      or not bool(torch.isfinite(held).all())):
                 fail("extra.held", f"must be None or a finite {self.loss.q.dtype} [{S}, {A}] table "
-                                   f"(convergence.freeze is on), found {show(held)}")
+                                   f"(convergence.confirm_steps is on), found {show(held)}")
         pop = extra["population"]
         if pop is not None:
             if not isinstance(pop, torch.Tensor) or pop.layout != torch.strided or pop.dtype != torch.int64 \
@@ -484,5 +490,5 @@ class GARLLearner(TabularLearner):
         if self.explore is not None:
             self.explore.temperature.copy_(state["temperature"])
             self.explore.generator.set_state(state["explore_rng"])
-        if self.cfg.convergence.freeze:
+        if self.cfg.convergence.confirm_steps:
             self._hold(None if state["held"] is None else state["held"].clone())

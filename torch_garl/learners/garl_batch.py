@@ -146,11 +146,11 @@ class GARLBatch(RunBatch):
         alone); runs ``rows`` learn from theirs."""
         states = self.td.get("state").numpy().copy()
         rows_q = self.q.numpy()[np.arange(len(states)), states]  # [P, A]
-        for i in rows:  # convergence.freeze: a greedy run acts by the table it began with
+        for i in rows:  # convergence.confirm_steps: a greedy run past its window acts by the table it held there
             m = self.members[i]
             if m.phase == "greedy":
                 m.hold_greedy_table()
-                if m.cfg.convergence.freeze:
+                if m.held is not None:
                     rows_q[i] = m.held.numpy()[states[i]]
         action = torch.from_numpy(rows_q).argmax(-1).numpy()  # as GreedyPolicy
         exploring = [i for i in rows if self.members[i].phase == "explore"]
