@@ -141,8 +141,8 @@ class TabularLearner(Learner):
     # ------------------------------------------------------------------ outputs
 
     def exported_q(self) -> torch.Tensor:
-        """The Q-table the policy file holds (its greedy policy the argmax): Q as it is (GA + RL's
-        ``convergence.freeze`` says otherwise)."""
+        """The Q-table the policy file holds (its greedy policy the argmax): Q as it is (with ``convergence.confirm_steps``
+        GA + RL's converged runs hold another: :meth:`GARLLearner.exported_q`)."""
         return self.loss.q.detach()
 
     def save_policy(self) -> None:
