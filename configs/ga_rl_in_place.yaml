@@ -1,10 +1,15 @@
 # GA + RL learning in the room it will work in (issue 30): `ga_rl_general.yaml` with the paper's
-# 10-minute convergence window (2000 steps, paper §5) instead of its 40 minutes. The longer window makes a
-# table learnt in the training world general enough for rooms it never saw; a robot learning in place
-# is tested by the room itself, and with 40 minutes most runs do not converge within 120 simulated
-# minutes (docs/evidence.md, "Learning in place"). Name your room: `torch-garl train --config
-# ga_rl_in_place env.world=ROOM.yaml test.world=ROOM.yaml --out runs/mine`. For rooms the robot has not
-# seen, use `ga_rl_rooms.yaml` (a training set) instead. Everything else is `ga_rl_general.yaml`'s.
+# 10-minute convergence window (2000 steps, paper §5) instead of its 40 minutes, Q starting in [-2, -1)
+# instead of [-1, 0), and 2000 confirming steps. The longer window makes a table learnt in the training
+# world general enough for rooms it never saw; a robot learning in place is tested by the room itself,
+# and with 40 minutes most runs do not converge within 120 simulated minutes. With Q from [-1, 0) the
+# greedy run drifts to untried actions while it learns on, and a converged table often failed in its own
+# room (26-44 times per 10 min); the lower start and the confirming steps (the table held at the window's
+# end must run 2000 more clean steps itself, and it is the one exported) left converged tables almost
+# clean there, with as many runs converging (docs/evidence.md, "The table a converged run exports").
+# Name your room: `torch-garl train --config ga_rl_in_place env.world=ROOM.yaml test.world=ROOM.yaml
+# --out runs/mine`. For rooms the robot has not seen, use `ga_rl_rooms.yaml` (a training set) instead.
+# Everything else is `ga_rl_general.yaml`'s.
 learner: ga_rl
 seed: 0
 som: general                 # the general mapper (protocol §2); the paper's is `default`
@@ -15,6 +20,8 @@ env:
   front_shaping: 0.2        # ours (issue 30): ... and falls by up to 0.2 more as a wall ahead comes nearer than front_clearance
   front_clearance: 1.0      # m: twice D*, so a turn at a concave corner begins early (measured: docs/evidence.md)
 ttd:
+  q_low: -2.0               # ours: Q starts in [-2, -1), so untried actions outbid tried ones less (the paper: random negative values)
+  q_high: -1.0
   beta: 0.35
   lmbda: 0.8
   gamma: 0.95
@@ -39,6 +46,7 @@ advice:
   alphas: [1.7]             # advice2, the paper's support module (§5.3): one advice action, 1.7 x the fuzzy controller's turn
 convergence:
   window: 2000              # the paper's 10 clean greedy minutes (ga_rl_general's 40 are for rooms never seen)
+  confirm_steps: 2000       # ours: then 2000 more clean steps by the table held at the window's end, which is exported
   max_steps: 100000
 logging:
   logger: csv
