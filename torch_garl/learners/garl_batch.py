@@ -97,6 +97,7 @@ class GARLBatch(RunBatch):
         self.waited = np.zeros(len(self.members), dtype=np.int64)  # ticks each run in a GA phase has waited
         self.worked = np.zeros(len(self.members), dtype=np.int64)  # ticks each run took a step or a generation in
         self.tick = 0
+        self.confirming = {i for i, m in enumerate(self.members) if m.cfg.convergence.confirm_steps}  # (hold tables)
 
     def give_back(self, i: int) -> None:
         """Put run ``i``'s robot, from its own env (state, generator, observation), into row ``i`` of the
@@ -146,8 +147,8 @@ class GARLBatch(RunBatch):
         alone); runs ``rows`` learn from theirs."""
         states = self.td.get("state").numpy().copy()
         rows_q = self.q.numpy()[np.arange(len(states)), states]  # [P, A]
-        for i in rows:  # convergence.confirm_steps: a greedy run past its window acts by the table it held there
-            m = self.members[i]
+        for i in self.confirming.intersection(rows):  # convergence.confirm_steps: a greedy run past its window
+            m = self.members[i]  # ... acts by the table it held there
             if m.phase == "greedy":
                 m.hold_greedy_table()
                 if m.held is not None:
