@@ -68,7 +68,8 @@ def test_config_show_of_an_unknown_config_is_one_line_and_exit_2(capsys):
 
 
 def test_the_shipped_run_configs_are_listed_apart_from_the_som_and_fuzzy_files(tmp_path, capsys):
-    assert run_configs() == ["dqn", "ga_rl", "ga_rl_advice1", "ga_rl_advice2", "ga_rl_general", "ga_rl_in_place", "ga_rl_rooms",
+    assert run_configs() == ["dqn", "ga_rl", "ga_rl_advice1", "ga_rl_advice2", "ga_rl_committee", "ga_rl_general", "ga_rl_in_place",
+                            "ga_rl_rooms",
                             "ttd"]
     assert sorted(OTHER_CONFIGS) == ["fuzzy", "som"] and set(available_configs()) == {*run_configs(), *OTHER_CONFIGS}
     for name in run_configs():

@@ -110,3 +110,103 @@ def test_a_committee_of_converged_runs_learns_in_their_summed_time(runs, tmp_pat
         copies.append(tmp_path / p.name)
     summary = json.loads((make_committee(copies, tmp_path / "c") / "summary.json").read_text())
     assert summary["converged"] and summary["learning_time_min"] == pytest.approx(181.75)
+
+
+# ------------------------------------------------------------------ a committee config (committee: K)
+
+
+def _q(run):
+    return read_policy_file(run / "policy.pt")[0]["q"]
+
+
+def test_a_committee_config_trains_its_members_as_the_runs_alone_and_writes_their_vote(runs, tmp_path):
+    """``committee: 3`` at seed 0: members of seeds 0, 1, 2 (``K * seed + i``) in ``OUT/members/seed-N``,
+    each the run its config makes alone, and the run's policy their vote, as ``make_committee`` writes it."""
+    from torch_garl.reports.committee import member_seeds
+
+    _, alone = runs
+    cfg = load_config(RunConfig, "ga_rl_general", ["seed=0", "committee=3", *SHORT])
+    assert member_seeds(cfg) == [0, 1, 2]
+    assert member_seeds(load_config(RunConfig, "ga_rl_general", ["seed=4", "committee=3"])) == [12, 13, 14]
+    summary = train(cfg, tmp_path / "c")
+    members = [tmp_path / "c" / "members" / f"seed-{s}" for s in (0, 1, 2)]
+    for m, a in zip(members, alone):
+        assert torch.equal(_q(m), _q(a))  # each member is its seed's run alone
+        assert json.loads((m / "summary.json").read_text())["steps"] == json.loads((a / "summary.json").read_text())["steps"]
+        assert load_config(RunConfig, m / "config.yaml").committee == 1
+    voted = make_committee(alone, tmp_path / "by-hand")
+    assert torch.equal(read_policy_file(tmp_path / "c" / "policy.pt")[0]["greedy"],
+                       read_policy_file(voted / "policy.pt")[0]["greedy"])
+    assert summary["seed"] == 0 and summary["seeds"] == [0, 1, 2] and not summary.get("stopped")
+    assert summary == json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert load_config(RunConfig, tmp_path / "c" / "config.yaml").committee == 3
+    metrics, _ = evaluate_run(tmp_path / "c", minutes=0.2, compare_training=False)  # a run like any other
+    assert metrics["failures_per_10min"] >= 0 and metrics["training"]["steps"] == summary["steps"]
+    path, _ = export_run(tmp_path / "c", tmp_path / "c.pt")
+    sonar = torch.rand(5, 16) * 3
+    policy = load_policy(path)
+    assert torch.equal(policy.action(sonar), read_policy_file(tmp_path / "c" / "policy.pt")[0]["greedy"][policy.state(sonar)])
+
+
+def test_a_committee_run_resumes_the_members_it_lacks(runs, tmp_path, capsys):
+    import shutil
+
+    _, alone = runs
+    out = tmp_path / "c"
+    cfg = load_config(RunConfig, "ga_rl_general", ["seed=0", "committee=3", *SHORT])
+    train(cfg, out)
+    first = read_policy_file(out / "policy.pt")[0]["greedy"]
+    # as if stopped before the vote, with one member never started
+    (out / "summary.json").unlink()
+    (out / "policy.pt").unlink()
+    shutil.rmtree(out / "members" / "seed-1")
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "committee 3: 3 runs of this config, seeds 0-2" in printed and "run directory:" in printed
+    assert torch.equal(_q(out / "members" / "seed-1"), _q(alone[1]))
+    assert torch.equal(read_policy_file(out / "policy.pt")[0]["greedy"], first)
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0  # finished: nothing to resume
+    assert "finished already" in capsys.readouterr().out
+
+
+def test_committee_values_that_cannot_be_are_refused_at_once(runs, tmp_path):
+    with pytest.raises(ConfigError, match="committee: expected a number of member runs >= 1"):
+        load_config(RunConfig, "ga_rl_general", ["committee=0"])
+    with pytest.raises(ConfigError, match="committee: a committee votes tabular greedy policies"):
+        load_config(RunConfig, "dqn", ["committee=3"])
+    with pytest.raises(ConfigError, match="the last member's seed"):
+        load_config(RunConfig, "ga_rl_general", ["committee=5", f"seed={2**32 - 1}"])
+    cfg = load_config(RunConfig, "ga_rl_general", ["seed=0", "committee=2", *SHORT])
+    _, alone = runs
+    with pytest.raises(ConfigError, match="starts its members from scratch"):
+        train(cfg, tmp_path / "c", start_from=alone[0])
+    assert not (tmp_path / "c").exists()
+    train(cfg, tmp_path / "c")
+    one = load_config(RunConfig, "ga_rl_general", ["seed=9", *SHORT])
+    with pytest.raises(ConfigError, match="no learned state of its own"):
+        train(one, tmp_path / "d", start_from=tmp_path / "c")
+
+
+@pytest.mark.slow
+def test_compare_runs_a_committee_configs_seeds_as_one_batch_and_reuses_them(tmp_path):
+    from torch_garl.experiments.compare import compare
+
+    over = ["committee=2", *SHORT]
+    first = compare(["ga_rl_general"], 2, tmp_path / "cmp", workers=1, overrides=over)
+    assert [r["seed"] for r in first] == [0, 1] and [r["seeds"] for r in first] == [[0, 1], [2, 3]]
+    assert all(not r["reused"] for r in first)
+    again = compare(["ga_rl_general"], 2, tmp_path / "cmp", workers=1, overrides=over)
+    assert all(r["reused"] for r in again)
+    alone = load_config(RunConfig, "ga_rl_general", ["seed=3", *SHORT])
+    train(alone, tmp_path / "alone-3")
+    assert torch.equal(_q(tmp_path / "cmp" / "runs" / "ga_rl_general-1" / "members" / "seed-3"), _q(tmp_path / "alone-3"))
+
+
+def test_the_shipped_committee_config_is_five_runs_of_ga_rl_rooms():
+    """``configs/ga_rl_committee.yaml`` is ``ga_rl_rooms.yaml`` with ``committee: 5`` and nothing else, so that
+    its members are the runs of ``ga_rl_rooms.yaml`` (the ten committees its docs quote)."""
+    import dataclasses
+
+    committee = load_config(RunConfig, "ga_rl_committee")
+    assert committee.committee == 5
+    assert dataclasses.replace(committee, committee=1) == load_config(RunConfig, "ga_rl_rooms")

@@ -432,7 +432,9 @@ def _finished_run(run: str, summary: dict) -> int:
 
     _print_summary(summary, run)
     print(f"run directory: {run} (finished already: nothing to resume)")
-    RunDir(run).load_checkpoint()  # a missing or damaged checkpoint: a CheckpointError naming it
+    rd = RunDir(run)
+    if rd.read_config().committee == 1:  # (a committee keeps no checkpoint of its own, only its members')
+        rd.load_checkpoint()  # a missing or damaged checkpoint: a CheckpointError naming it
     return 0
 
 
@@ -477,7 +479,9 @@ def cmd_train(args) -> int:
         if finished is not None:
             return _finished_run(args.resume, finished)
         _one_thread()
-        bar = _Bar(cfg) if not args.no_progress else None
+        bar = _Bar(cfg) if not args.no_progress and cfg.committee == 1 else None
+        if cfg.committee > 1:
+            _say_committee(cfg, args.resume)
         try:
             summary = resume(args.resume, progress=bar)
         finally:
@@ -502,7 +506,9 @@ def cmd_train(args) -> int:
         if source is not None and not args.config:
             cfg = source_config(args.from_run, args.overrides)
         _one_thread()
-        bar = _Bar(cfg) if not args.no_progress else None
+        bar = _Bar(cfg) if not args.no_progress and cfg.committee == 1 else None
+        if cfg.committee > 1:
+            _say_committee(cfg, args.out)
         try:
             summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)
         finally:
@@ -512,6 +518,16 @@ def cmd_train(args) -> int:
     _print_summary(summary, out)
     print(f"run directory: {out}")
     return 0 if not summary.get("stopped") else 130
+
+
+def _say_committee(cfg, out) -> None:
+    """What ``train`` of a committee config does, before it starts (its members' batch draws no bar)."""
+    from .reports.committee import MEMBERS, member_seeds
+
+    seeds = member_seeds(cfg)
+    print(f"committee {cfg.committee}: {cfg.committee} runs of this config, seeds {seeds[0]}-{seeds[-1]}, as one "
+          f"batched env into {Path(out) / MEMBERS}/seed-N; their vote is the policy of {out} once all have ended",
+          flush=True)
 
 
 def _seed_range(text: str) -> list[int]:

@@ -625,6 +625,9 @@ class RunConfig:
 
     learner: str = "ttd"  # which learning loop
     seed: int = 0  # seeds everything: torch, numpy, the env, the policy, the GA
+    committee: int = 1  # ours (issue 30): K > 1 makes the run a committee: K runs of this config (TTD or GA + RL) with
+    # seeds K * seed .. K * seed + K - 1, batched (OUT/members/seed-N), and as its policy their majority vote
+    # (torch_garl/reports/committee.py); 1: one run
     som: str = "default"  # state mapper: a shipped SOM ("default": the paper's; "general") or a path to a SOM file
     env: EnvConfig = field(default_factory=EnvConfig)
     ttd: TTDConfig = field(default_factory=TTDConfig)
@@ -640,6 +643,15 @@ class RunConfig:
         if not isinstance(self.learner, str) or self.learner not in LEARNERS:
             raise ConfigError(_unknown_learner(self.learner))
         check_seed(self.seed)
+        if isinstance(self.committee, bool) or not isinstance(self.committee, int) or self.committee < 1:
+            raise ConfigError(f"committee: expected a number of member runs >= 1 (1: one run), found "
+                              f"{short_repr(self.committee)}")
+        if self.committee > 1:
+            if not LEARNERS[self.learner].mapper:
+                raise ConfigError(f"committee: a committee votes tabular greedy policies (learner: ttd or ga_rl), "
+                                  f"found learner {self.learner}")
+            check_seed(self.committee * self.seed + self.committee - 1,
+                       key=f"seed: the last member's seed ({self.committee} x seed + {self.committee - 1})")
         if self.convergence.confirm_steps and self.learner != "ga_rl":
             raise ConfigError(f"convergence.confirm_steps: GA + RL's greedy runs only (learner: ga_rl), found learner "
                               f"{self.learner}")

@@ -81,6 +81,9 @@ def learned_from(source: str | Path, cfg: RunConfig) -> tuple[dict, dict]:
     if not _same_som(load_som(src.path / "som.pt"), load_som(cfg.som)):
         raise ConfigError(f"{where}: the new run's SOM ({cfg.som}) is not the source's; leave som out to use the "
                           f"source's ({src.path / 'som.pt'})")
+    if scfg.committee > 1:
+        raise ConfigError(f"{where}: a committee (committee: {scfg.committee}) has no learned state of its own, only "
+                          f"its vote; start from one of its members ({src.path / 'members'}/seed-N)")
     if not src.checkpoint_file.exists():
         raise CheckpointError(f"{src.checkpoint_file}: missing: the source's learned state is kept there")
     state = src.load_checkpoint()
@@ -119,6 +122,11 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
     rd = RunDir(out)
     if rd.exists() and not overwrite:
         raise already_a_run(rd.path)
+    if cfg.committee > 1:
+        if start_from is not None:
+            raise ConfigError(f"--from {start_from}: a committee (committee: {cfg.committee}) starts its members "
+                              f"from scratch; train one run (committee: 1) from another run")
+        return train_batch([cfg], [out], overwrite=overwrite)[0]
     _check_inputs(cfg)
     learned = origin = None
     if start_from is not None:
@@ -151,6 +159,8 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
     for rd in dirs:
         if rd.exists() and not overwrite:
             raise already_a_run(rd.path)
+    if configs[0].committee > 1:
+        return _train_committees(configs, dirs, overwrite)
     _check_inputs(configs[0])
     with contextlib.ExitStack() as locks:
         for cfg, rd in zip(configs, dirs):
@@ -166,6 +176,63 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
         return batch(members).run()
 
 
+def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool) -> list[dict]:
+    """:func:`train_batch` of committee configs (``committee`` = K > 1): every committee's config.yaml first
+    (each directory is a run from then on, which :func:`resume` continues), then all their members as one
+    batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config), then each
+    committee's vote (:func:`~torch_garl.reports.committee.write_committee`). A stop (Ctrl-C) leaves the
+    members to resume and no committee summary; the summaries returned then say ``stopped``."""
+    from ..reports.committee import member_configs, member_dirs
+
+    _check_inputs(configs[0])
+    with contextlib.ExitStack() as locks:
+        for cfg, rd in zip(configs, dirs):
+            locks.enter_context(rd)
+            if rd.exists():
+                if not overwrite:
+                    raise already_a_run(rd.path)
+                rd.clear()
+            _save_run_som(cfg, rd)
+            rd.write_config(cfg)
+        members = [(m, d) for cfg, rd in zip(configs, dirs)
+                   for m, d in zip(member_configs(cfg), member_dirs(rd.path, cfg))]
+        summaries = train_batch([m for m, _ in members], [d for _, d in members])
+        return _committee_summaries(configs, dirs, summaries)
+
+
+def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[dict]:
+    """Each committee's summary once its members (``member_summaries``, committee by committee) have run:
+    its vote written, or, if a member stopped, ``stopped`` with the members' steps so far."""
+    from ..reports.committee import write_committee
+
+    out, k = [], 0
+    for cfg, rd in zip(configs, dirs):
+        mine, k = member_summaries[k:k + cfg.committee], k + cfg.committee
+        if any(m.get("stopped") for m in mine):
+            out.append({"learner": cfg.learner, "seed": cfg.seed, "stopped": True, "converged": False,
+                        "learning_time_min": None, "minutes": sum(float(m.get("minutes") or 0.0) for m in mine),
+                        "steps": sum(int(m.get("steps") or 0) for m in mine),
+                        "wall_s": sum(float(m.get("wall_s") or 0.0) for m in mine), "steps_per_s": None})
+        else:
+            out.append(write_committee(rd.path, cfg))
+    return out
+
+
+def _resume_committee(cfg: RunConfig, rd: RunDir) -> dict:
+    """:func:`resume` of a committee run: its members that have not run yet as one batch, the stopped ones
+    resumed (one after another, each as alone), then the vote."""
+    from ..reports.committee import member_configs, member_dirs
+
+    pairs = list(zip(member_configs(cfg), member_dirs(rd.path, cfg)))
+    new = [(m, d) for m, d in pairs if not RunDir(d).exists()]
+    if len(new) > 1:
+        train_batch([m for m, _ in new], [d for _, d in new])
+    elif new:
+        train(new[0][0], new[0][1])
+    summaries = [resume(d) if RunDir(d).exists() else {} for _, d in pairs]
+    return _committee_summaries([cfg], [rd], summaries)[0]
+
+
 def resume_status(out: str | Path) -> dict | None:
     """The summary of run ``out`` if it has finished (there is nothing to resume), else None (it can be
     resumed). A run that stopped (Ctrl-C, SIGTERM) wrote its checkpoint before its summary: if that
@@ -175,7 +242,7 @@ def resume_status(out: str | Path) -> dict | None:
     summary = rd.read_summary()
     if summary is not None and not summary.get("stopped"):
         return summary
-    if summary is not None and not rd.checkpoint_file.exists():
+    if summary is not None and not rd.checkpoint_file.exists():  # (a committee writes no summary until it has voted)
         raise CheckpointError(f"{rd.checkpoint_file}: missing: the run stopped at step {summary.get('steps')} and "
                               f"saved its checkpoint there, which is gone, so it cannot be resumed; train it again "
                               f"into a new --out")
@@ -192,6 +259,8 @@ def resume(out: str | Path, progress=None) -> dict:
         summary = resume_status(out)
         if summary is not None:
             return summary  # finished already
+        if cfg.committee > 1:
+            return _resume_committee(cfg, rd)
         if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
             _save_run_som(cfg, rd)
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)

@@ -15,6 +15,7 @@ of theirs when every member converged (else none, as for a run that did not)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -28,10 +29,14 @@ from ..files.policy_file import read_policy_file, write_policy_file
 from ..files.runs import RunDir, atomic_torch_save, atomic_write_text
 from ..learners.tabular import read_visits
 
-__all__ = ["vote", "make_committee", "COMMITTEE_MIN"]
+__all__ = ["vote", "make_committee", "write_committee", "member_seeds", "member_configs", "member_dirs",
+           "COMMITTEE_MIN", "MEMBERS"]
 
 COMMITTEE_MIN = 2
 """A committee has at least this many members."""
+
+MEMBERS = "members"
+"""The folder of a committee run's member runs (a run of a config with ``committee`` = K > 1)."""
 
 
 def vote(greedy: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -85,13 +90,43 @@ def make_committee(runs: Sequence[str | Path], out: str | Path, overwrite: bool 
             raise RunDirError(f"{out}: exists and is not empty (pass overwrite to replace it)")
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(first_rd.config_file, out / "config.yaml")
+    _write(out, members)
+    return out
 
+
+def member_seeds(cfg) -> list[int]:
+    """The seeds of the members of committee config ``cfg`` (``committee`` = K): K * seed .. K * seed + K - 1,
+    so that the committees of two seeds share no member."""
+    k = cfg.committee
+    return [k * cfg.seed + i for i in range(k)]
+
+
+def member_configs(cfg) -> list:
+    """The members' run configs of committee config ``cfg``: ``cfg`` with each member's seed, one run each."""
+    return [dataclasses.replace(cfg, seed=s, committee=1) for s in member_seeds(cfg)]
+
+
+def member_dirs(out: str | Path, cfg) -> list[Path]:
+    """Where the members of the committee run ``out`` of config ``cfg`` live: ``out/members/seed-N``."""
+    return [Path(out) / MEMBERS / f"seed-{s}" for s in member_seeds(cfg)]
+
+
+def write_committee(out: str | Path, cfg) -> dict:
+    """Write the vote of the finished members of the committee run ``out`` (config ``cfg``, written there
+    already) into it: ``policy.pt``, ``som.pt``, ``visits.pt``, ``summary.json``; returns the summary."""
+    members = [_member(d) for d in member_dirs(out, cfg)]
+    return _write(Path(out), members, seed=cfg.seed)
+
+
+def _write(out: Path, members: list, seed: int | None = None) -> dict:
+    """The committee of ``members`` (:func:`_member` of each) into run directory ``out``, but its config."""
+    first_rd, first_cfg, first_t, first_meta = members[0]
     q = torch.stack([t["q"] for _, _, t, _ in members])
     greedy = vote(torch.stack([t["greedy"] for _, _, t, _ in members]), q)
     tensors = {**first_t, "greedy": greedy, "q": q.mean(0)}
     paths = [str(rd.path) for rd, _, _, _ in members]
     write_policy_file(out / "policy.pt", tensors, {**first_meta, "source_run": None, "committee": paths})
-    shutil.copyfile(first_rd.config_file, out / "config.yaml")
     if (first_rd.path / "som.pt").exists():
         shutil.copyfile(first_rd.path / "som.pt", out / "som.pt")
     visits = _summed_visits([rd for rd, _, _, _ in members])
@@ -99,20 +134,28 @@ def make_committee(runs: Sequence[str | Path], out: str | Path, overwrite: bool 
         atomic_torch_save(visits, out / "visits.pt")
     summaries = [rd.read_summary() or {} for rd, _, _, _ in members]
     converged = all(bool(s.get("converged")) and s.get("learning_time_min") is not None for s in summaries)
+    steps = sum(int(s.get("steps") or 0) for s in summaries)
+    wall = sum(float(s.get("wall_s") or 0.0) for s in summaries)
     summary = {
         "learner": first_cfg.learner,
+        **({"seed": seed} if seed is not None else {}),
         "committee": paths,
-        "seeds": seeds,
+        "seeds": [cfg.seed for _, cfg, _, _ in members],
         "converged": converged,
         "learning_time_min": sum(float(s["learning_time_min"]) for s in summaries) if converged else None,
         "minutes": sum(float(s.get("minutes") or 0.0) for s in summaries),
-        "steps": sum(int(s.get("steps") or 0) for s in summaries),
-        "wall_s": sum(float(s.get("wall_s") or 0.0) for s in summaries),
+        "steps": steps,
+        "wall_s": wall,
         "member_learning_time_min": [s.get("learning_time_min") for s in summaries],
         "agreement": [float((t["greedy"] == greedy).float().mean()) for _, _, t, _ in members],
     }
+    if seed is not None:  # a committee run of its own config (``committee`` = K): what a run's summary holds
+        summary["steps_per_s"] = round(steps / wall, 1) if wall > 0 else None
+        for key in ("local_problems", "recurrent", "given_up", "backed_off", "failures"):
+            if all(key in s for s in summaries):  # the members' sum, as its robot time is
+                summary[key] = sum(s[key] for s in summaries)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
-    return out
+    return summary
 
 
 def _summed_visits(rds: list[RunDir]) -> dict | None:
