@@ -171,6 +171,20 @@ def test_compare_and_experiment_refuse_counts_they_cannot_run(argv, fault, capsy
     assert e.value.code == 2 and fault in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("argv, fault", [
+    (["experiment", "factors", "--seeds", "0"], "experiment factors: --seeds 0: expected a number of seeds >= 1"),
+    (["experiment", "generality", "--seeds", "0"], "experiment generality: --seeds 0"),
+    (["experiment", "adaptation", "--seeds", "0"], "experiment adaptation: --seeds 0"),
+    (["experiment", "corners", "--seeds", "0"], "0 only with --in-place-seeds N"),
+])
+def test_experiments_refuse_no_seeds_but_corners_learning_in_place_alone(argv, fault, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and fault in err
+    assert list(tmp_path.iterdir()) == []  # refused before anything was written
+
+
 def test_export_of_a_missing_run_says_it_is_not_a_run_directory(tmp_path, capsys):
     for run in (tmp_path / "nonexistent", tmp_path):  # missing, and a folder with no config.yaml
         assert main(["export", "--run", str(run), "--out", str(tmp_path / "p.pt")]) == 2

@@ -106,6 +106,25 @@ def test_experiment_corners_on_a_tiny_case(tmp_path, capsys):
         run_corners(out, configs=["ga_rl"], seeds=1, angles="55,90", profile="ideal", proof_seeds=1)
 
 
+@pytest.mark.slow
+def test_experiment_corners_learning_in_place_alone_in_a_suite(tmp_path):
+    """``--seeds 0 --in-place-angles none --in-place-suite DIR``: no trained run and no kite to learn in,
+    only the suite's rooms learnt in place (the kites are still made, proved and the proof's row drawn)."""
+    from torch_garl.experiments.corners import run_corners
+
+    held = tmp_path / "held"
+    corner_suite([75.0], held, minutes=0.2, profile="ideal")
+    path = run_corners(tmp_path / "c", configs=["ga_rl"], seeds=0, angles="90", in_place_seeds=1,
+                       in_place_angles="none", minutes=0.5, profile="ideal", proof_seeds=1, workers=1,
+                       overrides=["convergence.max_steps=150", "logging.checkpoint_every=100000"],
+                       clone=False, proof_minutes=0.5, in_place_suite=held)
+    result = json.loads((tmp_path / "c" / "corners.json").read_text())
+    assert result["runs"] == [] and set(result["policies"]) == {"the proof's controller"}
+    assert [r["room"] for r in result["in_place"]] == ["held/corner-075"]
+    assert not (tmp_path / "c" / "runs" / "trained").exists()
+    assert "No trained seeds" in path.read_text() and "| held/corner-075 | ga_rl | 0/1 |" in path.read_text()
+
+
 def test_an_override_caught_by_suites_is_refused_with_where_it_goes(tmp_path, capsys):
     """``--suites DIR ... key=value``: argparse gives the override to --suites; the refusal says so."""
     assert main(["experiment", "corners", "--out", str(tmp_path / "c"), "--suites", str(tmp_path),

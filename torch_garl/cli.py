@@ -520,6 +520,13 @@ def cmd_train(args) -> int:
     return 0 if not summary.get("stopped") else 130
 
 
+def _some_seeds(args, default: int) -> int:
+    """``experiment --seeds N`` of an experiment that needs trained seeds: N (``default`` when not given); 0 refused."""
+    if args.seeds == 0:
+        raise TorchGarlError(f"experiment {args.name}: --seeds 0: expected a number of seeds >= 1")
+    return default if args.seeds is None else args.seeds
+
+
 def _say_committee(cfg, out) -> None:
     """What ``train`` of a committee config does, before it starts (its members' batch draws no bar)."""
     from .reports.committee import MEMBERS, member_seeds
@@ -811,7 +818,7 @@ def cmd_factors(args) -> int:
     factors = [f.strip() for f in args.factors.split(",")] if args.factors else None
     learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
     rows = levels(factors)
-    seeds = args.seeds or 10
+    seeds = _some_seeds(args, 10)
     n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * seeds
     first = 100 if args.first_seed is None else args.first_seed
     print(f"factor study: {len(rows)} rows, {n} runs (seeds {first}-{first + seeds - 1}) -> {out}", flush=True)
@@ -871,20 +878,23 @@ def _folder(option: str, path: str) -> Path:
 
 
 def cmd_corners(args) -> int:
-    from .experiments.corners import DEFAULT_ANGLES, FIRST_SEED, run_corners
+    from .experiments.corners import DEFAULT_ANGLES, FIRST_SEED, NO_ANGLES, run_corners
     from .worlds.corners import parse_angles
 
     minutes = 5.0 if args.minutes is None else args.minutes
     _check_minutes("--minutes", minutes)
     parse_angles(args.angles or DEFAULT_ANGLES)  # refused before anything runs
-    if args.in_place_angles:
+    if args.in_place_angles and args.in_place_angles != NO_ANGLES:
         parse_angles(args.in_place_angles)
     out = args.out or "reports/corners"
     configs = args.configs or ["ga_rl_general"]
-    seeds = args.seeds or (1 if args.quick else 5)
+    seeds = (1 if args.quick else 5) if args.seeds is None else args.seeds
+    if seeds < 0 or (seeds == 0 and not args.in_place_seeds):
+        raise TorchGarlError(f"corners: --seeds {seeds}: expected trained seeds >= 0, and 0 only with "
+                             f"--in-place-seeds N (learning in place alone)")
     first = FIRST_SEED if args.first_seed is None else args.first_seed
-    print(f"corners: {', '.join(configs)} x {seeds} seeds ({first}-{first + seeds - 1}), {args.in_place_seeds} "
-          f"in place per room -> {out}", flush=True)
+    trained = f"{seeds} seeds ({first}-{first + seeds - 1})" if seeds else "no trained seeds"
+    print(f"corners: {', '.join(configs)} x {trained}, {args.in_place_seeds} in place per room -> {out}", flush=True)
     with _RunsBar() as bar:
         path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
                            in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
@@ -902,7 +912,7 @@ def cmd_generality(args) -> int:
 
     out = args.out or "reports/generality"
     learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
-    seeds = args.seeds or (1 if args.quick else 3)
+    seeds = _some_seeds(args, (1 if args.quick else 3))
     first = FIRST_SEED if args.first_seed is None else args.first_seed
     overrides, train_rooms, test_rooms = list(args.overrides), args.train_rooms, args.test_rooms
     if args.quick:  # a smoke run: small budgets and suites
@@ -929,7 +939,7 @@ def cmd_adaptation(args) -> int:
 
     out = args.out or "reports/adaptation"
     learners = _learners(args.learners or ",".join(LEARNERS), LEARNERS)
-    seeds = args.seeds or (1 if args.quick else 5)
+    seeds = _some_seeds(args, (1 if args.quick else 5))
     first = FIRST_SEED if args.first_seed is None else args.first_seed
     overrides, adapt, rooms = list(args.overrides), [], args.test_rooms
     if args.quick:  # a smoke run: small budgets, two rooms, short tests
@@ -1237,8 +1247,9 @@ def _add_experiment(sub) -> None:
     p.add_argument("--dqn-seeds", type=_nonnegative_int, help="DQN baseline seeds (default 3)")
     p.add_argument("--factors", help="factors: a comma-separated subset of the factors (default: all; "
                                      "see torch_garl.experiments.factors.FACTORS)")
-    p.add_argument("--seeds", type=_positive_int,
-                   help="factors, generality, adaptation: how many seeds each row runs (default 10, 3 and 5)")
+    p.add_argument("--seeds", type=_nonnegative_int,
+                   help="factors, generality, adaptation, corners: how many seeds each row runs (default 10, 3, 5 "
+                        "and 5; corners: 0 with --in-place-seeds learns in place alone)")
     p.add_argument("--first-seed", type=_nonnegative_int,
                    help="factors, generality, adaptation: the first seed (default 100, 200 and 200: off the paper "
                         "experiment's 0-18)")
@@ -1261,7 +1272,8 @@ def _add_experiment(sub) -> None:
     p.add_argument("--angles", help="corners: corner angles, FIRST:LAST:STEP or a list, degrees (default 45:90:5)")
     p.add_argument("--in-place-seeds", type=_nonnegative_int, default=0,
                    help="corners: seeds of each config learning from scratch in each corner room (default 0)")
-    p.add_argument("--in-place-angles", help="corners: the rooms to learn in (default: every angle)")
+    p.add_argument("--in-place-angles", help="corners: the corner rooms to learn in (default: every angle; none: "
+                                                 "only --in-place-suite's rooms)")
     p.add_argument("--in-place-suite", metavar="DIR",
                    help="corners: a folder of rooms (e.g. from `worlds generate`) each config also learns in from "
                         "scratch, --in-place-seeds seeds a room")

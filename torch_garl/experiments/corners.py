@@ -48,6 +48,7 @@ CORNER_RADIUS = 2.5
 IN_PLACE_STEPS = 24000  # 120 simulated minutes: the adaptation experiment's budget
 FIRST_SEED = 300  # off the paper's 0-18, the factor study's 100-119 and generality's 200-219
 DEFAULT_ANGLES = "45:90:5"
+NO_ANGLES = "none"  # --in-place-angles none: learn in place only in --in-place-suite's rooms
 
 
 def _rooms(out: Path, angles: list[float], profile: str, proof_seeds: int, proof_minutes: float) -> list[dict]:
@@ -165,7 +166,7 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     trained runs' tests (the corner rooms, ``suites``, ``worlds``) go together too, at most ``batch`` runs
     an env (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same files as one after another)."""
     wanted = parse_angles(angles)
-    in_place = parse_angles(in_place_angles) if in_place_angles else wanted
+    in_place = [] if in_place_angles == NO_ANGLES else parse_angles(in_place_angles) if in_place_angles else wanted
     if not set(in_place) <= set(wanted):
         raise ConfigError(f"--in-place-angles: {sorted(set(in_place) - set(wanted))} not among --angles {wanted}")
     out = Path(out)
@@ -226,7 +227,7 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
                                           "at_corner_per_10min": _at_corner(w["failure_sites"]) * 10.0 / minutes
                                           / w["start_poses"]}
                                       for a, w in zip(files, test["per_world"])}})
-    for lab in labels:
+    for lab in labels if seeds else ():  # (seeds 0: only learning in place)
         rs = [r for r in per_run if r["config"] == lab]
         policies[f"{lab}, trained"] = {a: (mean_or_none(r["per_angle"][a]["failures_per_10min"] for r in rs),
                                            max(r["per_angle"][a]["failures_per_10min"] for r in rs)) for a in wanted}
@@ -275,8 +276,9 @@ def corner_table(result: dict) -> str:
     lines = ["# Failures by concave corner angle\n",
              f"One kite room per angle (its only hard feature one concave corner; walls {result['arm_m']:g} m), "
              f"{result['profile']} sonar, {result['minutes_per_start']:g} simulated min per start pose (4 start "
-             f"poses); failures per 10 min (worst seed in brackets). Seeds {result['seeds'][0]}-{result['seeds'][-1]}"
-             f"{'; overrides ' + ' '.join(result['overrides']) if result['overrides'] else ''}. "
+             f"poses); failures per 10 min (worst seed in brackets). "
+             + (f"Seeds {result['seeds'][0]}-{result['seeds'][-1]}" if result["seeds"] else "No trained seeds")
+             + f"{'; overrides ' + ' '.join(result['overrides']) if result['overrides'] else ''}. "
              f"Wall {result['wall_s'] / 60:.1f} min.\n",
              "| policy | " + " | ".join(f"{a:g}°" for a in angles) + " |", "|---|" + "---|" * len(angles)]
     for name, per in result["policies"].items():
