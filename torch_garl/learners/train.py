@@ -159,45 +159,40 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
     for rd in dirs:
         if rd.exists() and not overwrite:
             raise already_a_run(rd.path)
-    if configs[0].committee > 1:
-        return _train_committees(configs, dirs, overwrite)
     _check_inputs(configs[0])
     with contextlib.ExitStack() as locks:
-        for cfg, rd in zip(configs, dirs):
-            locks.enter_context(rd)
-            if rd.exists():
-                if not overwrite:
-                    raise already_a_run(rd.path)
-                rd.clear()
-            _save_run_som(cfg, rd)
-            rd.write_config(cfg)
+        _make_run_dirs(configs, dirs, overwrite, locks)
+        if configs[0].committee > 1:
+            return _train_committees(configs, dirs)
         member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
         members = [_start(cfg, rd, None, None, None, cls=member) for cfg, rd in zip(configs, dirs)]
         return batch(members).run()
 
 
-def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool) -> list[dict]:
-    """:func:`train_batch` of committee configs (``committee`` = K > 1): every committee's config.yaml first
-    (each directory is a run from then on, which :func:`resume` continues), then all their members as one
-    batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config), then each
-    committee's vote (:func:`~torch_garl.reports.committee.write_committee`). A stop (Ctrl-C) leaves the
-    members to resume and no committee summary; the summaries returned then say ``stopped``."""
+def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool, locks) -> None:
+    """Lock each run directory (held by ``locks``), empty it if ``overwrite`` (else refuse a run there),
+    and write its SOM copy and then its config.yaml: a run from then on, which :func:`resume` continues."""
+    for cfg, rd in zip(configs, dirs):
+        locks.enter_context(rd)
+        if rd.exists():
+            if not overwrite:
+                raise already_a_run(rd.path)
+            rd.clear()
+        _save_run_som(cfg, rd)
+        rd.write_config(cfg)
+
+
+def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir]) -> list[dict]:
+    """:func:`train_batch` of committee configs (``committee`` = K > 1), their directories made: all their
+    members as one batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config),
+    then each committee's vote (:func:`~torch_garl.reports.committee.write_committee`). A stop (Ctrl-C)
+    leaves the members to resume and no committee summary; the summaries returned then say ``stopped``."""
     from ..reports.committee import member_configs, member_dirs
 
-    _check_inputs(configs[0])
-    with contextlib.ExitStack() as locks:
-        for cfg, rd in zip(configs, dirs):
-            locks.enter_context(rd)
-            if rd.exists():
-                if not overwrite:
-                    raise already_a_run(rd.path)
-                rd.clear()
-            _save_run_som(cfg, rd)
-            rd.write_config(cfg)
-        members = [(m, d) for cfg, rd in zip(configs, dirs)
-                   for m, d in zip(member_configs(cfg), member_dirs(rd.path, cfg))]
-        summaries = train_batch([m for m, _ in members], [d for _, d in members])
-        return _committee_summaries(configs, dirs, summaries)
+    members = [(m, d) for cfg, rd in zip(configs, dirs)
+               for m, d in zip(member_configs(cfg), member_dirs(rd.path, cfg))]
+    summaries = train_batch([m for m, _ in members], [d for _, d in members])
+    return _committee_summaries(configs, dirs, summaries)
 
 
 def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[dict]:
