@@ -185,6 +185,13 @@ def test_committee_values_that_cannot_be_are_refused_at_once(runs, tmp_path):
     one = load_config(RunConfig, "ga_rl_general", ["seed=9", *SHORT])
     with pytest.raises(ConfigError, match="no learned state of its own"):
         train(one, tmp_path / "d", start_from=tmp_path / "c")
+    with pytest.raises(ConfigError, match="no learned state of its own"):  # its own config, committee: 2 too
+        train(cfg, tmp_path / "d", start_from=tmp_path / "c")
+    from torch_garl.reports.curves import learning_curves
+
+    with pytest.raises(RunDirError, match="plot one of its members"):
+        learning_curves(tmp_path / "c")
+    learning_curves(tmp_path / "c" / "members" / "seed-1")  # a member is a run like any other
 
 
 @pytest.mark.slow

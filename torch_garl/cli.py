@@ -507,7 +507,7 @@ def cmd_train(args) -> int:
             cfg = source_config(args.from_run, args.overrides)
         _one_thread()
         bar = _Bar(cfg) if not args.no_progress and cfg.committee == 1 else None
-        if cfg.committee > 1:
+        if cfg.committee > 1 and not args.from_run:  # (--from: refused, below)
             _say_committee(cfg, args.out)
         try:
             summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)

@@ -61,6 +61,15 @@ def _same_som(a, b) -> bool:
     return a.config == b.config and sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
+def _refuse_committee_source(source: str | Path) -> None:
+    """``--from`` a committee run: refused (a :class:`ConfigError`), naming the members to start from."""
+    src = RunDir(source)
+    committee = src.read_config().committee
+    if committee > 1:
+        raise ConfigError(f"--from {src.path}: a committee (committee: {committee}) has no learned state of its own, "
+                          f"only its vote; start from one of its members ({src.path / 'members'}/seed-N)")
+
+
 def learned_from(source: str | Path, cfg: RunConfig) -> tuple[dict, dict]:
     """(learned state, origin) of finished run ``source`` for a new run of ``cfg`` (``train --from``):
     its final checkpoint's :meth:`~torch_garl.learners.base.Learner.learned_of`. Refused in one line
@@ -81,9 +90,7 @@ def learned_from(source: str | Path, cfg: RunConfig) -> tuple[dict, dict]:
     if not _same_som(load_som(src.path / "som.pt"), load_som(cfg.som)):
         raise ConfigError(f"{where}: the new run's SOM ({cfg.som}) is not the source's; leave som out to use the "
                           f"source's ({src.path / 'som.pt'})")
-    if scfg.committee > 1:
-        raise ConfigError(f"{where}: a committee (committee: {scfg.committee}) has no learned state of its own, only "
-                          f"its vote; start from one of its members ({src.path / 'members'}/seed-N)")
+    _refuse_committee_source(source)
     if not src.checkpoint_file.exists():
         raise CheckpointError(f"{src.checkpoint_file}: missing: the source's learned state is kept there")
     state = src.load_checkpoint()
@@ -124,6 +131,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
         raise already_a_run(rd.path)
     if cfg.committee > 1:
         if start_from is not None:
+            _refuse_committee_source(start_from)
             raise ConfigError(f"--from {start_from}: a committee (committee: {cfg.committee}) starts its members "
                               f"from scratch; train one run (committee: 1) from another run")
         return train_batch([cfg], [out], overwrite=overwrite)[0]

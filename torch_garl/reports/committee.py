@@ -147,7 +147,7 @@ def _write(out: Path, members: list, seed: int | None = None) -> dict:
         "steps": steps,
         "wall_s": wall,
         "member_learning_time_min": [s.get("learning_time_min") for s in summaries],
-        "agreement": [float((t["greedy"] == greedy).float().mean()) for _, _, t, _ in members],
+        "agreement": [round(float((t["greedy"] == greedy).float().mean()), 4) for _, _, t, _ in members],
     }
     if seed is not None:  # a committee run of its own config (``committee`` = K): what a run's summary holds
         summary["steps_per_s"] = round(steps / wall, 1) if wall > 0 else None

@@ -82,6 +82,9 @@ def learning_curves(run: str | Path) -> LearningCurves:
     period = cfg.env.control_period
     failures = _rows(rd, "train/failures")
     steps = _rows(rd, "train/steps")
+    if not len(failures) and not len(steps) and cfg.committee > 1:
+        raise RunDirError(f"{rd.path}: a committee (committee: {cfg.committee}) learns nothing itself; plot one of "
+                          f"its members ({rd.path / 'members'}/seed-N)")
     if not len(failures) and not len(steps):
         raise RunDirError(f"{rd.path}: no metrics logged yet (no {rd.path / 'metrics' / 'scalars' / 'train'}/*.csv)")
     last = max(float(failures[-1, 0]) if len(failures) else 0.0, float(steps[-1, 0]) if len(steps) else 0.0)
