@@ -387,10 +387,10 @@ class _Bar:
     def _open(self):
         from tqdm import tqdm
 
-        cfg = self.cfg
-        total = round(steps_to_minutes(cfg.convergence.max_steps, cfg.env.control_period), 1)
+        cfg = self.cfg  # (a committee: its members' budgets together)
+        total = round(steps_to_minutes(cfg.convergence.max_steps * cfg.committee, cfg.env.control_period), 1)
         self.bar = tqdm(total=total, unit="robot-min", dynamic_ncols=True,
-                        desc=f"{cfg.learner} seed {cfg.seed}", bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} {unit} "
+                        desc=f"{cfg.learner} {'committee ' if cfg.committee > 1 else ''}seed {cfg.seed}", bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} {unit} "
                         "[{elapsed}<{remaining}{postfix}]")
 
     def __call__(self, steps: int, figures: dict) -> None:
@@ -479,7 +479,7 @@ def cmd_train(args) -> int:
         if finished is not None:
             return _finished_run(args.resume, finished)
         _one_thread()
-        bar = _Bar(cfg) if not args.no_progress and cfg.committee == 1 else None
+        bar = _Bar(cfg) if not args.no_progress else None
         if cfg.committee > 1:
             _say_committee(cfg, args.resume)
         try:
@@ -506,7 +506,7 @@ def cmd_train(args) -> int:
         if source is not None and not args.config:
             cfg = source_config(args.from_run, args.overrides)
         _one_thread()
-        bar = _Bar(cfg) if not args.no_progress and cfg.committee == 1 else None
+        bar = _Bar(cfg) if not args.no_progress else None
         if cfg.committee > 1 and not args.from_run:  # (--from: refused, below)
             _say_committee(cfg, args.out)
         try:
@@ -528,7 +528,7 @@ def _some_seeds(args, default: int) -> int:
 
 
 def _say_committee(cfg, out) -> None:
-    """What ``train`` of a committee config does, before it starts (its members' batch draws no bar)."""
+    """What ``train`` of a committee config does, before it starts."""
     from .reports.committee import MEMBERS, member_seeds
 
     seeds = member_seeds(cfg)

@@ -143,12 +143,20 @@ class RunBatch:
     def _on_signal(self, signum, frame) -> None:
         self.stop()
 
-    def run(self) -> list[dict]:
-        """Step the batch until every run has ended (or :meth:`stop`); returns the summaries in robot order."""
+    def run(self, progress=None) -> list[dict]:
+        """Step the batch until every run has ended (or :meth:`stop`); returns the summaries in robot order.
+        ``progress``: called as ``progress(steps, figures)`` with the runs' robot steps so far, about every
+        100 steps a robot, as a run's progress callback is (``train``'s bar)."""
         t0 = time.perf_counter()
+        every, last = 100 * len(self.members), 0
         with stop_signals(self._on_signal):
             while self.running.any() and not self._stop:
                 self.step(t0)
+                if progress is not None:
+                    steps = sum(m.steps for m in self.members)
+                    if steps - last >= every:
+                        progress(steps, {"runs": f"{int(self.running.sum())} running of {len(self.members)}"})
+                        last = steps
         for i in np.flatnonzero(self.running):  # stopped
             self.members[i].stop()
             self._end(i, t0)

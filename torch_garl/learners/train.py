@@ -134,7 +134,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
             _refuse_committee_source(start_from)
             raise ConfigError(f"--from {start_from}: a committee (committee: {cfg.committee}) starts its members "
                               f"from scratch; train one run (committee: 1) from another run")
-        return train_batch([cfg], [out], overwrite=overwrite)[0]
+        return train_batch([cfg], [out], overwrite=overwrite, progress=progress)[0]
     _check_inputs(cfg)
     learned = origin = None
     if start_from is not None:
@@ -154,12 +154,14 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
         return _start(cfg, rd, progress, learned, origin).run()
 
 
-def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False) -> list[dict]:
+def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False,
+                progress=None) -> list[dict]:
     """Run the TTD or GA + RL configs ``configs`` [P] (differing in their seeds only) as one batch
     (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`),
     config i into the new run directory ``outs[i]``; returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
     the same run (its Q-table, summary, metrics and checkpoint), so :func:`resume` continues a stopped one
-    alone. Every directory is checked (and its inputs read) before any is written, as :func:`train` does."""
+    alone. Every directory is checked (and its inputs read) before any is written, as :func:`train` does.
+    ``progress``: called with the batch's robot steps so far (:meth:`~torch_garl.learners.batch.RunBatch.run`)."""
     check_batchable(configs)
     dirs = [RunDir(out) for out in outs]
     if len({d.path.resolve() for d in dirs}) != len(dirs):
@@ -171,10 +173,10 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
     with contextlib.ExitStack() as locks:
         _make_run_dirs(configs, dirs, overwrite, locks)
         if configs[0].committee > 1:
-            return _train_committees(configs, dirs)
+            return _train_committees(configs, dirs, progress)
         member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
         members = [_start(cfg, rd, None, None, None, cls=member) for cfg, rd in zip(configs, dirs)]
-        return batch(members).run()
+        return batch(members).run(progress)
 
 
 def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool, locks) -> None:
@@ -190,7 +192,7 @@ def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: 
         rd.write_config(cfg)
 
 
-def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir]) -> list[dict]:
+def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], progress=None) -> list[dict]:
     """:func:`train_batch` of committee configs (``committee`` = K > 1), their directories made: all their
     members as one batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config),
     then each committee's vote (:func:`~torch_garl.reports.committee.write_committee`). A stop (Ctrl-C)
@@ -199,7 +201,7 @@ def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir]) -> list[
 
     members = [(m, d) for cfg, rd in zip(configs, dirs)
                for m, d in zip(member_configs(cfg), member_dirs(rd.path, cfg))]
-    summaries = train_batch([m for m, _ in members], [d for _, d in members])
+    summaries = train_batch([m for m, _ in members], [d for _, d in members], progress=progress)
     return _committee_summaries(configs, dirs, summaries)
 
 
@@ -221,17 +223,15 @@ def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[di
     return out
 
 
-def _resume_committee(cfg: RunConfig, rd: RunDir) -> dict:
+def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None) -> dict:
     """:func:`resume` of a committee run: its members that have not run yet as one batch, the stopped ones
     resumed (one after another, each as alone), then the vote."""
     from ..reports.committee import member_configs, member_dirs
 
     pairs = list(zip(member_configs(cfg), member_dirs(rd.path, cfg)))
     new = [(m, d) for m, d in pairs if not RunDir(d).exists()]
-    if len(new) > 1:
-        train_batch([m for m, _ in new], [d for _, d in new])
-    elif new:
-        train(new[0][0], new[0][1])
+    if new:
+        train_batch([m for m, _ in new], [d for _, d in new], progress=progress)
     summaries = [resume(d) if RunDir(d).exists() else {} for _, d in pairs]
     return _committee_summaries([cfg], [rd], summaries)[0]
 
@@ -263,7 +263,7 @@ def resume(out: str | Path, progress=None) -> dict:
         if summary is not None:
             return summary  # finished already
         if cfg.committee > 1:
-            return _resume_committee(cfg, rd)
+            return _resume_committee(cfg, rd, progress)
         if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
             _save_run_som(cfg, rd)
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
