@@ -1,7 +1,7 @@
 # GA + RL for your own rooms, as a committee (issue 30): five runs of `ga_rl_rooms.yaml` (the training
 # world and six generated rooms; its settings below, unchanged) with seeds 5 * seed .. 5 * seed + 4, batched
 # as one env into OUT/members/seed-N, and as the policy their majority vote in each state (the `committee`
-# key, ours; torch_garl/reports/committee.py). A single run's failures in a room it never saw are mostly its
+# key, ours; torch_garl/learners/committee.py). A single run's failures in a room it never saw are mostly its
 # seed's own, so five voting fail far less: ten committees (seeds 120, 121, 140, 141, 150-155 of this config)
 # failed at most 2.0 times per 10 min in four held-out suites and never in the testing world, where single
 # runs of ga_rl_rooms.yaml failed up to 13-107 times (docs/evidence.md, "The training set on thirty fresh

@@ -1,4 +1,4 @@
-"""A committee of runs (torch_garl.reports.committee, ours, issue 30): the majority vote of K runs'
+"""A committee of runs (torch_garl.learners.committee, ours, issue 30): the majority vote of K runs'
 greedy policies, written as a run directory that evaluate and export take."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import torch
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
 from torch_garl.errors import ConfigError, RunDirError
-from torch_garl.reports.committee import make_committee, vote
+from torch_garl.learners.committee import make_committee, vote
 from torch_garl.files.export import export_run, load_policy
 from torch_garl.files.policy_file import read_policy_file
 from torch_garl.learners.train import train
@@ -122,7 +122,7 @@ def _q(run):
 def test_a_committee_config_trains_its_members_as_the_runs_alone_and_writes_their_vote(runs, tmp_path):
     """``committee: 3`` at seed 0: members of seeds 0, 1, 2 (``K * seed + i``) in ``OUT/members/seed-N``,
     each the run its config makes alone, and the run's policy their vote, as ``make_committee`` writes it."""
-    from torch_garl.reports.committee import member_seeds
+    from torch_garl.learners.committee import member_seeds
 
     _, alone = runs
     cfg = load_config(RunConfig, "ga_rl_general", ["seed=0", "committee=3", *SHORT])

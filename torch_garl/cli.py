@@ -529,7 +529,7 @@ def _some_seeds(args, default: int) -> int:
 
 def _say_committee(cfg, out) -> None:
     """What ``train`` of a committee config does, before it starts."""
-    from .reports.committee import MEMBERS, member_seeds
+    from .learners.committee import MEMBERS, member_seeds
 
     seeds = member_seeds(cfg)
     print(f"committee {cfg.committee}: {cfg.committee} runs of this config, seeds {seeds[0]}-{seeds[-1]}, as one "
@@ -1000,7 +1000,7 @@ def cmd_export(args) -> int:
 def cmd_committee(args) -> int:
     import json
 
-    from .reports.committee import make_committee
+    from .learners.committee import make_committee
 
     out = make_committee(args.runs, args.out, overwrite=args.overwrite)
     summary = json.loads((out / "summary.json").read_text())

@@ -627,7 +627,7 @@ class RunConfig:
     seed: int = 0  # seeds everything: torch, numpy, the env, the policy, the GA
     committee: int = 1  # ours (issue 30): K > 1 makes the run a committee: K runs of this config (TTD or GA + RL) with
     # seeds K * seed .. K * seed + K - 1, batched (OUT/members/seed-N), and as its policy their majority vote
-    # (torch_garl/reports/committee.py); 1: one run
+    # (torch_garl/learners/committee.py); 1: one run
     som: str = "default"  # state mapper: a shipped SOM ("default": the paper's; "general") or a path to a SOM file
     env: EnvConfig = field(default_factory=EnvConfig)
     ttd: TTDConfig = field(default_factory=TTDConfig)

@@ -19,6 +19,7 @@ from ..perception.som import SomConfig, check_env_match, load_som, save_som
 from ..sim.world import load_world
 from . import learner_class
 from .batch import BatchMember, TTDBatch, check_batchable
+from .committee import member_configs, member_dirs, write_committee
 from .garl_batch import GARLBatch, GARLBatchMember
 
 __all__ = ["train", "train_batch", "resume", "resume_status", "learned_from", "source_config"]
@@ -195,10 +196,8 @@ def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: 
 def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], progress=None) -> list[dict]:
     """:func:`train_batch` of committee configs (``committee`` = K > 1), their directories made: all their
     members as one batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config),
-    then each committee's vote (:func:`~torch_garl.reports.committee.write_committee`). A stop (Ctrl-C)
+    then each committee's vote (:func:`~torch_garl.learners.committee.write_committee`). A stop (Ctrl-C)
     leaves the members to resume and no committee summary; the summaries returned then say ``stopped``."""
-    from ..reports.committee import member_configs, member_dirs
-
     members = [(m, d) for cfg, rd in zip(configs, dirs)
                for m, d in zip(member_configs(cfg), member_dirs(rd.path, cfg))]
     summaries = train_batch([m for m, _ in members], [d for _, d in members], progress=progress)
@@ -208,8 +207,6 @@ def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], progress
 def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[dict]:
     """Each committee's summary once its members (``member_summaries``, committee by committee) have run:
     its vote written, or, if a member stopped, ``stopped`` with the members' steps so far."""
-    from ..reports.committee import write_committee
-
     out, k = [], 0
     for cfg, rd in zip(configs, dirs):
         mine, k = member_summaries[k:k + cfg.committee], k + cfg.committee
@@ -226,8 +223,6 @@ def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[di
 def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None) -> dict:
     """:func:`resume` of a committee run: its members that have not run yet as one batch, the stopped ones
     resumed (one after another, each as alone), then the vote."""
-    from ..reports.committee import member_configs, member_dirs
-
     pairs = list(zip(member_configs(cfg), member_dirs(rd.path, cfg)))
     new = [(m, d) for m, d in pairs if not RunDir(d).exists()]
     if new:

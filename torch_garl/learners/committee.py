@@ -27,7 +27,7 @@ from ..config import differing_keys
 from ..errors import ConfigError, RunDirError
 from ..files.policy_file import read_policy_file, write_policy_file
 from ..files.runs import RunDir, atomic_torch_save, atomic_write_text
-from ..learners.tabular import read_visits
+from .tabular import read_visits
 
 __all__ = ["vote", "make_committee", "write_committee", "member_seeds", "member_configs", "member_dirs",
            "COMMITTEE_MIN", "MEMBERS"]
