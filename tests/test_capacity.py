@@ -29,6 +29,7 @@ class ControllerActionMapper(nn.Module):
         return nearest_action(self.controller(sonar), self.action_values)
 
 
+@pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_a_mapper_whose_state_is_the_controllers_action_clones_it_exactly():
     mapper = ControllerActionMapper()
     clone = clone_controller(mapper, ["corridor"], steps=4000, seed=3)

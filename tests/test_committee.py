@@ -148,6 +148,7 @@ def test_a_committee_config_trains_its_members_as_the_runs_alone_and_writes_thei
     assert torch.equal(policy.action(sonar), read_policy_file(tmp_path / "c" / "policy.pt")[0]["greedy"][policy.state(sonar)])
 
 
+@pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_a_committee_run_resumes_the_members_it_lacks(runs, tmp_path, capsys):
     import shutil
 

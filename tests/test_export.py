@@ -331,6 +331,7 @@ def test_a_dqn_run_with_advice_exports_its_advice_blocks(tmp_path, recorded_sona
     assert torch.equal(torch.jit.script(forced)(recorded_sonar), expected)
 
 
+@pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_the_readme_loader_refuses_a_dqn_file_in_words(tmp_path):
     torch.save({"format": "torch_garl.dqn_policy", "version": 1, "metadata": "{}", "tensors": {}}, tmp_path / "policy.pt")
     script = "import os\nos.chdir(%r)\n" % str(tmp_path) + readme_loader()
@@ -422,6 +423,7 @@ def test_every_shipped_mapper_exports_loads_and_runs_as_a_torch_export_program(n
             assert isinstance(plain, AssertionError) and "som." in str(plain) and "torch.export" in str(plain), plain
 
 
+@pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_the_readme_loader_refuses_a_policy_over_a_mapper_stored_whole_without_a_key_error(tmp_path):
     """What a ga_rl_general run exports (tensors som.clip, som.layer2.*, ...): refused in words."""
     _, path = mapper_policy("general", None, tmp_path / "policy.pt")

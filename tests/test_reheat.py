@@ -36,6 +36,7 @@ def test_reheat_is_off_by_default_and_leaves_the_checkpoint_as_it_was():
     assert "reheated_states" not in learner.events and "recent" not in learner.state_dict()["extra"]
 
 
+@pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_a_reheating_run_resumes_as_an_uninterrupted_one(tmp_path, stopped_run, same_run):
     cfg = cfg_for(900, "boltzmann.reheat=0.3", "boltzmann.t0=0.3", "boltzmann.floor=0.01", "boltzmann.decay=0.9")
     full = train(cfg, tmp_path / "full")
