@@ -33,8 +33,10 @@ PAPER = {
     "dqn": ("TorchRL DQN, raw sonar (not in the paper)", None, None),
 }
 DEFAULT_SEEDS = {"ttd": 6, "ga_rl": 19, "ga_rl_advice1": 10, "ga_rl_advice2": 10, "dqn": 3}
-QUICK_OVERRIDES = ["convergence.max_steps=30000"]
-QUICK_DQN_OVERRIDES = ["convergence.max_steps=5000", "dqn.warmup=200"]
+# --quick, a smoke run of the whole pipeline in about two minutes on a 2-core machine (issue 31): budgets of
+# 100 simulated minutes (20 for DQN) and tests of 5 minutes per start pose, not the protocol's 10
+QUICK_OVERRIDES = ["convergence.max_steps=20000", "test.minutes=5"]
+QUICK_DQN_OVERRIDES = ["convergence.max_steps=4000", "dqn.warmup=200", "test.minutes=5"]
 
 
 def _fmt(x, digits=1) -> str:
@@ -161,13 +163,16 @@ def _report(results: list[dict], out: Path, figs: dict, wall: float, quick: bool
               "(runs that did not converge within the budget are counted in the `converged` column and listed below). "
               f"Wall time of this invocation: {wall / 60:.1f} min; {_made_reused(results)}; the runs' own wall time "
               f"(as each was made) adds up to {sum(r['wall_s'] for r in results) / 60:.1f} min of one core"
-              f"{' (--quick: 2 seeds each, smaller budgets)' if quick else ''}"
+              f"{' (--quick: 2 seeds each, smaller budgets and shorter tests)' if quick else ''}"
               f"{'; overrides of every run: ' + ' '.join(f'`{o}`' for o in overrides) if overrides else ''}.", ""]
     nc = [r for r in results if not r["converged"]]
     if nc:
         lines += ["Not converged: " + ", ".join(f"{Path(r['config']).stem} seed {r['seed']} ({r['minutes']:.0f} min used)"
                                                   for r in nc), ""]
-    lines += ["## Testing world (protocol §7: the final greedy policy, 10 simulated minutes from each start pose, no learning)",
+    minutes = sorted({r["test"]["minutes_per_start"] for r in results if "minutes_per_start" in r.get("test", {})})
+    per_start = " or ".join(f"{m:g}" for m in minutes) or "10"
+    lines += [f"## Testing world (protocol §7: the final greedy policy, {per_start} simulated minutes from each start "
+              "pose, no learning)",
               "", "| learner | runs tested | failures / 10 min | distinct failure sites | longest clean run (min) "
               "| wall followed | laps per start pose | steps in unvisited states | steps with r = 0 "
               "| mean abs(d_right − D*) (m) | bumper contacts | metres along walls |",
