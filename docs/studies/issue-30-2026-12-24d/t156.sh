@@ -1,0 +1,5 @@
+#!/bin/bash
+cd /work/study
+P=/work/main/.venv/bin/torch-garl
+$P experiment corners --configs ga_rl_committee --seeds 2 --first-seed 156 --workers 1 --suites /work/study/suiteA /work/study/suiteB /work/study/suiteC /work/study/suiteD --out /work/study/t156 learner=ttd > t156.log 2>&1
+echo "done $(date)" >> t156.log
