@@ -35,8 +35,9 @@ PAPER = {
 DEFAULT_SEEDS = {"ttd": 6, "ga_rl": 19, "ga_rl_advice1": 10, "ga_rl_advice2": 10, "dqn": 3}
 # --quick, a smoke run of the whole pipeline in about two minutes on a 2-core machine (issue 31): budgets of
 # 100 simulated minutes (20 for DQN) and tests of 5 minutes per start pose, not the protocol's 10
-QUICK_OVERRIDES = ["convergence.max_steps=20000", "test.minutes=5"]
-QUICK_DQN_OVERRIDES = ["convergence.max_steps=4000", "dqn.warmup=200", "test.minutes=5"]
+QUICK_TEST = ["test.minutes=5"]
+QUICK_OVERRIDES = ["convergence.max_steps=20000", *QUICK_TEST]
+QUICK_DQN_OVERRIDES = ["convergence.max_steps=4000", "dqn.warmup=200", *QUICK_TEST]
 
 
 def _fmt(x, digits=1) -> str:
