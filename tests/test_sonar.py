@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from torch_garl.sim import Simulator, SimConfig, load_world
 from torch_garl.sim.sonar import SonarModel, cast_rays_pymunk
@@ -76,3 +77,67 @@ def test_noisy_readings_are_quantised_to_an_inch():
     steps = readings[:, 12] / 0.0254
     assert np.allclose(steps, np.round(steps))
     assert readings[:, 12].std() > 0  # the noise moves readings between steps
+
+
+def _poses_in_rooms(world: World, n: int, rng) -> np.ndarray:
+    """n poses near the world's start poses (within a metre), headings anywhere."""
+    poses = world.start_poses[rng.integers(len(world.start_poses), size=n)].copy()
+    poses[:, :2] += rng.normal(0.0, 1.0, (n, 2))
+    poses[:, 2] = rng.uniform(-math.pi, math.pi, n)
+    return poses
+
+
+@pytest.mark.parametrize("batch", [1, 2, 7, 20])
+def test_a_robot_casts_in_a_batch_what_it_casts_alone(batch):
+    """Every distance of a batch's cast is, to the bit, that robot's cast alone (the seeds of a study
+    as one batch, each run the run alone): no product over the batch rounds a row otherwise."""
+    world = load_world("testing")
+    rng = np.random.default_rng(batch)
+    for dtype in (np.float64, np.float32):
+        caster = SonarModel().caster(world.segments, dtype=dtype)
+        poses = _poses_in_rooms(world, batch, rng)
+        together = caster.cast(poses)
+        assert together.shape == (batch, 16, 9)
+        rows = [caster._cast(poses[i:i + 1], None, together.dtype.type) for i in range(batch)]  # alone, the batch's dtype
+        assert np.array_equal(together, np.concatenate(rows))
+
+
+def test_a_world_set_robot_casts_against_its_own_room_and_reads_the_same():
+    """In a world set a robot casts only against the walls within the sonar's reach of its room, and
+    reads what it reads casting against every room's walls: the same distances within reach, and
+    the same readings, noise, specular loss, quantisation and outliers drawn alike."""
+    world = load_world(["training", "corridor", "testing"])
+    model = SonarModel(specular_deg=30.0, noise_sigma=0.01, quantum=0.0254, outlier_prob=0.01)
+    rooms = world.room_segments()
+    assert [len(r) for r in rooms] == [len(load_world(n).segments) for n in ("training", "corridor", "testing")]
+    rng = np.random.default_rng(0)
+    for dtype in (np.float64, np.float32):
+        whole = model.caster(world.segments, dtype=dtype)
+        culled = model.caster(world.segments, dtype=dtype, rooms=rooms)
+        assert [len(n) for n in culled.near] == [len(r) for r in rooms]  # rooms 10 m apart: each its own walls only
+        assert np.array_equal(culled.room_of(world.start_poses[:, :2]), world.start_parts)
+        for batch in (1, 3, 20, 60):
+            poses = _poses_in_rooms(world, batch, rng)
+            for cos_min in (None, math.cos(math.radians(30.0))):
+                a, b = whole.cast(poses, cos_min), culled.cast(poses, cos_min)
+                within = a <= model.reach
+                assert np.array_equal(np.where(within, a, np.inf), np.where(b <= model.reach, b, np.inf))
+            g1, g2 = (torch.Generator().manual_seed(batch) for _ in range(2))
+            assert np.array_equal(model.read(poses, whole, g1), model.read(poses, culled, g2))
+    outside = np.array([[world.part_edges[0], 0.0, 0.0]])  # in the gap between two rooms
+    assert culled.room_of(outside[:, :2])[0] == -1
+    assert np.array_equal(culled.cast(outside), whole.cast(outside))  # (no room: every wall)
+
+
+def test_the_sonar_reach_covers_the_noise():
+    """A first hit beyond the reach reads max_range whatever the noise draws (|n| <= NOISE_BOUND) and
+    the quantisation make of it; with noise that could bring any hit within range there is no reach."""
+    from torch_garl.sim.sonar import NOISE_BOUND
+
+    model = SonarModel(noise_sigma=0.01, quantum=0.0254)
+    assert 6.5 < model.reach < 7.5
+    hits = model.reach * (1.0 + np.linspace(0.0, 3.0, 50))
+    lowest = hits * (1.0 - model.noise_sigma * NOISE_BOUND)  # the largest factor down the noise gives
+    assert (np.rint(lowest / model.quantum) * model.quantum >= model.max_range).all()
+    assert NOISE_BOUND > math.sqrt(-2.0 * math.log(2.0 ** -53))  # torch's float64 normal draws
+    assert SonarModel(noise_sigma=0.1).reach == math.inf

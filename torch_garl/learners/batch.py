@@ -49,21 +49,30 @@ def check_batchable(configs: Sequence[RunConfig]) -> None:
         raise ConfigError(f"seeds: a batch's runs need distinct seeds, found {seeds}")
 
 
-def boltzmann_actions(policies: Sequence, states: np.ndarray) -> np.ndarray:
+def boltzmann_actions(policies: Sequence, states: np.ndarray, tables: tuple | None = None) -> np.ndarray:
     """Actions [N]: the draw of Boltzmann policy ``policies[j]`` (a
     :class:`~torch_garl.rules.policy.BoltzmannPolicy`, one a robot) in state ``states[j]``, each as the
     policy draws it alone (its own generator; torch's softmax for a row the float64 draw could get
-    otherwise), and that state's temperature cooled as there."""
+    otherwise), and that state's temperature cooled as there. ``tables``: (Q [P, S, A], temperatures
+    [P, S], rows [N]) as NumPy arrays whose row ``rows[j]`` policy ``j``'s tables are views of (a
+    batch's), read and cooled there at once instead of policy by policy."""
     u = torch.cat([torch.rand(1, generator=p.generator) for p in policies]).numpy()
-    q = np.stack([p.q.detach().numpy()[s] for p, s in zip(policies, states)])
-    t = np.array([p.temperature.numpy()[s] for p, s in zip(policies, states)], dtype=np.float32)
+    if tables is None:
+        q = np.stack([p.q.detach().numpy()[s] for p, s in zip(policies, states)])
+        t = np.array([p.temperature.numpy()[s] for p, s in zip(policies, states)], dtype=np.float32)
+    else:
+        q_all, t_all, rows = tables
+        q, t = q_all[rows, states], t_all[rows, states]  # (copies)
     drawn, sure = boltzmann_draw(q, t, u)
     for j in np.flatnonzero(~sure):
         p, st = policies[j], torch.tensor(states[j])
         probabilities = boltzmann_probabilities(p.q.detach()[st], p.temperature[st])
         drawn[j] = int(boltzmann_inverse_cdf(probabilities, torch.from_numpy(u[j:j + 1])))
-    for p, s, tj in zip(policies, states, t):
-        p.temperature.numpy()[s] = np.maximum(tj * np.float32(p.decay), np.float32(p.floor))
+    if tables is None:
+        for p, s, tj in zip(policies, states, t):
+            p.temperature.numpy()[s] = np.maximum(tj * np.float32(p.decay), np.float32(p.floor))
+    else:  # (the policies of a batch share their config: one decay and floor)
+        t_all[rows, states] = np.maximum(t * np.float32(policies[0].decay), np.float32(policies[0].floor))
     return drawn
 
 
@@ -211,10 +220,12 @@ class TTDBatch(RunBatch):
         """Actions [P] for states [P]: greedy for a run in a greedy trial (and an idle robot), else its
         Boltzmann draw, each as its policy draws it alone (its own generator; torch's softmax for a row
         the float64 draw could get otherwise)."""
-        action = torch.from_numpy(self.q.numpy()[np.arange(len(states)), states]).argmax(-1).numpy()  # as GreedyPolicy
+        q = self.q.numpy()
+        action = torch.from_numpy(q[np.arange(len(states)), states]).argmax(-1).numpy()  # as GreedyPolicy
         e = np.flatnonzero([self.running[i] and not m.in_trial for i, m in enumerate(self.members)])
         if len(e):
-            action[e] = boltzmann_actions([self.members[i].explore for i in e], states[e])
+            action[e] = boltzmann_actions([self.members[i].explore for i in e], states[e],
+                                          tables=(q, self.temperature.numpy(), e))
         return action
 
     def step(self, t0: float) -> None:

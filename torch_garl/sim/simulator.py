@@ -62,7 +62,8 @@ class Simulator:
         self.group = batch // len(self.generator) if self.per_robot else batch  # robots a generator serves
         self.idle = np.zeros(len(self.generator) if self.per_robot else 1, dtype=bool)  # [G] groups that draw nothing
         small = self.per_robot and self.group < RayCaster.LARGE_BATCH  # a group of that size alone casts in float64
-        self.caster = config.sonar.caster(self.world.segments, dtype=np.float64 if small else np.float32)
+        self.caster = config.sonar.caster(self.world.segments, dtype=np.float64 if small else np.float32,
+                                          rooms=self.world.room_segments())  # a world set: each room's walls
         self.bodies = RobotBodies(self.world, batch, config.robot_radius)
         self.sonar = np.full((batch, config.sonar.count), config.sonar.max_range)
         self.place(np.arange(batch), np.repeat(self.world.start_poses[:1], batch, axis=0))

@@ -17,7 +17,11 @@ import torch
 
 from .nomad import SONAR_CONE_DEG, SONAR_MAX_RANGE, SONAR_MIN_RANGE, SONAR_MOUNT_RADIUS, SONAR_RAYS, SONARS
 
-__all__ = ["SonarModel", "RayCaster", "cast_rays_pymunk"]
+__all__ = ["SonarModel", "RayCaster", "NOISE_BOUND", "cast_rays_pymunk"]
+
+NOISE_BOUND = 10.0
+"""The most |n| of a standard normal draw of the sonar noise can reach, with room to spare: torch's
+float64 ``randn`` takes Box-Muller on uniforms of 53 bits, so |n| <= sqrt(-2 ln 2^-53) = 8.57."""
 
 
 @dataclass(frozen=True)
@@ -58,11 +62,22 @@ class SonarModel:
         angles = axis[..., None] + self.ray_offsets[None, None, :]
         return origins, angles
 
-    def caster(self, segments: np.ndarray, dtype=np.float32) -> "RayCaster":
-        """A :class:`RayCaster` for this ring among ``segments`` [S, 4] (``dtype``: see :class:`RayCaster`)."""
+    @property
+    def reach(self) -> float:
+        """m: a first hit farther than this reads ``max_range`` whatever the noise draws (a Gaussian
+        factor of at least 1 - NOISE_BOUND·noise_sigma, the quantisation's half step, a 1 % margin),
+        as no hit does; inf where the noise could bring any hit within range."""
+        shrink = 1.0 - self.noise_sigma * NOISE_BOUND
+        return 1.01 * (self.max_range + self.quantum) / shrink if shrink > 0 else math.inf
+
+    def caster(self, segments: np.ndarray, dtype=np.float32, rooms: Sequence[np.ndarray] = ()) -> "RayCaster":
+        """A :class:`RayCaster` for this ring among ``segments`` [S, 4] (``dtype``: see :class:`RayCaster`).
+        ``rooms``: the segment rows of each room of a world set (see :class:`RayCaster`'s ``rooms``);
+        a robot in a room then casts only against the walls within :attr:`reach` of it."""
         axis = self.sensor_angles
         origins = self.mount_radius * np.stack([np.cos(axis), np.sin(axis)], -1)
-        return RayCaster(origins, axis[:, None] + self.ray_offsets[None, :], segments, dtype=dtype)
+        return RayCaster(origins, axis[:, None] + self.ray_offsets[None, :], segments, dtype=dtype,
+                         rooms=rooms, reach=self.reach + self.mount_radius)
 
     def read(self, poses: np.ndarray, caster: "RayCaster",
              generator: torch.Generator | Sequence[torch.Generator] | None = None) -> np.ndarray:
@@ -112,12 +127,22 @@ class RayCaster:
     products and a few element-wise operations, reduced over the segment axis. With ray p + t·d and
     segment q + u·s: t = (q − p) × s / (d × s), u = (q − p) × d / (d × s); a hit needs t > 0 and
     0 ≤ u ≤ 1. Computed in float32 (errors of a few µm); :func:`cast_rays_pymunk` is the reference.
+
+    With ``rooms`` (the segment rows of each room of a world set, its rooms far apart) and ``reach``, a
+    robot whose centre lies within a room's walls' bounding box casts only against the segments whose
+    bounding boxes come within ``reach`` of that box (its own room's): a hit beyond ``reach`` of the
+    robot's centre reads what no hit reads (:attr:`SonarModel.reach`, to which the transducers'
+    mounting radius is added), so the readings are the same, and a step in a world set of W rooms
+    casts against about one room's walls instead of W rooms'. The distances of the segments kept are
+    those of the whole cast (the same element-wise operations and products, of the same batch
+    dtype); a robot outside every room's box casts against every segment.
     """
 
     _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
     LARGE_BATCH = 16  # a float32 caster computes in float32 from this batch size on, below in float64
 
-    def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32):
+    def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32,
+                 rooms: Sequence[np.ndarray] = (), reach: float = math.inf):
         # float32 halves the memory traffic of large batches; float64 spares small ones the casts
         seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
         q, s = seg[:, 0:2], seg[:, 2:4] - seg[:, 0:2]
@@ -138,6 +163,18 @@ class RayCaster:
         self._rays = {dt: {k: np.ascontiguousarray(v, dtype=dt) for k, v in ray.items()} for dt in (np.float32, np.float64)}
         self.large_batch = self.LARGE_BATCH if dtype == np.float32 else 1 << 62  # from this batch size on, compute in ``dtype``
         self.dtype = dtype
+        self.boxes, self.near = _room_reach(seg, rooms, reach)
+        self.room_casters = [RayCaster(origins, angles, seg[rows], dtype=dtype) for rows in self.near]
+
+    def room_of(self, xy: np.ndarray) -> np.ndarray:
+        """[B] int64: the room whose walls' bounding box holds each centre xy [B, 2] (the first, if
+        several), -1 where none does (or the caster has no rooms)."""
+        if not len(self.boxes):
+            return np.full(len(xy), -1, dtype=np.int64)
+        b = self.boxes
+        inside = ((xy[:, None, 0] >= b[None, :, 0]) & (xy[:, None, 0] <= b[None, :, 2])
+                  & (xy[:, None, 1] >= b[None, :, 1]) & (xy[:, None, 1] <= b[None, :, 3]))  # [B, W]
+        return np.where(inside.any(1), inside.argmax(1), -1)
 
     def cast(self, poses: np.ndarray, cos_min: float | None = None) -> np.ndarray:
         """Distances [B, K, R] along each ray to its first hit (inf: none) for poses [B, 3].
@@ -145,8 +182,20 @@ class RayCaster:
         With ``cos_min``, a ray whose first hit meets the surface with cos(incidence) < cos_min is
         lost (specular reflection) and reads inf.
         """
+        dt = self.dtype if poses.shape[0] >= self.large_batch else np.float64
+        if not self.room_casters:
+            return self._cast(poses, cos_min, dt)
+        room = self.room_of(poses[:, :2])
+        out = np.empty((poses.shape[0], self.K, self.R), dtype=dt)
+        for r in np.unique(room).tolist():
+            rows = np.flatnonzero(room == r)
+            caster = self if r < 0 else self.room_casters[r]
+            out[rows] = caster._cast(poses[rows], cos_min, dt)
+        return out
+
+    def _cast(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
+        """:meth:`cast` against every segment of this caster, computed in ``dt``."""
         B, K, R = poses.shape[0], self.K, self.R
-        dt = self.dtype if B >= self.large_batch else np.float64
         ray = self._rays[dt]
         c, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
         rot = np.empty((B, 2, 2))  # v_world @ rot = v_robot
@@ -154,7 +203,11 @@ class RayCaster:
         xy = poses[:, :2]
         s_perp = (self.s_perp @ rot).astype(dt, copy=False)  # [B, S, 2], robot frame
         q_perp = ((self.q_perp - (xy @ self._J)[:, None, :]) @ rot).astype(dt, copy=False)  # [B, S, 2]
-        q_cross_s = (self.q_cross_s - self.s_perp @ xy.T).T[:, :, None].astype(dt, copy=False)  # [B, S, 1]
+        # q × s - p × s per robot and segment, element-wise: a product over the batch (B columns) rounds one
+        # robot's row otherwise alone (B = 1) than beside others, and each row must be the row alone
+        sp = self.s_perp
+        p_cross_s = sp[None, :, 0] * xy[:, 0, None] + sp[None, :, 1] * xy[:, 1, None]  # [B, S]
+        q_cross_s = (self.q_cross_s[None, :, 0] - p_cross_s)[:, :, None].astype(dt, copy=False)  # [B, S, 1]
         den = s_perp @ ray["directions_t"]  # [B, S, K·R]   d × s
         num_t = q_cross_s - s_perp @ ray["origins_t"]  # [B, S, K]   (q - p) × s
         num_u = q_perp @ ray["directions_t"] - ray["p_cross_d"]  # [B, S, K·R]   (q - p) × d
@@ -172,6 +225,23 @@ class RayCaster:
             np.putmask(t, np.greater_equal(np.abs(den, out=den), cos_min * ray["length"], out=ahead), np.inf)
             first = np.where(t.min(axis=1) <= first, np.inf, first)
         return first.reshape(B, K, R)
+
+
+def _room_reach(segments: np.ndarray, rooms: Sequence[np.ndarray], reach: float) -> tuple[np.ndarray, list[np.ndarray]]:
+    """For each room (its segment rows): the bounding box [4] of its segments (xmin, ymin, xmax,
+    ymax) and the rows of the segments whose bounding boxes come within ``reach`` of it. No rooms
+    (or ``reach`` inf): none."""
+    if len(rooms) < 2 or not math.isfinite(reach):
+        return np.zeros((0, 4)), []
+    lo = np.minimum(segments[:, :2], segments[:, 2:])  # [S, 2] each segment's box
+    hi = np.maximum(segments[:, :2], segments[:, 2:])
+    boxes = np.array([np.concatenate([lo[rows].min(0), hi[rows].max(0)]) for rows in rooms])  # [W, 4]
+    near = []
+    for box in boxes:
+        gap = np.maximum(np.maximum(box[None, :2] - hi, lo - box[None, 2:]), 0.0)  # [S, 2] box-to-box distance per axis
+        rows = np.flatnonzero(np.hypot(gap[:, 0], gap[:, 1]) <= reach)
+        near.append(rows if len(rows) > 1 else np.arange(len(segments)))  # (a product of one row rounds otherwise)
+    return boxes, near
 
 
 def cast_rays_pymunk(space, origins: np.ndarray, angles: np.ndarray, max_range: float, shape_filter,

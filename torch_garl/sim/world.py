@@ -111,6 +111,14 @@ class World:
             return np.zeros(len(xy), dtype=np.int64)
         return np.searchsorted(self.part_edges, xy[:, 0], side="right").astype(np.int64)
 
+    def room_segments(self) -> list[np.ndarray]:
+        """The rows of :attr:`segments` in each room of a world set (by their midpoints), in room
+        order; [] for a plain world."""
+        if self.part_edges is None:
+            return []
+        room = self.part_of((self.segments[:, :2] + self.segments[:, 2:]) / 2)
+        return [np.flatnonzero(room == i) for i in range(self.n_parts)]
+
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of all walls."""
