@@ -178,6 +178,7 @@ class RunBatch:
         self._own_tensors(m)
         self.summaries[i] = m.finish()
         self.running[i] = False
+        self.env.base_env.set_idle(~self.running)  # its robot costs no physics and no sonar from here on
 
     def _own_tensors(self, m) -> None:
         """Give an ended run its own copies of what else it shares with the batch."""

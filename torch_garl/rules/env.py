@@ -319,8 +319,9 @@ class Nomad200Env(EnvBase):
         """Groups of an env made with ``seeds`` that idle (``idle`` [G] bool): in the steps that follow,
         their robots stand still, cost no physics and no sonar, and draw nothing from their generators,
         so that a group stopped here draws what its env alone would draw once it goes on, and the
-        other groups' steps cost what theirs do. Reset them (``snapshot``) before reading them again
-        (their observations meanwhile are their last ones, their steps' flags and rewards stale)."""
+        other groups' steps cost what theirs do. Their steps neither fail nor end an episode (no
+        auto-reset brings them back). Reset them (``snapshot``) before reading them again (their
+        observations meanwhile are their last ones, their rewards stale)."""
         if self._robot_rngs is None:
             raise ValueError("set_idle: this env has one generator for the batch (made without seeds)")
         self.sim.set_idle(idle)
@@ -433,6 +434,9 @@ class Nomad200Env(EnvBase):
         d_right, d_front = wall_distances(out.sonar)
         r = reinforcement(d_right, d_front, self.task_config)
         failure, restart = self.monitor.update(r, out.bumper, out.poses)
+        idle = np.repeat(self.sim.idle, self.sim.group) if self.sim.per_robot and self.sim.idle.any() else None
+        if idle is not None:  # an idle robot takes no step: it neither fails nor ends an episode
+            failure = failure & ~idle
         np.logical_or(self._pending_restart, failure, out=self._pending_restart)
         self._restart_pose[failure] = restart[failure]
         np.add(self._episode_steps, 1, out=self._episode_steps)
@@ -443,6 +447,8 @@ class Nomad200Env(EnvBase):
             np.add(self._room_steps, 1, out=self._room_steps)
             if self.config.room_steps > 0:
                 truncated |= (self._room_steps >= self.config.room_steps) & ~failure
+        if idle is not None:
+            truncated &= ~idle
         # on the env's device: a TensorDict without one is copied by TorchRL (``.to``) when set as "next"
         return self._blocks.write(out.sonar, out.poses, d_right, d_front, restart, self._last_omega, out.bumper,
                                   failure, reward=r, truncated=truncated)
