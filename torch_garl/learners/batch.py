@@ -19,7 +19,7 @@ from .base import stop_signals
 from .ttd import TTDLearner
 
 __all__ = ["BATCHED_LEARNERS", "BatchRobot", "BatchMember", "RunBatch", "TTDBatch", "boltzmann_actions",
-           "check_batchable"]
+           "check_batchable", "set_robot_idle"]
 
 BATCHED_LEARNERS = ("ttd", "ga_rl")
 """The learners whose seeds go as one batch; DQN runs one process per seed (its networks' updates
@@ -74,6 +74,14 @@ def boltzmann_actions(policies: Sequence, states: np.ndarray, tables: tuple | No
     else:  # (the policies of a batch share their config: one decay and floor)
         t_all[rows, states] = np.maximum(t * np.float32(policies[0].decay), np.float32(policies[0].floor))
     return drawn
+
+
+def set_robot_idle(env, i: int, idle: bool) -> None:
+    """Robot ``i`` of a batch's ``Nomad200Env`` (made with a seed a robot) idles (``idle``: out of the
+    pymunk space, no sonar, no draws, its steps no failures) or goes on, the others as they are."""
+    flags = env.sim.idle.copy()
+    flags[i] = idle
+    env.set_idle(flags)
 
 
 class BatchRobot:
@@ -178,7 +186,7 @@ class RunBatch:
         self._own_tensors(m)
         self.summaries[i] = m.finish()
         self.running[i] = False
-        self.env.base_env.set_idle(~self.running)  # its robot costs no physics and no sonar from here on
+        set_robot_idle(self.env.base_env, i, True)  # its robot costs no physics and no sonar from here on
 
     def _own_tensors(self, m) -> None:
         """Give an ended run its own copies of what else it shares with the batch."""

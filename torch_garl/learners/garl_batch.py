@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from ..perception.build import make_learner_env
-from .batch import BatchRobot, RunBatch, boltzmann_actions
+from .batch import BatchRobot, RunBatch, boltzmann_actions, set_robot_idle
 from .garl import GA_SEED_OFFSET, GARLLearner, ga_run_config
 from .local_problems import Evaluation, evaluate_populations
 
@@ -39,6 +39,7 @@ class GARLBatchMember(BatchRobot, GARLLearner):
         row = {k: v[i:i + 1].copy() for k, v in base.snapshot().items()}
         self.env.base_env.set_rng_state(base.rng_state(robot=i))
         self.td = self.env.reset(snapshot=row)
+        set_robot_idle(base, i, True)  # (its row of the batch's env idles until the robot comes back)
 
     def _start_problem(self) -> None:
         if self.batch_env is not None:
@@ -107,6 +108,7 @@ class GARLBatch(RunBatch):
         mask = torch.zeros(len(self.members), 1, dtype=torch.bool)
         mask[i] = True
         base.reset(self.td.empty().set("_reset", mask), snapshot=own.snapshot())
+        set_robot_idle(base, i, False)
         base.set_rng_state(own.rng_state(), robot=i)
         for key in m.td.keys(include_nested=True, leaves_only=True):
             if key in self.td.keys(include_nested=True, leaves_only=True):
