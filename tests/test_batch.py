@@ -142,6 +142,38 @@ def test_groups_of_robots_with_their_own_seeds_read_what_their_env_would_alone()
         Nomad200Env(batch_size=(6,), seeds=[1, 2, 3, 4])
 
 
+def test_an_idle_robot_neither_fails_nor_comes_back_while_the_others_go_on_as_alone():
+    """A batch of runs leaves an ended run's robot idle (``set_robot_idle``). Idled where its reading is
+    out of the band (r = -1, which k steps in a row would make a failure), it stays parked there, never
+    done (so never auto-reset), while the robots beside it read and move as they would alone."""
+    from torch_garl.learners.batch import set_robot_idle
+
+    seeds = [3, 4, 5]
+    batch = Nomad200Env(batch_size=(3,), seeds=seeds)
+    alone = [Nomad200Env(seed=s) for s in seeds[1:]]
+    td, tds = batch.reset(), [env.reset() for env in alone]
+    g = torch.Generator().manual_seed(1)
+    straight = int(np.flatnonzero(np.isclose(batch.action_values, 0.0))[0])
+    parked, failures = None, 0
+    for _ in range(400):
+        action = torch.randint(batch.n_actions, (3,), generator=g)
+        action[0] = straight
+        nxt, td = batch.step_and_maybe_reset(td.set("action", action))
+        if parked is not None:
+            assert not bool(nxt["next", "done"][0]) and torch.equal(td["pose"][0], parked)
+        elif float(nxt["next", "reward"][0]) < 0 and not bool(nxt["next", "done"][0]):
+            set_robot_idle(batch, 0, True)  # out of the band: a failure within k steps, were it going
+            parked = td["pose"][0].clone()
+        for k, env in enumerate(alone):
+            step, tds[k] = env.step_and_maybe_reset(tds[k].set("action", action[k + 1]))
+            failures += int(step["next", "terminated"])
+            assert torch.equal(td["sonar"][k + 1], tds[k]["sonar"]) and torch.equal(td["pose"][k + 1], tds[k]["pose"])
+    assert parked is not None and failures > 0  # (the others failed and were reset meanwhile)
+    assert batch.sim.bodies.parked.tolist() == [True, False, False]
+    set_robot_idle(batch, 0, False)
+    assert not batch.sim.bodies.parked.any()
+
+
 def test_the_shipped_advice_blocks_advise_each_row_as_alone():
     """The fuzzy advice blocks are ``rowwise``: a batch of robots (of several runs) is advised in one call,
     each row as it is alone and as in a group of 20 (a GA env's population)."""

@@ -65,7 +65,7 @@ class SonarModel:
     @property
     def reach(self) -> float:
         """m: a first hit farther than this reads ``max_range`` whatever the noise draws (a Gaussian
-        factor of at least 1 - NOISE_BOUND·noise_sigma, the quantisation's half step, a 1 % margin),
+        factor of at least 1 - NOISE_BOUND·noise_sigma, a quantisation step, a 1 % margin),
         as no hit does; inf where the noise could bring any hit within range."""
         shrink = 1.0 - self.noise_sigma * NOISE_BOUND
         return 1.01 * (self.max_range + self.quantum) / shrink if shrink > 0 else math.inf
