@@ -172,6 +172,9 @@ def test_an_idle_robot_neither_fails_nor_comes_back_while_the_others_go_on_as_al
     assert batch.sim.bodies.parked.tolist() == [True, False, False]
     set_robot_idle(batch, 0, False)
     assert not batch.sim.bodies.parked.any()
+    set_robot_idle(batch, 0, True)
+    batch.reset(td.empty().set("_reset", torch.tensor([[True], [False], [False]])))  # put anew: it goes again
+    assert not batch.sim.idle.any() and not batch.sim.bodies.parked.any()
 
 
 def test_the_shipped_advice_blocks_advise_each_row_as_alone():

@@ -107,8 +107,7 @@ class GARLBatch(RunBatch):
         own, base = m.env.base_env, self.env.base_env
         mask = torch.zeros(len(self.members), 1, dtype=torch.bool)
         mask[i] = True
-        base.reset(self.td.empty().set("_reset", mask), snapshot=own.snapshot())
-        set_robot_idle(base, i, False)
+        base.reset(self.td.empty().set("_reset", mask), snapshot=own.snapshot())  # (its row goes again)
         base.set_rng_state(own.rng_state(), robot=i)
         for key in m.td.keys(include_nested=True, leaves_only=True):
             if key in self.td.keys(include_nested=True, leaves_only=True):

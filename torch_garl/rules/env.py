@@ -320,8 +320,9 @@ class Nomad200Env(EnvBase):
         their robots stand still, cost no physics and no sonar, and draw nothing from their generators,
         so that a group stopped here draws what its env alone would draw once it goes on, and the
         other groups' steps cost what theirs do. Their steps neither fail nor end an episode (no
-        auto-reset brings them back). Reset them (``snapshot``) before reading them again (their
-        observations meanwhile are their last ones, their rewards stale)."""
+        auto-reset brings them back); a reset of any of their robots sets the group going again.
+        Reset them (``snapshot``) before reading them again (their observations meanwhile are their
+        last ones, their rewards stale)."""
         if self._robot_rngs is None:
             raise ValueError("set_idle: this env has one generator for the batch (made without seeds)")
         self.sim.set_idle(idle)
@@ -340,6 +341,10 @@ class Nomad200Env(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n).numpy().copy()
         index = np.flatnonzero(mask)
+        if self._robot_rngs is not None and self.sim.idle.any():  # a robot put anew goes again (its group)
+            idle = self.sim.idle.copy()
+            idle[index // self.sim.group] = False
+            self.sim.set_idle(idle)
         if snapshot is not None:
             self._restore(index, snapshot)
             return self._current_observation()
