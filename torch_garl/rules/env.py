@@ -341,7 +341,7 @@ class Nomad200Env(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n).numpy().copy()
         index = np.flatnonzero(mask)
-        if self._robot_rngs is not None and self.sim.idle.any():  # a robot put anew goes again (its group)
+        if self.sim.idle.any():  # a robot put anew goes again (its group; only an env made with seeds idles)
             idle = self.sim.idle.copy()
             idle[index // self.sim.group] = False
             self.sim.set_idle(idle)

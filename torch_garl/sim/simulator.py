@@ -71,7 +71,8 @@ class Simulator:
     def set_idle(self, idle: np.ndarray) -> None:
         """Groups that idle (``idle`` [G] bool, a generator per group): their robots leave the space and
         stand still (:meth:`RobotBodies.park`), read no sonar and draw nothing, until set going again
-        (back as they were, their contact history gone) or placed anew."""
+        (back as they were, their contact history gone; ``Nomad200Env``'s reset of a robot sets its
+        group going before placing it)."""
         idle = np.asarray(idle, dtype=bool).reshape(-1)
         if not self.per_robot or len(idle) != len(self.generator):
             raise ValueError(f"set_idle: expected [G] flags, one a generator of a simulator with a generator per group "
