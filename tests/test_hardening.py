@@ -988,6 +988,8 @@ ODD_SCALARS = [-1, 0, 1, 2**63, 10**400, 1.5, -0.5, math.nan, math.inf, True, Fa
 @st.composite
 def reshaped(draw, t: torch.Tensor):
     """``t`` with another shape: 0-d, flattened, one row fewer or more, an extra or a dropped dim."""
+    if t.layout != torch.strided:  # an earlier mutation's sparse tensor (which has no reshape): its dense form
+        t = t.to_dense()
     op = draw(st.sampled_from(["scalar", "flat", "fewer", "more", "unsqueeze", "first", "transpose", "empty"]))
     if op == "scalar":
         return torch.tensor(0.5).to(t.dtype)

@@ -47,8 +47,8 @@ def _readme_commands() -> list[str]:
 def test_ci_runs_the_readme_test_commands_exactly():
     ci = (ROOT / ".ci" / "run").read_text()
     command2, slow = _readme_commands()
-    assert command2.endswith('.venv/bin/pytest -m "not slow"')
-    assert slow == ".venv/bin/pytest -m slow"
+    assert command2.endswith('.venv/bin/pytest -m "not slow" -n auto')
+    assert slow == ".venv/bin/pytest -m slow -n auto"
     lines = [line.strip() for line in ci.splitlines()]
     assert command2 in lines and slow in lines, "the README's commands, verbatim, one a line"
     assert lines.index(command2) < lines.index(slow)
