@@ -61,6 +61,27 @@ def test_trapezoid_and_triangle_shapes():
     assert out.shape == (5, 3)
 
 
+def test_the_controller_computes_what_the_functions_compute_and_follows_a_loaded_state():
+    """The controller's constants made once (the trapezoids' edges, the echo axes) give, bit for bit,
+    what trapezoid() over its breakpoints and estimate_inputs() give; after load_state_dict of another
+    controller's breakpoints they are made again from those."""
+    c = FuzzyController()
+    sonar = torch.rand(50, 16, generator=torch.Generator().manual_seed(4)) * 3.4 + 0.1
+    inputs = estimate_inputs(sonar, target=c.target, cone_deg=c.cone_deg, no_echo=c.no_echo, mount_radius=c.mount_radius)
+    assert all(torch.equal(x, y) for x, y in zip(c.inputs(sonar), inputs))
+    for v, x in zip(INPUTS, inputs):
+        bp = getattr(c, f"breakpoints_{v}")
+        assert torch.equal(c.memberships(sonar)[v], trapezoid(x[:, None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3]))
+    other = FuzzyController()
+    state = {k: v * 0.5 if k.startswith("breakpoints_") else v for k, v in c.state_dict().items()}
+    assert not any(k.startswith(("edges_", "slopes_", "echo_")) for k in state)  # made, not saved
+    other.load_state_dict(state)
+    for v, x in zip(INPUTS, inputs):
+        bp = state[f"breakpoints_{v}"]
+        assert torch.equal(other.memberships(sonar)[v], trapezoid(x[:, None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3]))
+    assert not torch.equal(other(sonar), c(sonar))
+
+
 # ------------------------------------------------------------------------------ inputs
 
 

@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from ..errors import ConfigError
-from ..sim.nomad import DRIVE_LIMIT, FRONT_SONARS, RIGHT_SONARS, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS, TARGET_DISTANCE
+from ..sim.nomad import DRIVE_LIMIT, FRONT_SONARS, RIGHT_SONARS, SONAR_CONE_DEG, SONAR_MOUNT_RADIUS, SONARS, TARGET_DISTANCE
 from ..yamlio import YamlDoc, read_yaml
 from .controllers import sonar_hit_points
 
@@ -87,21 +87,34 @@ def wall_estimate(sonar: torch.Tensor, cone_deg: float = SONAR_CONE_DEG, no_echo
         ``d_lat = min(sonar 11, 12, 13) + mount_radius`` (the nearest right-hand echo, as if the
         wall were parallel) and ``angle = 0``.
     """
-    # sonars 11, 12, 13 (RIGHT_SONARS) written out as numbers and slices, for TorchScript (see above)
     sonar = torch.as_tensor(sonar)
+    angles, origins = _echo_axes(sonar.shape[-1], mount_radius, sonar.dtype, sonar.device)
+    return _wall_line(sonar, angles, origins, cone_deg, no_echo, mount_radius, iterations)
+
+
+def _echo_axes(count: int, mount_radius: float, dtype: torch.dtype,
+               device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """The axis angles [2] of sonars 11 and 13 of ``count`` and their mounting points [2, 2] (robot frame):
+    constants of :func:`wall_estimate`, which a :class:`FuzzyController` computes once."""
+    angles = torch.tensor([2 * math.pi * 11 / count, 2 * math.pi * 13 / count], dtype=dtype, device=device)  # [2]
+    return angles, mount_radius * _unit(angles)
+
+
+def _wall_line(sonar: torch.Tensor, angles: torch.Tensor, origins: torch.Tensor, cone_deg: float, no_echo: float,
+               mount_radius: float, iterations: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`wall_estimate` with its constants given (:func:`_echo_axes` of the sonar's count)."""
+    # sonars 11, 12, 13 (RIGHT_SONARS) written out as numbers and slices, for TorchScript (see above)
     count = sonar.shape[-1]
-    angles = torch.tensor([2 * math.pi * 11 / count, 2 * math.pi * 13 / count],
-                          dtype=sonar.dtype, device=sonar.device)  # [2]
     r = sonar[..., 11:14:2]  # [..., 2]: sonars 11, 13
     points = torch.stack([sonar_hit_points(sonar, 11, mount_radius, count),
                           sonar_hit_points(sonar, 13, mount_radius, count)], -2)  # [..., 2, 2]
     half = math.radians(cone_deg) / 2
-    origins = mount_radius * _unit(angles)  # [2, 2]
+    reach = r[..., None]  # [..., 2, 1]
     for _ in range(iterations if half > 0 else 0):
         wall = points[..., 1, :] - points[..., 0, :]
         normal = torch.atan2(wall[..., 1], wall[..., 0]) - math.pi / 2  # [...], towards the wall on the right
         off = torch.remainder(normal[..., None] - angles + math.pi, 2 * math.pi) - math.pi  # [..., 2]
-        points = origins + r[..., None] * _unit(angles + off.clamp(-half, half))
+        points = origins + reach * _unit(angles + off.clamp(-half, half))
     wall = points[..., 1, :] - points[..., 0, :]  # [..., 2]
     angle = torch.atan2(wall[..., 1], wall[..., 0])
     cross = points[..., 0, 0] * wall[..., 1] - points[..., 0, 1] * wall[..., 0]
@@ -128,7 +141,11 @@ def estimate_inputs(sonar: torch.Tensor, target: float = TARGET_DISTANCE, cone_d
     """
     sonar = torch.as_tensor(sonar)
     d_lat, angle = wall_estimate(sonar, cone_deg=cone_deg, no_echo=no_echo, mount_radius=mount_radius)
-    shift = mount_radius if offset is None else offset
+    return _controller_inputs(sonar, d_lat, angle, target, mount_radius if offset is None else offset)
+
+
+def _controller_inputs(sonar: torch.Tensor, d_lat: torch.Tensor, angle: torch.Tensor, target: float,
+                       shift: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     dist_front = torch.cat([sonar[..., 15:16], sonar[..., 0:2]], -1).amin(-1)  # FRONT_SONARS (see above)
     return d_lat - shift - target, angle, dist_front
 
@@ -323,6 +340,24 @@ def _membership(x: torch.Tensor, bp: torch.Tensor) -> torch.Tensor:
     return trapezoid(x[..., None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3])
 
 
+def _trapezoid_edges(bp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """What :func:`trapezoid` derives from its breakpoints bp [n_terms, 4] alone: [4, n_terms] (a, the
+    rise's width, d, the fall's width, each width clamped as there) and [2, n_terms] bool (whether the
+    rise and the fall are slopes, not vertical edges)."""
+    a, b, c, d = bp.unbind(1)
+    return (torch.stack([a, (b - a).clamp_min(1e-12), d, (d - c).clamp_min(1e-12)]),
+            torch.stack([b > a, d > c]))
+
+
+def _membership_from(x: torch.Tensor, edges: torch.Tensor, slopes: torch.Tensor) -> torch.Tensor:
+    """:func:`_membership` from the trapezoids' :func:`_trapezoid_edges`: the same operations on x, the same values."""
+    x = x[..., None]
+    a, d = edges[0], edges[2]
+    rise = torch.where(slopes[0], (x - a) / edges[1], (x >= a).to(x.dtype))
+    fall = torch.where(slopes[1], (d - x) / edges[3], (x <= d).to(x.dtype))
+    return torch.minimum(rise, fall).clamp(0.0, 1.0)
+
+
 def _antecedent(mu: torch.Tensor, terms: torch.Tensor) -> torch.Tensor:
     """Each rule's membership [..., n_rules] in one variable: mu [..., n_terms] at ``terms`` [n_rules],
     1 where a rule does not name the variable (``terms`` = n_terms)."""
@@ -364,6 +399,8 @@ class FuzzyController(nn.Module):
         for v in INPUTS:
             bp = torch.tensor([config.inputs[v][t] for t in self.term_names[v]], dtype=torch.float32) * scale[v]
             self.register_buffer(f"breakpoints_{v}", bp)  # [n_terms, 4]
+        self._derive()
+        self.register_load_state_dict_post_hook(lambda module, incompatible: module._derive())
         # rule antecedents: term index per variable, n_terms (an extra column of ones) where not named
         index = [[self.term_names[v].index(r.conditions[v]) if v in r.conditions else len(self.term_names[v])
                   for v in INPUTS] for r in config.rules]
@@ -375,18 +412,34 @@ class FuzzyController(nn.Module):
     def n_rules(self) -> int:
         return len(self.rules)
 
+    def _derive(self) -> None:
+        """The constants the controller computes once from its breakpoints and geometry (buffers left
+        out of the state dict; made again after ``load_state_dict``): per input, the trapezoids'
+        :func:`_trapezoid_edges`, and the axes of sonars 11 and 13 (:func:`_echo_axes`)."""
+        for v in INPUTS:
+            edges, slopes = _trapezoid_edges(getattr(self, f"breakpoints_{v}"))
+            self.register_buffer(f"edges_{v}", edges, persistent=False)
+            self.register_buffer(f"slopes_{v}", slopes, persistent=False)
+        angles, origins = _echo_axes(SONARS, self.mount_radius, torch.float32, self.breakpoints_angle.device)
+        self.register_buffer("echo_angles", angles, persistent=False)
+        self.register_buffer("echo_origins", origins, persistent=False)
+
     def inputs(self, sonar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(incr_threshold, angle, dist_front)`` [...] for sonar [..., 16]."""
-        return estimate_inputs(sonar, target=self.target, cone_deg=self.cone_deg, no_echo=self.no_echo,
-                               mount_radius=self.mount_radius)
+        """``(incr_threshold, angle, dist_front)`` [...] for sonar [..., 16] (:func:`estimate_inputs`)."""
+        sonar = torch.as_tensor(sonar)
+        if sonar.shape[-1] != 16 or sonar.dtype != self.echo_angles.dtype:  # (16: SONARS, for TorchScript)
+            return estimate_inputs(sonar, target=self.target, cone_deg=self.cone_deg, no_echo=self.no_echo,
+                                   mount_radius=self.mount_radius)  # another ring or dtype: its own axes
+        d_lat, angle = _wall_line(sonar, self.echo_angles, self.echo_origins, self.cone_deg, self.no_echo,
+                                  self.mount_radius, 3)  # (3: wall_estimate's iterations)
+        return _controller_inputs(sonar, d_lat, angle, self.target, self.mount_radius)
 
     def memberships(self, sonar: torch.Tensor) -> dict[str, torch.Tensor]:
         """Membership of each input in each of its terms: variable -> [..., n_terms] (keys in :data:`INPUTS` order)."""
-        sonar = torch.as_tensor(sonar, dtype=torch.float32)
-        incr, angle, front = self.inputs(sonar)
-        return {"incr_threshold": _membership(incr, self.breakpoints_incr_threshold),
-                "angle": _membership(angle, self.breakpoints_angle),
-                "dist_front": _membership(front, self.breakpoints_dist_front)}
+        incr, angle, front = self.inputs(torch.as_tensor(sonar, dtype=torch.float32))
+        return {"incr_threshold": _membership_from(incr, self.edges_incr_threshold, self.slopes_incr_threshold),
+                "angle": _membership_from(angle, self.edges_angle, self.slopes_angle),
+                "dist_front": _membership_from(front, self.edges_dist_front, self.slopes_dist_front)}
 
     def rule_strengths(self, sonar: torch.Tensor) -> torch.Tensor:
         """Firing strength [..., n_rules] in [0, 1] of each rule, in the config's order, for sonar [..., 16]."""
