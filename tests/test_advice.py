@@ -82,6 +82,37 @@ def test_the_controller_computes_what_the_functions_compute_and_follows_a_loaded
     assert not torch.equal(other(sonar), c(sonar))
 
 
+def test_an_env_advises_through_torchscript_the_values_of_eager_mode_bit_for_bit():
+    """scripted_advice: the shipped blocks as TorchScript copies give what the blocks give, at B = 1, 20 and
+    160, on readings quantised like the sonar's and on ones with no echo; one copy a block, made again once
+    its alpha changes; a block of another kind is called as it is."""
+    from torch_garl.rules.advice import scripted_advice
+
+    g = torch.Generator().manual_seed(11)
+    blocks = make_advice((1.0, 1.7))
+    for block in blocks:
+        fast = scripted_advice(block)
+        assert isinstance(fast, torch.jit.ScriptModule) and scripted_advice(block) is fast
+        for B in (1, 20, 160):
+            for k in range(6):
+                sonar = torch.rand(B, 16, generator=g, dtype=torch.float64) * 3.6 + 0.1
+                if k % 2:
+                    sonar = torch.round(sonar / 0.0254) * 0.0254
+                if k % 3 == 0:
+                    sonar[: B // 2 + 1, 11] = 2.5
+                sonar = sonar.float()
+                assert torch.equal(fast(sonar), block(sonar))
+    block = blocks[0]
+    before = scripted_advice(block)
+    block.alpha = 1.3
+    after = scripted_advice(block)
+    assert after is not before and after.alpha == 1.3
+    sonar = torch.rand(5, 16, generator=g) * 3
+    assert torch.equal(after(sonar), block(sonar))
+    other = AdviceBlock(lambda x: x[..., 0] * 0.1)
+    assert scripted_advice(other) is other
+
+
 # ------------------------------------------------------------------------------ inputs
 
 

@@ -16,6 +16,7 @@ from ..errors import ConfigError, PoseError
 from ..sim.simulator import SimConfig, Simulator
 from ..sim.sonar import SonarModel
 from ..sim.world import WORLD_GAP
+from .advice import scripted_advice
 from .observation import ObservationBlocks
 from .task import FailureMonitor, TaskConfig, reinforcement, wall_distances
 
@@ -247,10 +248,11 @@ class Nomad200Env(EnvBase):
         robot: each advised as it would be alone; 0 for the groups without one), unless the block is
         ``rowwise`` (each row's advice what that row gets alone: one call)."""
         n = len(sonar) if getattr(block, "rowwise", False) else self.sim.group
+        call = scripted_advice(block)  # the shipped blocks in TorchScript: the same values, sooner
         advised = np.zeros(len(sonar))
         for r in range(0, len(sonar), n):
             if rows[r:r + n].any():
-                advised[r:r + n] = block(torch.as_tensor(sonar[r:r + n], dtype=torch.float32)).detach().reshape(-1).double().numpy()
+                advised[r:r + n] = call(torch.as_tensor(sonar[r:r + n], dtype=torch.float32)).detach().reshape(-1).double().numpy()
         return advised
 
     # ------------------------------------------------------------------------------------ state
