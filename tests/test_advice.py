@@ -109,6 +109,10 @@ def test_an_env_advises_through_torchscript_the_values_of_eager_mode_bit_for_bit
     assert after is not before and after.alpha == 1.3
     sonar = torch.rand(5, 16, generator=g) * 3
     assert torch.equal(after(sonar), block(sonar))
+    block.controller.load_state_dict({k: v * 0.9 if k.startswith("breakpoints_") else v
+                                      for k, v in block.controller.state_dict().items()})
+    loaded = scripted_advice(block)
+    assert loaded is not after and torch.equal(loaded(sonar), block(sonar))
     other = AdviceBlock(lambda x: x[..., 0] * 0.1)
     assert scripted_advice(other) is other
 

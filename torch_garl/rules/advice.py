@@ -43,9 +43,9 @@ __all__ = [
     "estimate_inputs",
     "load_fuzzy_config",
     "make_advice",
-    "scripted_advice",
     "parse_fuzzy_config",
     "parse_fuzzy_dict",
+    "scripted_advice",
     "trapezoid",
     "triangle",
     "wall_estimate",
@@ -338,11 +338,6 @@ def load_fuzzy_config(path: str | Path | None = None) -> FuzzyConfig:
 # ----------------------------------------------------------------------------------- controller
 
 
-def _membership(x: torch.Tensor, bp: torch.Tensor) -> torch.Tensor:
-    """Membership [..., n_terms] of x [...] in the trapezoids bp [n_terms, 4]."""
-    return trapezoid(x[..., None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3])
-
-
 def _trapezoid_edges(bp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """What :func:`trapezoid` derives from its breakpoints bp [n_terms, 4] alone: [4, n_terms] (a, the
     rise's width, d, the fall's width, each width clamped as there) and [2, n_terms] bool (whether the
@@ -353,7 +348,8 @@ def _trapezoid_edges(bp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def _membership_from(x: torch.Tensor, edges: torch.Tensor, slopes: torch.Tensor) -> torch.Tensor:
-    """:func:`_membership` from the trapezoids' :func:`_trapezoid_edges`: the same operations on x, the same values."""
+    """Membership [..., n_terms] of x [...] in the trapezoids of :func:`_trapezoid_edges`: what
+    :func:`trapezoid` of x[..., None] and the breakpoints computes, the same operations on x."""
     x = x[..., None]
     a, d = edges[0], edges[2]
     rise = torch.where(slopes[0], (x - a) / edges[1], (x >= a).to(x.dtype))
@@ -498,13 +494,17 @@ _SCRIPTED: "weakref.WeakKeyDictionary[AdviceBlock, tuple]" = weakref.WeakKeyDict
 def scripted_advice(block):
     """``block`` as an env's step calls it: an :class:`AdviceBlock` over the shipped :class:`FuzzyController`
     (the exact classes) as a TorchScript copy, which runs the same ATen kernels on the same tensors
-    (its buffers are the block's) at about half the per-call cost of eager mode (about 0.8 ms a call at
-    B = 1 on the project's VM; TorchScript fuses no CPU kernels unless told to), so the same values bit
-    for bit (``tests/test_advice.py``); made once per block, again if its ``alpha`` or ``limit`` has
-    changed. Any other block, or one TorchScript cannot compile, is returned as it is."""
+    (its buffers are the block's; TorchScript fuses no CPU kernels unless told to), so the same values
+    bit for bit (``tests/test_advice.py``), at about half the per-call cost of eager mode (0.4 against
+    0.8 ms a call at B = 1 on the project's VM, ``benchmarks/advice_cost.py``). Made once per block, and
+    again when the block's floats or the controller's buffers have been replaced (``alpha``,
+    ``load_state_dict``, ``.to(device)``). Any other block, or one TorchScript cannot compile, is
+    returned as it is."""
     if type(block) is not AdviceBlock or type(block.controller) is not FuzzyController:
         return block
-    key = (block.alpha, block.limit)
+    c = block.controller
+    key = (block.alpha, block.limit, c.target, c.cone_deg, c.no_echo, c.mount_radius,
+           tuple(b.data_ptr() for b in c._buffers.values()))  # (its own buffers: it has no submodules)
     made = _SCRIPTED.get(block)
     if made is None or made[0] != key:
         try:
