@@ -364,6 +364,11 @@ def _antecedent(mu: torch.Tensor, terms: torch.Tensor) -> torch.Tensor:
     return m.index_select(-1, terms)  # = m[..., terms]
 
 
+def _derive_again(module: "FuzzyController", incompatible_keys) -> None:
+    """``load_state_dict``'s post-hook of a :class:`FuzzyController`: its constants from the loaded breakpoints."""
+    module._derive()
+
+
 class FuzzyController(nn.Module):
     """Zero-order Sugeno fuzzy wall follower: sonar [..., 16] (m) -> ANG_SPEED theta_fuzzy [...] (rad/s).
 
@@ -399,7 +404,7 @@ class FuzzyController(nn.Module):
             bp = torch.tensor([config.inputs[v][t] for t in self.term_names[v]], dtype=torch.float32) * scale[v]
             self.register_buffer(f"breakpoints_{v}", bp)  # [n_terms, 4]
         self._derive()
-        self.register_load_state_dict_post_hook(lambda module, incompatible: module._derive())
+        self.register_load_state_dict_post_hook(_derive_again)  # (a module-level function: the module still pickles)
         # rule antecedents: term index per variable, n_terms (an extra column of ones) where not named
         index = [[self.term_names[v].index(r.conditions[v]) if v in r.conditions else len(self.term_names[v])
                   for v in INPUTS] for r in config.rules]
