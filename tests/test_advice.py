@@ -80,6 +80,10 @@ def test_the_controller_computes_what_the_functions_compute_and_follows_a_loaded
         bp = state[f"breakpoints_{v}"]
         assert torch.equal(other.memberships(sonar)[v], trapezoid(x[:, None], bp[:, 0], bp[:, 1], bp[:, 2], bp[:, 3]))
     assert not torch.equal(other(sonar), c(sonar))
+    import pickle
+
+    again = pickle.loads(pickle.dumps(other))  # its post-load hook is no lambda: it pickles
+    assert torch.equal(again(sonar), other(sonar))
 
 
 def test_an_env_advises_through_torchscript_the_values_of_eager_mode_bit_for_bit():
