@@ -8,7 +8,8 @@ The first form trains each config on each seed for ``--steps`` steps (``converge
 and once after, then ``--compare`` the two folders file by file: every tensor of every ``.pt`` file
 ``torch.equal`` (same dtype and shape), ``summary.json`` equal apart from ``wall_s`` and ``steps_per_s``,
 every other file equal byte for byte, except the metrics of wall-clock time (``time/…``), the
-checkpoint's ``wall_s`` and the run's own directory in the policy file (``source_run``). Prints one
+checkpoint's ``wall_s`` and the run's own directory in the policy file (``source_run``); a path inside
+the run's own directory (a committee's members) counts as the same in both. Prints one
 line per run; exits 1 if any differs.
 """
 
@@ -56,8 +57,9 @@ def _comparable(obj):
     return obj
 
 
-def _same(a, b, where: str, faults: list[str]) -> None:
-    """Append to ``faults`` every place where the loaded objects ``a`` and ``b`` differ."""
+def _same(a, b, where: str, faults: list[str], roots: tuple[str, str] = ("", "")) -> None:
+    """Append to ``faults`` every place where the loaded objects ``a`` and ``b`` differ; a path inside
+    each run's own directory (``roots``: a committee's members) counts as the same path."""
     if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
         if not (isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor) and a.dtype == b.dtype
                 and a.shape == b.shape and torch.equal(a, b)):
@@ -66,12 +68,15 @@ def _same(a, b, where: str, faults: list[str]) -> None:
         if a.keys() != b.keys():
             faults.append(f"{where} (keys {sorted(set(a) ^ set(b))})")
         for k in a.keys() & b.keys():
-            _same(a[k], b[k], f"{where}.{k}", faults)
+            _same(a[k], b[k], f"{where}.{k}", faults, roots)
     elif isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
         if len(a) != len(b):
             faults.append(f"{where} (length)")
         for i, (x, y) in enumerate(zip(a, b)):
-            _same(x, y, f"{where}[{i}]", faults)
+            _same(x, y, f"{where}[{i}]", faults, roots)
+    elif isinstance(a, str) and isinstance(b, str) and all(roots):
+        if a.replace(roots[0], "<run>") != b.replace(roots[1], "<run>"):
+            faults.append(where)
     elif a != b:
         faults.append(where)
 
@@ -81,12 +86,13 @@ def compare_run(ref: Path, new: Path) -> list[str]:
     names = {p.relative_to(ref) for p in ref.rglob("*") if p.is_file()}
     other = {p.relative_to(new) for p in new.rglob("*") if p.is_file()}
     faults = [f"{p}: only in one" for p in sorted(names ^ other) if not p.name.endswith(".lock")]
+    roots = (str(ref), str(new))
     for rel in sorted(names & other):
         a, b = ref / rel, new / rel
         if rel.suffix == ".pt":
-            _same(*(_comparable(torch.load(p, weights_only=True)) for p in (a, b)), str(rel), faults)
+            _same(*(_comparable(torch.load(p, weights_only=True)) for p in (a, b)), str(rel), faults, roots)
         elif rel.name == "summary.json":
-            _same(*(_comparable(json.loads(p.read_text())) for p in (a, b)), str(rel), faults)
+            _same(*(_comparable(json.loads(p.read_text())) for p in (a, b)), str(rel), faults, roots)
         elif "time" in rel.parts or rel.name.startswith("time"):
             continue  # wall-clock metrics
         elif a.read_bytes() != b.read_bytes():

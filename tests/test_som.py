@@ -187,6 +187,41 @@ def test_derived_features_read_the_nearest_echo_on_the_right_and_the_wall_ahead(
     assert g[1] > f[1] and g[2] == pytest.approx((0.3 - 0.15) / 1.85, abs=1e-5)
 
 
+def test_derived_features_through_torchscript_are_eager_modes_bit_for_bit():
+    """A mapper's per-step path (0-d tensor clip, CPU) runs feature_core as a TorchScript copy: the same
+    values as the eager core on the same tensors, at B = 1, 20 and 160 and [3, 5], on readings quantised like
+    the sonar's, flat rings (every curve zero) and ties; any subset of the features, in any order; an
+    unknown name refused."""
+    from torch_garl.perception.som import _FRONT_INDEX, DIRECTION_RANGE, FEATURES, derived_features, feature_core
+    from torch_garl.sim.nomad import SONAR_MOUNT_RADIUS
+    from torch_garl.rules.controllers import RIGHT_AND_FRONT, _echo_constants, nearest_echo
+
+    g = torch.Generator().manual_seed(23)
+    clip = (torch.tensor(0.15), torch.tensor(3.0))
+    names_list = [FEATURE_NAMES, ["front_distance", "right_distance"], ["right_direction"], ["front_distance"]]
+    for shape in ((1, 16), (20, 16), (160, 16), (3, 5, 16)):
+        for k in range(6):
+            sonar = torch.rand(shape, generator=g) * 3.6 + 0.1
+            if k % 2:
+                sonar = torch.round(sonar / 0.25) * 0.25  # ties between sonars
+            if k == 4:
+                sonar[..., :] = sonar[..., :1]  # a flat ring: no parabola
+            for names in names_list:
+                fast = derived_features(sonar, names, clip)
+                which = [FEATURES.index(n) for n in names]
+                eager = feature_core(sonar, *clip, which, *_echo_constants(16, sonar.dtype, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5),
+                                     _FRONT_INDEX, SONAR_MOUNT_RADIUS, 2 * math.pi / 16, *DIRECTION_RANGE)
+                assert fast.shape == (*shape[:-1], len(names)) and torch.equal(fast, eager)
+            direction, rho = nearest_echo(sonar)  # the constants cached: the values of constants made afresh
+            fresh = torch.arange(16, dtype=torch.float32) * (2 * math.pi / 16)
+            assert torch.equal(_echo_constants(16, torch.float32, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5)[0], fresh)
+            assert torch.equal(rho, (sonar + SONAR_MOUNT_RADIUS)[..., list(RIGHT_AND_FRONT)].amin(-1))
+    from torch_garl.perception import som as som_module
+    assert isinstance(som_module._scripted_feature_core(), torch.jit.ScriptFunction)  # the path taken above
+    with pytest.raises(ValueError, match="left_distance"):
+        derived_features(sonar, ["left_distance"], clip)
+
+
 @pytest.mark.parametrize("bad, message", [
     (dict(features=["left_distance"]), "som.features"),
     (dict(layers=3), "som.layers"),

@@ -8,6 +8,7 @@ The SOM arithmetic is a set of pure functions on tensors (:func:`winners`, :func
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -21,7 +22,7 @@ from torchrl.envs import Transform
 from ..assets import SHIPPED_SOMS, shipped_som_path, som_path
 from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
-from ..rules.controllers import nearest_echo
+from ..rules.controllers import RIGHT_AND_FRONT, _echo_constants, echo_core
 from ..sim.nomad import ACTIONS_DEG, FRONT_SONARS, SONAR_MOUNT_RADIUS, SONARS
 from .nearest import FeatureUnits, NearestUnits
 
@@ -293,18 +294,61 @@ def memory_slot(omega: torch.Tensor, memory: str) -> torch.Tensor:
     return torch.zeros(omega.shape, dtype=torch.long)
 
 
+_FRONT_INDEX = torch.tensor(FRONT_SONARS)
+_SCRIPTED_FEATURES: list = []  # [the TorchScript copy of feature_core], made on first use
+
+
 def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> torch.Tensor:
     """The derived inputs ``names`` (see :data:`FEATURES`) of sonar [..., 16] (m), each in [0, 1]: [..., len(names)].
     ``clip`` is (low, high) in m, as floats or 0-d tensors (a mapper passes its ``clip`` buffer's, so that
-    ``torch.export`` traces them as tensors rather than reading their values)."""
+    ``torch.export`` traces them as tensors rather than reading their values). Only the features asked
+    for are computed. With tensors on the CPU, outside torch.export or torch.compile (a mapper's per-step
+    path), :func:`feature_core` runs as a TorchScript copy: the same kernels on the same tensors, so the
+    same values, at less cost a call."""
     lo, hi = clip
-    direction, rho = nearest_echo(sonar.float())
-    values = {
-        "right_distance": ((rho - SONAR_MOUNT_RADIUS).clamp(lo, hi) - lo) / (hi - lo),
-        "right_direction": ((direction - DIRECTION_RANGE[0]) / (DIRECTION_RANGE[1] - DIRECTION_RANGE[0])).clamp(0.0, 1.0),
-        "front_distance": (sonar[..., list(FRONT_SONARS)].float().amin(-1).clamp(lo, hi) - lo) / (hi - lo),
-    }
-    return torch.stack([values[n] for n in names], -1)
+    which = [_feature_code(n) for n in names]
+    sonar = sonar.float()
+    angle, ahead, index, neighbours = _echo_constants(sonar.shape[-1], sonar.dtype, sonar.device, RIGHT_AND_FRONT,
+                                                      0.3, 22.5)  # nearest_echo's defaults
+    args = (sonar, lo, hi, which, angle, ahead, index, neighbours, _FRONT_INDEX.to(sonar.device),
+            SONAR_MOUNT_RADIUS, 2 * math.pi / sonar.shape[-1], DIRECTION_RANGE[0], DIRECTION_RANGE[1])
+    if (isinstance(lo, torch.Tensor) and isinstance(hi, torch.Tensor) and sonar.device.type == "cpu"
+            and not torch.compiler.is_compiling() and not torch.compiler.is_exporting()):
+        return _scripted_feature_core()(*args)
+    return feature_core(*args)
+
+
+def _feature_code(name: str) -> int:
+    if name not in FEATURES:
+        raise ValueError(f"derived feature {name!r}: expected one of {', '.join(FEATURES)}")
+    return FEATURES.index(name)
+
+
+def feature_core(sonar: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, which: list[int], angle: torch.Tensor,
+                 ahead: torch.Tensor, index: torch.Tensor, neighbours: torch.Tensor, front: torch.Tensor,
+                 mount_radius: float, step: float, direction_lo: float, direction_hi: float) -> torch.Tensor:
+    """:func:`derived_features` on float32 sonar and its constants, ``which`` the features' indices in
+    :data:`FEATURES`; TorchScript compiles it."""
+    direction, rho = sonar, sonar  # replaced below where a right_* feature is asked for
+    if 0 in which or 1 in which:
+        direction, rho = echo_core(sonar, angle, ahead, index, neighbours, mount_radius, step)
+    values: list[torch.Tensor] = []
+    for k in which:
+        if k == 0:  # right_distance
+            values.append(((rho - mount_radius).clamp(lo, hi) - lo) / (hi - lo))
+        elif k == 1:  # right_direction
+            values.append(((direction - direction_lo) / (direction_hi - direction_lo)).clamp(0.0, 1.0))
+        else:  # front_distance
+            values.append((sonar.index_select(-1, front).amin(-1).clamp(lo, hi) - lo) / (hi - lo))
+    return torch.stack(values, -1)
+
+
+def _scripted_feature_core():
+    if not _SCRIPTED_FEATURES:
+        with warnings.catch_warnings():  # torch 2.13 deprecates torch.jit.script (it still runs)
+            warnings.simplefilter("ignore")
+            _SCRIPTED_FEATURES.append(torch.jit.script(feature_core))
+    return _SCRIPTED_FEATURES[0]
 
 
 _RING_FEATURES = ("right_distance", "right_direction")  # computed from echo points: they assume SONAR_MOUNT_RADIUS
@@ -432,7 +476,8 @@ class TwoLayerSOM(nn.Module):
         """Each group's inputs in [0, 1], in group order: readings clipped to [clip_min, clip_max] and
         scaled (front [..., F], right [..., R]), the derived features [..., len(features)]."""
         lo, hi = self.clip[0], self.clip[1]
-        x = (sonar.float().clamp(lo, hi) - lo) / (hi - lo)
+        if "front" in self.groups or "right" in self.groups:  # the readings themselves: not for features alone
+            x = (sonar.float().clamp(lo, hi) - lo) / (hi - lo)
         out = []
         for name in self.groups:  # the per-step path of every learner: nothing built beyond the inputs
             if name == "front":

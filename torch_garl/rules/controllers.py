@@ -64,6 +64,30 @@ RIGHT_AND_FRONT = (9, 10, 11, 12, 13, 14, 15, 0)
 """Sonars from -157.5 to 0 deg: where :class:`NearestWallFollower` looks for the wall to follow."""
 
 
+_ECHO_CONSTANTS: dict = {}  # (n, dtype, device, candidates, lookahead, ahead_deg) -> nearest_echo's constant tensors
+_NEIGHBOURS = (-1, 0, 1)  # the winner's neighbours and itself, for the parabola
+
+
+def _echo_constants(n: int, dtype, device, candidates, lookahead: float, ahead_deg: float):
+    """nearest_echo's constants, each made by the ops that made it per call before (so the same values):
+    the sonar axes [n] (rad), the lookahead that walls ahead are counted nearer by [n] (m), the candidates'
+    indices [k] and the neighbour offsets [3]. Cached per argument set; made afresh while torch.export
+    or torch.compile traces (a traced graph makes its own constants)."""
+    key = None
+    if not (torch.compiler.is_compiling() or torch.compiler.is_exporting()) and isinstance(candidates, (tuple, list)):
+        key = (n, dtype, device, tuple(int(c) for c in candidates), float(lookahead), float(ahead_deg))
+        cached = _ECHO_CONSTANTS.get(key)
+        if cached is not None:
+            return cached
+    angle = torch.arange(n, dtype=dtype, device=device) * (2 * math.pi / n)  # [n]
+    cos = torch.cos(angle)
+    ahead = lookahead * torch.where(cos >= math.cos(math.radians(ahead_deg)) - 1e-6, cos, 0.0)  # walls ahead nearer
+    constants = (angle, ahead, torch.as_tensor(candidates, device=device), torch.tensor(_NEIGHBOURS, device=device))
+    if key is not None:
+        _ECHO_CONSTANTS[key] = constants
+    return constants
+
+
 def nearest_echo(sonar: torch.Tensor, candidates=RIGHT_AND_FRONT, mount_radius: float = SONAR_MOUNT_RADIUS,
                  lookahead: float = 0.3, ahead_deg: float = 22.5) -> tuple[torch.Tensor, torch.Tensor]:
     """The nearest echo among sonars ``candidates``, from sonar [..., n] (m): ``(direction, rho)``, each [...].
@@ -74,20 +98,26 @@ def nearest_echo(sonar: torch.Tensor, candidates=RIGHT_AND_FRONT, mount_radius: 
     ahead (sonars within ``ahead_deg`` of the heading: 15, 0, 1) counts as nearer by ``lookahead`` ·
     cos(angle) m, so the robot starts turning before it reaches a wall it must turn away from."""
     n = sonar.shape[-1]
-    step = 2 * math.pi / n
-    angle = torch.arange(n, dtype=sonar.dtype, device=sonar.device) * step  # [n]
+    return echo_core(sonar, *_echo_constants(n, sonar.dtype, sonar.device, candidates, lookahead, ahead_deg),
+                     mount_radius, 2 * math.pi / n)
+
+
+def echo_core(sonar: torch.Tensor, angle: torch.Tensor, ahead: torch.Tensor, index: torch.Tensor,
+              neighbours: torch.Tensor, mount_radius: float, step: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`nearest_echo` on its constants (:func:`_echo_constants`; ``step`` the sonar spacing, rad),
+    written so that TorchScript compiles it: the derived features' per-step path runs it scripted
+    (:func:`~torch_garl.perception.som.derived_features`), the same ATen kernels on the same tensors."""
+    n = sonar.size(-1)
     rho = sonar + mount_radius
-    cos = torch.cos(angle)
-    seen = rho - lookahead * torch.where(cos >= math.cos(math.radians(ahead_deg)) - 1e-6, cos, 0.0)  # walls ahead nearer
-    index = torch.as_tensor(candidates, device=sonar.device)
-    i = index[seen[..., index].argmin(-1)]  # [...]
-    at = lambda k: seen.gather(-1, (k % n)[..., None]).squeeze(-1)  # noqa: E731
-    r_prev, r0, r_next = at(i - 1), at(i), at(i + 1)
+    seen = rho - ahead
+    i = index[seen.index_select(-1, index).argmin(-1)]  # [...]
+    three = seen.gather(-1, (i.unsqueeze(-1) + neighbours) % n)
+    r_prev, r0, r_next = three[..., 0], three[..., 1], three[..., 2]
     curve = r_prev - 2 * r0 + r_next
-    shift = torch.where(curve.abs() > 1e-6, 0.5 * (r_prev - r_next) / curve.where(curve.abs() > 1e-6, 1.0),
-                        torch.zeros_like(curve)).clamp(-0.5, 0.5)
+    bent = curve.abs() > 1e-6
+    shift = torch.where(bent, 0.5 * (r_prev - r_next) / curve.where(bent, 1.0), 0.0).clamp(-0.5, 0.5)
     direction = torch.remainder(angle[i] + shift * step + math.pi, 2 * math.pi) - math.pi
-    return direction, rho[..., index].amin(-1)
+    return direction, rho.index_select(-1, index).amin(-1)
 
 
 class NearestWallFollower(nn.Module):
