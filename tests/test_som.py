@@ -191,13 +191,17 @@ def test_derived_features_through_torchscript_are_eager_modes_bit_for_bit():
     """A mapper's per-step path (0-d tensor clip, CPU) runs feature_core as a TorchScript copy: the same
     values as the eager core on the same tensors, at B = 1, 20 and 160 and [3, 5], on readings quantised like
     the sonar's, flat rings (every curve zero) and ties; any subset of the features, in any order; an
-    unknown name refused."""
+    unknown name refused. The shipped general mapper's states (one map over the features, its unit
+    through the scripted feature_units) are those of the map itself (state_direct, eager)."""
     from torch_garl.perception.som import _FRONT_INDEX, DIRECTION_RANGE, FEATURES, derived_features, feature_core
     from torch_garl.sim.nomad import SONAR_MOUNT_RADIUS
     from torch_garl.rules.controllers import RIGHT_AND_FRONT, _echo_constants, nearest_echo
 
     g = torch.Generator().manual_seed(23)
     clip = (torch.tensor(0.15), torch.tensor(3.0))
+    from torch_garl.assets import shipped_som_path
+
+    general = load_som(shipped_som_path("general"))
     names_list = [FEATURE_NAMES, ["front_distance", "right_distance"], ["right_direction"], ["front_distance"]]
     for shape in ((1, 16), (20, 16), (160, 16), (3, 5, 16)):
         for k in range(6):
@@ -212,12 +216,14 @@ def test_derived_features_through_torchscript_are_eager_modes_bit_for_bit():
                 eager = feature_core(sonar, *clip, which, *_echo_constants(16, sonar.dtype, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5),
                                      _FRONT_INDEX, SONAR_MOUNT_RADIUS, 2 * math.pi / 16, *DIRECTION_RANGE)
                 assert fast.shape == (*shape[:-1], len(names)) and torch.equal(fast, eager)
+            assert torch.equal(general.unit(sonar), general.state_direct(sonar.reshape(-1, 16)).reshape(shape[:-1]))
             direction, rho = nearest_echo(sonar)  # the constants cached: the values of constants made afresh
             fresh = torch.arange(16, dtype=torch.float32) * (2 * math.pi / 16)
             assert torch.equal(_echo_constants(16, torch.float32, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5)[0], fresh)
             assert torch.equal(rho, (sonar + SONAR_MOUNT_RADIUS)[..., list(RIGHT_AND_FRONT)].amin(-1))
     from torch_garl.perception import som as som_module
-    assert isinstance(som_module._scripted_feature_core(), torch.jit.ScriptFunction)  # the path taken above
+    assert all(isinstance(som_module._SCRIPTED[f], torch.jit.ScriptFunction)
+               for f in (feature_core, som_module.feature_units))  # the paths taken above
     with pytest.raises(ValueError, match="left_distance"):
         derived_features(sonar, ["left_distance"], clip)
 

@@ -295,7 +295,7 @@ def memory_slot(omega: torch.Tensor, memory: str) -> torch.Tensor:
 
 
 _FRONT_INDEX = torch.tensor(FRONT_SONARS)
-_SCRIPTED_FEATURES: list = []  # [the TorchScript copy of feature_core], made on first use
+_SCRIPTED: dict = {}  # function -> its TorchScript copy, made on first use
 
 
 def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> torch.Tensor:
@@ -304,18 +304,35 @@ def derived_features(sonar: torch.Tensor, names, clip: tuple[float, float]) -> t
     ``torch.export`` traces them as tensors rather than reading their values). Only the features asked
     for are computed. With tensors on the CPU, outside torch.export or torch.compile (a mapper's per-step
     path), :func:`feature_core` runs as a TorchScript copy: the same kernels on the same tensors, so the
-    same values, at less cost a call."""
+    same values, at less cost a call (``benchmarks/feature_cost.py``)."""
+    args = _feature_args(sonar, names, clip)
+    return _maybe_scripted(feature_core, args)(*args)
+
+
+def _feature_args(sonar: torch.Tensor, names, clip) -> tuple:
+    """:func:`feature_core`'s arguments for :func:`derived_features`'s."""
     lo, hi = clip
     which = [_feature_code(n) for n in names]
     sonar = sonar.float()
     angle, ahead, index, neighbours = _echo_constants(sonar.shape[-1], sonar.dtype, sonar.device, RIGHT_AND_FRONT,
                                                       0.3, 22.5)  # nearest_echo's defaults
-    args = (sonar, lo, hi, which, angle, ahead, index, neighbours, _FRONT_INDEX.to(sonar.device),
+    return (sonar, lo, hi, which, angle, ahead, index, neighbours, _FRONT_INDEX.to(sonar.device),
             SONAR_MOUNT_RADIUS, 2 * math.pi / sonar.shape[-1], DIRECTION_RANGE[0], DIRECTION_RANGE[1])
-    if (isinstance(lo, torch.Tensor) and isinstance(hi, torch.Tensor) and sonar.device.type == "cpu"
+
+
+def _maybe_scripted(fn, args: tuple):
+    """``fn``'s TorchScript copy for ``args`` (:func:`_feature_args`' and more) where it gives ``fn``'s
+    values: 0-d tensor clip, on the CPU, outside torch.export and torch.compile; else ``fn`` itself."""
+    sonar, lo, hi = args[:3]
+    if not (isinstance(lo, torch.Tensor) and isinstance(hi, torch.Tensor) and sonar.device.type == "cpu"
             and not torch.compiler.is_compiling() and not torch.compiler.is_exporting()):
-        return _scripted_feature_core()(*args)
-    return feature_core(*args)
+        return fn
+    scripted = _SCRIPTED.get(fn)
+    if scripted is None:
+        with warnings.catch_warnings():  # torch 2.13 deprecates torch.jit.script (it still runs)
+            warnings.simplefilter("ignore")
+            scripted = _SCRIPTED[fn] = torch.jit.script(fn)
+    return scripted
 
 
 def _feature_code(name: str) -> int:
@@ -343,12 +360,17 @@ def feature_core(sonar: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, which:
     return torch.stack(values, -1)
 
 
-def _scripted_feature_core():
-    if not _SCRIPTED_FEATURES:
-        with warnings.catch_warnings():  # torch 2.13 deprecates torch.jit.script (it still runs)
-            warnings.simplefilter("ignore")
-            _SCRIPTED_FEATURES.append(torch.jit.script(feature_core))
-    return _SCRIPTED_FEATURES[0]
+def feature_units(sonar: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, which: list[int], angle: torch.Tensor,
+                  ahead: torch.Tensor, index: torch.Tensor, neighbours: torch.Tensor, front: torch.Tensor,
+                  mount_radius: float, step: float, direction_lo: float, direction_hi: float,
+                  weight: torch.Tensor) -> torch.Tensor:
+    """The winners [...] among ``weight`` [U, D] of :func:`feature_core`'s features: what a one-layer mapper
+    over features alone computes (``TwoLayerSOM.state_direct``: its one group's inputs, the map's
+    winners), as one function TorchScript compiles."""
+    x = feature_core(sonar, lo, hi, which, angle, ahead, index, neighbours, front, mount_radius, step,
+                     direction_lo, direction_hi)
+    lead = x.shape[:-1]
+    return winners(x.reshape(-1, x.shape[-1]), weight).reshape(lead)
 
 
 _RING_FEATURES = ("right_distance", "right_direction")  # computed from echo points: they assume SONAR_MOUNT_RADIUS
@@ -515,6 +537,9 @@ class TwoLayerSOM(nn.Module):
         """The state map's winner [...] for sonar [..., 16] (the state, without memory)."""
         if self.tabulated:
             return self.table[self._table_index(self.layer1(sonar))]
+        if self.groups == ["features"] and self.config.layers == 1:  # one map over the features (``general``)
+            args = (*_feature_args(sonar, self.config.features, (self.clip[0], self.clip[1])), self.layer2.weight)
+            return _maybe_scripted(feature_units, args)(*args)  # state_direct's ops, in one call
         return self.state_direct(sonar)
 
     def fast_unit(self, sonar: torch.Tensor, alone: bool = False, group: int | None = None) -> torch.Tensor:
