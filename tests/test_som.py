@@ -195,7 +195,7 @@ def test_derived_features_through_torchscript_are_eager_modes_bit_for_bit():
     through the scripted feature_units) are those of the map itself (state_direct, eager)."""
     from torch_garl.perception.som import _FRONT_INDEX, DIRECTION_RANGE, FEATURES, derived_features, feature_core
     from torch_garl.sim.nomad import SONAR_MOUNT_RADIUS
-    from torch_garl.rules.controllers import RIGHT_AND_FRONT, _echo_constants, nearest_echo
+    from torch_garl.rules.controllers import RIGHT_AND_FRONT, echo_constants, nearest_echo
 
     g = torch.Generator().manual_seed(23)
     clip = (torch.tensor(0.15), torch.tensor(3.0))
@@ -213,13 +213,13 @@ def test_derived_features_through_torchscript_are_eager_modes_bit_for_bit():
             for names in names_list:
                 fast = derived_features(sonar, names, clip)
                 which = [FEATURES.index(n) for n in names]
-                eager = feature_core(sonar, *clip, which, *_echo_constants(16, sonar.dtype, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5),
+                eager = feature_core(sonar, *clip, which, *echo_constants(16, sonar.dtype, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5),
                                      _FRONT_INDEX, SONAR_MOUNT_RADIUS, 2 * math.pi / 16, *DIRECTION_RANGE)
                 assert fast.shape == (*shape[:-1], len(names)) and torch.equal(fast, eager)
             assert torch.equal(general.unit(sonar), general.state_direct(sonar.reshape(-1, 16)).reshape(shape[:-1]))
             direction, rho = nearest_echo(sonar)  # the constants cached: the values of constants made afresh
             fresh = torch.arange(16, dtype=torch.float32) * (2 * math.pi / 16)
-            assert torch.equal(_echo_constants(16, torch.float32, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5)[0], fresh)
+            assert torch.equal(echo_constants(16, torch.float32, sonar.device, RIGHT_AND_FRONT, 0.3, 22.5)[0], fresh)
             assert torch.equal(rho, (sonar + SONAR_MOUNT_RADIUS)[..., list(RIGHT_AND_FRONT)].amin(-1))
     from torch_garl.perception import som as som_module
     assert all(isinstance(som_module._SCRIPTED[f], torch.jit.ScriptFunction)

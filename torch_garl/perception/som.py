@@ -22,7 +22,7 @@ from torchrl.envs import Transform
 from ..assets import SHIPPED_SOMS, shipped_som_path, som_path
 from ..config import check_seed, from_dict
 from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
-from ..rules.controllers import RIGHT_AND_FRONT, _echo_constants, echo_core
+from ..rules.controllers import RIGHT_AND_FRONT, echo_constants, echo_core
 from ..sim.nomad import ACTIONS_DEG, FRONT_SONARS, SONAR_MOUNT_RADIUS, SONARS
 from .nearest import FeatureUnits, NearestUnits
 
@@ -33,6 +33,8 @@ __all__ = [
     "memory_slot",
     "mapper_states",
     "derived_features",
+    "feature_core",
+    "feature_units",
     "check_env_match",
     "state_neighbourhood",
     "KohonenMap",
@@ -314,7 +316,7 @@ def _feature_args(sonar: torch.Tensor, names, clip) -> tuple:
     lo, hi = clip
     which = [_feature_code(n) for n in names]
     sonar = sonar.float()
-    angle, ahead, index, neighbours = _echo_constants(sonar.shape[-1], sonar.dtype, sonar.device, RIGHT_AND_FRONT,
+    angle, ahead, index, neighbours = echo_constants(sonar.shape[-1], sonar.dtype, sonar.device, RIGHT_AND_FRONT,
                                                       0.3, 22.5)  # nearest_echo's defaults
     return (sonar, lo, hi, which, angle, ahead, index, neighbours, _FRONT_INDEX.to(sonar.device),
             SONAR_MOUNT_RADIUS, 2 * math.pi / sonar.shape[-1], DIRECTION_RANGE[0], DIRECTION_RANGE[1])

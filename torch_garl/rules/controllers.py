@@ -13,7 +13,8 @@ from torch import nn
 
 from ..sim.nomad import DRIVE_LIMIT, SONAR_MOUNT_RADIUS, SONARS, TARGET_DISTANCE
 
-__all__ = ["WallFollower", "NearestWallFollower", "nearest_action", "sonar_hit_points", "nearest_echo"]
+__all__ = ["WallFollower", "NearestWallFollower", "nearest_action", "sonar_hit_points", "nearest_echo", "echo_constants",
+           "echo_core"]
 
 
 def sonar_hit_points(sonar: torch.Tensor, index: int, mount_radius: float = SONAR_MOUNT_RADIUS,
@@ -68,7 +69,7 @@ _ECHO_CONSTANTS: dict = {}  # (n, dtype, device, candidates, lookahead, ahead_de
 _NEIGHBOURS = (-1, 0, 1)  # the winner's neighbours and itself, for the parabola
 
 
-def _echo_constants(n: int, dtype, device, candidates, lookahead: float, ahead_deg: float):
+def echo_constants(n: int, dtype, device, candidates, lookahead: float, ahead_deg: float):
     """nearest_echo's constants, each made by the ops that made it per call before (so the same values):
     the sonar axes [n] (rad), the lookahead that walls ahead are counted nearer by [n] (m), the candidates'
     indices [k] and the neighbour offsets [3]. Cached per argument set; made afresh while torch.export
@@ -98,13 +99,13 @@ def nearest_echo(sonar: torch.Tensor, candidates=RIGHT_AND_FRONT, mount_radius: 
     ahead (sonars within ``ahead_deg`` of the heading: 15, 0, 1) counts as nearer by ``lookahead`` ·
     cos(angle) m, so the robot starts turning before it reaches a wall it must turn away from."""
     n = sonar.shape[-1]
-    return echo_core(sonar, *_echo_constants(n, sonar.dtype, sonar.device, candidates, lookahead, ahead_deg),
+    return echo_core(sonar, *echo_constants(n, sonar.dtype, sonar.device, candidates, lookahead, ahead_deg),
                      mount_radius, 2 * math.pi / n)
 
 
 def echo_core(sonar: torch.Tensor, angle: torch.Tensor, ahead: torch.Tensor, index: torch.Tensor,
               neighbours: torch.Tensor, mount_radius: float, step: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`nearest_echo` on its constants (:func:`_echo_constants`; ``step`` the sonar spacing, rad),
+    """:func:`nearest_echo` on its constants (:func:`echo_constants`; ``step`` the sonar spacing, rad),
     written so that TorchScript compiles it: the derived features' per-step path runs it scripted
     (:func:`~torch_garl.perception.som.derived_features`), the same ATen kernels on the same tensors."""
     n = sonar.size(-1)
