@@ -3,8 +3,9 @@ derived features of ``torch_garl.perception.som.FEATURES``) on sonar [B, 16], at
 
     python benchmarks/feature_cost.py [--calls 1000] [--repeats 5]
 
-Two rows a B: ``derived_features`` with the mapper's own clip (0-d tensors, as its per-step path passes
-it), and the state as ``SonarToState`` takes it (``som.fast_unit``, the whole mapping). µs per call,
+Three rows a B: ``derived_features`` with the mapper's own clip (0-d tensors, as its per-step path passes
+it), the state as a run's ``SonarToState`` takes it (``som.fast_unit``, the whole mapping) and as a
+batch of runs takes it (``fast_unit(alone=True)``: each robot's state as it would be alone). µs per call,
 best of ``--repeats`` in one process, one torch thread. The last column is a digest of the values of
 every call timed, so that a run with ``PYTHONPATH`` on an older tree shows whether the two trees give
 the same values bit for bit (the same digest) as well as what each costs.
@@ -56,6 +57,7 @@ def main(argv=None) -> None:
     rows = {
         "derived_features": lambda s: derived_features(s, som.config.features, clip),
         "the state (som.fast_unit)": lambda s: som.fast_unit(s),
+        "the states of a batch of runs (fast_unit(alone=True))": lambda s: som.fast_unit(s, alone=True),
     }
     g = torch.Generator().manual_seed(0)
     print(f"# the general mapper, best of {args.repeats} x {args.calls} calls; {platform.machine()}, Python "
