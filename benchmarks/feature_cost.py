@@ -17,26 +17,14 @@ import argparse
 import hashlib
 import os
 import platform
-import time
 
 import torch
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
+from advice_cost import per_call  # noqa: E402  (benchmarks/: the same timing loop)
 from torch_garl.assets import shipped_som_path  # noqa: E402
 from torch_garl.perception.som import derived_features, load_som  # noqa: E402
-
-
-def per_call(fn, sonar: torch.Tensor, calls: int, repeats: int) -> float:
-    for _ in range(20):  # (TorchScript profiles its first calls)
-        fn(sonar)
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(calls):
-            fn(sonar)
-        best = min(best, (time.perf_counter() - t) / calls)
-    return best
 
 
 def digest(fn, inputs) -> str:
