@@ -228,6 +228,25 @@ def test_derived_features_through_torchscript_are_eager_modes_bit_for_bit():
         derived_features(sonar, ["left_distance"], clip)
 
 
+def test_derived_features_without_torchscript_run_eagerly(monkeypatch):
+    """Where TorchScript cannot compile the features (no source, say), the mapper runs them in eager mode,
+    the same values."""
+    from torch_garl.assets import shipped_som_path
+    from torch_garl.perception import som as som_module
+
+    general = load_som(shipped_som_path("general"))
+    sonar = torch.rand(7, 16, generator=torch.Generator().manual_seed(3)) * 3 + 0.2
+    expected = general.unit(sonar)
+    monkeypatch.setattr(som_module, "_SCRIPTED", {})
+
+    def refuse(fn):
+        raise RuntimeError("no TorchScript here")
+
+    monkeypatch.setattr(torch.jit, "script", refuse)
+    assert torch.equal(general.unit(sonar), expected)
+    assert som_module._SCRIPTED[som_module.feature_units] is som_module.feature_units
+
+
 @pytest.mark.parametrize("bad, message", [
     (dict(features=["left_distance"]), "som.features"),
     (dict(layers=3), "som.layers"),

@@ -324,16 +324,21 @@ def _feature_args(sonar: torch.Tensor, names, clip) -> tuple:
 
 def _maybe_scripted(fn, args: tuple):
     """``fn``'s TorchScript copy for ``args`` (:func:`_feature_args`' and more) where it gives ``fn``'s
-    values: 0-d tensor clip, on the CPU, outside torch.export and torch.compile; else ``fn`` itself."""
+    values: 0-d tensor clip, on the CPU, outside torch.export and torch.compile; else (or where
+    TorchScript cannot compile it) ``fn`` itself."""
     sonar, lo, hi = args[:3]
     if not (isinstance(lo, torch.Tensor) and isinstance(hi, torch.Tensor) and sonar.device.type == "cpu"
             and not torch.compiler.is_compiling() and not torch.compiler.is_exporting()):
         return fn
     scripted = _SCRIPTED.get(fn)
     if scripted is None:
-        with warnings.catch_warnings():  # torch 2.13 deprecates torch.jit.script (it still runs)
-            warnings.simplefilter("ignore")
-            scripted = _SCRIPTED[fn] = torch.jit.script(fn)
+        try:
+            with warnings.catch_warnings():  # torch 2.13 deprecates torch.jit.script (it still runs)
+                warnings.simplefilter("ignore")
+                scripted = torch.jit.script(fn)
+        except Exception:  # no TorchScript here (e.g. no source to compile): eager mode, the same values
+            scripted = fn
+        _SCRIPTED[fn] = scripted
     return scripted
 
 
