@@ -76,7 +76,7 @@ def echo_constants(n: int, dtype, device, candidates, lookahead: float, ahead_de
     or torch.compile traces (a traced graph makes its own constants)."""
     key = None
     if not (torch.compiler.is_compiling() or torch.compiler.is_exporting()) and isinstance(candidates, (tuple, list)):
-        key = (n, dtype, device, tuple(int(c) for c in candidates), float(lookahead), float(ahead_deg))
+        key = (n, dtype, device, tuple(candidates), lookahead, ahead_deg)  # (per step: nothing built but the key)
         cached = _ECHO_CONSTANTS.get(key)
         if cached is not None:
             return cached
