@@ -123,6 +123,7 @@ def test_every_help_imports_no_torch():
     ("torch_garl.files.layout", HEAVY),
     ("torch_garl.sim.worldfiles", HEAVY),
     ("torch_garl.cli", HEAVY),
+    ("torch_garl.experiments.workers", HEAVY),  # the CLI starts a study's workers before it loads torch
     ("torch_garl.sim", ("torchrl", "tensordict")),  # the simulator: torch, never TorchRL
     ("torch_garl.sim.simulator", ("torchrl", "tensordict")),
 ])

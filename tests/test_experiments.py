@@ -300,3 +300,61 @@ def test_pool_workers_die_with_their_parent_and_leave_their_runs_resumable(tmp_p
     for r in runs:
         assert resume_status(r) is None  # not finished, and resumable: its checkpoint is there
         assert json.loads((r / "summary.json").read_text())["stopped"] is True
+
+
+def _ended(procs, timeout: float) -> bool:
+    """Whether every process has ended within ``timeout`` s (the pool's own thread may be the one that
+    reaps it: its exit code shows once that thread has)."""
+    t0 = time.monotonic()
+    while any(p.exitcode is None for p in procs) and time.monotonic() - t0 < timeout:
+        time.sleep(0.05)
+    return all(p.exitcode is not None for p in procs)
+
+
+def test_a_started_pool_is_running_before_its_first_job_and_ends_with_its_study(monkeypatch):
+    """workers.started: every worker is running (and importing) before a job is submitted; run_jobs
+    takes the pool while the block runs, nothing after it; an error in the block ends the workers at once."""
+    from torch_garl.experiments import workers
+
+    monkeypatch.setattr(workers, "WARM", ())  # what the workers import does not matter here
+    with workers.started(2):
+        pool = workers.take(2)
+        assert pool is not None and workers.take(2) is pool and workers.take(1) is None
+        procs = list(pool._processes.values())
+        assert len(procs) == 2 and all(p.is_alive() for p in procs)
+        assert pool.submit(os.getpid).result(timeout=60) in {p.pid for p in procs}
+        with workers.started(2):  # a study inside a study keeps the outer pool
+            assert workers.take(2) is pool
+    assert workers.take(2) is None
+    assert _ended(procs, 30)
+
+    with pytest.raises(RuntimeError, match="refused"), workers.started(2):
+        procs = list(workers.take(2)._processes.values())
+        raise RuntimeError("refused")
+    assert workers.take(2) is None
+    assert _ended(procs, 10)  # terminated, not left to finish what they were importing
+    with workers.started(2):  # a study that ran no job in the pool (a fake, a refusal): its workers ended at once
+        procs = list(workers._shared._processes.values())
+    assert workers.take(2) is None and _ended(procs, 10)
+    with workers.started(1):  # one worker: the jobs run in this process, no pool
+        assert workers.take(2) is None
+
+
+@pytest.mark.slow
+def test_a_study_runs_its_jobs_in_the_pool_the_cli_started_first(tmp_path, monkeypatch, capsys, same_run):
+    """`compare` of two configs starts its two workers before it imports the study, and its run_jobs
+    uses them: one pool, the runs the runs made in this process."""
+    from torch_garl.cli import main
+    from torch_garl.experiments import workers
+
+    made = []
+    real = workers.new_pool
+    monkeypatch.setattr(workers, "new_pool", lambda *a, **k: made.append(a) or real(*a, **k))
+    args = ["--seeds", "1", "convergence.max_steps=60"]
+    assert main(["compare", "--configs", "ttd", "ga_rl", "--out", str(tmp_path / "pool"), *args]) == 0
+    assert [a[0] for a in made] == [2] and workers.take(2) is None
+    assert main(["compare", "--configs", "ttd", "ga_rl", "--out", str(tmp_path / "alone"), "--workers", "1", *args]) == 0
+    capsys.readouterr()
+    for name in ("ttd-0", "ga_rl-0"):
+        a, b = (tmp_path / d / "runs" / name for d in ("pool", "alone"))
+        same_run(*(json.loads((d / "summary.json").read_text()) for d in (a, b)), a, b)

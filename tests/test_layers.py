@@ -30,7 +30,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("reports", ["reports.scoring", "reports.sites", "reports.render", "reports.evaluate", "reports.capacity",
                  "reports.curves", "reports"]),
     ("worlds", ["worlds.feasibility", "worlds.worldgen", "worlds.corners", "worlds"]),
-    ("experiments", ["experiments.compare", "experiments.factors", "experiments.paper", "experiments.generality",
+    ("experiments", ["experiments.workers", "experiments.compare", "experiments.factors", "experiments.paper", "experiments.generality",
                      "experiments.mappers", "experiments.adaptation", "experiments.corners", "experiments"]),
     ("surface", ["torch_garl", "cli"]),
 ]

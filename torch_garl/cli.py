@@ -568,15 +568,17 @@ def _train_seeds(args) -> int:
     if any(o.split("=", 1)[0] == "seed" for o in args.overrides):
         raise TorchGarlError("train --seeds: each run's seed comes from --seeds; drop the seed= override")
     seeds = _seed_range(args.seeds)
-    _check_run_inputs(load_config(RunConfig, args.config, args.overrides))
-    from .experiments.compare import check_jobs, markdown_table, run_jobs, stats_table
+    cfg = load_config(RunConfig, args.config, args.overrides)
+    _check_run_inputs(cfg)
+    with _workers(args, [(cfg.learner, len(seeds))]):
+        from .experiments.compare import check_jobs, markdown_table, run_jobs, stats_table
 
-    name = Path(args.config).stem
-    jobs = [(args.config, s, str(Path(args.out) / f"{name}-{s}"), list(args.overrides)) for s in seeds]
-    check_jobs(jobs)  # a run there made with other settings: refused before anything runs
-    with _RunsBar() as bar:
-        results = run_jobs(jobs, workers=args.workers, progress=_report_run if args.no_progress else bar,
-                           batch=_batch(args))
+        name = Path(args.config).stem
+        jobs = [(args.config, s, str(Path(args.out) / f"{name}-{s}"), list(args.overrides)) for s in seeds]
+        check_jobs(jobs)  # a run there made with other settings: refused before anything runs
+        with _RunsBar() as bar:
+            results = run_jobs(jobs, workers=args.workers, progress=_report_run if args.no_progress else bar,
+                               batch=_batch(args))
     results.sort(key=lambda r: seeds.index(r["seed"]))
     print(markdown_table(stats_table(results)), end="")
     print(f"run directories: {args.out}/{name}-SEED (seeds {', '.join(map(str, seeds))})")
@@ -761,15 +763,38 @@ def _batch(args) -> int | None:
     return None if args.sequential else args.batch
 
 
+def _workers(args, runs: list[tuple[str, int]] | None = None):
+    """The study's pool of worker processes, started now, before the study's imports, so that the two
+    overlap (:func:`torch_garl.experiments.workers.started`); a study's ``run_jobs`` take it. ``runs``:
+    (learner, number of seeds) of each config, where the jobs may be too few for a pool: it starts
+    only where they make more than one task (a batched learner's seeds are one task a ``--batch``)."""
+    import contextlib
+
+    from .config import LEARNERS
+    from .experiments import workers
+
+    if getattr(args, "backend", "process") != "process" or args.workers == 1:
+        return contextlib.nullcontext()
+    n = args.workers or os.cpu_count() or 1
+    if runs is not None:
+        batch = _batch(args)
+        tasks = sum(-(-k // batch) if batch and batch > 1 and LEARNERS[learner].batched else k for learner, k in runs)
+        n = min(n, tasks)
+    return workers.started(n)
+
+
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
-    for name in args.configs:  # every config, override, world and SOM checked before torch is loaded
-        _check_run_inputs(load_config(RunConfig, name, args.overrides))
-    from .experiments.compare import compare, markdown_table, stats_table
-
     seeds = args.seeds if args.seed_list is None else args.seed_list
-    with _RunsBar() as bar:
+    runs = []
+    for name in args.configs:  # every config, override, world and SOM checked before torch is loaded
+        cfg = load_config(RunConfig, name, args.overrides)
+        _check_run_inputs(cfg)
+        runs.append((cfg.learner, seeds if isinstance(seeds, int) else len(seeds)))
+    with _workers(args, runs), _RunsBar() as bar:
+        from .experiments.compare import compare, markdown_table, stats_table
+
         results = compare(args.configs, seeds, args.out, workers=args.workers, overrides=args.overrides,
                           evaluate=args.evaluate, backend=args.backend, address=args.address, progress=bar,
                           batch=_batch(args))
@@ -793,18 +818,19 @@ def cmd_experiment(args) -> int:
         return cmd_adaptation(args)
     if args.name == "corners":
         return cmd_corners(args)
-    from .experiments.paper import DEFAULT_SEEDS, run_paper
+    with _workers(args):  # the workers import while this process does (experiments.paper loads torch)
+        from .experiments.paper import DEFAULT_SEEDS, run_paper
 
-    seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
-                               "ga_rl_advice2": args.advice_seeds, "dqn": args.dqn_seeds}.items() if v is not None}
-    plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
-    print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else "")
-          + (f", overrides: {' '.join(args.overrides)}" if args.overrides else ""), flush=True)
+        seeds = {k: v for k, v in {"ttd": args.ttd_seeds, "ga_rl": args.garl_seeds, "ga_rl_advice1": args.advice_seeds,
+                                   "ga_rl_advice2": args.advice_seeds, "dqn": args.dqn_seeds}.items() if v is not None}
+        plan = {k: seeds.get(k, 2 if args.quick else DEFAULT_SEEDS[k]) for k in DEFAULT_SEEDS}
+        print("runs: " + ", ".join(f"{k} x {v}" for k, v in plan.items()) + (" (--quick)" if args.quick else "")
+              + (f", overrides: {' '.join(args.overrides)}" if args.overrides else ""), flush=True)
 
-    with _RunsBar() as bar:
-        path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers,
-                         backend=args.backend, address=args.address, progress=bar, overrides=args.overrides,
-                         batch=_batch(args))
+        with _RunsBar() as bar:
+            path = run_paper(args.out or "reports/paper", seeds=seeds, quick=args.quick, workers=args.workers,
+                             backend=args.backend, address=args.address, progress=bar, overrides=args.overrides,
+                             batch=_batch(args))
     text = path.read_text()
     print(text.split("\n\n## ")[0])
     print(f"-> {path}")
@@ -822,7 +848,7 @@ def cmd_factors(args) -> int:
     n = sum(len(set(lv.learners) & set(learners)) for lv in rows) * seeds
     first = 100 if args.first_seed is None else args.first_seed
     print(f"factor study: {len(rows)} rows, {n} runs (seeds {first}-{first + seeds - 1}) -> {out}", flush=True)
-    with _RunsBar() as bar:
+    with _workers(args), _RunsBar() as bar:
         path = run_factors(out, factors=factors, seeds=seeds, learners=learners, overrides=args.overrides,
                            first_seed=first,
                            workers=args.workers, backend=args.backend, address=args.address, progress=bar,
@@ -894,13 +920,14 @@ def cmd_corners(args) -> int:
                              f"--in-place-seeds N (learning in place alone)")
     first = FIRST_SEED if args.first_seed is None else args.first_seed
     trained = f"{seeds} seeds ({first}-{first + seeds - 1})" if seeds else "no trained seeds"
+    suites = [_folder("--suites", d) for d in args.suites]
+    in_place_suite = args.in_place_suite and _folder("--in-place-suite", args.in_place_suite)
     print(f"corners: {', '.join(configs)} x {trained}, {args.in_place_seeds} in place per room -> {out}", flush=True)
-    with _RunsBar() as bar:
+    with _workers(args), _RunsBar() as bar:
         path = run_corners(out, configs=configs, seeds=seeds, first_seed=first, angles=args.angles or DEFAULT_ANGLES,
                            in_place_seeds=args.in_place_seeds, in_place_angles=args.in_place_angles, minutes=minutes,
                            profile=args.profile, proof_seeds=args.proof_seeds or 3, overrides=args.overrides,
-                           workers=args.workers, progress=bar, suites=[_folder("--suites", d) for d in args.suites],
-                           in_place_suite=args.in_place_suite and _folder("--in-place-suite", args.in_place_suite),
+                           workers=args.workers, progress=bar, suites=suites, in_place_suite=in_place_suite,
                            batch=_batch(args))
     print(path.read_text().split("\n\nPer run:")[0])
     print(f"-> {path}")
@@ -923,7 +950,7 @@ def cmd_generality(args) -> int:
     print(f"generality: {len(mappers)} mapper(s) x {len(regimes)} regime(s) x {len(learners)} learners x {seeds} "
           f"seeds (seeds {first}-{first + seeds - 1}), {args.profile} sonar -> {out}", flush=True)
     kw = {k: v for k, v in (("train_seed", args.train_seed), ("test_seed", args.test_seed)) if v is not None}
-    with _RunsBar() as bar:
+    with _workers(args), _RunsBar() as bar:
         path = run_generality(out, seeds=seeds, learners=learners, train_rooms=train_rooms, test_rooms=test_rooms,
                               profile=args.profile, overrides=overrides, first_seed=first, workers=args.workers,
                               progress=bar, mappers=mappers, proof_seeds=args.proof_seeds or 1, regimes=regimes,
@@ -954,7 +981,7 @@ def cmd_adaptation(args) -> int:
             raise ConfigError(f"--rooms: expected comma-separated room indices, e.g. 0,1, found {args.rooms!r}") from None
     print(f"adaptation: {len(mappers)} mapper(s) x {len(learners)} learners x {seeds} seeds (seeds {first}-"
           f"{first + seeds - 1}) x {len(kw.get('rooms', range(rooms)))} rooms, {args.profile} sonar -> {out}", flush=True)
-    with _RunsBar(_report_moved_run) as bar:
+    with _workers(args), _RunsBar(_report_moved_run) as bar:
         path = run_adaptation(out, seeds=seeds, learners=learners, mappers=mappers, test_rooms=rooms,
                               profile=args.profile, overrides=overrides, adapt_overrides=adapt, first_seed=first,
                               workers=args.workers, progress=bar, proof_seeds=args.proof_seeds or 1,

@@ -590,11 +590,12 @@ class LearnerInfo:
     display: str  # what reports and tables call it
     unread: tuple[str, ...] = ()  # sections of RunConfig it never reads: a run is the same whatever they hold
     mapper: bool = True  # it learns over the state mapper's states (False: raw sonar, no mapper)
+    batched: bool = False  # the new runs of one config go as one batched env (learners/batch.py), not one by one
 
 
 LEARNERS: dict[str, LearnerInfo] = {info.name: info for info in (
-    LearnerInfo("ttd", "TTD", unread=("ga", "dqn")),
-    LearnerInfo("ga_rl", "GA + RL", unread=("boltzmann", "dqn")),
+    LearnerInfo("ttd", "TTD", unread=("ga", "dqn"), batched=True),
+    LearnerInfo("ga_rl", "GA + RL", unread=("boltzmann", "dqn"), batched=True),
     LearnerInfo("dqn", "DQN", unread=("ga", "boltzmann"), mapper=False),
 )}
 """The registered learners by name, in the order reports list them. A new learner is a row here and

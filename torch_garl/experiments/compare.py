@@ -29,25 +29,18 @@ tasks (install with ``pip install 'torch_garl[ray]'``), connecting to an existin
 single-threaded; nothing depends on the worker). Run directories are written by the workers: on a
 multi-machine cluster give ``--out`` a path on a shared file system.
 
-Workers die with their parent: a pool worker whose parent process is gone (``kill -9``, an OOM
-killer, a CI timeout, a lost terminal) gets SIGTERM (Linux: ``prctl(PR_SET_PDEATHSIG)``; elsewhere a
-thread that checks the parent every second sends it), so its run saves a checkpoint and the worker
-exits; the same command resumes the run.
+The pool's workers (:mod:`~torch_garl.experiments.workers`) die with their parent, so that a run
+killed with it resumes; the CLI starts them before it imports a study, and one pool serves all of a
+study's :func:`run_jobs` calls.
 """
 
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
-import signal
 import statistics
-import sys
-import multiprocessing as mp
-import threading
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import replace
 from pathlib import Path
 
@@ -61,6 +54,7 @@ from ..learners.train import resume, train, train_batch
 from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_runs
 from ..reports.render import pyplot, save_figure
 from ..yamlio import short_repr
+from . import workers as workers_module
 
 __all__ = ["IGNORED_KEYS", "check_reusable", "compare", "check_jobs", "run_jobs", "run_batch", "batch_jobs",
            "evaluate_finished", "config_differences", "load_results", "run_one", "run_jobs_ray", "stats_table", "mean_or_none", "cell"]
@@ -265,54 +259,6 @@ def check_jobs(jobs: list[tuple]) -> None:
         raise _mismatch_error(mismatches)
 
 
-PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-PARENT_POLL_S = 1.0  # where there is no parent-death signal: how often a worker checks its parent
-
-
-def _parent_death_signal(sig: int) -> bool:
-    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux ``prctl``); whether it could."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)  # the process's own symbols: libc's prctl among them
-        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
-
-
-def _watch_parent(parent: int, sig: int) -> None:
-    """Send ``sig`` to this process once its parent is no longer ``parent`` (it died: the worker was
-    handed to another process)."""
-    while os.getppid() == parent:
-        time.sleep(PARENT_POLL_S)
-    os.kill(os.getpid(), sig)
-
-
-def _die_with_parent(parent: int) -> None:
-    """Pool worker initializer: SIGTERM this worker when its parent process ``parent`` dies.
-
-    A run that gets it stops at its next step and saves a checkpoint (:meth:`Learner.run
-    <torch_garl.learners.base.Learner.run>` handles SIGTERM as Ctrl-C), and :func:`_run_in_worker`
-    then ends the worker; an idle worker ends at once (SIGTERM's default). On Linux the kernel sends
-    the signal (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread checks the parent every
-    :data:`PARENT_POLL_S` seconds. A parent that died before this ran is caught as well."""
-    if not _parent_death_signal(signal.SIGTERM):
-        threading.Thread(target=_watch_parent, args=(parent, signal.SIGTERM), daemon=True,
-                         name="torch_garl-parent-watch").start()
-    if os.getppid() != parent:  # gone already, before the kernel was asked
-        os.kill(os.getpid(), signal.SIGTERM)
-
-
-def _run_in_worker(parent: int, task, *args) -> dict | list[dict]:
-    """``task`` (:func:`run_one` or :func:`run_batch`) in a pool worker; a worker whose parent has died
-    ends once the run has stopped (its checkpoint saved), instead of waiting for work that will never come."""
-    try:
-        return task(*args)
-    finally:
-        if os.getppid() != parent:
-            os._exit(128 + signal.SIGTERM)
-
-
 def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
              backend: str = "process", address: str | None = None, progress=None,
              batch: int | None = None) -> list[dict]:
@@ -352,21 +298,24 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
             finished(task(*args))
         return results
     me = os.getpid()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
-                               initargs=(me,))
+    shared = workers_module.take(workers)  # the study's pool, started before its imports (workers.started)
+    pool = shared or workers_module.new_pool(workers)
     try:
-        futures = [pool.submit(_run_in_worker, me, task, *args) for task, args in tasks]
+        futures = [pool.submit(workers_module.run_in_worker, me, task, *args) for task, args in tasks]
         for f in as_completed(futures):
             finished(f.result())
     except BaseException:  # Ctrl-C, SIGTERM or a failed run: no job that has not started yet starts
         workers_now = list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
+        if shared is not None:
+            workers_module.discard()
         for proc in workers_now:  # a run that got the signal saves its checkpoint and ends within seconds;
             proc.join(timeout=10)  # one the pool had queued before it (no signal) is ended here, and resumes
             if proc.is_alive():    # from its last checkpoint when the command runs again
                 proc.terminate()
         raise
-    pool.shutdown(wait=True)
+    if shared is None:
+        pool.shutdown(wait=True)
     return results
 
 
@@ -400,6 +349,7 @@ def compare(configs: list[str], seeds, out: str | Path, workers: int | None = No
     check_jobs(jobs)
     results = run_jobs(jobs, evaluate=evaluate, workers=workers, backend=backend, address=address, progress=progress,
                        batch=batch)
+    workers_module.finish()  # no job is left: a started pool's workers exit while the report is drawn
     order = {(c, s): i for i, (c, s, _, _) in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["config"], r["seed"])])
     write_report(results, out)

@@ -20,7 +20,7 @@ from ..files.runs import RunDir
 from ..reports.evaluate import render_run
 from ..reports.render import pyplot, save_figure
 from ..sim.nomad import steps_to_minutes
-from .compare import box_plot, compare, stats_table
+from .compare import compare, stats_table
 
 __all__ = ["PAPER", "DEFAULT_SEEDS", "run_paper"]
 
@@ -82,8 +82,7 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
 
 
 def _figures(results: list[dict], out: Path) -> dict[str, str]:
-    figs = {"box": "learning_times.png"}
-    box_plot(results, out / figs["box"])
+    figs = {"box": "learning_times.png"}  # drawn by compare's write_report from the same results
     figs["curves"] = _learning_curves(results, out / "learning_curves.png")
     figs.update(_trajectories(results, out))
     return figs

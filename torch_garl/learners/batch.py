@@ -11,7 +11,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ..config import RunConfig, differing_keys
+from ..config import LEARNERS, RunConfig, differing_keys
 from ..errors import ConfigError
 from ..perception.build import make_learner_env
 from ..rules.policy import boltzmann_draw, boltzmann_inverse_cdf, boltzmann_probabilities
@@ -21,7 +21,7 @@ from .ttd import TTDLearner
 __all__ = ["BATCHED_LEARNERS", "BatchRobot", "BatchMember", "RunBatch", "TTDBatch", "boltzmann_actions",
            "check_batchable", "set_robot_idle"]
 
-BATCHED_LEARNERS = ("ttd", "ga_rl")
+BATCHED_LEARNERS = tuple(name for name, info in LEARNERS.items() if info.batched)  # ttd, ga_rl
 """The learners whose seeds go as one batch; DQN runs one process per seed (its networks' updates
 would batch, but not as each seed's run alone)."""
 
