@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from torch_garl import cli
@@ -406,6 +406,8 @@ def _never_crosses_itself(world) -> bool:
 @pytest.mark.filterwarnings("error::RuntimeWarning")  # no overflow or NaN arithmetic on the way either
 @PROPERTY
 @given(walls=walls, starts=st.lists(poses, min_size=1, max_size=3), boxed=st.booleans())
+@example(walls=[{"points": [[0, 0], [4, 5e-324], [4, 4], [0, 4]], "closed": True}], starts=[[1, 1, 0]],
+         boxed=False)  # a wall of subnormal slope: 1 / (d × s) overflows where the ray is parallel to it
 def test_random_worlds_load_cleanly_or_not_at_all(tmp_path, walls, starts, boxed):
     doc = {"name": "random", "walls": (BOX["walls"] if boxed else []) + walls, "start_poses": starts}
     path = world_file(tmp_path, doc)
@@ -422,6 +424,7 @@ def test_random_worlds_load_cleanly_or_not_at_all(tmp_path, walls, starts, boxed
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 @PROPERTY
 @given(pose=poses)
+@example(pose=[1, 1, 2.2250738585072014e-308])  # found by this test: a subnormal d × s, whose 1 / x overflows
 def test_random_poses_reset_cleanly_or_not_at_all(env, pose):
     try:
         td = env.reset(pose=torch.tensor(pose, dtype=torch.float64))

@@ -212,8 +212,9 @@ class RayCaster:
         num_t = q_cross_s - s_perp @ ray["origins_t"]  # [B, S, K]   (q - p) × s
         num_u = q_perp @ ray["directions_t"] - ray["p_cross_d"]  # [B, S, K·R]   (q - p) × d
         S = den.shape[1]
-        # (below, temporaries are overwritten in place: the same operations, fewer passes over memory)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # (below, temporaries are overwritten in place: the same operations, fewer passes over memory;
+        # a ray parallel to a segment has d × s = 0, or a subnormal whose 1 / x overflows: t = ±inf, no hit)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             inv = np.divide(1.0, den)
             t = np.multiply(num_t[..., None], inv.reshape(B, S, K, R)).reshape(B, S, K * R)
             u = np.multiply(num_u, inv, out=num_u)

@@ -186,7 +186,7 @@ def _escape_directions(xy: np.ndarray, segments: np.ndarray) -> np.ndarray:
     den = d[:, 0][None, None, :] * s[None, :, 1, None] - d[:, 1][None, None, :] * s[None, :, 0, None]  # [1, S, R]
     num_t = qp[..., 0:1] * s[None, :, 1, None] - qp[..., 1:2] * s[None, :, 0, None]  # [N, S, 1]
     num_u = qp[..., 0:1] * d[None, None, :, 1] - qp[..., 1:2] * d[None, None, :, 0]  # [N, S, R]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # den 0 or subnormal: parallel, no hit
         t, u = num_t / den, num_u / den
         hit = (den != 0) & (t > 0) & (u >= -1e-9) & (u <= 1 + 1e-9)
     return ~hit.any(axis=1)
@@ -240,7 +240,8 @@ def _point_in_polygon(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
     x1, y1 = poly[None, :, 0], poly[None, :, 1]
     x2, y2 = np.roll(poly, -1, axis=0)[None, :, 0], np.roll(poly, -1, axis=0)[None, :, 1]
     crosses = (y1 > y) != (y2 > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # a level edge divides by 0, a nearly level one may overflow: only where the point's row misses it (crosses false)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         xint = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
     return (crosses & (x < xint)).sum(axis=1) % 2 == 1
 
