@@ -11,6 +11,7 @@ import math
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from torch_garl import cli
 from torch_garl.cli import main
 from torch_garl.config import RunConfig, load_config
 from torch_garl.errors import (CheckpointError, ConfigError, DatasetError, ExportError, PoseError, RunDirError,
-                               TorchGarlError)
+                               TorchGarlError, warnings_unless_it_fails)
 from torch_garl.files.export import load_policy
 from torch_garl.files.runs import RunDir, load_checkpoint
 from torch_garl.learners.train import resume, train
@@ -244,8 +245,12 @@ def test_resume_of_a_directory_that_is_no_run_creates_nothing(tmp_path, capsys):
 @pytest.mark.parametrize("loader, error", [(load_policy, ExportError), (load_checkpoint, CheckpointError),
                                            (load_som, CheckpointError)])
 @pytest.mark.parametrize("content, suffix", [(b"hello, this is a text file\n" * 4, ".safetensors"),
-                                             (bytes(range(256)) * 2, ".pt"), (b"", ".pt")])
-def test_damaged_files_are_named_in_our_words(tmp_path, loader, error, content, suffix):
+                                             (bytes(range(256)) * 2, ".pt"), (b"", ".pt"),
+                                             (b"\x80\x71" + bytes(range(64)), ".pt")],  # "pickle protocol 113"
+                         ids=["text", "bytes", "empty", "protocol-113"])
+def test_damaged_files_are_named_in_our_words(tmp_path, recwarn, loader, error, content, suffix):
+    """Our one line, and none of torch's: no advice to load pickled code, no unpickler internals, no
+    warning torch raised on the way to failing (the last file makes it warn of a pickle protocol)."""
     path = tmp_path / f"f{suffix}"
     path.write_bytes(content)
     with pytest.raises(error) as exc:
@@ -254,6 +259,18 @@ def test_damaged_files_are_named_in_our_words(tmp_path, loader, error, content, 
     assert path.name in text
     for foreign in ("weights_only", "KeyError", "Weights only", "101"):
         assert foreign not in text, text
+    assert not recwarn.list, [str(w.message) for w in recwarn.list]
+
+
+def test_a_loads_warnings_are_issued_when_it_succeeds_and_dropped_when_it_fails():
+    with pytest.warns(UserWarning, match="kept"), warnings_unless_it_fails():
+        warnings.warn("kept", UserWarning)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(ValueError), warnings_unless_it_fails():
+            warnings.warn("dropped", UserWarning)
+            raise ValueError("a damaged file")
+    assert not caught
 
 
 # ------------------------------------------------------------------------------------ 8. a closed stdout

@@ -4,7 +4,9 @@ Imports no torch (the command line reports with these before loading any)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import warnings
 
 __all__ = [
     "TorchGarlError",
@@ -16,6 +18,7 @@ __all__ = [
     "RunDirError",
     "PoseError",
     "load_fault",
+    "warnings_unless_it_fails",
 ]
 
 
@@ -78,3 +81,17 @@ def load_fault(exc: BaseException) -> str:
     if isinstance(exc, (KeyError, IndexError, EOFError, AttributeError, TypeError, ValueError)):
         return "damaged, truncated or not a torch file"
     return f"{type(exc).__name__}: {text[:200]}"
+
+
+@contextlib.contextmanager
+def warnings_unless_it_fails():
+    """Hold back the warnings raised inside the block: issued when it ends, dropped when it raises.
+
+    ``torch.load`` warns about what it reads before it fails on a damaged file (a random byte taken for
+    a pickle protocol: "Detected pickle protocol 113 ..."); the error of ours that follows says what
+    was wrong, in one line, and torch's warning would only add lines from inside torch."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from ..errors import CheckpointError, load_fault
+from ..errors import CheckpointError, load_fault, warnings_unless_it_fails
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "load_checkpoint", "show", "is_finite", "is_count",
            "check_like", "check_finite", "MAX_INT"]
@@ -26,6 +26,7 @@ CHECKPOINT_FORMAT = "torch_garl.checkpoint"
 CHECKPOINT_VERSION = 2
 
 
+@warnings_unless_it_fails()
 def load_checkpoint(path: Path) -> dict:
     """Read a checkpoint written by :meth:`RunDir.save_checkpoint`; faults are :class:`CheckpointError`."""
     path = Path(path)

@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ..errors import ConfigError, ExportError, RunDirError
+from ..errors import ConfigError, ExportError, RunDirError, warnings_unless_it_fails
 from ..perception.build import make_advice_blocks
 from ..rules.advice import AdviceBlock, FuzzyController, load_advice_block, parse_fuzzy_dict
 from ..sim.nomad import DRIVE_LIMIT
@@ -216,6 +216,7 @@ class _Clamped(nn.Module):
         return self.block(sonar).clamp(-self.limit, self.limit)
 
 
+@warnings_unless_it_fails()
 def load_policy(path: str | Path) -> ExportedPolicy | ExportedMapperPolicy | ExportedDQNPolicy:
     """The policy in a file, as an ``nn.Module``: sonar [*, 16] (m) -> angular velocity [*] (rad/s).
 

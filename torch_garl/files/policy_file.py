@@ -46,7 +46,7 @@ from pathlib import Path
 import torch
 
 from ..config import to_dict
-from ..errors import ConfigError, ExportError, load_fault
+from ..errors import ConfigError, ExportError, load_fault, warnings_unless_it_fails
 from ..perception.som import som_from_state
 from ..rules.advice import AdviceBlock, parse_fuzzy_dict
 from ..version import __version__
@@ -191,6 +191,7 @@ def _load_pt(path: Path, versions: dict[str, int], what: str) -> tuple[str, obje
     return fmt, payload.get("tensors"), meta
 
 
+@warnings_unless_it_fails()
 def read_tensor_payload(path: str | Path, fmt: str, version: int, what: str) -> tuple[object, dict]:
     """Load a ``torch.save`` payload {format, version, metadata (JSON), tensors} with
     ``weights_only=True`` and check its format and version; returns (tensors, metadata) — the
@@ -225,6 +226,7 @@ def _read_safetensors(path: Path, versions: dict[str, int], what: str) -> tuple[
     return fmt, tensors, meta
 
 
+@warnings_unless_it_fails()
 def read_payload(path: str | Path, versions: dict[str, int], what: str = "policy") -> tuple[str, object, dict]:
     """(format, tensors not yet checked, metadata) of a ``pt`` or safetensors file, told apart by content."""
     path = Path(path)
@@ -286,6 +288,7 @@ def policy_mapper(path: str | Path, tensors: dict, meta: dict):
         raise ExportError(f"{path}: the policy's state mapper is damaged: {exc}") from None
 
 
+@warnings_unless_it_fails()
 def read_policy_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors, metadata) of a (SOM + table) policy file, ``pt`` or safetensors (told apart by
     content, not suffix), checked: format, version, every tensor, their shapes."""
@@ -412,6 +415,7 @@ def check_dqn(path: Path, tensors, meta: dict) -> tuple[dict[str, torch.Tensor],
     return tensors, meta
 
 
+@warnings_unless_it_fails()
 def read_dqn_file(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors, metadata) of a DQN policy file (a DQN run's ``policy.pt`` or its export, ``pt`` or
     safetensors), checked: format, version, the layers' shapes against the metadata."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from ..errors import CheckpointError
+from ..errors import CheckpointError, load_fault, warnings_unless_it_fails
 from ..files.checkpoint import check_like, is_count, show
 from ..files.policy_file import save_policy
 from ..files.runs import atomic_torch_save
@@ -25,6 +25,7 @@ state (the state the action was chosen in, greedy, exploring and chromosome step
 without counts was resumed at)}. Written with the final policy; read by the test."""
 
 
+@warnings_unless_it_fails()
 def read_visits(run_path) -> dict | None:
     """The visit record of a run directory (see :data:`VISITS_FILE`), or None if it has none."""
     path = Path(run_path) / VISITS_FILE
@@ -34,7 +35,7 @@ def read_visits(run_path) -> dict | None:
         doc = torch.load(path, map_location="cpu", weights_only=True)
         visits = doc["visits"]
     except Exception as exc:  # a damaged or foreign file fails in many ways inside torch.load
-        raise CheckpointError(f"{path}: not a readable visit record ({type(exc).__name__}: {str(exc)[:200]})") from None
+        raise CheckpointError(f"{path}: not a readable visit record ({load_fault(exc)})") from None
     if not isinstance(visits, torch.Tensor) or visits.dim() != 1 or visits.dtype != torch.int64 \
             or bool((visits < 0).any()):
         raise CheckpointError(f"{path}: 'visits' must be a [S] int64 tensor of counts >= 0")

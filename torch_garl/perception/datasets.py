@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..errors import DatasetError, load_fault
+from ..errors import DatasetError, load_fault, warnings_unless_it_fails
 from ..rules.controllers import WallFollower
 from ..rules.env import Nomad200Env, env_config
 from ..rules.policy import ControllerPolicy
@@ -266,6 +266,7 @@ def _check_array(path: Path, x: np.ndarray, ring: RingSpec, skip_bad: bool) -> t
     return x[~bad], ~bad
 
 
+@warnings_unless_it_fails()
 def _read_tensors(path: Path, ring: RingSpec, skip_bad: bool):
     try:
         if path.suffix == ".npz":

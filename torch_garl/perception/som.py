@@ -21,7 +21,7 @@ from torchrl.envs import Transform
 
 from ..assets import SHIPPED_SOMS, shipped_som_path, som_path
 from ..config import check_seed, from_dict
-from ..errors import CheckpointError, ConfigError, DatasetError, load_fault
+from ..errors import CheckpointError, ConfigError, DatasetError, load_fault, warnings_unless_it_fails
 from ..rules.controllers import RIGHT_AND_FRONT, echo_constants, echo_core
 from ..sim.nomad import ACTIONS_DEG, FRONT_SONARS, SONAR_MOUNT_RADIUS, SONARS
 from .nearest import FeatureUnits, NearestUnits
@@ -705,6 +705,7 @@ def som_from_state(config, state) -> TwoLayerSOM:
     return som
 
 
+@warnings_unless_it_fails()
 def load_som(source) -> TwoLayerSOM:
     """A :class:`TwoLayerSOM` from a path, a shipped name (:data:`SHIPPED_SOMS`: ``"default"``,
     ``"general"``) or a module (returned)."""
