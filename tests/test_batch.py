@@ -234,3 +234,29 @@ def test_compare_batches_new_ttd_and_ga_rl_runs(tmp_path):
     again = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
     assert all(r["reused"] for r in again)
     assert np.isfinite([r["wall_s"] for r in again]).all()
+
+
+def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tmp_path):
+    """One config's seeds on two workers go as two batches, not one batch and an idle core; a group's
+    batches differ in size by one at most; a DQN run or a stopped run to resume is a task, a finished
+    run to reuse is not."""
+    from torch_garl.files.runs import RunDir
+
+    def sizes(jobs, workers, batch=32):
+        return [len(b) for b in batch_jobs(jobs, batch, workers)[0]]
+
+    ttd = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(8)]
+    assert sizes(ttd, 1) == [8] and sizes(ttd, 2) == [4, 4] and sizes(ttd, 3) == [3, 3, 2]
+    assert sizes(ttd, 1, batch=5) == [4, 4] and sizes(ttd, 8) == [] and sizes(ttd, 20) == []  # (8 alone)
+    batches, alone = batch_jobs(ttd[:3], 32, 2)
+    assert [[j[1] for j in b] for b in batches] == [[0, 1]] and [j[1] for j in alone] == [2]
+    two = ttd[:4] + [("ga_rl", s, str(tmp_path / f"ga-{s}"), []) for s in range(4)]
+    assert sizes(two, 2) == [4, 4] and sizes(two, 3) == [2, 2, 4]
+    assert sizes(ttd + [("dqn", 0, str(tmp_path / "dqn"), [])], 2) == [8]  # DQN's run: the other worker's task
+    for name, summary in (("finished", {"steps": 9}), ("stopped", {"steps": 9, "stopped": True})):
+        rd = RunDir(tmp_path / name)
+        rd.path.mkdir()
+        rd.write_config(RunConfig(learner="ttd", seed=9))
+        rd.write_summary(summary)
+    assert sizes(ttd + [("ttd", 9, str(tmp_path / "finished"), [])], 2) == [4, 4]  # reused at once: no task
+    assert sizes(ttd + [("ttd", 9, str(tmp_path / "stopped"), [])], 2) == [8]  # resumed alone: a task

@@ -570,7 +570,7 @@ def _train_seeds(args) -> int:
     seeds = _seed_range(args.seeds)
     cfg = load_config(RunConfig, args.config, args.overrides)
     _check_run_inputs(cfg)
-    with _workers(args, [(cfg.learner, len(seeds))]):
+    with _workers(args, len(seeds)):
         from .experiments.compare import check_jobs, markdown_table, run_jobs, stats_table
 
         name = Path(args.config).stem
@@ -763,35 +763,28 @@ def _batch(args) -> int | None:
     return None if args.sequential else args.batch
 
 
-def _workers(args, runs: list[tuple[str, int]] | None = None):
+def _workers(args, runs: int | None = None):
     """The study's pool of worker processes, started now, before the study's imports, so that the two
     overlap (:func:`torch_garl.experiments.workers.started`); a study's ``run_jobs`` take it. ``runs``:
-    (learner, number of seeds) of each config, where the jobs may be too few for a pool: it starts
-    only where they make more than one task (a batched learner's seeds are one task a ``--batch``)."""
+    how many runs the study makes, where they may be too few for a pool: it starts only where they are
+    more than one (a config's seeds go as one batch a worker when fewer, :func:`~torch_garl.experiments.compare.batch_jobs`)."""
     import contextlib
 
-    from .config import LEARNERS
     from .experiments import workers
 
     if getattr(args, "backend", "process") != "process" or args.workers == 1:
         return contextlib.nullcontext()
     n = args.workers or os.cpu_count() or 1
-    if runs is not None:
-        batch = _batch(args)
-        tasks = sum(-(-k // batch) if batch and batch > 1 and LEARNERS[learner].batched else k for learner, k in runs)
-        n = min(n, tasks)
-    return workers.started(n)
+    return workers.started(n if runs is None else min(n, runs))
 
 
 def cmd_compare(args) -> int:
     from .config import RunConfig, load_config
 
     seeds = args.seeds if args.seed_list is None else args.seed_list
-    runs = []
     for name in args.configs:  # every config, override, world and SOM checked before torch is loaded
-        cfg = load_config(RunConfig, name, args.overrides)
-        _check_run_inputs(cfg)
-        runs.append((cfg.learner, seeds if isinstance(seeds, int) else len(seeds)))
+        _check_run_inputs(load_config(RunConfig, name, args.overrides))
+    runs = len(args.configs) * (seeds if isinstance(seeds, int) else len(seeds))
     with _workers(args, runs), _RunsBar() as bar:
         from .experiments.compare import compare, markdown_table, stats_table
 
@@ -1212,10 +1205,11 @@ def _add_train(sub) -> None:
                         "DQN's one after another; a finished run there made with the same settings is reused, a "
                         "stopped one resumed")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"with --seeds: at most this many robots a batch (default: {COMPARE_BATCH})")
+                   help=f"with --seeds: at most this many robots a batch (default: {COMPARE_BATCH}; more, smaller "
+                        f"batches where a worker would have no task)")
     p.add_argument("--sequential", action="store_true", help="with --seeds: every seed alone, one after another")
-    p.add_argument("--workers", type=_positive_int, help="with --seeds: processes (default: one per batch, up to "
-                                                           "one per core)")
+    p.add_argument("--workers", type=_positive_int, help="with --seeds: processes (default: one per core, at "
+                                                           "most one a seed)")
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
     p.set_defaults(func=cmd_train)
 
@@ -1234,7 +1228,8 @@ def _add_compare(sub) -> None:
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
                    help=f"the new runs of a TTD or GA + RL config go as batched envs of at most this many robots, each "
-                        f"run the run it is alone (default: {COMPARE_BATCH}); DQN runs one process per seed")
+                        f"run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches where a worker would have "
+                        f"no task); DQN runs one process per seed")
     p.add_argument("--sequential", action="store_true",
                    help="run and test every seed alone, one after another (the path before batches; the same runs)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
@@ -1320,7 +1315,8 @@ def _add_experiment(sub) -> None:
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
                    help=f"the new runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
-                        f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}), and the tabular "
+                        f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches "
+                        f"where a worker would have no task), and the tabular "
                         f"runs' tests go so too; DQN runs, adaptation's moved runs (train --from) and runs to resume "
                         f"run alone; mappers trains no runs")
     p.add_argument("--sequential", action="store_true",

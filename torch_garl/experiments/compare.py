@@ -164,13 +164,19 @@ def _batch_key(cfg: RunConfig) -> str:
     return json.dumps(to_dict(replace(cfg, seed=0)), sort_keys=True, default=str)
 
 
-def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[tuple]]:
+def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[list[tuple]], list[tuple]]:
     """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet, not
     started from another run) grouped by resolved config (config, overrides) but seed, in batches of at
     most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a run to reuse or resume,
     one started ``--from`` another run, a batch of one) runs alone. Jobs of two config files that resolve
     to the same settings (an ``experiment adaptation`` room's scratch runs, each from its source's
-    ``config.yaml``) go together."""
+    ``config.yaml``) go together.
+
+    A group goes as the fewest batches of at most ``batch`` runs, of sizes that differ by one at most;
+    where those and the jobs alone that run (not a finished run to reuse) make fewer tasks than
+    ``workers``, the group of the largest batches is cut into one batch more, until every worker has a
+    task: one config's seeds on two workers go as two batches, not one batch and an idle core. A run is
+    the same in a batch of any size."""
     groups: dict[str, list[tuple]] = {}
     alone = []
     for job in jobs:
@@ -180,15 +186,34 @@ def batch_jobs(jobs: list[tuple], batch: int) -> tuple[list[list[tuple]], list[t
             groups.setdefault(_batch_key(cfg), []).append(job)
         else:
             alone.append(job)
+    group_list = list(groups.values())
+    cuts = [-(-len(g) // batch) for g in group_list]  # batches a group
+    tasks = sum(cuts) + sum(not _finished(job[2]) for job in alone)
+    while tasks < workers:
+        i = max(range(len(group_list)), key=lambda j: len(group_list[j]) / cuts[j], default=None)
+        if i is None or cuts[i] >= len(group_list[i]):
+            break
+        cuts[i] += 1
+        tasks += 1
     batches = []
-    for group in groups.values():
-        for k in range(0, len(group), batch):
-            chunk = group[k:k + batch]
+    for group, n in zip(group_list, cuts):
+        size, extra = divmod(len(group), n)
+        k = 0
+        for j in range(n):
+            chunk = group[k:k + size + (j < extra)]
+            k += len(chunk)
             if len(chunk) > 1:
                 batches.append(chunk)
             else:
                 alone += chunk
     return batches, alone
+
+
+def _finished(path: str) -> bool:
+    """Whether a run that ended (converged or spent its budget) is in ``path``: its job reuses it."""
+    rd = RunDir(path)
+    summary = rd.read_summary() if rd.exists() else None
+    return summary is not None and not summary.get("stopped")
 
 
 def evaluate_finished(jobs: list[tuple], batch: int) -> list[str]:
@@ -198,10 +223,9 @@ def evaluate_finished(jobs: list[tuple], batch: int) -> list[str]:
     in its job, which then reuses them. Returns the run directories tested."""
     todo = []
     for c, s, path, ov, *_ in jobs:
-        rd = RunDir(path)
-        summary = rd.read_summary() if rd.exists() else None
-        if summary is None or summary.get("stopped"):
+        if not _finished(path):
             continue
+        rd = RunDir(path)
         cfg = _config(c, s, list(ov))
         if not _differences_at(path, cfg) and not _current_test(rd, cfg):  # (another run there: its job refuses it)
             todo.append(path)
@@ -277,7 +301,8 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
         progress.start(len(jobs))
     if backend == "ray":
         return run_jobs_ray(jobs, evaluate, address=address, progress=progress)
-    batches, alone = batch_jobs(jobs, batch) if batch and batch > 1 else ([], list(jobs))
+    planned = workers or os.cpu_count() or 1
+    batches, alone = batch_jobs(jobs, batch, planned) if batch and batch > 1 else ([], list(jobs))
     if evaluate and batch and batch > 1:
         evaluate_finished(alone, batch)
     tasks = [(run_batch, (group, evaluate)) for group in batches]
