@@ -22,6 +22,7 @@ import json
 import math
 import os
 import traceback
+import warnings
 from functools import lru_cache
 from pathlib import Path
 
@@ -1219,7 +1220,8 @@ def mutated_trajectory(draw):
             arrays[k] = draw(st.sampled_from(shapes))
         elif op == "dtype":
             kind = draw(st.sampled_from(NP_DTYPES))
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", np.exceptions.ComplexWarning)  # complex to real: the file's, not a fault
                 try:
                     arrays[k] = a.astype(kind)
                 except (ValueError, TypeError):  # e.g. text to numbers
