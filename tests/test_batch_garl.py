@@ -195,7 +195,7 @@ def test_compare_runs_a_ga_rl_configs_new_seeds_as_one_batch(tmp_path, monkeypat
 
     batches = []
     real = compare_module.train_batch
-    monkeypatch.setattr(compare_module, "train_batch", lambda cfgs, outs: batches.append([c.seed for c in cfgs]) or real(cfgs, outs))
+    monkeypatch.setattr(compare_module, "train_batch", lambda cfgs, outs, **kw: batches.append([c.seed for c in cfgs]) or real(cfgs, outs, **kw))
     overrides = ["convergence.max_steps=200", *SHORT]
     results = compare_module.compare(["ga_rl"], 3, tmp_path / "cmp", workers=1, overrides=overrides, batch=2)
     assert batches == [[0, 1]]  # seed 2, a batch of one, runs alone

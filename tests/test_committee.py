@@ -148,6 +148,37 @@ def test_a_committee_config_trains_its_members_as_the_runs_alone_and_writes_thei
     assert torch.equal(policy.action(sonar), read_policy_file(tmp_path / "c" / "policy.pt")[0]["greedy"][policy.state(sonar)])
 
 
+def test_a_committees_members_as_jobs_of_the_workers_are_the_runs_alone(runs, tmp_path):
+    """``train(run_members=compare.run_members)``, the CLI's way with workers (here in this process, in
+    batches of 2): each member its seed's run alone, the vote the same, the members' robot steps reported
+    as they go; a resume reuses the finished members and trains the missing one so too."""
+    import functools
+    import shutil
+
+    from torch_garl.experiments.compare import run_members
+    from torch_garl.learners.train import resume
+
+    _, alone = runs
+    cfg = load_config(RunConfig, "ga_rl_general", ["seed=0", "committee=3", *SHORT])
+    seen = []
+    members = functools.partial(run_members, workers=1, batch=2)
+    summary = train(cfg, tmp_path / "c", progress=lambda steps, figures: seen.append(steps), run_members=members)
+    for s, a in zip((0, 1, 2), alone):
+        assert torch.equal(_q(tmp_path / "c" / "members" / f"seed-{s}"), _q(a))
+    assert summary["seeds"] == [0, 1, 2] and not summary.get("stopped")
+    voted = make_committee(alone, tmp_path / "by-hand")
+    assert torch.equal(read_policy_file(tmp_path / "c" / "policy.pt")[0]["greedy"],
+                       read_policy_file(voted / "policy.pt")[0]["greedy"])
+    assert seen == sorted(seen) and seen[-1] == summary["steps"] == 450 and len(seen) >= 3  # (a report a task at least)
+    (tmp_path / "c" / "summary.json").unlink()  # as if stopped before the vote, one member never started
+    (tmp_path / "c" / "policy.pt").unlink()
+    shutil.rmtree(tmp_path / "c" / "members" / "seed-1")
+    again = resume(tmp_path / "c", run_members=members)
+    assert torch.equal(_q(tmp_path / "c" / "members" / "seed-1"), _q(alone[1]))
+    clock = {"wall_s", "steps_per_s"}
+    assert {k: v for k, v in again.items() if k not in clock} == {k: v for k, v in summary.items() if k not in clock}
+
+
 @pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_a_committee_run_resumes_the_members_it_lacks(runs, tmp_path, capsys):
     import shutil
@@ -161,9 +192,10 @@ def test_a_committee_run_resumes_the_members_it_lacks(runs, tmp_path, capsys):
     (out / "summary.json").unlink()
     (out / "policy.pt").unlink()
     shutil.rmtree(out / "members" / "seed-1")
-    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    assert main(["train", "--resume", str(out), "--no-progress", "--workers", "2"]) == 0  # the members on two workers
     printed = capsys.readouterr().out
-    assert "committee 3: 3 runs of this config, seeds 0-2" in printed and "run directory:" in printed
+    assert "committee 3: 3 runs of this config, seeds 0-2, as batched envs, one a worker" in printed
+    assert "run directory:" in printed
     assert torch.equal(_q(out / "members" / "seed-1"), _q(alone[1]))
     assert torch.equal(read_policy_file(out / "policy.pt")[0]["greedy"], first)
     assert main(["train", "--resume", str(out), "--no-progress"]) == 0  # finished: nothing to resume

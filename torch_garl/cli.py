@@ -473,20 +473,22 @@ def cmd_train(args) -> int:
         if args.from_run:
             raise TorchGarlError("train: --from starts a new run (--out); it cannot go with --resume")
         cfg = read_run_config(args.resume)
-        from .learners.train import resume, resume_status
+        with _workers(args, cfg.committee):  # a committee's members run on the workers
+            from .learners.train import resume, resume_status
 
-        finished = resume_status(args.resume)
-        if finished is not None:
-            return _finished_run(args.resume, finished)
-        _one_thread()
-        bar = _Bar(cfg) if not args.no_progress else None
-        if cfg.committee > 1:
-            _say_committee(cfg, args.resume)
-        try:
-            summary = resume(args.resume, progress=bar)
-        finally:
-            if bar:
-                bar.close()
+            finished = resume_status(args.resume)
+            if finished is not None:
+                return _finished_run(args.resume, finished)
+            _one_thread()
+            bar = _Bar(cfg) if not args.no_progress else None
+            members = _members_runner(args, cfg)
+            if cfg.committee > 1:
+                _say_committee(cfg, args.resume, members is not None)
+            try:
+                summary = resume(args.resume, progress=bar, run_members=members)
+            finally:
+                if bar:
+                    bar.close()
         out = args.resume
     else:
         if not args.out:
@@ -501,23 +503,39 @@ def cmd_train(args) -> int:
         if holds_run(args.out) and not args.overwrite:
             raise already_a_run(args.out)
         _check_run_inputs(cfg, som=source is None or bool(args.config))  # --from alone: the source's som.pt
-        from .learners.train import source_config, train
+        with _workers(args, cfg.committee if not args.from_run else 1):  # a committee's members run on the workers
+            from .learners.train import source_config, train
 
-        if source is not None and not args.config:
-            cfg = source_config(args.from_run, args.overrides)
-        _one_thread()
-        bar = _Bar(cfg) if not args.no_progress else None
-        if cfg.committee > 1 and not args.from_run:  # (--from: refused, below)
-            _say_committee(cfg, args.out)
-        try:
-            summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run)
-        finally:
-            if bar:
-                bar.close()
+            if source is not None and not args.config:
+                cfg = source_config(args.from_run, args.overrides)
+            _one_thread()
+            bar = _Bar(cfg) if not args.no_progress else None
+            members = _members_runner(args, cfg)
+            if cfg.committee > 1 and not args.from_run:  # (--from: refused, below)
+                _say_committee(cfg, args.out, members is not None)
+            try:
+                summary = train(cfg, args.out, progress=bar, overwrite=args.overwrite, start_from=args.from_run,
+                                run_members=members)
+            finally:
+                if bar:
+                    bar.close()
         out = args.out
     _print_summary(summary, out)
     print(f"run directory: {out}")
     return 0 if not summary.get("stopped") else 130
+
+
+def _members_runner(args, cfg):
+    """How ``train`` runs a committee config's members: on the study's workers
+    (:func:`~torch_garl.experiments.compare.run_members`: one batch a worker, ``--batch``, ``--sequential``),
+    or None, in this process as one batch (one run, ``--workers 1``, one core)."""
+    if cfg.committee <= 1 or args.workers == 1 or (args.workers is None and (os.cpu_count() or 1) == 1):
+        return None
+    import functools
+
+    from .experiments.compare import run_members
+
+    return functools.partial(run_members, workers=args.workers, batch=_batch(args))
 
 
 def _some_seeds(args, default: int) -> int:
@@ -527,13 +545,14 @@ def _some_seeds(args, default: int) -> int:
     return default if args.seeds is None else args.seeds
 
 
-def _say_committee(cfg, out) -> None:
-    """What ``train`` of a committee config does, before it starts."""
+def _say_committee(cfg, out, on_workers: bool = False) -> None:
+    """What ``train`` of a committee config does, before it starts (``on_workers``: its members on the workers)."""
     from .learners.committee import MEMBERS, member_seeds
 
     seeds = member_seeds(cfg)
-    print(f"committee {cfg.committee}: {cfg.committee} runs of this config, seeds {seeds[0]}-{seeds[-1]}, as one "
-          f"batched env into {Path(out) / MEMBERS}/seed-N; their vote is the policy of {out} once all have ended",
+    how = "as batched envs, one a worker," if on_workers else "as one batched env"
+    print(f"committee {cfg.committee}: {cfg.committee} runs of this config, seeds {seeds[0]}-{seeds[-1]}, {how} "
+          f"into {Path(out) / MEMBERS}/seed-N; their vote is the policy of {out} once all have ended",
           flush=True)
 
 
@@ -1205,11 +1224,13 @@ def _add_train(sub) -> None:
                         "DQN's one after another; a finished run there made with the same settings is reused, a "
                         "stopped one resumed")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"with --seeds: at most this many robots a batch (default: {COMPARE_BATCH}; more, smaller "
-                        f"batches where a worker would have no task)")
-    p.add_argument("--sequential", action="store_true", help="with --seeds: every seed alone, one after another")
-    p.add_argument("--workers", type=_positive_int, help="with --seeds: processes (default: one per core, at "
-                                                           "most one a seed)")
+                   help=f"with --seeds or a committee config: at most this many robots a batch (default: "
+                        f"{COMPARE_BATCH}; more, smaller batches where a worker would have no task)")
+    p.add_argument("--sequential", action="store_true",
+                   help="with --seeds or a committee config: every run alone, no batch (one after another with "
+                        "--workers 1)")
+    p.add_argument("--workers", type=_positive_int, help="with --seeds or a committee config: processes "
+                                                           "(default: one per core, at most one a run)")
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. seed=3 ttd.lmbda=0.5")
     p.set_defaults(func=cmd_train)
 

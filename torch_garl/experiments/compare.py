@@ -40,13 +40,13 @@ import json
 import math
 import os
 import statistics
-from concurrent.futures import as_completed
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import replace
 from pathlib import Path
 
 import torch
 
-from ..config import COMPARE_BATCH, RunConfig, flat_dict, learner_info, load_config, to_dict
+from ..config import COMPARE_BATCH, RunConfig, apply_overrides, flat_dict, learner_info, load_config, to_dict
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.batch import BATCHED_LEARNERS
@@ -65,8 +65,9 @@ IGNORED_KEYS = frozenset({"logging.log_every", "logging.checkpoint_every"})
 
 
 
-def _config(name: str, seed: int, overrides: list[str]) -> RunConfig:
-    cfg = load_config(RunConfig, name, overrides)
+def _config(name: str | RunConfig, seed: int, overrides: list[str]) -> RunConfig:
+    """A job's config: its config file (a name or path) or a config given whole (:func:`run_members`), its overrides, its seed."""
+    cfg = load_config(RunConfig, name, overrides) if not isinstance(name, RunConfig) else apply_overrides(name, overrides)
     return replace(cfg, seed=seed)
 
 
@@ -143,16 +144,20 @@ def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: b
     return summary
 
 
-def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False) -> list[dict]:
+def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, report=None) -> list[dict]:
     """Run new runs ``(config name, seed, run directory, overrides)`` of one TTD or GA + RL config, differing in
     their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched env, each
     run the run it is alone), and with ``evaluate`` test them together
     (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each run's test alone); returns their
-    results as :func:`run_one` gives them, in job order."""
+    results as :func:`run_one` gives them, in job order. ``report``: (where to, this task's number): the batch
+    puts ``(number, its robot steps so far)`` there about every 100 steps a robot (:func:`run_jobs`'
+    ``steps``), or on its pool's queue where ``where to`` is None (:func:`~torch_garl.experiments.workers.report`)."""
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     cfgs = [_config(c, s, list(ov)) for c, s, _, ov in jobs]
-    summaries = train_batch(cfgs, [path for _, _, path, _ in jobs])
+    put = None if report is None else (report[0].put if report[0] is not None else workers_module.report)
+    progress = None if put is None else (lambda steps, figures: put((report[1], steps)))
+    summaries = train_batch(cfgs, [path for _, _, path, _ in jobs], progress=progress)
     if evaluate:  # the batch's tests together too (evaluate_runs: each run's files those of its test alone)
         evaluate_runs([path for (_, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)
                        if not summary.get("stopped") and not _current_test(RunDir(path), cfg)], batch=len(jobs))
@@ -285,7 +290,7 @@ def check_jobs(jobs: list[tuple]) -> None:
 
 def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, workers: int | None = None,
              backend: str = "process", address: str | None = None, progress=None,
-             batch: int | None = None) -> list[dict]:
+             batch: int | None = None, steps=None) -> list[dict]:
     """Run (or reuse) each job ``(config name, seed, run directory, overrides[, start from])`` with :func:`run_one`,
     in a pool of ``workers`` processes (default: one per core) or on Ray; returns the summaries in
     the order they finished. ``progress(summary)`` is called as each run finishes; a ``progress`` with a
@@ -296,7 +301,11 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone), and with ``evaluate``
     the finished runs to reuse that lack this version's test are tested together first
     (:func:`evaluate_finished`); None runs and tests every job alone, one seed after another. The Ray backend
-    runs every job alone."""
+    runs every job alone.
+
+    ``steps(n, figures)``: called as the runs go with ``n``, the robot steps of the runs that have ended and
+    of the batches running (each batch's report, through a queue from the pool's workers), as a batch's own
+    progress callback is (``train``'s bar of a committee)."""
     if progress is not None and hasattr(progress, "start"):
         progress.start(len(jobs))
     if backend == "ray":
@@ -308,27 +317,51 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     tasks = [(run_batch, (group, evaluate)) for group in batches]
     tasks += [(run_one, (c, s, path, ov, evaluate, *start)) for c, s, path, ov, *start in alone]
     results = []
+    running: dict[int, int] = {}  # a running batch's robot steps so far, by task
+    ended = [0]  # the robot steps of the runs that have ended
 
-    def finished(out) -> None:
+    def tell() -> None:
+        steps(ended[0] + sum(running.values()), {"runs": f"{len(results)} of {len(jobs)} ended"})
+
+    def reported(task: int, n: int) -> None:
+        running[task] = n
+        tell()
+
+    def finished(out, task: int) -> None:
         for summary in out if isinstance(out, list) else [out]:
             results.append(summary)
+            ended[0] += int(summary.get("steps") or 0)
             if progress:
                 progress(summary)
+        running.pop(task, None)
+        if steps is not None:
+            tell()
         for summary in out if isinstance(out, list) else [out]:
             _stop_if_stopped(summary)
 
+    def reporting(task, i: int, where) -> tuple:  # a batch's report argument, where steps are asked for
+        return ((where, i),) if steps is not None and task is run_batch else ()
+
     workers = workers or max(1, min(len(tasks), os.cpu_count() or 1))
     if workers == 1:
-        for task, args in tasks:
-            finished(task(*args))
+        here = _Reports(reported)
+        for i, (task, args) in enumerate(tasks):
+            finished(task(*args, *reporting(task, i, here)), i)
         return results
     me = os.getpid()
     shared = workers_module.take(workers)  # the study's pool, started before its imports (workers.started)
     pool = shared or workers_module.new_pool(workers)
+    workers_module.reports(pool)  # (nothing an earlier study's jobs left)
     try:
-        futures = [pool.submit(workers_module.run_in_worker, me, task, *args) for task, args in tasks]
-        for f in as_completed(futures):
-            finished(f.result())
+        futures = {pool.submit(workers_module.run_in_worker, me, task, *args, *reporting(task, i, None)): i
+                   for i, (task, args) in enumerate(tasks)}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=None if steps is None else 0.5, return_when=FIRST_COMPLETED)
+            for task, n in workers_module.reports(pool) if steps is not None else ():
+                reported(task, n)  # (before the tasks that ended: their reports were put before they returned)
+            for f in done:
+                finished(f.result(), futures[f])
     except BaseException:  # Ctrl-C, SIGTERM or a failed run: no job that has not started yet starts
         workers_now = list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
@@ -342,6 +375,32 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     if shared is None:
         pool.shutdown(wait=True)
     return results
+
+
+class _Reports:
+    """A batch's reports of its robot steps, in this process: ``put((task, steps))`` calls ``reported``."""
+
+    def __init__(self, reported):
+        self.reported = reported
+
+    def put(self, item: tuple[int, int]) -> None:
+        self.reported(*item)
+
+
+def run_members(configs: list[RunConfig], dirs: list, progress=None, workers: int | None = None,
+                batch: int | None = COMPARE_BATCH) -> list[dict]:
+    """Run the runs ``configs`` [K] (a committee's members) into ``dirs`` on the pool's workers, as
+    :func:`run_jobs` runs jobs (new ones as batches, one a worker where they are fewer; a stopped one
+    resumed, a finished one reused); returns their summaries in that order, each the run it is alone.
+    ``progress(steps, figures)``: the runs' robot steps so far, as a batch reports them. The runner
+    of :func:`~torch_garl.learners.train.train`'s ``run_members``. A stop (Ctrl-C, SIGTERM) returns
+    what the directories then hold: a stopped run's summary, or ``stopped`` for one not started."""
+    jobs = [(cfg, cfg.seed, str(d), []) for cfg, d in zip(configs, dirs)]
+    try:
+        run_jobs(jobs, workers=workers, batch=batch, steps=progress)
+    except KeyboardInterrupt:
+        pass
+    return [RunDir(d).read_summary() or {"stopped": True, "steps": 0} for d in dirs]
 
 
 def _stop_if_stopped(summary: dict) -> None:

@@ -30,7 +30,7 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-__all__ = ["WARM", "PARENT_POLL_S", "new_pool", "started", "take", "finish", "discard"]
+__all__ = ["WARM", "PARENT_POLL_S", "new_pool", "started", "take", "finish", "discard", "report", "reports"]
 
 WARM = ("torch_garl.experiments.compare",)
 """What a worker imports as it starts, before its first job: every task of the pool is in it."""
@@ -40,6 +40,7 @@ PARENT_POLL_S = 1.0  # where there is no parent-death signal: how often a worker
 
 _shared: ProcessPoolExecutor | None = None  # the pool :func:`started` made, while its study runs
 _taken = False  # whether a run_jobs has taken it
+_reports = None  # in a worker: its pool's queue of reports to the parent (:func:`report`)
 
 
 def _parent_death_signal(sig: int) -> bool:
@@ -76,9 +77,12 @@ def _die_with_parent(parent: int) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _start_worker(parent: int, warm: tuple[str, ...]) -> None:
-    """Pool worker initializer: die with ``parent`` (:func:`_die_with_parent`), then import ``warm``."""
+def _start_worker(parent: int, warm: tuple[str, ...], reports=None) -> None:
+    """Pool worker initializer: die with ``parent`` (:func:`_die_with_parent`), keep the pool's queue of
+    reports (:func:`report`), then import ``warm``."""
+    global _reports
     _die_with_parent(parent)
+    _reports = reports
     for name in warm:
         importlib.import_module(name)
 
@@ -94,10 +98,29 @@ def run_in_worker(parent: int, task, *args):
 
 
 def new_pool(workers: int, warm: tuple[str, ...] = ()) -> ProcessPoolExecutor:
-    """A pool of ``workers`` spawned processes that die with this one and import ``warm`` as they start.
-    Processes start as jobs are submitted (see :func:`started` to start them at once)."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_start_worker,
-                               initargs=(os.getpid(), tuple(warm)))
+    """A pool of ``workers`` spawned processes that die with this one and import ``warm`` as they start,
+    with a queue its jobs report on (:func:`report`, :func:`reports`). Processes start as jobs are
+    submitted (see :func:`started` to start them at once)."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.SimpleQueue()  # (a put is written at once: what a job reported is there when it returns)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_start_worker,
+                               initargs=(os.getpid(), tuple(warm), queue))
+    pool.reports = queue
+    return pool
+
+
+def report(item) -> None:
+    """In a pool worker: put ``item`` on the pool's queue, for its parent to read (:func:`reports`)."""
+    if _reports is not None:
+        _reports.put(item)
+
+
+def reports(pool: ProcessPoolExecutor) -> list:
+    """What the pool's jobs have reported (:func:`report`) since the last call, oldest first."""
+    queue, out = getattr(pool, "reports", None), []
+    while queue is not None and not queue.empty():
+        out.append(queue.get())
+    return out
 
 
 @contextlib.contextmanager

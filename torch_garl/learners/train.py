@@ -112,7 +112,7 @@ def _start(cfg: RunConfig, rd: RunDir, progress, learned: dict | None, origin: d
 
 
 def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = False,
-          start_from: str | Path | None = None) -> dict:
+          start_from: str | Path | None = None, run_members=None) -> dict:
     """Run ``cfg`` into the new run directory ``out``; returns the summary (also in summary.json).
 
     ``start_from``: a finished run whose learned state the new run starts from (:func:`learned_from`:
@@ -126,7 +126,11 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
 
     The run's SOM copy (som.pt) is written before its config.yaml: a directory counts as a run once
     config.yaml exists (:meth:`RunDir.exists`), so a run killed at any moment is either no run yet
-    (train it again) or one that :func:`resume` can continue."""
+    (train it again) or one that :func:`resume` can continue.
+
+    ``run_members``: how a committee config's members run, ``run_members(configs, dirs, progress)`` returning
+    their summaries (default: in this process, as one batch; the CLI's is
+    :func:`~torch_garl.experiments.compare.run_members`, on its workers); each member the run it is alone."""
     rd = RunDir(out)
     if rd.exists() and not overwrite:
         raise already_a_run(rd.path)
@@ -135,7 +139,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
             _refuse_committee_source(start_from)
             raise ConfigError(f"--from {start_from}: a committee (committee: {cfg.committee}) starts its members "
                               f"from scratch; train one run (committee: 1) from another run")
-        return train_batch([cfg], [out], overwrite=overwrite, progress=progress)[0]
+        return train_batch([cfg], [out], overwrite=overwrite, progress=progress, run_members=run_members)[0]
     _check_inputs(cfg)
     learned = origin = None
     if start_from is not None:
@@ -156,7 +160,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
 
 
 def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False,
-                progress=None) -> list[dict]:
+                progress=None, run_members=None) -> list[dict]:
     """Run the TTD or GA + RL configs ``configs`` [P] (differing in their seeds only) as one batch
     (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`),
     config i into the new run directory ``outs[i]``; returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
@@ -174,7 +178,7 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
     with contextlib.ExitStack() as locks:
         _make_run_dirs(configs, dirs, overwrite, locks)
         if configs[0].committee > 1:
-            return _train_committees(configs, dirs, progress)
+            return _train_committees(configs, dirs, progress, run_members)
         member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
         members = [_start(cfg, rd, None, None, None, cls=member) for cfg, rd in zip(configs, dirs)]
         return batch(members).run(progress)
@@ -193,14 +197,14 @@ def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: 
         rd.write_config(cfg)
 
 
-def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], progress=None) -> list[dict]:
+def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], progress=None, run_members=None) -> list[dict]:
     """:func:`train_batch` of committee configs (``committee`` = K > 1), their directories made: all their
     members as one batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config),
     then each committee's vote (:func:`~torch_garl.learners.committee.write_committee`). A stop (Ctrl-C)
     leaves the members to resume and no committee summary; the summaries returned then say ``stopped``."""
     members = [(m, d) for cfg, rd in zip(configs, dirs)
                for m, d in zip(member_configs(cfg), member_dirs(rd.path, cfg))]
-    summaries = train_batch([m for m, _ in members], [d for _, d in members], progress=progress)
+    summaries = (run_members or train_batch)([m for m, _ in members], [d for _, d in members], progress=progress)
     return _committee_summaries(configs, dirs, summaries)
 
 
@@ -220,10 +224,13 @@ def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[di
     return out
 
 
-def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None) -> dict:
+def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None, run_members=None) -> dict:
     """:func:`resume` of a committee run: its members that have not run yet as one batch, the stopped ones
-    resumed (one after another, each as alone), then the vote."""
+    resumed (one after another, each as alone), then the vote; or all of them by ``run_members``, which
+    reuses the finished ones (:func:`train`)."""
     pairs = list(zip(member_configs(cfg), member_dirs(rd.path, cfg)))
+    if run_members is not None:
+        return _committee_summaries([cfg], [rd], run_members(*map(list, zip(*pairs)), progress=progress))[0]
     new = [(m, d) for m, d in pairs if not RunDir(d).exists()]
     if new:
         train_batch([m for m, _ in new], [d for _, d in new], progress=progress)
@@ -247,9 +254,9 @@ def resume_status(out: str | Path) -> dict | None:
     return None
 
 
-def resume(out: str | Path, progress=None) -> dict:
+def resume(out: str | Path, progress=None, run_members=None) -> dict:
     """Continue the run in ``out`` from its last checkpoint; ends where an uninterrupted run would.
-    A finished run returns its summary (see :func:`resume_status`)."""
+    A finished run returns its summary (see :func:`resume_status`). ``run_members``: as :func:`train`'s."""
     rd = RunDir(out)
     rd.read_config()  # before taking the lock, which would create a missing directory
     with rd:
@@ -258,7 +265,7 @@ def resume(out: str | Path, progress=None) -> dict:
         if summary is not None:
             return summary  # finished already
         if cfg.committee > 1:
-            return _resume_committee(cfg, rd, progress)
+            return _resume_committee(cfg, rd, progress, run_members)
         if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
             _save_run_som(cfg, rd)
         learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
