@@ -199,7 +199,7 @@ def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: 
 
 def _train_committees(configs: Sequence[RunConfig], dirs: list[RunDir], progress=None, run_members=None) -> list[dict]:
     """:func:`train_batch` of committee configs (``committee`` = K > 1), their directories made: all their
-    members as one batch (``OUT/members/seed-N``: each member the run :func:`train` makes of its config),
+    members as one batch, or by ``run_members`` (``OUT/members/seed-N``: each member the run :func:`train` makes of its config),
     then each committee's vote (:func:`~torch_garl.learners.committee.write_committee`). A stop (Ctrl-C)
     leaves the members to resume and no committee summary; the summaries returned then say ``stopped``."""
     members = [(m, d) for cfg, rd in zip(configs, dirs)
@@ -230,7 +230,8 @@ def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None, run_members=Non
     reuses the finished ones (:func:`train`)."""
     pairs = list(zip(member_configs(cfg), member_dirs(rd.path, cfg)))
     if run_members is not None:
-        return _committee_summaries([cfg], [rd], run_members(*map(list, zip(*pairs)), progress=progress))[0]
+        summaries = run_members([m for m, _ in pairs], [d for _, d in pairs], progress=progress)
+        return _committee_summaries([cfg], [rd], summaries)[0]
     new = [(m, d) for m, d in pairs if not RunDir(d).exists()]
     if new:
         train_batch([m for m, _ in new], [d for _, d in new], progress=progress)
