@@ -14,7 +14,7 @@ import torch
 
 from torch_garl.config import RunConfig, load_config
 from torch_garl.errors import ConfigError
-from torch_garl.experiments.compare import batch_jobs, compare
+from torch_garl.experiments.compare import batch_jobs, compare, run_jobs
 from torch_garl.learners import batch as batch_module
 from torch_garl.learners.train import resume, train, train_batch
 from torch_garl.perception.datasets import collect_sonar
@@ -234,6 +234,29 @@ def test_compare_batches_new_ttd_and_ga_rl_runs(tmp_path):
     again = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
     assert all(r["reused"] for r in again)
     assert np.isfinite([r["wall_s"] for r in again]).all()
+
+
+def test_a_bar_of_runs_is_told_the_minutes_a_batch_drives_before_its_runs_end(tmp_path):
+    """run_jobs' ``progress.driven``: the simulated minutes of the runs, ended or still in their batch
+    (the CLI's bar of runs shows them; a batch's runs end together, near its end)."""
+
+    class Bar:
+        def __init__(self):
+            self.minutes, self.ended = [], []
+
+        def __call__(self, summary):
+            self.ended.append(summary)
+
+        def driven(self, minutes):
+            self.minutes.append((minutes, len(self.ended)))
+
+    bar = Bar()
+    tiny = ["convergence.max_steps=300", "logging.checkpoint_every=100000"]
+    results = run_jobs([("ttd", s, str(tmp_path / f"ttd-{s}"), tiny) for s in (0, 1)], workers=1, batch=32,
+                       progress=bar)
+    minutes = [m for m, _ in bar.minutes]
+    assert minutes == sorted(minutes) and minutes[-1] == pytest.approx(sum(r["minutes"] for r in results))
+    assert any(m > 0 and ended == 0 for m, ended in bar.minutes)  # told before any run had ended
 
 
 def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tmp_path):

@@ -220,7 +220,7 @@ def test_a_run_stopped_by_a_signal_stops_the_set_of_runs(monkeypatch, tmp_path, 
                  "--sequential"]) == 130
     assert started == [0] and "interrupted" in capsys.readouterr().err
 
-    def fake_run_batch(jobs, evaluate=False):  # a batch stopped: every run in it saved its checkpoint
+    def fake_run_batch(jobs, evaluate=False, report=None):  # a batch stopped: every run in it saved its checkpoint
         started.append([seed for _, seed, _, _ in jobs])
         return [{"config": c, "seed": s, "run": out, "stopped": True, "steps": 123, "converged": False,
                  "learning_time_min": None, "minutes": 0.6, "wall_s": 1.0, "reused": False} for c, s, out, _ in jobs]

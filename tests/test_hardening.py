@@ -46,6 +46,8 @@ from torch_garl.sim.world import load_world
 ROOT = Path(__file__).resolve().parents[1]
 
 # HARDENING_EXAMPLES=5000 pytest tests/test_hardening.py runs a longer fuzzing campaign
+# a damaged byte that torch reads as the pickle protocol of a file it then loads: torch warns, rightly
+pytestmark = pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")
 FUZZ = settings(max_examples=max(200, int(os.environ.get("HARDENING_EXAMPLES", "200"))), deadline=None, database=None, report_multiple_bugs=False,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                        HealthCheck.data_too_large, HealthCheck.filter_too_much])

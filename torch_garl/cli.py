@@ -740,14 +740,18 @@ class _RunsBar:
     """One tqdm bar on stderr over a command's runs (``compare``, ``experiment``): runs done of all, the
     robot-minutes they drove and an ETA, with ``report``'s line of each finished run printed above it. It is
     the ``progress`` of :func:`~torch_garl.experiments.compare.run_jobs`, which calls :meth:`start` with its
-    number of jobs (each call adds its jobs to the total) and the bar with each run's summary."""
+    number of jobs (each call adds its jobs to the total), the bar with each run's summary, and
+    :meth:`driven` as its batches drive (their runs end together, near the end)."""
 
     def __init__(self, report=_report_run):
         self.report = report
         self.bar = None
-        self.minutes = 0.0
+        self.minutes = 0.0  # of the runs that have ended (and of earlier run_jobs calls)
+        self.base = 0.0  # ... before this run_jobs call
+        self.live = 0.0  # of this run_jobs call's runs, ended or driving, as its batches report them
 
     def start(self, jobs: int) -> None:
+        self.base, self.live = self.minutes, 0.0
         if self.bar is None:
             from tqdm import tqdm
 
@@ -756,14 +760,23 @@ class _RunsBar:
             self.bar.total += jobs
             self.bar.refresh()
 
+    def _postfix(self, refresh: bool) -> None:
+        self.bar.set_postfix_str(f"{max(self.minutes, self.base + self.live):.1f} robot-min", refresh=refresh)
+
     def __call__(self, r: dict) -> None:
         if self.bar is None:
             self.start(0)
         with self.bar.external_write_mode(file=sys.stdout):
             self.report(r)
         self.minutes += float(r.get("minutes") or 0.0)
-        self.bar.set_postfix_str(f"{self.minutes:.1f} robot-min", refresh=False)
+        self._postfix(refresh=False)
         self.bar.update()
+
+    def driven(self, minutes: float) -> None:
+        """The simulated minutes this ``run_jobs`` call's runs have driven so far, ended or not."""
+        if self.bar is not None and minutes > self.live + 0.05:
+            self.live = minutes
+            self._postfix(refresh=True)
 
     def close(self) -> None:
         if self.bar is not None:

@@ -53,6 +53,7 @@ from ..learners.batch import BATCHED_LEARNERS
 from ..learners.train import resume, train, train_batch
 from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_runs
 from ..reports.render import pyplot, save_figure
+from ..sim.nomad import steps_to_minutes
 from ..yamlio import short_repr
 from . import workers as workers_module
 
@@ -150,13 +151,15 @@ def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = Fals
     run the run it is alone), and with ``evaluate`` test them together
     (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each run's test alone); returns their
     results as :func:`run_one` gives them, in job order. ``report``: (where to, this task's number): the batch
-    puts ``(number, its robot steps so far)`` there about every 100 steps a robot (:func:`run_jobs`'
-    ``steps``), or on its pool's queue where ``where to`` is None (:func:`~torch_garl.experiments.workers.report`)."""
+    puts ``(number, its robot steps so far, their simulated minutes)`` there about every 100 steps a robot
+    (:func:`run_jobs`' ``steps``), or on its pool's queue where ``where to`` is None
+    (:func:`~torch_garl.experiments.workers.report`)."""
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     cfgs = [_config(c, s, list(ov)) for c, s, _, ov in jobs]
     put = None if report is None else (report[0].put if report[0] is not None else workers_module.report)
-    progress = None if put is None else (lambda steps, figures: put((report[1], steps)))
+    period = cfgs[0].env.control_period
+    progress = None if put is None else (lambda steps, figures: put((report[1], steps, steps_to_minutes(steps, period))))
     summaries = train_batch(cfgs, [path for _, _, path, _ in jobs], progress=progress)
     if evaluate:  # the batch's tests together too (evaluate_runs: each run's files those of its test alone)
         evaluate_runs([path for (_, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)
@@ -305,7 +308,9 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
 
     ``steps(n, figures)``: called as the runs go with ``n``, the robot steps of the runs that have ended and
     of the batches running (each batch's report, through a queue from the pool's workers), as a batch's own
-    progress callback is (``train``'s bar of a committee)."""
+    progress callback is (``train``'s bar of a committee); a ``progress`` with a ``driven`` method is
+    told their simulated minutes so (``progress.driven(minutes)``: the CLI's bar of runs, whose batches
+    would else show nothing until their runs end)."""
     if progress is not None and hasattr(progress, "start"):
         progress.start(len(jobs))
     if backend == "ray":
@@ -317,30 +322,36 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     tasks = [(run_batch, (group, evaluate)) for group in batches]
     tasks += [(run_one, (c, s, path, ov, evaluate, *start)) for c, s, path, ov, *start in alone]
     results = []
-    running: dict[int, int] = {}  # a running batch's robot steps so far, by task
-    ended = [0]  # the robot steps of the runs that have ended
+    running: dict[int, tuple[int, float]] = {}  # a running batch's robot steps and minutes so far, by task
+    ended = [0, 0.0]  # the robot steps and minutes of the runs that have ended
+    driven = getattr(progress, "driven", None)
+    asked = steps is not None or driven is not None
 
     def tell() -> None:
-        steps(ended[0] + sum(running.values()), {"runs": f"{len(results)} of {len(jobs)} ended"})
+        if steps is not None:
+            steps(ended[0] + sum(n for n, _ in running.values()), {"runs": f"{len(results)} of {len(jobs)} ended"})
+        if driven is not None:
+            driven(ended[1] + sum(m for _, m in running.values()))
 
-    def reported(task: int, n: int) -> None:
-        running[task] = n
+    def reported(task: int, n: int, minutes: float) -> None:
+        running[task] = (n, minutes)
         tell()
 
     def finished(out, task: int) -> None:
         for summary in out if isinstance(out, list) else [out]:
             results.append(summary)
             ended[0] += int(summary.get("steps") or 0)
+            ended[1] += float(summary.get("minutes") or 0.0)
             if progress:
                 progress(summary)
         running.pop(task, None)
-        if steps is not None:
+        if asked:
             tell()
         for summary in out if isinstance(out, list) else [out]:
             _stop_if_stopped(summary)
 
     def reporting(task, i: int, where) -> tuple:  # a batch's report argument, where steps are asked for
-        return ((where, i),) if steps is not None and task is run_batch else ()
+        return ((where, i),) if asked and task is run_batch else ()
 
     workers = workers or max(1, min(len(tasks), os.cpu_count() or 1))
     if workers == 1:
@@ -357,9 +368,9 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
                    for i, (task, args) in enumerate(tasks)}
         pending = set(futures)
         while pending:
-            done, pending = wait(pending, timeout=None if steps is None else 0.5, return_when=FIRST_COMPLETED)
-            for task, n in workers_module.reports(pool) if steps is not None else ():
-                reported(task, n)  # (before the tasks that ended: their reports were put before they returned)
+            done, pending = wait(pending, timeout=0.5 if asked else None, return_when=FIRST_COMPLETED)
+            for item in workers_module.reports(pool) if asked else ():
+                reported(*item)  # (before the tasks that ended: their reports were put before they returned)
             for f in done:
                 finished(f.result(), futures[f])
     except BaseException:  # Ctrl-C, SIGTERM or a failed run: no job that has not started yet starts
@@ -378,12 +389,12 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
 
 
 class _Reports:
-    """A batch's reports of its robot steps, in this process: ``put((task, steps))`` calls ``reported``."""
+    """A batch's reports of its robot steps, in this process: ``put((task, steps, minutes))`` calls ``reported``."""
 
     def __init__(self, reported):
         self.reported = reported
 
-    def put(self, item: tuple[int, int]) -> None:
+    def put(self, item: tuple[int, int, float]) -> None:
         self.reported(*item)
 
 
