@@ -1265,7 +1265,8 @@ def _add_compare(sub) -> None:
                         f"run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches where a worker would have "
                         f"no task); DQN runs one process per seed")
     p.add_argument("--sequential", action="store_true",
-                   help="run and test every seed alone, one after another (the path before batches; the same runs)")
+                   help="run and test every seed alone, no batch, one after another on each worker (the path "
+                        "before batches; the same runs)")
     p.add_argument("--evaluate", action="store_true", help="also test every final policy in the testing world")
     p.add_argument("--backend", choices=["process", "ray"], default="process",
                    help=BACKEND_HELP + " (Ray runs every seed alone)")
@@ -1354,8 +1355,8 @@ def _add_experiment(sub) -> None:
                         f"runs' tests go so too; DQN runs, adaptation's moved runs (train --from) and runs to resume "
                         f"run alone; mappers trains no runs")
     p.add_argument("--sequential", action="store_true",
-                   help="run and test every seed alone, one after another (the path before batches; the same runs "
-                        "and report)")
+                   help="run and test every seed alone, no batch, one after another on each worker (the path "
+                        "before batches; the same runs and report)")
     p.add_argument("--backend", choices=["process", "ray"], default="process",
                    help=BACKEND_HELP + " (Ray runs every seed alone)")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
