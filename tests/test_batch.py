@@ -1,6 +1,6 @@
 """The seeds of a TTD config as one batch (issue 31, items 1-2): each run of a batch is the run it is
 alone -- torch.equal Q-tables, the same summary (but wall time), metrics and checkpoints -- and a run
-stopped in a batch resumes alone to the same end."""
+stopped in a batch resumes alone, or in a batch again, to the same end."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from torch_garl.config import RunConfig, load_config
-from torch_garl.errors import ConfigError
+from torch_garl.errors import ConfigError, RunDirError
 from torch_garl.experiments.compare import batch_jobs, compare, run_jobs
 from torch_garl.learners import batch as batch_module
 from torch_garl.learners.train import resume, train, train_batch
@@ -97,6 +97,59 @@ def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ttd_runs, tmp_pa
         resume(tmp_path / f"batch-{cfg.seed}")
         assert torch.equal(_q(out / f"alone-{cfg.seed}"), _q(tmp_path / f"batch-{cfg.seed}"))
         assert _summary(out / f"alone-{cfg.seed}") == _summary(tmp_path / f"batch-{cfg.seed}")
+
+
+def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ttd_runs, tmp_path, monkeypatch):
+    """Two runs stopped at step 250 go on as one batch (``resume=True``) beside a run not yet made there:
+    each ends as alone, file by file."""
+    out, cfgs = ttd_runs
+
+    class StoppingBatch(batch_module.TTDBatch):
+        def step(self, t0):
+            super().step(t0)
+            if self.members[0].steps == 250:
+                self.stop()
+
+    with monkeypatch.context() as mp:
+        mp.setattr("torch_garl.learners.train.TTDBatch", StoppingBatch)
+        train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]])
+    batches = []
+    monkeypatch.setattr("torch_garl.learners.train.TTDBatch",
+                        lambda members: batches.append(batch_module.TTDBatch(members)) or batches[-1])
+    summaries = train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs], resume=True)
+    assert [m.loaded for m in batches[0].members] == [True, True, False]
+    assert [s["steps"] for s in summaries] == [_summary(out / f"alone-{cfg.seed}")["steps"] for cfg in cfgs]
+    for cfg in cfgs:
+        alone, batched = out / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}"
+        assert torch.equal(_q(alone), _q(batched))
+        assert _summary(alone) == _summary(batched)
+        assert compare_run(alone, batched) == []
+    with pytest.raises(RunDirError, match="has finished"):  # a finished run is reused, not gone on with
+        train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]], resume=True)
+
+
+def test_compare_goes_on_with_its_stopped_runs_as_a_batch(ttd_runs, tmp_path, monkeypatch):
+    """A compare stopped mid-batch (Ctrl-C: each run saves its checkpoint), run again, goes on with its
+    stopped runs as one batch: each ends as alone."""
+    out, cfgs = ttd_runs
+
+    class StoppingBatch(batch_module.TTDBatch):
+        def step(self, t0):
+            super().step(t0)
+            if self.members[0].steps == 250:
+                self.stop()
+
+    with monkeypatch.context() as mp, pytest.raises(KeyboardInterrupt):
+        mp.setattr("torch_garl.learners.train.TTDBatch", StoppingBatch)
+        compare(["ttd"], [5, 6, 7], tmp_path, workers=1, overrides=TTD)
+    batches = []
+    monkeypatch.setattr("torch_garl.learners.train.TTDBatch",
+                        lambda members: batches.append(batch_module.TTDBatch(members)) or batches[-1])
+    results = compare(["ttd"], [5, 6, 7], tmp_path, workers=1, overrides=TTD)
+    assert len(batches) == 1 and all(m.loaded for m in batches[0].members)
+    assert not any(r["reused"] for r in results)
+    for cfg in cfgs:
+        assert compare_run(out / f"alone-{cfg.seed}", tmp_path / "runs" / f"ttd-{cfg.seed}") == []
 
 
 def test_robots_with_their_own_seeds_read_what_they_would_alone():
@@ -261,8 +314,8 @@ def test_a_bar_of_runs_is_told_the_minutes_a_batch_drives_before_its_runs_end(tm
 
 def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tmp_path):
     """One config's seeds on two workers go as two batches, not one batch and an idle core; a group's
-    batches differ in size by one at most; a DQN run or a stopped run to resume is a task, a finished
-    run to reuse is not."""
+    batches differ in size by one at most; a DQN run is a task, a finished run to reuse is not; a stopped
+    run goes in its config's batch, but alone where its checkpoint is gone or it started from another."""
     from torch_garl.files.runs import RunDir
 
     def sizes(jobs, workers, batch=32):
@@ -276,10 +329,16 @@ def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tm
     two = ttd[:4] + [("ga_rl", s, str(tmp_path / f"ga-{s}"), []) for s in range(4)]
     assert sizes(two, 2) == [4, 4] and sizes(two, 3) == [2, 2, 4]
     assert sizes(ttd + [("dqn", 0, str(tmp_path / "dqn"), [])], 2) == [8]  # DQN's run: the other worker's task
-    for name, summary in (("finished", {"steps": 9}), ("stopped", {"steps": 9, "stopped": True})):
+    for name, summary in (("finished", {"steps": 9}), ("lost", {"steps": 9, "stopped": True}), ("killed", None),
+                          ("from", None)):
         rd = RunDir(tmp_path / name)
         rd.path.mkdir()
-        rd.write_config(RunConfig(learner="ttd", seed=9))
-        rd.write_summary(summary)
+        rd.write_config(_configs("ttd", (9,), [])[0])
+        if summary is not None:
+            rd.write_summary(summary)
+    (tmp_path / "from" / "from.json").write_text("{}")
     assert sizes(ttd + [("ttd", 9, str(tmp_path / "finished"), [])], 2) == [4, 4]  # reused at once: no task
-    assert sizes(ttd + [("ttd", 9, str(tmp_path / "stopped"), [])], 2) == [8]  # resumed alone: a task
+    assert sizes(ttd + [("ttd", 9, str(tmp_path / "lost"), [])], 2) == [8]  # its checkpoint gone: refused alone
+    assert sizes(ttd + [("ttd", 9, str(tmp_path / "from"), [])], 2) == [8]  # started from another run: alone
+    batches, alone = batch_jobs(ttd + [("ttd", 9, str(tmp_path / "killed"), [])], 32, 2)  # stopped: in its batch
+    assert [[j[1] for j in b] for b in batches] == [[0, 1, 2, 3, 4], [5, 6, 7, 9]] and alone == []

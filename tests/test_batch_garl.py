@@ -77,12 +77,12 @@ def ga_rl_runs(tmp_path_factory):
     return out, cfgs, _train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
 
 
-def _train_batch(cfgs, outs, batch=EndTicks):
+def _train_batch(cfgs, outs, batch=EndTicks, resume=False):
     """train_batch with ``batch`` for GARLBatch; returns the batch."""
     batches = []
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr("torch_garl.learners.train.GARLBatch", lambda members: batches.append(batch(members)) or batches[-1])
-        train_batch(cfgs, outs)
+        train_batch(cfgs, outs, resume=resume)
     return batches[0]
 
 
@@ -176,6 +176,23 @@ def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ga_rl_runs, tmp_
     for cfg in cfgs:
         resume(tmp_path / f"batch-{cfg.seed}")
         _same_run(out / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}")
+
+
+def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ga_rl_runs, tmp_path, monkeypatch):
+    """Stopped while one run searches a local problem (its robot in its own env) and another runs greedy,
+    the runs go on as one batch from their checkpoints (``resume=True``): each ends as alone."""
+    out, cfgs, _ = ga_rl_runs
+    phases = []
+    with monkeypatch.context() as mp:
+        mp.setattr("torch_garl.learners.train.GARLBatch",
+                   _stopping_batch(lambda ticks, now: ticks >= 5 and now == {"greedy", "ga"}, phases))
+        train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs])
+    assert set(phases) == {"greedy", "ga"}
+    batch = _train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs], resume=True)
+    assert all(m.loaded for m in batch.members)
+    for cfg in cfgs:
+        _same_run(out / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}")
+        assert compare_run(out / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}") == []
 
 
 def test_ga_rl_configs_that_differ_in_seed_go_as_a_batch_and_no_others(tmp_path):

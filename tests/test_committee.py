@@ -179,6 +179,41 @@ def test_a_committees_members_as_jobs_of_the_workers_are_the_runs_alone(runs, tm
     assert {k: v for k, v in again.items() if k not in clock} == {k: v for k, v in summary.items() if k not in clock}
 
 
+def test_a_stopped_committees_members_go_on_as_one_batch_to_the_runs_alone(runs, tmp_path, monkeypatch):
+    """A committee stopped while its members ran (Ctrl-C: each saves its checkpoint) resumes in this
+    process with its stopped members as one batch from their checkpoints, beside the one never started:
+    each ends as its seed's run alone, and the vote is the same."""
+    import shutil
+
+    from torch_garl.learners import garl_batch
+    from torch_garl.learners.train import resume
+
+    _, alone = runs
+
+    class StoppingBatch(garl_batch.GARLBatch):
+        def step(self, t0):
+            super().step(t0)
+            if max(m.steps for m in self.members) >= 60:
+                self.stop()
+
+    cfg = load_config(RunConfig, "ga_rl_general", ["seed=0", "committee=3", *SHORT])
+    with monkeypatch.context() as mp:
+        mp.setattr("torch_garl.learners.train.GARLBatch", StoppingBatch)
+        assert train(cfg, tmp_path / "c")["stopped"]
+    shutil.rmtree(tmp_path / "c" / "members" / "seed-1")
+    batches = []
+    monkeypatch.setattr("torch_garl.learners.train.GARLBatch",
+                        lambda members: batches.append(garl_batch.GARLBatch(members)) or batches[-1])
+    summary = resume(tmp_path / "c")
+    assert len(batches) == 1 and [m.loaded for m in batches[0].members] == [True, False, True]
+    for s, a in zip((0, 1, 2), alone):
+        assert torch.equal(_q(tmp_path / "c" / "members" / f"seed-{s}"), _q(a))
+    assert summary["seeds"] == [0, 1, 2] and not summary.get("stopped") and summary["steps"] == 450
+    voted = make_committee(alone, tmp_path / "by-hand")
+    assert torch.equal(read_policy_file(tmp_path / "c" / "policy.pt")[0]["greedy"],
+                       read_policy_file(voted / "policy.pt")[0]["greedy"])
+
+
 @pytest.mark.slow  # (a longer check, moved to the slow command to keep the fast one within 3 min)
 def test_a_committee_run_resumes_the_members_it_lacks(runs, tmp_path, capsys):
     import shutil

@@ -1261,7 +1261,7 @@ def _add_compare(sub) -> None:
                         "refused, naming the keys that differ: use another --out or delete it)")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"the new runs of a TTD or GA + RL config go as batched envs of at most this many robots, each "
+                   help=f"the new and stopped runs of a TTD or GA + RL config go as batched envs of at most this many robots, each "
                         f"run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches where a worker would have "
                         f"no task); DQN runs one process per seed")
     p.add_argument("--sequential", action="store_true",
@@ -1349,10 +1349,10 @@ def _add_experiment(sub) -> None:
                                                "they win); mappers takes none")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"the new runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
+                   help=f"the new and stopped runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
                         f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches "
                         f"where a worker would have no task), and the tabular "
-                        f"runs' tests go so too; DQN runs, adaptation's moved runs (train --from) and runs to resume "
+                        f"runs' tests go so too; DQN runs and adaptation's moved runs (train --from, new or stopped) "
                         f"run alone; mappers trains no runs")
     p.add_argument("--sequential", action="store_true",
                    help="run and test every seed alone, no batch, one after another on each worker (the path "

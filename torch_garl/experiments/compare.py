@@ -10,15 +10,16 @@ naming each such run directory and the keys that differ, before anything runs: u
 or delete those run directories to make them again with the new settings.
 
 The seeds of a TTD or GA + RL config go as one batch: the new runs of each such config (and its
-overrides) are stepped as one batched env of at most ``batch`` robots (:func:`run_batch`; GA + RL's
+overrides), and its stopped ones (Ctrl-C, SIGTERM: each from its checkpoint), are stepped as one
+batched env of at most ``batch`` robots (:func:`run_batch`; GA + RL's
 greedy steps batched, and the generations of the runs in a GA phase at once evaluated together, a
 group of robots each), each robot with its own seed's generators, and
 each run lands in its own directory as the run it is alone (the same Q-table, population, summary,
-problems, metrics and checkpoints), so a run made in a batch is reused, resumed (alone) and tested as
+problems, metrics and checkpoints), so a run made in a batch is reused, resumed and tested as
 any other; with ``evaluate`` a batch's final policies are tested together as well, one group of robots a
 run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files). ``batch=None``
 (``--sequential``) runs and tests one seed after another; DQN always does (one process per seed), and
-so do the Ray backend, a run to resume and a run started from another. Every ``experiment``
+so do the Ray backend and a run started from another (new or stopped). Every ``experiment``
 (:mod:`~torch_garl.experiments.paper`, ``factors``, ``generality``, ``adaptation``, ``corners``) runs its
 jobs through :func:`run_jobs` with the same ``batch`` (default :data:`~torch_garl.config.COMPARE_BATCH`).
 
@@ -50,7 +51,7 @@ from ..config import COMPARE_BATCH, RunConfig, apply_overrides, flat_dict, learn
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.batch import BATCHED_LEARNERS
-from ..learners.train import resume, train, train_batch
+from ..learners.train import ORIGIN_FILE, resume, resume_status, train, train_batch
 from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_runs
 from ..reports.render import pyplot, save_figure
 from ..sim.nomad import steps_to_minutes
@@ -146,9 +147,9 @@ def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: b
 
 
 def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, report=None) -> list[dict]:
-    """Run new runs ``(config name, seed, run directory, overrides)`` of one TTD or GA + RL config, differing in
-    their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched env, each
-    run the run it is alone), and with ``evaluate`` test them together
+    """Run new or stopped runs ``(config name, seed, run directory, overrides)`` of one TTD or GA + RL config,
+    differing in their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched
+    env, each run the run it is alone, a stopped one from its checkpoint), and with ``evaluate`` test them together
     (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each run's test alone); returns their
     results as :func:`run_one` gives them, in job order. ``report``: (where to, this task's number): the batch
     puts ``(number, its robot steps so far, their simulated minutes)`` there about every 100 steps a robot
@@ -160,7 +161,7 @@ def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = Fals
     put = None if report is None else (report[0].put if report[0] is not None else workers_module.report)
     period = cfgs[0].env.control_period
     progress = None if put is None else (lambda steps, figures: put((report[1], steps, steps_to_minutes(steps, period))))
-    summaries = train_batch(cfgs, [path for _, _, path, _ in jobs], progress=progress)
+    summaries = train_batch(cfgs, [path for _, _, path, _ in jobs], progress=progress, resume=True)
     if evaluate:  # the batch's tests together too (evaluate_runs: each run's files those of its test alone)
         evaluate_runs([path for (_, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)
                        if not summary.get("stopped") and not _current_test(RunDir(path), cfg)], batch=len(jobs))
@@ -174,9 +175,10 @@ def _batch_key(cfg: RunConfig) -> str:
 
 def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[list[tuple]], list[tuple]]:
     """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet, not
-    started from another run) grouped by resolved config (config, overrides) but seed, in batches of at
-    most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a run to reuse or resume,
-    one started ``--from`` another run, a batch of one) runs alone. Jobs of two config files that resolve
+    started from another run) and of stopped ones (:func:`_stopped`: grouped by their stored config)
+    grouped by resolved config (config, overrides) but seed, in batches of at
+    most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a run to reuse, one
+    started ``--from`` another run, a stopped one whose checkpoint is gone, a batch of one) runs alone. Jobs of two config files that resolve
     to the same settings (an ``experiment adaptation`` room's scratch runs, each from its source's
     ``config.yaml``) go together.
 
@@ -189,7 +191,7 @@ def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[li
     alone = []
     for job in jobs:
         c, s, path, ov, *start = job
-        cfg = None if start or RunDir(path).exists() else _config(c, s, list(ov))
+        cfg = None if start else _stopped(path) if RunDir(path).exists() else _config(c, s, list(ov))
         if cfg is not None and cfg.learner in BATCHED_LEARNERS:
             groups.setdefault(_batch_key(cfg), []).append(job)
         else:
@@ -215,6 +217,20 @@ def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[li
             else:
                 alone += chunk
     return batches, alone
+
+
+def _stopped(path: str) -> RunConfig | None:
+    """The stored config of the run in ``path`` if it is a stopped run a batch can go on with (not
+    finished, not a committee, not started from another run, its checkpoint there if it saved one),
+    else None: its job runs alone (a finished run is reused; a run whose checkpoint is gone is refused)."""
+    rd = RunDir(path)
+    try:
+        if resume_status(path) is not None:
+            return None
+        cfg = rd.read_config()
+    except TorchGarlError:
+        return None
+    return cfg if cfg.committee == 1 and not (rd.path / ORIGIN_FILE).exists() else None
 
 
 def _finished(path: str) -> bool:
@@ -300,7 +316,7 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     ``start`` method is first told how many jobs there are (``progress.start(len(jobs))``), so that it can
     draw a bar of runs done of all.
 
-    ``batch``: the new runs of a TTD or GA + RL config go as batches of at most that many robots, each batch one
+    ``batch``: the new and stopped runs of a TTD or GA + RL config go as batches of at most that many robots, each batch one
     task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone), and with ``evaluate``
     the finished runs to reuse that lack this version's test are tested together first
     (:func:`evaluate_finished`); None runs and tests every job alone, one seed after another. The Ray backend
@@ -434,7 +450,7 @@ def compare(configs: list[str], seeds, out: str | Path, workers: int | None = No
     A run directory holding a run made with another resolved config is a :class:`RunDirError`
     (naming it and the differing keys), raised before anything runs.
 
-    ``batch``: the new runs of each TTD or GA + RL config go as batched envs of at most that many robots
+    ``batch``: the new and stopped runs of each TTD or GA + RL config go as batched envs of at most that many robots
     (each run the run it is alone: :func:`run_batch`); None (``--sequential``) runs one seed after
     another, as DQN always does, and as the Ray backend does.
     """

@@ -58,9 +58,9 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
     differing keys (see :mod:`torch_garl.experiments.compare`): use another ``out`` or delete those runs.
     The report says how many runs this invocation made and how many it reused.
 
-    ``batch``: the new runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs, runs started from another and runs to resume
+    (``--sequential``) runs one seed after another. DQN runs and runs started from another
     always run alone."""
     out = Path(out)
     seeds = dict(DEFAULT_SEEDS if not quick else {k: 2 for k in DEFAULT_SEEDS}, **(seeds or {}))

@@ -105,6 +105,15 @@ class BatchRobot:
         """Whether the run's robot is now the batch env's (else its own one-robot env's)."""
         return self.batch_env is not None
 
+    loaded = False
+    """Whether the run went on from its checkpoint (:meth:`load_state_dict`): its robot is then its own
+    env's, which the batch puts in its row."""
+
+    def _load_state(self, state: dict) -> None:
+        super()._load_state(state)
+        self.torch_rng = torch.get_rng_state()  # (the checkpoint's: the run alone's)
+        self.loaded = True
+
     def state_dict(self) -> dict:
         state = super().state_dict()
         if self.batch_env is not None:
@@ -149,6 +158,12 @@ class RunBatch:
             m.loss.q.data = self.q[i]
             m.attach(self.env, i)
         self.td = self.env.reset()
+        for i, m in enumerate(self.members):  # a run gone on from its checkpoint: its robot where it left it
+            if m.loaded:
+                if m.in_batch_env:
+                    self.give_back(i)
+                else:  # (a GA + RL run in a GA phase: its robot in its own env until the phase ends)
+                    set_robot_idle(self.env.base_env, i, True)
         self.running = np.array([not m.done for m in self.members])
         self.summaries: list[dict | None] = [None] * P
         self._stop = False
@@ -178,6 +193,20 @@ class RunBatch:
             self.members[i].stop()
             self._end(i, t0)
         return self.summaries
+
+    def give_back(self, i: int) -> None:
+        """Put run ``i``'s robot, from its own env (state, generator, observation: a GA + RL run whose
+        local problem has ended, a run gone on from its checkpoint), into row ``i`` of the
+        batch's env and of the batch's tensordict."""
+        m = self.members[i]
+        own, base = m.env.base_env, self.env.base_env
+        mask = torch.zeros(len(self.members), 1, dtype=torch.bool)
+        mask[i] = True
+        base.reset(self.td.empty().set("_reset", mask), snapshot=own.snapshot())  # (its row goes again)
+        base.set_rng_state(own.rng_state(), robot=i)
+        for key in m.td.keys(include_nested=True, leaves_only=True):
+            if key in self.td.keys(include_nested=True, leaves_only=True):
+                self.td.get(key)[i] = m.td.get(key)
 
     def _end(self, i: int, t0: float) -> None:
         m = self.members[i]

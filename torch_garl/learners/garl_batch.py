@@ -100,19 +100,6 @@ class GARLBatch(RunBatch):
         self.tick = 0
         self.confirming = {i for i, m in enumerate(self.members) if m.cfg.convergence.confirm_steps}  # (hold tables)
 
-    def give_back(self, i: int) -> None:
-        """Put run ``i``'s robot, from its own env (state, generator, observation), into row ``i`` of the
-        batch's env and of the batch's tensordict."""
-        m = self.members[i]
-        own, base = m.env.base_env, self.env.base_env
-        mask = torch.zeros(len(self.members), 1, dtype=torch.bool)
-        mask[i] = True
-        base.reset(self.td.empty().set("_reset", mask), snapshot=own.snapshot())  # (its row goes again)
-        base.set_rng_state(own.rng_state(), robot=i)
-        for key in m.td.keys(include_nested=True, leaves_only=True):
-            if key in self.td.keys(include_nested=True, leaves_only=True):
-                self.td.get(key)[i] = m.td.get(key)
-
     def step(self, t0: float) -> None:
         """One tick: a greedy step of every run in its greedy phase, then a generation of every run in its
         GA phase (a run that met a local problem in this tick's greedy step among them)."""

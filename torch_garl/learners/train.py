@@ -160,28 +160,71 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
 
 
 def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False,
-                progress=None, run_members=None) -> list[dict]:
+                progress=None, run_members=None, resume: bool = False) -> list[dict]:
     """Run the TTD or GA + RL configs ``configs`` [P] (differing in their seeds only) as one batch
     (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`),
     config i into the new run directory ``outs[i]``; returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
     the same run (its Q-table, summary, metrics and checkpoint), so :func:`resume` continues a stopped one
     alone. Every directory is checked (and its inputs read) before any is written, as :func:`train` does.
-    ``progress``: called with the batch's robot steps so far (:meth:`~torch_garl.learners.batch.RunBatch.run`)."""
-    check_batchable(configs)
+    ``progress``: called with the batch's robot steps so far (:meth:`~torch_garl.learners.batch.RunBatch.run`).
+
+    ``resume``: a directory that holds a stopped run (a run that has not finished, of the same config
+    but its seed, as stored there) goes on in the batch from its checkpoint, to the end :func:`resume`
+    gives it alone; the others are made new. A finished run there is refused (a :class:`RunDirError`):
+    reuse it instead."""
     dirs = [RunDir(out) for out in outs]
     if len({d.path.resolve() for d in dirs}) != len(dirs):
         raise RunDirError("train_batch: two runs of a batch cannot share a run directory")
-    for rd in dirs:
-        if rd.exists() and not overwrite:
+    stopped = [resume and rd.exists() for rd in dirs]
+    check_batchable([rd.read_config() if old else cfg for cfg, rd, old in zip(configs, dirs, stopped)])
+    for rd, old in zip(dirs, stopped):
+        if rd.exists() and not (overwrite or old):
             raise already_a_run(rd.path)
     _check_inputs(configs[0])
     with contextlib.ExitStack() as locks:
-        _make_run_dirs(configs, dirs, overwrite, locks)
+        configs = [_stopped_config(rd, locks) if old else cfg for cfg, rd, old in zip(configs, dirs, stopped)]
+        check_batchable(configs)  # (a stopped run goes on with its stored config, read again under its lock)
+        _make_run_dirs([c for c, old in zip(configs, stopped) if not old],
+                       [rd for rd, old in zip(dirs, stopped) if not old], overwrite, locks)
         if configs[0].committee > 1:
             return _train_committees(configs, dirs, progress, run_members)
         member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
-        members = [_start(cfg, rd, None, None, None, cls=member) for cfg, rd in zip(configs, dirs)]
+        members = [_continue(cfg, rd, None, member) if old else _start(cfg, rd, None, None, None, cls=member)
+                   for cfg, rd, old in zip(configs, dirs, stopped)]
         return batch(members).run(progress)
+
+
+def _stopped_config(rd: RunDir, locks) -> RunConfig:
+    """The stored config of the stopped run in ``rd``, its lock taken (held by ``locks``); a finished
+    run (or a committee's) is refused there, in a :class:`RunDirError`."""
+    locks.enter_context(rd)
+    cfg = rd.read_config()
+    if resume_status(rd.path) is not None:
+        raise RunDirError(f"{rd.path}: the run there has finished; a batch goes on only with stopped runs "
+                          f"(reuse it, or train it again into a new --out)")
+    if cfg.committee > 1:
+        raise RunDirError(f"{rd.path}: a committee (committee: {cfg.committee}) goes on with train --resume "
+                          f"{rd.path}, its members as a batch")
+    return cfg
+
+
+def _continue(cfg: RunConfig, rd: RunDir, progress, cls):
+    """A learner of class ``cls`` for the stopped run of ``cfg`` in ``rd``, where its last checkpoint
+    left it (a run killed before its first checkpoint: from its start again, its metrics dropped)."""
+    if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
+        _save_run_som(cfg, rd)
+    learner = cls(_with_run_som(cfg, rd), rd, progress)
+    if (rd.path / ORIGIN_FILE).exists():  # started from another run: its learned state is in the checkpoint
+        learner.origin = json.loads((rd.path / ORIGIN_FILE).read_text())
+    if rd.checkpoint_file.exists():
+        learner.load_state_dict(rd.load_checkpoint(), source=rd.checkpoint_file)
+        rd.truncate_metrics(learner.steps)
+    else:  # killed before its first checkpoint: it starts again, so drop what it had logged
+        rd.truncate_metrics(-1)
+        if getattr(learner, "origin", None) is not None:  # ... from the source's learned state again
+            learner.adopt(learned_from(learner.origin["run"], cfg)[0], f"--from {learner.origin['run']}")
+    learner.cfg = cfg
+    return learner
 
 
 def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool, locks) -> None:
@@ -225,17 +268,18 @@ def _committee_summaries(configs, dirs, member_summaries: list[dict]) -> list[di
 
 
 def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None, run_members=None) -> dict:
-    """:func:`resume` of a committee run: its members that have not run yet as one batch, the stopped ones
-    resumed (one after another, each as alone), then the vote; or all of them by ``run_members``, which
-    reuses the finished ones (:func:`train`)."""
+    """:func:`resume` of a committee run: its members that have not finished as one batch (the stopped
+    ones from their checkpoints, the ones not yet made from their start), the finished ones reused, then
+    the vote; or all of them by ``run_members``, which does the same on its workers."""
     pairs = list(zip(member_configs(cfg), member_dirs(rd.path, cfg)))
     if run_members is not None:
         summaries = run_members([m for m, _ in pairs], [d for _, d in pairs], progress=progress)
         return _committee_summaries([cfg], [rd], summaries)[0]
-    new = [(m, d) for m, d in pairs if not RunDir(d).exists()]
-    if new:
-        train_batch([m for m, _ in new], [d for _, d in new], progress=progress)
-    summaries = [resume(d) if RunDir(d).exists() else {} for _, d in pairs]
+    todo = [(m, d) for m, d in pairs if not RunDir(d).exists() or resume_status(d) is None]
+    done = dict(zip([str(d) for _, d in todo],
+                    train_batch([m for m, _ in todo], [d for _, d in todo], progress=progress, resume=True)
+                    if len(todo) > 1 else [resume(d) if RunDir(d).exists() else train(m, d) for m, d in todo]))
+    summaries = [done.get(str(d)) or resume_status(d) or {} for _, d in pairs]
     return _committee_summaries([cfg], [rd], summaries)[0]
 
 
@@ -267,17 +311,5 @@ def resume(out: str | Path, progress=None, run_members=None) -> dict:
             return summary  # finished already
         if cfg.committee > 1:
             return _resume_committee(cfg, rd, progress, run_members)
-        if not (rd.path / "som.pt").exists():  # a run directory of an older torch_garl, killed before its SOM copy
-            _save_run_som(cfg, rd)
-        learner = learner_class(cfg)(_with_run_som(cfg, rd), rd, progress)
-        if (rd.path / ORIGIN_FILE).exists():  # started from another run: its learned state is in the checkpoint
-            learner.origin = json.loads((rd.path / ORIGIN_FILE).read_text())
-        if rd.checkpoint_file.exists():
-            learner.load_state_dict(rd.load_checkpoint(), source=rd.checkpoint_file)
-            rd.truncate_metrics(learner.steps)
-        else:  # killed before its first checkpoint: it starts again, so drop what it had logged
-            rd.truncate_metrics(-1)
-            if getattr(learner, "origin", None) is not None:  # ... from the source's learned state again
-                learner.adopt(learned_from(learner.origin["run"], cfg)[0], f"--from {learner.origin['run']}")
-        learner.cfg = cfg
+        learner = _continue(cfg, rd, progress, learner_class(cfg))
         return learner.run()
