@@ -100,19 +100,23 @@ def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ttd_runs, tmp_pa
 
 
 def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ttd_runs, tmp_path, monkeypatch):
-    """Two runs stopped at step 250 go on as one batch (``resume=True``) beside a run not yet made there:
-    each ends as alone, file by file."""
+    """Two runs stopped at step 250, gone on as a batch and stopped again at 400, go on as one batch
+    (``resume=True``) beside a run not yet made there: each ends as alone, file by file."""
     out, cfgs = ttd_runs
 
-    class StoppingBatch(batch_module.TTDBatch):
-        def step(self, t0):
-            super().step(t0)
-            if self.members[0].steps == 250:
-                self.stop()
+    def stopping(at):
+        class StoppingBatch(batch_module.TTDBatch):
+            def step(self, t0):
+                super().step(t0)
+                if self.members[0].steps == at:
+                    self.stop()
+        return StoppingBatch
 
-    with monkeypatch.context() as mp:
-        mp.setattr("torch_garl.learners.train.TTDBatch", StoppingBatch)
-        train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]])
+    for at in (250, 400):
+        with monkeypatch.context() as mp:
+            mp.setattr("torch_garl.learners.train.TTDBatch", stopping(at))
+            stopped = train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]], resume=True)
+        assert [s["steps"] for s in stopped] == [at, at] and all(s["stopped"] for s in stopped)
     batches = []
     monkeypatch.setattr("torch_garl.learners.train.TTDBatch",
                         lambda members: batches.append(batch_module.TTDBatch(members)) or batches[-1])

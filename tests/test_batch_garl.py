@@ -195,6 +195,23 @@ def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ga_rl_runs, tm
         assert compare_run(out / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}") == []
 
 
+def test_runs_stopped_alone_go_on_as_a_batch_to_the_same_end(ga_rl_runs, tmp_path, stopped_run):
+    """Runs stopped alone (``--sequential``, or an older study) at different steps, in a GA phase or not,
+    go on as one batch from their checkpoints: each ends as alone."""
+    from torch_garl.learners.garl import GARLLearner
+
+    out, cfgs, _ = ga_rl_runs
+    phases = {}
+    for cfg, stop_at in zip(cfgs, (200, 300, 400)):
+        stopped_run(GARLLearner, cfg, tmp_path / f"cut-{cfg.seed}", stop_at,
+                    watch=lambda learner: phases.__setitem__(learner.cfg.seed, learner.phase))
+    assert set(phases.values()) >= {"ga", "greedy"}  # (the phase each was in at its last report)
+    batch = _train_batch(cfgs, [tmp_path / f"cut-{cfg.seed}" for cfg in cfgs], resume=True)
+    assert all(m.loaded for m in batch.members)
+    for cfg in cfgs:
+        _same_run(out / f"alone-{cfg.seed}", tmp_path / f"cut-{cfg.seed}")
+
+
 def test_ga_rl_configs_that_differ_in_seed_go_as_a_batch_and_no_others(tmp_path):
     mixed = _configs("ga_rl", (0,)) + _configs("ttd", (1,), [])
     with pytest.raises(ConfigError, match="one learner.*ga_rl, ttd"):
