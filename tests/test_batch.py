@@ -156,6 +156,35 @@ def test_compare_goes_on_with_its_stopped_runs_as_a_batch(ttd_runs, tmp_path, mo
         assert compare_run(out / f"alone-{cfg.seed}", tmp_path / "runs" / f"ttd-{cfg.seed}") == []
 
 
+def test_runs_started_from_others_go_as_a_batch_each_the_run_alone(ttd_runs, tmp_path):
+    """``train --from`` runs (adaptation's moved runs) as one batch, each from its own source, in another
+    world, beside a run from scratch: each is the run its ``train(..., start_from=...)`` makes alone,
+    ``from.json`` included; a job started from another goes in its config's batch, a seed once a batch."""
+    out, _ = ttd_runs
+    room = [*TTD, "env.world=testing", "test.world=testing"]
+    moved = _configs("ttd", (5, 6, 7), room)
+    sources = [out / "alone-5", out / "alone-6", None]
+    for cfg, src in zip(moved, sources):
+        train(cfg, tmp_path / f"alone-{cfg.seed}", start_from=src)
+    train_batch(moved, [tmp_path / f"batch-{cfg.seed}" for cfg in moved], start_from=sources)
+    for cfg, src in zip(moved, sources):
+        alone, batched = tmp_path / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}"
+        if src is not None:
+            assert json.loads((batched / "from.json").read_text())["run"] == str(src)
+            assert not torch.equal(_q(alone), _q(src))
+        assert torch.equal(_q(alone), _q(batched))
+        assert _summary(alone) == _summary(batched)
+        assert compare_run(alone, batched) == []
+    jobs = [("ttd", s, str(tmp_path / f"{kind}-{s}"), room, *([str(out / f"alone-{s}")] if kind == "moved" else []))
+            for s in (5, 6) for kind in ("moved", "scratch")]
+    batches, alone = batch_jobs(jobs, 32)
+    assert [[Path(j[2]).name for j in b] for b in batches] == [["moved-5", "moved-6"], ["scratch-5", "scratch-6"]]
+    assert alone == []
+    with pytest.raises(RunDirError, match="cannot start from itself"):
+        train_batch(moved[:1], [sources[0]], start_from=sources[:1], overwrite=True)
+    assert (sources[0] / "summary.json").exists()  # (refused before anything was written)
+
+
 def test_robots_with_their_own_seeds_read_what_they_would_alone():
     """17 robots (past the batch size where the shared generator's env casts in float32), random actions."""
     seeds = list(range(40, 57))
@@ -319,7 +348,7 @@ def test_a_bar_of_runs_is_told_the_minutes_a_batch_drives_before_its_runs_end(tm
 def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tmp_path):
     """One config's seeds on two workers go as two batches, not one batch and an idle core; a group's
     batches differ in size by one at most; a DQN run is a task, a finished run to reuse is not; a stopped
-    run goes in its config's batch, but alone where its checkpoint is gone or it started from another."""
+    run goes in its config's batch (one started from another run too), but alone where its checkpoint is gone."""
     from torch_garl.files.runs import RunDir
 
     def sizes(jobs, workers, batch=32):
@@ -343,6 +372,6 @@ def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tm
     (tmp_path / "from" / "from.json").write_text("{}")
     assert sizes(ttd + [("ttd", 9, str(tmp_path / "finished"), [])], 2) == [4, 4]  # reused at once: no task
     assert sizes(ttd + [("ttd", 9, str(tmp_path / "lost"), [])], 2) == [8]  # its checkpoint gone: refused alone
-    assert sizes(ttd + [("ttd", 9, str(tmp_path / "from"), [])], 2) == [8]  # started from another run: alone
+    assert sizes(ttd + [("ttd", 9, str(tmp_path / "from"), [])], 2) == [5, 4]  # stopped, started from another: batched
     batches, alone = batch_jobs(ttd + [("ttd", 9, str(tmp_path / "killed"), [])], 32, 2)  # stopped: in its batch
     assert [[j[1] for j in b] for b in batches] == [[0, 1, 2, 3, 4], [5, 6, 7, 9]] and alone == []

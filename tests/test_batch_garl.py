@@ -77,12 +77,12 @@ def ga_rl_runs(tmp_path_factory):
     return out, cfgs, _train_batch(cfgs, [out / f"batch-{cfg.seed}" for cfg in cfgs])
 
 
-def _train_batch(cfgs, outs, batch=EndTicks, resume=False):
+def _train_batch(cfgs, outs, batch=EndTicks, **kw):
     """train_batch with ``batch`` for GARLBatch; returns the batch."""
     batches = []
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr("torch_garl.learners.train.GARLBatch", lambda members: batches.append(batch(members)) or batches[-1])
-        train_batch(cfgs, outs, resume=resume)
+        train_batch(cfgs, outs, **kw)
     return batches[0]
 
 
@@ -210,6 +210,20 @@ def test_runs_stopped_alone_go_on_as_a_batch_to_the_same_end(ga_rl_runs, tmp_pat
     assert all(m.loaded for m in batch.members)
     for cfg in cfgs:
         _same_run(out / f"alone-{cfg.seed}", tmp_path / f"cut-{cfg.seed}")
+
+
+def test_runs_started_from_others_go_as_a_batch_each_the_run_alone(ga_rl_runs, tmp_path):
+    """GA + RL runs started from finished runs (``train --from``: Q and the last population), in another
+    world, as one batch: each is the run it is alone."""
+    out, _, _ = ga_rl_runs
+    moved = _configs("ga_rl", overrides=[*SHORT, "env.world=testing", "test.world=testing"])
+    sources = [out / f"alone-{cfg.seed}" for cfg in moved]
+    for cfg, src in zip(moved, sources):
+        train(cfg, tmp_path / f"alone-{cfg.seed}", start_from=src)
+    _train_batch(moved, [tmp_path / f"batch-{cfg.seed}" for cfg in moved], start_from=sources)
+    for cfg in moved:
+        _same_run(tmp_path / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}")
+        assert compare_run(tmp_path / f"alone-{cfg.seed}", tmp_path / f"batch-{cfg.seed}") == []
 
 
 def test_ga_rl_configs_that_differ_in_seed_go_as_a_batch_and_no_others(tmp_path):

@@ -142,9 +142,9 @@ def _job(tmp_path, config, seed, name, overrides=(), start=None):
 
 
 def test_batches_group_the_experiments_jobs_by_their_settings_but_seed(tmp_path):
-    """Corners' in-place jobs and generality's regimes batch per room / regime; adaptation's scratch runs
-    (each from its source's config.yaml) batch per room; moved runs (--from), DQN and runs already in
-    their directory go alone."""
+    """Corners' in-place jobs and generality's regimes batch per room / regime; adaptation's scratch and
+    moved runs (--from; each from its source's config.yaml) batch per room and settings; DQN, and a run
+    already in its directory made with other settings, go alone."""
     rooms = [f"env.world={w}" for w in ("training", "corridor")]
     jobs = [_job(tmp_path, "ga_rl", s, f"trained-{s}") for s in (0, 1)]
     jobs += [_job(tmp_path, "ga_rl", s, f"{w}-{s}", [w, "convergence.max_steps=9"]) for w in rooms for s in (0, 1)]
@@ -168,8 +168,9 @@ def test_batches_group_the_experiments_jobs_by_their_settings_but_seed(tmp_path)
     RunDir(tmp_path / "scratch-2").write_config(RunConfig(learner="ttd", seed=2))  # a run to reuse or resume
     done = _job(tmp_path, f"{sources[0]}/config.yaml", 2, "scratch-2", room)
     batches, alone = batch_jobs([*moved, *scratch, done], COMPARE_BATCH)
-    assert [[Path(j[2]).name for j in b] for b in batches] == [["scratch-0", "scratch-1"]]
-    assert [Path(j[2]).name for j in alone] == ["moved-0", "moved-1", "scratch-2"]
+    assert [[Path(j[2]).name for j in b] for b in batches] == [["moved-0", "moved-1"], ["scratch-0", "scratch-1"]]
+    assert [Path(j[2]).name for j in alone] == ["scratch-2"]  # (its stored settings not the room's: alone)
+    assert [len(j) for j in batches[0]] == [5, 5]  # (the moved runs' jobs keep their sources)
     assert batch_jobs(scratch, 1) == ([], scratch)  # batches of one: alone
 
 

@@ -19,7 +19,8 @@ problems, metrics and checkpoints), so a run made in a batch is reused, resumed 
 any other; with ``evaluate`` a batch's final policies are tested together as well, one group of robots a
 run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files). ``batch=None``
 (``--sequential``) runs and tests one seed after another; DQN always does (one process per seed), and
-so do the Ray backend and a run started from another (new or stopped). Every ``experiment``
+so does the Ray backend. A run started from another (``train --from``: adaptation's moved runs) goes in
+its config's batch too, adopting its own source's learned state. Every ``experiment``
 (:mod:`~torch_garl.experiments.paper`, ``factors``, ``generality``, ``adaptation``, ``corners``) runs its
 jobs through :func:`run_jobs` with the same ``batch`` (default :data:`~torch_garl.config.COMPARE_BATCH`).
 
@@ -51,7 +52,7 @@ from ..config import COMPARE_BATCH, RunConfig, apply_overrides, flat_dict, learn
 from ..errors import RunDirError, TorchGarlError
 from ..files.runs import RunDir
 from ..learners.batch import BATCHED_LEARNERS
-from ..learners.train import ORIGIN_FILE, resume, resume_status, train, train_batch
+from ..learners.train import resume, resume_status, train, train_batch
 from ..reports.evaluate import TEST_VERSION, evaluate_run, evaluate_runs
 from ..reports.render import pyplot, save_figure
 from ..sim.nomad import steps_to_minutes
@@ -147,9 +148,10 @@ def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: b
 
 
 def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, report=None) -> list[dict]:
-    """Run new or stopped runs ``(config name, seed, run directory, overrides)`` of one TTD or GA + RL config,
-    differing in their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`: one batched
-    env, each run the run it is alone, a stopped one from its checkpoint), and with ``evaluate`` test them together
+    """Run new or stopped runs ``(config name, seed, run directory, overrides[, start from])`` of one TTD or
+    GA + RL config, differing in their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`:
+    one batched env, each run the run it is alone, a stopped one from its checkpoint, one started from
+    another with that run's learned state), and with ``evaluate`` test them together
     (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each run's test alone); returns their
     results as :func:`run_one` gives them, in job order. ``report``: (where to, this task's number): the batch
     puts ``(number, its robot steps so far, their simulated minutes)`` there about every 100 steps a robot
@@ -157,15 +159,16 @@ def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = Fals
     (:func:`~torch_garl.experiments.workers.report`)."""
     torch.set_num_threads(1)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
-    cfgs = [_config(c, s, list(ov)) for c, s, _, ov in jobs]
+    cfgs = [_config(c, s, list(ov)) for c, s, _, ov, *_ in jobs]
     put = None if report is None else (report[0].put if report[0] is not None else workers_module.report)
     period = cfgs[0].env.control_period
     progress = None if put is None else (lambda steps, figures: put((report[1], steps, steps_to_minutes(steps, period))))
-    summaries = train_batch(cfgs, [path for _, _, path, _ in jobs], progress=progress, resume=True)
+    summaries = train_batch(cfgs, [job[2] for job in jobs], progress=progress, resume=True,
+                            start_from=[job[4] if len(job) > 4 else None for job in jobs])
     if evaluate:  # the batch's tests together too (evaluate_runs: each run's files those of its test alone)
-        evaluate_runs([path for (_, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)
-                       if not summary.get("stopped") and not _current_test(RunDir(path), cfg)], batch=len(jobs))
-    return [_result(c, path, cfg, summary, False, evaluate) for (c, _, path, _), cfg, summary in zip(jobs, cfgs, summaries)]
+        evaluate_runs([job[2] for job, cfg, summary in zip(jobs, cfgs, summaries)
+                       if not summary.get("stopped") and not _current_test(RunDir(job[2]), cfg)], batch=len(jobs))
+    return [_result(job[0], job[2], cfg, summary, False, evaluate) for job, cfg, summary in zip(jobs, cfgs, summaries)]
 
 
 def _batch_key(cfg: RunConfig) -> str:
@@ -174,26 +177,30 @@ def _batch_key(cfg: RunConfig) -> str:
 
 
 def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[list[tuple]], list[tuple]]:
-    """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet, not
-    started from another run) and of stopped ones (:func:`_stopped`: grouped by their stored config)
-    grouped by resolved config (config, overrides) but seed, in batches of at
-    most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a run to reuse, one
-    started ``--from`` another run, a stopped one whose checkpoint is gone, a batch of one) runs alone. Jobs of two config files that resolve
-    to the same settings (an ``experiment adaptation`` room's scratch runs, each from its source's
-    ``config.yaml``) go together.
+    """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet; each
+    may start from another run, a job's fifth entry: ``train --from``) and of stopped ones
+    (:func:`_stopped`: grouped by their stored config) grouped by resolved config (config, overrides) but
+    seed, in batches of at most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a
+    run to reuse, a stopped one whose checkpoint is gone, a batch of one) runs alone. Jobs of two config
+    files that resolve to the same settings (an ``experiment adaptation`` room's runs of one learner, each
+    from its source's ``config.yaml``) go together, a seed once a group: a seed met again (a room's moved
+    run beside its scratch run) goes in another group of those settings.
 
     A group goes as the fewest batches of at most ``batch`` runs, of sizes that differ by one at most;
     where those and the jobs alone that run (not a finished run to reuse) make fewer tasks than
     ``workers``, the group of the largest batches is cut into one batch more, until every worker has a
     task: one config's seeds on two workers go as two batches, not one batch and an idle core. A run is
     the same in a batch of any size."""
-    groups: dict[str, list[tuple]] = {}
+    groups: dict[tuple[str, int], list[tuple]] = {}
     alone = []
     for job in jobs:
-        c, s, path, ov, *start = job
-        cfg = None if start else _stopped(path) if RunDir(path).exists() else _config(c, s, list(ov))
+        c, s, path, ov, *_ = job
+        cfg = _stopped(path) if RunDir(path).exists() else _config(c, s, list(ov))
         if cfg is not None and cfg.learner in BATCHED_LEARNERS:
-            groups.setdefault(_batch_key(cfg), []).append(job)
+            key, k = _batch_key(cfg), 0
+            while any(j[1] == s for j in groups.get((key, k), ())):  # a seed again (a moved run beside its
+                k += 1                                                 # scratch run): the next group
+            groups.setdefault((key, k), []).append(job)
         else:
             alone.append(job)
     group_list = list(groups.values())
@@ -221,8 +228,8 @@ def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[li
 
 def _stopped(path: str) -> RunConfig | None:
     """The stored config of the run in ``path`` if it is a stopped run a batch can go on with (not
-    finished, not a committee, not started from another run, its checkpoint there if it saved one),
-    else None: its job runs alone (a finished run is reused; a run whose checkpoint is gone is refused)."""
+    finished, not a committee, its checkpoint there if it saved one), else None: its job runs alone (a
+    finished run is reused; a run whose checkpoint is gone is refused)."""
     rd = RunDir(path)
     try:
         if resume_status(path) is not None:
@@ -230,7 +237,7 @@ def _stopped(path: str) -> RunConfig | None:
         cfg = rd.read_config()
     except TorchGarlError:
         return None
-    return cfg if cfg.committee == 1 and not (rd.path / ORIGIN_FILE).exists() else None
+    return cfg if cfg.committee == 1 else None
 
 
 def _finished(path: str) -> bool:

@@ -141,12 +141,7 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
                               f"from scratch; train one run (committee: 1) from another run")
         return train_batch([cfg], [out], overwrite=overwrite, progress=progress, run_members=run_members)[0]
     _check_inputs(cfg)
-    learned = origin = None
-    if start_from is not None:
-        if Path(start_from).resolve() == rd.path.resolve():
-            raise RunDirError(f"--from {start_from}: a run cannot start from itself; choose another --out")
-        learned, origin = learned_from(start_from, cfg)
-        learner_class(cfg)(cfg).adopt(learned, f"--from {origin['run']}")  # every shape fits, before anything is written
+    learned, origin = (None, None) if start_from is None else _learned_for(cfg, rd, start_from)
     with rd:
         if rd.exists():  # (another process may have made it a run while this one waited for the lock)
             if not overwrite:
@@ -160,7 +155,8 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
 
 
 def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False,
-                progress=None, run_members=None, resume: bool = False) -> list[dict]:
+                progress=None, run_members=None, resume: bool = False,
+                start_from: Sequence[str | Path | None] | None = None) -> list[dict]:
     """Run the TTD or GA + RL configs ``configs`` [P] (differing in their seeds only) as one batch
     (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`),
     config i into the new run directory ``outs[i]``; returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
@@ -171,7 +167,11 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
     ``resume``: a directory that holds a stopped run (a run that has not finished, of the same config
     but its seed, as stored there) goes on in the batch from its checkpoint, to the end :func:`resume`
     gives it alone; the others are made new. A finished run there is refused (a :class:`RunDirError`):
-    reuse it instead."""
+    reuse it instead.
+
+    ``start_from``: for each new run, a finished run whose learned state it starts from (``train --from``:
+    :func:`learned_from`, refused before anything is written as :func:`train` refuses it), or None; a
+    stopped run started so goes on from its checkpoint (or from its source again, where it saved none)."""
     dirs = [RunDir(out) for out in outs]
     if len({d.path.resolve() for d in dirs}) != len(dirs):
         raise RunDirError("train_batch: two runs of a batch cannot share a run directory")
@@ -181,17 +181,35 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
         if rd.exists() and not (overwrite or old):
             raise already_a_run(rd.path)
     _check_inputs(configs[0])
+    sources = [None if old else src for src, old in zip(start_from or [None] * len(dirs), stopped)]
+    starts = [_learned_for(cfg, rd, src) if src is not None else (None, None)
+              for cfg, rd, src in zip(configs, dirs, sources)]
     with contextlib.ExitStack() as locks:
         configs = [_stopped_config(rd, locks) if old else cfg for cfg, rd, old in zip(configs, dirs, stopped)]
         check_batchable(configs)  # (a stopped run goes on with its stored config, read again under its lock)
-        _make_run_dirs([c for c, old in zip(configs, stopped) if not old],
-                       [rd for rd, old in zip(dirs, stopped) if not old], overwrite, locks)
+        new = [i for i, old in enumerate(stopped) if not old]
+        _make_run_dirs([configs[i] for i in new], [dirs[i] for i in new], overwrite, locks,
+                       origins=[starts[i][1] for i in new])
         if configs[0].committee > 1:
             return _train_committees(configs, dirs, progress, run_members)
         member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
-        members = [_continue(cfg, rd, None, member) if old else _start(cfg, rd, None, None, None, cls=member)
-                   for cfg, rd, old in zip(configs, dirs, stopped)]
+        members = [_continue(cfg, rd, None, member) if old else _start(cfg, rd, None, *start, cls=member)
+                   for cfg, rd, old, start in zip(configs, dirs, stopped, starts)]
         return batch(members).run(progress)
+
+
+def _learned_for(cfg: RunConfig, rd: RunDir, source: str | Path) -> tuple[dict, dict]:
+    """(learned state, origin) of ``source`` for a new run of ``cfg`` into ``rd`` (``train --from``), every
+    refusal of :func:`train` made here, before anything is written."""
+    if cfg.committee > 1:
+        _refuse_committee_source(source)
+        raise ConfigError(f"--from {source}: a committee (committee: {cfg.committee}) starts its members "
+                          f"from scratch; train one run (committee: 1) from another run")
+    if Path(source).resolve() == rd.path.resolve():
+        raise RunDirError(f"--from {source}: a run cannot start from itself; choose another --out")
+    learned, origin = learned_from(source, cfg)
+    learner_class(cfg)(cfg).adopt(learned, f"--from {origin['run']}")  # every shape fits, before anything is written
+    return learned, origin
 
 
 def _stopped_config(rd: RunDir, locks) -> RunConfig:
@@ -227,16 +245,20 @@ def _continue(cfg: RunConfig, rd: RunDir, progress, cls):
     return learner
 
 
-def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool, locks) -> None:
+def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool, locks,
+                   origins: Sequence[dict | None] = ()) -> None:
     """Lock each run directory (held by ``locks``), empty it if ``overwrite`` (else refuse a run there),
-    and write its SOM copy and then its config.yaml: a run from then on, which :func:`resume` continues."""
-    for cfg, rd in zip(configs, dirs):
+    and write its SOM copy (and ``origins``' entry, a run started from another: from.json) and then its
+    config.yaml: a run from then on, which :func:`resume` continues."""
+    for cfg, rd, origin in zip(configs, dirs, [*origins, *[None] * (len(dirs) - len(origins))]):
         locks.enter_context(rd)
         if rd.exists():
             if not overwrite:
                 raise already_a_run(rd.path)
             rd.clear()
         _save_run_som(cfg, rd)
+        if origin is not None:
+            atomic_write_text(rd.path / ORIGIN_FILE, json.dumps(origin, indent=2))
         rd.write_config(cfg)
 
 
