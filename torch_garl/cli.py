@@ -1349,11 +1349,11 @@ def _add_experiment(sub) -> None:
                                                "they win); mappers takes none")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"the new and stopped runs of a TTD or GA + RL config (and its overrides) go as batched envs of at most "
+                   help=f"the new and stopped runs of a TTD or GA + RL config (and its overrides; adaptation's moved "
+                        f"runs too, train --from, each from its own source) go as batched envs of at most "
                         f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches "
                         f"where a worker would have no task), and the tabular "
-                        f"runs' tests go so too; DQN runs and adaptation's moved runs (train --from, new or stopped) "
-                        f"run alone; mappers trains no runs")
+                        f"runs' tests go so too; DQN runs run alone; mappers trains no runs")
     p.add_argument("--sequential", action="store_true",
                    help="run and test every seed alone, no batch, one after another on each worker (the path "
                         "before batches; the same runs and report)")
