@@ -1,7 +1,7 @@
 """Short reference runs, to check that a change to the step leaves every run as it was (issue 31, item 3).
 
     python benchmarks/same_runs.py --out DIR [--configs ttd ga_rl ...] [--seeds 0 1 2] [--steps 3000]
-    python benchmarks/same_runs.py --compare REF NEW
+    python benchmarks/same_runs.py --compare REF NEW [--outs REF_OUT NEW_OUT]
 
 The first form trains each config on each seed for ``--steps`` steps (``convergence.max_steps``) into
 ``DIR/CONFIG-SEED``. Run it once with the code before a change (``PYTHONPATH=<a copy of the old tree>``)
@@ -9,8 +9,11 @@ and once after, then ``--compare`` the two folders file by file: every tensor of
 ``torch.equal`` (same dtype and shape), ``summary.json`` equal apart from ``wall_s`` and ``steps_per_s``,
 every other file equal byte for byte, except the metrics of wall-clock time (``time/…``), the
 checkpoint's ``wall_s`` and the run's own directory in the policy file (``source_run``); a path inside
-the run's own directory (a committee's members) counts as the same in both. Prints one
-line per run; exits 1 if any differs.
+the run's own directory (a committee's members) counts as the same in both, and so, with ``--outs``,
+does a path inside each study's ``--out`` (two studies made into two directories: the world files,
+sources and test files they name; text files, ``.npz`` arrays and ``.pt`` strings compared so, and
+every ``.json`` as ``summary.json``, a test's wall time aside). Prints
+one line per run; exits 1 if any differs.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
@@ -75,32 +79,61 @@ def _same(a, b, where: str, faults: list[str], roots: tuple[str, str] = ("", "")
         for i, (x, y) in enumerate(zip(a, b)):
             _same(x, y, f"{where}[{i}]", faults, roots)
     elif isinstance(a, str) and isinstance(b, str) and all(roots):
-        if a.replace(roots[0], "<run>") != b.replace(roots[1], "<run>"):
+        if _rooted(a, roots[0::2]) != _rooted(b, roots[1::2]):
             faults.append(where)
     elif a != b:
         faults.append(where)
 
 
-def compare_run(ref: Path, new: Path) -> list[str]:
-    """Where run directory ``new`` differs from ``ref`` (empty: the same run)."""
+def _rooted(text: str, roots) -> str:
+    """``text`` with each of ``roots`` (the run's own directory, then its study's ``--out``) named alike."""
+    for root, name in zip(roots, ("<run>", "<out>")):
+        text = text.replace(root, name)
+    return text
+
+
+def _same_npz(a: Path, b: Path, where: str, faults: list[str], roots) -> None:
+    """Two ``.npz`` files alike: the same arrays, a string array's paths as :func:`_same` takes them."""
+    with np.load(a) as x, np.load(b) as y:
+        if sorted(x.files) != sorted(y.files):
+            faults.append(f"{where} (arrays {sorted(set(x.files) ^ set(y.files))})")
+            return
+        for k in x.files:
+            u, v = x[k], y[k]
+            if u.dtype.kind in "US" and v.dtype.kind in "US" and u.shape == v.shape:
+                if [_rooted(str(t), roots[0::2]) for t in u.ravel()] != [_rooted(str(t), roots[1::2]) for t in v.ravel()]:
+                    faults.append(f"{where}.{k}")
+            elif not (u.dtype == v.dtype and u.shape == v.shape and np.array_equal(u, v, equal_nan=u.dtype.kind == "f")):
+                faults.append(f"{where}.{k}")
+
+
+def compare_run(ref: Path, new: Path, outs: tuple[Path, Path] | None = None) -> list[str]:
+    """Where run directory ``new`` differs from ``ref`` (empty: the same run). ``outs``: the two runs'
+    studies' ``--out`` directories, a path inside each counting as the same path (the rooms and sources
+    of an ``experiment adaptation`` made into two ``--out``)."""
     names = {p.relative_to(ref) for p in ref.rglob("*") if p.is_file()}
     other = {p.relative_to(new) for p in new.rglob("*") if p.is_file()}
     faults = [f"{p}: only in one" for p in sorted(names ^ other) if not p.name.endswith(".lock")]
-    roots = (str(ref), str(new))
+    roots = (str(ref), str(new), *((str(outs[0]), str(outs[1])) if outs else ()))
     for rel in sorted(names & other):
         a, b = ref / rel, new / rel
         if rel.suffix == ".pt":
             _same(*(_comparable(torch.load(p, weights_only=True)) for p in (a, b)), str(rel), faults, roots)
-        elif rel.name == "summary.json":
+        elif rel.name == "summary.json" or (outs and rel.suffix == ".json"):  # (a test's too: its wall_s)
             _same(*(_comparable(json.loads(p.read_text())) for p in (a, b)), str(rel), faults, roots)
         elif "time" in rel.parts or rel.name.startswith("time"):
             continue  # wall-clock metrics
+        elif outs and rel.suffix == ".npz":
+            _same_npz(a, b, str(rel), faults, roots)
+        elif outs and rel.suffix in (".yaml", ".csv", ".md", ".txt"):
+            if _rooted(a.read_text(), roots[0::2]) != _rooted(b.read_text(), roots[1::2]):
+                faults.append(str(rel))
         elif a.read_bytes() != b.read_bytes():
             faults.append(str(rel))
     return faults
 
 
-def compare(ref: Path, new: Path) -> bool:
+def compare(ref: Path, new: Path, outs: tuple[Path, Path] | None = None) -> bool:
     runs = sorted(p.name for p in ref.iterdir() if p.is_dir())
     same = True
     for run in runs:
@@ -108,7 +141,7 @@ def compare(ref: Path, new: Path) -> bool:
             print(f"{run}: missing from {new}")
             same = False
             continue
-        faults = compare_run(ref / run, new / run)
+        faults = compare_run(ref / run, new / run, outs)
         print(f"{run}: {'identical' if not faults else 'DIFFERS: ' + ', '.join(faults[:8])}")
         same &= not faults
     return same
@@ -121,9 +154,11 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("REF", "NEW"))
+    ap.add_argument("--outs", nargs=2, type=Path, metavar=("REF_OUT", "NEW_OUT"),
+                    help="with --compare: the two studies' --out, a path inside each counting as the same")
     args = ap.parse_args(argv)
     if args.compare:
-        sys.exit(0 if compare(*args.compare) else 1)
+        sys.exit(0 if compare(*args.compare, outs=args.outs) else 1)
     if args.out is None:
         ap.error("give --out DIR (to make runs) or --compare REF NEW")
     make_runs(args.out, args.configs, args.seeds, args.steps)
