@@ -161,8 +161,8 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
 
     ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs always run
-    alone. A config's trained seeds go together, and so do its in-place seeds of one room; the
+    (``--sequential``) runs one seed after another. DQN runs always run alone.
+    A config's trained seeds go together, and so do its in-place seeds of one room; the
     trained runs' tests (the corner rooms, ``suites``, ``worlds``) go together too, at most ``batch`` runs
     an env (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same files as one after another)."""
     wanted = parse_angles(angles)

@@ -129,8 +129,8 @@ def run_factors(out: str | Path = "reports/factors", factors: list[str] | None =
 
     ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs always run
-    alone. A level's seeds of one learner go together."""
+    (``--sequential``) runs one seed after another. DQN runs always run alone.
+    A level's seeds of one learner go together."""
     out = Path(out)
     rows = [lv for lv in levels(factors) if set(lv.learners) & set(learners)]
     jobs, where = [], {}

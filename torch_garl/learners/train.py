@@ -298,10 +298,9 @@ def _resume_committee(cfg: RunConfig, rd: RunDir, progress=None, run_members=Non
         summaries = run_members([m for m, _ in pairs], [d for _, d in pairs], progress=progress)
         return _committee_summaries([cfg], [rd], summaries)[0]
     todo = [(m, d) for m, d in pairs if not RunDir(d).exists() or resume_status(d) is None]
-    done = dict(zip([str(d) for _, d in todo],
-                    train_batch([m for m, _ in todo], [d for _, d in todo], progress=progress, resume=True)
-                    if len(todo) > 1 else [resume(d) if RunDir(d).exists() else train(m, d) for m, d in todo]))
-    summaries = [done.get(str(d)) or resume_status(d) or {} for _, d in pairs]
+    ran = train_batch([m for m, _ in todo], [d for _, d in todo], progress=progress, resume=True) if todo else []
+    ran_in = dict(zip([str(d) for _, d in todo], ran))
+    summaries = [ran_in.get(str(d)) or resume_status(d) for _, d in pairs]
     return _committee_summaries([cfg], [rd], summaries)[0]
 
 
