@@ -8,7 +8,8 @@ The first form trains each config on each seed for ``--steps`` steps (``converge
 and once after, then ``--compare`` the two folders file by file: every tensor of every ``.pt`` file
 ``torch.equal`` (same dtype and shape), ``summary.json`` equal apart from ``wall_s`` and ``steps_per_s``,
 every other file equal byte for byte, except the metrics of wall-clock time (``time/…``), the
-checkpoint's ``wall_s`` and the run's own directory in the policy file (``source_run``); a path inside
+checkpoint's ``wall_s``, the run's own directory in the policy file (``source_run``) and the rows of a
+DQN replay buffer's storage not yet written (memory never read); a path inside
 the run's own directory (a committee's members) counts as the same in both, and so, with ``--outs``,
 does a path inside each study's ``--out`` (two studies made into two directories: the world files,
 sources and test files they name; text files, ``.npz`` arrays and ``.pt`` strings compared so, and
@@ -51,6 +52,9 @@ def make_runs(out: Path, configs, seeds, steps: int) -> None:
 def _comparable(obj):
     """``obj`` without what differs between two runs of the same steps: wall-clock figures (``wall_s``,
     ``steps_per_s``) and the run's own directory (``source_run`` in a policy file's metadata)."""
+    if isinstance(obj, dict) and isinstance(obj.get("_len"), int) and isinstance(obj.get("_storage"), dict):
+        n = obj["_len"]  # a TorchRL replay buffer's storage: only its rows written so far (the rest is never read)
+        obj = {**obj, "_storage": _written(obj["_storage"], n)}
     if isinstance(obj, dict):
         return {k: _comparable(v) for k, v in obj.items() if k not in WALL_CLOCK | {"source_run"}}
     if isinstance(obj, str) and obj.startswith("{"):
@@ -59,6 +63,12 @@ def _comparable(obj):
         except ValueError:
             return obj
     return obj
+
+
+def _written(storage: dict, n: int) -> dict:
+    """A replay buffer's storage tensors (nested), each cut to its first ``n`` rows."""
+    return {k: _written(v, n) if isinstance(v, dict) else v[:n] if isinstance(v, torch.Tensor) else v
+            for k, v in storage.items()}
 
 
 def _same(a, b, where: str, faults: list[str], roots: tuple[str, str] = ("", "")) -> None:
