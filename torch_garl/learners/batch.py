@@ -106,8 +106,9 @@ class BatchRobot:
         return self.batch_env is not None
 
     loaded = False
-    """Whether the run went on from its checkpoint (:meth:`load_state_dict`): its robot is then its own
-    env's, which the batch puts in its row."""
+    """Whether a state was loaded into the run (:meth:`load_state_dict`: its checkpoint, or another run's
+    learned state it adopted, ``train --from``): its robot is then its own env's, which the batch puts in
+    its row."""
 
     def _load_state(self, state: dict) -> None:
         super()._load_state(state)

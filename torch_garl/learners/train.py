@@ -135,11 +135,8 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
     if rd.exists() and not overwrite:
         raise already_a_run(rd.path)
     if cfg.committee > 1:
-        if start_from is not None:
-            _refuse_committee_source(start_from)
-            raise ConfigError(f"--from {start_from}: a committee (committee: {cfg.committee}) starts its members "
-                              f"from scratch; train one run (committee: 1) from another run")
-        return train_batch([cfg], [out], overwrite=overwrite, progress=progress, run_members=run_members)[0]
+        return train_batch([cfg], [out], overwrite=overwrite, progress=progress, run_members=run_members,
+                           start_from=[start_from])[0]  # (--from a committee config: refused there)
     _check_inputs(cfg)
     learned, origin = (None, None) if start_from is None else _learned_for(cfg, rd, start_from)
     with rd:
