@@ -107,6 +107,23 @@ def test_loading_a_bad_som_file_is_a_checkpoint_error(tmp_path):
         load_som(tmp_path / "missing.pt")
 
 
+def test_a_som_file_whose_tensors_would_be_cast_is_refused_naming_the_key(tmp_path, recwarn):
+    """A weight saved complex (its imaginary part) or a state table saved float (its fractions) would be
+    cast on load, dropping what they hold: refused in one line, with no torch warning before it."""
+    som = TwoLayerSOM(small_config(seed=5)).fit(fake_sonar())
+    path = save_som(som, tmp_path / "som.pt")
+    payload = torch.load(path, weights_only=True)
+    weight = next(k for k, v in payload["state_dict"].items() if v.is_floating_point())
+    table = next(k for k, v in payload["state_dict"].items() if not v.is_floating_point())
+    for key, value in ((weight, payload["state_dict"][weight].to(torch.complex64) * (1 + 1j)),
+                       (table, payload["state_dict"][table].double() + 0.5)):
+        bad = {**payload, "state_dict": {**payload["state_dict"], key: value}}
+        torch.save(bad, tmp_path / "bad.pt")
+        with pytest.raises(CheckpointError, match=f"bad.pt: SOM file is damaged: .*{key} must be a"):
+            load_som(tmp_path / "bad.pt")
+    assert not recwarn.list
+
+
 @pytest.mark.parametrize("batch_size", [(), (6,)])
 def test_transformed_env_passes_check_env_specs_with_states_in_range(batch_size):
     env = make_env("training", batch_size=batch_size, profile="noisy", som="default")

@@ -684,7 +684,7 @@ def save_som(som: TwoLayerSOM, path: str | Path, meta: dict | None = None) -> Pa
 
 def som_from_state(config, state) -> TwoLayerSOM:
     """A :class:`TwoLayerSOM` rebuilt from its config (a mapping, as :func:`save_som` writes it) and
-    its ``state_dict``, checked: map sizes in range, dense tensors, finite weights, a state table
+    its ``state_dict``, checked: map sizes in range, dense tensors of the map's own dtypes, finite weights, a state table
     inside 0 .. S - 1. Any fault is a ``ValueError`` that says what is wrong (the callers name the file)."""
     try:
         cfg = from_dict(SomConfig, config)
@@ -695,6 +695,10 @@ def som_from_state(config, state) -> TwoLayerSOM:
                                                   torch.strided for k, v in state.items()):
             raise ValueError("state_dict must map names to dense tensors")
         som = TwoLayerSOM(cfg)
+        for key, ref in som.state_dict().items():  # (load_state_dict would cast: a complex weight's imaginary
+            if key in state and state[key].dtype != ref.dtype:  # part, a float table's fractions, dropped)
+                raise ValueError(f"{key} must be a {str(ref.dtype).removeprefix('torch.')} tensor, found "
+                                 f"{str(state[key].dtype).removeprefix('torch.')}")
         som.load_state_dict(state)
     except Exception as exc:  # a damaged config or state dict fails in many ways
         raise ValueError(f"{type(exc).__name__}: {str(exc)[:200]}") from None
