@@ -139,15 +139,8 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
                            start_from=[start_from])[0]  # (--from a committee config: refused there)
     _check_inputs(cfg)
     learned, origin = (None, None) if start_from is None else _learned_for(cfg, rd, start_from)
-    with rd:
-        if rd.exists():  # (another process may have made it a run while this one waited for the lock)
-            if not overwrite:
-                raise already_a_run(rd.path)
-            rd.clear()
-        _save_run_som(cfg, rd)
-        if origin is not None:
-            atomic_write_text(rd.path / ORIGIN_FILE, json.dumps(origin, indent=2))
-        rd.write_config(cfg)
+    with contextlib.ExitStack() as locks:  # (another process may make it a run while this one waits for the lock)
+        _make_run_dirs([cfg], [rd], overwrite, locks, origins=[origin])
         return _start(cfg, rd, progress, learned, origin).run()
 
 
@@ -243,11 +236,11 @@ def _continue(cfg: RunConfig, rd: RunDir, progress, cls):
 
 
 def _make_run_dirs(configs: Sequence[RunConfig], dirs: list[RunDir], overwrite: bool, locks,
-                   origins: Sequence[dict | None] = ()) -> None:
+                   origins: Sequence[dict | None]) -> None:
     """Lock each run directory (held by ``locks``), empty it if ``overwrite`` (else refuse a run there),
     and write its SOM copy (and ``origins``' entry, a run started from another: from.json) and then its
     config.yaml: a run from then on, which :func:`resume` continues."""
-    for cfg, rd, origin in zip(configs, dirs, [*origins, *[None] * (len(dirs) - len(origins))]):
+    for cfg, rd, origin in zip(configs, dirs, origins):
         locks.enter_context(rd)
         if rd.exists():
             if not overwrite:
