@@ -293,21 +293,22 @@ def test_states_as_alone_are_each_row_alone(som_name):
 
 
 def test_only_ttd_configs_that_differ_in_seed_go_as_a_batch(tmp_path):
-    with pytest.raises(ConfigError, match="DQN runs one process per seed"):
-        train_batch(_configs("dqn", (0, 1), []), [tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(ConfigError, match="one learner.*dqn, ttd"):
+        train_batch(_configs("dqn", (0,), []) + _configs("ttd", (1,), []), [tmp_path / "a", tmp_path / "b"])
     mixed = _configs("ttd", (0,), []) + _configs("ttd", (1,), ["ttd.lmbda=0.5"])
     with pytest.raises(ConfigError, match="seeds only, found ttd.lmbda"):
         train_batch(mixed, [tmp_path / "a", tmp_path / "b"])
     assert not (tmp_path / "a").exists()
 
 
-def test_compare_batches_new_ttd_and_ga_rl_runs(tmp_path):
+def test_compare_batches_new_ttd_ga_rl_and_dqn_runs(tmp_path):
     jobs = [("ttd", s, str(tmp_path / f"ttd-{s}"), []) for s in range(5)] + \
-        [("ga_rl", s, str(tmp_path / f"ga-{s}"), []) for s in range(3)] + [("dqn", 0, str(tmp_path / "dqn"), [])]
+        [("ga_rl", s, str(tmp_path / f"ga-{s}"), []) for s in range(3)] + \
+        [("dqn", s, str(tmp_path / f"dqn-{s}"), []) for s in range(3)]
     batches, alone = batch_jobs(jobs, 2)
     assert [[(j[0], j[1]) for j in b] for b in batches] == [[("ttd", 0), ("ttd", 1)], [("ttd", 2), ("ttd", 3)],
-                                                            [("ga_rl", 0), ("ga_rl", 1)]]
-    assert [(j[0], j[1]) for j in alone] == [("dqn", 0), ("ttd", 4), ("ga_rl", 2)]
+                                                            [("ga_rl", 0), ("ga_rl", 1)], [("dqn", 0), ("dqn", 1)]]
+    assert [(j[0], j[1]) for j in alone] == [("ttd", 4), ("ga_rl", 2), ("dqn", 2)]
     results = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
     assert [r["steps"] for r in results] == [100, 100] and not any(r["reused"] for r in results)
     again = compare(["ttd"], 2, tmp_path / "cmp", workers=1, overrides=["convergence.max_steps=100"])
@@ -340,7 +341,7 @@ def test_a_bar_of_runs_is_told_the_minutes_a_batch_drives_before_its_runs_end(tm
 
 def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tmp_path):
     """One config's seeds on two workers go as two batches, not one batch and an idle core; a group's
-    batches differ in size by one at most; a DQN run is a task, a finished run to reuse is not; a stopped
+    batches differ in size by one at most; a lone run is a task, a finished run to reuse is not; a stopped
     run goes in its config's batch (one started from another run too), but alone where its checkpoint is gone."""
     from torch_garl.files.runs import RunDir
 
@@ -354,7 +355,7 @@ def test_a_configs_seeds_go_as_one_batch_a_worker_where_its_batches_are_fewer(tm
     assert [[j[1] for j in b] for b in batches] == [[0, 1]] and [j[1] for j in alone] == [2]
     two = ttd[:4] + [("ga_rl", s, str(tmp_path / f"ga-{s}"), []) for s in range(4)]
     assert sizes(two, 2) == [4, 4] and sizes(two, 3) == [2, 2, 4]
-    assert sizes(ttd + [("dqn", 0, str(tmp_path / "dqn"), [])], 2) == [8]  # DQN's run: the other worker's task
+    assert sizes(ttd + [("dqn", 0, str(tmp_path / "dqn"), [])], 2) == [8]  # a lone DQN run: the other worker's task
     for name, summary in (("finished", {"steps": 9}), ("lost", {"steps": 9, "stopped": True}), ("killed", None),
                           ("from", None)):
         rd = RunDir(tmp_path / name)

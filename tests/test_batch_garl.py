@@ -230,8 +230,6 @@ def test_ga_rl_configs_that_differ_in_seed_go_as_a_batch_and_no_others(tmp_path)
     mixed = _configs("ga_rl", (0,)) + _configs("ttd", (1,), [])
     with pytest.raises(ConfigError, match="one learner.*ga_rl, ttd"):
         train_batch(mixed, [tmp_path / "a", tmp_path / "b"])
-    with pytest.raises(ConfigError, match="DQN runs one process per seed"):
-        train_batch(_configs("dqn", (0, 1), []), [tmp_path / "a", tmp_path / "b"])
     other = _configs("ga_rl", (0,)) + _configs("ga_rl", (1,), [*SHORT, "ga.population=10"])
     with pytest.raises(ConfigError, match="ga.population"):
         train_batch(other, [tmp_path / "a", tmp_path / "b"])

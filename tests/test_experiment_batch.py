@@ -143,17 +143,19 @@ def _job(tmp_path, config, seed, name, overrides=(), start=None):
 
 def test_batches_group_the_experiments_jobs_by_their_settings_but_seed(tmp_path):
     """Corners' in-place jobs and generality's regimes batch per room / regime; adaptation's scratch and
-    moved runs (--from; each from its source's config.yaml) batch per room and settings; DQN, and a run
-    already in its directory made with other settings, go alone."""
+    moved runs (--from; each from its source's config.yaml) batch per room and settings, DQN's seeds per settings;
+    a config alone in its settings, and a run already in its directory made with other settings, go alone."""
     rooms = [f"env.world={w}" for w in ("training", "corridor")]
     jobs = [_job(tmp_path, "ga_rl", s, f"trained-{s}") for s in (0, 1)]
     jobs += [_job(tmp_path, "ga_rl", s, f"{w}-{s}", [w, "convergence.max_steps=9"]) for w in rooms for s in (0, 1)]
     jobs += [_job(tmp_path, "dqn", s, f"dqn-{s}") for s in (0, 1)]
+    jobs += [_job(tmp_path, "dqn", 2, "dqn-2", ["dqn.lr=0.01"])]
     batches, alone = batch_jobs(jobs, COMPARE_BATCH)
     assert [[Path(j[2]).name for j in b] for b in batches] == [["trained-0", "trained-1"],
                                                                ["env.world=training-0", "env.world=training-1"],
-                                                               ["env.world=corridor-0", "env.world=corridor-1"]]
-    assert [Path(j[2]).name for j in alone] == ["dqn-0", "dqn-1"]
+                                                               ["env.world=corridor-0", "env.world=corridor-1"],
+                                                               ["dqn-0", "dqn-1"]]
+    assert [Path(j[2]).name for j in alone] == ["dqn-2"]
 
     sources = []  # adaptation: a room's jobs name the sources' config.yaml
     for s in (0, 1):

@@ -25,7 +25,7 @@ LAYERS: list[tuple[str, list[str]]] = [  # lowest first; names relative to torch
     ("perception", ["perception.nearest", "perception.som", "perception.datasets", "perception.build", "perception"]),
     ("files", ["files.layout", "files.runs", "files.checkpoint", "files.trajectory", "files.policy_file", "files.export", "files"]),
     ("learners", ["learners.base", "learners.tabular", "learners.ttd", "learners.local_problems", "learners.garl",
-                  "learners.dqn", "learners.batch", "learners.garl_batch", "learners",
+                  "learners.dqn", "learners.batch", "learners.garl_batch", "learners.dqn_batch", "learners",
                   "learners.committee", "learners.train"]),
     ("reports", ["reports.scoring", "reports.sites", "reports.render", "reports.evaluate", "reports.capacity",
                  "reports.curves", "reports"]),

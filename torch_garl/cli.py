@@ -574,7 +574,7 @@ def _seed_range(text: str) -> list[int]:
 
 def _train_seeds(args) -> int:
     """``train --config X --seeds 0:8 --out DIR``: the config's seeds into DIR/NAME-SEED, as ``compare`` runs
-    them (a TTD or GA + RL config's seeds as batches of ``--batch`` robots; a finished run there with the
+    them (a config's seeds as batches of ``--batch`` robots; a finished run there with the
     same settings reused, a stopped one resumed)."""
     from .config import RunConfig, load_config
 
@@ -1233,8 +1233,8 @@ def _add_train(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--seeds", metavar="FIRST:END",
                    help="run the config's seeds FIRST .. END-1 (or a list A,B,...) into OUT/NAME-SEED, as compare "
-                        "does: a TTD or GA + RL config's seeds as one batched env (each run the run it is alone), "
-                        "DQN's one after another; a finished run there made with the same settings is reused, a "
+                        "does: the config's seeds as one batched env (each run the run it is alone); "
+                        "a finished run there made with the same settings is reused, a "
                         "stopped one resumed")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
                    help=f"with --seeds or a committee config: at most this many robots a batch (default: "
@@ -1250,7 +1250,7 @@ def _add_train(sub) -> None:
 
 def _add_compare(sub) -> None:
     """``compare``: configs over seeds."""
-    p = sub.add_parser("compare", help="run learners over seeds (a TTD or GA + RL config's seeds as one batched env, DQN's "
+    p = sub.add_parser("compare", help="run learners over seeds (a config's seeds as one batched env, its batches "
                                        "in parallel processes); a table and a box plot")
     p.add_argument("--configs", nargs="+", required=True, help="config names or paths, e.g. ttd ga_rl")
     p.add_argument("--seeds", type=_positive_int, default=6, help="seeds 0 .. N-1 (default: 6)")
@@ -1261,9 +1261,9 @@ def _add_compare(sub) -> None:
                         "refused, naming the keys that differ: use another --out or delete it)")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"the new and stopped runs of a TTD or GA + RL config go as batched envs of at most this many robots, each "
+                   help=f"the new and stopped runs of a config go as batched envs of at most this many robots, each "
                         f"run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches where a worker would have "
-                        f"no task); DQN runs one process per seed")
+                        f"no task)")
     p.add_argument("--sequential", action="store_true",
                    help="run and test every seed alone, no batch, one after another on each worker (the path "
                         "before batches; the same runs)")
@@ -1349,11 +1349,11 @@ def _add_experiment(sub) -> None:
                                                "they win); mappers takes none")
     p.add_argument("--workers", type=_positive_int, help="processes (default: one per core)")
     p.add_argument("--batch", type=_positive_int, default=COMPARE_BATCH,
-                   help=f"the new and stopped runs of a TTD or GA + RL config (and its overrides; adaptation's moved "
+                   help=f"the new and stopped runs of a config (and its overrides; adaptation's moved "
                         f"runs too, train --from, each from its own source) go as batched envs of at most "
                         f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches "
                         f"where a worker would have no task), and the tabular "
-                        f"runs' tests go so too; DQN runs run alone; mappers trains no runs")
+                        f"runs' tests go so too (a DQN run's test alone); mappers trains no runs")
     p.add_argument("--sequential", action="store_true",
                    help="run and test every seed alone, no batch, one after another on each worker (the path "
                         "before batches; the same runs and report)")

@@ -596,7 +596,7 @@ class LearnerInfo:
 LEARNERS: dict[str, LearnerInfo] = {info.name: info for info in (
     LearnerInfo("ttd", "TTD", unread=("ga", "dqn"), batched=True),
     LearnerInfo("ga_rl", "GA + RL", unread=("boltzmann", "dqn"), batched=True),
-    LearnerInfo("dqn", "DQN", unread=("ga", "boltzmann"), mapper=False),
+    LearnerInfo("dqn", "DQN", unread=("ga", "boltzmann"), mapper=False, batched=True),
 )}
 """The registered learners by name, in the order reports list them. A new learner is a row here and
 its class in :data:`torch_garl.learners.LEARNER_CLASSES`."""

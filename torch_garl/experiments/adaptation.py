@@ -104,9 +104,9 @@ def run_adaptation(out: str | Path = "reports/adaptation", seeds: int = 5, learn
     generality``); ``adapt_overrides`` to the runs in the rooms only (after ``convergence.max_steps=``
     :data:`ADAPT_STEPS`); ``rooms``: indices of the suite's rooms to use (default all).
 
-    ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    ``batch``: the new and stopped runs of a TTD, GA + RL or DQN config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs always run alone. The sources' seeds of one
+    (``--sequential``) runs one seed after another. The sources' seeds of one
     learner go together, and so do a room's scratch runs of one learner and its moved runs of one learner
     and variant (``train --from`` their sources, each adopting its own). The tests of the runs in one world
     go together (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same files as one after another)."""

@@ -9,16 +9,16 @@ checkpoints are written). A run made with other settings (say by ``experiment pa
 naming each such run directory and the keys that differ, before anything runs: use another ``--out``,
 or delete those run directories to make them again with the new settings.
 
-The seeds of a TTD or GA + RL config go as one batch: the new runs of each such config (and its
+The seeds of a TTD, GA + RL or DQN config go as one batch: the new runs of each such config (and its
 overrides), and its stopped ones (Ctrl-C, SIGTERM: each from its checkpoint), are stepped as one
 batched env of at most ``batch`` robots (:func:`run_batch`; GA + RL's
 greedy steps batched, and the generations of the runs in a GA phase at once evaluated together, a
-group of robots each), each robot with its own seed's generators, and
-each run lands in its own directory as the run it is alone (the same Q-table, population, summary,
+group of robots each; DQN's networks' gradient steps taken together), each robot with its own seed's generators, and
+each run lands in its own directory as the run it is alone (the same Q-table, networks, population, summary,
 problems, metrics and checkpoints), so a run made in a batch is reused, resumed and tested as
 any other; with ``evaluate`` a batch's final policies are tested together as well, one group of robots a
-run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files). ``batch=None``
-(``--sequential``) runs and tests one seed after another; DQN always does (one process per seed), and
+tabular run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files; a DQN run's test alone). ``batch=None``
+(``--sequential``) runs and tests one seed after another, and
 so does the Ray backend. A run started from another (``train --from``: adaptation's moved runs) goes in
 its config's batch too, adopting its own source's learned state. Every ``experiment``
 (:mod:`~torch_garl.experiments.paper`, ``factors``, ``generality``, ``adaptation``, ``corners``) runs its
@@ -148,8 +148,8 @@ def _result(config_name: str, out: str, cfg: RunConfig, summary: dict, reused: b
 
 
 def run_batch(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False, report=None) -> list[dict]:
-    """Run new or stopped runs ``(config name, seed, run directory, overrides[, start from])`` of one TTD or
-    GA + RL config, differing in their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`:
+    """Run new or stopped runs ``(config name, seed, run directory, overrides[, start from])`` of one TTD,
+    GA + RL or DQN config, differing in their seeds only, as one batch (:func:`~torch_garl.learners.train.train_batch`:
     one batched env, each run the run it is alone, a stopped one from its checkpoint, one started from
     another with that run's learned state), and with ``evaluate`` test them together
     (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the files of each run's test alone); returns their
@@ -177,10 +177,10 @@ def _batch_key(cfg: RunConfig) -> str:
 
 
 def batch_jobs(jobs: list[tuple], batch: int, workers: int = 1) -> tuple[list[list[tuple]], list[tuple]]:
-    """(batches, the other jobs): the jobs of new TTD and GA + RL runs (no run in their directory yet; each
+    """(batches, the other jobs): the jobs of new TTD, GA + RL and DQN runs (no run in their directory yet; each
     may start from another run, a job's fifth entry: ``train --from``) and of stopped ones
     (:func:`_stopped`: grouped by their stored config) grouped by resolved config (config, overrides) but
-    seed, in batches of at most ``batch`` runs (:func:`run_batch`), in job order; every other job (DQN, a
+    seed, in batches of at most ``batch`` runs (:func:`run_batch`), in job order; every other job (a
     run to reuse, a stopped one whose checkpoint is gone, a batch of one) runs alone. Jobs of two config
     files that resolve to the same settings (an ``experiment adaptation`` room's runs of one learner, each
     from its source's ``config.yaml``) go together, a seed once a group: a seed met again (a room's moved
@@ -323,7 +323,7 @@ def run_jobs(jobs: list[tuple[str, int, str, list[str]]], evaluate: bool = False
     ``start`` method is first told how many jobs there are (``progress.start(len(jobs))``), so that it can
     draw a bar of runs done of all.
 
-    ``batch``: the new and stopped runs of a TTD or GA + RL config go as batches of at most that many robots, each batch one
+    ``batch``: the new and stopped runs of a TTD, GA + RL or DQN config go as batches of at most that many robots, each batch one
     task of the pool (:func:`batch_jobs`, :func:`run_batch`; the same runs as alone), and with ``evaluate``
     the finished runs to reuse that lack this version's test are tested together first
     (:func:`evaluate_finished`); None runs and tests every job alone, one seed after another. The Ray backend
@@ -457,9 +457,9 @@ def compare(configs: list[str], seeds, out: str | Path, workers: int | None = No
     A run directory holding a run made with another resolved config is a :class:`RunDirError`
     (naming it and the differing keys), raised before anything runs.
 
-    ``batch``: the new and stopped runs of each TTD or GA + RL config go as batched envs of at most that many robots
+    ``batch``: the new and stopped runs of each TTD, GA + RL or DQN config go as batched envs of at most that many robots
     (each run the run it is alone: :func:`run_batch`); None (``--sequential``) runs one seed after
-    another, as DQN always does, and as the Ray backend does.
+    another, as the Ray backend does.
     """
     out = Path(out)
     jobs = [(c, s, str(out / "runs" / f"{_label(c)}-{s}"), _overrides(overrides, c))

@@ -159,9 +159,9 @@ def run_corners(out: str | Path = "reports/corners", configs=("ga_rl_general",),
     in-place run is then tested in the room it learnt in, ``minutes`` per start pose (the table's last
     column: what a user who lets the robot learn in its own room gets).
 
-    ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    ``batch``: the new and stopped runs of a TTD, GA + RL or DQN config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs always run alone.
+    (``--sequential``) runs one seed after another.
     A config's trained seeds go together, and so do its in-place seeds of one room; the
     trained runs' tests (the corner rooms, ``suites``, ``worlds``) go together too, at most ``batch`` runs
     an env (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same files as one after another)."""

@@ -127,9 +127,9 @@ def run_factors(out: str | Path = "reports/factors", factors: list[str] | None =
     smaller budget). The default first seed, 100, keeps the study off the paper experiment's seeds
     0-18, so that a default chosen by the study is judged there on seeds it was not chosen on.
 
-    ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    ``batch``: the new and stopped runs of a TTD, GA + RL or DQN config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs always run alone.
+    (``--sequential``) runs one seed after another.
     A level's seeds of one learner go together."""
     out = Path(out)
     rows = [lv for lv in levels(factors) if set(lv.learners) & set(learners)]

@@ -58,9 +58,9 @@ def run_paper(out: str | Path = "reports/paper", seeds: dict[str, int] | None = 
     differing keys (see :mod:`torch_garl.experiments.compare`): use another ``out`` or delete those runs.
     The report says how many runs this invocation made and how many it reused.
 
-    ``batch``: the new and stopped runs of a TTD or GA + RL config (and overrides) go as batched envs of at most that many
+    ``batch``: the new and stopped runs of a TTD, GA + RL or DQN config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
-    (``--sequential``) runs one seed after another. DQN runs always run alone."""
+    (``--sequential``) runs one seed after another."""
     out = Path(out)
     seeds = dict(DEFAULT_SEEDS if not quick else {k: 2 for k in DEFAULT_SEEDS}, **(seeds or {}))
     configs = [c for c in PAPER if seeds.get(c, 0) > 0]

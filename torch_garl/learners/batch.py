@@ -1,7 +1,7 @@
 """The seeds of one config as one batch: P runs, robot i of one batched env the robot of run i,
 each run landing in its own run directory as the run it is alone (issue 31, items 1-2). This file
 holds what every batch shares (:class:`BatchRobot`, :class:`RunBatch`) and the TTD batch; GA + RL's
-is :mod:`~torch_garl.learners.garl_batch`."""
+is :mod:`~torch_garl.learners.garl_batch`, DQN's :mod:`~torch_garl.learners.dqn_batch`."""
 
 from __future__ import annotations
 
@@ -21,14 +21,13 @@ from .ttd import TTDLearner
 __all__ = ["BATCHED_LEARNERS", "BatchRobot", "BatchMember", "RunBatch", "TTDBatch", "boltzmann_actions",
            "check_batchable", "set_robot_idle"]
 
-BATCHED_LEARNERS = tuple(name for name, info in LEARNERS.items() if info.batched)  # ttd, ga_rl
-"""The learners whose seeds go as one batch; DQN runs one process per seed (its networks' updates
-would batch, but not as each seed's run alone)."""
+BATCHED_LEARNERS = tuple(name for name, info in LEARNERS.items() if info.batched)  # ttd, ga_rl, dqn
+"""The learners whose seeds go as one batch (every registered learner: TTD, GA + RL, DQN)."""
 
 
 def check_batchable(configs: Sequence[RunConfig]) -> None:
     """Refuse (a :class:`ConfigError`) configs that cannot run as one batch: of more than one learner, of
-    a learner that does not batch (DQN), or differing in anything but their seeds (one env, one SOM and
+    a learner that does not batch, or differing in anything but their seeds (one env, one SOM and
     one set of rules serve the batch)."""
     if not configs:
         raise ConfigError("a batch of runs needs at least one config")
@@ -37,8 +36,8 @@ def check_batchable(configs: Sequence[RunConfig]) -> None:
         raise ConfigError(f"learner: a batch's runs must share one learner, found {', '.join(learners)} "
                           f"(batch each learner's seeds apart)")
     if learners[0] not in BATCHED_LEARNERS:
-        raise ConfigError(f"learner: only {' and '.join(BATCHED_LEARNERS)} runs go as a batch, found {learners[0]} "
-                          f"(DQN runs one process per seed)")
+        raise ConfigError(f"learner: only {', '.join(BATCHED_LEARNERS)} runs go as a batch, found {learners[0]} "
+                          f"(run its seeds alone)")
     for cfg in configs[1:]:
         differ = differing_keys(cfg, configs[0])
         if differ:
@@ -154,9 +153,8 @@ class RunBatch:
         P = len(self.members)
         self.env = make_learner_env(first.cfg, first.som, first.advice, batch_size=(P,),
                                     seeds=[m.cfg.seed for m in self.members])
-        self.q = torch.stack([m.loss.q.detach() for m in self.members])  # [P, S, A]
+        self._share()
         for i, m in enumerate(self.members):
-            m.loss.q.data = self.q[i]
             m.attach(self.env, i)
         self.td = self.env.reset()
         for i, m in enumerate(self.members):  # a run gone on from its checkpoint: its robot where it left it
@@ -212,14 +210,21 @@ class RunBatch:
     def _end(self, i: int, t0: float) -> None:
         m = self.members[i]
         m.wall_s += time.perf_counter() - t0
-        m.loss.q.data = m.loss.q.data.clone()  # its own table again: the batch's row is left to the idle robot
-        self._own_tensors(m)
+        self._own_tensors(m)  # its own tensors again: the batch's rows are left to the idle robot
         self.summaries[i] = m.finish()
         self.running[i] = False
         set_robot_idle(self.env.base_env, i, True)  # its robot costs no physics and no sonar from here on
 
+    def _share(self) -> None:
+        """Make what the runs learn one tensor, each run's own a view of its row: Q [P, S, A] of the
+        tabular learners (:attr:`q`)."""
+        self.q = torch.stack([m.loss.q.detach() for m in self.members])  # [P, S, A]
+        for i, m in enumerate(self.members):
+            m.loss.q.data = self.q[i]
+
     def _own_tensors(self, m) -> None:
-        """Give an ended run its own copies of what else it shares with the batch."""
+        """Give an ended run its own copies of what it shares with the batch (:meth:`_share`)."""
+        m.loss.q.data = m.loss.q.data.clone()
 
     def env_step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One step of the batch's env with ``action`` [P]; returns its reward, terminated, done and next
@@ -253,6 +258,7 @@ class TTDBatch(RunBatch):
             m.explore.temperature = self.temperature[i]
 
     def _own_tensors(self, m) -> None:
+        super()._own_tensors(m)
         m.explore.temperature = m.explore.temperature.clone()
 
     def actions(self, states: np.ndarray) -> np.ndarray:

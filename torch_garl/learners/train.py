@@ -20,6 +20,7 @@ from ..sim.world import load_world
 from . import learner_class
 from .batch import BatchMember, TTDBatch, check_batchable
 from .committee import member_configs, member_dirs, write_committee
+from .dqn_batch import DQNBatch, DQNBatchMember
 from .garl_batch import GARLBatch, GARLBatchMember
 
 __all__ = ["train", "train_batch", "resume", "resume_status", "learned_from", "source_config"]
@@ -147,8 +148,9 @@ def train(cfg: RunConfig, out: str | Path, progress=None, overwrite: bool = Fals
 def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwrite: bool = False,
                 progress=None, run_members=None, resume: bool = False,
                 start_from: Sequence[str | Path | None] | None = None) -> list[dict]:
-    """Run the TTD or GA + RL configs ``configs`` [P] (differing in their seeds only) as one batch
-    (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`),
+    """Run the TTD, GA + RL or DQN configs ``configs`` [P] (differing in their seeds only) as one batch
+    (:class:`~torch_garl.learners.batch.TTDBatch`, :class:`~torch_garl.learners.garl_batch.GARLBatch`,
+    :class:`~torch_garl.learners.dqn_batch.DQNBatch`),
     config i into the new run directory ``outs[i]``; returns the summaries, in that order. Each directory ends as :func:`train` of its config leaves it,
     the same run (its Q-table, summary, metrics and checkpoint), so :func:`resume` continues a stopped one
     alone. Every directory is checked (and its inputs read) before any is written, as :func:`train` does.
@@ -182,7 +184,8 @@ def train_batch(configs: Sequence[RunConfig], outs: Sequence[str | Path], overwr
                        origins=[starts[i][1] for i in new])
         if configs[0].committee > 1:
             return _train_committees(configs, dirs, progress, run_members)
-        member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch)}[configs[0].learner]
+        member, batch = {"ttd": (BatchMember, TTDBatch), "ga_rl": (GARLBatchMember, GARLBatch),
+                         "dqn": (DQNBatchMember, DQNBatch)}[configs[0].learner]
         members = [_continue(cfg, rd, None, member) if old else _start(cfg, rd, None, *start, cls=member)
                    for cfg, rd, old, start in zip(configs, dirs, stopped, starts)]
         return batch(members).run(progress)
