@@ -1,5 +1,5 @@
 """A config's seeds as one batch against one seed after another (issue 31, items 1-2), side by side:
-TTD and GA + RL.
+TTD, GA + RL and DQN.
 
     python benchmarks/batched_compare.py [--configs ttd ga_rl] [--seeds 8] [--steps 4000] [--out DIR] [override ...]
 
