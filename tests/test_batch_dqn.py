@@ -98,9 +98,11 @@ def test_dqn_runs_started_from_others_go_as_a_batch_each_the_run_alone(dqn_runs,
 @pytest.mark.parametrize("P", [1, 2, 3, 5, 8, 17, 32])
 def test_stacked_linear_is_each_networks_linear_alone_forward_and_backward(P):
     """Each row of StackedLinear (the batch's layers) rounds as F.linear of that network alone does: its
-    output, and the gradients of its input, weight and bias, for the actor's one row and a replay batch."""
+    output, and the gradients of its input, weight and bias, for the actor's one row, a replay batch and a
+    test's robots (one a start pose)."""
     g = torch.Generator().manual_seed(P)
-    for n, i, o in ((1, 16, 64), (64, 16, 64), (64, 64, 64), (64, 64, 9), (1, 64, 9)):
+    for n, i, o in ((1, 16, 64), (64, 16, 64), (64, 64, 64), (64, 64, 9), (1, 64, 9),  # the actor, a replay batch
+                    (4, 16, 64), (6, 64, 9), (8, 64, 64)):  # a test's robots
         x = torch.randn(P, n, i, generator=g).requires_grad_(True)
         w = torch.randn(P, o, i, generator=g).requires_grad_(True)
         b = torch.randn(P, o, generator=g).requires_grad_(True)

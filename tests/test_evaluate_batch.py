@@ -1,7 +1,7 @@
 """The protocol §7 tests of several runs in one batched env (issue 31): every run's files are the files
 its test alone writes (the same bytes of ``eval_<world>.json`` and ``eval_worlds_<folder>.json/.md/.png``,
-``np.array_equal`` trajectories), whatever the batch limit; DQN's test and a world of one start pose
-run alone; bad input is refused before any test runs."""
+``np.array_equal`` trajectories), whatever the batch limit; DQN runs' tests go together apart from the
+tabular runs'; a world of one start pose runs alone; bad input is refused before any test runs."""
 
 from __future__ import annotations
 
@@ -26,13 +26,14 @@ ENVS = Path(__file__).resolve().parents[1] / "envs"
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Three TTD runs and one GA + RL run on tiny budgets (their greedy tables differ), and a DQN run."""
+    """Three TTD runs and one GA + RL run on tiny budgets (their greedy tables differ), and two DQN runs."""
     root = tmp_path_factory.mktemp("evalbatch")
     ttd = [load_config(RunConfig, "ttd", [*TINY, f"seed={s}"]) for s in (0, 1, 2)]
     train_batch(ttd, [root / f"ttd-{s}" for s in (0, 1, 2)])
     train(load_config(RunConfig, "ga_rl", [*TINY, "seed=5"]), root / "ga_rl-5")
-    train(load_config(RunConfig, "dqn", [*TINY, "seed=0", "dqn.warmup=50"]), root / "dqn-0")
-    return [root / name for name in ("ttd-0", "ttd-1", "ga_rl-5", "ttd-2", "dqn-0")]
+    dqn = [load_config(RunConfig, "dqn", [*TINY, f"seed={s}", "dqn.warmup=50"]) for s in (0, 1)]
+    train_batch(dqn, [root / f"dqn-{s}" for s in (0, 1)])
+    return [root / name for name in ("ttd-0", "ttd-1", "dqn-0", "ga_rl-5", "ttd-2", "dqn-1")]
 
 
 def _greedy(run: Path) -> torch.Tensor:
@@ -77,7 +78,7 @@ def spy(monkeypatch):
 
 
 def test_the_runs_tables_differ(runs):
-    tables = [_greedy(r) for r in runs[:4]]
+    tables = [_greedy(r) for r in runs if "dqn" not in r.name]
     assert all(not torch.equal(tables[0], t) for t in tables[1:])
 
 
@@ -89,8 +90,8 @@ def test_evaluate_runs_writes_the_files_of_each_run_tested_alone(runs, spy):
     spy.clear()
     results = evaluate_runs(runs, batch=3)
     # the four tabular runs' tests: two envs of 3 and 1 groups (testing: 4 start poses) and again in the
-    # training world (6); DQN's alone, in both
-    assert sorted(spy) == sorted([(12, 3), (4, None), (18, 3), (6, None), (4, None), (6, None)])
+    # training world (6); the two DQN runs' in one env of 2 groups, in both
+    assert sorted(spy) == sorted([(12, 3), (4, None), (18, 3), (6, None), (8, 2), (12, 2)])
     for run, (metrics, path) in zip(runs, results):
         assert path == RunDir(run).eval_file("testing")
         assert json.loads(path.read_text()) == metrics
@@ -98,7 +99,7 @@ def test_evaluate_runs_writes_the_files_of_each_run_tested_alone(runs, spy):
 
 
 def test_evaluate_runs_in_another_world_for_other_minutes_and_profile(runs):
-    tabular = runs[:4]
+    tabular = [r for r in runs if "dqn" not in r.name]
     alone = {}
     for run in tabular:
         evaluate_run(run, world="corridor", minutes=0.1, profile="ideal", compare_training=False)
@@ -127,7 +128,7 @@ def test_evaluate_worlds_runs_writes_the_files_of_each_run_tested_alone(runs, fo
         alone[run] = _written(run, "eval_worlds_*")
     spy.clear()
     results = evaluate_worlds_runs(runs, folder, batch=4)
-    assert sorted(spy) == sorted([(32, 4), (8, None)])
+    assert sorted(spy) == sorted([(32, 4), (16, 2)])  # the four tabular runs, the two DQN runs
     for run, (report, paths) in zip(runs, results):
         assert json.loads(paths["json"].read_text()) == report
         _same(alone[run], _written(run, "eval_worlds_*"))
@@ -143,7 +144,7 @@ def test_evaluate_worlds_runs_writes_the_files_of_each_run_tested_alone(runs, fo
 
 @pytest.mark.slow  # (kept out of the README's test command's three minutes)
 def test_the_batch_limit_robots_and_robot_steps_cap_a_batched_test(runs, spy, monkeypatch):
-    tabular = runs[:4]
+    tabular = [r for r in runs if "dqn" not in r.name]
     evaluate_runs(tabular, compare_training=False, batch=2)
     assert spy == [(8, 2), (8, 2)]
     spy.clear()

@@ -317,7 +317,7 @@ def test_experiment_corners_tests_batched_are_its_tests_sequential(tmp_path, tes
 @pytest.mark.slow  # about 30 s; the corners pair above keeps the batched tests of an experiment in the fast suite
 def test_experiment_generality_tests_batched_are_its_tests_sequential(tmp_path, test_envs):
     """Generality's runs tested together (the testing world within each batch of runs, then the held-out
-    suite) give the tests and report of one after another; DQN's tests go alone."""
+    suite) give the tests and report of one after another; DQN's tests go together apart from the tabular runs'."""
     from torch_garl.experiments.generality import run_generality
 
     outs = {name: tmp_path / name for name in ("batched", "sequential")}
@@ -327,9 +327,9 @@ def test_experiment_generality_tests_batched_are_its_tests_sequential(tmp_path, 
         run_generality(outs[name], seeds=2, learners=("ttd", "ga_rl", "dqn"), test_rooms=1, regimes=("training world",),
                        overrides=[*TINY, "dqn.warmup=50"], workers=1, batch=batch)
         groups[name] = list(test_envs)
-    # batched: each learner's batch in the testing world and its training world (2 seeds each), DQN alone;
-    # then the suite: the four tabular runs in one env, DQN's two alone
-    assert sorted(groups["batched"], key=str) == sorted([2, 2, 2, 2, *[None] * 4, 4, None, None], key=str)
+    # batched: each learner's batch in the testing world and its training world (2 seeds each);
+    # then the suite: the four tabular runs in one env, DQN's two in another
+    assert sorted(groups["batched"]) == [2, 2, 2, 2, 2, 2, 2, 4]
     assert groups["sequential"] == [None] * 18
     _same_runs(outs["batched"] / "runs", outs["sequential"] / "runs")
     data = [json.loads((out / "generality.json").read_text()) for out in outs.values()]

@@ -1352,8 +1352,8 @@ def _add_experiment(sub) -> None:
                    help=f"the new and stopped runs of a config (and its overrides; adaptation's moved "
                         f"runs too, train --from, each from its own source) go as batched envs of at most "
                         f"this many robots, each run the run it is alone (default: {COMPARE_BATCH}; more, smaller batches "
-                        f"where a worker would have no task), and the tabular "
-                        f"runs' tests go so too (a DQN run's test alone); mappers trains no runs")
+                        f"where a worker would have no task), and the runs' tests "
+                        f"go so too; mappers trains no runs")
     p.add_argument("--sequential", action="store_true",
                    help="run and test every seed alone, no batch, one after another on each worker (the path "
                         "before batches; the same runs and report)")

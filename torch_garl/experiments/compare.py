@@ -17,7 +17,7 @@ group of robots each; DQN's networks' gradient steps taken together), each robot
 each run lands in its own directory as the run it is alone (the same Q-table, networks, population, summary,
 problems, metrics and checkpoints), so a run made in a batch is reused, resumed and tested as
 any other; with ``evaluate`` a batch's final policies are tested together as well, one group of robots a
-tabular run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files; a DQN run's test alone). ``batch=None``
+run (:func:`~torch_garl.reports.evaluate.evaluate_runs`: the same test files). ``batch=None``
 (``--sequential``) runs and tests one seed after another, and
 so does the Ray backend. A run started from another (``train --from``: adaptation's moved runs) goes in
 its config's batch too, adopting its own source's learned state. Every ``experiment``

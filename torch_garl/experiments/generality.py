@@ -154,7 +154,7 @@ def run_generality(out: str | Path = "reports/generality", seeds: int = 3, learn
     ``batch``: the new and stopped runs of a TTD, GA + RL or DQN config (and overrides) go as batched envs of at most that many
     robots, each run the run it is alone (:func:`~torch_garl.experiments.compare.run_batch`); None
     (``--sequential``) runs one seed after another.
-    A mapper's regime's seeds of one learner go together; the tabular runs' tests (in the
+    A mapper's regime's seeds of one learner go together; the runs' tests (in the
     testing world, and over the held-out suite) go together where their test envs differ only in the seed
     (:func:`~torch_garl.reports.evaluate.evaluate_worlds_runs`: the same files as one after another)."""
     unknown = [r for r in regimes if r not in REGIMES]

@@ -170,16 +170,19 @@ class DQNLearner(GreedyTrials, Learner):
         the replay buffer, and every ``dqn.train_every``-th step after the warm-up is a gradient step."""
         if self.collector is None:
             self._start_collector()
-        d = self.cfg.dqn
         warmup, trial = self.in_warmup, self.in_trial
         self.collector.exploration_type = ExplorationType.DETERMINISTIC if trial else ExplorationType.RANDOM
         frames = next(self._frames)  # [1]
         self.steps += frames.numel()
         self.reward_sum += float(frames.get(("next", "reward")).sum())
         self.rb.extend(frames.select(*REPLAY_KEYS))
-        if not warmup and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0:
+        if self.train_due(warmup):
             self.train_step()
-        failed = bool(frames.get(("next", "terminated")).any())  # the env has restarted the robot
+        self.count_step(warmup, trial, bool(frames.get(("next", "terminated")).any()))
+
+    def count_step(self, warmup: bool, trial: bool, failed: bool) -> None:
+        """After a step taken in the warm-up (``warmup``), in a greedy trial (``trial``) or exploring:
+        count its failure (``failed``: the env has restarted the robot), the trial's step, or ε's."""
         if trial:
             self.trial_step(failed, "dqn")
         elif warmup:
@@ -187,7 +190,12 @@ class DQNLearner(GreedyTrials, Learner):
         else:
             self.egreedy.step()
             self.explore_steps += 1
-            self.explored(failed, d.test_every)
+            self.explored(failed, self.cfg.dqn.test_every)
+
+    def train_due(self, warmup: bool) -> bool:
+        """Whether the step just taken (``warmup``: in the warm-up) is followed by a gradient step."""
+        d = self.cfg.dqn
+        return not warmup and len(self.rb) >= d.batch_size and self.steps % d.train_every == 0
 
     def train_step(self) -> float:
         """One gradient step of DQNLoss on a batch from the replay buffer, then the soft target update."""
@@ -198,12 +206,16 @@ class DQNLearner(GreedyTrials, Learner):
         loss.backward()
         self.optim.step()
         self.target_updater.step()
+        return self.count_update(float(loss.detach()), batch)
+
+    def count_update(self, loss: float, batch: TensorDictBase) -> float:
+        """Count a gradient step of loss ``loss`` on replay batch ``batch`` (the periodic figures); returns ``loss``."""
         self.events["updates"] += 1
-        self.last_loss = float(loss.detach())
-        self._loss_sum += self.last_loss
+        self.last_loss = loss
+        self._loss_sum += loss
         self._n_loss += 1
         self._last_batch_sonar = batch.get("sonar")
-        return self.last_loss
+        return loss
 
     # ------------------------------------------------------------------ figures
 

@@ -1,31 +1,35 @@
 """The seeds of one DQN config as one batch (issue 31, item 1): P runs, robot i of one batched env the
-robot of run i, and the P networks' gradient steps as one, each run landing in its own run directory
-as the run it is alone (:class:`~torch_garl.learners.dqn.DQNLearner`).
+robot of run i, and the P networks' forward and backward passes as one, each run landing in its own
+run directory as the run it is alone (:class:`~torch_garl.learners.dqn.DQNLearner`).
 
-What each run keeps as alone, by construction: its own ε-greedy actor on its own robot's observation
-(a one-robot call, the actor's own shapes), its own replay buffer, torch's global generator as the run
-alone holds it (put in place for its draws: the warm-up's random actions, ε-greedy, the buffer's
-samples), its Adam moments and step counts, its target network's soft update. What the batch does at
-once: the env step of every robot (:class:`~torch_garl.learners.batch.RunBatch`) and the forward and
+What each run keeps as alone: its own ``EGreedyModule`` and random warm-up actions, its own replay
+buffer, torch's global generator as the run alone holds it (put in place for its draws: the warm-up's
+random actions, ε-greedy, the buffer's samples), its Adam moments and step counts, its target
+network's soft update. What the batch does at once: the env step of every robot
+(:class:`~torch_garl.learners.batch.RunBatch`), the actors' one-row forwards, and the forward and
 backward passes of the runs' gradient steps, their weights stacked into [P, ...] tensors whose rows
 the runs' own parameters are views of (:class:`StackedLinear`: each layer ``torch.baddbmm``, its
 backward the products ``F.linear`` takes alone), then one fused Adam call over every run's own
 tensors (each run's slice of a weight its own tensor: the kernel rounds an element by where it falls
-in its tensor). ``benchmarks/dqn_costs.py`` measures both against the runs alone.
+in its tensor). :class:`StackedGreedyPolicy` is the same forward for the tests of several DQN runs in
+one env. ``benchmarks/dqn_costs.py`` measures the gradient steps against the runs alone.
 """
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from .batch import BatchRobot, RunBatch
-from .dqn import REPLAY_KEYS, DQNLearner
+from .dqn import REPLAY_KEYS, DQNLearner, SonarQNet
 
-__all__ = ["DQNBatch", "DQNBatchMember", "StackedLinear"]
+__all__ = ["DQNBatch", "DQNBatchMember", "StackedGreedyPolicy", "StackedLinear", "layer_names", "stacked_q"]
 
 
 class StackedLinear(torch.autograd.Function):
@@ -43,6 +47,48 @@ class StackedLinear(torch.autograd.Function):
     def backward(ctx, g):
         x, weight = ctx.saved_tensors
         return torch.bmm(g, weight), torch.bmm(g.transpose(1, 2), x), g.sum(1)
+
+
+def layer_names(names) -> list[str]:
+    """The linear layers of a :class:`~torch_garl.learners.dqn.SonarQNet`, in order, from its parameters'
+    names (``….mlp.0.weight``, ``….mlp.0.bias``, ``….mlp.2.weight``, …)."""
+    return sorted({n.rsplit(".", 1)[0] for n in names}, key=lambda s: int(s.rsplit(".", 1)[-1]))
+
+
+def stacked_q(weights: dict, layers: list[str], clip: torch.Tensor, sonar: torch.Tensor) -> torch.Tensor:
+    """Q [R, n, A] of R networks (``weights``: each parameter stacked, [R, ...]; ``layers``:
+    :func:`layer_names`) for sonar [R, n, 16], each row as its :class:`~torch_garl.learners.dqn.SonarQNet`
+    computes it alone for its n rows."""
+    low, high = clip.unbind()
+    h = ((sonar - low) / (high - low)).clamp(0.0, 1.0)
+    for k, layer in enumerate(layers):
+        h = StackedLinear.apply(h, weights[f"{layer}.weight"], weights[f"{layer}.bias"])
+        if k < len(layers) - 1:
+            h = torch.relu(h)
+    return h
+
+
+class StackedGreedyPolicy(TensorDictModuleBase):
+    """The greedy policies of G DQN networks over an env of G groups of K robots (a batch of tests):
+    ``action`` = argmax of group g's network for its K robots, as
+    :class:`~torch_garl.learners.dqn.DQNGreedyPolicy` of that network acts on its own test's K robots."""
+
+    in_keys = ["sonar"]
+    out_keys = ["action"]
+
+    def __init__(self, nets: Sequence[SonarQNet]):
+        super().__init__()
+        params = [dict(net.named_parameters()) for net in nets]
+        self.layers = layer_names(params[0])
+        self.weights = {n: torch.stack([p[n].detach() for p in params]) for n in params[0]}
+        self.clip = nets[0].clip
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        sonar = td.get("sonar").float()
+        groups = next(iter(self.weights.values())).shape[0]
+        q = stacked_q(self.weights, self.layers, self.clip, sonar.reshape(groups, -1, sonar.shape[-1]))
+        td.set("action", q.argmax(-1).reshape(sonar.shape[:-1]))
+        return td
 
 
 class DQNBatchMember(BatchRobot, DQNLearner):
@@ -66,7 +112,7 @@ class DQNBatch(RunBatch):
     def _share(self) -> None:
         first = self.members[0]
         self.names = [n for n, _ in first.dqn_loss.named_parameters()]  # value_network_params.…
-        self.layers = sorted({n.rsplit(".", 1)[0] for n in self.names}, key=lambda s: int(s.rsplit(".", 1)[-1]))
+        self.layers = layer_names(self.names)
         self._params = [dict(m.dqn_loss.named_parameters()) for m in self.members]
         self._targets = [self._target_tensors(m) for m in self.members]
         self.weights = {n: torch.stack([p[n].detach() for p in self._params]).requires_grad_(True)
@@ -90,15 +136,8 @@ class DQNBatch(RunBatch):
             self._targets[i][n].data = self._targets[i][n].data.clone()
 
     def _q(self, weights: dict, sonar: torch.Tensor) -> torch.Tensor:
-        """Q [R, n, A] of R networks (``weights``: [R, ...] each) for sonar [R, n, 16], as
-        :class:`~torch_garl.learners.dqn.SonarQNet` computes each alone."""
-        low, high = self.members[0].net.clip.unbind()
-        h = ((sonar - low) / (high - low)).clamp(0.0, 1.0)
-        for k, layer in enumerate(self.layers):
-            h = StackedLinear.apply(h, weights[f"{layer}.weight"], weights[f"{layer}.bias"])
-            if k < len(self.layers) - 1:
-                h = torch.relu(h)
-        return h
+        """Q [R, n, A] of R of the runs' networks (``weights``: [R, ...] each) for sonar [R, n, 16]."""
+        return stacked_q(weights, self.layers, self.members[0].net.clip, sonar)
 
     def train(self, rows: list[int], batches: list) -> torch.Tensor:
         """One gradient step of runs ``rows`` on their replay batches (``DQNLoss``: the taken action's Q
@@ -200,8 +239,7 @@ class DQNBatch(RunBatch):
             m.steps += 1
             m.reward_sum += float(reward[i:i + 1].sum())
             m.rb.add(frames[i])  # (as the collector's frame [1] extends it)
-            d = m.cfg.dqn
-            if not warmup and len(m.rb) >= d.batch_size and m.steps % d.train_every == 0:
+            if m.train_due(warmup):
                 torch.set_rng_state(m.torch_rng)
                 batches.append(m.rb.sample())
                 m.torch_rng = torch.get_rng_state()
@@ -209,23 +247,10 @@ class DQNBatch(RunBatch):
         if rows:
             losses = self.train(rows, batches).tolist()
             for i, loss, batch in zip(rows, losses, batches):
-                m = self.members[i]
-                m.events["updates"] += 1
-                m.last_loss = float(loss)
-                m._loss_sum += m.last_loss
-                m._n_loss += 1
-                m._last_batch_sonar = batch.get("sonar")
+                self.members[i].count_update(float(loss), batch)
         for i in running:
             m, (warmup, trial) = self.members[i], phase[i]
-            failed = bool(terminated[i])
-            if trial:
-                m.trial_step(failed, "dqn")
-            elif warmup:
-                m.events["failures"] += int(failed)
-            else:
-                m.egreedy.step()
-                m.explore_steps += 1
-                m.explored(failed, m.cfg.dqn.test_every)
+            m.count_step(warmup, trial, bool(terminated[i]))
             m.periodic(t0)
             if m.done:
                 self._end(i, t0)

@@ -2,9 +2,9 @@
 from each of its start poses, without learning, and is scored.
 
 :func:`evaluate_run` and :func:`evaluate_worlds` test one run; :func:`evaluate_runs` and
-:func:`evaluate_worlds_runs` test several runs' tabular policies in one batched env of groups of
+:func:`evaluate_worlds_runs` test several runs' policies in one batched env of groups of
 robots, one group a run, each group the robots of that run's test alone (its seed's generator, its
-own table): the same files as the tests one after another."""
+own table or DQN network): the same files as the tests one after another."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from ..files.policy_file import read_policy_file
 from ..files.runs import RunDir, atomic_write_text
 from ..files.trajectory import load_trajectory, save_trajectory
 from ..learners.dqn import DQNGreedyPolicy, load_dqn_policy
+from ..learners.dqn_batch import StackedGreedyPolicy
 from ..learners.tabular import read_visits
 from ..perception.build import make_advice_blocks, make_env, make_learner_env
 from ..perception.som import load_som
@@ -327,13 +328,20 @@ def _som_digest(som) -> str:
 def _shared_key(test: _Test, starts: int) -> str | None:
     """What the tests of one batched env share: the env's settings in the test's world, the advice,
     the mapper, the minutes and the table's shape (all but the seed and the table); None for a test that
-    runs alone (a policy that is not a table: DQN's; a world of a single start pose, ``starts``)."""
+    runs alone (a world of a single start pose, ``starts``). A table's shape, or a DQN network's
+    parameters' shapes and clip, are part of it: the tests of one env act by one kind of policy."""
     run = test.run
-    if not isinstance(run.policy, ActionTablePolicy) or starts < 2:
+    if isinstance(run.policy, ActionTablePolicy):
+        policy = ["table", list(run.policy.table.shape)]
+    elif isinstance(run.policy, DQNGreedyPolicy):
+        policy = ["dqn", [list(t.shape) for t in run.policy.net.parameters()], run.policy.net.clip.tolist()]
+    else:
+        return None
+    if starts < 2:
         return None
     env_cfg = dataclasses.replace(run.cfg.env, world=test.world)
     return json.dumps([dataclasses.asdict(env_cfg), dataclasses.asdict(run.cfg.advice), _som_digest(run.som),
-                       test.minutes, list(run.policy.table.shape)], sort_keys=True, default=str)
+                       test.minutes, policy], sort_keys=True, default=str)
 
 
 def _schedule(tests: list[_Test], batch: int) -> list[list[int]]:
@@ -361,7 +369,8 @@ def _run_tests(tests: list[_Test], batch: int) -> Iterator[list[int]]:
     """Run every test (:func:`_schedule`), filling its ``world_used``, ``env_config`` and ``trajectories``,
     and yield the indices of the tests of each env once it has run: a test alone as :func:`_run_test`
     runs it; tests together in one env of G groups of K robots, group g the K robots of test g's env
-    alone (its run's seed's generator) acting from its run's table."""
+    alone (its run's seed's generator) acting from its run's table or network (a DQN run's:
+    :class:`~torch_garl.learners.dqn_batch.StackedGreedyPolicy`)."""
     for chunk in _schedule(tests, batch):
         group = [tests[i] for i in chunk]
         first = group[0]
@@ -371,7 +380,9 @@ def _run_tests(tests: list[_Test], batch: int) -> Iterator[list[int]]:
             policy = first.run.policy
         else:
             env = _test_env(first.run.cfg, first.run.som, world, len(group) * k, seeds=[t.run.cfg.seed for t in group])
-            policy = PopulationPolicy(torch.stack([t.run.policy.table for t in group]).repeat_interleave(k, 0))
+            policy = StackedGreedyPolicy([t.run.policy.net for t in group]) \
+                if isinstance(first.run.policy, DQNGreedyPolicy) else \
+                PopulationPolicy(torch.stack([t.run.policy.table for t in group]).repeat_interleave(k, 0))
         traj = rollout_test(env, policy, first.minutes, groups=len(group))
         for g, test in enumerate(group):
             test.world_used, test.env_config = env.base_env.world, env.base_env.config
@@ -448,16 +459,16 @@ def evaluate_run(run: str | Path, world: str | None = None, minutes: float | Non
 
 def evaluate_runs(runs, world: str | None = None, minutes: float | None = None, profile: str | None = None,
                   compare_training: bool = True, batch: int | None = TEST_BATCH) -> list[tuple[dict, Path]]:
-    """:func:`evaluate_run` of every run of ``runs`` (run directories), the tests of the tabular runs
-    together: returns, in ``runs``' order, what :func:`evaluate_run` returns for each, and writes the
+    """:func:`evaluate_run` of every run of ``runs`` (run directories), their tests together: returns, in ``runs``' order, what :func:`evaluate_run` returns for each, and writes the
     same files (the same bytes of ``eval_<world>.json``, the same trajectories in ``.npz``).
 
     Tests whose envs differ only in their seed (the same env settings in the same world, advice, mapper
     and minutes) run as one batched env of groups of robots, one group a run: group g holds the K
     robots (one a start pose) of run g's test alone, draws from the generator its env alone would
-    (seeded as :func:`evaluate_run` seeds it) and acts from run g's greedy table. At most ``batch`` runs,
-    :data:`TEST_ROBOTS` robots and :data:`TEST_ROBOT_STEPS` robot-steps go in one env; a DQN run's
-    test, and a world of one start pose, run alone. ``batch=None`` tests the runs one after another
+    (seeded as :func:`evaluate_run` seeds it) and acts from run g's greedy table (a DQN run's: its
+    network; tables and networks in envs apart). At most ``batch`` runs, :data:`TEST_ROBOTS` robots and
+    :data:`TEST_ROBOT_STEPS` robot-steps go in one env; a world of one start pose runs alone.
+    ``batch=None`` tests the runs one after another
     (:func:`evaluate_run`). ``world`` None: each run's own ``test.world``. Batched, every run is loaded
     (a missing policy refused) before any test runs; a run given twice, or a ``batch`` that is not a whole
     number >= 1 or None, is a :class:`ConfigError`."""
@@ -556,7 +567,7 @@ def evaluate_worlds(run: str | Path, worlds: str | Path, minutes: float | None =
 
 def evaluate_worlds_runs(runs, worlds: str | Path, minutes: float | None = None, profile: str | None = None,
                          batch: int | None = TEST_BATCH) -> list[tuple[dict, dict[str, Path]]]:
-    """:func:`evaluate_worlds` of every run of ``runs`` over folder ``worlds``, the tabular runs' tests
+    """:func:`evaluate_worlds` of every run of ``runs`` over folder ``worlds``, their tests
     together (as :func:`evaluate_runs` batches them: one group of robots a run, at most ``batch`` runs,
     :data:`TEST_ROBOTS` robots and :data:`TEST_ROBOT_STEPS` robot-steps an env): returns, in ``runs``'
     order, what :func:`evaluate_worlds` returns for each, and writes the same files
