@@ -172,7 +172,7 @@ class DQNBatch(RunBatch):
         tensors (its optimizer's state, made at its first step as Adam makes it)."""
         params, grads, avgs, sqs, steps = [], [], [], [], []
         group = self.members[rows[0]].optim.param_groups[0]
-        for j, i in enumerate(rows):
+        for i in rows:
             optim = self.members[i].optim
             for n in self.names:
                 p = self._params[i][n]
