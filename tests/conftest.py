@@ -62,3 +62,20 @@ def same_run():
         assert torch.equal(*q)
 
     return check
+
+
+@pytest.fixture
+def stopping_batch():
+    """``make(batch_class, at)``: a subclass of a batch (``TTDBatch``, ``DQNBatch``) that stops its runs,
+    as Ctrl-C does, once its first run has taken ``at`` steps."""
+
+    def make(batch_class, at: int):
+        class StoppingBatch(batch_class):
+            def step(self, t0):
+                super().step(t0)
+                if self.members[0].steps == at:
+                    self.stop()
+
+        return StoppingBatch
+
+    return make

@@ -81,18 +81,6 @@ def test_ttd_over_the_general_settings_in_a_batch_is_the_run_alone(tmp_path):
         assert compare_run(alone, batched) == []
 
 
-def _stopping(at: int):
-    """A TTDBatch that stops its runs (as Ctrl-C does) once its first run has taken ``at`` steps."""
-
-    class StoppingBatch(batch_module.TTDBatch):
-        def step(self, t0):
-            super().step(t0)
-            if self.members[0].steps == at:
-                self.stop()
-
-    return StoppingBatch
-
-
 def _watched_batches(monkeypatch) -> list:
     """The TTDBatches ``train_batch`` makes from now on, in the order made."""
     batches = []
@@ -101,9 +89,10 @@ def _watched_batches(monkeypatch) -> list:
     return batches
 
 
-def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ttd_runs, tmp_path, monkeypatch):
+def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ttd_runs, tmp_path,
+        monkeypatch, stopping_batch):
     out, cfgs = ttd_runs
-    monkeypatch.setattr("torch_garl.learners.train.TTDBatch", _stopping(250))
+    monkeypatch.setattr("torch_garl.learners.train.TTDBatch", stopping_batch(batch_module.TTDBatch, 250))
     summaries = train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]])
     assert all(s["stopped"] and s["steps"] == 250 for s in summaries)
     for cfg in cfgs[:2]:
@@ -112,13 +101,14 @@ def test_a_run_stopped_in_a_batch_resumes_alone_to_the_same_end(ttd_runs, tmp_pa
         assert _summary(out / f"alone-{cfg.seed}") == _summary(tmp_path / f"batch-{cfg.seed}")
 
 
-def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ttd_runs, tmp_path, monkeypatch):
+def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ttd_runs, tmp_path,
+        monkeypatch, stopping_batch):
     """Two runs stopped at step 250, gone on as a batch and stopped again at 400, go on as one batch
     (``resume=True``) beside a run not yet made there: each ends as alone, file by file."""
     out, cfgs = ttd_runs
     for at in (250, 400):
         with monkeypatch.context() as mp:
-            mp.setattr("torch_garl.learners.train.TTDBatch", _stopping(at))
+            mp.setattr("torch_garl.learners.train.TTDBatch", stopping_batch(batch_module.TTDBatch, at))
             stopped = train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]], resume=True)
         assert [s["steps"] for s in stopped] == [at, at] and all(s["stopped"] for s in stopped)
     batches = _watched_batches(monkeypatch)
@@ -134,12 +124,13 @@ def test_runs_stopped_in_a_batch_go_on_as_a_batch_to_the_same_end(ttd_runs, tmp_
         train_batch(cfgs[:2], [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]], resume=True)
 
 
-def test_compare_goes_on_with_its_stopped_runs_as_a_batch(ttd_runs, tmp_path, monkeypatch):
+def test_compare_goes_on_with_its_stopped_runs_as_a_batch(ttd_runs, tmp_path,
+        monkeypatch, stopping_batch):
     """A compare stopped mid-batch (Ctrl-C: each run saves its checkpoint), run again, goes on with its
     stopped runs as one batch: each ends as alone."""
     out, cfgs = ttd_runs
     with monkeypatch.context() as mp, pytest.raises(KeyboardInterrupt):
-        mp.setattr("torch_garl.learners.train.TTDBatch", _stopping(250))
+        mp.setattr("torch_garl.learners.train.TTDBatch", stopping_batch(batch_module.TTDBatch, 250))
         compare(["ttd"], [5, 6, 7], tmp_path, workers=1, overrides=TTD)
     batches = _watched_batches(monkeypatch)
     results = compare(["ttd"], [5, 6, 7], tmp_path, workers=1, overrides=TTD)

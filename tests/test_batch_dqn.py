@@ -53,25 +53,14 @@ def test_a_dqn_run_in_a_batch_is_the_run_alone(dqn_runs):
         assert compare_run(out / f"alone-{cfg.seed}", batched) == []  # networks, Adam, buffer, generators, metrics
 
 
-def _stopping(at: int):
-    """A DQNBatch that stops its runs (as Ctrl-C does) once its first run has taken ``at`` steps."""
-
-    class StoppingBatch(dqn_batch.DQNBatch):
-        def step(self, t0):
-            super().step(t0)
-            if self.members[0].steps == at:
-                self.stop()
-
-    return StoppingBatch
-
-
-def test_dqn_runs_stopped_in_a_batch_go_on_alone_and_as_a_batch_to_the_same_end(dqn_runs, tmp_path, monkeypatch):
+def test_dqn_runs_stopped_in_a_batch_go_on_alone_and_as_a_batch_to_the_same_end(dqn_runs, tmp_path,
+        monkeypatch, stopping_batch):
     """Stopped at step 150 (its warm-up) and at 350 (learning): one run goes on alone, two as one batch
     beside a run not made yet; each ends as the run alone, file by file."""
     out, cfgs = dqn_runs
     for at in (150, 350):
         with monkeypatch.context() as mp:
-            mp.setattr("torch_garl.learners.train.DQNBatch", _stopping(at))
+            mp.setattr("torch_garl.learners.train.DQNBatch", stopping_batch(dqn_batch.DQNBatch, at))
             stopped = train_batch(cfgs, [tmp_path / f"batch-{cfg.seed}" for cfg in cfgs[:2]] + [tmp_path / "solo"],
                                   resume=True)
         assert [s["steps"] for s in stopped] == [at] * 3 and all(s["stopped"] for s in stopped)
