@@ -72,6 +72,8 @@ class RobotBodies:
         space.on_collision(_ROBOT_TYPE, _WALL_TYPE, begin=self._begin, separate=self._separate)
         self.heading = np.zeros(batch)
         self.parked = np.zeros(batch, dtype=bool)  # robots taken out of the space (:meth:`park`)
+        self._parked_vectors = {"position": {}, "velocity": {}}  # robot -> (x, y) it was parked with
+        self._rows_changed()
         self._buffer = pb.Buffer()
         self._reindex()
 
@@ -130,18 +132,24 @@ class RobotBodies:
                 self._open_contacts[i] += change
 
     def _read_vectors(self, attr: str, field) -> np.ndarray:
-        """[B, 2] of a body vector (``attr`` "position" or "velocity", pymunk.batch ``field``), in robot order."""
-        if self.batch <= _SMALL_BATCH:
+        """[B, 2] of a body vector (``attr`` "position" or "velocity", pymunk.batch ``field``), in robot order.
+        A parked robot's is the one it was parked with (:meth:`park`: it does not change there)."""
+        if self.batch <= _SMALL_BATCH and not self.parked.any():
             return np.array([tuple(getattr(body, attr)) for body in self.bodies]).reshape(self.batch, 2)
+        out = np.empty((self.batch, 2))
+        parked = self._parked_vectors[attr]
+        for i in self._parked_rows:  # (not in the space: as it was parked)
+            out[i] = parked[i]
+        if self.batch <= _SMALL_BATCH:
+            for i in self._going_rows:
+                out[i] = tuple(getattr(self.bodies[i], attr))
+            return out
         if self._stale:
             self._reindex()
         self._buffer.clear()
         pb.get_space_bodies(self.space, field, self._buffer)
         rows = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
-        out = np.empty((self.batch, 2))
         out[self._order] = rows[self._rows]
-        for i in np.flatnonzero(self.parked).tolist():  # (not in the space: where it was parked)
-            out[i] = tuple(getattr(self.bodies[i], attr))
         return out
 
     def positions(self) -> np.ndarray:
@@ -170,7 +178,9 @@ class RobotBodies:
         old_body, old_shape = self.bodies[i], self.shapes[i]
         if not self.parked[i]:
             self.space.remove(old_body, old_shape)  # (pymunk calls separate for its open contacts)
-        self.parked[i] = False
+        else:  # (a parked robot put back into the space with its new body)
+            self.parked[i] = False
+            self._rows_changed()
         self._open_contacts[i] = 0
         body, shape = self._new_robot(i)
         body.position, body.velocity = old_body.position, old_body.velocity
@@ -185,10 +195,14 @@ class RobotBodies:
         :meth:`restore` gives them a new body."""
         for i in np.asarray(index, dtype=np.int64).tolist():
             if not self.parked[i]:
-                self.space.remove(self.bodies[i], self.shapes[i])
+                body = self.bodies[i]
+                self.space.remove(body, self.shapes[i])
                 self._open_contacts[i] = 0
                 self.parked[i] = True
+                self._parked_vectors["position"][i] = tuple(body.position)
+                self._parked_vectors["velocity"][i] = tuple(body.velocity)
                 self._stale = True
+        self._rows_changed()
 
     def unpark(self, index: np.ndarray) -> None:
         """Put parked robots ``index`` [n] back into the space (see :meth:`park`)."""
@@ -197,6 +211,12 @@ class RobotBodies:
                 self.space.add(self.bodies[i], self.shapes[i])
                 self.parked[i] = False
                 self._stale = True
+        self._rows_changed()
+
+    def _rows_changed(self) -> None:
+        """The robots in the space and those parked, as lists (the small batches' loops run over them)."""
+        self._going_rows = np.flatnonzero(~self.parked).tolist()
+        self._parked_rows = np.flatnonzero(self.parked).tolist()
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Everything that determines the next steps: positions [B, 2], unwrapped headings [B],
@@ -220,8 +240,10 @@ class RobotBodies:
 
     def _add_velocity(self, delta: np.ndarray) -> None:
         """Add ``delta`` [B, 2] to every body's current velocity."""
-        if self.batch <= _SMALL_BATCH:
-            for body, (dx, dy) in zip(self.bodies, delta.tolist()):
+        if self.batch <= _SMALL_BATCH:  # (a parked robot's velocity stays as it was parked: it is out of the space)
+            rows = delta.tolist()
+            for i in self._going_rows:
+                body, (dx, dy) = self.bodies[i], rows[i]
                 vx, vy = body.velocity
                 body.velocity = (vx + dx, vy + dy)
             return

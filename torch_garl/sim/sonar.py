@@ -115,6 +115,8 @@ def _draw(sample, shape: tuple[int, int], generator) -> np.ndarray:
             return np.empty(shape)
         raise ValueError(f"sonar noise: {len(generator)} generators for {shape[0]} rows")
     rows = (shape[0] // len(generator), shape[1])
+    if len(generator) == 1:  # (one group: its draw, without a concatenation)
+        return sample(rows, generator=generator[0], dtype=torch.float64).numpy()
     return torch.cat([sample(rows, generator=g, dtype=torch.float64) for g in generator]).numpy()
 
 
