@@ -123,6 +123,44 @@ def test_wall_followed_counts_the_wall_on_the_right_within_reach_of_in_band_step
     assert wall_followed(world, far, band, reach)[0] == 0.0
 
 
+def test_wall_followed_takes_only_the_pieces_near_each_stretch_and_finds_what_every_piece_would(tmp_world):
+    """``wall_followed`` compares each stretch of in-band poses with the wall pieces near it only; every
+    piece it marks, and only those, is one that some pose has within reach and on its right, the test
+    over every piece and every pose at once (poses along the testing world's walls, in wall order as a
+    path goes, up to 1.5 m off them on either side, headings at random), and a short stretch whose
+    followed wall lies beyond its box by more than half the reach."""
+    def every_piece(world, poses, band, reach):
+        samples = wall_followed(world, poses[:0], band[:0], reach)[1]
+        c = poses[band]
+        d = samples[None, :, :] - c[:, None, :2]
+        dist = np.linalg.norm(d, axis=-1)
+        right = np.stack([np.sin(c[:, 2]), -np.cos(c[:, 2])], axis=1)
+        cos = (d * right[:, None, :]).sum(-1) / np.maximum(dist, 1e-12)
+        return ((dist <= reach) & (cos >= math.cos(math.radians(45)))).any(0)
+
+    reach = 0.90 + 0.2305
+    line = load_world(str(tmp_world(LINE_WORLD)))
+    y = np.linspace(1.5, 3.5, 40)
+    for stretch in (np.column_stack([np.linspace(8.95, 9.1, 40), y, np.full(40, math.pi / 2)]),  # the wall x = 10 on its right
+                    np.column_stack([np.linspace(0.9, 1.05, 40), y, np.full(40, -math.pi / 2)])):  # x = 0
+        followed = wall_followed(line, stretch, np.ones(40, dtype=bool), reach)[2]
+        assert followed.any() and np.array_equal(followed, every_piece(line, stretch, np.ones(40, dtype=bool), reach))
+    world = load_world("testing")
+    rng = np.random.default_rng(5)
+    points = []
+    for x1, y1, x2, y2 in world.segments:
+        n = max(1, int(math.hypot(x2 - x1, y2 - y1) / 0.15))
+        t = rng.random(n)
+        normal = np.array([y1 - y2, x2 - x1]) / max(math.hypot(x2 - x1, y2 - y1), 1e-12)
+        off = rng.uniform(-1.5, 1.5, n)
+        points.append(np.column_stack([x1 + t * (x2 - x1) + off * normal[0], y1 + t * (y2 - y1) + off * normal[1]]))
+    xy = np.concatenate(points)
+    poses = np.column_stack([xy, rng.uniform(-4, 4, len(xy))])
+    band = rng.random(len(xy)) < 0.3
+    followed = wall_followed(world, poses, band, reach)[2]
+    assert 0 < followed.sum() < len(followed) and np.array_equal(followed, every_piece(world, poses, band, reach))
+
+
 def test_laps_count_turns_round_the_centre_and_restarts_undo_progress():
     t = np.linspace(0, 4 * math.pi, 801)
     path = np.stack([np.cos(t), np.sin(t), t], 1)[None]  # two turns counter-clockwise

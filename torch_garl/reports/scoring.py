@@ -19,6 +19,7 @@ __all__ = ["failure_sites", "longest_clean_run", "wall_followed", "room_centre",
 
 SITE_RADIUS = 1.0  # m: failures within this distance of a site's first failure belong to that site
 FOLLOW_CONE_DEG = 45.0  # a wall point counts as on the robot's right within this angle of its right side
+_CHUNK = 128  # in-band poses a pass of wall_followed takes (consecutive steps: a short stretch of path)
 
 
 def failure_sites(xy: np.ndarray, radius: float = SITE_RADIUS) -> tuple[np.ndarray, np.ndarray]:
@@ -88,14 +89,20 @@ def wall_followed(world: World, poses: np.ndarray, in_band: np.ndarray, reach: f
     followed = np.zeros(len(samples), dtype=bool)
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[np.asarray(in_band, dtype=bool).reshape(-1)]
     cos_cone = math.cos(math.radians(cone_deg))
-    for chunk in np.array_split(poses, max(1, math.ceil(len(poses) / 1024))):
+    for chunk in np.array_split(poses, max(1, math.ceil(len(poses) / _CHUNK))):
         if not len(chunk):
             continue
-        d = samples[None, :, :] - chunk[:, None, :2]  # [n, M, 2]
+        # only the pieces within reach of the chunk's box can be within reach of one of its centres: a
+        # piece farther on one axis is farther than reach from each (|p - c| >= |p_x - c_x| in floats too)
+        lo, hi = chunk[:, :2].min(0), chunk[:, :2].max(0)
+        near = np.flatnonzero(~((samples - hi > reach) | (lo - samples > reach)).any(1))
+        if not len(near):
+            continue
+        d = samples[None, near, :] - chunk[:, None, :2]  # [n, M', 2], each element as over every piece
         dist = np.linalg.norm(d, axis=-1)
         right = np.stack([np.sin(chunk[:, 2]), -np.cos(chunk[:, 2])], axis=1)  # [n, 2]
         cos = (d * right[:, None, :]).sum(-1) / np.maximum(dist, 1e-12)
-        followed |= ((dist <= reach) & (cos >= cos_cone)).any(0)
+        followed[near] |= ((dist <= reach) & (cos >= cos_cone)).any(0)
     total = float(lengths.sum())
     return (float(lengths[followed].sum()) / total if total > 0 else 0.0), samples, followed
 
