@@ -301,6 +301,23 @@ def test_valid_run_configs_load(rel):
     assert cfg.learner == doc["learner"]
 
 
+def test_every_shipped_yaml_file_reads_as_pyyamls_own_loader_reads_it():
+    """``read_yaml`` parses with libyaml where PyYAML has it: every shipped YAML file (configs, worlds,
+    mappers, rings, the package's assets) gives the data ``yaml.safe_load`` gives and the line of every
+    key that PyYAML's pure-Python composer gives."""
+    from torch_garl.yamlio import _collect_lines, read_yaml
+
+    files = sorted(p for d in ("configs", "envs", "torch_garl") for p in (ROOT / d).rglob("*.yaml"))
+    assert len(files) > 20
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        doc, lines = read_yaml(path, ConfigError), {}
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        if node is not None:
+            _collect_lines(node, (), lines)
+        assert doc.data == yaml.load(text, Loader=yaml.SafeLoader) and doc.lines == lines, path
+
+
 def test_valid_som_config_ring_and_fuzzy_load():
     assert isinstance(load_config(SomConfig, ROOT / "configs/som.yaml"), SomConfig)
     assert load_ring(ROOT / "configs/rings/scitos-g5-uci.yaml").count == 24

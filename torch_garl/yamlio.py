@@ -98,9 +98,33 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
             raise error(f"{source}: file not found") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise error(f"{source}: cannot read the file: {exc}") from None
+    loader = _LOADER(text)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        node = _parsed(loader.get_single_node, source, error)
+        data = None if node is None else _parsed(lambda: loader.construct_document(node), source, error)
+        lines: dict[Key, int] = {}
+        if node is not None:
+            try:
+                _collect_lines(node, (), lines)
+            except _AliasError as exc:
+                raise error(f"{source}:{exc.args[1]}: not valid YAML: {exc.args[0]}") from None
+            except RecursionError:
+                raise error(f"{source}: YAML nested too deeply") from None
+    finally:
+        loader.dispose()
+    return YamlDoc(data, lines, source)
+
+
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""PyYAML's safe loader on libyaml's parser where PyYAML was built with it (the same documents, the
+same nodes and lines, in a tenth of the time), else its pure-Python one."""
+
+
+def _parsed(step, source: str, error: type[TorchGarlError]):
+    """``step()`` (composing the document's nodes, or constructing its data from them); any failure
+    raises ``error`` naming the file (and the line where YAML says which)."""
+    try:
+        return step()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         line = f":{mark.line + 1}" if mark is not None else ""
@@ -111,12 +135,3 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
         raise error(f"{source}: YAML nested too deeply") from None
     except Exception as exc:  # yaml's constructors raise ValueError etc. on e.g. 2020-13-45, !!int abc
         raise error(f"{source}: not valid YAML: {type(exc).__name__}: {str(exc)[:200]}") from None
-    lines: dict[Key, int] = {}
-    if node is not None:
-        try:
-            _collect_lines(node, (), lines)
-        except _AliasError as exc:
-            raise error(f"{source}:{exc.args[1]}: not valid YAML: {exc.args[0]}") from None
-        except RecursionError:
-            raise error(f"{source}: YAML nested too deeply") from None
-    return YamlDoc(data, lines, source)
