@@ -87,19 +87,23 @@ def _poses_in_rooms(world: World, n: int, rng) -> np.ndarray:
     return poses
 
 
-@pytest.mark.parametrize("batch", [1, 2, 7, 20])
+@pytest.mark.parametrize("batch", [1, 2, 7, 20, 70])  # 70: three passes of RayCaster.CHUNK robots
 def test_a_robot_casts_in_a_batch_what_it_casts_alone(batch):
     """Every distance of a batch's cast is, to the bit, that robot's cast alone (the seeds of a study
-    as one batch, each run the run alone): no product over the batch rounds a row otherwise."""
+    as one batch, each run the run alone): no product over the batch rounds a row otherwise; and a
+    batch cast in passes of ``RayCaster.CHUNK`` robots casts what one pass over all of them casts."""
     world = load_world("testing")
     rng = np.random.default_rng(batch)
     for dtype in (np.float64, np.float32):
         caster = SonarModel().caster(world.segments, dtype=dtype)
         poses = _poses_in_rooms(world, batch, rng)
-        together = caster.cast(poses)
-        assert together.shape == (batch, 16, 9)
-        rows = [caster._cast(poses[i:i + 1], None, together.dtype.type) for i in range(batch)]  # alone, the batch's dtype
-        assert np.array_equal(together, np.concatenate(rows))
+        for cos_min in (None, math.cos(math.radians(30.0))):
+            together = caster.cast(poses, cos_min)
+            assert together.shape == (batch, 16, 9)
+            dt = together.dtype.type
+            rows = [caster._cast_rows(poses[i:i + 1], cos_min, dt) for i in range(batch)]  # alone, the batch's dtype
+            assert np.array_equal(together, np.concatenate(rows))
+            assert np.array_equal(together, caster._cast_rows(poses, cos_min, dt))
 
 
 def test_a_world_set_robot_casts_against_its_own_room_and_reads_the_same():

@@ -10,6 +10,7 @@ options (:class:`GAConfig`) live here for that reason; :mod:`torch_garl.rules.ga
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import math
 import re
@@ -409,6 +410,13 @@ def _finite(value) -> bool:
     return math.isfinite(value)
 
 
+@functools.lru_cache(maxsize=None)
+def _type_hints(cls) -> dict:
+    """``typing.get_type_hints`` of a config dataclass, resolved once a class (every config read asks
+    for each of its sections'; callers only read it)."""
+    return get_type_hints(cls)
+
+
 def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
     """Build dataclass ``cls`` from a mapping, checking every key and type."""
 
@@ -421,7 +429,7 @@ def from_dict(cls, data: Any, doc: YamlDoc | None = None, key: tuple = ()):
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where(key)}: expected a mapping, found {short_repr(data)}")
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     for k in data:
         if k not in names:
@@ -485,7 +493,7 @@ def apply_overrides(cfg, overrides: list[str]):
             value = raw
         node, tp = data, type(cfg)
         for i, part in enumerate(parts):
-            hints = get_type_hints(tp) if dataclasses.is_dataclass(tp) else {}
+            hints = _type_hints(tp) if dataclasses.is_dataclass(tp) else {}
             if part not in hints or not isinstance(node, dict):
                 here = ".".join(parts[: i + 1])
                 choices = ", ".join(sorted(hints)) if hints else "(none)"

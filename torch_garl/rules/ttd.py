@@ -225,7 +225,7 @@ class TTDLoss(LossModule):
         self.beta, self.lmbda, self.gamma, self.m = float(beta), float(lmbda), float(gamma), int(m)
         q = q_low + (q_high - q_low) * torch.rand(n_states, n_actions, generator=generator)
         self.q = nn.Parameter(q)
-        self._q_view: np.ndarray | None = None
+        self._q_view: tuple[int, np.ndarray | None] = (0, None)  # (Q's data pointer, the view of it)
         w = [ttd_weights(self.gamma, self.lmbda, n) for n in range(1, self.m + 1)]
         self._w_r = [x[0].numpy() for x in w]
         self._w_u = [x[1].numpy() for x in w]
@@ -236,10 +236,10 @@ class TTDLoss(LossModule):
     def _q_np(self) -> np.ndarray:
         """Q as a NumPy array sharing its memory: the online path works on it (the view is made again
         only when Q's storage changes, e.g. ``loss.q.data = ...``)."""
-        view, q = self._q_view, self.q
-        if view is None or view.ctypes.data != q.data_ptr() or view.shape != q.shape:
+        (ptr, view), q = self._q_view, self.q
+        if view is None or ptr != q.data_ptr() or view.shape != q.shape:
             view = q.data.numpy()
-            self.__dict__["_q_view"] = view  # a plain attribute, past nn.Module's slow __setattr__
+            self.__dict__["_q_view"] = (q.data_ptr(), view)  # a plain attribute, past nn.Module's slow __setattr__
         return view
 
     @property

@@ -142,6 +142,7 @@ class RayCaster:
 
     _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
     LARGE_BATCH = 16  # a float32 caster computes in float32 from this batch size on, below in float64
+    CHUNK = 32  # robots a pass of the cast takes: 3-4 x less time a robot at B >= 64 than all at once (benchmarks/README.md)
 
     def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32,
                  rooms: Sequence[np.ndarray] = (), reach: float = math.inf):
@@ -196,7 +197,19 @@ class RayCaster:
         return out
 
     def _cast(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
-        """:meth:`cast` against every segment of this caster, computed in ``dt``."""
+        """:meth:`cast` against every segment of this caster, computed in ``dt``, :attr:`CHUNK` robots a
+        pass: each robot's distances are the same whatever robots it goes with (every operation is
+        element-wise or per robot), and a pass's [CHUNK, S, K·R] temporaries stay in the CPU's cache."""
+        B = poses.shape[0]
+        if B <= self.CHUNK:
+            return self._cast_rows(poses, cos_min, dt)
+        out = np.empty((B, self.K, self.R), dtype=dt)
+        for i in range(0, B, self.CHUNK):
+            out[i:i + self.CHUNK] = self._cast_rows(poses[i:i + self.CHUNK], cos_min, dt)
+        return out
+
+    def _cast_rows(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
+        """:meth:`_cast` of one pass."""
         B, K, R = poses.shape[0], self.K, self.R
         ray = self._rays[dt]
         c, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
