@@ -8,8 +8,10 @@ testing world that is 3.7 MB each in float32, past the CPU's cache, so the cast 
 memory. ``RayCaster.cast`` takes ``CHUNK`` robots a pass; this script times one pass over the whole batch
 (``RayCaster._cast_rows``) against the passes (``RayCaster._cast``) on random poses in the training and
 the testing world, for the batch sizes that studies meet (1: a run alone; 20: a GA generation; 64: a
-batch of tests; 160 and 380: 8 and 19 runs' generations together), and checks that both give the same
-distances to the bit. µs a robot, best of ``--repeats``.
+batch of tests; 160 and 380: 8 and 19 runs' generations together), in float32 (the cast of a GA
+generation's env from ``RayCaster.LARGE_BATCH`` robots on) and float64 (a batch of runs or of tests,
+each robot or group cast as alone), and checks that both give the same distances to the bit. µs a
+robot, best of ``--repeats``.
 """
 
 from __future__ import annotations
@@ -54,12 +56,14 @@ def main(argv=None) -> None:
         xmin, ymin, xmax, ymax = world.bounds
         for B in args.sizes:
             poses = np.column_stack([rng.uniform(xmin, xmax, B), rng.uniform(ymin, ymax, B), rng.uniform(-np.pi, np.pi, B)])
-            dt = np.float32 if B >= caster.large_batch else np.float64  # as RayCaster.cast picks it
-            whole = per_robot(lambda p: caster._cast_rows(p, None, dt), poses, args.repeats)
-            passes = per_robot(lambda p: caster._cast(p, None, dt), poses, args.repeats)
-            same = np.array_equal(caster._cast_rows(poses, None, dt), caster._cast(poses, None, dt))
-            print(f"| {name} ({len(world.segments)}) | {B} | {np.dtype(dt).name} | {whole:.1f} | {passes:.1f} | "
-                  f"{whole / passes:.2f} | {'yes' if same else 'NO'} |", flush=True)
+            # float32 from RayCaster.LARGE_BATCH robots on (a GA generation's env); float64 at every size
+            # where each robot (a batch of runs) or group of robots (a batch of tests) casts as alone
+            for dt in (np.float32, np.float64) if B >= caster.large_batch else (np.float64,):
+                whole = per_robot(lambda p: caster._cast_rows(p, None, dt), poses, args.repeats)
+                passes = per_robot(lambda p: caster._cast(p, None, dt), poses, args.repeats)
+                same = np.array_equal(caster._cast_rows(poses, None, dt), caster._cast(poses, None, dt))
+                print(f"| {name} ({len(world.segments)}) | {B} | {np.dtype(dt).name} | {whole:.1f} | {passes:.1f} | "
+                      f"{whole / passes:.2f} | {'yes' if same else 'NO'} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -73,11 +73,12 @@ def test_steps_and_simulated_minutes_convert_at_the_control_period():
     assert steps_to_minutes(np.array([0, 2000]), 0.3).tolist() == pytest.approx([0.0, 10.0])
 
 
-@pytest.mark.parametrize("batch", [3, 12])  # the small batches' per-body path and pymunk's batch API
-def test_a_parked_robot_stands_as_it_was_parked_and_changes_nothing_of_the_others(batch):
+@pytest.mark.parametrize("batch, parked", [(3, [1]), (12, [1]), (12, [1, 2, 4, 5, 7, 9, 10])])
+def test_a_parked_robot_stands_as_it_was_parked_and_changes_nothing_of_the_others(batch, parked):
     """A robot taken out of the space (``RobotBodies.park``: a batch's ended run, an idle group) reads the
     position and velocity it was parked with while the others drive on, and they drive as they would
-    beside it going; unparked and put anew it drives again."""
+    beside it going (bodies read and driven one by one, and, with more than eight in the space, through
+    pymunk's batch API); unparked and put anew it drives again."""
     rng = np.random.default_rng(3)
     starts = np.column_stack([rng.uniform(4, 16, batch), rng.uniform(4, 16, batch), rng.uniform(-3, 3, batch)])
     sims = [Simulator(box(), batch=batch) for _ in range(2)]
@@ -88,20 +89,21 @@ def test_a_parked_robot_stands_as_it_was_parked_and_changes_nothing_of_the_other
         for sim in sims:
             sim.step(omega)
     bodies = sims[0].bodies
-    bodies.park(np.array([1]))
-    parked = bodies.snapshot()
+    bodies.park(np.array(parked))
+    before = bodies.snapshot()
+    others = ~np.isin(np.arange(batch), parked)
     for omega in omegas[5:]:
         outs = [sim.step(omega) for sim in sims]
-        others = np.arange(batch) != 1
         assert np.array_equal(outs[0].poses[others], outs[1].poses[others])
     now = bodies.snapshot()
-    assert np.array_equal(now["xy"][1], parked["xy"][1]) and np.array_equal(now["velocity"][1], parked["velocity"][1])
-    assert now["heading"][1] == parked["heading"][1]
-    bodies.unpark(np.array([1]))
-    assert np.array_equal(bodies.snapshot()["xy"][1], parked["xy"][1]) and not bodies.parked.any()
-    bodies.park(np.array([1]))
+    for key in ("xy", "velocity", "heading"):
+        assert np.array_equal(now[key][parked], before[key][parked])
+    assert np.array_equal(now["velocity"][others], sims[1].bodies.snapshot()["velocity"][others])
+    bodies.unpark(np.array(parked))
+    assert np.array_equal(bodies.snapshot()["xy"][parked], before["xy"][parked]) and not bodies.parked.any()
+    bodies.park(np.array(parked))
     sims[0].place([1], starts[1:2])  # put anew: a new body, in the space again
-    assert not bodies.parked.any()
-    before = sims[0].poses()[1].copy()
+    assert not bodies.parked[1]
+    start = sims[0].poses()[1].copy()
     sims[0].step(np.zeros(batch))
-    assert not np.array_equal(sims[0].poses()[1, :2], before[:2])
+    assert not np.array_equal(sims[0].poses()[1, :2], start[:2])

@@ -72,7 +72,7 @@ class RobotBodies:
         space.on_collision(_ROBOT_TYPE, _WALL_TYPE, begin=self._begin, separate=self._separate)
         self.heading = np.zeros(batch)
         self.parked = np.zeros(batch, dtype=bool)  # robots taken out of the space (:meth:`park`)
-        self._parked_vectors = {"position": {}, "velocity": {}}  # robot -> (x, y) it was parked with
+        self._parked_vectors = {"position": np.zeros((batch, 2)), "velocity": np.zeros((batch, 2))}  # rows as parked
         self._rows_changed()
         self._buffer = pb.Buffer()
         self._reindex()
@@ -134,13 +134,10 @@ class RobotBodies:
     def _read_vectors(self, attr: str, field) -> np.ndarray:
         """[B, 2] of a body vector (``attr`` "position" or "velocity", pymunk.batch ``field``), in robot order.
         A parked robot's is the one it was parked with (:meth:`park`: it does not change there)."""
-        if self.batch <= _SMALL_BATCH and not self.parked.any():
+        if self.batch <= _SMALL_BATCH and not self._parked_rows:
             return np.array([tuple(getattr(body, attr)) for body in self.bodies]).reshape(self.batch, 2)
-        out = np.empty((self.batch, 2))
-        parked = self._parked_vectors[attr]
-        for i in self._parked_rows:  # (not in the space: as it was parked)
-            out[i] = parked[i]
-        if self.batch <= _SMALL_BATCH:
+        out = self._parked_vectors[attr].copy()  # (a parked robot's row: as it was parked; the others' are filled here)
+        if len(self._going_rows) <= _SMALL_BATCH:  # a few bodies in the space: each read on its own
             for i in self._going_rows:
                 out[i] = tuple(getattr(self.bodies[i], attr))
             return out
@@ -200,7 +197,7 @@ class RobotBodies:
                 self._open_contacts[i] = 0
                 self.parked[i] = True
                 self._parked_vectors["position"][i] = tuple(body.position)
-                self._parked_vectors["velocity"][i] = tuple(body.velocity)
+                self._parked_vectors["velocity"][i] = tuple(body.velocity)  # (it stays so: out of the space)
                 self._stale = True
         self._rows_changed()
 
@@ -240,7 +237,7 @@ class RobotBodies:
 
     def _add_velocity(self, delta: np.ndarray) -> None:
         """Add ``delta`` [B, 2] to every body's current velocity."""
-        if self.batch <= _SMALL_BATCH:  # (a parked robot's velocity stays as it was parked: it is out of the space)
+        if len(self._going_rows) <= _SMALL_BATCH:  # (a parked robot's velocity stays as it was parked: it is out of the space)
             rows = delta.tolist()
             for i in self._going_rows:
                 body, (dx, dy) = self.bodies[i], rows[i]
