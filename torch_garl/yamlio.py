@@ -98,7 +98,7 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
             raise error(f"{source}: file not found") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise error(f"{source}: cannot read the file: {exc}") from None
-    loader = _LOADER(text)
+    loader = _parsed(lambda: _LOADER(text), source, error)  # (the pure-Python reader checks the text here)
     try:
         node = _parsed(loader.get_single_node, source, error)
         data = None if node is None else _parsed(lambda: loader.construct_document(node), source, error)
@@ -117,12 +117,12 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
 
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 """PyYAML's safe loader on libyaml's parser where PyYAML was built with it (the same documents, the
-same nodes and lines, in a tenth of the time), else its pure-Python one."""
+same nodes and lines, several times sooner: ``tests/test_hardening.py``), else its pure-Python one."""
 
 
 def _parsed(step, source: str, error: type[TorchGarlError]):
-    """``step()`` (composing the document's nodes, or constructing its data from them); any failure
-    raises ``error`` naming the file (and the line where YAML says which)."""
+    """``step()`` (making the loader, composing the document's nodes, or constructing its data from
+    them); any failure raises ``error`` naming the file (and the line where YAML says which)."""
     try:
         return step()
     except yaml.MarkedYAMLError as exc:

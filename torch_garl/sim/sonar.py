@@ -142,7 +142,7 @@ class RayCaster:
 
     _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
     LARGE_BATCH = 16  # a float32 caster computes in float32 from this batch size on, below in float64
-    CHUNK = 32  # robots a pass of the cast takes: 3-4 x less time a robot at B >= 64 than all at once (benchmarks/README.md)
+    CHUNK = 32  # robots a pass of the cast takes: in large batches several times less time a robot (benchmarks/cast_passes.py)
 
     def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32,
                  rooms: Sequence[np.ndarray] = (), reach: float = math.inf):
