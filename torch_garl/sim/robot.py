@@ -211,7 +211,7 @@ class RobotBodies:
         self._rows_changed()
 
     def _rows_changed(self) -> None:
-        """The robots in the space and those parked, as lists (the small batches' loops run over them)."""
+        """The robots in the space and those parked, as lists (the per-body loops run over them)."""
         self._going_rows = np.flatnonzero(~self.parked).tolist()
         self._parked_rows = np.flatnonzero(self.parked).tolist()
 
@@ -236,7 +236,7 @@ class RobotBodies:
         return self._read_vectors("velocity", pb.BodyFields.VELOCITY)
 
     def _add_velocity(self, delta: np.ndarray) -> None:
-        """Add ``delta`` [B, 2] to every body's current velocity."""
+        """Add ``delta`` [B, 2] to the current velocity of every body in the space (rows of parked robots unused)."""
         if len(self._going_rows) <= _SMALL_BATCH:  # (a parked robot's velocity stays as it was parked: it is out of the space)
             rows = delta.tolist()
             for i in self._going_rows:
