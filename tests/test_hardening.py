@@ -318,6 +318,27 @@ def test_every_shipped_yaml_file_reads_as_pyyamls_own_loader_reads_it():
         assert doc.data == yaml.load(text, Loader=yaml.SafeLoader) and doc.lines == lines, path
 
 
+@pytest.mark.parametrize("text", ["a: [1, 2", "a: {b: 1", "a: 1\n b: 2\n", 'a: "x', "a:\n  - 1\n - 2\n",
+                                  "a: &x 1\nb: *y\n", "a: !!int abc\n", "a: 1\na: [\n"])
+def test_a_refusal_reads_as_pyyamls_pure_python_loader_words_it(text):
+    """libyaml's parser words some refusals otherwise and may name another line (an unclosed ``[`` at
+    the end of a one-line text: line 2); ``read_yaml`` raises the pure-Python loader's refusal, its
+    words and its line."""
+    from torch_garl.yamlio import read_yaml
+
+    try:
+        yaml.load(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as exc:
+        expected = f"x.yaml:{exc.problem_mark.line + 1}: not valid YAML: {exc.problem or exc}"
+    except Exception as exc:
+        expected = f"x.yaml: not valid YAML: {type(exc).__name__}: {str(exc)[:200]}"
+    else:
+        pytest.fail(f"PyYAML reads {text!r}")
+    with pytest.raises(ConfigError) as caught:
+        read_yaml("x.yaml", ConfigError, text=text)
+    assert str(caught.value) == expected
+
+
 def test_valid_som_config_ring_and_fuzzy_load():
     assert isinstance(load_config(SomConfig, ROOT / "configs/som.yaml"), SomConfig)
     assert load_ring(ROOT / "configs/rings/scitos-g5-uci.yaml").count == 24

@@ -98,7 +98,17 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
             raise error(f"{source}: file not found") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise error(f"{source}: cannot read the file: {exc}") from None
-    loader = _parsed(lambda: _LOADER(text), source, error)  # (the pure-Python reader checks the text here)
+    if _LOADER is yaml.SafeLoader:
+        return _read(text, source, error, yaml.SafeLoader)
+    try:
+        return _read(text, source, error, _LOADER)
+    except TorchGarlError:  # (a refusal as the pure-Python reader words it, at the line it names)
+        return _read(text, source, error, yaml.SafeLoader)
+
+
+def _read(text: str, source: str, error: type[TorchGarlError], loader_class) -> YamlDoc:
+    """:func:`read_yaml` of ``text`` with PyYAML's ``loader_class``."""
+    loader = _parsed(lambda: loader_class(text), source, error)  # (the pure-Python reader checks the text here)
     try:
         node = _parsed(loader.get_single_node, source, error)
         data = None if node is None else _parsed(lambda: loader.construct_document(node), source, error)
@@ -117,7 +127,9 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
 
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 """PyYAML's safe loader on libyaml's parser where PyYAML was built with it (the same documents, the
-same nodes and lines, several times sooner: ``tests/test_hardening.py``), else its pure-Python one."""
+same nodes and lines, several times sooner: ``tests/test_hardening.py``), else its pure-Python one.
+A text libyaml refuses is read again by the pure-Python loader, whose refusal (its words, its line)
+is the one raised, or whose data is returned where it reads the text."""
 
 
 def _parsed(step, source: str, error: type[TorchGarlError]):
