@@ -107,3 +107,28 @@ def test_a_parked_robot_stands_as_it_was_parked_and_changes_nothing_of_the_other
     start = sims[0].poses()[1].copy()
     sims[0].step(np.zeros(batch))
     assert not np.array_equal(sims[0].poses()[1, :2], start[:2])
+
+
+def test_the_batch_apis_records_map_to_their_robots_as_bodies_are_replaced_and_parked():
+    """With more than eight robots in the space their positions and velocities are read through
+    pymunk's batch API, whose records come in the space's order; ``RobotBodies._reindex`` maps them
+    back to robots. After robots get new bodies (``place``) and some are parked, every robot's row is
+    its own body's."""
+    rng = np.random.default_rng(5)
+    batch = 14
+    sim = Simulator(box(), batch=batch)
+    bodies = sim.bodies
+    for round_ in range(6):
+        moved = rng.choice(batch, size=rng.integers(1, batch), replace=False)
+        sim.place(moved, np.column_stack([rng.uniform(4, 16, len(moved)), rng.uniform(4, 16, len(moved)),
+                                          rng.uniform(-3, 3, len(moved))]))
+        if round_ % 2:
+            bodies.park(rng.choice(batch, size=3, replace=False))
+        else:
+            bodies.unpark(np.flatnonzero(bodies.parked))
+        sim.step(rng.uniform(-0.6, 0.6, batch))
+        assert np.sum(~bodies.parked) > 8  # (the batch API's path)
+        going = np.flatnonzero(~bodies.parked)
+        own = np.array([tuple(bodies.bodies[i].position) for i in going])
+        assert np.array_equal(bodies.positions()[going], own)
+        assert np.array_equal(bodies._velocities()[going], np.array([tuple(bodies.bodies[i].velocity) for i in going]))

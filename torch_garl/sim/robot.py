@@ -75,6 +75,8 @@ class RobotBodies:
         self._parked_vectors = {"position": np.zeros((batch, 2)), "velocity": np.zeros((batch, 2))}  # rows as parked
         self._rows_changed()
         self._buffer = pb.Buffer()
+        self._index = {body.id: i for i, body in enumerate(self.bodies)}  # body id -> robot index, kept as bodies change
+        self._ids = np.array([body.id for body in self.bodies], dtype=np.uintp)  # [B] each robot's body id
         self._reindex()
 
     def _new_robot(self, i: int) -> tuple[pymunk.Body, pymunk.Circle]:
@@ -92,13 +94,16 @@ class RobotBodies:
         return body, shape
 
     def _reindex(self) -> None:
-        """Map pymunk's body records (batch API order, static body included) to robot indices."""
-        self._index = {body.id: i for i, body in enumerate(self.bodies)}
+        """Map pymunk's body records (batch API order, static body included) to robot indices: the
+        records :attr:`_rows` that are robots' bodies, in record order, and the robot :attr:`_order` of each."""
         self._buffer.clear()
         pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, self._buffer)
-        order = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).tolist()
-        self._rows = np.array([k for k, body_id in enumerate(order) if body_id in self._index])
-        self._order = np.array([self._index[order[k]] for k in self._rows])  # record row -> robot index
+        order = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp)  # [records] body ids
+        sorter = np.argsort(self._ids)
+        ids = self._ids[sorter]
+        at = np.minimum(np.searchsorted(ids, order), len(ids) - 1)
+        self._rows = np.flatnonzero(ids[at] == order)
+        self._order = sorter[at[self._rows]]  # record row -> robot index
         self._stale = False
 
     def _velocity_func(self, i: int):
@@ -184,6 +189,7 @@ class RobotBodies:
         self.bodies[i], self.shapes[i] = body, shape
         del self._index[old_body.id]
         self._index[body.id] = i
+        self._ids[i] = body.id
         self._stale = True
 
     def park(self, index: np.ndarray) -> None:
