@@ -340,6 +340,30 @@ def test_a_started_pool_is_running_before_its_first_job_and_ends_with_its_study(
         assert workers.take(2) is None
 
 
+def test_the_command_line_collects_garbage_seldom_and_its_workers_as_it_does(monkeypatch, capsys):
+    """``cli.main`` sets Python's collector to ``GC_THRESHOLD`` (importing torch is not walked again and
+    again), and a pool's workers collect as the process that made the pool does."""
+    import gc
+
+    from torch_garl import cli
+    from torch_garl.experiments import workers
+
+    before = gc.get_threshold()
+    monkeypatch.setattr(workers, "WARM", ())
+    gc.set_threshold(700, 10, 10)  # (Python's default)
+    try:
+        assert cli.main(["worlds"]) == 0 and "training" in capsys.readouterr().out
+        assert gc.get_threshold() == cli.GC_THRESHOLD != (700, 10, 10)
+        gc.set_threshold(12_345, 7, 3)
+        pool = workers.new_pool(1)
+        try:
+            assert pool.submit(gc.get_threshold).result(timeout=60) == (12_345, 7, 3)
+        finally:
+            pool.shutdown()
+    finally:
+        gc.set_threshold(*before)
+
+
 @pytest.mark.slow
 def test_a_study_runs_its_jobs_in_the_pool_the_cli_started_first(tmp_path, monkeypatch, capsys, same_run):
     """`compare` of two configs starts its two workers before it imports the study, and its run_jobs

@@ -211,6 +211,45 @@ def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path):
     assert keep(rest) == keep(full)
 
 
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_signal_while_a_stopped_run_saves_leaves_its_checkpoint_and_summary_whole(tmp_path, monkeypatch, batched):
+    """A run stopped by Ctrl-C saves its checkpoint and summary under the learner's own handlers: a
+    second Ctrl-C then (or the SIGTERM a pool worker gets for each thread of its dying parent) only asks
+    for the stop again, where Python's own handler would raise in the middle of the save."""
+    import os
+    import signal
+
+    from torch_garl.learners import base
+    from torch_garl.learners.train import train_batch
+
+    real, sent = base.Learner.checkpoint, []
+
+    def checkpoint(self, t0):
+        if t0 is None:  # the run's ending: a second signal comes while it saves
+            sent.append(self.cfg.seed)
+            os.kill(os.getpid(), signal.SIGINT)
+        real(self, t0)
+
+    monkeypatch.setattr(base.Learner, "checkpoint", checkpoint)
+
+    def stop_at(steps, figures=None):  # the first Ctrl-C, once the runs are going
+        if steps >= 60 and not sent and not stop_at.done:
+            stop_at.done = True
+            os.kill(os.getpid(), signal.SIGINT)
+
+    stop_at.done = False
+    cfgs = [cfg_for("ttd", 2000, f"seed={s}") for s in ((0, 1) if batched else (0,))]
+    outs = [tmp_path / f"r{c.seed}" for c in cfgs]
+    try:
+        summaries = train_batch(cfgs, outs, progress=stop_at) if batched else [train(cfgs[0], outs[0], progress=stop_at)]
+    except KeyboardInterrupt:
+        pytest.fail("the second Ctrl-C ended the stopped run half-way through its checkpoint and summary")
+    assert sorted(sent) == [c.seed for c in cfgs]
+    for out, summary in zip(outs, summaries):
+        assert summary["stopped"] and json.loads((out / "summary.json").read_text())["stopped"] is True
+        assert (out / "checkpoint.pt").exists() and not list(out.glob(".checkpoint.pt.*.tmp"))
+
+
 # ------------------------------------------------------------------------------------ faults: kills, checkpoints, locks
 
 

@@ -7,6 +7,7 @@ that ``--version``, every ``--help``, ``config show`` of a run config and argume
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import math
 import os
@@ -1545,7 +1546,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+GC_THRESHOLD = (50_000, 20, 10)
+"""Python's garbage collector as a command runs it (``gc.set_threshold``; a study's workers take the
+same): a young collection every 50,000 allocations instead of 700, so that importing torch, TorchRL
+and the learners (about 400,000 objects) is not walked again and again by full collections (0.6-0.8 s
+less a process) and a run's own many short-lived objects are collected as seldom (benchmarks/README.md).
+Objects are freed as soon as nothing refers to them, whatever this says; only cycles wait for it."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    gc.set_threshold(*GC_THRESHOLD)
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # key=value overrides may also stand after the options (``--out DIR seed=3``)

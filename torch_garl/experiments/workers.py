@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import importlib
 import multiprocessing as mp
 import os
@@ -77,12 +78,15 @@ def _die_with_parent(parent: int) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _start_worker(parent: int, warm: tuple[str, ...], reports=None) -> None:
+def _start_worker(parent: int, warm: tuple[str, ...], reports=None, gc_threshold: tuple[int, ...] | None = None) -> None:
     """Pool worker initializer: die with ``parent`` (:func:`_die_with_parent`), keep the pool's queue of
-    reports (:func:`report`), then import ``warm``."""
+    reports (:func:`report`), collect garbage as the parent does (``gc_threshold``: its
+    ``gc.get_threshold()``, the command line's ``GC_THRESHOLD``), then import ``warm``."""
     global _reports
     _die_with_parent(parent)
     _reports = reports
+    if gc_threshold is not None:
+        gc.set_threshold(*gc_threshold)
     for name in warm:
         importlib.import_module(name)
 
@@ -104,7 +108,7 @@ def new_pool(workers: int, warm: tuple[str, ...] = ()) -> ProcessPoolExecutor:
     ctx = mp.get_context("spawn")
     queue = ctx.SimpleQueue()  # (a put is written at once: what a job reported is there when it returns)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_start_worker,
-                               initargs=(os.getpid(), tuple(warm), queue))
+                               initargs=(os.getpid(), tuple(warm), queue, gc.get_threshold()))
     pool.reports = queue
     return pool
 

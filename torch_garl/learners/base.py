@@ -45,7 +45,11 @@ LATER_EVENTS = frozenset({"ga_failures", "backed_off"})
 @contextmanager
 def stop_signals(handler):
     """Ctrl-C and SIGTERM call ``handler`` (a learner's or a batch's ``_on_signal``) while the block
-    runs, in the main thread (elsewhere signals cannot be caught); the old handlers come back after."""
+    runs, in the main thread (elsewhere signals cannot be caught); the old handlers come back after.
+    A run's loop and its ending (the checkpoint, the summary) both lie inside: a signal may come more
+    than once (a second Ctrl-C; a pool worker whose parent process dies gets SIGTERM once for each of
+    the parent's threads that exits after its parent thread, Linux's ``PR_SET_PDEATHSIG``), and one that
+    came while the run saves would otherwise end the process half-way, the summary unwritten."""
     handlers = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -185,12 +189,12 @@ class Learner:
         """Learn until converged, out of budget, or stopped by Ctrl-C / SIGTERM (then a checkpoint
         is saved and the summary says ``stopped``). Returns the summary."""
         t0 = time.perf_counter()
-        with stop_signals(self._on_signal):
+        with stop_signals(self._on_signal):  # (the ending too: a signal then must not cut its checkpoint and summary short)
             while not self.done and not self._stop:
                 self.step()
                 self.periodic(t0)
-        self.wall_s += time.perf_counter() - t0
-        return self.finish()
+            self.wall_s += time.perf_counter() - t0
+            return self.finish()
 
     def finish(self) -> dict:
         """End the run where it stands (:meth:`run` does when it is done or stopped; :attr:`wall_s`

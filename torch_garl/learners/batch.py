@@ -180,7 +180,7 @@ class RunBatch:
         100 steps a robot, as a run's progress callback is (``train``'s bar)."""
         t0 = time.perf_counter()
         every, last = 100 * len(self.members), 0
-        with stop_signals(self._on_signal):
+        with stop_signals(self._on_signal):  # (the stopped runs' ending too: see stop_signals)
             while self.running.any() and not self._stop:
                 self.step(t0)
                 if progress is not None:
@@ -188,9 +188,9 @@ class RunBatch:
                     if steps - last >= every:
                         progress(steps, {"runs": f"{int(self.running.sum())} running of {len(self.members)}"})
                         last = steps
-        for i in np.flatnonzero(self.running):  # stopped
-            self.members[i].stop()
-            self._end(i, t0)
+            for i in np.flatnonzero(self.running):  # stopped
+                self.members[i].stop()
+                self._end(i, t0)
         return self.summaries
 
     def give_back(self, i: int) -> None:
