@@ -234,12 +234,14 @@ class RayCaster:
             t = np.multiply(num_t[..., None], inv.reshape(B, S, K, R)).reshape(B, S, K * R)
             u = np.multiply(num_u, inv, out=num_u)
             off = np.greater(np.abs(np.subtract(u, 0.5, out=u), out=u), 0.5)  # |u - 0.5| > 0.5
-            ahead = np.greater(t, 0)
-            np.putmask(t, np.less_equal(ahead, off, out=off), np.inf)  # not (t > 0) or |u - 0.5| > 0.5
-        first = t.min(axis=1)  # [B, K·R]
+            hit = np.greater(np.greater(t, 0), off, out=off)  # t > 0 and not |u - 0.5| > 0.5
+        # the nearest hit of each ray (inf: none), a minimum over the hits alone: no pass that writes inf
+        # over the others first (the same minimum)
+        first = np.minimum.reduce(t, axis=1, where=hit, initial=np.inf)  # [B, K·R]
         if cos_min is not None:  # lost if the nearest hit is a grazing one: |d × s| / |s| = cos(incidence)
-            np.putmask(t, np.greater_equal(np.abs(den, out=den), cos_min * ray["length"], out=ahead), np.inf)
-            first = np.where(t.min(axis=1) <= first, np.inf, first)
+            steep = np.greater_equal(np.abs(den, out=den), cos_min * ray["length"])
+            grazing = np.greater(hit, steep, out=steep)  # a hit, and not |d × s| >= cos_min |s|
+            first = np.where(np.minimum.reduce(t, axis=1, where=grazing, initial=np.inf) <= first, np.inf, first)
         return first.reshape(B, K, R)
 
 
