@@ -1,11 +1,12 @@
-"""The sonar cast of a large batch in passes of ``RayCaster.CHUNK`` robots against all at once (issue 31,
+"""The sonar cast of a large batch in passes of ``RayCaster.passes`` robots against all at once (issue 31,
 item 4: the cast is the largest part of a batched step at P >= 8).
 
     python benchmarks/cast_passes.py [--sizes 1 20 64 160 380] [--repeats 3]
 
 A cast's temporaries are [B, S, K·R] arrays (S wall segments, K·R = 16 × 9 rays): at B = 160 in the
 testing world that is 3.7 MB each in float32, past the CPU's cache, so the cast goes at the speed of
-memory. ``RayCaster.cast`` takes ``CHUNK`` robots a pass; this script times one pass over the whole batch
+memory. ``RayCaster.cast`` takes ``passes(dtype)`` robots a pass (a pass's temporaries within
+``RayCaster.PASS_BYTES``); this script times one pass over the whole batch
 (``RayCaster._cast_rows``) against the passes (``RayCaster._cast``) on random poses in the training and
 the testing world, for the batch sizes that studies meet (1: a run alone; 20: a GA generation; 64: a
 batch of tests; 160 and 380: 8 and 19 runs' generations together), in float32 (the cast of a GA
@@ -45,10 +46,10 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
     sonar = SimConfig().sonar
-    print(f"# RayCaster.CHUNK = {RayCaster.CHUNK}, best of {args.repeats}; {platform.machine()}, Python "
+    print(f"# RayCaster.PASS_BYTES = {RayCaster.PASS_BYTES:,}, best of {args.repeats}; {platform.machine()}, Python "
           f"{platform.python_version()}, numpy {np.__version__}, load average {os.getloadavg()[0]:.1f}")
-    print("| world (segments) | robots | dtype | one pass: µs a robot | in passes: µs a robot | ratio | the same |")
-    print("|---|---|---|---|---|---|---|")
+    print("| world (segments) | robots | dtype | robots a pass | one pass: µs a robot | in passes: µs a robot | ratio | the same |")
+    print("|---|---|---|---|---|---|---|---|")
     rng = np.random.default_rng(0)
     for name in ("training", "testing"):
         world = load_world(name)
@@ -62,7 +63,7 @@ def main(argv=None) -> None:
                 whole = per_robot(lambda p: caster._cast_rows(p, None, dt), poses, args.repeats)
                 passes = per_robot(lambda p: caster._cast(p, None, dt), poses, args.repeats)
                 same = np.array_equal(caster._cast_rows(poses, None, dt), caster._cast(poses, None, dt))
-                print(f"| {name} ({len(world.segments)}) | {B} | {np.dtype(dt).name} | {whole:.1f} | {passes:.1f} | "
+                print(f"| {name} ({len(world.segments)}) | {B} | {np.dtype(dt).name} | {caster.passes(dt)} | {whole:.1f} | {passes:.1f} | "
                       f"{whole / passes:.2f} | {'yes' if same else 'NO'} |", flush=True)
 
 

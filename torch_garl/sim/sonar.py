@@ -142,7 +142,11 @@ class RayCaster:
 
     _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
     LARGE_BATCH = 16  # a float32 caster computes in float32 from this batch size on, below in float64
-    CHUNK = 32  # robots a pass of the cast takes: in large batches several times less time a robot (benchmarks/cast_passes.py)
+    PASS_BYTES = 320 * 1024
+    """The most bytes of one [robots, S, K·R] temporary of a pass of the cast (:meth:`passes`): a pass past
+    about 400 KB costs three to four times as much a robot on the project's machine, in float32 and
+    float64 alike (benchmarks/README.md, thirteenth session), and in large batches one pass over
+    every robot costs several times as much (benchmarks/cast_passes.py)."""
 
     def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32,
                  rooms: Sequence[np.ndarray] = (), reach: float = math.inf):
@@ -196,16 +200,22 @@ class RayCaster:
             out[rows] = caster._cast(poses[rows], cos_min, dt)
         return out
 
+    def passes(self, dt) -> int:
+        """Robots a pass of the cast takes in ``dt``: as many as keep a pass's [robots, S, K·R] temporaries
+        within :attr:`PASS_BYTES` (at least one): 33 robots in float32 and 16 in float64 among the
+        training world's 17 segments, 14 and 7 among the testing world's 40."""
+        return max(1, self.PASS_BYTES // (len(self.segments) * self.K * self.R * np.dtype(dt).itemsize))
+
     def _cast(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
-        """:meth:`cast` against every segment of this caster, computed in ``dt``, :attr:`CHUNK` robots a
+        """:meth:`cast` against every segment of this caster, computed in ``dt``, :meth:`passes` robots a
         pass: each robot's distances are the same whatever robots it goes with (every operation is
-        element-wise or per robot), and a pass's [CHUNK, S, K·R] temporaries stay in the CPU's cache."""
-        B = poses.shape[0]
-        if B <= self.CHUNK:
+        element-wise or per robot), and a pass's temporaries stay in the CPU's cache."""
+        B, chunk = poses.shape[0], self.passes(dt)
+        if B <= chunk:
             return self._cast_rows(poses, cos_min, dt)
         out = np.empty((B, self.K, self.R), dtype=dt)
-        for i in range(0, B, self.CHUNK):
-            out[i:i + self.CHUNK] = self._cast_rows(poses[i:i + self.CHUNK], cos_min, dt)
+        for i in range(0, B, chunk):
+            out[i:i + chunk] = self._cast_rows(poses[i:i + chunk], cos_min, dt)
         return out
 
     def _cast_rows(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
