@@ -1549,8 +1549,8 @@ def build_parser() -> argparse.ArgumentParser:
 GC_THRESHOLD = (50_000, 20, 10)
 """Python's garbage collector as a command runs it (``gc.set_threshold``; a study's workers take the
 same): a young collection every 50,000 allocations instead of 700, so that importing torch, TorchRL
-and the learners (about 400,000 objects) is not walked again and again by full collections (0.6-0.8 s
-less a process) and a run's own many short-lived objects are collected as seldom (benchmarks/README.md).
+and the learners (about 400,000 objects) is not walked again and again by full collections (about half
+a second less a process) and a run's own many short-lived objects are collected as seldom (benchmarks/README.md).
 Objects are freed as soon as nothing refers to them, whatever this says; only cycles wait for it."""
 
 

@@ -98,11 +98,11 @@ def read_yaml(path: str | Path, error: type[TorchGarlError], text: str | None = 
             raise error(f"{source}: file not found") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise error(f"{source}: cannot read the file: {exc}") from None
-    if _LOADER is yaml.SafeLoader:
-        return _read(text, source, error, yaml.SafeLoader)
     try:
         return _read(text, source, error, _LOADER)
     except TorchGarlError:  # (a refusal as the pure-Python reader words it, at the line it names)
+        if _LOADER is yaml.SafeLoader:
+            raise
         return _read(text, source, error, yaml.SafeLoader)
 
 
