@@ -168,6 +168,8 @@ class RayCaster:
             "length": np.linalg.norm(s, axis=1)[None, :, None],  # [1, S, 1]
         }
         self._rays = {dt: {k: np.ascontiguousarray(v, dtype=dt) for k, v in ray.items()} for dt in (np.float32, np.float64)}
+        self._passes = {dt: max(1, self.PASS_BYTES // (len(seg) * self.K * self.R * np.dtype(dt).itemsize))
+                        for dt in (np.float32, np.float64)}  # (see passes)
         self.large_batch = self.LARGE_BATCH if dtype == np.float32 else 1 << 62  # from this batch size on, compute in ``dtype``
         self.dtype = dtype
         self.boxes, self.near = _room_reach(seg, rooms, reach)
@@ -204,13 +206,13 @@ class RayCaster:
         """Robots a pass of the cast takes in ``dt``: as many as keep a pass's [robots, S, K·R] temporaries
         within :attr:`PASS_BYTES` (at least one): 33 robots in float32 and 16 in float64 among the
         training world's 17 segments, 14 and 7 among the testing world's 40."""
-        return max(1, self.PASS_BYTES // (len(self.segments) * self.K * self.R * np.dtype(dt).itemsize))
+        return self._passes[dt]
 
     def _cast(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
         """:meth:`cast` against every segment of this caster, computed in ``dt``, :meth:`passes` robots a
         pass: each robot's distances are the same whatever robots it goes with (every operation is
         element-wise or per robot), and a pass's temporaries stay in the CPU's cache."""
-        B, chunk = poses.shape[0], self.passes(dt)
+        B, chunk = poses.shape[0], self._passes[dt]
         if B <= chunk:
             return self._cast_rows(poses, cos_min, dt)
         out = np.empty((B, self.K, self.R), dtype=dt)
