@@ -87,7 +87,7 @@ def _poses_in_rooms(world: World, n: int, rng) -> np.ndarray:
     return poses
 
 
-@pytest.mark.parametrize("batch", [1, 2, 7, 20, 70])  # 70: 5 passes in float32, 10 in float64 (RayCaster.passes)
+@pytest.mark.parametrize("batch", [1, 2, 7, 20, 70])  # 70: 5 passes in float32, 9 in float64 (RayCaster.passes)
 def test_a_robot_casts_in_a_batch_what_it_casts_alone(batch):
     """Every distance of a batch's cast is, to the bit, that robot's cast alone (the seeds of a study
     as one batch, each run the run alone): no product over the batch rounds a row otherwise; and a
@@ -96,7 +96,7 @@ def test_a_robot_casts_in_a_batch_what_it_casts_alone(batch):
     rng = np.random.default_rng(batch)
     for dtype in (np.float64, np.float32):
         caster = SonarModel().caster(world.segments, dtype=dtype)
-        assert (caster.passes(np.float32), caster.passes(np.float64)) == (14, 7)  # the testing world's 40 segments
+        assert (caster.passes(np.float32), caster.passes(np.float64)) == (16, 8)  # the testing world's 40 segments
         poses = _poses_in_rooms(world, batch, rng)
         for cos_min in (None, math.cos(math.radians(30.0))):
             together = caster.cast(poses, cos_min)

@@ -142,11 +142,13 @@ class RayCaster:
 
     _J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # xy @ _J = (-y, x), the perpendicular
     LARGE_BATCH = 16  # a float32 caster computes in float32 from this batch size on, below in float64
-    PASS_BYTES = 320 * 1024
-    """The most bytes of one [robots, S, K·R] temporary of a pass of the cast (:meth:`passes`): a pass past
-    about 400 KB costs three to four times as much a robot on the project's machine, in float32 and
-    float64 alike (benchmarks/README.md, thirteenth session), and in large batches one pass over
-    every robot costs several times as much (benchmarks/cast_passes.py)."""
+    PASS_BYTES = 368 * 1024
+    """The most bytes of one [robots, S, K·R] temporary of a pass of the cast (:meth:`passes`): on the
+    project's machine a pass of 392-460 KB or more costs three to four times as much a robot (float32
+    from about 392 KB, float64 from about 450 KB; benchmarks/README.md, thirteenth session), and up
+    to it one pass costs less than two; 368 KB keeps a margin below the first cliff, and a batch of 19
+    runs (float64, the training world) in one pass. In large batches one pass over every robot costs
+    several times as much (benchmarks/cast_passes.py)."""
 
     def __init__(self, origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, dtype=np.float32,
                  rooms: Sequence[np.ndarray] = (), reach: float = math.inf):
@@ -204,8 +206,8 @@ class RayCaster:
 
     def passes(self, dt) -> int:
         """Robots a pass of the cast takes in ``dt``: as many as keep a pass's [robots, S, K·R] temporaries
-        within :attr:`PASS_BYTES` (at least one): 33 robots in float32 and 16 in float64 among the
-        training world's 17 segments, 14 and 7 among the testing world's 40."""
+        within :attr:`PASS_BYTES` (at least one): 38 robots in float32 and 19 in float64 among the
+        training world's 17 segments, 16 and 8 among the testing world's 40."""
         return self._passes[dt]
 
     def _cast(self, poses: np.ndarray, cos_min: float | None, dt) -> np.ndarray:
