@@ -1,5 +1,6 @@
 """GACollector: one GA generation per batch, exactly what an env rollout of the population gives."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -130,3 +131,48 @@ def test_generations_together_are_each_population_in_its_own_env():
         assert torch.equal(together.base_env.rng_state(robot=k * P), env.base_env.rng_state())
         lengths.add(alone["trajectory"].shape[1])
     assert len(lengths) > 1  # (groups that stopped before others idled meanwhile)
+
+
+def test_a_chromosome_past_its_first_failure_stands_there_and_changes_nothing_of_the_others():
+    """In a generation a robot stands from the step after its first failure (``Nomad200Env.set_standing``):
+    the generation is TorchRL's ``env.rollout`` of every robot going (every entry, the generator after
+    it), the standing robots cast no sonar, and each is left as it was at its first failure (every
+    entry of the env's snapshot): a reset after it restarts it from there."""
+    env = make_env("training", batch_size=(6,), profile="noisy", seed=9)
+    base = env.base_env
+    td = env.reset()
+    for _ in range(10):  # (from here the chromosomes fail after 6 to 35 steps)
+        td = env.step_and_maybe_reset(td.set("action", torch.full((6,), 3)))[1]
+    start, rng = base.snapshot(), base.rng_state()
+    pop = torch.randint(9, (6, 220), generator=torch.Generator().manual_seed(21))
+    cast_rows = []
+    cast = base.sim.caster.cast
+    base.sim.caster.cast = lambda poses, *a, **k: cast_rows.append(len(poses)) or cast(poses, *a, **k)
+    try:
+        gen = GACollector(env, pop, start=start, solve_steps=40).rollout()
+    finally:
+        del base.sim.caster.cast
+    after, rng_after = base.snapshot(), base.rng_state()
+    executed = gen["executed"]
+    assert len(set(executed.tolist())) > 2 and int(executed.min()) < gen["trajectory"].shape[1]  # robots fail apart
+    assert sum(cast_rows) < 6 * len(cast_rows) and len(cast_rows) == gen["trajectory"].shape[1]
+
+    base.set_rng_state(rng)  # the same generation with every robot going, step by step
+    td = env.reset(snapshot=start)
+    steps, snaps = [], []
+    for _ in range(gen["trajectory"].shape[1]):
+        td = env.step(PopulationPolicy(pop)(td))
+        steps.append(td)
+        snaps.append(base.snapshot())
+        td = env.step_mdp(td)
+    ref = torch.stack(steps, 1)
+    pick = torch.minimum(torch.arange(ref.shape[1])[None, :], executed[:, None] - 1)
+    ref = ref.apply(lambda x: x[torch.arange(6)[:, None], pick], batch_size=ref.shape)
+    traj = gen["trajectory"]
+    for key in ref.keys(True, True):
+        assert torch.equal(traj.get(key), ref.get(key)), key
+    assert torch.equal(rng_after, base.rng_state())
+    for i, e in enumerate(executed.tolist()):  # each robot as at its first failure (or the last step)
+        for key, value in after.items():
+            assert np.array_equal(value[i], snaps[e - 1][key][i]), (i, key)
+    assert not base.sim.standing.any() and not base.sim.bodies.parked.any()

@@ -76,7 +76,7 @@ def test_steps_and_simulated_minutes_convert_at_the_control_period():
 @pytest.mark.parametrize("batch, parked", [(3, [1]), (12, [1]), (12, [1, 2, 4, 5, 7, 9, 10])])
 def test_a_parked_robot_stands_as_it_was_parked_and_changes_nothing_of_the_others(batch, parked):
     """A robot taken out of the space (``RobotBodies.park``: a batch's ended run, an idle group) reads the
-    position and velocity it was parked with while the others drive on, and they drive as they would
+    position, velocity and drive command it was parked with while the others drive on, and they drive as they would
     beside it going (bodies read and driven one by one, and, with more than eight in the space, through
     pymunk's batch API); unparked and put anew it drives again."""
     rng = np.random.default_rng(3)
@@ -96,7 +96,7 @@ def test_a_parked_robot_stands_as_it_was_parked_and_changes_nothing_of_the_other
         outs = [sim.step(omega) for sim in sims]
         assert np.array_equal(outs[0].poses[others], outs[1].poses[others])
     now = bodies.snapshot()
-    for key in ("xy", "velocity", "heading"):
+    for key in ("xy", "velocity", "heading", "command"):
         assert np.array_equal(now[key][parked], before[key][parked])
     assert np.array_equal(now["velocity"][others], sims[1].bodies.snapshot()["velocity"][others])
     bodies.unpark(np.array(parked))
@@ -132,3 +132,55 @@ def test_the_batch_apis_records_map_to_their_robots_as_bodies_are_replaced_and_p
         own = np.array([tuple(bodies.bodies[i].position) for i in going])
         assert np.array_equal(bodies.positions()[going], own)
         assert np.array_equal(bodies._velocities()[going], np.array([tuple(bodies.bodies[i].velocity) for i in going]))
+
+
+@pytest.mark.parametrize("groups", [1, 2])
+def test_a_standing_robot_casts_nothing_and_draws_its_noise_so_the_others_read_as_beside_it_going(groups):
+    """``Simulator.set_standing``: a standing robot is out of the space and keeps its last reading,
+    none of its rays is cast, and its sonar noise is drawn as before, so that every other robot
+    moves, reads and draws as it does with every robot going: one generator for 20 robots (the cast
+    in float32 with fewer than 16 robots going), or a generator for each group of 10 (float64).
+    Put anew, a standing robot goes again."""
+    import torch
+
+    from torch_garl.sim import SonarModel
+
+    batch = 20
+    sonar = SonarModel(specular_deg=60.0, noise_sigma=0.02, outlier_prob=0.05)  # (no quantum: every bit of the cast shows)
+    rng = np.random.default_rng(11)
+    starts = np.column_stack([rng.uniform(3, 17, batch), rng.uniform(3, 17, batch), rng.uniform(-3, 3, batch)])
+    omegas = rng.uniform(-0.6, 0.6, (30, batch))
+
+    def simulator():
+        generator = [torch.Generator().manual_seed(7 + g) for g in range(groups)] if groups > 1 \
+            else torch.Generator().manual_seed(7)
+        sim = Simulator(box(), batch=batch, config=SimConfig(sonar=sonar), generator=generator)
+        sim.place(np.arange(batch), starts)
+        return sim
+
+    going, standing = simulator(), simulator()
+    cast_rows = []
+    cast = standing.caster.cast
+    standing.caster.cast = lambda poses, *a, **k: cast_rows.append(len(poses)) or cast(poses, *a, **k)
+    stand = np.zeros(batch, dtype=bool)
+    stand[[0, 3, 4, 5, 6, 7, 8, 9, 12, 13, 14, 15, 19]] = True  # 7 going: fewer than 16
+    for k, omega in enumerate(omegas):
+        if k == 5:
+            standing.set_standing(stand)
+            held = standing.poses()[stand], standing.sonar[stand].copy()
+        a, b = going.step(omega), standing.step(omega)
+        rows = ~stand if k >= 5 else slice(None)
+        assert np.array_equal(a.poses[rows], b.poses[rows]) and np.array_equal(a.sonar[rows], b.sonar[rows])
+        assert np.array_equal(a.bumper[rows], b.bumper[rows])
+    assert cast_rows[5:] == [int((~stand).sum())] * 25  # the standing robots cast nothing
+    assert np.array_equal(standing.poses()[stand], held[0]) and np.array_equal(standing.sonar[stand], held[1])
+    assert standing.bodies.parked[stand].all() and not standing.bodies.parked[~stand].any()
+    gens = [(going.generator, standing.generator)] if groups == 1 else zip(going.generator, standing.generator)
+    for g, h in gens:
+        assert torch.equal(g.get_state(), h.get_state())
+    standing.place([3], starts[3:4])  # put anew: it goes again
+    assert not standing.standing[3] and not standing.bodies.parked[3]
+    standing.set_standing(np.zeros(batch, dtype=bool))
+    assert not standing.bodies.parked.any()
+    with pytest.raises(ValueError, match=r"expected \[20\] flags"):
+        standing.set_standing(np.zeros(3, dtype=bool))

@@ -329,6 +329,28 @@ class Nomad200Env(EnvBase):
             raise ValueError("set_idle: this env has one generator for the batch (made without seeds)")
         self.sim.set_idle(idle)
 
+    def set_standing(self, standing) -> None:
+        """Robots whose next steps nothing will read (``standing`` [B] bool; False sets a robot going
+        again), such as a GA generation's robots after their first failure: in the steps that follow
+        they stand still, cost no physics and cast no sonar, and neither fail nor end an episode, yet
+        they draw their sonar noise as before, so that every other robot's steps are those it takes
+        beside them going. Their observations meanwhile are their last ones, their rewards stale; a
+        reset of a robot sets it going again; until then its state (failure monitor, restart pose, step
+        counts) is the one it stood with, so that a reset after it restarts it as it would have
+        restarted then."""
+        self.sim.set_standing(np.asarray(standing, dtype=bool).reshape(-1))
+
+    def _robot_state(self, index: np.ndarray) -> tuple:
+        """Copies of what a step changes of robots ``index`` besides their bodies and sonar (the failure
+        monitor's rows, the last angular velocity, the step counts), for :meth:`_set_robot_state`."""
+        return ({k: getattr(self.monitor, k)[index] for k in self.monitor._STATE}, self._last_omega[index],
+                self._episode_steps[index], self._room_steps[index], self._step_room[index])
+
+    def _set_robot_state(self, index: np.ndarray, state: tuple) -> None:
+        monitor, self._last_omega[index], self._episode_steps[index], self._room_steps[index], \
+            self._step_room[index] = state
+        self.monitor.restore(index, monitor)
+
     def _current_observation(self) -> TensorDictBase:
         no = self._no_flags
         return self._blocks.write(self.sim.sonar, self.sim.poses(), *wall_distances(self.sim.sonar),
@@ -343,6 +365,7 @@ class Nomad200Env(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n).numpy().copy()
         index = np.flatnonzero(mask)
+        self.sim.standing[index] = False  # (a robot put anew goes again: placed or restored, it gets a new body)
         if self.sim.idle.any():  # a robot put anew goes again (its group; only an env made with seeds idles)
             idle = self.sim.idle.copy()
             idle[index // self.sim.group] = False
@@ -435,6 +458,8 @@ class Nomad200Env(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.n_robots).numpy()
         omega = self._omega_for(action, self.sim.sonar)
+        standing = np.flatnonzero(self.sim.standing) if self.sim.standing.any() else None
+        kept = None if standing is None else self._robot_state(standing)
         out = self.sim.step(omega)
         # the env's own arrays change in place: an attribute assignment on an EnvBase is a slow path
         self._last_omega[:] = omega
@@ -442,7 +467,9 @@ class Nomad200Env(EnvBase):
         r = reinforcement(d_right, d_front, self.task_config)
         failure, restart = self.monitor.update(r, out.bumper, out.poses)
         idle = np.repeat(self.sim.idle, self.sim.group) if self.sim.per_robot and self.sim.idle.any() else None
-        if idle is not None:  # an idle robot takes no step: it neither fails nor ends an episode
+        if self.sim.standing.any():
+            idle = self.sim.standing if idle is None else idle | self.sim.standing
+        if idle is not None:  # an idle or standing robot takes no step: it neither fails nor ends an episode
             failure = failure & ~idle
         np.logical_or(self._pending_restart, failure, out=self._pending_restart)
         self._restart_pose[failure] = restart[failure]
@@ -456,6 +483,8 @@ class Nomad200Env(EnvBase):
                 truncated |= (self._room_steps >= self.config.room_steps) & ~failure
         if idle is not None:
             truncated &= ~idle
+        if kept is not None:  # a standing robot's state is the one it stood with
+            self._set_robot_state(standing, kept)
         # on the env's device: a TensorDict without one is copied by TorchRL (``.to``) when set as "next"
         return self._blocks.write(out.sonar, out.poses, d_right, d_front, restart, self._last_omega, out.bumper,
                                   failure, reward=r, truncated=truncated)

@@ -16,6 +16,7 @@ with warnings.catch_warnings():  # torchrl 0.15 warns about its own WeightUpdate
     warnings.filterwarnings("ignore", message=".*WeightUpdaterBase.*", category=DeprecationWarning)
     from torchrl.collectors import BaseCollector
 
+from .env import Nomad200Env
 from .policy import PopulationPolicy
 
 __all__ = ["rollout_until_all_done", "rollout_groups_until_all_done", "GACollector", "generation_fitness",
@@ -38,11 +39,18 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
     batch of an N-robot env): what :func:`rollout_until_all_done` returns for each group's env alone,
     G trajectories [N, T_g]. Each group steps until all its robots are done (or ``max_steps``), as its
     env alone steps, and then idles (``set_idle``: it draws nothing more) while the others go on. One
-    group (``group`` the batch) is :func:`rollout_until_all_done`, any env."""
+    group (``group`` the batch) is :func:`rollout_until_all_done`, any env.
+
+    In a :class:`~torch_garl.rules.env.Nomad200Env` (transformed or not) a robot stands from the step
+    after its first done step to the end (``set_standing``): its later steps are the padding, so its
+    body and its sonar cast are not simulated for them, while it draws its sonar noise as before,
+    which keeps every other robot's steps those it takes beside it going. Each robot is then left
+    as it was at its first done step, and a ``reset()`` after the rollout restarts it from there."""
     td = env.maybe_reset(td)
     B = int(env.batch_size[0])
     G = B // group
-    base = env.base_env if G > 1 else None  # (one group: any env, no idling)
+    base = getattr(env, "base_env", env)
+    stand = isinstance(base, Nomad200Env)  # (one group: any env, no idling; a robot done stands in a Nomad200Env)
     steps, running = [], torch.ones(B, dtype=torch.bool)
     last = torch.full((B,), max_steps - 1)  # the step each row is padded from: its first done step
     length = torch.full((G,), max_steps)  # the steps each group runs
@@ -53,10 +61,13 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
             steps.append(td)
             done = td.get(("next", "done")).reshape(B)
             last = torch.where(running & done, t, last)
+            newly = bool((running & done).any())
             running &= ~done
             ended = going & ~running.reshape(G, group).any(1)
             if t == max_steps - 1:
                 break
+            if newly and stand:
+                base.set_standing((~running).numpy())
             if ended.any():
                 length[ended] = t + 1
                 going &= ~ended
@@ -65,6 +76,8 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
                 base.set_idle((~going).numpy())
             td = env.step_mdp(td)
     finally:
+        if stand:
+            base.set_standing(np.zeros(B, dtype=bool))
         if G > 1:
             base.set_idle(np.zeros(G, dtype=bool))
     traj = torch.stack(steps, 1)  # [G·N, T]
@@ -138,8 +151,9 @@ class GACollector(BaseCollector):
 
     The GA sets the next population with :meth:`set_population` between batches (the population is
     the policy's "weights"), and the start state with :meth:`set_start`. Robots stop counting at their
-    first failure; the env keeps simulating them (masked out) until all have failed or
-    ``solve_steps`` are reached, exactly as ``env.rollout(..., break_when_all_done=True)``.
+    first failure; until all have failed or ``solve_steps`` are reached the batch goes on as
+    ``env.rollout(..., break_when_all_done=True)`` steps it, exactly (in a ``Nomad200Env`` a robot past
+    its first failure stands meanwhile, its noise drawn: :func:`rollout_groups_until_all_done`).
 
     Args:
         env (EnvBase): a batched env [P] whose observations carry the RL ``state`` (e.g.

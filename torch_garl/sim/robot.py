@@ -275,10 +275,13 @@ class RobotBodies:
         self._add_velocity(np.column_stack([vx[0], vy[0]]) - last)
         vx, vy = vx.tolist(), vy.tolist()
         self._contact[:] = False
+        kept = [self._command[i] for i in self._parked_rows]  # (a parked robot's command stays as it was parked)
         for j in range(substeps):
             self._command[:] = zip(vx[j + 1], vy[j + 1])
             self.space.step(dt)
             self._contact |= self._open_contacts > 0
+        for i, command in zip(self._parked_rows, kept):
+            self._command[i] = command
         turn = period * omega
         self.heading = self.heading + (np.where(self.parked, 0.0, turn) if self.parked.any() else turn)
         return self._contact.copy()

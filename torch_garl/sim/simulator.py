@@ -61,6 +61,7 @@ class Simulator:
             raise ValueError(f"Simulator: {len(self.generator)} generators for {batch} robots")
         self.group = batch // len(self.generator) if self.per_robot else batch  # robots a generator serves
         self.idle = np.zeros(len(self.generator) if self.per_robot else 1, dtype=bool)  # [G] groups that draw nothing
+        self.standing = np.zeros(batch, dtype=bool)  # [B] robots that stand and still draw (set_standing)
         small = self.per_robot and self.group < RayCaster.LARGE_BATCH  # a group of that size alone casts in float64
         self.caster = config.sonar.caster(self.world.segments, dtype=np.float64 if small else np.float32,
                                           rooms=self.world.room_segments())  # a world set: each room's walls
@@ -77,10 +78,26 @@ class Simulator:
         if not self.per_robot or len(idle) != len(self.generator):
             raise ValueError(f"set_idle: expected [G] flags, one a generator of a simulator with a generator per group "
                              f"of robots, found {len(idle)}")
-        rows = np.repeat(idle, self.group)
-        self.bodies.park(np.flatnonzero(rows & ~self.bodies.parked))
-        self.bodies.unpark(np.flatnonzero(~rows & self.bodies.parked))
         self.idle[:] = idle
+        self._park()
+
+    def set_standing(self, standing: np.ndarray) -> None:
+        """Robots that stand (``standing`` [B] bool; False sets a robot going again): in the steps that
+        follow they are out of the space, cost no physics and cast no sonar, yet draw their sonar noise
+        as before, so that every other robot draws and reads what it would beside them going (a row's
+        readings come from its own cast and its own draws). A standing robot keeps its last reading;
+        a robot put anew (:meth:`place`, or a restore) is not standing any more."""
+        standing = np.asarray(standing, dtype=bool).reshape(-1)
+        if len(standing) != self.batch:
+            raise ValueError(f"set_standing: expected [{self.batch}] flags, one a robot, found {len(standing)}")
+        self.standing[:] = standing
+        self._park()
+
+    def _park(self) -> None:
+        """Bodies out of the space exactly for the robots of idle groups and the standing robots."""
+        out = self.standing | (np.repeat(self.idle, self.group) if self.per_robot else False)
+        self.bodies.park(np.flatnonzero(out & ~self.bodies.parked))
+        self.bodies.unpark(np.flatnonzero(~out & self.bodies.parked))
 
     def poses(self) -> np.ndarray:
         """[B, 3] current poses."""
@@ -89,6 +106,7 @@ class Simulator:
     def place(self, index: np.ndarray, poses: np.ndarray) -> np.ndarray:
         """Put robots ``index`` [n] at ``poses`` [n, 3]; returns their fresh sonar [n, 16]."""
         index = np.asarray(index, dtype=np.int64)
+        self.standing[index] = False  # (each gets a new body in the space)
         self.bodies.place(index, poses, self.config.linear_velocity)
         poses = np.asarray(poses, np.float64).reshape(-1, 3)
         if not len(index):
@@ -110,12 +128,16 @@ class Simulator:
         omega = np.asarray(omega, dtype=np.float64).reshape(self.batch)
         bumper = self.bodies.drive(cfg.linear_velocity, omega, cfg.control_period, cfg.substeps)
         poses = self.bodies.poses()
-        if self.per_robot and self.idle.any():  # only the going groups read, each from its own generator
-            going = ~np.repeat(self.idle, self.group)
-            sonar = self.sonar.copy()  # (an idle group's robots keep their last reading)
-            sonar[going] = cfg.sonar.read(poses[going], self.caster,
-                                          [g for g, idle in zip(self.generator, self.idle.tolist()) if not idle])
-            self.sonar = sonar
-        else:
+        idle = self.per_robot and self.idle.any()
+        if not idle and not self.standing.any():
             self.sonar = cfg.sonar.read(poses, self.caster, self.generator)
+            return SimStep(poses=poses, sonar=self.sonar, bumper=bumper)
+        # only the going groups draw, each from its own generator; of their robots, the standing ones cast nothing
+        going = ~np.repeat(self.idle, self.group) if idle else np.ones(self.batch, dtype=bool)
+        generator = [g for g, i in zip(self.generator, self.idle.tolist()) if not i] if idle else self.generator
+        cast = ~self.standing[going]
+        fresh = cfg.sonar.read(poses[going], self.caster, generator, cast=None if cast.all() else cast)
+        sonar = self.sonar.copy()  # (an idle group's robots and the standing ones keep their last reading)
+        sonar[np.flatnonzero(going)[cast]] = fresh[cast]
+        self.sonar = sonar
         return SimStep(poses=poses, sonar=self.sonar, bumper=bumper)

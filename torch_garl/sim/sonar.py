@@ -80,7 +80,8 @@ class SonarModel:
                          rooms=rooms, reach=self.reach + self.mount_radius)
 
     def read(self, poses: np.ndarray, caster: "RayCaster",
-             generator: torch.Generator | Sequence[torch.Generator] | None = None) -> np.ndarray:
+             generator: torch.Generator | Sequence[torch.Generator] | None = None,
+             cast: np.ndarray | None = None) -> np.ndarray:
         """Readings [B, count] in metres for poses [B, 3], casting with ``caster`` (see :meth:`caster`).
 
         A reading is the nearest valid ray hit of the cone, clamped to [min_range, max_range];
@@ -89,9 +90,19 @@ class SonarModel:
         quantisation to ``quantum`` and outliers at max range are applied, drawing from ``generator``:
         one generator for every row, or a sequence of one per group of rows (one per row, or G for G equal
         groups: group g draws from ``generator[g]`` what a read of its rows alone would draw from it).
+
+        ``cast`` ([B] bool, default every row): the rows whose rays are cast. The others read as no echo
+        would (readings for the caller to drop) but draw their noise all the same, so that each cast row
+        reads what it reads in a read of every row: its own cast, in the dtype of a cast of all B rows,
+        and its own draws of the same streams.
         """
         cos_min = math.cos(math.radians(self.specular_deg)) if self.specular_deg > 0 else None
-        reading = caster.cast(poses, cos_min).min(axis=-1).astype(np.float64)  # inf: no echo
+        if cast is None:
+            reading = caster.cast(poses, cos_min).min(axis=-1).astype(np.float64)  # inf: no echo
+        else:
+            reading = np.full((poses.shape[0], self.count), np.inf)
+            if cast.any():
+                reading[cast] = caster.cast(poses[cast], cos_min, rows=poses.shape[0]).min(axis=-1)
         if self.noise_sigma > 0:
             noise = _draw(torch.randn, reading.shape, generator)
             reading *= 1.0 + self.noise_sigma * noise
@@ -187,13 +198,14 @@ class RayCaster:
                   & (xy[:, None, 1] >= b[None, :, 1]) & (xy[:, None, 1] <= b[None, :, 3]))  # [B, W]
         return np.where(inside.any(1), inside.argmax(1), -1)
 
-    def cast(self, poses: np.ndarray, cos_min: float | None = None) -> np.ndarray:
+    def cast(self, poses: np.ndarray, cos_min: float | None = None, rows: int | None = None) -> np.ndarray:
         """Distances [B, K, R] along each ray to its first hit (inf: none) for poses [B, 3].
 
         With ``cos_min``, a ray whose first hit meets the surface with cos(incidence) < cos_min is
-        lost (specular reflection) and reads inf.
+        lost (specular reflection) and reads inf. ``rows`` (default B): the batch this cast is part of,
+        whose size picks the dtype (a read that casts only some of its rows: :meth:`SonarModel.read`).
         """
-        dt = self.dtype if poses.shape[0] >= self.large_batch else np.float64
+        dt = self.dtype if (poses.shape[0] if rows is None else rows) >= self.large_batch else np.float64
         if not self.room_casters:
             return self._cast(poses, cos_min, dt)
         room = self.room_of(poses[:, :2])
