@@ -16,7 +16,6 @@ with warnings.catch_warnings():  # torchrl 0.15 warns about its own WeightUpdate
     warnings.filterwarnings("ignore", message=".*WeightUpdaterBase.*", category=DeprecationWarning)
     from torchrl.collectors import BaseCollector
 
-from .env import Nomad200Env
 from .policy import PopulationPolicy
 
 __all__ = ["rollout_until_all_done", "rollout_groups_until_all_done", "GACollector", "generation_fitness",
@@ -41,8 +40,9 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
     env alone steps, and then idles (``set_idle``: it draws nothing more) while the others go on. One
     group (``group`` the batch) is :func:`rollout_until_all_done`, any env.
 
-    In a :class:`~torch_garl.rules.env.Nomad200Env` (transformed or not) a robot stands from the step
-    after its first done step to the end (``set_standing``): its later steps are the padding, so its
+    In an env that can stand its robots (``set_standing``: a
+    :class:`~torch_garl.rules.env.Nomad200Env`, transformed or not) a robot stands from the step
+    after its first done step to the end: its later steps are the padding, so its
     body and its sonar cast are not simulated for them, while it draws its sonar noise as before,
     which keeps every other robot's steps those it takes beside it going. Each robot is then left
     as it was at its first done step, and a ``reset()`` after the rollout restarts it from there."""
@@ -50,7 +50,7 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
     B = int(env.batch_size[0])
     G = B // group
     base = getattr(env, "base_env", env)
-    stand = isinstance(base, Nomad200Env)  # (one group: any env, no idling; a robot done stands in a Nomad200Env)
+    stand = hasattr(base, "set_standing")  # (one group: any env, no idling; a robot done stands in a Nomad200Env)
     steps, running = [], torch.ones(B, dtype=torch.bool)
     last = torch.full((B,), max_steps - 1)  # the step each row is padded from: its first done step
     length = torch.full((G,), max_steps)  # the steps each group runs
