@@ -340,17 +340,6 @@ class Nomad200Env(EnvBase):
         restarted then."""
         self.sim.set_standing(np.asarray(standing, dtype=bool).reshape(-1))
 
-    def _robot_state(self, index: np.ndarray) -> tuple:
-        """Copies of what a step changes of robots ``index`` besides their bodies and sonar (the failure
-        monitor's rows, the last angular velocity, the step counts), for :meth:`_set_robot_state`."""
-        return ({k: getattr(self.monitor, k)[index] for k in self.monitor._STATE}, self._last_omega[index],
-                self._episode_steps[index], self._room_steps[index], self._step_room[index])
-
-    def _set_robot_state(self, index: np.ndarray, state: tuple) -> None:
-        monitor, self._last_omega[index], self._episode_steps[index], self._room_steps[index], \
-            self._step_room[index] = state
-        self.monitor.restore(index, monitor)
-
     def _current_observation(self) -> TensorDictBase:
         no = self._no_flags
         return self._blocks.write(self.sim.sonar, self.sim.poses(), *wall_distances(self.sim.sonar),
@@ -458,33 +447,31 @@ class Nomad200Env(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.n_robots).numpy()
         omega = self._omega_for(action, self.sim.sonar)
-        standing = np.flatnonzero(self.sim.standing) if self.sim.standing.any() else None
-        kept = None if standing is None else self._robot_state(standing)
         out = self.sim.step(omega)
+        # a standing robot takes no step: its state stays the one it stood with (``where``: the rows going)
+        going = ~self.sim.standing if self.sim.standing.any() else True
         # the env's own arrays change in place: an attribute assignment on an EnvBase is a slow path
-        self._last_omega[:] = omega
+        np.copyto(self._last_omega, omega, where=going)
         d_right, d_front = wall_distances(out.sonar)
         r = reinforcement(d_right, d_front, self.task_config)
-        failure, restart = self.monitor.update(r, out.bumper, out.poses)
+        failure, restart = self.monitor.update(r, out.bumper, out.poses, still=None if going is True else ~going)
         idle = np.repeat(self.sim.idle, self.sim.group) if self.sim.per_robot and self.sim.idle.any() else None
-        if self.sim.standing.any():
-            idle = self.sim.standing if idle is None else idle | self.sim.standing
+        if going is not True:
+            idle = ~going if idle is None else idle | ~going
         if idle is not None:  # an idle or standing robot takes no step: it neither fails nor ends an episode
             failure = failure & ~idle
         np.logical_or(self._pending_restart, failure, out=self._pending_restart)
         self._restart_pose[failure] = restart[failure]
-        np.add(self._episode_steps, 1, out=self._episode_steps)
+        np.add(self._episode_steps, 1, out=self._episode_steps, where=going)
         limit = self.config.max_episode_steps
         truncated = (self._episode_steps >= limit) & ~failure if limit > 0 else np.zeros(self.n_robots, bool)
         if self.world.n_parts > 1:
-            self._step_room[:] = self.world.part_of(out.poses[:, :2])
-            np.add(self._room_steps, 1, out=self._room_steps)
+            np.copyto(self._step_room, self.world.part_of(out.poses[:, :2]), where=going)
+            np.add(self._room_steps, 1, out=self._room_steps, where=going)
             if self.config.room_steps > 0:
                 truncated |= (self._room_steps >= self.config.room_steps) & ~failure
         if idle is not None:
             truncated &= ~idle
-        if kept is not None:  # a standing robot's state is the one it stood with
-            self._set_robot_state(standing, kept)
         # on the env's device: a TensorDict without one is copied by TorchRL (``.to``) when set as "next"
         return self._blocks.write(out.sonar, out.poses, d_right, d_front, restart, self._last_omega, out.bumper,
                                   failure, reward=r, truncated=truncated)

@@ -101,8 +101,15 @@ class FailureMonitor:
         for k in self._STATE:
             getattr(self, k)[index] = state[k]
 
-    def update(self, r: np.ndarray, bumper: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, r: np.ndarray, bumper: np.ndarray, poses: np.ndarray,
+               still: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Record step t of every robot (``still`` [B] bool: robots that take no step, whose state stays as
+        it is; their returned flags and poses are meaningless)."""
         cfg, H = self.cfg, self.horizon
+        if still is not None:  # (what this update changes of them: the counters and one slot of the history)
+            kept = (self.t[still], self.first[still], self.negatives[still], self.restart_index[still])
+            slot = (kept[0] + 1) % H
+            kept_poses = self.history[still, slot]
         self.t += 1
         self.history[self._rows, self.t % H] = poses
         negatives = np.where(r < 0, self.negatives + 1, 0)
@@ -114,4 +121,7 @@ class FailureMonitor:
         self.first = np.maximum(self.first, self.t - H + 1)
         restart_pose = self.history[self._rows, j % H]
         self.negatives = np.where(failure, 0, negatives)
+        if still is not None:
+            self.history[still, slot] = kept_poses
+            self.t[still], self.first[still], self.negatives[still], self.restart_index[still] = kept
         return failure, restart_pose
