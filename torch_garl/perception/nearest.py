@@ -105,7 +105,7 @@ class NearestUnits:
     def inputs(self, sonar: torch.Tensor) -> np.ndarray:
         """x [N, 16] in [0, 1], float64: every reading clipped and scaled; each map reads its group's."""
         s = sonar.numpy().reshape(-1, sonar.shape[-1]).astype(np.float64)
-        return (np.clip(s, self.lo, self.hi) - self.lo) / (self.hi - self.lo)
+        return (np.minimum(np.maximum(s, self.lo), self.hi) - self.lo) / (self.hi - self.lo)  # (np.clip, without its wrapper)
 
     def __call__(self, sonar: torch.Tensor, alone: bool = False, group: int | None = None) -> torch.Tensor:
         """The state map's winners [...] (long) of sonar [..., 16] (metres, float32). With ``alone``,

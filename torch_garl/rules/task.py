@@ -116,9 +116,10 @@ class FailureMonitor:
         failure = (negatives >= cfg.k) | bumper
         # the failing sequence began at step t - run + 1 (run >= 1); the restart pose is back before it
         oldest = np.maximum(self.first, self.t - H + 1)
-        j = np.maximum(self.t - np.clip(negatives, 1, cfg.k) + 1 - cfg.back, oldest)
+        run = np.minimum(np.maximum(negatives, 1), cfg.k)  # (np.clip's Python wrapper costs three times as much)
+        j = np.maximum(self.t - run + 1 - cfg.back, oldest)
         self.restart_index = np.where(failure, j, self.restart_index)
-        self.first = np.maximum(self.first, self.t - H + 1)
+        self.first = oldest
         restart_pose = self.history[self._rows, j % H]
         self.negatives = np.where(failure, 0, negatives)
         if still is not None:
