@@ -218,7 +218,8 @@ class RobotBodies:
 
     def _rows_changed(self) -> None:
         """The robots in the space and those parked, as lists (the per-body loops run over them)."""
-        self._going_rows = np.flatnonzero(~self.parked).tolist()
+        self._going_index = np.flatnonzero(~self.parked)
+        self._going_rows = self._going_index.tolist()
         self._parked_rows = np.flatnonzero(self.parked).tolist()
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -269,19 +270,28 @@ class RobotBodies:
         while keeping whatever the solver added. Returns [B] bool: which robots touched a wall.
         """
         dt = period / substeps
-        mid = self.heading[None, :] + (np.arange(substeps + 1) + 0.5)[:, None] * (dt * omega)[None, :]  # [n+1, B]
+        rows = self._going_rows  # (a parked robot is not driven: its command stays as it was parked)
+        every = len(rows) == self.batch
+        going = slice(None) if every else self._going_index
+        heading, turning = self.heading[going], np.asarray(omega)[going]
+        mid = heading[None, :] + (np.arange(substeps + 1) + 0.5)[:, None] * (dt * turning)[None, :]  # [n+1, going]
         vx, vy = speed * np.cos(mid), speed * np.sin(mid)
-        last = np.array(self._command)
-        self._add_velocity(np.column_stack([vx[0], vy[0]]) - last)
+        last = np.array(self._command if every else [self._command[i] for i in rows]).reshape(-1, 2)
+        first = np.column_stack([vx[0], vy[0]]) - last
+        if not every:  # (the rows of parked robots unused)
+            first = np.zeros((self.batch, 2))
+            first[going] = np.column_stack([vx[0], vy[0]]) - last
+        self._add_velocity(first)
         vx, vy = vx.tolist(), vy.tolist()
         self._contact[:] = False
-        kept = [self._command[i] for i in self._parked_rows]  # (a parked robot's command stays as it was parked)
         for j in range(substeps):
-            self._command[:] = zip(vx[j + 1], vy[j + 1])
+            if every:
+                self._command[:] = zip(vx[j + 1], vy[j + 1])
+            else:
+                for i, x, y in zip(rows, vx[j + 1], vy[j + 1]):
+                    self._command[i] = (x, y)
             self.space.step(dt)
             self._contact |= self._open_contacts > 0
-        for i, command in zip(self._parked_rows, kept):
-            self._command[i] = command
         turn = period * omega
         self.heading = self.heading + (np.where(self.parked, 0.0, turn) if self.parked.any() else turn)
         return self._contact.copy()
