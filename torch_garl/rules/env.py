@@ -449,15 +449,16 @@ class Nomad200Env(EnvBase):
         omega = self._omega_for(action, self.sim.sonar)
         out = self.sim.step(omega)
         # a standing robot takes no step: its state stays the one it stood with (``where``: the rows going)
-        going = ~self.sim.standing if self.sim.standing.any() else True
+        standing = self.sim.standing if self.sim.standing.any() else None
+        going = True if standing is None else ~standing
         # the env's own arrays change in place: an attribute assignment on an EnvBase is a slow path
         np.copyto(self._last_omega, omega, where=going)
         d_right, d_front = wall_distances(out.sonar)
         r = reinforcement(d_right, d_front, self.task_config)
-        failure, restart = self.monitor.update(r, out.bumper, out.poses, still=None if going is True else ~going)
+        failure, restart = self.monitor.update(r, out.bumper, out.poses, still=standing)
         idle = np.repeat(self.sim.idle, self.sim.group) if self.sim.per_robot and self.sim.idle.any() else None
-        if going is not True:
-            idle = ~going if idle is None else idle | ~going
+        if standing is not None:
+            idle = standing if idle is None else idle | standing
         if idle is not None:  # an idle or standing robot takes no step: it neither fails nor ends an episode
             failure = failure & ~idle
         np.logical_or(self._pending_restart, failure, out=self._pending_restart)

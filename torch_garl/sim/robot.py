@@ -277,11 +277,11 @@ class RobotBodies:
         mid = heading[None, :] + (np.arange(substeps + 1) + 0.5)[:, None] * (dt * turning)[None, :]  # [n+1, going]
         vx, vy = speed * np.cos(mid), speed * np.sin(mid)
         last = np.array(self._command if every else [self._command[i] for i in rows]).reshape(-1, 2)
-        first = np.column_stack([vx[0], vy[0]]) - last
+        delta = np.column_stack([vx[0], vy[0]]) - last
         if not every:  # (the rows of parked robots unused)
-            first = np.zeros((self.batch, 2))
-            first[going] = np.column_stack([vx[0], vy[0]]) - last
-        self._add_velocity(first)
+            delta, own = np.zeros((self.batch, 2)), delta
+            delta[going] = own
+        self._add_velocity(delta)
         vx, vy = vx.tolist(), vy.tolist()
         self._contact[:] = False
         for j in range(substeps):
