@@ -60,8 +60,9 @@ def rollout_groups_until_all_done(env: EnvBase, policy, td: TensorDictBase, max_
             td = env.step(policy(td))
             steps.append(td)
             done = td.get(("next", "done")).reshape(B)
-            last = torch.where(running & done, t, last)
-            newly = bool((running & done).any())
+            first = running & done  # (the rows done for the first time)
+            last = torch.where(first, t, last)
+            newly = bool(first.any())
             running &= ~done
             ended = going & ~running.reshape(G, group).any(1)
             if t == max_steps - 1:
