@@ -11,7 +11,9 @@ time of each and their ratio, the same in CPU seconds of this process (steadier 
 loaded machine: both run in this process, one worker), how many runs are identical, and (GA + RL) the
 share of the runs' steps taken greedy, the steps a batch steps in its env of P robots (the rest are
 chromosome steps, of the generations that runs in a GA phase evaluate together or, with no other run
-to join, alone). Exits 1 if any run differs.
+to join, alone). Beside the wall-time ratio, its bound: the sequential runs' own wall seconds summed
+over the longest one's (``batch_bound.py``; no batch lasts less than its longest run alone). Exits 1
+if any run differs.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 from torch_garl.experiments.compare import compare  # noqa: E402
 
 compare_run = runpy.run_path(str(Path(__file__).with_name("same_runs.py")))["compare_run"]
+run_times = runpy.run_path(str(Path(__file__).with_name("batch_bound.py")))["run_times"]
 
 
 def greedy_share(runs: list[Path]) -> float | None:
@@ -67,12 +70,15 @@ def main(argv=None) -> None:
             identical += not faults
         same &= identical == args.seeds
         share = greedy_share([out / config / "batched" / run for run in runs])
+        alone = [t for times in run_times(out / config / "sequential").values() for t, _ in times]
+        bound = sum(alone) / max(alone)  # (batch_bound.py: the runs alone, summed, over the longest)
         rows.append(f"| `{config}`, {args.seeds} seeds, {args.steps:,} steps each | {wall['sequential']:.1f} | "
-                    f"{wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} | {cpu['sequential']:.1f} | "
+                    f"{wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} | {bound:.2f} | {cpu['sequential']:.1f} | "
                     f"{cpu['batched']:.1f} | {cpu['sequential'] / cpu['batched']:.2f} | "
                     f"{'-' if share is None else f'{100 * share:.0f} %'} | {identical} of {args.seeds} |")
-    print("\n| runs | sequential: wall s | batched: wall s | sequential ÷ batched | sequential: CPU s | batched: CPU s "
-          "| CPU ratio | steps greedy | runs identical |\n|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    print("\n| runs | sequential: wall s | batched: wall s | sequential ÷ batched | its bound | sequential: CPU s "
+          "| batched: CPU s | CPU ratio | steps greedy | runs identical |\n|---|---|---|---|---|---|---|---|---|---|\n"
+          + "\n".join(rows))
     sys.exit(0 if same else 1)
 
 
