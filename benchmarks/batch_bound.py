@@ -16,8 +16,8 @@ SOM and actions) lasts at least as long as the longest run of all: its bound is 
 
 Prints a table: per config, its runs, their wall seconds summed, the longest run, and the bound of
 that config alone (its runs' sum over its longest); then the study's, a batch a config, and that of
-one batch of every run. The runs' own wall seconds
-leave out what a study spends besides (its tests, its report), which batching shares too.
+one batch of every run. The runs' own wall seconds leave out what a study spends besides (its tests,
+its report), which batching shares too.
 """
 
 from __future__ import annotations
@@ -31,8 +31,9 @@ from pathlib import Path
 
 def run_times(root: Path) -> dict[str, list[tuple[float, str]]]:
     """{config: [(wall_s, run name), ...]} of every run under ``root`` (a run: a folder with a
-    ``summary.json``; its config: the folder's name less its ``-SEED``). A committee's members are
-    left out (their committee's own summary counts them)."""
+    ``summary.json``; its config: the folder's name less its ``-SEED``, under the folders that hold
+    it but ``runs``, so that a factor study's levels, ``runs/LEVEL/LEARNER-SEED``, stay apart). A
+    committee's members are left out (their committee's own summary counts them)."""
     runs: dict[str, list[tuple[float, str]]] = defaultdict(list)
     for summary in sorted(root.rglob("summary.json")):
         if "members" in summary.parts:
@@ -44,7 +45,8 @@ def run_times(root: Path) -> dict[str, list[tuple[float, str]]]:
         wall = json.loads(summary.read_text()).get("wall_s")
         if not isinstance(wall, (int, float)):
             raise SystemExit(f"{summary}: no wall_s (a run of an earlier torch_garl?)")
-        runs[config].append((float(wall), name))
+        folders = [part for part in summary.parent.parent.relative_to(root).parts if part != "runs"]
+        runs["/".join([*folders, config])].append((float(wall), name))
     return runs
 
 
