@@ -50,6 +50,11 @@ def run_times(root: Path) -> dict[str, list[tuple[float, str]]]:
     return runs
 
 
+def bound(times: list[tuple[float, str]]) -> float:
+    """The most one batch of runs ``times`` ([(wall_s, name), ...] alone) can gain: their sum over the longest."""
+    return sum(t for t, _ in times) / max(t for t, _ in times)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", type=Path, help="sequential studies' outputs, or folders of runs")
@@ -69,11 +74,12 @@ def main(argv=None) -> None:
         wall, name = max(times)
         summed = sum(t for t, _ in times)
         total, longest = total + summed, longest + wall
-        print(f"| {config} | {len(times)} | {summed:.1f} | {wall:.1f} ({name}) | {summed / wall:.2f} × |")
+        print(f"| {config} | {len(times)} | {summed:.1f} | {wall:.1f} ({name}) | {bound(times):.2f} × |")
     n = sum(map(len, runs.values()))
     wall, name = max(max(times) for times in runs.values())
     print(f"| every config, a batch each | {n} | {total:.1f} | {longest:.1f} (summed) | **{total / longest:.2f} ×** |")
-    print(f"| every run in one batch | {n} | {total:.1f} | {wall:.1f} ({name}) | {total / wall:.2f} × |")
+    every = [t for times in runs.values() for t in times]
+    print(f"| every run in one batch | {n} | {total:.1f} | {wall:.1f} ({name}) | {bound(every):.2f} × |")
     sys.stdout.flush()
 
 

@@ -32,7 +32,8 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 from torch_garl.experiments.compare import compare  # noqa: E402
 
 compare_run = runpy.run_path(str(Path(__file__).with_name("same_runs.py")))["compare_run"]
-run_times = runpy.run_path(str(Path(__file__).with_name("batch_bound.py")))["run_times"]
+_batch_bound = runpy.run_path(str(Path(__file__).with_name("batch_bound.py")))
+run_times, bound_of = _batch_bound["run_times"], _batch_bound["bound"]
 
 
 def greedy_share(runs: list[Path]) -> float | None:
@@ -70,8 +71,7 @@ def main(argv=None) -> None:
             identical += not faults
         same &= identical == args.seeds
         share = greedy_share([out / config / "batched" / run for run in runs])
-        alone = [t for times in run_times(out / config / "sequential").values() for t, _ in times]
-        bound = sum(alone) / max(alone)  # (batch_bound.py: the runs alone, summed, over the longest)
+        bound = bound_of([t for times in run_times(out / config / "sequential").values() for t in times])
         rows.append(f"| `{config}`, {args.seeds} seeds, {args.steps:,} steps each | {wall['sequential']:.1f} | "
                     f"{wall['batched']:.1f} | {wall['sequential'] / wall['batched']:.2f} | {bound:.2f} | {cpu['sequential']:.1f} | "
                     f"{cpu['batched']:.1f} | {cpu['sequential'] / cpu['batched']:.2f} | "
